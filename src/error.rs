@@ -1,0 +1,88 @@
+//! The crate's one error type: structured variants naming the file, field or value at fault.
+
+use std::path::PathBuf;
+
+/// Every failure the library reports. Variants carry what a user needs to fix the input.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// Reading or writing a file failed at the OS level.
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A motion file is malformed; `what` says where and how.
+    #[error("{path}: {what}")]
+    Format { path: PathBuf, what: String },
+    /// The file's extension or contents match no supported format.
+    #[error("{path}: unknown motion format (expected .c3d, .asf/.amc or .bvh)")]
+    UnknownFormat { path: PathBuf },
+    /// A marker set member needs a label the motion does not have.
+    #[error(
+        "marker set `{set}`: virtual marker `{marker}` needs one of [{alternatives}], \
+         but the motion has none of them; its labels are: {available}"
+    )]
+    MissingLabel {
+        set: String,
+        marker: String,
+        alternatives: String,
+        available: String,
+    },
+    /// A marker the set uses has no valid sample at all.
+    #[error("marker `{label}` has no valid sample in any of the {frames} frames")]
+    NoValidSample { label: String, frames: usize },
+    /// A marker set definition is inconsistent (unknown parent, no root, cycle, ...).
+    #[error("marker set `{set}`: {what}")]
+    MarkerSet { set: String, what: String },
+    /// A robot description is invalid.
+    #[error("robot `{robot}`: {what}")]
+    Robot { robot: String, what: String },
+    /// A parameter is outside its allowed range or inconsistent with another.
+    #[error("invalid parameter `{name}` = {value}: {why}")]
+    Parameter {
+        name: String,
+        value: String,
+        why: String,
+    },
+    /// Input data contains a value that cannot be used (NaN, infinity, wrong shape).
+    #[error("{context}: {what}")]
+    Data { context: String, what: String },
+    /// The GPU backend could not be created or failed while running.
+    #[error("gpu: {0}")]
+    Gpu(String),
+    /// A TOML or JSON document failed to parse.
+    #[error("{path}: {what}")]
+    Parse { path: PathBuf, what: String },
+}
+
+/// Shorthand used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// An I/O error tied to a path.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    /// A format error tied to a path.
+    pub fn format(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
+        Error::Format {
+            path: path.into(),
+            what: what.into(),
+        }
+    }
+
+    /// A parameter error.
+    pub fn param(name: &str, value: impl std::fmt::Display, why: impl Into<String>) -> Self {
+        Error::Parameter {
+            name: name.to_string(),
+            value: value.to_string(),
+            why: why.into(),
+        }
+    }
+}

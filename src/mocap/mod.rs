@@ -1,0 +1,79 @@
+//! Motion capture in: readers (C3D, ASF/AMC, BVH), gap filling, marker sets and the
+//! features the optimiser consumes (§1–§5).
+
+pub mod c3d;
+pub mod features;
+pub mod filter;
+pub mod gaps;
+pub mod markerset;
+pub mod motion;
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+pub use features::{AngleMode, FeatureOptions, Features, RootMode, Scale};
+pub use gaps::GapReport;
+pub use markerset::MarkerSet;
+pub use motion::{Format, Motion, UpAxis};
+
+/// Options for [`load`].
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    /// Overrides the detected vertical axis (`--up`).
+    pub up: Option<UpAxis>,
+    /// Frame rate for AMC files, which store none.
+    pub fps: Option<f64>,
+    /// Skeleton file for an AMC motion (default: found beside it).
+    pub asf: Option<std::path::PathBuf>,
+    /// Units for BVH files (default: guessed from the skeleton's height).
+    pub units: Option<String>,
+}
+
+/// Reads a motion file of any supported format, in metres and z-up.
+pub fn load(path: &Path, opts: &LoadOptions) -> Result<Motion> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "c3d" => c3d::read_c3d(path, opts.up),
+        _ => {
+            if !path.exists() {
+                return Err(Error::io(
+                    path,
+                    std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+                ));
+            }
+            Err(Error::UnknownFormat {
+                path: path.to_path_buf(),
+            })
+        }
+    }
+}
+
+/// A loaded, gap-filled motion with its gap report and which markers are usable.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    pub motion: Motion,
+    pub gaps: Vec<GapReport>,
+}
+
+impl Prepared {
+    /// Loads and gap-fills a motion.
+    pub fn load(path: &Path, opts: &LoadOptions) -> Result<Prepared> {
+        let mut motion = load(path, opts)?;
+        let gaps = gaps::fill_gaps(&mut motion);
+        Ok(Prepared { motion, gaps })
+    }
+
+    /// Per marker: has at least one valid sample.
+    pub fn usable(&self) -> Vec<bool> {
+        self.gaps.iter().map(|g| !g.empty).collect()
+    }
+
+    /// Features of this motion under a marker set.
+    pub fn features(&self, set: &MarkerSet, opts: &FeatureOptions, reach: f64) -> Result<Features> {
+        let resolved = set.resolve(&self.motion, &self.usable())?;
+        Features::compute(&self.motion, &resolved, opts, reach)
+    }
+}

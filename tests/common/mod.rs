@@ -1,0 +1,49 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// Path of a file in ../shared/data/mocap.
+pub fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap")).join(name)
+}
+
+/// The C3D fixtures that have a `.ref.json` beside them.
+pub const C3D_FIXTURES: &[&str] = &[
+    "HDM_mm_01-02_03_120.c3d",
+    "85_02.c3d",
+    "Vicon.c3d",
+    "FunctionalWalk.c3d",
+    "Eb015pi.c3d",
+    "Eb015vr.c3d",
+    "Eb015sr.c3d",
+    "sub_labels.c3d",
+];
+
+/// Relative-or-absolute tolerance for [`assert_close`].
+#[derive(Debug, Clone, Copy)]
+pub struct Tolerance {
+    pub rel: f64,
+    pub abs: f64,
+}
+
+impl Tolerance {
+    pub const fn rel(rel: f64) -> Self {
+        Tolerance { rel, abs: 0.0 }
+    }
+}
+
+/// Asserts every `actual[i]` is within tolerance of `expected[i]`, reporting the first index
+/// that is not, with both values and their difference.
+pub fn assert_close(actual: &[f64], expected: &[f64], tol: Tolerance, what: &str) {
+    assert_eq!(actual.len(), expected.len(), "{what}: lengths differ");
+    for (i, (&a, &e)) in actual.iter().zip(expected).enumerate() {
+        let diff = (a - e).abs();
+        let ok = diff <= tol.abs || diff <= tol.rel * e.abs().max(a.abs());
+        assert!(
+            ok || (a.is_nan() && e.is_nan()),
+            "{what}[{i}]: actual {a} expected {e} (diff {diff:e}, rel {:e})",
+            diff / e.abs().max(1e-300)
+        );
+    }
+}
