@@ -10,3 +10,5 @@ pub mod mocap;
 pub mod robot;
 
 pub use error::{Error, Result};
+pub mod backend;
+pub mod fitness;

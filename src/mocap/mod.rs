@@ -1,6 +1,8 @@
 //! Motion capture in: readers (C3D, ASF/AMC, BVH), gap filling, marker sets and the
 //! features the optimiser consumes (§1–§5).
 
+pub mod asf;
+pub mod bvh;
 pub mod c3d;
 pub mod features;
 pub mod filter;
@@ -37,6 +39,19 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Motion> {
         .unwrap_or_default();
     match ext.as_str() {
         "c3d" => c3d::read_c3d(path, opts.up),
+        "amc" => {
+            let asf = match &opts.asf {
+                Some(a) => a.clone(),
+                None => asf::find_asf_for(path).ok_or_else(|| {
+                    Error::format(
+                        path,
+                        "no ASF skeleton found beside this AMC file (pass --asf FILE)",
+                    )
+                })?,
+            };
+            y_up(asf::read_asf_amc(&asf, path, opts.fps)?, opts.up)
+        }
+        "bvh" => y_up(bvh::read_bvh(path, opts.units.as_deref())?, opts.up),
         _ => {
             if !path.exists() {
                 return Err(Error::io(
@@ -49,6 +64,16 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Motion> {
             })
         }
     }
+}
+
+/// Applies the y-up → z-up rotation of §1.4 to a reader's output (unless `--up z` says the
+/// file is z-up already).
+fn y_up(mut motion: Motion, up: Option<UpAxis>) -> Result<Motion> {
+    motion.file_up = up.unwrap_or(motion.file_up);
+    if motion.file_up == UpAxis::Y {
+        motion.rotate_y_up_to_z_up();
+    }
+    Ok(motion)
 }
 
 /// A loaded, gap-filled motion with its gap report and which markers are usable.

@@ -47,3 +47,32 @@ pub fn assert_close(actual: &[f64], expected: &[f64], tol: Tolerance, what: &str
         );
     }
 }
+
+use mocap_retarget::fitness::{FitnessParams, Problem};
+use mocap_retarget::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
+use mocap_retarget::robot::Robot;
+
+/// A problem on a fixture file with a marker set preset and fitness parameters.
+pub fn problem(file: &str, set: &str, params: FitnessParams, opts: FeatureOptions) -> Problem {
+    let prepared = Prepared::load(&fixture(file), &LoadOptions::default()).unwrap();
+    let robot = Robot::preset("ur5").unwrap();
+    let set = MarkerSet::load(set).unwrap();
+    let features = prepared.features(&set, &opts, robot.reach()).unwrap();
+    Problem::new(robot, features, params).unwrap()
+}
+
+/// P random genomes, uniform in [lo, hi], from a fixed seed (a tiny LCG keeps tests free of
+/// the GA's generator).
+pub fn random_genomes(p: usize, genes: usize, seed: u64, lo: f64, hi: f64) -> Vec<f64> {
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (0..p * genes)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            lo + (hi - lo) * ((s >> 11) as f64 / (1u64 << 53) as f64)
+        })
+        .collect()
+}

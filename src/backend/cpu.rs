@@ -1,0 +1,447 @@
+//! `cpu`: the fast f32 evaluator. Individuals run in parallel on rayon's pool; inside one
+//! individual, frames are processed in blocks of [`BLOCK`] with every quantity stored as a
+//! structure of arrays over the block's frames, so each inner loop is a fixed-length loop
+//! over frames that the compiler turns into SIMD (AVX-512, AVX2 or SSE, chosen at run time).
+//!
+//! Precision (§8): per-frame sums are accumulated in f32 (at most 2·M·n terms each), the
+//! block's frames are summed in f32 pairwise, and blocks are summed in f64.
+
+use rayon::prelude::*;
+
+use super::{check_shapes, Evaluator};
+use crate::error::Result;
+use crate::fitness::{FitnessKind, JlMode, Problem, VelocityMode};
+use crate::mocap::features::AngleMode;
+
+/// Frames per block: 64 f32 lanes fill four AVX-512 registers per quantity.
+pub const BLOCK: usize = 64;
+
+type Lane = [f32; BLOCK];
+
+/// Per-problem data in the layout the kernel reads: everything marker-major and padded to a
+/// multiple of [`BLOCK`] frames (padding repeats the last frame and is never summed).
+struct Data {
+    frames: usize,
+    padded: usize,
+    dof: usize,
+    n: usize,
+    cols: usize,
+    /// DH constants per joint: d, a, sin α, cos α, offset, lo, hi.
+    dh: Vec<[f32; 7]>,
+    /// θ, `theta[c * padded + t]`.
+    theta: Vec<f32>,
+    /// q and q̇ by coordinate, `q[c][j * padded + t]`.
+    q: [Vec<f32>; 3],
+    qd: [Vec<f32>; 3],
+    pairs: Vec<(usize, usize)>,
+    kind: FitnessKind,
+    velocity: VelocityMode,
+    lambda: f32,
+    gamma: f32,
+    jl_mode: JlMode,
+    fps: f32,
+    angle_mode: AngleMode,
+}
+
+/// The fast CPU evaluator.
+pub struct Cpu {
+    data: Data,
+    threads: usize,
+}
+
+impl Cpu {
+    /// Lays the problem's data out for the kernel.
+    pub fn new(problem: &Problem) -> Result<Cpu> {
+        let f = &problem.features;
+        let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
+        let padded = t_count.div_ceil(BLOCK) * BLOCK;
+        let pad = |t: usize| t.min(t_count - 1);
+        let mut theta = vec![0.0f32; cols * padded];
+        for c in 0..cols {
+            for t in 0..padded {
+                theta[c * padded + t] = f.theta[pad(t) * cols + c] as f32;
+            }
+        }
+        let soa = |src: &[[f64; 3]]| {
+            let mut out: [Vec<f32>; 3] = Default::default();
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = vec![0.0; n * padded];
+                for j in 0..n {
+                    for t in 0..padded {
+                        o[j * padded + t] = src[pad(t) * n + j][c] as f32;
+                    }
+                }
+            }
+            out
+        };
+        let dh = problem
+            .robot
+            .joints
+            .iter()
+            .map(|j| {
+                [
+                    j.d as f32,
+                    j.a as f32,
+                    j.alpha.sin() as f32,
+                    j.alpha.cos() as f32,
+                    j.offset as f32,
+                    j.lo as f32,
+                    j.hi as f32,
+                ]
+            })
+            .collect();
+        let p = &problem.params;
+        Ok(Cpu {
+            data: Data {
+                frames: t_count,
+                padded,
+                dof: problem.dof(),
+                n,
+                cols,
+                dh,
+                theta,
+                q: soa(&f.q),
+                qd: soa(&f.qd),
+                pairs: f.pairs.clone(),
+                kind: p.kind,
+                velocity: p.velocity,
+                lambda: p.velocity_weight as f32,
+                gamma: p.jl_gamma as f32,
+                jl_mode: p.jl_mode,
+                fps: f.fps as f32,
+                angle_mode: f.angle_mode,
+            },
+            threads: rayon::current_num_threads(),
+        })
+    }
+}
+
+impl Evaluator for Cpu {
+    fn describe(&self) -> String {
+        format!("cpu (f32, {} threads, {})", self.threads, simd_level())
+    }
+
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        let d = &self.data;
+        let genes = d.dof * d.cols;
+        check_shapes(genes, genomes, out)?;
+        out.par_iter_mut()
+            .zip(genomes.par_chunks(genes))
+            .for_each_init(
+                || Scratch::new(d),
+                |scratch, (o, w)| {
+                    let f = individual(d, w, scratch);
+                    *o = if f.is_finite() { f } else { f64::INFINITY };
+                },
+            );
+        Ok(())
+    }
+}
+
+/// The SIMD level the kernel is dispatched to on this machine.
+pub fn simd_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "avx2";
+        }
+    }
+    "baseline"
+}
+
+struct Scratch {
+    w: Vec<f32>,
+    wv: Vec<f32>,
+    /// Joint positions of the block, `pos[(m * 3 + c)]`; for kinematic velocity the whole
+    /// motion, `full[(m * 3 + c) * padded + t]`.
+    pos: Vec<Lane>,
+    full: Vec<f32>,
+}
+
+impl Scratch {
+    fn new(d: &Data) -> Scratch {
+        let full = if d.velocity == VelocityMode::Kinematic && d.kind.weights().1 != 0.0 {
+            vec![0.0; d.dof * 3 * d.padded]
+        } else {
+            Vec::new()
+        };
+        Scratch {
+            w: vec![0.0; d.dof * d.cols],
+            wv: vec![0.0; d.dof * d.n],
+            pos: vec![[0.0; BLOCK]; d.dof * 3],
+            full,
+        }
+    }
+}
+
+fn individual(d: &Data, w: &[f64], s: &mut Scratch) -> f64 {
+    for (dst, &src) in s.w.iter_mut().zip(w) {
+        *dst = src as f32;
+    }
+    for m in 0..d.dof {
+        for j in 0..d.n {
+            s.wv[m * d.n + j] = match d.angle_mode {
+                AngleMode::Z => s.w[m * d.cols + j],
+                AngleMode::Xyz => (0..3).map(|c| s.w[m * d.cols + 3 * j + c]).sum(),
+            };
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { individual_avx512(d, s) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            return unsafe { individual_avx2(d, s) };
+        }
+    }
+    individual_generic(d, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn individual_avx512(d: &Data, s: &mut Scratch) -> f64 {
+    individual_generic(d, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn individual_avx2(d: &Data, s: &mut Scratch) -> f64 {
+    individual_generic(d, s)
+}
+
+#[inline(always)]
+fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
+    let (wd, wv_on, we) = d.kind.weights();
+    let use_v = wv_on != 0.0;
+    let kinematic = use_v && d.velocity == VelocityMode::Kinematic;
+    let (wd, wvel, we) = (wd as f32, wv_on as f32 * d.lambda, we as f32);
+    if kinematic {
+        for b in (0..d.padded).step_by(BLOCK) {
+            block_positions(d, &s.w, b, &mut s.pos);
+            for (mc, lane) in s.pos.iter().enumerate() {
+                s.full[mc * d.padded + b..mc * d.padded + b + BLOCK].copy_from_slice(lane);
+            }
+        }
+    }
+    let mut total = 0.0f64;
+    let mut acc: Lane = [0.0; BLOCK];
+    let mut vel: [Lane; 3] = [[0.0; BLOCK]; 3];
+    for b in (0..d.padded).step_by(BLOCK) {
+        if kinematic {
+            for (mc, lane) in s.pos.iter_mut().enumerate() {
+                lane.copy_from_slice(&s.full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
+            }
+        } else {
+            block_positions(d, &s.w, b, &mut s.pos);
+        }
+        acc.fill(0.0);
+        for m in 0..d.dof {
+            let (px, py, pz) = (&s.pos[m * 3], &s.pos[m * 3 + 1], &s.pos[m * 3 + 2]);
+            if wd != 0.0 {
+                for j in 0..d.n {
+                    let o = j * d.padded + b;
+                    let qx = lane(&d.q[0], o);
+                    let qy = lane(&d.q[1], o);
+                    let qz = lane(&d.q[2], o);
+                    for f in 0..BLOCK {
+                        let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
+                        acc[f] += wd * (dx * dx + dy * dy + dz * dz).sqrt();
+                    }
+                }
+            }
+            if use_v {
+                if kinematic {
+                    kinematic_velocity(d, &s.full, m, b, &mut vel);
+                } else {
+                    for l in vel.iter_mut() {
+                        l.fill(0.0);
+                    }
+                    for j in 0..d.n {
+                        let wmj = s.wv[m * d.n + j];
+                        let o = j * d.padded + b;
+                        for (c, l) in vel.iter_mut().enumerate() {
+                            let qd = lane(&d.qd[c], o);
+                            for f in 0..BLOCK {
+                                l[f] += wmj * qd[f];
+                            }
+                        }
+                    }
+                }
+                for j in 0..d.n {
+                    let o = j * d.padded + b;
+                    let qx = lane(&d.qd[0], o);
+                    let qy = lane(&d.qd[1], o);
+                    let qz = lane(&d.qd[2], o);
+                    for f in 0..BLOCK {
+                        let dx = vel[0][f] - qx[f];
+                        let dy = vel[1][f] - qy[f];
+                        let dz = vel[2][f] - qz[f];
+                        acc[f] += wvel * (dx * dx + dy * dy + dz * dz).sqrt();
+                    }
+                }
+            }
+        }
+        if we != 0.0 {
+            for &(m, j) in &d.pairs {
+                let (px, py, pz) = (&s.pos[m * 3], &s.pos[m * 3 + 1], &s.pos[m * 3 + 2]);
+                let o = j * d.padded + b;
+                let qx = lane(&d.q[0], o);
+                let qy = lane(&d.q[1], o);
+                let qz = lane(&d.q[2], o);
+                for f in 0..BLOCK {
+                    let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
+                    acc[f] += we * (dx * dx + dy * dy + dz * dz).sqrt();
+                }
+            }
+        }
+        let valid = (d.frames - b).min(BLOCK);
+        total += pairwise(&acc[..valid]) as f64;
+    }
+    total / d.frames as f64
+}
+
+#[inline(always)]
+fn lane(v: &[f32], o: usize) -> &Lane {
+    v[o..o + BLOCK].try_into().expect("block in range")
+}
+
+/// Pairwise sum of up to BLOCK values.
+#[inline(always)]
+fn pairwise(v: &[f32]) -> f32 {
+    if v.len() <= 8 {
+        return v.iter().sum();
+    }
+    let h = v.len() / 2;
+    pairwise(&v[..h]) + pairwise(&v[h..])
+}
+
+/// θ̂, joint limits and forward kinematics for the frames [b, b + BLOCK), writing the joint
+/// positions into `pos[m * 3 + c]`.
+#[inline(always)]
+fn block_positions(d: &Data, w: &[f32], b: usize, pos: &mut [Lane]) {
+    // Rotation R (3×3) and translation p of T_m, as lanes.
+    let mut r: [Lane; 9] = [[0.0; BLOCK]; 9];
+    for i in [0, 4, 8] {
+        r[i] = [1.0; BLOCK];
+    }
+    let mut p: [Lane; 3] = [[0.0; BLOCK]; 3];
+    let mut ang: Lane;
+    for m in 0..d.dof {
+        ang = [0.0; BLOCK];
+        for c in 0..d.cols {
+            let wmc = w[m * d.cols + c];
+            let th = lane(&d.theta, c * d.padded + b);
+            for f in 0..BLOCK {
+                ang[f] += wmc * th[f];
+            }
+        }
+        let [dd, a, sa, ca, off, lo, hi] = d.dh[m];
+        let limited = d.kind.limited();
+        for x in ang.iter_mut() {
+            let mut v = *x;
+            if limited && (v >= hi || v < lo) {
+                v = match d.jl_mode {
+                    JlMode::Scale => d.gamma * v,
+                    JlMode::Clamp => v.clamp(lo, hi),
+                };
+            }
+            *x = v + off;
+        }
+        for f in 0..BLOCK {
+            let (st, ct) = sincos(ang[f]);
+            // A = [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
+            let a00 = ct;
+            let a01 = -st * ca;
+            let a02 = st * sa;
+            let a10 = st;
+            let a11 = ct * ca;
+            let a12 = -ct * sa;
+            let (a21, a22) = (sa, ca);
+            let (tx, ty, tz) = (a * ct, a * st, dd);
+            for row in 0..3 {
+                let (r0, r1, r2) = (r[row * 3][f], r[row * 3 + 1][f], r[row * 3 + 2][f]);
+                p[row][f] += r0 * tx + r1 * ty + r2 * tz;
+                r[row * 3][f] = r0 * a00 + r1 * a10;
+                r[row * 3 + 1][f] = r0 * a01 + r1 * a11 + r2 * a21;
+                r[row * 3 + 2][f] = r0 * a02 + r1 * a12 + r2 * a22;
+            }
+        }
+        pos[m * 3] = p[0];
+        pos[m * 3 + 1] = p[1];
+        pos[m * 3 + 2] = p[2];
+    }
+}
+
+/// numpy.gradient of joint m's position × fps for the frames of block b.
+#[inline(always)]
+fn kinematic_velocity(d: &Data, full: &[f32], m: usize, b: usize, vel: &mut [Lane; 3]) {
+    let last = d.frames - 1;
+    for (c, out) in vel.iter_mut().enumerate() {
+        let row = &full[(m * 3 + c) * d.padded..(m * 3 + c + 1) * d.padded];
+        for f in 0..BLOCK {
+            let t = (b + f).min(last);
+            let (lo, hi, h) = if t == 0 {
+                (0, 1.min(last), 1.0)
+            } else if t == last {
+                (t - 1, t, 1.0)
+            } else {
+                (t - 1, t + 1, 2.0)
+            };
+            out[f] = (row[hi] - row[lo]) / h * d.fps;
+        }
+    }
+}
+
+/// sin and cos in f32, branch-free so it vectorises: reduction to [−π/4, π/4] by multiples of
+/// π/2 (two-constant Cody–Waite), minimax polynomials, quadrant selection. |error| < 2e-7 for
+/// |x| < 1e4.
+#[inline(always)]
+pub fn sincos(x: f32) -> (f32, f32) {
+    const TWO_OVER_PI: f32 = std::f32::consts::FRAC_2_PI;
+    const PIO2_HI: f32 = 1.570_796_4;
+    const PIO2_LO: f32 = -4.371_139e-8;
+    let q = (x * TWO_OVER_PI + 0.5).floor();
+    let r = (x - q * PIO2_HI) - q * PIO2_LO;
+    let r2 = r * r;
+    let s = r + r
+        * r2
+        * (-1.666_666_6e-1 + r2 * (8.333_331e-3 + r2 * (-1.984_09e-4 + r2 * 2.752_6e-6)));
+    let c =
+        1.0 + r2 * (-0.5 + r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5)));
+    let qi = (q as i32) & 3;
+    let (sv, cv) = match qi {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    };
+    (sv, cv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sincos;
+
+    #[test]
+    fn sincos_is_accurate() {
+        let mut worst = 0.0f64;
+        let mut x = -100.0f64;
+        while x < 100.0 {
+            let (s, c) = sincos(x as f32);
+            let xf = x as f32 as f64;
+            worst = worst
+                .max((s as f64 - xf.sin()).abs())
+                .max((c as f64 - xf.cos()).abs());
+            x += 0.001_3;
+        }
+        assert!(worst < 1e-5, "worst error {worst}");
+    }
+}

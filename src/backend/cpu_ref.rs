@@ -1,0 +1,32 @@
+//! `cpu-ref`: the f64 reference evaluator. It calls [`Problem::fitness`] for each genome,
+//! nothing more, so it is the definition every other backend is tested against.
+
+use super::{check_shapes, Evaluator};
+use crate::error::Result;
+use crate::fitness::Problem;
+
+/// The reference evaluator (single-threaded, f64).
+pub struct CpuRef {
+    problem: Problem,
+}
+
+impl CpuRef {
+    pub fn new(problem: Problem) -> Self {
+        CpuRef { problem }
+    }
+}
+
+impl Evaluator for CpuRef {
+    fn describe(&self) -> String {
+        "cpu-ref (f64, 1 thread)".into()
+    }
+
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        let genes = self.problem.genes();
+        check_shapes(genes, genomes, out)?;
+        for (w, o) in genomes.chunks(genes).zip(out.iter_mut()) {
+            *o = self.problem.fitness(w);
+        }
+        Ok(())
+    }
+}

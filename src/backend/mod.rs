@@ -1,0 +1,67 @@
+//! Population evaluators (§8). The GA engine only sees [`Evaluator`]: given P genomes it
+//! returns P fitness values.
+
+pub mod cpu;
+pub mod cpu_ref;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+use crate::fitness::Problem;
+
+/// Evaluates a whole population at once.
+pub trait Evaluator {
+    /// A short description: backend name and device.
+    fn describe(&self) -> String;
+    /// `genomes` is P × L row-major (L = [`Problem::genes`]); writes P fitness values to `out`.
+    /// Non-finite fitness values are reported as +∞ (ranked worst).
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()>;
+}
+
+/// Which evaluator to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum BackendKind {
+    /// A GPU adapter if one exists, else `cpu`.
+    Auto,
+    /// Plain f64 reference, the ground truth.
+    CpuRef,
+    /// f32, multithreaded, vectorised.
+    Cpu,
+}
+
+impl BackendKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendKind::Auto => "auto",
+            BackendKind::CpuRef => "cpu-ref",
+            BackendKind::Cpu => "cpu",
+        }
+    }
+}
+
+/// Builds the evaluator for `kind`; returns it with the concrete backend chosen.
+pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+    Ok(match kind {
+        BackendKind::CpuRef => (Box::new(cpu_ref::CpuRef::new(problem.clone())), kind),
+        BackendKind::Cpu | BackendKind::Auto => {
+            (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu)
+        }
+    })
+}
+
+/// Checks the shapes of an `evaluate` call.
+pub(crate) fn check_shapes(genes: usize, genomes: &[f64], out: &[f64]) -> Result<()> {
+    if genes == 0 || genomes.len() != out.len() * genes {
+        return Err(crate::Error::param(
+            "population",
+            genomes.len(),
+            format!(
+                "genome buffer must hold {} × {genes} values for {} individuals",
+                out.len(),
+                out.len()
+            ),
+        ));
+    }
+    Ok(())
+}

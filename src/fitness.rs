@@ -1,0 +1,433 @@
+//! The §6 terms and fitness functions, defined once here in plain f64. `cpu-ref` evaluates
+//! exactly these functions; every other backend must agree with them within 1e-4 relative.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::mocap::features::{AngleMode, Features};
+use crate::robot::Robot;
+
+/// Fitness functions of §6 (all minimised).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitnessKind {
+    /// mean_t [D + λV].
+    Ejdm,
+    /// As `ejdm`, on joint-limited angles.
+    EjdmJl,
+    /// mean_t D.
+    Bcdm,
+    /// mean_t E (needs paired markers).
+    Euclidean,
+    /// mean_t [D + E] (needs paired markers).
+    BcdmEuclidean,
+}
+
+impl FitnessKind {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            FitnessKind::Ejdm => "ejdm",
+            FitnessKind::EjdmJl => "ejdm-jl",
+            FitnessKind::Bcdm => "bcdm",
+            FitnessKind::Euclidean => "euclidean",
+            FitnessKind::BcdmEuclidean => "bcdm-euclidean",
+        }
+    }
+    /// Weight of D, V and E in the per-frame sum (λ applied to V by the caller).
+    pub fn weights(self) -> (f64, f64, f64) {
+        match self {
+            FitnessKind::Ejdm | FitnessKind::EjdmJl => (1.0, 1.0, 0.0),
+            FitnessKind::Bcdm => (1.0, 0.0, 0.0),
+            FitnessKind::Euclidean => (0.0, 0.0, 1.0),
+            FitnessKind::BcdmEuclidean => (1.0, 0.0, 1.0),
+        }
+    }
+    /// Whether joint limits are applied to θ̂.
+    pub fn limited(self) -> bool {
+        self == FitnessKind::EjdmJl
+    }
+    /// Whether the fitness uses the paired Euclidean term.
+    pub fn needs_pairs(self) -> bool {
+        matches!(self, FitnessKind::Euclidean | FitnessKind::BcdmEuclidean)
+    }
+}
+
+/// The velocity matrix variant of §6.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocityMode {
+    /// u_m = Σ_j W_mj q̇_j (thesis eq. 4.11–4.12).
+    Weighted,
+    /// ṗ_m from the joint positions over time (numpy.gradient × fps).
+    Kinematic,
+}
+
+/// What happens to a joint angle outside its limits (EJDM-JL).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum JlMode {
+    /// θ̂ ← γ θ̂, once.
+    Scale,
+    /// θ̂ ← clamp(θ̂, lo, hi).
+    Clamp,
+}
+
+/// Everything that defines the fitness besides the data.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitnessParams {
+    pub kind: FitnessKind,
+    pub velocity: VelocityMode,
+    /// λ of EJDM.
+    pub velocity_weight: f64,
+    /// γ of EJDM-JL.
+    pub jl_gamma: f64,
+    pub jl_mode: JlMode,
+}
+
+impl Default for FitnessParams {
+    fn default() -> Self {
+        FitnessParams {
+            kind: FitnessKind::Ejdm,
+            velocity: VelocityMode::Weighted,
+            velocity_weight: 1.0,
+            jl_gamma: 0.5,
+            jl_mode: JlMode::Scale,
+        }
+    }
+}
+
+/// A complete optimisation problem: the motion's features, the robot, the fitness.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    pub robot: Robot,
+    pub features: Features,
+    pub params: FitnessParams,
+}
+
+impl Problem {
+    /// Validates the combination (pairs present where needed, pair joints within the robot,
+    /// finite parameters and data).
+    pub fn new(robot: Robot, features: Features, params: FitnessParams) -> Result<Problem> {
+        if params.kind.needs_pairs() && features.pairs.is_empty() {
+            return Err(Error::param(
+                "fitness",
+                params.kind.name(),
+                "needs a marker set with paired robot joints (e.g. arm2 … arm8)",
+            ));
+        }
+        if let Some(&(m, j)) = features.pairs.iter().find(|(m, _)| *m >= robot.dof()) {
+            return Err(Error::param(
+                "markers",
+                &features.names[j],
+                format!(
+                    "is paired with joint {} but the robot has {}",
+                    m + 1,
+                    robot.dof()
+                ),
+            ));
+        }
+        for (name, v) in [
+            ("velocity-weight", params.velocity_weight),
+            ("jl-gamma", params.jl_gamma),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
+            }
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let finite3 = |v: &[[f64; 3]]| v.iter().flatten().all(|x| x.is_finite());
+        if !(finite(&features.theta) && finite3(&features.q) && finite3(&features.qd)) {
+            return Err(Error::Data {
+                context: "features".into(),
+                what: "contain NaN or infinite values".into(),
+            });
+        }
+        Ok(Problem {
+            robot,
+            features,
+            params,
+        })
+    }
+
+    /// Robot degrees of freedom M (rows of W).
+    pub fn dof(&self) -> usize {
+        self.robot.dof()
+    }
+    /// Columns of W (n, or 3n with `--angles xyz`).
+    pub fn columns(&self) -> usize {
+        self.features.angle_columns()
+    }
+    /// Genome length L = M · columns.
+    pub fn genes(&self) -> usize {
+        self.dof() * self.columns()
+    }
+    /// Frames T.
+    pub fn frames(&self) -> usize {
+        self.features.frames
+    }
+    /// Virtual markers n.
+    pub fn markers(&self) -> usize {
+        self.features.markers()
+    }
+
+    /// Per-marker velocity weights W'_mj: W_mj, or with xyz angles the sum of marker j's three
+    /// columns (§6). `w` is row-major M × columns.
+    pub fn velocity_weights(&self, w: &[f64]) -> Vec<f64> {
+        let (m_count, n, cols) = (self.dof(), self.markers(), self.columns());
+        let mut out = vec![0.0; m_count * n];
+        for m in 0..m_count {
+            for j in 0..n {
+                out[m * n + j] = match self.features.angle_mode {
+                    AngleMode::Z => w[m * cols + j],
+                    AngleMode::Xyz => (0..3).map(|c| w[m * cols + 3 * j + c]).sum(),
+                };
+            }
+        }
+        out
+    }
+
+    /// θ̂(t) = W θ(t), with joint limits applied when the fitness asks for them.
+    pub fn joint_angles_at(&self, w: &[f64], t: usize, out: &mut [f64]) {
+        let cols = self.columns();
+        let theta = &self.features.theta[t * cols..(t + 1) * cols];
+        for (m, o) in out.iter_mut().enumerate() {
+            let row = &w[m * cols..(m + 1) * cols];
+            *o = row.iter().zip(theta).map(|(a, b)| a * b).sum();
+        }
+        if self.params.kind.limited() {
+            for (o, j) in out.iter_mut().zip(&self.robot.joints) {
+                *o = limit(*o, j.lo, j.hi, self.params.jl_gamma, self.params.jl_mode);
+            }
+        }
+    }
+
+    /// θ̂ for every frame, `[t * M + m]`.
+    pub fn joint_angles(&self, w: &[f64]) -> Vec<f64> {
+        let m_count = self.dof();
+        let mut out = vec![0.0; self.frames() * m_count];
+        for t in 0..self.frames() {
+            self.joint_angles_at(w, t, &mut out[t * m_count..(t + 1) * m_count]);
+        }
+        out
+    }
+
+    /// Per-frame D, V, E of §6 for genome `w` (row-major M × columns).
+    pub fn frame_terms(&self, w: &[f64]) -> Vec<Terms> {
+        let angles = self.joint_angles(w);
+        self.frame_terms_from_angles(w, &angles)
+    }
+
+    /// Per-frame D, V, E given θ̂ for every frame (playback recomputes them from simulated angles).
+    pub fn frame_terms_from_angles(&self, w: &[f64], angles: &[f64]) -> Vec<Terms> {
+        let (t_count, m_count, n) = (self.frames(), self.dof(), self.markers());
+        let p = self.positions(angles);
+        let f = &self.features;
+        let vw = self.velocity_weights(w);
+        let mut out = Vec::with_capacity(t_count);
+        for t in 0..t_count {
+            let q = &f.q[t * n..(t + 1) * n];
+            let qd = &f.qd[t * n..(t + 1) * n];
+            let pt = &p[t * m_count..(t + 1) * m_count];
+            let mut d = 0.0;
+            for pm in pt {
+                for qj in q {
+                    d += dist(*pm, *qj);
+                }
+            }
+            let mut v = 0.0;
+            for m in 0..m_count {
+                let vel = match self.params.velocity {
+                    VelocityMode::Weighted => {
+                        let mut u = [0.0; 3];
+                        for (j, qdj) in qd.iter().enumerate() {
+                            for c in 0..3 {
+                                u[c] += vw[m * n + j] * qdj[c];
+                            }
+                        }
+                        u
+                    }
+                    VelocityMode::Kinematic => gradient(&p, t, m, m_count, t_count, f.fps),
+                };
+                for qdj in qd {
+                    v += dist(vel, *qdj);
+                }
+            }
+            let e = f.pairs.iter().map(|&(m, j)| dist(pt[m], q[j])).sum();
+            out.push(Terms { d, v, e });
+        }
+        out
+    }
+
+    /// Joint positions p_m(t) for θ̂ at every frame, `[t * M + m]`, metres.
+    pub fn positions(&self, angles: &[f64]) -> Vec<[f64; 3]> {
+        let m_count = self.dof();
+        let mut p = vec![[0.0; 3]; angles.len()];
+        for (a, out) in angles.chunks(m_count).zip(p.chunks_mut(m_count)) {
+            self.robot.joint_positions(a, out);
+        }
+        p
+    }
+
+    /// The fitness value of §6 from per-frame terms: the frame mean of the weighted sum.
+    pub fn combine(&self, terms: &[Terms]) -> f64 {
+        let (wd, wv, we) = self.params.kind.weights();
+        let lambda = self.params.velocity_weight;
+        let total: f64 = terms
+            .iter()
+            .map(|t| wd * t.d + wv * lambda * t.v + we * t.e)
+            .sum();
+        let f = total / terms.len() as f64;
+        if f.is_finite() {
+            f
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Fitness of one genome, the reference definition.
+    pub fn fitness(&self, w: &[f64]) -> f64 {
+        self.combine(&self.frame_terms(w))
+    }
+
+    /// Fitness, frame means of the terms and the §6 metrics of one genome.
+    pub fn evaluate(&self, w: &[f64]) -> Evaluation {
+        let angles = self.joint_angles(w);
+        self.evaluate_angles(w, &angles)
+    }
+
+    /// As [`Problem::evaluate`] but for given joint angles (e.g. simulated ones).
+    pub fn evaluate_angles(&self, w: &[f64], angles: &[f64]) -> Evaluation {
+        let terms = self.frame_terms_from_angles(w, angles);
+        let t_count = terms.len() as f64;
+        let mean = |f: fn(&Terms) -> f64| terms.iter().map(f).sum::<f64>() / t_count;
+        Evaluation {
+            fitness: self.combine(&terms),
+            mean_d: mean(|t| t.d),
+            mean_v: mean(|t| t.v),
+            mean_e: mean(|t| t.e),
+            metrics: self.metrics(angles),
+        }
+    }
+
+    /// The §6 metrics of a solution given its θ̂ for every frame.
+    pub fn metrics(&self, angles: &[f64]) -> Metrics {
+        let (t_count, m_count, n, cols) =
+            (self.frames(), self.dof(), self.markers(), self.columns());
+        let p = self.positions(angles);
+        let f = &self.features;
+        let all_pairs: Vec<(usize, usize)> = if f.pairs.is_empty() {
+            (0..m_count)
+                .flat_map(|m| (0..n).map(move |j| (m, j)))
+                .collect()
+        } else {
+            f.pairs.clone()
+        };
+        let mut sq = 0.0;
+        let mut qom = 0.0;
+        for t in 0..t_count {
+            for &(m, j) in &all_pairs {
+                let d = dist(p[t * m_count + m], f.q[t * n + j]) * 1000.0;
+                sq += d * d;
+            }
+            let robot: f64 = angles[t * m_count..(t + 1) * m_count].iter().sum();
+            let human: f64 = f.theta[t * cols..(t + 1) * cols].iter().sum();
+            qom += (robot - human).powi(2);
+        }
+        let mse = sq / (t_count * all_pairs.len()) as f64;
+        let outside = self
+            .robot
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(m, j)| {
+                let c = (0..t_count)
+                    .filter(|&t| {
+                        let a = angles[t * m_count + m];
+                        a < j.lo || a > j.hi
+                    })
+                    .count();
+                c as f64 / t_count as f64
+            })
+            .collect();
+        Metrics {
+            mse_pos_mm2: mse,
+            rmse_pos_mm: mse.sqrt(),
+            mse_qom_rad2: qom / t_count as f64,
+            max_abs_joint_rad: angles.iter().fold(0.0, |a, b| a.max(b.abs())),
+            outside_limits: outside,
+        }
+    }
+}
+
+/// Applies the EJDM-JL joint limit once (§6).
+pub fn limit(v: f64, lo: f64, hi: f64, gamma: f64, mode: JlMode) -> f64 {
+    if v >= hi || v < lo {
+        match mode {
+            JlMode::Scale => gamma * v,
+            JlMode::Clamp => v.clamp(lo, hi),
+        }
+    } else {
+        v
+    }
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// numpy.gradient of p_m at frame t (central differences, one-sided at the ends) × fps.
+fn gradient(
+    p: &[[f64; 3]],
+    t: usize,
+    m: usize,
+    m_count: usize,
+    t_count: usize,
+    fps: f64,
+) -> [f64; 3] {
+    let at = |t: usize| p[t * m_count + m];
+    let (a, b, h) = if t == 0 {
+        (at(0), at(1), 1.0)
+    } else if t + 1 == t_count {
+        (at(t - 1), at(t), 1.0)
+    } else {
+        (at(t - 1), at(t + 1), 2.0)
+    };
+    [
+        (b[0] - a[0]) / h * fps,
+        (b[1] - a[1]) / h * fps,
+        (b[2] - a[2]) / h * fps,
+    ]
+}
+
+/// The three per-frame terms of §6.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Terms {
+    /// Σ_m Σ_j |p_m − q_j|, m.
+    pub d: f64,
+    /// Velocity matrix term, m/s.
+    pub v: f64,
+    /// Paired Euclidean term, m.
+    pub e: f64,
+}
+
+/// The §6 metrics of a solution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub mse_pos_mm2: f64,
+    pub rmse_pos_mm: f64,
+    pub mse_qom_rad2: f64,
+    pub max_abs_joint_rad: f64,
+    /// Per joint: fraction of frames outside the robot's limits.
+    pub outside_limits: Vec<f64>,
+}
+
+/// A genome's fitness with its term means and metrics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Evaluation {
+    pub fitness: f64,
+    pub mean_d: f64,
+    pub mean_v: f64,
+    pub mean_e: f64,
+    pub metrics: Metrics,
+}

@@ -1,0 +1,901 @@
+//! ASF/AMC reader (Acclaim skeleton + motion, as shipped by HDM05 and CMU): forward kinematics
+//! of the ASF skeleton turns every AMC frame into one position per bone end plus the root, in
+//! metres, in the file's own y-up axes (§1.1, §1.4).
+//!
+//! Conventions (those of the Acclaim format and CMU's viewers):
+//! - A rotation order such as `XYZ` lists the axes in the order they are *applied*, so with
+//!   column vectors the matrix is `Rz·Ry·Rx`. The same holds for a bone's `dof` list.
+//! - `C` is the rotation given by a bone's `axis` angles and order, `L` the frame's local rotation
+//!   from its dof values; the bone's global rotation is `parent · C · L · C⁻¹`, and its end is
+//!   `start + global · (direction · length)`, `start` being the parent's end (or the root).
+//! - The root: translation from the AMC `TX TY TZ` values (axes the root `order` does not list keep
+//!   the ASF `position`), rotation from `RX RY RZ` applied in the root `axis` order, with `C` from
+//!   the root `orientation`. All-zero dof values therefore give the ASF rest pose.
+//! - Lengths: `:units length u` means metres = value × (1/u) × 0.0254 (Vicon/CMU "inches / u").
+//!
+//! The small rotation helpers and the text loader here are shared with the BVH reader.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::mocap::motion::{Format, Motion, UpAxis};
+
+/// Metres per inch; ASF lengths are inches divided by the `:units length` value.
+const METRES_PER_INCH: f64 = 0.0254;
+/// Frame rate assumed when neither the caller nor the file name gives one (HDM05 and CMU rate).
+const DEFAULT_AMC_FPS: f64 = 120.0;
+/// A trailing `_<n>` below this is read as a take number (CMU `01_01`), not as a frame rate.
+const MIN_FPS_FROM_NAME: f64 = 10.0;
+
+/// A 3×3 rotation matrix, row-major, acting on column vectors.
+pub(crate) type Mat3 = [[f64; 3]; 3];
+
+/// The identity rotation.
+pub(crate) const IDENTITY: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// A coordinate axis of the file's frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    /// Index of the axis in an xyz triple.
+    pub(crate) fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+
+    fn from_char(c: char) -> Option<Axis> {
+        match c.to_ascii_uppercase() {
+            'X' => Some(Axis::X),
+            'Y' => Some(Axis::Y),
+            'Z' => Some(Axis::Z),
+            _ => None,
+        }
+    }
+}
+
+/// `a · b`.
+pub(crate) fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    let mut m = [[0.0; 3]; 3];
+    for (i, row) in m.iter_mut().enumerate() {
+        for (j, cell) in row.iter_mut().enumerate() {
+            *cell = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    m
+}
+
+/// `m · v`.
+pub(crate) fn mat_vec(m: &Mat3, v: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|i| m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2])
+}
+
+/// The transpose, which is the inverse of a rotation.
+fn transpose(m: &Mat3) -> Mat3 {
+    [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[j][i]))
+}
+
+/// Right-handed rotation by `angle` radians about `axis`.
+pub(crate) fn axis_rotation(axis: Axis, angle: f64) -> Mat3 {
+    let (s, c) = angle.sin_cos();
+    match axis {
+        Axis::X => [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+        Axis::Y => [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
+        Axis::Z => [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+    }
+}
+
+/// `a + b`.
+pub(crate) fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+/// Reads a text file as bytes, decodes it lossily (non-UTF-8 bytes become U+FFFD) and turns
+/// CRLF and bare CR line endings into LF, so line numbers are right whatever the file mixes.
+pub(crate) fn read_text(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let text = String::from_utf8_lossy(&bytes);
+    Ok(text.replace("\r\n", "\n").replace('\r', "\n"))
+}
+
+/// Parses a finite number, or says which token on which line is wrong.
+pub(crate) fn parse_finite(path: &Path, line: usize, token: &str, what: &str) -> Result<f64> {
+    match token.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err(Error::format(
+            path,
+            format!("line {line}: {what}: `{token}` is not a finite number"),
+        )),
+    }
+}
+
+/// Reads an ASF skeleton and an AMC motion and returns the positions of the root and of every
+/// bone's end in every frame.
+///
+/// Markers: `root` first, then one per ASF bone in `:bonedata` order, labelled with the bone
+/// name. Positions are in metres (ASF lengths and the AMC root translation are converted with
+/// `:units length`, see the module notes) and in the file's own axes, which are y-up:
+/// `file_up` is [`UpAxis::Y`] and the data are *not* rotated to z-up here.
+///
+/// The frame rate is `fps` if given, else a trailing `_<rate>` in the AMC file stem
+/// (`HDM_mm_throwBasketball_011_120.amc` → 120 Hz), else 120 Hz with a warning.
+/// `first_frame` is the first AMC frame number. Bones the AMC never mentions keep zero rotation.
+///
+/// Errors: [`Error::Io`] if a file cannot be read, [`Error::Format`] (file and line) for any
+/// malformed content, [`Error::Parameter`] for a non-positive `fps`.
+pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> {
+    let skeleton = Skeleton::parse(asf, &read_text(asf)?)?;
+    let asf_name = crate::mocap::motion::file_name(asf);
+    let mut warnings: Vec<String> = skeleton
+        .warnings
+        .iter()
+        .map(|w| format!("{asf_name}: {w}"))
+        .collect();
+    let fps = match fps {
+        Some(f) if f.is_finite() && f > 0.0 => f,
+        Some(f) => return Err(Error::param("fps", f, "must be a positive number of Hz")),
+        None => fps_from_stem(amc).unwrap_or_else(|| {
+            warnings.push(format!(
+                "no frame rate given and none in the file name `{}`; assuming {DEFAULT_AMC_FPS} Hz",
+                crate::mocap::motion::file_name(amc)
+            ));
+            DEFAULT_AMC_FPS
+        }),
+    };
+    let amc_data = parse_amc(amc, &read_text(amc)?, &skeleton, &mut warnings)?;
+    let k = skeleton.bones.len() + 1;
+    let frames = amc_data.frames.len();
+    let mut positions = vec![[0.0; 3]; k * frames];
+    let mut pose = vec![[0.0; 3]; k];
+    for (t, values) in amc_data.frames.iter().enumerate() {
+        skeleton.pose(values, amc_data.angle_scale, &mut pose);
+        for (m, p) in pose.iter().enumerate() {
+            positions[m * frames + t] = *p;
+        }
+    }
+    let mut labels = Vec::with_capacity(k);
+    labels.push("root".to_string());
+    labels.extend(skeleton.bones.iter().map(|b| b.name.clone()));
+    Ok(Motion {
+        source: amc.to_path_buf(),
+        format: Format::AsfAmc,
+        fps,
+        first_frame: amc_data.first_frame,
+        file_units: skeleton.units_label.clone(),
+        file_up: UpAxis::Y,
+        labels,
+        frames,
+        positions,
+        analog: None,
+        warnings,
+    })
+}
+
+/// Finds the ASF skeleton for an AMC file: in the same directory, the `.asf` whose file stem is
+/// the longest prefix of the AMC's stem (ASCII case-insensitive); else the only `.asf` in that
+/// directory; else `None`.
+pub fn find_asf_for(amc: &Path) -> Option<PathBuf> {
+    let dir = match amc.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let amc_stem = amc.file_stem()?.to_string_lossy().to_ascii_lowercase();
+    let mut asfs: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension()
+                    .is_some_and(|e| e.to_string_lossy().eq_ignore_ascii_case("asf"))
+        })
+        .collect();
+    asfs.sort();
+    let stem_len = |p: &PathBuf| -> Option<usize> {
+        let stem = p.file_stem()?.to_string_lossy().to_ascii_lowercase();
+        amc_stem.starts_with(&stem).then_some(stem.len())
+    };
+    let mut best: Option<(usize, &PathBuf)> = None;
+    for p in &asfs {
+        if let Some(len) = stem_len(p) {
+            if best.is_none_or(|(l, _)| len > l) {
+                best = Some((len, p));
+            }
+        }
+    }
+    match best {
+        Some((_, p)) => Some(p.clone()),
+        None if asfs.len() == 1 => asfs.pop(),
+        None => None,
+    }
+}
+
+/// The frame rate in a trailing `_<number>` of the file stem, if it is a plausible rate.
+fn fps_from_stem(path: &Path) -> Option<f64> {
+    let stem = path.file_stem()?.to_string_lossy().into_owned();
+    let (_, tail) = stem.rsplit_once('_')?;
+    if tail.is_empty() || !tail.bytes().all(|b| b.is_ascii_digit() || b == b'.') {
+        return None;
+    }
+    let rate: f64 = tail.parse().ok()?;
+    (rate.is_finite() && rate >= MIN_FPS_FROM_NAME).then_some(rate)
+}
+
+/// One value of the root's `order` line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RootChannel {
+    Translation(Axis),
+    Rotation(Axis),
+}
+
+/// One ASF bone; angles already in radians, lengths in file units.
+#[derive(Debug)]
+struct Bone {
+    /// Line of the bone's `begin`, for messages.
+    line: usize,
+    name: String,
+    direction: [f64; 3],
+    length: f64,
+    /// `C` from the `axis` line.
+    c: Mat3,
+    /// Rotation dofs in the order listed (and applied).
+    dof: Vec<Axis>,
+    /// Parent bone index; `None` for a child of the root.
+    parent: Option<usize>,
+    /// Index of this bone's first value in a frame's value vector.
+    first_value: usize,
+}
+
+/// A parsed ASF file.
+#[derive(Debug)]
+struct Skeleton {
+    /// Metres per ASF length unit.
+    metres_per_unit: f64,
+    units_label: String,
+    /// Radians per ASF angle unit (the AMC default unless it says `:DEGREES`/`:RADIANS`).
+    angle_scale: f64,
+    root_order: Vec<RootChannel>,
+    root_axis: [Axis; 3],
+    /// In ASF length units.
+    root_position: [f64; 3],
+    root_c: Mat3,
+    bones: Vec<Bone>,
+    /// Bone indices with every parent before its children.
+    fk_order: Vec<usize>,
+    /// Values per frame: the root's, then each bone's dofs.
+    values_per_frame: usize,
+    warnings: Vec<String>,
+}
+
+/// A bone while its `begin` … `end` block is read.
+#[derive(Default)]
+struct BoneDraft {
+    line: usize,
+    name: Option<String>,
+    direction: Option<[f64; 3]>,
+    length: Option<f64>,
+    axis: Option<([f64; 3], [Axis; 3])>,
+    dof: Vec<Axis>,
+    limits: Vec<f64>,
+    limits_line: usize,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Section {
+    Preamble,
+    Units,
+    Root,
+    BoneData,
+    Hierarchy,
+    Other,
+}
+
+/// Rotation for `angles` (radians, indexed x, y, z) applied in `order`: `R_order[2] · R_order[1] ·
+/// R_order[0]`.
+fn ordered_rotation(order: &[Axis], angles: [f64; 3]) -> Mat3 {
+    order.iter().fold(IDENTITY, |acc, &a| {
+        mat_mul(&axis_rotation(a, angles[a.index()]), &acc)
+    })
+}
+
+/// Parses an axis order such as `XYZ` (any permutation, any case).
+fn parse_order(path: &Path, line: usize, token: &str) -> Result<[Axis; 3]> {
+    let axes: Vec<Axis> = token.chars().filter_map(Axis::from_char).collect();
+    let ok = token.chars().count() == 3
+        && axes.len() == 3
+        && axes[0] != axes[1]
+        && axes[0] != axes[2]
+        && axes[1] != axes[2];
+    if !ok {
+        return Err(Error::format(
+            path,
+            format!("line {line}: `{token}` is not a rotation order (a permutation of XYZ)"),
+        ));
+    }
+    Ok([axes[0], axes[1], axes[2]])
+}
+
+fn parse_vec3(path: &Path, line: usize, tokens: &[&str], what: &str) -> Result<[f64; 3]> {
+    if tokens.len() != 3 {
+        return Err(Error::format(
+            path,
+            format!(
+                "line {line}: `{what}` needs 3 numbers, found {}",
+                tokens.len()
+            ),
+        ));
+    }
+    let mut v = [0.0; 3];
+    for (slot, tok) in v.iter_mut().zip(tokens) {
+        *slot = parse_finite(path, line, tok, what)?;
+    }
+    Ok(v)
+}
+
+/// Radians per unit of an ASF `angle` value.
+fn angle_unit(path: &Path, line: usize, token: &str) -> Result<f64> {
+    match token.to_ascii_lowercase().as_str() {
+        "deg" | "degree" | "degrees" => Ok(std::f64::consts::PI / 180.0),
+        "rad" | "radian" | "radians" => Ok(1.0),
+        _ => Err(Error::format(
+            path,
+            format!("line {line}: unknown angle unit `{token}` (expected deg or rad)"),
+        )),
+    }
+}
+
+/// Lines of a text with comments (`#` to end of line) removed and whitespace trimmed, numbered
+/// from 1; empty lines are skipped.
+fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.split('\n').enumerate().filter_map(|(i, l)| {
+        let l = l.split('#').next().unwrap_or("").trim();
+        (!l.is_empty()).then_some((i + 1, l))
+    })
+}
+
+impl Skeleton {
+    fn parse(path: &Path, text: &str) -> Result<Skeleton> {
+        let fmt = |line: usize, what: String| Error::format(path, format!("line {line}: {what}"));
+        let mut warnings = Vec::new();
+        let mut length_value = None;
+        let mut angle_scale = std::f64::consts::PI / 180.0;
+        let mut root_order: Option<Vec<RootChannel>> = None;
+        let mut root_axis = [Axis::X, Axis::Y, Axis::Z];
+        let mut root_position = [0.0; 3];
+        let mut root_orientation = [0.0; 3];
+        let mut drafts: Vec<BoneDraft> = Vec::new();
+        let mut draft: Option<BoneDraft> = None;
+        let mut in_limits = false;
+        let mut edges: Vec<(usize, String, String)> = Vec::new();
+        let mut hierarchy_open = false;
+        let mut seen_hierarchy = false;
+        let mut section = Section::Preamble;
+        let last_line = text.split('\n').count();
+
+        for (n, line) in content_lines(text) {
+            let tokens: Vec<&str> = line.split_whitespace().collect();
+            let key = tokens[0];
+            if key.starts_with(':') {
+                if draft.is_some() {
+                    return Err(fmt(n, "`:` keyword inside a bone's begin … end".into()));
+                }
+                in_limits = false;
+                section = match key.to_ascii_lowercase().as_str() {
+                    ":units" => Section::Units,
+                    ":root" => Section::Root,
+                    ":bonedata" => Section::BoneData,
+                    ":hierarchy" => {
+                        seen_hierarchy = true;
+                        Section::Hierarchy
+                    }
+                    ":version" | ":name" | ":documentation" => Section::Other,
+                    other => {
+                        warnings.push(format!("line {n}: ignored unknown ASF section `{other}`"));
+                        Section::Other
+                    }
+                };
+                continue;
+            }
+            let args = &tokens[1..];
+            match section {
+                Section::Preamble => {
+                    return Err(fmt(
+                        n,
+                        format!("unexpected `{line}` before the first `:` keyword"),
+                    ))
+                }
+                Section::Other => {}
+                Section::Units => match key.to_ascii_lowercase().as_str() {
+                    "length" => {
+                        let v = parse_finite(
+                            path,
+                            n,
+                            args.first().copied().unwrap_or(""),
+                            "length unit",
+                        )?;
+                        if v <= 0.0 {
+                            return Err(fmt(n, format!("length unit {v} must be positive")));
+                        }
+                        length_value = Some(v);
+                    }
+                    "angle" => {
+                        angle_scale = angle_unit(path, n, args.first().copied().unwrap_or(""))?
+                    }
+                    "mass" => {}
+                    other => warnings.push(format!("line {n}: ignored unknown unit `{other}`")),
+                },
+                Section::Root => match key.to_ascii_lowercase().as_str() {
+                    "order" => {
+                        let mut order = Vec::with_capacity(args.len().min(6));
+                        for tok in args {
+                            let t = tok.to_ascii_uppercase();
+                            let axis = t.chars().nth(1).and_then(Axis::from_char);
+                            let ch = match (t.len(), t.chars().next(), axis) {
+                                (2, Some('T'), Some(a)) => RootChannel::Translation(a),
+                                (2, Some('R'), Some(a)) => RootChannel::Rotation(a),
+                                _ => return Err(fmt(n, format!("unknown root channel `{tok}`"))),
+                            };
+                            if order.contains(&ch) {
+                                return Err(fmt(n, format!("root channel `{tok}` listed twice")));
+                            }
+                            order.push(ch);
+                        }
+                        root_order = Some(order);
+                    }
+                    "axis" => {
+                        let tok = args.first().copied().unwrap_or("");
+                        root_axis = parse_order(path, n, tok)?;
+                    }
+                    "position" => root_position = parse_vec3(path, n, args, "position")?,
+                    "orientation" => root_orientation = parse_vec3(path, n, args, "orientation")?,
+                    other => {
+                        warnings.push(format!("line {n}: ignored unknown root field `{other}`"))
+                    }
+                },
+                Section::BoneData => {
+                    let lower = key.to_ascii_lowercase();
+                    if in_limits && key.starts_with('(') {
+                        if let Some(d) = draft.as_mut() {
+                            push_limits(path, n, &tokens, &mut d.limits)?;
+                        }
+                        continue;
+                    }
+                    in_limits = false;
+                    match (lower.as_str(), draft.as_mut()) {
+                        ("begin", None) => {
+                            draft = Some(BoneDraft {
+                                line: n,
+                                ..BoneDraft::default()
+                            });
+                        }
+                        ("begin", Some(_)) => return Err(fmt(n, "`begin` inside a bone".into())),
+                        ("end", Some(_)) => {
+                            drafts.extend(draft.take());
+                        }
+                        (_, None) => {
+                            return Err(fmt(n, format!("`{key}` outside a bone's begin … end")))
+                        }
+                        ("id", Some(_)) | ("bodymass", Some(_)) | ("cofmass", Some(_)) => {}
+                        ("name", Some(d)) => {
+                            let name = args
+                                .first()
+                                .ok_or_else(|| fmt(n, "`name` without a name".into()))?;
+                            d.name = Some((*name).to_string());
+                        }
+                        ("direction", Some(d)) => {
+                            d.direction = Some(parse_vec3(path, n, args, "direction")?)
+                        }
+                        ("length", Some(d)) => {
+                            let v = parse_finite(
+                                path,
+                                n,
+                                args.first().copied().unwrap_or(""),
+                                "length",
+                            )?;
+                            d.length = Some(v);
+                        }
+                        ("axis", Some(d)) => {
+                            if args.len() != 4 {
+                                return Err(fmt(
+                                    n,
+                                    format!(
+                                        "`axis` needs 3 angles and an order, found {} values",
+                                        args.len()
+                                    ),
+                                ));
+                            }
+                            let angles = parse_vec3(path, n, &args[..3], "axis")?;
+                            d.axis = Some((angles, parse_order(path, n, args[3])?));
+                        }
+                        ("dof", Some(d)) => {
+                            for tok in args {
+                                let t = tok.to_ascii_lowercase();
+                                let axis = match t.as_str() {
+                                    "rx" => Axis::X,
+                                    "ry" => Axis::Y,
+                                    "rz" => Axis::Z,
+                                    "tx" | "ty" | "tz" | "l" => return Err(fmt(n, format!("bone dof `{tok}` (translation/length) is not supported"))),
+                                    _ => return Err(fmt(n, format!("unknown dof `{tok}`"))),
+                                };
+                                if d.dof.contains(&axis) {
+                                    return Err(fmt(n, format!("dof `{tok}` listed twice")));
+                                }
+                                d.dof.push(axis);
+                            }
+                        }
+                        ("limits", Some(d)) => {
+                            d.limits_line = n;
+                            push_limits(path, n, args, &mut d.limits)?;
+                            in_limits = true;
+                        }
+                        (_, Some(_)) => {
+                            warnings.push(format!("line {n}: ignored unknown bone field `{key}`"))
+                        }
+                    }
+                }
+                Section::Hierarchy => match key.to_ascii_lowercase().as_str() {
+                    "begin" => hierarchy_open = true,
+                    "end" => hierarchy_open = false,
+                    _ if !hierarchy_open => {
+                        return Err(fmt(n, format!("`{key}` outside :hierarchy begin … end")))
+                    }
+                    _ => {
+                        for child in args {
+                            edges.push((n, key.to_string(), (*child).to_string()));
+                        }
+                    }
+                },
+            }
+        }
+        if let Some(d) = draft {
+            return Err(fmt(
+                d.line,
+                "bone `begin` without `end` (truncated file?)".into(),
+            ));
+        }
+        if hierarchy_open {
+            return Err(fmt(
+                last_line,
+                "end of file inside :hierarchy begin … end (truncated file?)".into(),
+            ));
+        }
+        let root_order = root_order.ok_or_else(|| {
+            fmt(
+                last_line,
+                "end of file without a `:root` `order` line".into(),
+            )
+        })?;
+        if !seen_hierarchy && !drafts.is_empty() {
+            return Err(fmt(
+                last_line,
+                "end of file without a `:hierarchy` section".into(),
+            ));
+        }
+        let length_value = length_value.unwrap_or_else(|| {
+            warnings.push("no `:units length`; assuming 1 (inches)".into());
+            1.0
+        });
+
+        let mut bones = Vec::with_capacity(drafts.len());
+        let mut index: HashMap<String, usize> = HashMap::new();
+        let mut first_value = root_order.len();
+        for d in drafts {
+            let line = d.line;
+            let missing = |what: &str| fmt(line, format!("bone has no `{what}`"));
+            let name = d.name.ok_or_else(|| missing("name"))?;
+            if name.eq_ignore_ascii_case("root") || index.contains_key(&name) {
+                return Err(fmt(
+                    line,
+                    format!("bone name `{name}` is used twice (or is `root`)"),
+                ));
+            }
+            let direction = d.direction.ok_or_else(|| missing("direction"))?;
+            let length = d.length.ok_or_else(|| missing("length"))?;
+            let (angles, order) = d.axis.ok_or_else(|| missing("axis"))?;
+            if !d.limits.is_empty() && d.limits.len() != 2 * d.dof.len() {
+                return Err(fmt(
+                    d.limits_line,
+                    format!(
+                        "bone `{name}` has {} dof but {} limit values (expected 2 per dof)",
+                        d.dof.len(),
+                        d.limits.len()
+                    ),
+                ));
+            }
+            index.insert(name.clone(), bones.len());
+            let dof_count = d.dof.len();
+            bones.push(Bone {
+                line,
+                name,
+                direction,
+                length,
+                c: ordered_rotation(&order, angles.map(|a| a * angle_scale)),
+                dof: d.dof,
+                parent: None,
+                first_value,
+            });
+            first_value += dof_count;
+        }
+
+        let mut has_parent = vec![false; bones.len()];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); bones.len() + 1];
+        for (n, parent, child) in &edges {
+            let p = if parent.eq_ignore_ascii_case("root") {
+                bones.len()
+            } else {
+                *index
+                    .get(parent)
+                    .ok_or_else(|| fmt(*n, format!("unknown bone `{parent}` in :hierarchy")))?
+            };
+            let c = *index
+                .get(child)
+                .ok_or_else(|| fmt(*n, format!("unknown bone `{child}` in :hierarchy")))?;
+            if has_parent[c] {
+                return Err(fmt(
+                    *n,
+                    format!("bone `{child}` has two parents in :hierarchy"),
+                ));
+            }
+            has_parent[c] = true;
+            bones[c].parent = (p < bones.len()).then_some(p);
+            children[p].push(c);
+        }
+        let mut fk_order = Vec::with_capacity(bones.len());
+        let mut queue = children[bones.len()].clone();
+        let mut head = 0;
+        while let Some(&b) = queue.get(head) {
+            head += 1;
+            fk_order.push(b);
+            queue.extend_from_slice(&children[b]);
+        }
+        if fk_order.len() != bones.len() {
+            if let Some(b) = (0..bones.len()).find(|b| !fk_order.contains(b)) {
+                return Err(fmt(
+                    bones[b].line,
+                    format!(
+                        "bone `{}` is not connected to the root in :hierarchy",
+                        bones[b].name
+                    ),
+                ));
+            }
+        }
+
+        Ok(Skeleton {
+            metres_per_unit: METRES_PER_INCH / length_value,
+            units_label: format!("in/{length_value}"),
+            angle_scale,
+            root_c: ordered_rotation(&root_axis, root_orientation.map(|a| a * angle_scale)),
+            root_order,
+            root_axis,
+            root_position,
+            bones,
+            fk_order,
+            values_per_frame: first_value,
+            warnings,
+        })
+    }
+
+    /// The default values of one frame: the ASF root position for root translations, zero for
+    /// every angle.
+    fn default_values(&self) -> Vec<f64> {
+        let mut v = vec![0.0; self.values_per_frame];
+        for (slot, ch) in v.iter_mut().zip(&self.root_order) {
+            if let RootChannel::Translation(a) = ch {
+                *slot = self.root_position[a.index()];
+            }
+        }
+        v
+    }
+
+    /// Forward kinematics of one frame: `values` as laid out by `first_value` (angles in AMC
+    /// units, converted with `angle_scale`); writes the root and then every bone end, in metres.
+    fn pose(&self, values: &[f64], angle_scale: f64, out: &mut [[f64; 3]]) {
+        let mut translation = self.root_position;
+        let mut root_angles = [0.0; 3];
+        for (ch, v) in self.root_order.iter().zip(values) {
+            match ch {
+                RootChannel::Translation(a) => translation[a.index()] = *v,
+                RootChannel::Rotation(a) => root_angles[a.index()] = v * angle_scale,
+            }
+        }
+        let root_l = ordered_rotation(&self.root_axis, root_angles);
+        let root_global = mat_mul(&mat_mul(&self.root_c, &root_l), &transpose(&self.root_c));
+        let root_pos = translation.map(|x| x * self.metres_per_unit);
+        out[0] = root_pos;
+        let mut globals = vec![IDENTITY; self.bones.len()];
+        for &b in &self.fk_order {
+            let bone = &self.bones[b];
+            let (parent_global, start) = match bone.parent {
+                Some(p) => (globals[p], out[p + 1]),
+                None => (root_global, root_pos),
+            };
+            let mut angles = [0.0; 3];
+            for (i, a) in bone.dof.iter().enumerate() {
+                angles[a.index()] = values[bone.first_value + i] * angle_scale;
+            }
+            let l = ordered_rotation(&bone.dof, angles);
+            let global = mat_mul(
+                &mat_mul(&parent_global, &bone.c),
+                &mat_mul(&l, &transpose(&bone.c)),
+            );
+            let segment = bone
+                .direction
+                .map(|d| d * bone.length * self.metres_per_unit);
+            out[b + 1] = add(start, mat_vec(&global, segment));
+            globals[b] = global;
+        }
+    }
+}
+
+/// Appends the numbers of a `limits` line (`(-160.0 20.0)`, `( -inf inf )`, …) to `out`.
+fn push_limits(path: &Path, line: usize, tokens: &[&str], out: &mut Vec<f64>) -> Result<()> {
+    for tok in tokens {
+        let t = tok.trim_matches(|c| c == '(' || c == ')');
+        if t.is_empty() {
+            continue;
+        }
+        match t.parse::<f64>() {
+            Ok(v) if !v.is_nan() => out.push(v),
+            _ => {
+                return Err(Error::format(
+                    path,
+                    format!("line {line}: limit `{tok}` is not a number"),
+                ))
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The frames of an AMC file, as value vectors laid out like [`Skeleton::default_values`].
+struct AmcData {
+    first_frame: i64,
+    /// Radians per AMC angle unit.
+    angle_scale: f64,
+    frames: Vec<Vec<f64>>,
+}
+
+fn parse_amc(
+    path: &Path,
+    text: &str,
+    skel: &Skeleton,
+    warnings: &mut Vec<String>,
+) -> Result<AmcData> {
+    let fmt = |line: usize, what: String| Error::format(path, format!("line {line}: {what}"));
+    let mut index: HashMap<&str, usize> = skel
+        .bones
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (b.name.as_str(), i + 1))
+        .collect();
+    index.insert("root", 0);
+    let segments = skel.bones.len() + 1;
+    let mut angle_scale = skel.angle_scale;
+    let mut frames: Vec<Vec<f64>> = Vec::new();
+    let mut first_frame = 0i64;
+    let mut last_number = 0i64;
+    let mut gap_warned = false;
+    // Segments set in the current frame, and those the first frame set (every frame must match).
+    let mut seen = vec![false; segments];
+    let mut first_seen: Option<Vec<bool>> = None;
+    let mut frame_line = 0usize;
+    let defaults = skel.default_values();
+
+    let check_complete = |seen: &[bool],
+                          first_seen: &Option<Vec<bool>>,
+                          number: i64,
+                          line: usize|
+     -> Result<()> {
+        if !seen.iter().any(|&s| s) {
+            return Err(fmt(
+                line,
+                format!("frame {number} has no segment lines (truncated file?)"),
+            ));
+        }
+        if let Some(first) = first_seen {
+            if let Some(s) = (0..segments).find(|&s| first[s] && !seen[s]) {
+                let name = if s == 0 {
+                    "root"
+                } else {
+                    skel.bones[s - 1].name.as_str()
+                };
+                return Err(fmt(line, format!("frame {number} has no `{name}`, which the first frame has (truncated file?)")));
+            }
+        }
+        Ok(())
+    };
+
+    for (n, line) in content_lines(text) {
+        let tokens: Vec<&str> = line.split_whitespace().collect();
+        let key = tokens[0];
+        if key.starts_with(':') {
+            if !frames.is_empty() {
+                return Err(fmt(n, format!("keyword `{key}` after frame data")));
+            }
+            match key.to_ascii_uppercase().as_str() {
+                ":DEGREES" => angle_scale = std::f64::consts::PI / 180.0,
+                ":RADIANS" => angle_scale = 1.0,
+                ":FULLY-SPECIFIED" => {}
+                other => warnings.push(format!(
+                    "{}: line {n}: ignored AMC keyword `{other}`",
+                    crate::mocap::motion::file_name(path)
+                )),
+            }
+            continue;
+        }
+        if tokens.len() == 1
+            && key
+                .bytes()
+                .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+')
+        {
+            let number: i64 = key
+                .parse()
+                .map_err(|_| fmt(n, format!("bad frame number `{key}`")))?;
+            if !frames.is_empty() {
+                check_complete(&seen, &first_seen, last_number, frame_line)?;
+                if first_seen.is_none() {
+                    first_seen = Some(seen.clone());
+                }
+                if number != last_number.wrapping_add(1) && !gap_warned {
+                    gap_warned = true;
+                    warnings.push(format!("{}: line {n}: frame {number} follows frame {last_number}; frames are taken in file order", crate::mocap::motion::file_name(path)));
+                }
+            } else {
+                first_frame = number;
+            }
+            last_number = number;
+            frame_line = n;
+            seen.iter_mut().for_each(|s| *s = false);
+            frames.push(defaults.clone());
+            continue;
+        }
+        let Some(values) = frames.last_mut() else {
+            return Err(fmt(n, format!("`{key}` before the first frame number")));
+        };
+        let s = *index
+            .get(key)
+            .ok_or_else(|| fmt(n, format!("unknown bone `{key}` (not in the ASF)")))?;
+        if seen[s] {
+            return Err(fmt(
+                n,
+                format!("`{key}` appears twice in frame {last_number}"),
+            ));
+        }
+        seen[s] = true;
+        let (first, count) = if s == 0 {
+            (0, skel.root_order.len())
+        } else {
+            (skel.bones[s - 1].first_value, skel.bones[s - 1].dof.len())
+        };
+        let args = &tokens[1..];
+        if args.len() != count {
+            return Err(fmt(
+                n,
+                format!("`{key}` needs {count} values, found {}", args.len()),
+            ));
+        }
+        for (i, tok) in args.iter().enumerate() {
+            values[first + i] = parse_finite(path, n, tok, key)?;
+        }
+    }
+    if frames.is_empty() {
+        let last = text.split('\n').count();
+        return Err(fmt(
+            last,
+            "end of file before any frame (truncated file?)".into(),
+        ));
+    }
+    check_complete(&seen, &first_seen, last_number, frame_line)?;
+    Ok(AmcData {
+        first_frame,
+        angle_scale,
+        frames,
+    })
+}
