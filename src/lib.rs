@@ -12,3 +12,5 @@ pub mod robot;
 pub use error::{Error, Result};
 pub mod backend;
 pub mod fitness;
+pub mod ga;
+pub mod report;

@@ -1,0 +1,106 @@
+// frames.wgsl — the §6 per-frame terms for K individuals at one frame per invocation, summed
+// over each workgroup's WG consecutive frames by a pairwise tree in workgroup memory.
+//
+// This file is a template: src/backend/gpu/shader.rs replaces every line that is exactly
+// `//#NAME` with code generated for one problem (the robot's DH constants baked into unrolled
+// forward kinematics, the fitness weights, the marker pairs, the sizes). The result is
+// validated by tests/shaders.rs for many configurations.
+//
+// Why this shape: Mesa llvmpipe silently stops any loop after 65,535 iterations per
+// invocation, so no invocation loops over frames. Each invocation loops over the angle
+// columns and the markers only (a few hundred iterations); frames are spread over
+// invocations and reduced pairwise, as §8 asks for f32 accumulation.
+//
+// Bindings (group 0):
+//   0  uniform, dynamic offset  Params                    (Rust mirror: gpu::shader::FrameParams)
+//   1  storage, read            genomes:  array<f32>      [individual * L + m * COLS + c], f32 W
+//   2  storage, read_write      partials: array<f32>      [individual * BLOCKS + block]
+//   3  storage, read            theta:    array<f32>      [c * seg_len + (t - seg_base)], rad
+//   4  storage, read            q:        array<vec4<f32>> [j * seg_len + (t - seg_base)], m (w unused)
+//   5  storage, read            qd:       array<vec4<f32>> [j * seg_len + (t - seg_base)], m/s
+// Bindings 3–5 belong to one segment of the motion (frames [seg_base, seg_base + seg_len)),
+// which includes one frame of halo at each side for the kinematic velocity.
+//
+// Dispatch: (blocks of this dispatch, individual groups of this dispatch, 1).
+//   individual group = params.ind_base + workgroup_id.y (K individuals each, batch-local)
+//   block            = params.block_base + workgroup_id.x (global, WG frames each)
+//
+// Generated constants: T (frames), N (markers), COLS (angle columns), M (joints),
+// L (genes = M * COLS), K, WG, BLOCKS (blocks per individual = ceil(T / WG)), FPS.
+
+struct Params {
+    ind_base: u32,
+    block_base: u32,
+    seg_base: u32,
+    seg_len: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> genomes: array<f32>;
+@group(0) @binding(2) var<storage, read_write> partials: array<f32>;
+@group(0) @binding(3) var<storage, read> theta: array<f32>;
+@group(0) @binding(4) var<storage, read> q: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> qd: array<vec4<f32>>;
+
+//#CONSTANTS
+
+// Per-frame weighted sums of the workgroup's frames, [k * WG + l].
+var<workgroup> red: array<f32, K * WG>;
+
+//#WORKGROUP
+
+// sin and cos in f32 (x, y of the result), the same algorithm as the cpu backend: reduction
+// to [−π/4, π/4] by multiples of π/2 (two-constant Cody–Waite), minimax polynomials, quadrant
+// selection. |error| < 2e-7 for |x| < 1e4, independent of the driver's own sin/cos (WGSL only
+// promises 2^-11 absolute on [−π, π]).
+fn sincos(x: f32) -> vec2<f32> {
+    let qf = floor(x * 0.63661975 + 0.5);
+    let r = (x - qf * 1.5707964) - qf * -4.371139e-8;
+    let r2 = r * r;
+    let s = r + r * r2 * (-1.6666666e-1 + r2 * (8.333331e-3 + r2 * (-1.98409e-4 + r2 * 2.7526e-6)));
+    let c = 1.0 + r2 * (-0.5 + r2 * (4.1666646e-2 + r2 * (-1.3887316e-3 + r2 * 2.4433157e-5)));
+    let quadrant = i32(qf) & 3;
+    var sc = vec2<f32>(s, c);
+    if quadrant == 1 {
+        sc = vec2<f32>(c, -s);
+    } else if quadrant == 2 {
+        sc = vec2<f32>(-s, -c);
+    } else if quadrant == 3 {
+        sc = vec2<f32>(-c, s);
+    }
+    return sc;
+}
+
+//#FK
+
+@compute @workgroup_size(WG)
+fn main(
+    @builtin(local_invocation_index) l: u32,
+    @builtin(workgroup_id) g: vec3<u32>,
+) {
+    let i0 = (params.ind_base + g.y) * K;
+    let blk = params.block_base + g.x;
+    let t = blk * WG + l;
+    // Frames past the end (last block only) compute on the last frame and contribute 0; they
+    // still take part in the barriers below.
+    let tc = min(t, T - 1u);
+    let sl = params.seg_len;
+    let lt = tc - params.seg_base;
+
+//#LOAD_W
+
+//#BODY
+
+    workgroupBarrier();
+    for (var h = WG / 2u; h > 0u; h = h / 2u) {
+        if l < h {
+            for (var k = 0u; k < K; k++) {
+                red[k * WG + l] += red[k * WG + l + h];
+            }
+        }
+        workgroupBarrier();
+    }
+    if l < K {
+        partials[(i0 + l) * BLOCKS + blk] = red[l * WG];
+    }
+}

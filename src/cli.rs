@@ -1,0 +1,327 @@
+//! Command-line interface: clap derive structs, turned into validated configurations before
+//! any work starts.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use mocap_retarget::backend::BackendKind;
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
+use mocap_retarget::ga::GaConfig;
+use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "mocap-retarget",
+    version,
+    about = "Map human motion capture onto a robot arm with a GPU genetic algorithm"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Summarise a motion file: format, rate, frames, labels and their missing samples.
+    Inspect {
+        #[command(flatten)]
+        motion: MotionArgs,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the labelled trajectories as CSV (metres) or OpenSim TRC (mm).
+    Export {
+        #[command(flatten)]
+        motion: MotionArgs,
+        /// Output file, `.csv` or `.trc`.
+        out: PathBuf,
+        /// Fill gaps (§1.3) instead of leaving missing samples empty.
+        #[arg(long)]
+        fill: bool,
+    },
+    /// Print or write the per-frame q, q̇ and θ of a marker set (§3–§5).
+    Features {
+        #[command(flatten)]
+        motion: MotionArgs,
+        #[command(flatten)]
+        features: FeatureArgs,
+        /// Robot whose reach `--scale auto` uses.
+        #[arg(long, default_value = "ur5")]
+        robot: String,
+        #[arg(long, value_enum, default_value = "json")]
+        format: OutFormat,
+        /// Output file (stdout without it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Optimise W with the genetic algorithm and write a results folder.
+    Optimize(OptimizeArgs),
+    /// Evaluate a given weight matrix (or the one-to-one mapping) on a motion.
+    Evaluate {
+        #[command(flatten)]
+        motion: MotionArgs,
+        #[command(flatten)]
+        features: FeatureArgs,
+        #[command(flatten)]
+        fitness: FitnessArgs,
+        /// A best.json or any JSON with a top-level `weights` (M × columns) matrix.
+        #[arg(long, required_unless_present = "one_to_one")]
+        weights: Option<PathBuf>,
+        /// Evaluate W = identity (needs as many virtual markers as robot joints).
+        #[arg(long, conflicts_with = "weights")]
+        one_to_one: bool,
+        #[arg(long, value_enum, default_value = "cpu-ref")]
+        backend: BackendKind,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A short real optimisation on the bundled HDM05 motion.
+    Demo {
+        /// Results folder.
+        #[arg(long, default_value = "results/demo")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendKind,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Write a synthetic articulated human motion (HDM05 labels) as C3D.
+    Synth {
+        #[arg(long, default_value_t = 1200)]
+        frames: usize,
+        /// Number of markers (the first K of the HDM05 41-marker set, cycled beyond 41).
+        #[arg(long, default_value_t = 41)]
+        markers: usize,
+        #[arg(long, default_value_t = 120.0)]
+        fps: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Time population evaluations on each backend.
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum OutFormat {
+    Csv,
+    Json,
+}
+
+/// Which motion to read and how.
+#[derive(Debug, Clone, Args)]
+pub struct MotionArgs {
+    /// Motion file: .c3d, .amc (with its .asf beside it) or .bvh.
+    pub file: PathBuf,
+    /// Override the vertical axis detection (§1.4).
+    #[arg(long, value_enum)]
+    pub up: Option<UpArg>,
+    /// Frame rate of an AMC file (default: from a `_120` suffix, else 120).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// ASF skeleton of an AMC file (default: found beside it).
+    #[arg(long)]
+    pub asf: Option<PathBuf>,
+    /// Units of a BVH file (default: guessed from the skeleton height).
+    #[arg(long)]
+    pub units: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum UpArg {
+    Y,
+    Z,
+}
+
+impl MotionArgs {
+    pub fn load_options(&self) -> anyhow::Result<LoadOptions> {
+        if let Some(f) = self.fps {
+            anyhow::ensure!(f.is_finite() && f > 0.0, "invalid --fps {f}: must be > 0");
+        }
+        Ok(LoadOptions {
+            up: self.up.map(|u| match u {
+                UpArg::Y => UpAxis::Y,
+                UpArg::Z => UpAxis::Z,
+            }),
+            fps: self.fps,
+            asf: self.asf.clone(),
+            units: self.units.clone(),
+        })
+    }
+}
+
+/// Marker set and feature options (§2–§5).
+#[derive(Debug, Clone, Args)]
+pub struct FeatureArgs {
+    /// Marker set: a preset (full7, full20, full28, raw, arm2, arm3, arm4, arm6, arm8) or a TOML file.
+    #[arg(long, default_value = "full20")]
+    pub markers: String,
+    #[arg(long, value_enum, default_value = "z")]
+    pub angles: AngleMode,
+    /// A positive number or `auto` (robot reach / 95th percentile of the marker extent).
+    #[arg(long, default_value = "1")]
+    pub scale: Scale,
+    #[arg(long, value_enum, default_value = "frame")]
+    pub root_mode: RootMode,
+    /// Skip the Butterworth smoothing of velocities.
+    #[arg(long)]
+    pub no_smooth: bool,
+}
+
+impl FeatureArgs {
+    pub fn options(&self) -> FeatureOptions {
+        FeatureOptions {
+            angles: self.angles,
+            scale: self.scale,
+            root_mode: self.root_mode,
+            smooth: !self.no_smooth,
+        }
+    }
+}
+
+/// Robot and fitness options (§6).
+#[derive(Debug, Clone, Args)]
+pub struct FitnessArgs {
+    /// Robot: a preset (ur5, ur5-thesis) or a TOML file.
+    #[arg(long, default_value = "ur5")]
+    pub robot: String,
+    #[arg(long, value_enum, default_value = "ejdm")]
+    pub fitness: FitnessKind,
+    #[arg(long, value_enum, default_value = "weighted")]
+    pub velocity: VelocityMode,
+    /// λ of EJDM.
+    #[arg(long, default_value_t = 1.0)]
+    pub velocity_weight: f64,
+    /// γ of EJDM-JL.
+    #[arg(long, default_value_t = 0.5)]
+    pub jl_gamma: f64,
+    #[arg(long, value_enum, default_value = "scale")]
+    pub jl_mode: JlMode,
+}
+
+impl FitnessArgs {
+    pub fn params(&self) -> FitnessParams {
+        FitnessParams {
+            kind: self.fitness,
+            velocity: self.velocity,
+            velocity_weight: self.velocity_weight,
+            jl_gamma: self.jl_gamma,
+            jl_mode: self.jl_mode,
+        }
+    }
+}
+
+/// GA options (§7).
+#[derive(Debug, Clone, Args)]
+pub struct GaArgs {
+    #[arg(long, default_value_t = 300)]
+    pub pop: usize,
+    #[arg(long, default_value_t = 50)]
+    pub gens: usize,
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 15)]
+    pub tournament: usize,
+    #[arg(long, default_value_t = 0.5)]
+    pub cxpb: f64,
+    #[arg(long, default_value_t = 0.05)]
+    pub mutpb: f64,
+    /// Per-gene mutation probability (default 1/L).
+    #[arg(long)]
+    pub indpb: Option<f64>,
+    #[arg(long, default_value_t = 0.0)]
+    pub mu: f64,
+    #[arg(long, default_value_t = 1.0)]
+    pub sigma: f64,
+    /// Initial gene range `lo,hi`.
+    #[arg(long, default_value = "-2,2")]
+    pub init: String,
+    #[arg(long, default_value_t = 0)]
+    pub elite: usize,
+}
+
+impl GaArgs {
+    pub fn config(&self) -> anyhow::Result<GaConfig> {
+        let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();
+        let parse = |s: &str| s.parse::<f64>().ok();
+        let init = match parts.as_slice() {
+            [a, b] => match (parse(a), parse(b)) {
+                (Some(a), Some(b)) => (a, b),
+                _ => anyhow::bail!(
+                    "invalid --init `{}`: expected two numbers `lo,hi`",
+                    self.init
+                ),
+            },
+            _ => anyhow::bail!("invalid --init `{}`: expected `lo,hi`", self.init),
+        };
+        Ok(GaConfig {
+            pop: self.pop,
+            gens: self.gens,
+            runs: self.runs,
+            seed: self.seed,
+            tournament: self.tournament,
+            cxpb: self.cxpb,
+            mutpb: self.mutpb,
+            indpb: self.indpb,
+            mu: self.mu,
+            sigma: self.sigma,
+            init,
+            elite: self.elite,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct OptimizeArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    #[command(flatten)]
+    pub features: FeatureArgs,
+    #[command(flatten)]
+    pub fitness: FitnessArgs,
+    #[command(flatten)]
+    pub ga: GaArgs,
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: BackendKind,
+    /// Results folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Comma-separated backends to time.
+    #[arg(long, default_value = "cpu-ref,cpu,gpu")]
+    pub backends: String,
+    #[arg(long, default_value_t = 300)]
+    pub pop: usize,
+    /// Frames of the synthetic motion (ignored with --motion).
+    #[arg(long, default_value_t = 3990)]
+    pub frames: usize,
+    /// A real motion instead of a synthetic one.
+    #[arg(long)]
+    pub motion: Option<PathBuf>,
+    #[arg(long, default_value = "full28")]
+    pub markers: String,
+    #[arg(long, value_enum, default_value = "ejdm")]
+    pub fitness: FitnessKind,
+    #[arg(long, value_enum, default_value = "weighted")]
+    pub velocity: VelocityMode,
+    /// Timed repetitions per backend (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
+    /// Skip cpu-ref repetitions beyond this many individual-frames (it is slow); it is then
+    /// timed on a subset of the population and scaled.
+    #[arg(long, default_value_t = 20_000_000)]
+    pub ref_budget: usize,
+    #[arg(long)]
+    pub json: bool,
+}

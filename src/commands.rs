@@ -1,0 +1,899 @@
+//! The subcommands. Each validates its whole configuration before starting work.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use mocap_retarget::backend::{self, BackendKind};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};
+use mocap_retarget::ga::{self, GaConfig, GenRecord, Observer, RunResult, RunState};
+use mocap_retarget::mocap::{
+    self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
+};
+use mocap_retarget::report::{num, sha256_file, write_atomic, write_json};
+use mocap_retarget::robot::Robot;
+
+use crate::cli::{
+    BenchArgs, Cli, Command, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs, OutFormat,
+};
+
+/// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md).
+const DEMO_MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Inspect { motion, json } => inspect(&motion, json),
+        Command::Export { motion, out, fill } => export(&motion, &out, fill),
+        Command::Features {
+            motion,
+            features,
+            robot,
+            format,
+            out,
+        } => features_cmd(&motion, &features, &robot, format, out.as_deref()),
+        Command::Optimize(args) => optimize(&args).map(|_| ()),
+        Command::Evaluate {
+            motion,
+            features,
+            fitness,
+            weights,
+            one_to_one,
+            backend,
+            json,
+        } => evaluate(
+            &motion,
+            &features,
+            &fitness,
+            weights.as_deref(),
+            one_to_one,
+            backend,
+            json,
+        ),
+        Command::Demo {
+            out,
+            backend,
+            quiet,
+        } => demo(&out, backend, quiet),
+        Command::Synth {
+            frames,
+            markers,
+            fps,
+            seed,
+            out,
+        } => synth(frames, markers, fps, seed, &out),
+        Command::Bench(args) => bench(&args),
+    }
+}
+
+fn load_prepared(m: &MotionArgs) -> Result<Prepared> {
+    Ok(Prepared::load(&m.file, &m.load_options()?)?)
+}
+
+fn inspect(m: &MotionArgs, as_json: bool) -> Result<()> {
+    let motion = mocap::load(&m.file, &m.load_options()?)?;
+    let missing: serde_json::Map<String, Value> = motion
+        .labels
+        .iter()
+        .enumerate()
+        .map(|(k, l)| (l.clone(), json!(motion.missing(k))))
+        .collect();
+    let analog = motion.analog.clone().unwrap_or_default();
+    let doc = json!({
+        "file": m.file.display().to_string(),
+        "format": motion.format.name(),
+        "fps": motion.fps,
+        "frames": motion.frames,
+        "duration_s": motion.duration(),
+        "first_frame": motion.first_frame,
+        "units": motion.file_units,
+        "up": motion.file_up,
+        "markers": motion.markers(),
+        "labels": motion.labels,
+        "missing": missing,
+        "analog": {
+            "channels": analog.channels,
+            "rate": analog.rate,
+            "samples_per_frame": analog.samples_per_frame,
+            "labels": analog.labels,
+        },
+        "warnings": motion.warnings,
+    });
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    println!("file:        {}", m.file.display());
+    println!("format:      {}", motion.format.name());
+    println!("rate:        {} Hz", motion.fps);
+    println!(
+        "frames:      {} ({:.2} s), first frame {}",
+        motion.frames,
+        motion.duration(),
+        motion.first_frame
+    );
+    println!("units:       {} (converted to m)", motion.file_units);
+    println!(
+        "up axis:     {:?} in the file (data are z-up)",
+        motion.file_up
+    );
+    println!(
+        "analog:      {} channels at {} Hz ({} samples/frame)",
+        analog.channels, analog.rate, analog.samples_per_frame
+    );
+    for w in &motion.warnings {
+        println!("warning:     {w}");
+    }
+    println!("markers:     {}", motion.markers());
+    for (k, l) in motion.labels.iter().enumerate() {
+        println!("  {l:<24} missing {:>6}", motion.missing(k));
+    }
+    Ok(())
+}
+
+fn export(m: &MotionArgs, out: &Path, fill: bool) -> Result<()> {
+    let motion = if fill {
+        load_prepared(m)?.motion
+    } else {
+        mocap::load(&m.file, &m.load_options()?)?
+    };
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let text = match ext.as_str() {
+        "csv" => export_csv(&motion),
+        "trc" => export_trc(&motion, out),
+        _ => bail!("{}: output must end in .csv or .trc", out.display()),
+    };
+    write_atomic(out, text.as_bytes())?;
+    eprintln!(
+        "wrote {} ({} frames, {} markers)",
+        out.display(),
+        motion.frames,
+        motion.markers()
+    );
+    Ok(())
+}
+
+fn export_csv(m: &Motion) -> String {
+    let mut s = String::from("frame,time");
+    for l in &m.labels {
+        s.push_str(&format!(",{l}_x,{l}_y,{l}_z"));
+    }
+    s.push('\n');
+    for t in 0..m.frames {
+        s.push_str(&format!(
+            "{},{}",
+            m.first_frame + t as i64,
+            num(t as f64 / m.fps)
+        ));
+        for k in 0..m.markers() {
+            let p = m.trajectory(k)[t];
+            for c in p {
+                s.push(',');
+                if c.is_finite() {
+                    s.push_str(&num(c));
+                }
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn export_trc(m: &Motion, out: &Path) -> String {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut s = format!("PathFileType\t4\t(X/Y/Z)\t{name}\n");
+    s.push_str("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n");
+    s.push_str(&format!(
+        "{}\t{}\t{}\t{}\tmm\t{}\t{}\t{}\n",
+        m.fps,
+        m.fps,
+        m.frames,
+        m.markers(),
+        m.fps,
+        m.first_frame,
+        m.frames
+    ));
+    s.push_str("Frame#\tTime");
+    for l in &m.labels {
+        s.push_str(&format!("\t{l}\t\t"));
+    }
+    s.push_str("\n\t");
+    for k in 1..=m.markers() {
+        s.push_str(&format!("\tX{k}\tY{k}\tZ{k}"));
+    }
+    s.push_str("\n\n");
+    for t in 0..m.frames {
+        s.push_str(&format!("{}\t{}", t + 1, num(t as f64 / m.fps)));
+        for k in 0..m.markers() {
+            for c in m.trajectory(k)[t] {
+                s.push('\t');
+                if c.is_finite() {
+                    s.push_str(&format!("{:.5}", c * 1000.0));
+                }
+            }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Loads motion, marker set and robot and computes the features.
+fn features_of(m: &MotionArgs, f: &FeatureArgs, robot: &Robot) -> Result<(Prepared, Features)> {
+    let set = MarkerSet::load(&f.markers)?;
+    let prepared = load_prepared(m)?;
+    let features = prepared
+        .features(&set, &f.options(), robot.reach())
+        .with_context(|| format!("{}", m.file.display()))?;
+    Ok((prepared, features))
+}
+
+fn features_cmd(
+    m: &MotionArgs,
+    f: &FeatureArgs,
+    robot: &str,
+    format: OutFormat,
+    out: Option<&Path>,
+) -> Result<()> {
+    let robot = Robot::load(robot)?;
+    let (_, feat) = features_of(m, f, &robot)?;
+    let n = feat.markers();
+    let cols = feat.angle_columns();
+    let text = match format {
+        OutFormat::Json => {
+            let doc = json!({
+                "fps": feat.fps,
+                "frames": feat.frames,
+                "scale": feat.scale,
+                "names": feat.names,
+                "pairs": feat.pairs.iter().map(|&(m, j)| [m, j]).collect::<Vec<_>>(),
+                "q": feat.q.chunks(n).collect::<Vec<_>>(),
+                "qd": feat.qd.chunks(n).collect::<Vec<_>>(),
+                "theta": feat.theta.chunks(cols).collect::<Vec<_>>(),
+            });
+            serde_json::to_string(&doc)? + "\n"
+        }
+        OutFormat::Csv => {
+            let mut s = String::from("frame,time");
+            for name in &feat.names {
+                for kind in ["q", "qd"] {
+                    for c in ["x", "y", "z"] {
+                        s.push_str(&format!(",{name}_{kind}_{c}"));
+                    }
+                }
+            }
+            for c in 0..cols {
+                let name = &feat.names[c * n / cols];
+                let axis = if cols == n {
+                    "z"
+                } else {
+                    ["x", "y", "z"][c % 3]
+                };
+                s.push_str(&format!(",{name}_theta_{axis}"));
+            }
+            s.push('\n');
+            for t in 0..feat.frames {
+                s.push_str(&format!("{t},{}", num(t as f64 / feat.fps)));
+                for j in 0..n {
+                    for v in feat.q[t * n + j].iter().chain(&feat.qd[t * n + j]) {
+                        s.push_str(&format!(",{}", num(*v)));
+                    }
+                }
+                for v in &feat.theta[t * cols..(t + 1) * cols] {
+                    s.push_str(&format!(",{}", num(*v)));
+                }
+                s.push('\n');
+            }
+            s
+        }
+    };
+    match out {
+        Some(p) => write_atomic(p, text.as_bytes())?,
+        None => std::io::stdout().lock().write_all(text.as_bytes())?,
+    }
+    Ok(())
+}
+
+/// The resolved problem of an optimize/evaluate call.
+struct Setup {
+    prepared: Prepared,
+    set: MarkerSet,
+    problem: Problem,
+}
+
+fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Result<Setup> {
+    let robot = Robot::load(&fit.robot)?;
+    let set = MarkerSet::load(&f.markers)?;
+    if fit.fitness.needs_pairs() && !set.has_pairs() && set.name != "raw" {
+        bail!(
+            "fitness `{}` needs a marker set with paired robot joints; `{}` has none (use arm2 … arm8 or add `joint = N` to members)",
+            fit.fitness.name(),
+            set.name
+        );
+    }
+    let (prepared, features) = features_of(m, f, &robot)?;
+    let problem = Problem::new(robot, features, fit.params())?;
+    Ok(Setup {
+        prepared,
+        set,
+        problem,
+    })
+}
+
+/// Progress on stderr: run, generation, best fitness, evaluations per second.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(quiet: bool, total: u64) -> Progress {
+        let bar = (!quiet).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} gens  {msg}",
+                )
+                .expect("valid template")
+                .progress_chars("=> "),
+            );
+            b
+        });
+        Progress { bar }
+    }
+}
+
+impl Observer for Progress {
+    fn generation(&mut self, r: &GenRecord, best: f64, eps: f64) {
+        if let Some(b) = &self.bar {
+            b.inc(1);
+            b.set_message(format!(
+                "run {} gen {:>3}  best {:.4}  {:.0} evals/s",
+                r.run, r.gen, best, eps
+            ));
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct RunConfigFile<'a> {
+    program: &'a str,
+    version: &'a str,
+    motion: String,
+    motion_sha256: String,
+    markers: &'a str,
+    robot: &'a str,
+    backend_requested: &'a str,
+    backend: String,
+    features: FeatureOptions,
+    fitness: FitnessParams,
+    ga: &'a GaConfig,
+    genes: usize,
+    indpb_resolved: f64,
+}
+
+/// Matrix rows of a genome.
+fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
+    w.chunks(cols).map(|r| r.to_vec()).collect()
+}
+
+pub struct OptimizeOutcome {
+    pub results: Vec<RunResult>,
+    pub summary: ga::Summary,
+    pub backend: String,
+}
+
+fn optimize(args: &OptimizeArgs) -> Result<OptimizeOutcome> {
+    let cfg = args.ga.config()?;
+    let s = setup(&args.motion, &args.features, &args.fitness)?;
+    let genes = s.problem.genes();
+    cfg.validate(genes)?;
+    let (mut eval, chosen) = backend::create(args.backend, &s.problem)?;
+    let backend_desc = eval.describe();
+    if !args.quiet {
+        eprintln!(
+            "{}: {} frames, marker set {} (n = {}), robot {} (M = {}), {} genes, backend {}",
+            args.motion.file.display(),
+            s.problem.frames(),
+            s.set.name,
+            s.problem.markers(),
+            s.problem.robot.name,
+            s.problem.dof(),
+            genes,
+            backend_desc
+        );
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let started = Instant::now();
+    let mut progress = Progress::new(args.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
+    let mut results = Vec::with_capacity(cfg.runs);
+    for r in 0..cfg.runs {
+        let mut state = RunState::new(r, cfg.seed.wrapping_add(r as u64), genes);
+        while !state.finished(&cfg) {
+            state.step(&cfg, eval.as_mut(), &mut progress)?;
+        }
+        results.push(state.result());
+    }
+    if let Some(b) = &progress.bar {
+        b.finish_and_clear();
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let summary = ga::summarize(&results);
+    write_results(
+        args,
+        &cfg,
+        &s,
+        chosen,
+        &backend_desc,
+        &results,
+        &summary,
+        wall,
+    )?;
+    if !args.quiet {
+        print_summary(&args.out, &s, &results, &summary, wall);
+    }
+    Ok(OptimizeOutcome {
+        results,
+        summary,
+        backend: backend_desc,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_results(
+    args: &OptimizeArgs,
+    cfg: &GaConfig,
+    s: &Setup,
+    chosen: BackendKind,
+    backend_desc: &str,
+    results: &[RunResult],
+    summary: &ga::Summary,
+    wall: f64,
+) -> Result<()> {
+    let out = &args.out;
+    let p = &s.problem;
+    let cols = p.columns();
+    let config = RunConfigFile {
+        program: env!("CARGO_PKG_NAME"),
+        version: env!("CARGO_PKG_VERSION"),
+        motion: args.motion.file.display().to_string(),
+        motion_sha256: sha256_file(&args.motion.file)?,
+        markers: &args.features.markers,
+        robot: &args.fitness.robot,
+        backend_requested: args.backend.name(),
+        backend: format!("{} ({backend_desc})", chosen.name()),
+        features: args.features.options(),
+        fitness: p.params,
+        ga: cfg,
+        genes: p.genes(),
+        indpb_resolved: cfg.indpb_for(p.genes()),
+    };
+    let toml_text = toml::to_string_pretty(&config).context("serialising config.toml")?;
+    write_atomic(&out.join("config.toml"), toml_text.as_bytes())?;
+
+    let mut log = String::from("run,gen,nevals,min,max,avg,std\n");
+    for r in results {
+        for g in &r.logbook {
+            log.push_str(&format!(
+                "{},{},{},{},{},{},{}\n",
+                g.run,
+                g.gen,
+                g.nevals,
+                num(g.min),
+                num(g.max),
+                num(g.avg),
+                num(g.std)
+            ));
+        }
+    }
+    write_atomic(&out.join("logbook.csv"), log.as_bytes())?;
+
+    let per_run: Vec<Value> = results
+        .iter()
+        .map(|r| {
+            let ev = p.evaluate(&r.best);
+            json!({
+                "run": r.run,
+                "seed": r.seed,
+                "fitness": r.best_fitness,
+                "fitness_ref": ev.fitness,
+                "mean_D": ev.mean_d, "mean_V": ev.mean_v, "mean_E": ev.mean_e,
+                "weights": weights_matrix(&r.best, cols),
+                "metrics": ev.metrics,
+            })
+        })
+        .collect();
+    let best = &results[summary.best_run];
+    let best_doc = json!({
+        "program": env!("CARGO_PKG_NAME"),
+        "version": env!("CARGO_PKG_VERSION"),
+        "seed": cfg.seed,
+        "motion": args.motion.file.display().to_string(),
+        "marker_set": s.set.name,
+        "markers": p.features.names,
+        "pairs": p.features.pairs,
+        "angles": p.features.angle_mode,
+        "robot": p.robot,
+        "fitness": p.params,
+        "backend": backend_desc,
+        "weights": weights_matrix(&best.best, cols),
+        "overall": per_run[summary.best_run],
+        "runs": per_run,
+    });
+    write_json(&out.join("best.json"), &best_doc)?;
+
+    let angles = p.joint_angles(&best.best);
+    let m_count = p.dof();
+    let mut traj = String::from("frame,time");
+    for m in 1..=m_count {
+        traj.push_str(&format!(",joint{m}"));
+    }
+    traj.push('\n');
+    for t in 0..p.frames() {
+        traj.push_str(&format!("{t},{}", num(t as f64 / p.features.fps)));
+        for a in &angles[t * m_count..(t + 1) * m_count] {
+            traj.push_str(&format!(",{}", num(*a)));
+        }
+        traj.push('\n');
+    }
+    write_atomic(&out.join("trajectory.csv"), traj.as_bytes())?;
+
+    let summary_doc = json!({
+        "motion": args.motion.file.display().to_string(),
+        "marker_set": s.set.name,
+        "fitness": p.params.kind.name(),
+        "backend": backend_desc,
+        "pop": cfg.pop, "gens": cfg.gens, "runs": cfg.runs, "seed": cfg.seed,
+        "avg_min": summary.avg_min, "avg_max": summary.avg_max,
+        "avg_avg": summary.avg_avg, "avg_std": summary.avg_std,
+        "best": summary.best, "best_run": summary.best_run,
+        "frames": p.frames(),
+        "filled_samples": s.prepared.gaps.iter().map(|g| g.filled).sum::<usize>(),
+        "wall_s": wall,
+        "s_per_generation": wall / (cfg.runs * (cfg.gens + 1)) as f64,
+    });
+    write_json(&out.join("summary.json"), &summary_doc)?;
+    Ok(())
+}
+
+fn print_summary(out: &Path, s: &Setup, results: &[RunResult], summary: &ga::Summary, wall: f64) {
+    println!(
+        "{} on {} with {} ({}), {} runs in {:.1} s",
+        s.problem.params.kind.name(),
+        s.prepared.motion.name(),
+        s.set.name,
+        s.problem.robot.name,
+        results.len(),
+        wall
+    );
+    println!(
+        "{:>4} {:>12} {:>12} {:>12} {:>12}",
+        "run", "final min", "final avg", "final max", "final std"
+    );
+    for r in results {
+        let g = r.logbook.last().expect("generations recorded");
+        println!(
+            "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
+            r.run, g.min, g.avg, g.max, g.std
+        );
+    }
+    println!(
+        "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
+        "avg", summary.avg_min, summary.avg_avg, summary.avg_max, summary.avg_std
+    );
+    println!(
+        "best fitness {:.5} (run {})",
+        summary.best, summary.best_run
+    );
+    println!("results in {}", out.display());
+}
+
+fn evaluate(
+    m: &MotionArgs,
+    f: &FeatureArgs,
+    fit: &FitnessArgs,
+    weights: Option<&Path>,
+    one_to_one: bool,
+    backend_kind: BackendKind,
+    as_json: bool,
+) -> Result<()> {
+    let s = setup(m, f, fit)?;
+    let p = &s.problem;
+    let (rows, cols) = (p.dof(), p.columns());
+    let w: Vec<f64> = if one_to_one {
+        if p.markers() != rows {
+            bail!(
+                "--one-to-one needs as many virtual markers as robot joints: marker set `{}` has {}, robot `{}` has {} (use arm6 for a 6-DOF arm)",
+                s.set.name,
+                p.markers(),
+                p.robot.name,
+                rows
+            );
+        }
+        let per = cols / p.markers();
+        let mut w = vec![0.0; rows * cols];
+        for i in 0..rows {
+            w[i * cols + i * per + per - 1] = 1.0;
+        }
+        w
+    } else {
+        let path = weights.expect("clap requires --weights without --one-to-one");
+        read_weights(path, rows, cols)?
+    };
+    let (mut eval, _) = backend::create(backend_kind, p)?;
+    let mut out = [0.0];
+    eval.evaluate(&w, &mut out)?;
+    let ev = p.evaluate(&w);
+    let doc = json!({
+        "fitness": out[0],
+        "fitness_ref": ev.fitness,
+        "backend": eval.describe(),
+        "mean_D": ev.mean_d,
+        "mean_V": ev.mean_v,
+        "mean_E": ev.mean_e,
+        "mse_pos_mm2": ev.metrics.mse_pos_mm2,
+        "rmse_pos_mm": ev.metrics.rmse_pos_mm,
+        "mse_qom_rad2": ev.metrics.mse_qom_rad2,
+        "max_abs_joint_rad": ev.metrics.max_abs_joint_rad,
+        "outside_limits": ev.metrics.outside_limits,
+        "frames": p.frames(),
+        "markers": p.markers(),
+    });
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!("fitness ({}): {:.6}", p.params.kind.name(), out[0]);
+        println!(
+            "mean D {:.6}  mean V {:.6}  mean E {:.6}",
+            ev.mean_d, ev.mean_v, ev.mean_e
+        );
+        println!(
+            "rmse_pos {:.2} mm  mse_pos {:.1} mm²  mse_qom {:.5} rad²  max |θ̂| {:.3} rad",
+            ev.metrics.rmse_pos_mm,
+            ev.metrics.mse_pos_mm2,
+            ev.metrics.mse_qom_rad2,
+            ev.metrics.max_abs_joint_rad
+        );
+        println!("{} frames, {} virtual markers", p.frames(), p.markers());
+    }
+    Ok(())
+}
+
+/// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
+fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let doc: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let Some(mat) = doc.get("weights").and_then(Value::as_array) else {
+        bail!("{}: no top-level `weights` array", path.display());
+    };
+    if mat.len() != rows {
+        bail!(
+            "{}: `weights` has {} rows but the robot has {rows} joints (L mismatch: need {rows} × {cols})",
+            path.display(),
+            mat.len()
+        );
+    }
+    let mut w = Vec::with_capacity(rows * cols);
+    for (i, row) in mat.iter().enumerate() {
+        let row = row
+            .as_array()
+            .with_context(|| format!("{}: weights row {i} is not an array", path.display()))?;
+        if row.len() != cols {
+            bail!(
+                "{}: weights row {i} has {} columns but the marker set gives {cols} (L mismatch: need {rows} × {cols})",
+                path.display(),
+                row.len()
+            );
+        }
+        for (j, v) in row.iter().enumerate() {
+            match v.as_f64() {
+                Some(x) if x.is_finite() => w.push(x),
+                _ => bail!(
+                    "{}: weights[{i}][{j}] = {v} is not a finite number",
+                    path.display()
+                ),
+            }
+        }
+    }
+    Ok(w)
+}
+
+fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
+    let args = OptimizeArgs {
+        motion: MotionArgs {
+            file: PathBuf::from(DEMO_MOTION),
+            up: None,
+            fps: None,
+            asf: None,
+            units: None,
+        },
+        features: FeatureArgs {
+            markers: "full20".into(),
+            angles: mocap::AngleMode::Z,
+            scale: mocap::Scale::Fixed(1.0),
+            root_mode: mocap::RootMode::Frame,
+            no_smooth: false,
+        },
+        fitness: FitnessArgs {
+            robot: "ur5".into(),
+            fitness: FitnessKind::Ejdm,
+            velocity: VelocityMode::Weighted,
+            velocity_weight: 1.0,
+            jl_gamma: 0.5,
+            jl_mode: mocap_retarget::fitness::JlMode::Scale,
+        },
+        ga: crate::cli::GaArgs {
+            pop: 300,
+            gens: 50,
+            runs: 3,
+            seed: 0,
+            tournament: 15,
+            cxpb: 0.5,
+            mutpb: 0.05,
+            indpb: None,
+            mu: 0.0,
+            sigma: 1.0,
+            init: "-2,2".into(),
+            elite: 0,
+        },
+        backend: backend_kind,
+        out: out.to_path_buf(),
+        quiet,
+    };
+    if !quiet {
+        eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");
+    }
+    optimize(&args)?;
+    Ok(())
+}
+
+fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Path) -> Result<()> {
+    if frames < 8 {
+        bail!("--frames {frames}: at least 8 frames are needed");
+    }
+    if markers == 0 {
+        bail!("--markers must be at least 1");
+    }
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("--fps {fps} must be > 0");
+    }
+    let motion = mocap::synth::synthesize(frames, markers, fps, seed);
+    write_atomic(out, &c3d::write_c3d(&motion))?;
+    eprintln!(
+        "wrote {} ({frames} frames, {markers} markers, {fps} Hz)",
+        out.display()
+    );
+    Ok(())
+}
+
+fn bench(args: &BenchArgs) -> Result<()> {
+    let robot = Robot::preset("ur5").expect("preset");
+    let set = MarkerSet::load(&args.markers)?;
+    let (prepared, source) = match &args.motion {
+        Some(path) => (
+            Prepared::load(path, &LoadOptions::default())?,
+            path.display().to_string(),
+        ),
+        None => {
+            let mut motion = mocap::synth::synthesize(args.frames, 41, 120.0, 0);
+            let gaps = mocap::gaps::fill_gaps(&mut motion);
+            (
+                Prepared { motion, gaps },
+                format!("synthetic ({} frames)", args.frames),
+            )
+        }
+    };
+    let features = prepared.features(&set, &FeatureOptions::default(), robot.reach())?;
+    let params = FitnessParams {
+        kind: args.fitness,
+        velocity: args.velocity,
+        ..Default::default()
+    };
+    let problem = Problem::new(robot, features, params)?;
+    let (pop, frames) = (args.pop, problem.frames());
+    anyhow::ensure!(pop >= 1, "--pop must be at least 1");
+    anyhow::ensure!(args.reps >= 1, "--reps must be at least 1");
+    let genes = problem.genes();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    let mut genomes = vec![0.0; pop * genes];
+    for g in genomes.chunks_mut(genes) {
+        ga::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
+    }
+    let mut rows: Vec<Value> = Vec::new();
+    let mut medians: Vec<(String, f64)> = Vec::new();
+    for name in args
+        .backends
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+    {
+        let kind = <BackendKind as clap::ValueEnum>::from_str(name, true)
+            .map_err(|_| anyhow::anyhow!("unknown backend `{name}` in --backends"))?;
+        let (mut eval, chosen) = backend::create(kind, &problem)?;
+        // cpu-ref is slow: time it on a subset of the population and scale.
+        let sub = if chosen == BackendKind::CpuRef {
+            (args.ref_budget / frames).clamp(1, pop)
+        } else {
+            pop
+        };
+        let g = &genomes[..sub * genes];
+        let mut out = vec![0.0; sub];
+        eval.evaluate(g, &mut out)?;
+        let reps = if chosen == BackendKind::CpuRef {
+            args.reps.min(3)
+        } else {
+            args.reps
+        };
+        let mut times = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let t0 = Instant::now();
+            eval.evaluate(g, &mut out)?;
+            times.push(t0.elapsed().as_secs_f64() * pop as f64 / sub as f64);
+        }
+        times.sort_by(f64::total_cmp);
+        let median = times[times.len() / 2];
+        medians.push((chosen.name().to_string(), median));
+        rows.push(json!({
+            "backend": chosen.name(),
+            "adapter": eval.describe(),
+            "pop": pop,
+            "frames": frames,
+            "markers": problem.markers(),
+            "fitness": problem.params.kind.name(),
+            "velocity": problem.params.velocity,
+            "median_s": median,
+            "individual_frames_per_s": (pop * frames) as f64 / median,
+            "timed_individuals": sub,
+        }));
+    }
+    let base = |b: &str| medians.iter().find(|(n, _)| n == b).map(|(_, t)| *t);
+    for (row, (_, t)) in rows.iter_mut().zip(&medians) {
+        if let Some(r) = base("cpu-ref") {
+            row["speedup_vs_cpu_ref"] = json!(r / t);
+        }
+        if let Some(c) = base("cpu") {
+            row["speedup_vs_cpu"] = json!(c / t);
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "motion": source, "results": rows }))?
+        );
+        return Ok(());
+    }
+    println!(
+        "bench: {source}, P {pop}, {} markers, {} ({:?} velocity), median of {} reps",
+        problem.markers(),
+        problem.params.kind.name(),
+        problem.params.velocity,
+        args.reps
+    );
+    println!(
+        "{:<8} {:>12} {:>16} {:>10} {:>10}  device",
+        "backend", "median s", "ind-frames/s", "vs ref", "vs cpu"
+    );
+    for r in &rows {
+        let f = |k: &str| r.get(k).and_then(Value::as_f64);
+        println!(
+            "{:<8} {:>12.6} {:>16.4e} {:>10} {:>10}  {}",
+            r["backend"].as_str().unwrap_or(""),
+            f("median_s").unwrap_or(f64::NAN),
+            f("individual_frames_per_s").unwrap_or(f64::NAN),
+            f("speedup_vs_cpu_ref").map_or("-".into(), |v| format!("{v:.1}x")),
+            f("speedup_vs_cpu").map_or("-".into(), |v| format!("{v:.2}x")),
+            r["adapter"].as_str().unwrap_or("")
+        );
+    }
+    Ok(())
+}
