@@ -13,4 +13,5 @@ pub use error::{Error, Result};
 pub mod backend;
 pub mod fitness;
 pub mod ga;
+pub mod playback;
 pub mod report;

@@ -202,23 +202,113 @@ fn individual(d: &Data, w: &[f64], s: &mut Scratch) -> f64 {
             return unsafe { individual_avx2(d, s) };
         }
     }
-    individual_generic(d, s)
+    individual_generic::<Exact>(d, s)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
 unsafe fn individual_avx512(d: &Data, s: &mut Scratch) -> f64 {
-    individual_generic(d, s)
+    individual_generic::<Rsqrt512>(d, s)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn individual_avx2(d: &Data, s: &mut Scratch) -> f64 {
-    individual_generic(d, s)
+    individual_generic::<Rsqrt256>(d, s)
+}
+
+/// Adds `w · sqrt(sq[f])` to `acc[f]` for a whole lane: the square roots are the kernel's
+/// bottleneck (2·M·n per frame), so each SIMD level gets its fastest accurate form.
+trait Roots {
+    fn acc(acc: &mut Lane, sq: &Lane, w: f32);
+}
+
+/// IEEE square root (vectorised by the compiler where the target allows).
+struct Exact;
+impl Roots for Exact {
+    #[inline(always)]
+    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
+        for f in 0..BLOCK {
+            acc[f] += w * sq[f].sqrt();
+        }
+    }
+}
+
+/// sqrt(x) = x · rsqrt(x) with the 14-bit AVX-512 estimate refined by one Newton step
+/// (relative error ≈ 1e-8, far below f32 accumulation error); 4× the throughput of vsqrtps.
+#[cfg(target_arch = "x86_64")]
+struct Rsqrt512;
+#[cfg(target_arch = "x86_64")]
+impl Roots for Rsqrt512 {
+    #[inline(always)]
+    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
+        // SAFETY: Rsqrt512 is only instantiated inside `individual_avx512`, which runs after
+        // avx512f was detected.
+        unsafe { rsqrt512(acc, sq, w) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn rsqrt512(acc: &mut Lane, sq: &Lane, w: f32) {
+    use std::arch::x86_64::*;
+    let wv = _mm512_set1_ps(w);
+    let tiny = _mm512_set1_ps(1e-30);
+    let half = _mm512_set1_ps(0.5);
+    let three_halves = _mm512_set1_ps(1.5);
+    for c in 0..BLOCK / 16 {
+        // SAFETY: c * 16 + 16 <= BLOCK, so every load and store is in bounds.
+        unsafe {
+            let x = _mm512_max_ps(_mm512_loadu_ps(sq.as_ptr().add(c * 16)), tiny);
+            let y = _mm512_rsqrt14_ps(x);
+            let xy = _mm512_mul_ps(x, y);
+            let corr = _mm512_fnmadd_ps(_mm512_mul_ps(half, xy), y, three_halves);
+            let a = _mm512_loadu_ps(acc.as_ptr().add(c * 16));
+            let r = _mm512_fmadd_ps(wv, _mm512_mul_ps(xy, corr), a);
+            _mm512_storeu_ps(acc.as_mut_ptr().add(c * 16), r);
+        }
+    }
+}
+
+/// As [`Rsqrt512`] with the 12-bit AVX estimate (relative error ≈ 1e-7 after the Newton step).
+#[cfg(target_arch = "x86_64")]
+struct Rsqrt256;
+#[cfg(target_arch = "x86_64")]
+impl Roots for Rsqrt256 {
+    #[inline(always)]
+    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
+        // SAFETY: only instantiated inside `individual_avx2`, which runs after avx2 and fma
+        // were detected.
+        unsafe { rsqrt256(acc, sq, w) }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn rsqrt256(acc: &mut Lane, sq: &Lane, w: f32) {
+    use std::arch::x86_64::*;
+    let wv = _mm256_set1_ps(w);
+    let tiny = _mm256_set1_ps(1e-30);
+    let half = _mm256_set1_ps(0.5);
+    let three_halves = _mm256_set1_ps(1.5);
+    for c in 0..BLOCK / 8 {
+        // SAFETY: c * 8 + 8 <= BLOCK, so every load and store is in bounds.
+        unsafe {
+            let x = _mm256_max_ps(_mm256_loadu_ps(sq.as_ptr().add(c * 8)), tiny);
+            let y = _mm256_rsqrt_ps(x);
+            let xy = _mm256_mul_ps(x, y);
+            let corr = _mm256_fnmadd_ps(_mm256_mul_ps(half, xy), y, three_halves);
+            let a = _mm256_loadu_ps(acc.as_ptr().add(c * 8));
+            let r = _mm256_fmadd_ps(wv, _mm256_mul_ps(xy, corr), a);
+            _mm256_storeu_ps(acc.as_mut_ptr().add(c * 8), r);
+        }
+    }
 }
 
 #[inline(always)]
-fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
+fn individual_generic<R: Roots>(d: &Data, s: &mut Scratch) -> f64 {
     let (wd, wv_on, we) = d.kind.weights();
     let use_v = wv_on != 0.0;
     let kinematic = use_v && d.velocity == VelocityMode::Kinematic;
@@ -234,6 +324,7 @@ fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
     let mut total = 0.0f64;
     let mut acc: Lane = [0.0; BLOCK];
     let mut vel: [Lane; 3] = [[0.0; BLOCK]; 3];
+    let mut sq: Lane = [0.0; BLOCK];
     for b in (0..d.padded).step_by(BLOCK) {
         if kinematic {
             for (mc, lane) in s.pos.iter_mut().enumerate() {
@@ -253,8 +344,9 @@ fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
                     let qz = lane(&d.q[2], o);
                     for f in 0..BLOCK {
                         let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
-                        acc[f] += wd * (dx * dx + dy * dy + dz * dz).sqrt();
+                        sq[f] = dx * dx + dy * dy + dz * dz;
                     }
+                    R::acc(&mut acc, &sq, wd);
                 }
             }
             if use_v {
@@ -284,8 +376,9 @@ fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
                         let dx = vel[0][f] - qx[f];
                         let dy = vel[1][f] - qy[f];
                         let dz = vel[2][f] - qz[f];
-                        acc[f] += wvel * (dx * dx + dy * dy + dz * dz).sqrt();
+                        sq[f] = dx * dx + dy * dy + dz * dz;
                     }
+                    R::acc(&mut acc, &sq, wvel);
                 }
             }
         }
@@ -298,8 +391,9 @@ fn individual_generic(d: &Data, s: &mut Scratch) -> f64 {
                 let qz = lane(&d.q[2], o);
                 for f in 0..BLOCK {
                     let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
-                    acc[f] += we * (dx * dx + dy * dy + dz * dz).sqrt();
+                    sq[f] = dx * dx + dy * dy + dz * dz;
                 }
+                R::acc(&mut acc, &sq, we);
             }
         }
         let valid = (d.frames - b).min(BLOCK);
@@ -324,18 +418,22 @@ fn pairwise(v: &[f32]) -> f32 {
 }
 
 /// θ̂, joint limits and forward kinematics for the frames [b, b + BLOCK), writing the joint
-/// positions into `pos[m * 3 + c]`.
+/// positions into `pos[m * 3 + c]`. Each step is its own loop over the block's frames so that
+/// every one of them vectorises.
 #[inline(always)]
 fn block_positions(d: &Data, w: &[f32], b: usize, pos: &mut [Lane]) {
-    // Rotation R (3×3) and translation p of T_m, as lanes.
+    // Rotation R (3×3, row-major) and translation p of T_m, as lanes.
     let mut r: [Lane; 9] = [[0.0; BLOCK]; 9];
     for i in [0, 4, 8] {
         r[i] = [1.0; BLOCK];
     }
     let mut p: [Lane; 3] = [[0.0; BLOCK]; 3];
-    let mut ang: Lane;
+    let mut ang: Lane = [0.0; BLOCK];
+    let mut st: Lane = [0.0; BLOCK];
+    let mut ct: Lane = [0.0; BLOCK];
+    let limited = d.kind.limited();
     for m in 0..d.dof {
-        ang = [0.0; BLOCK];
+        ang.fill(0.0);
         for c in 0..d.cols {
             let wmc = w[m * d.cols + c];
             let th = lane(&d.theta, c * d.padded + b);
@@ -344,34 +442,37 @@ fn block_positions(d: &Data, w: &[f32], b: usize, pos: &mut [Lane]) {
             }
         }
         let [dd, a, sa, ca, off, lo, hi] = d.dh[m];
-        let limited = d.kind.limited();
-        for x in ang.iter_mut() {
-            let mut v = *x;
-            if limited && (v >= hi || v < lo) {
-                v = match d.jl_mode {
-                    JlMode::Scale => d.gamma * v,
-                    JlMode::Clamp => v.clamp(lo, hi),
-                };
+        if limited {
+            match d.jl_mode {
+                JlMode::Scale => {
+                    let g = d.gamma;
+                    for x in ang.iter_mut() {
+                        let v = *x;
+                        *x = if v >= hi || v < lo { g * v } else { v };
+                    }
+                }
+                JlMode::Clamp => {
+                    for x in ang.iter_mut() {
+                        *x = x.clamp(lo, hi);
+                    }
+                }
             }
-            *x = v + off;
         }
         for f in 0..BLOCK {
-            let (st, ct) = sincos(ang[f]);
-            // A = [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
-            let a00 = ct;
-            let a01 = -st * ca;
-            let a02 = st * sa;
-            let a10 = st;
-            let a11 = ct * ca;
-            let a12 = -ct * sa;
-            let (a21, a22) = (sa, ca);
-            let (tx, ty, tz) = (a * ct, a * st, dd);
-            for row in 0..3 {
-                let (r0, r1, r2) = (r[row * 3][f], r[row * 3 + 1][f], r[row * 3 + 2][f]);
-                p[row][f] += r0 * tx + r1 * ty + r2 * tz;
-                r[row * 3][f] = r0 * a00 + r1 * a10;
-                r[row * 3 + 1][f] = r0 * a01 + r1 * a11 + r2 * a21;
-                r[row * 3 + 2][f] = r0 * a02 + r1 * a12 + r2 * a22;
+            let (s, c) = sincos(ang[f] + off);
+            st[f] = s;
+            ct[f] = c;
+        }
+        // T ← T · A with A = [[ct, −st·ca, st·sa, a·ct], [st, ct·ca, −ct·sa, a·st], [0, sa, ca, d]].
+        for row in 0..3 {
+            let (r0, r1, r2) = (row * 3, row * 3 + 1, row * 3 + 2);
+            for f in 0..BLOCK {
+                let (x0, x1, x2) = (r[r0][f], r[r1][f], r[r2][f]);
+                let (s, c) = (st[f], ct[f]);
+                p[row][f] += a * (x0 * c + x1 * s) + dd * x2;
+                r[r0][f] = x0 * c + x1 * s;
+                r[r1][f] = ca * (x1 * c - x0 * s) + sa * x2;
+                r[r2][f] = sa * (x0 * s - x1 * c) + ca * x2;
             }
         }
         pos[m * 3] = p[0];
@@ -416,13 +517,13 @@ pub fn sincos(x: f32) -> (f32, f32) {
         * (-1.666_666_6e-1 + r2 * (8.333_331e-3 + r2 * (-1.984_09e-4 + r2 * 2.752_6e-6)));
     let c =
         1.0 + r2 * (-0.5 + r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5)));
-    let qi = (q as i32) & 3;
-    let (sv, cv) = match qi {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    };
+    // Quadrant k = q mod 4 selects (sin, cos) = (s, c), (c, −s), (−s, −c), (−c, s);
+    // written as selects so the loop stays vectorised.
+    let k = q - 4.0 * (q * 0.25).floor();
+    let swap = k == 1.0 || k == 3.0;
+    let (sv, cv) = if swap { (c, s) } else { (s, c) };
+    let sv = if k >= 2.0 { -sv } else { sv };
+    let cv = if k == 1.0 || k == 2.0 { -cv } else { cv };
     (sv, cv)
 }
 

@@ -1,0 +1,631 @@
+//! `gpu`: the §6 fitness of a whole population in WGSL compute shaders through wgpu (§8).
+//!
+//! Layout of the work. The frames kernel (`shaders/frames.wgsl`, generated per problem by
+//! [`shader`]) runs one invocation per (frame, group of K individuals): it computes θ̂ = Wθ,
+//! the joint limits, unrolled forward kinematics and the D, V, E sums over the markers for its
+//! frame, and each workgroup of WG consecutive frames reduces its per-frame sums pairwise in
+//! workgroup memory into one partial per (individual, block). The reduction kernel
+//! (`shaders/reduce.wgsl`) sums each individual's partials; the host divides by T in f64. No
+//! invocation loops over frames (Mesa llvmpipe silently stops a loop after 65,535
+//! iterations), and f32 sums are only ever pairwise or short (§8).
+//!
+//! Data movement. The motion (θ, q, q̇) goes up once, at construction, frame-contiguous per
+//! marker or column so that neighbouring invocations read neighbouring addresses. Each
+//! `evaluate` writes the genomes (as f32) and the dispatch parameters, submits, and maps P
+//! values back: one map per call, one submit per batch (normally one). Pipelines, bind groups
+//! and buffers are built once and grown only when P grows.
+//!
+//! Splitting, so that no size fails or is truncated: the motion is cut into segments whose
+//! buffers fit the device's storage-binding limit (each with a one-frame halo for the
+//! kinematic velocity); the population into batches whose genome and partial buffers fit it;
+//! and every dispatch into pieces of at most `max_compute_workgroups_per_dimension`
+//! workgroups per dimension, each piece reading its offsets from a uniform at a dynamic
+//! offset.
+
+pub mod context;
+pub mod shader;
+
+use std::num::NonZeroU64;
+
+use wgpu::util::DeviceExt;
+
+pub use context::{adapters, hardware_adapter, list_adapters, AdapterSummary, GpuDevice};
+use shader::{FrameParams, KernelConfig, ReduceParams, REDUCE_WORKGROUP};
+
+use super::{check_shapes, Evaluator};
+use crate::error::{Error, Result};
+use crate::fitness::Problem;
+
+/// Tuning knobs and test overrides of the GPU evaluator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GpuOptions {
+    /// Frames per workgroup (power of two); lowered if the device cannot run that many
+    /// invocations per workgroup.
+    pub workgroup_frames: u32,
+    /// Individuals per invocation K: every motion sample an invocation loads serves K genomes.
+    /// Lowered until the workgroup memory fits the device.
+    pub individuals_per_invocation: u32,
+    /// Caps the workgroups per dispatch dimension below the device's limit (tests of the
+    /// dispatch splitting).
+    pub max_workgroups_per_dimension: Option<u32>,
+    /// Caps the bytes of one storage binding below the device's limit (tests of the motion
+    /// segments and population batches).
+    pub max_binding_bytes: Option<u64>,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions {
+            workgroup_frames: 64,
+            individuals_per_invocation: 4,
+            max_workgroups_per_dimension: None,
+            max_binding_bytes: None,
+        }
+    }
+}
+
+/// The longest per-invocation loop allowed in the reduction (blocks / 256), far below
+/// llvmpipe's 65,535-iteration cut-off.
+const MAX_REDUCE_LOOP: usize = 16_384;
+
+/// A piece of the motion with its own buffers: frames [first_block · WG, …) evaluated, frames
+/// [base, base + len) stored (the evaluated range plus a one-frame halo each side).
+struct Segment {
+    first_block: u32,
+    blocks: u32,
+    base: u32,
+    len: u32,
+    theta: wgpu::Buffer,
+    q: wgpu::Buffer,
+    qd: wgpu::Buffer,
+}
+
+/// Per-population buffers and the bind groups that use them, sized for `groups` individual
+/// groups per batch, `staging_groups` in all, `params` dispatch entries.
+struct Buffers {
+    groups: usize,
+    staging_groups: usize,
+    params_entries: usize,
+    genomes: wgpu::Buffer,
+    sums: wgpu::Buffer,
+    staging: wgpu::Buffer,
+    params: wgpu::Buffer,
+    frame_groups: Vec<wgpu::BindGroup>,
+    reduce_group: wgpu::BindGroup,
+}
+
+/// One dispatch: which segment's bind group (frames kernel) or none (reduction), the uniform
+/// offset, and the workgroup counts.
+struct Dispatch {
+    segment: Option<usize>,
+    offset: u32,
+    x: u32,
+    y: u32,
+}
+
+/// The GPU evaluator.
+pub struct Gpu {
+    dev: GpuDevice,
+    cfg: KernelConfig,
+    frames: usize,
+    genes: usize,
+    blocks: usize,
+    max_dim: u32,
+    batch_groups: usize,
+    param_stride: u64,
+    frames_layout: wgpu::BindGroupLayout,
+    reduce_layout: wgpu::BindGroupLayout,
+    frames_pipeline: wgpu::ComputePipeline,
+    reduce_pipeline: wgpu::ComputePipeline,
+    /// Partial sums, [individual · blocks + block] of one batch; grown with `buffers`.
+    partials: Option<wgpu::Buffer>,
+    segments: Vec<Segment>,
+    buffers: Option<Buffers>,
+    host: Vec<f32>,
+}
+
+fn gpu_err(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Gpu(format!("{what}: {e}"))
+}
+
+impl Gpu {
+    /// The evaluator on the best adapter there is (discrete > integrated > virtual > cpu).
+    pub fn new(problem: &Problem) -> Result<Gpu> {
+        Gpu::with_device(problem, GpuDevice::best()?, GpuOptions::default())
+    }
+
+    /// The evaluator on a given device (tests pass the software adapter they have).
+    pub fn with_device(problem: &Problem, dev: GpuDevice, options: GpuOptions) -> Result<Gpu> {
+        let limits = dev.limits.clone();
+        let t_count = problem.frames();
+        if t_count == 0 || problem.genes() == 0 {
+            return Err(Error::Gpu("the problem has no frames or no genes".into()));
+        }
+        let mut wg = options.workgroup_frames.max(2).next_power_of_two();
+        while wg > 2
+            && (wg > limits.max_compute_invocations_per_workgroup
+                || wg > limits.max_compute_workgroup_size_x)
+        {
+            wg /= 2;
+        }
+        let mut cfg = KernelConfig {
+            workgroup_frames: wg,
+            individuals: options.individuals_per_invocation.max(1),
+            w_in_workgroup: true,
+        };
+        let wg_limit = limits.max_compute_workgroup_storage_size as u64;
+        while cfg.workgroup_bytes(problem) > wg_limit {
+            if cfg.individuals > 1 {
+                cfg.individuals -= 1;
+            } else {
+                cfg.w_in_workgroup = false;
+            }
+        }
+        let k = cfg.individuals as usize;
+        let wg = wg as usize;
+        let blocks = t_count.div_ceil(wg);
+        if blocks.div_ceil(REDUCE_WORKGROUP as usize) > MAX_REDUCE_LOOP {
+            return Err(Error::Gpu(format!(
+                "{t_count} frames is more than this evaluator handles ({} at most)",
+                MAX_REDUCE_LOOP * REDUCE_WORKGROUP as usize * wg
+            )));
+        }
+        let max_dim = limits
+            .max_compute_workgroups_per_dimension
+            .min(options.max_workgroups_per_dimension.unwrap_or(u32::MAX))
+            .max(1);
+        // Shader indices are u32; keep every binding addressable.
+        let max_bind = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size)
+            .min(options.max_binding_bytes.unwrap_or(u64::MAX))
+            .min(u32::MAX as u64 - 255);
+        let (n, cols, genes) = (problem.markers(), problem.columns(), problem.genes());
+        let per_group = (k * genes.max(blocks) * 4) as u64;
+        let batch_groups = (max_bind / per_group) as usize;
+        if batch_groups == 0 {
+            return Err(Error::Gpu(format!(
+                "one group of {k} individuals needs {per_group} bytes per binding, more than \
+                 the device's {max_bind}"
+            )));
+        }
+        let per_frame = (16 * n).max(4 * cols) as u64;
+        let stored = (max_bind / per_frame) as usize;
+        let span = stored.saturating_sub(2) / wg * wg;
+        if span == 0 {
+            return Err(Error::Gpu(format!(
+                "{wg} frames of motion data need more than the device's {max_bind}-byte \
+                 storage bindings"
+            )));
+        }
+
+        let scope = dev.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let oom = dev.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let segments = upload_segments(&dev.device, problem, span, wg);
+        let frames_layout = layout(&dev.device, "frames", &[true, false, true, true, true]);
+        let reduce_layout = layout(&dev.device, "reduce", &[true, false]);
+        let source = shader::frames_kernel(problem, &cfg);
+        let frames_pipeline = pipeline(&dev.device, "frames", &source, &frames_layout);
+        let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
+        if let Some(e) = pollster::block_on(oom.pop()) {
+            return Err(gpu_err("out of memory uploading the motion", e));
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err("building the pipelines", e));
+        }
+        if let Some(e) = dev.take_uncaptured() {
+            return Err(Error::Gpu(e));
+        }
+        let param_stride = (std::mem::size_of::<FrameParams>() as u64)
+            .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
+        Ok(Gpu {
+            dev,
+            cfg,
+            frames: t_count,
+            genes,
+            blocks,
+            max_dim,
+            batch_groups,
+            param_stride,
+            frames_layout,
+            reduce_layout,
+            frames_pipeline,
+            reduce_pipeline,
+            partials: None,
+            segments,
+            buffers: None,
+            host: Vec::new(),
+        })
+    }
+
+    /// The kernel shape chosen for this device (K, WG, where W lives).
+    pub fn kernel_config(&self) -> KernelConfig {
+        self.cfg
+    }
+
+    /// Motion segments in use (1 unless the motion exceeds a storage binding).
+    pub fn segments(&self) -> usize {
+        self.segments.len()
+    }
+
+    /// Makes sure the population buffers hold `groups` groups per batch, `staging_groups` in
+    /// all and `entries` dispatch parameters; rebuilds the bind groups when anything grows.
+    fn ensure_buffers(&mut self, groups: usize, staging_groups: usize, entries: usize) {
+        if let Some(b) = &self.buffers {
+            if b.groups >= groups && b.staging_groups >= staging_groups && b.params_entries >= entries
+            {
+                return;
+            }
+        }
+        let (groups, staging_groups, entries) = match &self.buffers {
+            Some(b) => (
+                groups.max(b.groups),
+                staging_groups.max(b.staging_groups),
+                entries.max(b.params_entries),
+            ),
+            None => (groups, staging_groups, entries),
+        };
+        let k = self.cfg.individuals as usize;
+        let device = &self.dev.device;
+        let buffer = |label: &str, floats: usize, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: (floats.max(1) * 4) as u64,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        use wgpu::BufferUsages as U;
+        let genomes = buffer("genomes", groups * k * self.genes, U::STORAGE | U::COPY_DST);
+        let partials = buffer("partials", groups * k * self.blocks, U::STORAGE);
+        let sums = buffer("sums", groups * k, U::STORAGE | U::COPY_SRC);
+        let staging = buffer("staging", staging_groups * k, U::MAP_READ | U::COPY_DST);
+        let params = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("params"),
+            size: entries.max(1) as u64 * self.param_stride,
+            usage: U::UNIFORM | U::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let uniform = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: &params,
+            offset: 0,
+            size: NonZeroU64::new(std::mem::size_of::<FrameParams>() as u64),
+        });
+        let frame_groups = self
+            .segments
+            .iter()
+            .map(|s| {
+                bind_group(
+                    device,
+                    &self.frames_layout,
+                    &[
+                        uniform.clone(),
+                        genomes.as_entire_binding(),
+                        partials.as_entire_binding(),
+                        s.theta.as_entire_binding(),
+                        s.q.as_entire_binding(),
+                        s.qd.as_entire_binding(),
+                    ],
+                )
+            })
+            .collect();
+        let reduce_group = bind_group(
+            device,
+            &self.reduce_layout,
+            &[
+                uniform.clone(),
+                partials.as_entire_binding(),
+                sums.as_entire_binding(),
+            ],
+        );
+        self.partials = Some(partials);
+        self.buffers = Some(Buffers {
+            groups,
+            staging_groups,
+            params_entries: entries,
+            genomes,
+            sums,
+            staging,
+            params,
+            frame_groups,
+            reduce_group,
+        });
+    }
+
+    /// The dispatches of one batch of `groups` individual groups, appending their uniform
+    /// parameters to `bytes` (one entry every `param_stride` bytes).
+    fn plan_batch(&self, groups: usize, bytes: &mut Vec<u8>) -> Vec<Dispatch> {
+        let stride = self.param_stride as usize;
+        let mut push = |bytes: &mut Vec<u8>, p: &[u8]| {
+            let offset = bytes.len();
+            bytes.extend_from_slice(p);
+            bytes.resize(offset + stride, 0);
+            offset as u32
+        };
+        let dim = self.max_dim as usize;
+        let mut out = Vec::new();
+        for (si, s) in self.segments.iter().enumerate() {
+            for x0 in (0..s.blocks as usize).step_by(dim) {
+                for y0 in (0..groups).step_by(dim) {
+                    let p = FrameParams {
+                        ind_base: y0 as u32,
+                        block_base: s.first_block + x0 as u32,
+                        seg_base: s.base,
+                        seg_len: s.len,
+                    };
+                    out.push(Dispatch {
+                        segment: Some(si),
+                        offset: push(bytes, bytemuck::bytes_of(&p)),
+                        x: (s.blocks as usize - x0).min(dim) as u32,
+                        y: (groups - y0).min(dim) as u32,
+                    });
+                }
+            }
+        }
+        let individuals = groups * self.cfg.individuals as usize;
+        for i0 in (0..individuals).step_by(dim) {
+            let p = ReduceParams {
+                ind_base: i0 as u32,
+                blocks: self.blocks as u32,
+                _pad0: 0,
+                _pad1: 0,
+            };
+            out.push(Dispatch {
+                segment: None,
+                offset: push(bytes, bytemuck::bytes_of(&p)),
+                x: (individuals - i0).min(dim) as u32,
+                y: 1,
+            });
+        }
+        out
+    }
+}
+
+/// Cuts the motion into segments of `span` evaluated frames (a multiple of `wg`) and uploads
+/// each: θ as `[c * len + t]`, q and q̇ as vec4 `[j * len + t]` (t relative to the segment's
+/// first stored frame).
+fn upload_segments(device: &wgpu::Device, problem: &Problem, span: usize, wg: usize) -> Vec<Segment> {
+    let f = &problem.features;
+    let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
+    let mut out = Vec::new();
+    for s0 in (0..t_count).step_by(span) {
+        let s1 = (s0 + span).min(t_count);
+        let base = s0.saturating_sub(1);
+        let end = (s1 + 1).min(t_count);
+        let len = end - base;
+        let mut theta = vec![0.0f32; cols * len];
+        for c in 0..cols {
+            for t in 0..len {
+                theta[c * len + t] = f.theta[(base + t) * cols + c] as f32;
+            }
+        }
+        let vec4 = |src: &[[f64; 3]]| {
+            let mut v = vec![0.0f32; 4 * n * len];
+            for j in 0..n {
+                for t in 0..len {
+                    let p = src[(base + t) * n + j];
+                    let o = 4 * (j * len + t);
+                    v[o] = p[0] as f32;
+                    v[o + 1] = p[1] as f32;
+                    v[o + 2] = p[2] as f32;
+                }
+            }
+            v
+        };
+        let upload = |label: &str, data: &[f32]| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::cast_slice(data),
+                usage: wgpu::BufferUsages::STORAGE,
+            })
+        };
+        out.push(Segment {
+            first_block: (s0 / wg) as u32,
+            blocks: (s1 - s0).div_ceil(wg) as u32,
+            base: base as u32,
+            len: len as u32,
+            theta: upload("theta", &theta),
+            q: upload("q", &vec4(&f.q)),
+            qd: upload("qd", &vec4(&f.qd)),
+        });
+    }
+    out
+}
+
+/// A bind group layout: binding 0 a uniform with a dynamic offset, then storage buffers
+/// (`true` = read-only).
+fn layout(device: &wgpu::Device, label: &str, storage: &[bool]) -> wgpu::BindGroupLayout {
+    let mut entries = vec![wgpu::BindGroupLayoutEntry {
+        binding: 0,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: true,
+            min_binding_size: NonZeroU64::new(std::mem::size_of::<FrameParams>() as u64),
+        },
+        count: None,
+    }];
+    for (i, &read_only) in storage.iter().enumerate() {
+        entries.push(wgpu::BindGroupLayoutEntry {
+            binding: i as u32 + 1,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        });
+    }
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(label),
+        entries: &entries,
+    })
+}
+
+fn pipeline(
+    device: &wgpu::Device,
+    label: &str,
+    source: &str,
+    layout: &wgpu::BindGroupLayout,
+) -> wgpu::ComputePipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts: &[Some(layout)],
+        immediate_size: 0,
+    });
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(label),
+        layout: Some(&pl),
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}
+
+fn bind_group(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    resources: &[wgpu::BindingResource<'_>],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
+        .iter()
+        .enumerate()
+        .map(|(i, r)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: r.clone(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout,
+        entries: &entries,
+    })
+}
+
+impl Evaluator for Gpu {
+    fn describe(&self) -> String {
+        let i = &self.dev.info;
+        format!(
+            "gpu ({}, {:?}, {:?}; {} individuals × {} frames per workgroup{})",
+            i.name,
+            i.backend,
+            i.device_type,
+            self.cfg.individuals,
+            self.cfg.workgroup_frames,
+            if self.cfg.w_in_workgroup {
+                ""
+            } else {
+                ", W from storage"
+            }
+        )
+    }
+
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        check_shapes(self.genes, genomes, out)?;
+        let p = out.len();
+        if p == 0 {
+            return Ok(());
+        }
+        if let Some(e) = self.dev.take_uncaptured() {
+            return Err(Error::Gpu(e));
+        }
+        let k = self.cfg.individuals as usize;
+        let groups = p.div_ceil(k);
+        let batches: Vec<(usize, usize)> = (0..groups)
+            .step_by(self.batch_groups)
+            .map(|g0| (g0, (groups - g0).min(self.batch_groups)))
+            .collect();
+        let mut bytes = Vec::new();
+        let plans: Vec<Vec<Dispatch>> = batches
+            .iter()
+            .map(|&(_, gn)| self.plan_batch(gn, &mut bytes))
+            .collect();
+        let entries = bytes.len() / self.param_stride as usize;
+        self.ensure_buffers(batches[0].1, groups, entries);
+        let device = self.dev.device.clone();
+        let queue = self.dev.queue.clone();
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let b = self.buffers.as_ref().expect("buffers were just ensured");
+        // Written before the first submit, so every batch sees its own entries.
+        queue.write_buffer(&b.params, 0, &bytes);
+        let genes = self.genes;
+        for (&(g0, gn), plan) in batches.iter().zip(&plans) {
+            let (first, count) = (g0 * k, gn * k);
+            self.host.clear();
+            self.host.resize(count * genes, 0.0);
+            let rows = p.min(first + count) - first;
+            for (dst, &src) in self.host.iter_mut().zip(&genomes[first * genes..(first + rows) * genes]) {
+                *dst = src as f32;
+            }
+            // queue.write_buffer is staged and lands before this batch's submit, after the
+            // previous batch's work (the queue is ordered), so one genome buffer serves all.
+            queue.write_buffer(&b.genomes, 0, bytemuck::cast_slice(&self.host));
+            let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("evaluate"),
+            });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("fitness"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&self.frames_pipeline);
+                for d in plan.iter().filter(|d| d.segment.is_some()) {
+                    let seg = d.segment.expect("filtered");
+                    pass.set_bind_group(0, &b.frame_groups[seg], &[d.offset]);
+                    pass.dispatch_workgroups(d.x, d.y, 1);
+                }
+                // Same pass: wgpu orders dispatches that write then read `partials`.
+                pass.set_pipeline(&self.reduce_pipeline);
+                for d in plan.iter().filter(|d| d.segment.is_none()) {
+                    pass.set_bind_group(0, &b.reduce_group, &[d.offset]);
+                    pass.dispatch_workgroups(d.x, d.y, 1);
+                }
+            }
+            enc.copy_buffer_to_buffer(&b.sums, 0, &b.staging, (first * 4) as u64, (count * 4) as u64);
+            queue.submit([enc.finish()]);
+        }
+        // One map for the whole population; poll blocks until the last submit is done and the
+        // map callback has run.
+        let read = (p * 4) as u64;
+        let (tx, rx) = std::sync::mpsc::channel();
+        b.staging
+            .slice(..read)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+        let polled = device.poll(wgpu::PollType::wait_indefinitely());
+        let oom_err = pollster::block_on(oom.pop());
+        let val_err = pollster::block_on(scope.pop());
+        if let Some(e) = val_err {
+            return Err(gpu_err("evaluate", e));
+        }
+        if let Some(e) = oom_err {
+            return Err(gpu_err("evaluate: out of memory", e));
+        }
+        polled.map_err(|e| gpu_err("waiting for the device", e))?;
+        rx.recv()
+            .map_err(|e| gpu_err("reading the results back", e))?
+            .map_err(|e| gpu_err("reading the results back", e))?;
+        {
+            let view = b.staging.slice(..read).get_mapped_range();
+            let sums: &[f32] = bytemuck::cast_slice(&view);
+            let t_count = self.frames as f64;
+            for (o, &s) in out.iter_mut().zip(sums) {
+                let f = s as f64 / t_count;
+                *o = if f.is_finite() { f } else { f64::INFINITY };
+            }
+        }
+        b.staging.unmap();
+        if let Some(e) = self.dev.take_uncaptured() {
+            return Err(Error::Gpu(e));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,506 @@
+//! WGSL for the GPU evaluator: the static reduction shader, the per-problem frames kernel
+//! generated from the `shaders/frames.wgsl` template, and the `#[repr(C)]` mirrors of their
+//! uniform structs.
+//!
+//! The generator bakes the robot's DH constants into unrolled forward kinematics (terms that
+//! are zero or ±1 are folded away here, since a shader compiler may not fold `0.0 * x`),
+//! and the fitness weights, pairs and sizes into constants, so the kernel has no loop over
+//! joints or individuals, only over angle columns and markers. It works for any joint count.
+
+use std::fmt::Write;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::fitness::{JlMode, Problem, VelocityMode};
+use crate::mocap::features::AngleMode;
+
+/// The template of the frames kernel (see its header for bindings).
+pub const FRAMES_TEMPLATE: &str = include_str!("../../../shaders/frames.wgsl");
+/// The per-individual reduction over blocks (see its header for bindings).
+pub const REDUCE_WGSL: &str = include_str!("../../../shaders/reduce.wgsl");
+/// Invocations per workgroup of `reduce.wgsl`.
+pub const REDUCE_WORKGROUP: u32 = 256;
+
+/// Mirror of `Params` in `frames.wgsl`: one dispatch of the frames kernel.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
+pub struct FrameParams {
+    /// First individual group (of K) of the dispatch, batch-local.
+    pub ind_base: u32,
+    /// Global index of the dispatch's first block of frames.
+    pub block_base: u32,
+    /// Global frame index of the bound segment's first stored frame.
+    pub seg_base: u32,
+    /// Frames stored in the bound segment.
+    pub seg_len: u32,
+}
+
+/// Mirror of `Params` in `reduce.wgsl`: one dispatch of the reduction.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
+pub struct ReduceParams {
+    /// First individual of the dispatch, batch-local.
+    pub ind_base: u32,
+    /// Blocks per individual.
+    pub blocks: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+/// The shape choices of one frames kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KernelConfig {
+    /// Frames per workgroup, a power of two ≥ 2.
+    pub workgroup_frames: u32,
+    /// Individuals per invocation K (≥ 1): each loaded frame of motion data serves K genomes.
+    pub individuals: u32,
+    /// Whether W is staged in workgroup memory (else read from the genome buffer directly,
+    /// for genomes too large for the device's workgroup storage).
+    pub w_in_workgroup: bool,
+}
+
+impl KernelConfig {
+    /// Bytes of workgroup memory the kernel declares.
+    pub fn workgroup_bytes(&self, problem: &Problem) -> u64 {
+        let k = self.individuals as u64;
+        let red = k * self.workgroup_frames as u64;
+        let w = if self.w_in_workgroup {
+            k * problem.genes() as u64 + k * separate_wv(problem) as u64
+        } else {
+            0
+        };
+        4 * (red + w)
+    }
+}
+
+/// Whether V is the weighted variant and is used at all.
+fn weighted_v(problem: &Problem) -> bool {
+    problem.params.kind.weights().1 != 0.0 && problem.params.velocity == VelocityMode::Weighted
+}
+
+/// Floats of a separate W' array per individual (xyz angles with weighted V), else 0.
+fn separate_wv(problem: &Problem) -> usize {
+    if weighted_v(problem) && problem.features.angle_mode == AngleMode::Xyz {
+        problem.dof() * problem.markers()
+    } else {
+        0
+    }
+}
+
+/// A WGSL f32 literal.
+fn lit(x: f64) -> String {
+    let v = x as f32;
+    let s = format!("{v:?}");
+    if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+/// Snaps values within 1e-12 of 0 or ±1 to them (cos(π/2) is 6e-17 in f64), so that the
+/// generator can drop the term.
+fn snap(x: f64) -> f64 {
+    for v in [0.0, 1.0, -1.0] {
+        if (x - v).abs() < 1e-12 {
+            return v;
+        }
+    }
+    x
+}
+
+/// A sum of terms coef · product-of-variables, for the symbolic forward kinematics.
+#[derive(Debug, Clone, Default)]
+struct Sym(Vec<(f64, Vec<String>)>);
+
+impl Sym {
+    fn constant(c: f64) -> Sym {
+        if c == 0.0 {
+            Sym::default()
+        } else {
+            Sym(vec![(c, vec![])])
+        }
+    }
+    fn var(c: f64, name: &str) -> Sym {
+        if c == 0.0 {
+            Sym::default()
+        } else {
+            Sym(vec![(c, vec![name.to_string()])])
+        }
+    }
+    fn mul(&self, o: &Sym) -> Sym {
+        let mut out = Vec::new();
+        for (ca, va) in &self.0 {
+            for (cb, vb) in &o.0 {
+                let mut v = va.clone();
+                v.extend(vb.iter().cloned());
+                out.push((ca * cb, v));
+            }
+        }
+        Sym(out)
+    }
+    fn add(mut self, o: Sym) -> Sym {
+        self.0.extend(o.0);
+        self
+    }
+    fn expr(&self) -> String {
+        if self.0.is_empty() {
+            return "0.0".into();
+        }
+        let mut s = String::new();
+        for (i, (c, v)) in self.0.iter().enumerate() {
+            let neg = *c < 0.0;
+            let mag = c.abs();
+            if i == 0 {
+                if neg {
+                    s.push('-');
+                }
+            } else {
+                s.push_str(if neg { " - " } else { " + " });
+            }
+            let factors: Vec<String> = if v.is_empty() || mag != 1.0 {
+                std::iter::once(lit(mag)).chain(v.iter().cloned()).collect()
+            } else {
+                v.clone()
+            };
+            s.push_str(&factors.join(" * "));
+        }
+        s
+    }
+    /// Binds the value to `name` unless it is a constant or a plain variable.
+    fn materialise(self, name: &str, code: &mut String) -> Sym {
+        let simple = self.0.len() == 1 && self.0[0].1.len() <= 1 && {
+            let (c, v) = &self.0[0];
+            v.is_empty() || *c == 1.0
+        };
+        if self.0.is_empty() || simple {
+            return self;
+        }
+        let _ = writeln!(code, "    let {name} = {};", self.expr());
+        Sym::var(1.0, name)
+    }
+}
+
+/// `fn fk(x0: f32, …) -> array<vec3<f32>, M>`: joint limits (EJDM-JL), offsets, then the
+/// standard DH chain A_i = Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(α_i),
+/// returning p_1 … p_M (§6).
+fn fk_function(problem: &Problem) -> String {
+    let joints = &problem.robot.joints;
+    let m_count = joints.len();
+    let args: Vec<String> = (0..m_count).map(|m| format!("x{m}: f32")).collect();
+    let mut code = format!(
+        "fn fk({}) -> array<vec3<f32>, {m_count}> {{\n",
+        args.join(", ")
+    );
+    let p = &problem.params;
+    let mut r: [[Sym; 3]; 3] = Default::default();
+    for (i, row) in r.iter_mut().enumerate() {
+        row[i] = Sym::constant(1.0);
+    }
+    let mut pos: [Sym; 3] = Default::default();
+    let mut outs = Vec::new();
+    for (m, j) in joints.iter().enumerate() {
+        let mut angle = format!("x{m}");
+        if p.kind.limited() {
+            let (lo, hi) = (lit(j.lo), lit(j.hi));
+            let limited = match p.jl_mode {
+                JlMode::Scale => format!("{} * x{m}", lit(p.jl_gamma)),
+                JlMode::Clamp => format!("clamp(x{m}, {lo}, {hi})"),
+            };
+            let _ = writeln!(
+                code,
+                "    let y{m} = select(x{m}, {limited}, x{m} >= {hi} || x{m} < {lo});"
+            );
+            angle = format!("y{m}");
+        }
+        if j.offset != 0.0 {
+            angle = format!("{angle} + {}", lit(j.offset));
+        }
+        let _ = writeln!(code, "    let cs{m} = sincos({angle});");
+        let _ = writeln!(code, "    let s{m} = cs{m}.x;\n    let c{m} = cs{m}.y;");
+        let (sa, ca) = (snap(j.alpha.sin()), snap(j.alpha.cos()));
+        let (s, c) = (format!("s{m}"), format!("c{m}"));
+        // A's rotation and translation, symbolically.
+        let a = [
+            [Sym::var(1.0, &c), Sym::var(-ca, &s), Sym::var(sa, &s)],
+            [Sym::var(1.0, &s), Sym::var(ca, &c), Sym::var(-sa, &c)],
+            [Sym::default(), Sym::constant(sa), Sym::constant(ca)],
+        ];
+        let tr = [Sym::var(j.a, &c), Sym::var(j.a, &s), Sym::constant(j.d)];
+        let mut new_pos: [Sym; 3] = Default::default();
+        for (i, np) in new_pos.iter_mut().enumerate() {
+            let mut acc = pos[i].clone();
+            for (k, t) in tr.iter().enumerate() {
+                acc = acc.add(r[i][k].mul(t));
+            }
+            *np = acc.materialise(&format!("p{m}_{i}"), &mut code);
+        }
+        let mut new_r: [[Sym; 3]; 3] = Default::default();
+        for (i, row) in new_r.iter_mut().enumerate() {
+            for (col, e) in row.iter_mut().enumerate() {
+                let mut acc = Sym::default();
+                for (k, ak) in a.iter().enumerate() {
+                    acc = acc.add(r[i][k].mul(&ak[col]));
+                }
+                // The last joint's rotation is never used.
+                *e = if m + 1 < m_count {
+                    acc.materialise(&format!("r{m}_{i}{col}"), &mut code)
+                } else {
+                    Sym::default()
+                };
+            }
+        }
+        r = new_r;
+        pos = new_pos;
+        outs.push(format!(
+            "vec3<f32>({}, {}, {})",
+            pos[0].expr(),
+            pos[1].expr(),
+            pos[2].expr()
+        ));
+    }
+    let _ = writeln!(
+        code,
+        "    return array<vec3<f32>, {m_count}>(\n        {}\n    );\n}}",
+        outs.join(",\n        ")
+    );
+    code
+}
+
+/// The frames kernel for `problem`, ready for `create_shader_module`.
+pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
+    assert!(
+        cfg.workgroup_frames >= 2 && cfg.workgroup_frames.is_power_of_two(),
+        "workgroup_frames must be a power of two ≥ 2"
+    );
+    assert!(cfg.individuals >= 1, "individuals must be ≥ 1");
+    let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
+    let l_genes = problem.genes();
+    let k_count = cfg.individuals as usize;
+    let wg = cfg.workgroup_frames as usize;
+    let t_count = problem.frames();
+    let blocks = t_count.div_ceil(wg);
+    let params = &problem.params;
+    let (wd, wv_on, we) = params.kind.weights();
+    let wvl = wv_on * params.velocity_weight;
+    let use_d = wd != 0.0;
+    let use_v = wv_on != 0.0;
+    let use_e = we != 0.0 && !problem.features.pairs.is_empty();
+    let kinematic = use_v && params.velocity == VelocityMode::Kinematic;
+    let weighted = use_v && !kinematic;
+    let xyz = problem.features.angle_mode == AngleMode::Xyz;
+    let wv_len = separate_wv(problem);
+
+    let constants = format!(
+        "const T: u32 = {t_count}u;\nconst N: u32 = {n}u;\nconst COLS: u32 = {cols}u;\n\
+         const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst K: u32 = {k_count}u;\n\
+         const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst FPS: f32 = {};",
+        lit(problem.features.fps)
+    );
+
+    let mut workgroup = String::new();
+    let mut load = String::new();
+    if cfg.w_in_workgroup {
+        let _ = writeln!(
+            workgroup,
+            "// W of the workgroup's K individuals, [k * L + m * COLS + c].\n\
+             var<workgroup> w: array<f32, K * L>;"
+        );
+        let _ = writeln!(
+            load,
+            "    for (var x = l; x < K * L; x += WG) {{\n        w[x] = genomes[i0 * L + x];\n    }}\n    workgroupBarrier();"
+        );
+        if wv_len > 0 {
+            let _ = writeln!(
+                workgroup,
+                "// Per-marker velocity weights W'_mj = W_m,3j + W_m,3j+1 + W_m,3j+2, [k * M * N + m * N + j].\n\
+                 var<workgroup> wv: array<f32, K * M * N>;"
+            );
+            let _ = writeln!(
+                load,
+                "    for (var x = l; x < K * M * N; x += WG) {{\n        let k = x / (M * N);\n        \
+                 let mj = x % (M * N);\n        let base = k * L + (mj / N) * COLS + 3u * (mj % N);\n        \
+                 wv[x] = w[base] + w[base + 1u] + w[base + 2u];\n    }}\n    workgroupBarrier();"
+            );
+        }
+    }
+    // Expressions for W_k[idx] and W'_k[m][j] (idx and j are WGSL expressions).
+    let w_at = |k: usize, idx: &str| {
+        if cfg.w_in_workgroup {
+            format!("w[{}u + {idx}]", k * l_genes)
+        } else {
+            format!("genomes[(i0 + {k}u) * L + {idx}]")
+        }
+    };
+    let wv_at = |k: usize, m: usize, j: &str| {
+        if !xyz {
+            w_at(k, &format!("{}u + {j}", m * cols))
+        } else if cfg.w_in_workgroup {
+            format!("wv[{}u + {j}]", k * m_count * n + m * n)
+        } else {
+            let b = format!("{}u + 3u * {j}", m * cols);
+            format!(
+                "({} + {} + {})",
+                w_at(k, &b),
+                w_at(k, &format!("{b} + 1u")),
+                w_at(k, &format!("{b} + 2u"))
+            )
+        }
+    };
+
+    let mut body = String::new();
+    let b = &mut body;
+    let km = || (0..k_count).flat_map(|k| (0..m_count).map(move |m| (k, m)));
+    // θ̂ = W θ at t (and at the gradient's neighbours lo, hi for kinematic V).
+    let at_sets: &[&str] = if kinematic { &["", "lo", "hi"] } else { &[""] };
+    if kinematic {
+        let _ = writeln!(
+            b,
+            "    // numpy.gradient: central differences, one-sided at the ends.\n    \
+             let tlo = select(tc - 1u, 0u, tc == 0u);\n    let thi = select(tc + 1u, T - 1u, tc == T - 1u);\n    \
+             let hs = FPS / f32(thi - tlo);\n    let llo = tlo - params.seg_base;\n    let lhi = thi - params.seg_base;"
+        );
+    }
+    for set in at_sets {
+        for (k, m) in km() {
+            let _ = writeln!(b, "    var a{set}{k}_{m} = 0.0;");
+        }
+    }
+    let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
+    for set in at_sets {
+        let idx = if set.is_empty() {
+            "lt".to_string()
+        } else {
+            format!("l{set}")
+        };
+        let _ = writeln!(b, "        let th{set} = theta[c * sl + {idx}];");
+    }
+    for (k, m) in km() {
+        let _ = writeln!(
+            b,
+            "        let w{k}_{m} = {};",
+            w_at(k, &format!("{}u + c", m * cols))
+        );
+        for set in at_sets {
+            let _ = writeln!(b, "        a{set}{k}_{m} += w{k}_{m} * th{set};");
+        }
+    }
+    let _ = writeln!(b, "    }}");
+    let call = |set: &str, k: usize| {
+        let a: Vec<String> = (0..m_count).map(|m| format!("a{set}{k}_{m}")).collect();
+        format!("fk({})", a.join(", "))
+    };
+    for k in 0..k_count {
+        let _ = writeln!(b, "    let p{k} = {};", call("", k));
+    }
+    if kinematic {
+        for k in 0..k_count {
+            let _ = writeln!(b, "    let plo{k} = {};", call("lo", k));
+            let _ = writeln!(b, "    let phi{k} = {};", call("hi", k));
+            for m in 0..m_count {
+                let _ = writeln!(b, "    let u{k}_{m} = (phi{k}[{m}] - plo{k}[{m}]) * hs;");
+            }
+        }
+    }
+    if weighted {
+        for (k, m) in km() {
+            let _ = writeln!(b, "    var u{k}_{m} = vec3<f32>(0.0);");
+        }
+        let _ = writeln!(
+            b,
+            "    for (var j = 0u; j < N; j++) {{\n        let y = qd[j * sl + lt].xyz;"
+        );
+        for (k, m) in km() {
+            let _ = writeln!(b, "        u{k}_{m} += {} * y;", wv_at(k, m, "j"));
+        }
+        let _ = writeln!(b, "    }}");
+    }
+    for k in 0..k_count {
+        let _ = writeln!(b, "    var d{k} = 0.0;\n    var v{k} = 0.0;\n    var e{k} = 0.0;");
+    }
+    if use_d || use_v {
+        let _ = writeln!(b, "    for (var j = 0u; j < N; j++) {{");
+        if use_d {
+            let _ = writeln!(b, "        let x = q[j * sl + lt].xyz;");
+        }
+        if use_v {
+            let _ = writeln!(b, "        let y = qd[j * sl + lt].xyz;");
+        }
+        for (k, m) in km() {
+            if use_d {
+                let _ = writeln!(
+                    b,
+                    "        let dp{k}_{m} = p{k}[{m}] - x;\n        d{k} += sqrt(dot(dp{k}_{m}, dp{k}_{m}));"
+                );
+            }
+            if use_v {
+                let _ = writeln!(
+                    b,
+                    "        let dv{k}_{m} = u{k}_{m} - y;\n        v{k} += sqrt(dot(dv{k}_{m}, dv{k}_{m}));"
+                );
+            }
+        }
+        let _ = writeln!(b, "    }}");
+    }
+    if use_e {
+        for (i, &(m, j)) in problem.features.pairs.iter().enumerate() {
+            let _ = writeln!(b, "    let z{i} = q[{j}u * sl + lt].xyz;");
+            for k in 0..k_count {
+                let _ = writeln!(
+                    b,
+                    "    let de{k}_{i} = p{k}[{m}] - z{i};\n    e{k} += sqrt(dot(de{k}_{i}, de{k}_{i}));"
+                );
+            }
+        }
+    }
+    for k in 0..k_count {
+        let mut terms = Vec::new();
+        if use_d {
+            terms.push(format!("{} * d{k}", lit(wd)));
+        }
+        if use_v {
+            terms.push(format!("{} * v{k}", lit(wvl)));
+        }
+        if use_e {
+            terms.push(format!("{} * e{k}", lit(we)));
+        }
+        if terms.is_empty() {
+            terms.push("0.0".into());
+        }
+        let _ = writeln!(
+            b,
+            "    red[{}u + l] = select(0.0, {}, t < T);",
+            k * wg,
+            terms.join(" + ")
+        );
+    }
+
+    let mut out = String::with_capacity(FRAMES_TEMPLATE.len() + body.len() + 4096);
+    for line in FRAMES_TEMPLATE.lines() {
+        match line.trim_end() {
+            "//#CONSTANTS" => out.push_str(&constants),
+            "//#WORKGROUP" => out.push_str(&workgroup),
+            "//#FK" => out.push_str(&fk_function(problem)),
+            "//#LOAD_W" => out.push_str(&load),
+            "//#BODY" => out.push_str(&body),
+            _ => out.push_str(line),
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symbolic_terms_fold_constants() {
+        let s = Sym::var(1.0, "c0").mul(&Sym::constant(0.5));
+        assert_eq!(s.expr(), "0.5 * c0");
+        let z = Sym::var(0.0, "c0").add(Sym::constant(-2.0));
+        assert_eq!(z.expr(), "-2.0");
+        assert_eq!(lit(1e-5), "1e-5");
+        assert_eq!(lit(3.0), "3.0");
+    }
+}

@@ -1,0 +1,337 @@
+//! Physics playback of a joint trajectory in rapier3d (§9): the robot as a multibody of
+//! revolute joints, torque-limited PD motors with gravity compensation, tracking error,
+//! velocity/acceleration limit violations, self-collisions and the real-time factor.
+//!
+//! Timing: the commanded angles q*(t) are held for one motion frame (zero-order hold) while
+//! physics takes `substeps` steps of dt = 1/(fps·substeps). The motor law is evaluated at the
+//! start of every physics step from the multibody's state. The simulation starts at the first
+//! commanded pose with zero velocity. Frame t of the output is the state at time t/fps, before
+//! that frame's target acts, so it is compared with the command for the same instant.
+//!
+//! Motor law, per joint, N·m:
+//! τ = clamp(kp·(q* − q) + kd·(q̇* − q̇) + τ_g(q), ±τmax), where τ_g is the torque that holds
+//! the current configuration against gravity, from the robot description (see
+//! [`gravity_torques`]). τ_g is inside the clamp: τmax is the motor's limit on its total
+//! output. q̇* comes from the trajectory by finite differences (central, one-sided at the
+//! ends). Playback is deterministic: rapier runs single-threaded, so the same input gives
+//! bit-identical angles and torques (the wall-clock fields of the report aside).
+
+mod collision;
+mod metrics;
+mod model;
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+pub use collision::{CollisionPair, SelfCollision};
+pub use metrics::{gradient, second_difference, LimitViolations, TrackingError, Violations};
+pub use model::{gravity_torques, GRAVITY};
+
+use crate::error::{Error, Result};
+use crate::robot::Robot;
+use collision::{CollisionLog, LinkCapsules};
+use model::{motor_law, ArmModel, MotorGains};
+
+/// Playback settings. Defaults are the thesis' gains (§9).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlaybackOptions {
+    /// Physics steps per motion frame (≥ 1); dt = 1/(fps·substeps).
+    pub substeps: usize,
+    /// Add the model's gravity-holding torque to the motor law (`--no-gravity-comp` clears it).
+    pub gravity_comp: bool,
+    /// Position gain P, N·m/rad.
+    pub kp: f64,
+    /// Velocity gain D, N·m·s/rad.
+    pub kd: f64,
+    /// Motor torque limit τmax, N·m (limits the total, gravity compensation included).
+    pub tau_max: f64,
+    /// Radius of the link capsules used for self-collision checks and the inertia stand-in, m.
+    pub link_radius: f64,
+}
+
+impl Default for PlaybackOptions {
+    fn default() -> Self {
+        PlaybackOptions {
+            substeps: 4,
+            gravity_comp: true,
+            kp: 250.0,
+            kd: 150.0,
+            tau_max: 150.0,
+            link_radius: 0.04,
+        }
+    }
+}
+
+impl PlaybackOptions {
+    /// Checks that every setting is usable.
+    pub fn validate(&self) -> Result<()> {
+        if self.substeps == 0 {
+            return Err(Error::param(
+                "substeps",
+                self.substeps,
+                "must be at least 1",
+            ));
+        }
+        for (name, v) in [("kp", self.kp), ("kd", self.kd)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::param(name, v, "must be finite and ≥ 0"));
+            }
+        }
+        for (name, v) in [("tau_max", self.tau_max), ("link_radius", self.link_radius)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::param(name, v, "must be finite and > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Commanded joint angles: `angles[t * dof + i]`, rad, at `fps` Hz.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// Frame rate, Hz.
+    pub fps: f64,
+    /// Joints per frame.
+    pub dof: usize,
+    /// Joint angles, rad, frame-major.
+    pub angles: Vec<f64>,
+}
+
+impl Trajectory {
+    /// Number of frames (`angles.len() / dof`; 0 when `dof` is 0).
+    pub fn frames(&self) -> usize {
+        self.angles.len().checked_div(self.dof).unwrap_or(0)
+    }
+
+    /// Errors on a non-positive or non-finite fps, zero dof, no frames, a length that is not a
+    /// multiple of dof, or a NaN/infinite angle (naming its frame and joint).
+    pub fn validate(&self) -> Result<()> {
+        let err = |what: String| Error::Data {
+            context: "trajectory".into(),
+            what,
+        };
+        if !(self.fps.is_finite() && self.fps > 0.0) {
+            return Err(err(format!("fps {} must be finite and > 0", self.fps)));
+        }
+        if self.dof == 0 {
+            return Err(err("dof must be at least 1".into()));
+        }
+        if self.angles.is_empty() {
+            return Err(err("has no frames".into()));
+        }
+        if !self.angles.len().is_multiple_of(self.dof) {
+            return Err(err(format!(
+                "{} angles is not a whole number of frames of {} joints",
+                self.angles.len(),
+                self.dof
+            )));
+        }
+        if let Some(k) = self.angles.iter().position(|a| !a.is_finite()) {
+            return Err(err(format!(
+                "angle of joint {} in frame {} is {}",
+                k % self.dof + 1,
+                k / self.dof,
+                self.angles[k]
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Result of a playback. Arrays are frame-major like [`Trajectory::angles`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Playback {
+    /// Simulated joint angles at each frame's instant, rad.
+    pub simulated: Vec<f64>,
+    /// Simulated joint velocities (from the multibody, not differenced), rad/s.
+    pub simulated_vel: Vec<f64>,
+    /// Motor law output τ at each frame's instant, per joint, N·m.
+    pub torque: Vec<f64>,
+    /// Summary numbers.
+    pub report: PlaybackReport,
+}
+
+/// Torque use per joint.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TorqueUse {
+    /// Largest |τ| over frames, N·m.
+    pub peak_nm: Vec<f64>,
+    /// Frames in which the law hit ±τmax.
+    pub saturated_frames: Vec<usize>,
+}
+
+/// What a playback reports (§9).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlaybackReport {
+    /// Robot name.
+    pub robot: String,
+    /// Motion frames.
+    pub frames: usize,
+    /// Motion frame rate, Hz.
+    pub fps: f64,
+    /// Physics steps per frame.
+    pub substeps: usize,
+    /// Physics step, s.
+    pub dt: f64,
+    /// Simulated time, (frames − 1)/fps, s.
+    pub simulated_s: f64,
+    /// Settings used.
+    pub options: PlaybackOptions,
+    /// Tracking error per joint.
+    pub tracking: TrackingError,
+    /// Torque use per joint.
+    pub torque: TorqueUse,
+    /// Velocity and acceleration limit violations, commanded and simulated.
+    pub violations: Violations,
+    /// Penetrations between non-adjacent links.
+    pub self_collision: SelfCollision,
+    /// Wall-clock time of the simulation loop, s (not deterministic).
+    pub wall_s: f64,
+    /// Simulated seconds per wall-clock second (not deterministic).
+    pub real_time_factor: f64,
+}
+
+/// Plays `traj` back on `robot` and measures how well the simulated arm follows it.
+pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Result<Playback> {
+    robot.validate()?;
+    traj.validate()?;
+    opts.validate()?;
+    let dof = robot.dof();
+    if traj.dof != dof {
+        return Err(Error::Data {
+            context: "trajectory".into(),
+            what: format!(
+                "has {} joints per frame, robot `{}` has {dof}",
+                traj.dof, robot.name
+            ),
+        });
+    }
+    let frames = traj.frames();
+    let fps = traj.fps;
+    let dt = 1.0 / (fps * opts.substeps as f64);
+    let gains = MotorGains {
+        kp: opts.kp,
+        kd: opts.kd,
+        tau_max: opts.tau_max,
+        gravity_comp: opts.gravity_comp,
+    };
+    let commanded_vel = gradient(&traj.angles, dof, fps);
+
+    let mut model = ArmModel::new(robot, dt, opts.link_radius);
+    model.set_state(&traj.angles[..dof]);
+    let capsules = LinkCapsules::new(robot, opts.link_radius);
+    let mut collisions = CollisionLog::new(&capsules);
+
+    let mut simulated = Vec::with_capacity(frames * dof);
+    let mut simulated_vel = Vec::with_capacity(frames * dof);
+    let mut torque = Vec::with_capacity(frames * dof);
+    let mut saturated_frames = vec![0usize; dof];
+
+    let start = Instant::now();
+    for t in 0..frames {
+        let target = &traj.angles[t * dof..(t + 1) * dof];
+        let target_vel = &commanded_vel[t * dof..(t + 1) * dof];
+        let (q, qd) = model.state();
+        collisions.record(&capsules, t, &capsules.penetrations(&model.link_poses())?);
+        let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
+        for (i, o) in out.iter().enumerate() {
+            torque.push(o.tau);
+            saturated_frames[i] += usize::from(o.saturated);
+        }
+        simulated.extend_from_slice(&q);
+        simulated_vel.extend_from_slice(&qd);
+        if t + 1 == frames {
+            break;
+        }
+        model.drive(&gains, &out, target, target_vel);
+        model.step();
+        for _ in 1..opts.substeps {
+            let (q, qd) = model.state();
+            let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
+            model.drive(&gains, &out, target, target_vel);
+            model.step();
+        }
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    let simulated_s = (frames - 1) as f64 / fps;
+
+    if let Some(k) = simulated.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Data {
+            context: "playback".into(),
+            what: format!(
+                "simulation diverged: joint {} is {} at frame {}",
+                k % dof + 1,
+                simulated[k],
+                k / dof
+            ),
+        });
+    }
+
+    let sim_vel_fd = gradient(&simulated, dof, fps);
+    let violations = Violations {
+        velocity_commanded: LimitViolations::check(&commanded_vel, dof, robot.velocity_limit),
+        velocity_simulated: LimitViolations::check(&sim_vel_fd, dof, robot.velocity_limit),
+        acceleration_commanded: LimitViolations::check(
+            &second_difference(&traj.angles, dof, fps),
+            dof,
+            robot.acceleration_limit,
+        ),
+        acceleration_simulated: LimitViolations::check(
+            &second_difference(&simulated, dof, fps),
+            dof,
+            robot.acceleration_limit,
+        ),
+    };
+    let mut peak_nm = vec![0.0f64; dof];
+    for (k, tau) in torque.iter().enumerate() {
+        peak_nm[k % dof] = peak_nm[k % dof].max(tau.abs());
+    }
+    let report = PlaybackReport {
+        robot: robot.name.clone(),
+        frames,
+        fps,
+        substeps: opts.substeps,
+        dt,
+        simulated_s,
+        options: opts.clone(),
+        tracking: TrackingError::compute(&simulated, &traj.angles, dof),
+        torque: TorqueUse {
+            peak_nm,
+            saturated_frames,
+        },
+        violations,
+        self_collision: collisions.finish(&capsules),
+        wall_s,
+        real_time_factor: if wall_s > 0.0 {
+            simulated_s / wall_s
+        } else {
+            f64::INFINITY
+        },
+    };
+    Ok(Playback {
+        simulated,
+        simulated_vel,
+        torque,
+        report,
+    })
+}
+
+/// World positions (m) of the multibody's link frames 1..=M after setting the joint angles
+/// `angles` (rad) directly (no simulation); reproduces [`Robot::joint_positions`]. Missing
+/// angles count as zero, extra ones are ignored.
+pub fn multibody_link_positions(robot: &Robot, angles: &[f64]) -> Vec<[f64; 3]> {
+    let mut model = ArmModel::new(robot, 1.0 / 480.0, PlaybackOptions::default().link_radius);
+    model.set_state(angles);
+    model
+        .link_poses()
+        .iter()
+        .map(|p| {
+            [
+                p.translation.x as f64,
+                p.translation.y as f64,
+                p.translation.z as f64,
+            ]
+        })
+        .collect()
+}
