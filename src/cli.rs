@@ -103,6 +103,8 @@ pub enum Command {
     },
     /// Time population evaluations on each backend.
     Bench(BenchArgs),
+    /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
+    Playback(PlaybackArgs),
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -294,6 +296,33 @@ pub struct OptimizeArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Play the best trajectory back in the physics simulation afterwards.
+    #[arg(long)]
+    pub playback: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PlaybackArgs {
+    /// A results folder (from `optimize`) or a trajectory.csv.
+    pub input: PathBuf,
+    /// Motion to recompute the §6 metrics against (default: the one in config.toml).
+    #[arg(long)]
+    pub motion: Option<PathBuf>,
+    /// Robot for a bare trajectory.csv (default: the results' robot, else ur5).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Physics steps per motion frame.
+    #[arg(long, default_value_t = 4)]
+    pub substeps: usize,
+    /// Switch off the model-based gravity compensation.
+    #[arg(long)]
+    pub no_gravity_comp: bool,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Where playback.csv and playback.json go (default: beside the trajectory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]

@@ -14,11 +14,13 @@ use mocap_retarget::ga::{self, GaConfig, GenRecord, Observer, RunResult, RunStat
 use mocap_retarget::mocap::{
     self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
 };
+use mocap_retarget::playback;
 use mocap_retarget::report::{num, sha256_file, write_atomic, write_json};
 use mocap_retarget::robot::Robot;
 
 use crate::cli::{
     BenchArgs, Cli, Command, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs, OutFormat,
+    PlaybackArgs,
 };
 
 /// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md).
@@ -35,7 +37,7 @@ pub fn run(cli: Cli) -> Result<()> {
             format,
             out,
         } => features_cmd(&motion, &features, &robot, format, out.as_deref()),
-        Command::Optimize(args) => optimize(&args).map(|_| ()),
+        Command::Optimize(args) => optimize(&args),
         Command::Evaluate {
             motion,
             features,
@@ -66,6 +68,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
+        Command::Playback(args) => playback(&args),
     }
 }
 
@@ -362,19 +365,20 @@ impl Observer for Progress {
     }
 }
 
-#[derive(Serialize)]
-struct RunConfigFile<'a> {
-    program: &'a str,
-    version: &'a str,
+/// `config.toml` of a results folder: every resolved parameter, enough to rebuild the problem.
+#[derive(Serialize, serde::Deserialize)]
+struct RunConfigFile {
+    program: String,
+    version: String,
     motion: String,
     motion_sha256: String,
-    markers: &'a str,
-    robot: &'a str,
-    backend_requested: &'a str,
+    markers: String,
+    robot: String,
+    backend_requested: String,
     backend: String,
     features: FeatureOptions,
     fitness: FitnessParams,
-    ga: &'a GaConfig,
+    ga: GaConfig,
     genes: usize,
     indpb_resolved: f64,
 }
@@ -384,13 +388,7 @@ fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
     w.chunks(cols).map(|r| r.to_vec()).collect()
 }
 
-pub struct OptimizeOutcome {
-    pub results: Vec<RunResult>,
-    pub summary: ga::Summary,
-    pub backend: String,
-}
-
-fn optimize(args: &OptimizeArgs) -> Result<OptimizeOutcome> {
+fn optimize(args: &OptimizeArgs) -> Result<()> {
     let cfg = args.ga.config()?;
     let s = setup(&args.motion, &args.features, &args.fitness)?;
     let genes = s.problem.genes();
@@ -440,11 +438,18 @@ fn optimize(args: &OptimizeArgs) -> Result<OptimizeOutcome> {
     if !args.quiet {
         print_summary(&args.out, &s, &results, &summary, wall);
     }
-    Ok(OptimizeOutcome {
-        results,
-        summary,
-        backend: backend_desc,
-    })
+    if args.playback {
+        playback(&PlaybackArgs {
+            input: args.out.clone(),
+            motion: None,
+            robot: None,
+            substeps: 4,
+            no_gravity_comp: false,
+            json: false,
+            out: None,
+        })?;
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -462,17 +467,17 @@ fn write_results(
     let p = &s.problem;
     let cols = p.columns();
     let config = RunConfigFile {
-        program: env!("CARGO_PKG_NAME"),
-        version: env!("CARGO_PKG_VERSION"),
+        program: env!("CARGO_PKG_NAME").into(),
+        version: env!("CARGO_PKG_VERSION").into(),
         motion: args.motion.file.display().to_string(),
         motion_sha256: sha256_file(&args.motion.file)?,
-        markers: &args.features.markers,
-        robot: &args.fitness.robot,
-        backend_requested: args.backend.name(),
+        markers: args.features.markers.clone(),
+        robot: args.fitness.robot.clone(),
+        backend_requested: args.backend.name().into(),
         backend: format!("{} ({backend_desc})", chosen.name()),
         features: args.features.options(),
         fitness: p.params,
-        ga: cfg,
+        ga: cfg.clone(),
         genes: p.genes(),
         indpb_resolved: cfg.indpb_for(p.genes()),
     };
@@ -749,6 +754,7 @@ fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
         backend: backend_kind,
         out: out.to_path_buf(),
         quiet,
+        playback: true,
     };
     if !quiet {
         eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");
@@ -895,5 +901,187 @@ fn bench(args: &BenchArgs) -> Result<()> {
             r["adapter"].as_str().unwrap_or("")
         );
     }
+    Ok(())
+}
+
+/// Reads a trajectory.csv (`frame,time,joint1..jointM`), naming the line of any bad value.
+fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        bail!("{}: empty file", path.display());
+    };
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols.len() < 3 || cols[0] != "frame" || cols[1] != "time" {
+        bail!(
+            "{}: header must be `frame,time,joint1,…`; found `{header}`",
+            path.display()
+        );
+    }
+    for (i, c) in cols[2..].iter().enumerate() {
+        if *c != format!("joint{}", i + 1) {
+            bail!(
+                "{}: column {} is `{c}`, expected `joint{}`",
+                path.display(),
+                i + 3,
+                i + 1
+            );
+        }
+    }
+    let dof = cols.len() - 2;
+    let mut times = Vec::new();
+    let mut angles = Vec::new();
+    for (ln, line) in lines {
+        let vals: Vec<&str> = line.split(',').map(str::trim).collect();
+        if vals.len() != cols.len() {
+            bail!(
+                "{}:{}: {} values, the header has {} columns (missing column?)",
+                path.display(),
+                ln + 1,
+                vals.len(),
+                cols.len()
+            );
+        }
+        let parse = |v: &str, c: usize| -> Result<f64> {
+            match v.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(x),
+                _ => bail!(
+                    "{}:{}: column `{}` is `{v}`, not a finite number",
+                    path.display(),
+                    ln + 1,
+                    cols[c]
+                ),
+            }
+        };
+        times.push(parse(vals[1], 1)?);
+        for c in 2..vals.len() {
+            angles.push(parse(vals[c], c)?);
+        }
+    }
+    if times.len() < 2 {
+        bail!("{}: needs at least 2 frames", path.display());
+    }
+    let dt = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
+    if !(dt > 0.0) {
+        bail!("{}: the time column does not increase", path.display());
+    }
+    let fps = (1.0 / dt * 1e6).round() / 1e6;
+    Ok(playback::Trajectory { fps, dof, angles })
+}
+
+fn playback(args: &PlaybackArgs) -> Result<()> {
+    let (dir, traj_path) = if args.input.is_dir() {
+        (args.input.clone(), args.input.join("trajectory.csv"))
+    } else {
+        let parent = args
+            .input
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        (parent, args.input.clone())
+    };
+    let config: Option<RunConfigFile> = match std::fs::read_to_string(dir.join("config.toml")) {
+        Ok(text) => {
+            Some(toml::from_str(&text).with_context(|| format!("{}/config.toml", dir.display()))?)
+        }
+        Err(_) => None,
+    };
+    let robot_spec = args
+        .robot
+        .clone()
+        .or_else(|| config.as_ref().map(|c| c.robot.clone()))
+        .unwrap_or_else(|| "ur5".into());
+    let robot = Robot::load(&robot_spec)?;
+    let traj = read_trajectory(&traj_path)?;
+    if traj.dof != robot.dof() {
+        bail!(
+            "{}: {} joint columns, but robot `{}` has {} joints",
+            traj_path.display(),
+            traj.dof,
+            robot.name,
+            robot.dof()
+        );
+    }
+    let opts = playback::PlaybackOptions {
+        substeps: args.substeps,
+        gravity_comp: !args.no_gravity_comp,
+        ..Default::default()
+    };
+    let result = playback::simulate(&robot, &traj, &opts)?;
+    // The §6 metrics from the simulated angles, when the problem can be rebuilt.
+    let metrics = match &config {
+        Some(c) => {
+            let motion = args
+                .motion
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(&c.motion));
+            let prepared = Prepared::load(&motion, &LoadOptions::default())?;
+            let set = MarkerSet::load(&c.markers)?;
+            let features = prepared.features(&set, &c.features, robot.reach())?;
+            let problem = Problem::new(robot.clone(), features, c.fitness)?;
+            if problem.frames() != traj.frames() {
+                bail!(
+                    "{}: {} frames, but the motion {} has {}",
+                    traj_path.display(),
+                    traj.frames(),
+                    motion.display(),
+                    problem.frames()
+                );
+            }
+            let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+            let commanded = problem.evaluate_angles(&best, &traj.angles);
+            let simulated = problem.evaluate_angles(&best, &result.simulated);
+            Some(json!({ "commanded": commanded, "simulated": simulated }))
+        }
+        None => None,
+    };
+    let out_dir = args.out.clone().unwrap_or(dir);
+    let dof = robot.dof();
+    let mut csv = String::from("frame,time");
+    for kind in ["cmd", "sim", "torque"] {
+        for m in 1..=dof {
+            csv.push_str(&format!(",joint{m}_{kind}"));
+        }
+    }
+    csv.push('\n');
+    for t in 0..traj.frames() {
+        csv.push_str(&format!("{t},{}", num(t as f64 / traj.fps)));
+        for v in traj.angles[t * dof..(t + 1) * dof]
+            .iter()
+            .chain(&result.simulated[t * dof..(t + 1) * dof])
+            .chain(&result.torque[t * dof..(t + 1) * dof])
+        {
+            csv.push_str(&format!(",{}", num(*v)));
+        }
+        csv.push('\n');
+    }
+    write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
+    let mut doc = serde_json::to_value(&result.report)?;
+    doc["metrics"] = metrics.unwrap_or(Value::Null);
+    write_json(&out_dir.join("playback.json"), &doc)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    let r = &result.report;
+    println!(
+        "playback: {} frames at {} Hz, {} substeps, real-time factor {:.1}",
+        r.frames, r.fps, r.substeps, r.real_time_factor
+    );
+    println!("{:>6} {:>12} {:>12}", "joint", "rms err rad", "max err rad");
+    for m in 0..dof {
+        println!(
+            "{:>6} {:>12.5} {:>12.5}",
+            m + 1,
+            r.tracking.rms_rad[m],
+            r.tracking.max_rad[m]
+        );
+    }
+    println!("self-collision frames: {}", r.self_collision.frames);
+    println!("wrote {}/playback.csv and playback.json", out_dir.display());
     Ok(())
 }

@@ -253,7 +253,10 @@ impl Problem {
                     v += dist(vel, *qdj);
                 }
             }
-            let e = f.pairs.iter().map(|&(m, j)| dist(pt[m], q[j])).sum();
+            let e = f
+                .pairs
+                .iter()
+                .fold(0.0, |acc, &(m, j)| acc + dist(pt[m], q[j]));
             out.push(Terms { d, v, e });
         }
         out

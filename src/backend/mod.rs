@@ -3,6 +3,7 @@
 
 pub mod cpu;
 pub mod cpu_ref;
+pub mod gpu;
 
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,8 @@ pub enum BackendKind {
     CpuRef,
     /// f32, multithreaded, vectorised.
     Cpu,
+    /// WGSL compute shaders through wgpu, on the best adapter (a software one included).
+    Gpu,
 }
 
 impl BackendKind {
@@ -36,6 +39,7 @@ impl BackendKind {
             BackendKind::Auto => "auto",
             BackendKind::CpuRef => "cpu-ref",
             BackendKind::Cpu => "cpu",
+            BackendKind::Gpu => "gpu",
         }
     }
 }
@@ -44,9 +48,20 @@ impl BackendKind {
 pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(cpu_ref::CpuRef::new(problem.clone())), kind),
-        BackendKind::Cpu | BackendKind::Auto => {
-            (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu)
-        }
+        BackendKind::Cpu => (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu),
+        BackendKind::Gpu => (Box::new(gpu::Gpu::new(problem)?), BackendKind::Gpu),
+        // A real GPU if there is one; a software adapter is slower than `cpu`.
+        BackendKind::Auto => match gpu::hardware_adapter() {
+            Some(adapter) => {
+                let dev = gpu::GpuDevice::new(&adapter)?;
+                let options = gpu::GpuOptions::default();
+                (
+                    Box::new(gpu::Gpu::with_device(problem, dev, options)?),
+                    BackendKind::Gpu,
+                )
+            }
+            None => (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu),
+        },
     })
 }
 

@@ -54,7 +54,7 @@ impl std::str::FromStr for Scale {
 }
 
 /// Options of the feature pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct FeatureOptions {
     pub angles: AngleMode,
     pub scale: Scale,

@@ -1,6 +1,9 @@
 //! Result files: every file is written to a temporary name beside its target and renamed
 //! into place, so an interrupted run never leaves a complete-looking partial file.
 
+pub mod plots;
+pub mod viewer;
+
 use std::io::Write;
 use std::path::Path;
 

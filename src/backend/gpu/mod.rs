@@ -87,6 +87,8 @@ struct Buffers {
     staging_groups: usize,
     params_entries: usize,
     genomes: wgpu::Buffer,
+    /// Partial sums of one batch, [individual · blocks + block] (only the bind groups use it).
+    _partials: wgpu::Buffer,
     sums: wgpu::Buffer,
     staging: wgpu::Buffer,
     params: wgpu::Buffer,
@@ -117,8 +119,6 @@ pub struct Gpu {
     reduce_layout: wgpu::BindGroupLayout,
     frames_pipeline: wgpu::ComputePipeline,
     reduce_pipeline: wgpu::ComputePipeline,
-    /// Partial sums, [individual · blocks + block] of one batch; grown with `buffers`.
-    partials: Option<wgpu::Buffer>,
     segments: Vec<Segment>,
     buffers: Option<Buffers>,
     host: Vec<f32>,
@@ -231,7 +231,6 @@ impl Gpu {
             reduce_layout,
             frames_pipeline,
             reduce_pipeline,
-            partials: None,
             segments,
             buffers: None,
             host: Vec::new(),
@@ -248,11 +247,19 @@ impl Gpu {
         self.segments.len()
     }
 
+    /// Individuals evaluated per submit (the population is split into batches of this size
+    /// when its buffers would exceed a storage binding).
+    pub fn batch_individuals(&self) -> usize {
+        self.batch_groups * self.cfg.individuals as usize
+    }
+
     /// Makes sure the population buffers hold `groups` groups per batch, `staging_groups` in
     /// all and `entries` dispatch parameters; rebuilds the bind groups when anything grows.
     fn ensure_buffers(&mut self, groups: usize, staging_groups: usize, entries: usize) {
         if let Some(b) = &self.buffers {
-            if b.groups >= groups && b.staging_groups >= staging_groups && b.params_entries >= entries
+            if b.groups >= groups
+                && b.staging_groups >= staging_groups
+                && b.params_entries >= entries
             {
                 return;
             }
@@ -318,12 +325,12 @@ impl Gpu {
                 sums.as_entire_binding(),
             ],
         );
-        self.partials = Some(partials);
         self.buffers = Some(Buffers {
             groups,
             staging_groups,
             params_entries: entries,
             genomes,
+            _partials: partials,
             sums,
             staging,
             params,
@@ -336,7 +343,7 @@ impl Gpu {
     /// parameters to `bytes` (one entry every `param_stride` bytes).
     fn plan_batch(&self, groups: usize, bytes: &mut Vec<u8>) -> Vec<Dispatch> {
         let stride = self.param_stride as usize;
-        let mut push = |bytes: &mut Vec<u8>, p: &[u8]| {
+        let push = |bytes: &mut Vec<u8>, p: &[u8]| {
             let offset = bytes.len();
             bytes.extend_from_slice(p);
             bytes.resize(offset + stride, 0);
@@ -384,7 +391,12 @@ impl Gpu {
 /// Cuts the motion into segments of `span` evaluated frames (a multiple of `wg`) and uploads
 /// each: θ as `[c * len + t]`, q and q̇ as vec4 `[j * len + t]` (t relative to the segment's
 /// first stored frame).
-fn upload_segments(device: &wgpu::Device, problem: &Problem, span: usize, wg: usize) -> Vec<Segment> {
+fn upload_segments(
+    device: &wgpu::Device,
+    problem: &Problem,
+    span: usize,
+    wg: usize,
+) -> Vec<Segment> {
     let f = &problem.features;
     let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
     let mut out = Vec::new();
@@ -561,7 +573,11 @@ impl Evaluator for Gpu {
             self.host.clear();
             self.host.resize(count * genes, 0.0);
             let rows = p.min(first + count) - first;
-            for (dst, &src) in self.host.iter_mut().zip(&genomes[first * genes..(first + rows) * genes]) {
+            for (dst, &src) in self
+                .host
+                .iter_mut()
+                .zip(&genomes[first * genes..(first + rows) * genes])
+            {
                 *dst = src as f32;
             }
             // queue.write_buffer is staged and lands before this batch's submit, after the
@@ -588,7 +604,13 @@ impl Evaluator for Gpu {
                     pass.dispatch_workgroups(d.x, d.y, 1);
                 }
             }
-            enc.copy_buffer_to_buffer(&b.sums, 0, &b.staging, (first * 4) as u64, (count * 4) as u64);
+            enc.copy_buffer_to_buffer(
+                &b.sums,
+                0,
+                &b.staging,
+                (first * 4) as u64,
+                (count * 4) as u64,
+            );
             queue.submit([enc.finish()]);
         }
         // One map for the whole population; poll blocks until the last submit is done and the
@@ -614,7 +636,11 @@ impl Evaluator for Gpu {
             .map_err(|e| gpu_err("reading the results back", e))?
             .map_err(|e| gpu_err("reading the results back", e))?;
         {
-            let view = b.staging.slice(..read).get_mapped_range();
+            let view = b
+                .staging
+                .slice(..read)
+                .get_mapped_range()
+                .map_err(|e| gpu_err("reading the results back", e))?;
             let sums: &[f32] = bytemuck::cast_slice(&view);
             let t_count = self.frames as f64;
             for (o, &s) in out.iter_mut().zip(sums) {

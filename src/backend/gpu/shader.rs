@@ -416,7 +416,10 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         let _ = writeln!(b, "    }}");
     }
     for k in 0..k_count {
-        let _ = writeln!(b, "    var d{k} = 0.0;\n    var v{k} = 0.0;\n    var e{k} = 0.0;");
+        let _ = writeln!(
+            b,
+            "    var d{k} = 0.0;\n    var v{k} = 0.0;\n    var e{k} = 0.0;"
+        );
     }
     if use_d || use_v {
         let _ = writeln!(b, "    for (var j = 0u; j < N; j++) {{");

@@ -1,0 +1,743 @@
+//! Report figures as self-contained SVG files: GA convergence, final-fitness box plots, joint
+//! angles, kinetic energy and the §6 fitness terms over time.
+//!
+//! Every function takes plain data and writes one SVG with [`write_atomic`]. Text is written as
+//! SVG `<text>` elements (generic `sans-serif` family), so no system fonts are needed.
+//!
+//! Conventions shared by all figures:
+//! - Non-finite values (NaN, ±inf) are skipped: a line is broken where they occur, and they
+//!   are left out of axis ranges, means, quartiles and run averages.
+//! - Empty input (no configuration, no frame, no run) is an [`Error::Data`]: there is nothing
+//!   to draw, and an empty figure in a results folder would look like a bug. Input that is
+//!   present but entirely non-finite gives a valid figure with axes, legend and no data.
+//! - Long series are thinned to a min/max envelope of about two points per horizontal pixel,
+//!   so a 10,000-frame motion gives a small file that looks the same.
+
+use std::collections::BTreeMap;
+use std::ops::Range;
+use std::path::Path;
+
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::error::{Error, Result};
+use crate::fitness::Terms;
+use crate::ga::GenRecord;
+use crate::report::write_atomic;
+
+/// A labelled series of values (one per generation, frame or run).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    pub label: String,
+    pub values: Vec<f64>,
+}
+
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+const FONT: &str = "sans-serif";
+const TITLE_SIZE: u32 = 24;
+const CAPTION_SIZE: u32 = 19;
+const DESC_SIZE: u32 = 17;
+const TICK_SIZE: u32 = 14;
+const LEGEND_SIZE: u32 = 15;
+
+/// Tableau 10: distinguishable, and the first few stay apart for common colour blindness.
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+const GRID: RGBColor = RGBColor(225, 225, 225);
+const LIMIT: RGBColor = RGBColor(120, 120, 120);
+
+fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+/// Convergence of the GA, one colour per configuration (thesis fig 5.2).
+///
+/// For each generation: the best (min) fitness of each run, averaged over the runs (solid
+/// line), with a band from the smallest to the largest per-run min; and the population mean
+/// fitness averaged over the runs (dashed). Runs whose value is non-finite in a generation are
+/// left out of that generation. The y axis becomes logarithmic when all plotted values are
+/// positive and span more than a factor of 30 (early population means are often far above
+/// the best).
+pub fn convergence_svg(
+    path: &Path,
+    title: &str,
+    configs: &[(String, Vec<GenRecord>)],
+) -> Result<()> {
+    if configs.is_empty() || configs.iter().all(|(_, records)| records.is_empty()) {
+        return Err(empty(path, "no generation records"));
+    }
+    let curves: Vec<Convergence> = configs
+        .iter()
+        .map(|(label, records)| Convergence::new(label, records))
+        .collect();
+    let gens = curves
+        .iter()
+        .flat_map(|c| c.gens.iter().copied())
+        .fold(0.0f64, f64::max);
+    let x = 0.0..gens.max(1.0);
+    let values = curves.iter().flat_map(|c| {
+        c.min
+            .iter()
+            .chain(&c.mean)
+            .chain(&c.lo)
+            .chain(&c.hi)
+            .copied()
+    });
+    let (lo, hi) = finite_bounds(values);
+    render(path, (960, 600), |root| {
+        if lo > 0.0 && hi / lo > 30.0 {
+            let y = (lo / 1.3..hi * 1.3).log_scale();
+            let mut chart = cartesian(root, title, TITLE_SIZE, x, y, 60)?;
+            convergence_body(&mut chart, &curves, "fitness (log scale, lower is better)")
+        } else {
+            let mut chart = cartesian(root, title, TITLE_SIZE, x, padded(lo, hi), 60)?;
+            convergence_body(&mut chart, &curves, "fitness (lower is better)")
+        }
+    })
+}
+
+/// Per-generation statistics of one configuration, averaged over its runs.
+struct Convergence {
+    label: String,
+    gens: Vec<f64>,
+    min: Vec<f64>,
+    mean: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+}
+
+impl Convergence {
+    fn new(label: &str, records: &[GenRecord]) -> Convergence {
+        let mut by_gen: BTreeMap<usize, Vec<&GenRecord>> = BTreeMap::new();
+        for r in records {
+            by_gen.entry(r.gen).or_default().push(r);
+        }
+        let mut c = Convergence {
+            label: label.to_string(),
+            gens: Vec::new(),
+            min: Vec::new(),
+            mean: Vec::new(),
+            lo: Vec::new(),
+            hi: Vec::new(),
+        };
+        for (gen, rs) in by_gen {
+            let mins: Vec<f64> = rs.iter().map(|r| r.min).filter(|v| v.is_finite()).collect();
+            c.gens.push(gen as f64);
+            c.min.push(mean(mins.iter().copied()));
+            c.mean.push(mean(rs.iter().map(|r| r.avg)));
+            c.lo.push(mins.iter().copied().fold(f64::NAN, f64::min));
+            c.hi.push(mins.iter().copied().fold(f64::NAN, f64::max));
+        }
+        c
+    }
+}
+
+fn convergence_body<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    curves: &[Convergence],
+    y_desc: &str,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    mesh(chart, "generation", y_desc)?;
+    for (i, c) in curves.iter().enumerate() {
+        let col = colour(i);
+        // The band: one polygon per stretch of generations where every run was finite.
+        let band: Vec<(f64, f64, f64)> = c
+            .gens
+            .iter()
+            .zip(c.lo.iter().zip(&c.hi))
+            .map(|(&g, (&lo, &hi))| (g, lo, hi))
+            .collect();
+        for stretch in band.split(|(_, lo, hi)| !(lo.is_finite() && hi.is_finite())) {
+            if stretch.len() < 2 {
+                continue;
+            }
+            let outline: Vec<(f64, f64)> = stretch
+                .iter()
+                .map(|&(g, lo, _)| (g, lo))
+                .chain(stretch.iter().rev().map(|&(g, _, hi)| (g, hi)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(
+                outline,
+                col.mix(0.18).filled(),
+            )))?;
+        }
+        let solid = col.stroke_width(3);
+        line(chart, &c.gens, &c.min, solid, &format!("{} best", c.label))?;
+        dashed(
+            chart,
+            &c.gens,
+            &c.mean,
+            col.stroke_width(2),
+            &format!("{} mean", c.label),
+        )?;
+    }
+    legend(chart, SeriesLabelPosition::UpperRight)
+}
+
+/// Joint angles over time: one panel per joint (time in s, angle in rad), the commanded angles
+/// solid, the simulated (played-back) angles dashed when given, and the joint's limits as grey
+/// dashed lines. `commanded` (and `simulated`) are frame-major, `[t * dof + i]`; `limits` has
+/// one `(lo, hi)` per joint in rad (joints past its end get no limit lines).
+pub fn joint_angles_svg(
+    path: &Path,
+    title: &str,
+    fps: f64,
+    dof: usize,
+    commanded: &[f64],
+    simulated: Option<&[f64]>,
+    limits: &[(f64, f64)],
+) -> Result<()> {
+    check_fps(fps)?;
+    if dof == 0 {
+        return Err(Error::param("dof", dof, "a robot has at least one joint"));
+    }
+    if commanded.is_empty() {
+        return Err(empty(path, "no frames of joint angles"));
+    }
+    if commanded.len() % dof != 0 {
+        return Err(shape(path, "commanded", commanded.len(), dof));
+    }
+    if let Some(sim) = simulated {
+        if sim.len() != commanded.len() {
+            return Err(Error::Data {
+                context: path.display().to_string(),
+                what: format!(
+                    "simulated has {} values but commanded has {}",
+                    sim.len(),
+                    commanded.len()
+                ),
+            });
+        }
+    }
+    let frames = commanded.len() / dof;
+    let times: Vec<f64> = (0..frames).map(|t| t as f64 / fps).collect();
+    let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
+    let cols = if dof > 3 { 2 } else { 1 };
+    let rows = dof.div_ceil(cols);
+    let size = (if cols == 2 { 1200 } else { 900 }, 70 + 270 * rows as u32);
+    render(path, size, |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let panels = body.split_evenly((rows, cols));
+        for (i, panel) in panels.iter().enumerate().take(dof) {
+            let joint =
+                |data: &[f64]| -> Vec<f64> { data.iter().skip(i).step_by(dof).copied().collect() };
+            let cmd = joint(commanded);
+            let sim = simulated.map(joint);
+            let limit = limits.get(i).copied();
+            let all = cmd
+                .iter()
+                .chain(sim.iter().flatten())
+                .copied()
+                .chain(limit.into_iter().flat_map(|(lo, hi)| [lo, hi]));
+            let (lo, hi) = finite_bounds(all);
+            let caption = format!("joint {}", i + 1);
+            let mut chart =
+                cartesian(panel, &caption, CAPTION_SIZE, x.clone(), padded(lo, hi), 45)?;
+            mesh(&mut chart, "time (s)", "angle (rad)")?;
+            if let Some((lo, hi)) = limit {
+                let style = LIMIT.stroke_width(1);
+                let ends = [x.start, x.end];
+                dashed(&mut chart, &ends, &[lo, lo], style, "joint limits")?;
+                dashed_unlabelled(&mut chart, &ends, &[hi, hi], style)?;
+            }
+            line(
+                &mut chart,
+                &times,
+                &cmd,
+                colour(0).stroke_width(2),
+                "commanded",
+            )?;
+            if let Some(sim) = &sim {
+                dashed(
+                    &mut chart,
+                    &times,
+                    sim,
+                    colour(1).stroke_width(2),
+                    "simulated",
+                )?;
+            }
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        Ok(())
+    })
+}
+
+/// Box plot of the final best fitness of every run, one box per configuration (thesis fig
+/// 5.7): the box spans the quartiles (linear interpolation, like numpy's default), the black
+/// bar is the median, the whiskers reach the minimum and maximum, and every run is a dot.
+pub fn box_svg(path: &Path, title: &str, configs: &[(String, Vec<f64>)]) -> Result<()> {
+    if configs.is_empty() {
+        return Err(empty(path, "no configuration"));
+    }
+    let finite: Vec<Vec<f64>> = configs
+        .iter()
+        .map(|(_, v)| {
+            let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            v.sort_by(f64::total_cmp);
+            v
+        })
+        .collect();
+    let (lo, hi) = finite_bounds(finite.iter().flatten().copied());
+    let n = configs.len();
+    let width = (260 + 130 * n as u32).clamp(640, 1400);
+    render(path, (width, 600), |root| {
+        let x = -0.5..n as f64 - 0.5;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, TITLE_SIZE))
+            .margin(20)
+            .x_label_area_size(60)
+            .y_label_area_size(90)
+            .build_cartesian_2d(x, padded(lo, hi))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(0)
+            .x_desc("configuration")
+            .y_desc("final best fitness (lower is better)")
+            .y_label_formatter(&|v| tick(*v))
+            .label_style((FONT, TICK_SIZE))
+            .axis_desc_style((FONT, DESC_SIZE))
+            .light_line_style(GRID)
+            .bold_line_style(GRID)
+            .draw()?;
+        for (i, ((label, _), values)) in configs.iter().zip(&finite).enumerate() {
+            let col = colour(i);
+            let c = i as f64;
+            let name_at = chart.backend_coord(&(c, chart.y_range().start));
+            let style = TextStyle::from((FONT, DESC_SIZE - 1).into_font())
+                .pos(Pos::new(HPos::Center, VPos::Top));
+            root.draw_text(label, &style, (name_at.0, name_at.1 + 8))?;
+            if values.is_empty() {
+                continue;
+            }
+            let q = |p: f64| quantile(values, p);
+            let (min, q1, med, q3, max) = (
+                values[0],
+                q(0.25),
+                q(0.5),
+                q(0.75),
+                values[values.len() - 1],
+            );
+            let half = 0.22;
+            let stroke = col.stroke_width(2);
+            chart.draw_series([
+                PathElement::new(vec![(c, min), (c, q1)], stroke),
+                PathElement::new(vec![(c, q3), (c, max)], stroke),
+                PathElement::new(vec![(c - half / 2.0, min), (c + half / 2.0, min)], stroke),
+                PathElement::new(vec![(c - half / 2.0, max), (c + half / 2.0, max)], stroke),
+            ])?;
+            chart.draw_series([
+                Rectangle::new([(c - half, q1), (c + half, q3)], col.mix(0.25).filled()),
+                Rectangle::new([(c - half, q1), (c + half, q3)], stroke),
+            ])?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(c - half, med), (c + half, med)],
+                BLACK.stroke_width(3),
+            )))?;
+            let k = values.len();
+            // Runs spread evenly across the box (deterministic "jitter") so equal values stay visible.
+            chart.draw_series(values.iter().enumerate().map(|(j, &v)| {
+                let dx = if k > 1 {
+                    (j as f64 / (k - 1) as f64 - 0.5) * half * 1.2
+                } else {
+                    0.0
+                };
+                Circle::new((c + dx, v), 4, col.filled())
+            }))?;
+            chart.draw_series(values.iter().enumerate().map(|(j, &v)| {
+                let dx = if k > 1 {
+                    (j as f64 / (k - 1) as f64 - 0.5) * half * 1.2
+                } else {
+                    0.0
+                };
+                Circle::new((c + dx, v), 4, BLACK.stroke_width(1))
+            }))?;
+        }
+        Ok(())
+    })
+}
+
+/// Kinetic energy of the human (§5) over time: J against s.
+pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) -> Result<()> {
+    check_fps(fps)?;
+    if energy.is_empty() {
+        return Err(empty(path, "no frames of kinetic energy"));
+    }
+    let times: Vec<f64> = (0..energy.len()).map(|t| t as f64 / fps).collect();
+    let (lo, hi) = finite_bounds(energy.iter().copied().chain([0.0]));
+    render(path, (960, 460), |root| {
+        let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
+        let y = zero_based(lo, hi);
+        let mut chart = cartesian(root, title, TITLE_SIZE, x, y, 60)?;
+        mesh(&mut chart, "time (s)", "kinetic energy K (J)")?;
+        let avg = mean(energy.iter().copied());
+        line(
+            &mut chart,
+            &times,
+            energy,
+            colour(3).stroke_width(2),
+            "K(t)",
+        )?;
+        let ends = [0.0, *times.last().unwrap_or(&0.0)];
+        let label = format!("mean {} J", tick(avg));
+        dashed(
+            &mut chart,
+            &ends,
+            &[avg, avg],
+            LIMIT.stroke_width(1),
+            &label,
+        )?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)
+    })
+}
+
+/// The §6 fitness terms of the best solution per frame: D (distance matrix, m), V (velocity
+/// term, m/s) and E (paired Euclidean, m), one panel each with its own unit and its mean as a
+/// dashed line.
+pub fn terms_svg(path: &Path, title: &str, fps: f64, terms: &[Terms]) -> Result<()> {
+    check_fps(fps)?;
+    if terms.is_empty() {
+        return Err(empty(path, "no frames of fitness terms"));
+    }
+    let times: Vec<f64> = (0..terms.len()).map(|t| t as f64 / fps).collect();
+    let series: [(&str, &str, Vec<f64>); 3] = [
+        (
+            "D — distance matrix",
+            "D (m)",
+            terms.iter().map(|t| t.d).collect(),
+        ),
+        (
+            "V — velocity term",
+            "V (m/s)",
+            terms.iter().map(|t| t.v).collect(),
+        ),
+        (
+            "E — paired Euclidean",
+            "E (m)",
+            terms.iter().map(|t| t.e).collect(),
+        ),
+    ];
+    render(path, (960, 900), |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let panels = body.split_evenly((3, 1));
+        let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
+        for (i, (panel, (name, unit, values))) in panels.iter().zip(&series).enumerate() {
+            let (lo, hi) = finite_bounds(values.iter().copied().chain([0.0]));
+            let y = zero_based(lo, hi);
+            let mut chart = cartesian(panel, name, CAPTION_SIZE, x.clone(), y, 45)?;
+            mesh(&mut chart, "time (s)", unit)?;
+            let symbol = &unit[..1];
+            line(
+                &mut chart,
+                &times,
+                values,
+                colour(i).stroke_width(2),
+                &format!("{symbol}(t)"),
+            )?;
+            let avg = mean(values.iter().copied());
+            let ends = [x.start, *times.last().unwrap_or(&0.0)];
+            let label = format!("mean {}", tick(avg));
+            dashed(
+                &mut chart,
+                &ends,
+                &[avg, avg],
+                LIMIT.stroke_width(1),
+                &label,
+            )?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        Ok(())
+    })
+}
+
+/// Renders into an SVG string and writes it atomically; drawing errors become [`Error::Data`].
+fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult) -> Result<()> {
+    let mut svg = String::new();
+    let drawn: DrawResult = (|| {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        draw(&root)?;
+        root.present()?;
+        Ok(())
+    })();
+    drawn.map_err(|e| Error::Data {
+        context: path.display().to_string(),
+        what: format!("drawing the figure failed: {e}"),
+    })?;
+    write_atomic(path, svg.as_bytes())
+}
+
+/// A captioned chart with a linear x axis and room for tick labels and axis descriptions.
+fn cartesian<'a, 'b, Y: AsRangedCoord<Value = f64>>(
+    area: &'b Area<'a>,
+    caption: &str,
+    caption_size: u32,
+    x: Range<f64>,
+    y: Y,
+    x_area: u32,
+) -> std::result::Result<
+    ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y::CoordDescType>>,
+    Box<dyn std::error::Error>,
+> {
+    Ok(ChartBuilder::on(area)
+        .caption(caption, (FONT, caption_size))
+        .margin(14)
+        .x_label_area_size(x_area)
+        .y_label_area_size(85)
+        .build_cartesian_2d(x, y)?)
+}
+
+fn mesh<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    x_desc: &str,
+    y_desc: &str,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .label_style((FONT, TICK_SIZE))
+        .axis_desc_style((FONT, DESC_SIZE))
+        .light_line_style(GRID.mix(0.6))
+        .bold_line_style(GRID)
+        .draw()?;
+    Ok(())
+}
+
+fn legend<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    position: SeriesLabelPosition,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, LEGEND_SIZE))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .margin(8)
+        .draw()?;
+    Ok(())
+}
+
+/// A solid line through the finite points, broken at non-finite ones, with a legend entry.
+fn line<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    xs: &[f64],
+    ys: &[f64],
+    style: ShapeStyle,
+    label: &str,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .draw_series(LineSeries::new(Vec::new(), style))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    for segment in segments(xs, ys) {
+        chart.draw_series(LineSeries::new(segment, style))?;
+    }
+    Ok(())
+}
+
+/// A dashed line through the finite points, broken at non-finite ones, with a legend entry.
+fn dashed<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    xs: &[f64],
+    ys: &[f64],
+    style: ShapeStyle,
+    label: &str,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .draw_series(LineSeries::new(Vec::new(), style))?
+        .label(label)
+        .legend(move |(x, y)| {
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (9, 0)], style)
+                + PathElement::new(vec![(15, 0), (24, 0)], style)
+        });
+    dashed_unlabelled(chart, xs, ys, style)
+}
+
+fn dashed_unlabelled<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    xs: &[f64],
+    ys: &[f64],
+    style: ShapeStyle,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    for segment in segments(xs, ys) {
+        chart.draw_series(DashedLineSeries::new(segment, 9, 6, style))?;
+    }
+    Ok(())
+}
+
+/// Most points a drawn segment keeps; beyond it, a min/max envelope per bucket.
+const MAX_POINTS: usize = 2400;
+
+/// Splits `(x, y)` into runs of finite points and thins each run to [`MAX_POINTS`].
+fn segments(xs: &[f64], ys: &[f64]) -> Vec<Vec<(f64, f64)>> {
+    let points: Vec<(f64, f64)> = xs.iter().copied().zip(ys.iter().copied()).collect();
+    points
+        .split(|(x, y)| !(x.is_finite() && y.is_finite()))
+        .filter(|s| !s.is_empty())
+        .map(thin)
+        .collect()
+}
+
+/// Keeps the first, the smallest and the largest point of each bucket (in x order), so peaks
+/// survive; at most about [`MAX_POINTS`] points.
+fn thin(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    if points.len() <= MAX_POINTS {
+        return points.to_vec();
+    }
+    let bucket = points.len().div_ceil(MAX_POINTS / 3);
+    let mut out = Vec::with_capacity(MAX_POINTS + 3);
+    for chunk in points.chunks(bucket) {
+        let lo = (0..chunk.len()).min_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        let hi = (0..chunk.len()).max_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        let mut keep = vec![0, lo.unwrap_or(0), hi.unwrap_or(0)];
+        keep.sort_unstable();
+        keep.dedup();
+        out.extend(keep.into_iter().map(|k| chunk[k]));
+    }
+    if let Some(&last) = points.last() {
+        out.push(last);
+    }
+    out
+}
+
+/// Smallest and largest finite value; `(0, 1)` when there is none.
+fn finite_bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        (0.0, 1.0)
+    } else {
+        (lo, hi)
+    }
+}
+
+/// `lo..hi` widened by 6 % on each side (or by a unit-ish amount when `lo == hi`).
+fn padded(lo: f64, hi: f64) -> Range<f64> {
+    let span = hi - lo;
+    let pad = if span > 0.0 {
+        span * 0.06
+    } else {
+        (lo.abs() * 0.1).max(0.5)
+    };
+    lo - pad..hi + pad
+}
+
+/// Mean of the finite values; NaN when there is none.
+fn mean(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values
+        .filter(|v| v.is_finite())
+        .fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
+}
+
+/// Quantile `p` of sorted, non-empty `values` with linear interpolation (numpy's default).
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    let pos = p * (sorted.len() - 1) as f64;
+    let (i, frac) = (pos.floor() as usize, pos - pos.floor());
+    let next = sorted[(i + 1).min(sorted.len() - 1)];
+    sorted[i] + (next - sorted[i]) * frac
+}
+
+/// A tick label: up to four significant digits, scientific notation for tiny or huge values.
+fn tick(v: f64) -> String {
+    if !v.is_finite() {
+        return "–".into();
+    }
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        return format!("{v:.2e}");
+    }
+    let s = format!("{v:.4}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" {
+        "0".into()
+    } else {
+        s
+    }
+}
+
+fn check_fps(fps: f64) -> Result<()> {
+    if fps.is_finite() && fps > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::param(
+            "fps",
+            fps,
+            "must be a positive, finite frame rate",
+        ))
+    }
+}
+
+fn empty(path: &Path, what: &str) -> Error {
+    Error::Data {
+        context: path.display().to_string(),
+        what: format!("nothing to plot: {what}"),
+    }
+}
+
+fn shape(path: &Path, name: &str, len: usize, dof: usize) -> Error {
+    Error::Data {
+        context: path.display().to_string(),
+        what: format!("{name} has {len} values, not a multiple of {dof} joints"),
+    }
+}
+
+/// For non-negative quantities: `lo..hi` (with `lo <= 0 <= hi`) starting exactly at zero when
+/// nothing is negative, with head room above.
+fn zero_based(lo: f64, hi: f64) -> Range<f64> {
+    let span = hi - lo;
+    if span <= 0.0 {
+        return padded(lo, hi);
+    }
+    let below = if lo < 0.0 { span * 0.06 } else { 0.0 };
+    lo - below..hi + span * 0.08
+}

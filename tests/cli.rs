@@ -1,0 +1,452 @@
+//! The real binary, run in a temporary directory: every command on fixture files, the files
+//! it writes, reproducibility, and clear errors (never a panic) for bad input.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use common::fixture;
+use serde_json::Value;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "{args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs a command that must fail; returns stderr, after checking it is a clean error.
+fn fails(args: &[&str]) -> String {
+    let out = run(args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{args:?} should fail");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    assert!(err.starts_with("error") || err.contains("error:"), "{err}");
+    err
+}
+
+fn f(name: &str) -> String {
+    fixture(name).display().to_string()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn inspect_json_has_the_documented_keys() {
+    let doc: Value = serde_json::from_str(&ok(&["inspect", &f("Vicon.c3d"), "--json"])).unwrap();
+    for key in [
+        "format",
+        "fps",
+        "frames",
+        "first_frame",
+        "labels",
+        "missing",
+        "units",
+    ] {
+        assert!(doc.get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!(doc["format"], "c3d");
+    assert_eq!(doc["fps"], 100.0);
+    assert_eq!(doc["frames"], 580);
+    let missing: u64 = doc["missing"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(missing, 305);
+    assert_eq!(doc["analog"]["channels"], 38);
+
+    let walk: Value =
+        serde_json::from_str(&ok(&["inspect", &f("FunctionalWalk.c3d"), "--json"])).unwrap();
+    assert_eq!(walk["first_frame"], 480);
+    assert_eq!(walk["labels"].as_array().unwrap().len(), 146);
+
+    let bvh: Value = serde_json::from_str(&ok(&[
+        "inspect",
+        &f("dataset-2_wave-right-hand_normal_001.bvh"),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(bvh["format"], "bvh");
+    assert_eq!(bvh["frames"], 187);
+    let amc: Value = serde_json::from_str(&ok(&[
+        "inspect",
+        &f("HDM_mm_throwBasketball_011_120.amc"),
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(amc["format"], "asf-amc");
+    assert_eq!(amc["fps"], 120.0);
+    assert!(ok(&["inspect", &f("85_02.c3d")]).contains("810"));
+}
+
+#[test]
+fn export_csv_and_trc() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("v.csv");
+    ok(&["export", &f("Vicon.c3d"), s(&csv)]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    assert_eq!(&header[..2], &["frame", "time"]);
+    assert_eq!(header.len(), 2 + 51 * 3);
+    assert!(header[2].ends_with("_x"));
+    let empty = text
+        .lines()
+        .skip(1)
+        .flat_map(|l| l.split(','))
+        .filter(|c| c.is_empty())
+        .count();
+    assert_eq!(empty, 305 * 3, "missing samples are empty cells");
+    ok(&["export", &f("Vicon.c3d"), s(&csv), "--fill"]);
+    let filled = std::fs::read_to_string(&csv).unwrap();
+    assert!(!filled
+        .lines()
+        .skip(1)
+        .any(|l| l.split(',').any(str::is_empty)));
+
+    let trc = dir.path().join("h.trc");
+    ok(&["export", &f("85_02.c3d"), s(&trc)]);
+    let t = std::fs::read_to_string(&trc).unwrap();
+    assert!(t.starts_with("PathFileType\t4"));
+    assert!(t.lines().nth(2).unwrap().contains("\tmm\t"));
+    assert_eq!(t.lines().count(), 5 + 1 + 810);
+}
+
+#[test]
+fn features_json_shapes() {
+    let out = ok(&[
+        "features",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm4",
+        "--format",
+        "json",
+    ]);
+    let doc: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(doc["fps"], 120.0);
+    assert_eq!(doc["names"].as_array().unwrap().len(), 4);
+    assert_eq!(
+        doc["pairs"],
+        serde_json::json!([[0, 0], [1, 1], [2, 2], [5, 3]])
+    );
+    let q = doc["q"].as_array().unwrap();
+    assert_eq!(q.len(), 810);
+    assert_eq!(q[0].as_array().unwrap().len(), 4);
+    assert_eq!(
+        q[0][0],
+        serde_json::json!([0.0, 0.0, 0.0]),
+        "the root is the origin"
+    );
+    assert_eq!(doc["qd"].as_array().unwrap().len(), 810);
+    let theta = doc["theta"].as_array().unwrap();
+    assert_eq!(theta[0].as_array().unwrap().len(), 4);
+    let xyz = ok(&[
+        "features",
+        &f("85_02.c3d"),
+        "--markers",
+        "full7",
+        "--angles",
+        "xyz",
+        "--scale",
+        "auto",
+    ]);
+    let doc: Value = serde_json::from_str(&xyz).unwrap();
+    assert_eq!(doc["theta"][0].as_array().unwrap().len(), 21);
+    assert!(doc["scale"].as_f64().unwrap() > 0.3);
+}
+
+#[test]
+fn missing_label_names_marker_alternatives_and_labels() {
+    let err = fails(&["features", &f("Eb015pi.c3d"), "--markers", "full28"]);
+    assert!(err.contains("needs one of"), "{err}");
+    assert!(err.contains("the motion has none of them"), "{err}");
+    assert!(err.contains("LASI") || err.contains("RASI"), "{err}");
+}
+
+#[test]
+fn optimize_is_reproducible_and_writes_every_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_it = |out: &PathBuf, seed: &str| {
+        ok(&[
+            "optimize",
+            &f("85_02.c3d"),
+            "--markers",
+            "full7",
+            "--fitness",
+            "ejdm",
+            "--pop",
+            "24",
+            "--gens",
+            "4",
+            "--runs",
+            "2",
+            "--seed",
+            seed,
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+            s(out),
+        ])
+    };
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    run_it(&a, "5");
+    run_it(&b, "5");
+    run_it(&c, "6");
+    for file in [
+        "config.toml",
+        "logbook.csv",
+        "best.json",
+        "trajectory.csv",
+        "summary.json",
+    ] {
+        assert!(a.join(file).is_file(), "{file}");
+    }
+    let log = |d: &Path| std::fs::read_to_string(d.join("logbook.csv")).unwrap();
+    assert_eq!(log(&a), log(&b), "same seed, same logbook");
+    assert_ne!(log(&a), log(&c));
+    assert_eq!(log(&a).lines().count(), 1 + 2 * 5);
+    let best: Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("best.json")).unwrap()).unwrap();
+    let w = best["weights"].as_array().unwrap();
+    assert_eq!(w.len(), 6);
+    assert_eq!(w[0].as_array().unwrap().len(), 7);
+    let config = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(config.contains(
+        "motion_sha256 = \"313168a9d34b0a76a73c9d525e91784a81a1a00b1d88e6de353443c92843f21f\""
+    ));
+    assert!(config.contains("seed = 5"));
+    let traj = std::fs::read_to_string(a.join("trajectory.csv")).unwrap();
+    assert!(traj.starts_with("frame,time,joint1,joint2,joint3,joint4,joint5,joint6\n"));
+    assert_eq!(traj.lines().count(), 811);
+    assert!(!a.read_dir().unwrap().any(|e| e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .ends_with(".tmp")));
+
+    // evaluate with the written best.json reproduces the reference fitness.
+    let ev: Value = serde_json::from_str(&ok(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--weights",
+        s(&a.join("best.json")),
+        "--markers",
+        "full7",
+        "--fitness",
+        "ejdm",
+        "--json",
+    ]))
+    .unwrap();
+    for key in [
+        "fitness",
+        "mean_D",
+        "mean_V",
+        "mean_E",
+        "mse_pos_mm2",
+        "rmse_pos_mm",
+        "mse_qom_rad2",
+        "frames",
+        "markers",
+    ] {
+        assert!(ev.get(key).is_some(), "evaluate JSON lacks {key}");
+    }
+    let want = best["overall"]["fitness_ref"].as_f64().unwrap();
+    assert!((ev["fitness"].as_f64().unwrap() - want).abs() <= 1e-9 * want);
+    let d = ev["mean_D"].as_f64().unwrap();
+    let v = ev["mean_V"].as_f64().unwrap();
+    assert!(
+        (d + v - want).abs() <= 1e-9 * want,
+        "ejdm = mean D + mean V"
+    );
+
+    // A weights file with the wrong shape is refused.
+    let err = fails(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--weights",
+        s(&a.join("best.json")),
+        "--markers",
+        "full20",
+    ]);
+    assert!(err.contains("L mismatch"), "{err}");
+}
+
+#[test]
+fn evaluate_one_to_one() {
+    let ev: Value = serde_json::from_str(&ok(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--one-to-one",
+        "--markers",
+        "arm6",
+        "--fitness",
+        "euclidean",
+        "--json",
+    ]))
+    .unwrap();
+    assert!(ev["rmse_pos_mm"].as_f64().unwrap() > 0.0);
+    assert_eq!(ev["markers"], 6);
+    let err = fails(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--one-to-one",
+        "--markers",
+        "full20",
+    ]);
+    assert!(err.contains("one-to-one"), "{err}");
+    let err = fails(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--one-to-one",
+        "--markers",
+        "full20",
+        "--fitness",
+        "euclidean",
+    ]);
+    assert!(err.contains("paired"), "{err}");
+}
+
+#[test]
+fn bad_parameters_and_files_give_clear_errors() {
+    let m = f("85_02.c3d");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let base = [
+        "optimize",
+        m.as_str(),
+        "--markers",
+        "full7",
+        "--out",
+        s(&out),
+        "--quiet",
+    ];
+    let with = |extra: &[&str]| {
+        let mut v: Vec<&str> = base.to_vec();
+        v.extend_from_slice(extra);
+        fails(&v)
+    };
+    assert!(with(&["--pop", "1"]).contains("pop"));
+    assert!(with(&["--tournament", "400"]).contains("tournament"));
+    assert!(with(&["--cxpb", "1.5"]).contains("cxpb"));
+    assert!(with(&["--mutpb=-0.1"]).contains("mutpb"));
+    assert!(with(&["--init", "2,1"]).contains("init"));
+    assert!(with(&["--markers", "nosuchset"]).contains("nosuchset"));
+    assert!(with(&["--robot", "nosuchrobot"]).contains("nosuchrobot"));
+
+    let bad = dir.path().join("bad.c3d");
+    let bytes = std::fs::read(fixture("85_02.c3d")).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    let err = fails(&["inspect", s(&bad)]);
+    assert!(
+        err.contains("bad.c3d") && err.contains("truncated"),
+        "{err}"
+    );
+    std::fs::write(&bad, b"not a c3d file at all, just text").unwrap();
+    assert!(fails(&["inspect", s(&bad)]).contains("bad.c3d"));
+    assert!(fails(&["inspect", "/nonexistent/x.c3d"]).contains("x.c3d"));
+    let txt = dir.path().join("motion.xyz");
+    std::fs::write(&txt, b"1 2 3").unwrap();
+    assert!(fails(&["inspect", s(&txt)]).contains("unknown motion format"));
+}
+
+#[test]
+fn synth_writes_c3d_the_reader_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s.c3d");
+    ok(&[
+        "synth",
+        "--frames",
+        "500",
+        "--markers",
+        "44",
+        "--out",
+        s(&out),
+    ]);
+    let doc: Value = serde_json::from_str(&ok(&["inspect", s(&out), "--json"])).unwrap();
+    assert_eq!(doc["frames"], 500);
+    assert_eq!(doc["labels"].as_array().unwrap().len(), 44);
+    ok(&[
+        "features",
+        s(&out),
+        "--markers",
+        "full28",
+        "--out",
+        s(&dir.path().join("f.json")),
+    ]);
+}
+
+#[test]
+fn playback_of_optimize_results_and_bad_trajectories() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "bcdm-euclidean",
+        "--pop",
+        "16",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+        "--playback",
+    ]);
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("playback.json")).unwrap()).unwrap();
+    assert!(report["real_time_factor"].as_f64().unwrap() > 0.0);
+    assert!(
+        report["metrics"]["simulated"]["metrics"]["rmse_pos_mm"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    let csv = std::fs::read_to_string(out.join("playback.csv")).unwrap();
+    assert!(csv.starts_with("frame,time,joint1_cmd"));
+    assert_eq!(csv.lines().count(), 811);
+
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let bad = dir.path().join("t.csv");
+    let mut lines: Vec<String> = traj.lines().map(String::from).collect();
+    lines[5] = lines[5].replacen(",", ",NaN,", 2).replacen(",NaN,", ",", 1);
+    std::fs::write(&bad, lines.join("\n")).unwrap();
+    let err = fails(&["playback", s(&bad)]);
+    assert!(err.contains("t.csv:6"), "{err}");
+    let short: Vec<String> = traj
+        .lines()
+        .map(|l| l.rsplitn(2, ',').nth(1).unwrap().to_string())
+        .collect();
+    std::fs::write(&bad, short.join("\n")).unwrap();
+    assert!(fails(&["playback", s(&bad)]).contains("joint"));
+    let mut missing: Vec<String> = traj.lines().map(String::from).collect();
+    missing[3] = missing[3].rsplitn(2, ',').nth(1).unwrap().to_string();
+    std::fs::write(&bad, missing.join("\n")).unwrap();
+    assert!(fails(&["playback", s(&bad)]).contains("missing column"));
+}

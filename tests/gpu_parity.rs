@@ -1,0 +1,324 @@
+//! Contract: the `gpu` backend (WGSL through wgpu, f32 per-frame sums reduced pairwise per
+//! block of frames) returns the same fitness as `cpu-ref` (f64, the definition) within 1e-4
+//! relative and ranks the same individual best, for every fitness function, both velocity
+//! variants, both angle modes and every marker preset, on real fixture motions at full
+//! length, on a motion longer than 10,000 frames, on a 7-joint robot, and when the work is
+//! split into several motion segments, population batches and dispatches. Non-finite
+//! fitness comes back as +∞. It runs on whatever adapter wgpu finds (Mesa lavapipe in CI)
+//! and FAILS, rather than skips, when there is none.
+
+mod common;
+
+use std::sync::OnceLock;
+
+use common::{problem, random_genomes, Tolerance};
+use mocap_retarget::backend::cpu_ref::CpuRef;
+use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
+use mocap_retarget::backend::Evaluator;
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
+use mocap_retarget::mocap::{AngleMode, FeatureOptions, Features};
+use mocap_retarget::robot::{Joint, Robot};
+
+const HDM: &str = "HDM_mm_01-02_03_120.c3d";
+const CMU: &str = "85_02.c3d";
+
+/// One device for the whole test binary (opening one on lavapipe is not free).
+fn device() -> GpuDevice {
+    static DEVICE: OnceLock<GpuDevice> = OnceLock::new();
+    DEVICE
+        .get_or_init(|| {
+            GpuDevice::best().unwrap_or_else(|e| {
+                panic!("no wgpu adapter: this test needs one (CI installs lavapipe): {e}")
+            })
+        })
+        .clone()
+}
+
+fn params(kind: FitnessKind, velocity: VelocityMode) -> FitnessParams {
+    FitnessParams {
+        kind,
+        velocity,
+        ..Default::default()
+    }
+}
+
+fn angles(angles: AngleMode) -> FeatureOptions {
+    FeatureOptions {
+        angles,
+        ..Default::default()
+    }
+}
+
+fn best(v: &[f64]) -> usize {
+    (0..v.len()).min_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap()
+}
+
+/// Evaluates `p` random genomes on the GPU and on `cpu-ref` and compares them.
+fn compare(pr: &Problem, p: usize, options: GpuOptions, what: &str) -> Gpu {
+    let genomes = random_genomes(p, pr.genes(), 7, -2.0, 2.0);
+    let mut want = vec![0.0; p];
+    let mut got = vec![0.0; p];
+    CpuRef::new(pr.clone())
+        .evaluate(&genomes, &mut want)
+        .unwrap();
+    let mut gpu = Gpu::with_device(pr, device(), options).unwrap();
+    gpu.evaluate(&genomes, &mut got).unwrap();
+    common::assert_close(&got, &want, Tolerance::rel(1e-4), what);
+    assert_eq!(best(&got), best(&want), "{what}: best individual differs");
+    gpu
+}
+
+fn check(file: &str, set: &str, fp: FitnessParams, mode: AngleMode) {
+    let pr = problem(file, set, fp, angles(mode));
+    let what = format!(
+        "{file} {set} {:?} {:?} {:?} {mode:?}",
+        fp.kind, fp.velocity, fp.jl_mode
+    );
+    compare(&pr, 24, GpuOptions::default(), &what);
+}
+
+#[test]
+fn gpu_matches_reference_full_body() {
+    for kind in [FitnessKind::Ejdm, FitnessKind::EjdmJl, FitnessKind::Bcdm] {
+        for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
+            check(HDM, "full28", params(kind, velocity), AngleMode::Z);
+        }
+    }
+    let clamp = FitnessParams {
+        jl_mode: JlMode::Clamp,
+        jl_gamma: 0.3,
+        velocity_weight: 0.5,
+        ..params(FitnessKind::EjdmJl, VelocityMode::Weighted)
+    };
+    check(HDM, "full28", clamp, AngleMode::Xyz);
+    check(
+        HDM,
+        "full28",
+        params(FitnessKind::Ejdm, VelocityMode::Kinematic),
+        AngleMode::Xyz,
+    );
+    let ejdm = params(FitnessKind::Ejdm, VelocityMode::Weighted);
+    check(CMU, "full7", ejdm, AngleMode::Xyz);
+    check(CMU, "full7", ejdm, AngleMode::Z);
+    check(
+        CMU,
+        "full20",
+        params(FitnessKind::EjdmJl, VelocityMode::Kinematic),
+        AngleMode::Z,
+    );
+    check(CMU, "full20", ejdm, AngleMode::Xyz);
+}
+
+#[test]
+fn gpu_matches_reference_right_arm() {
+    for set in ["arm2", "arm3", "arm4", "arm6", "arm8"] {
+        for kind in [
+            FitnessKind::Bcdm,
+            FitnessKind::Euclidean,
+            FitnessKind::BcdmEuclidean,
+        ] {
+            check(HDM, set, params(kind, VelocityMode::Weighted), AngleMode::Z);
+        }
+        check(
+            CMU,
+            set,
+            params(FitnessKind::Ejdm, VelocityMode::Kinematic),
+            AngleMode::Z,
+        );
+    }
+    check(
+        CMU,
+        "arm8",
+        params(FitnessKind::Euclidean, VelocityMode::Weighted),
+        AngleMode::Xyz,
+    );
+    check(
+        CMU,
+        "arm6",
+        params(FitnessKind::EjdmJl, VelocityMode::Weighted),
+        AngleMode::Xyz,
+    );
+}
+
+/// Tiny dispatch and binding limits force several motion segments (with their halos, under
+/// the kinematic velocity), several population batches and several dispatches per dimension;
+/// a population that is not a multiple of K pads the last group.
+#[test]
+fn gpu_matches_reference_when_split() {
+    for velocity in [VelocityMode::Kinematic, VelocityMode::Weighted] {
+        let pr = problem(
+            CMU,
+            "full7",
+            params(FitnessKind::Ejdm, velocity),
+            angles(AngleMode::Z),
+        );
+        let options = GpuOptions {
+            max_workgroups_per_dimension: Some(3),
+            max_binding_bytes: Some(8 * 1024),
+            ..Default::default()
+        };
+        let (p, what) = (101, format!("split {velocity:?}"));
+        let gpu = compare(&pr, p, options, &what);
+        assert!(gpu.segments() > 1, "{what}: expected several segments");
+        assert!(
+            gpu.batch_individuals() < p,
+            "{what}: expected several batches"
+        );
+    }
+}
+
+/// Repeats a fixture's frames (alternately reversed, so that the joins stay continuous)
+/// into a motion of more than 10,000 frames.
+fn long_problem(velocity: VelocityMode) -> Problem {
+    let base = problem(
+        HDM,
+        "full28",
+        params(FitnessKind::Ejdm, velocity),
+        angles(AngleMode::Z),
+    );
+    let f = &base.features;
+    let (n, cols) = (f.markers(), f.angle_columns());
+    let mut order: Vec<usize> = Vec::new();
+    for r in 0..3 {
+        if r % 2 == 0 {
+            order.extend(0..f.frames);
+        } else {
+            order.extend((0..f.frames).rev());
+        }
+    }
+    let pick3 = |src: &[[f64; 3]]| -> Vec<[f64; 3]> {
+        order
+            .iter()
+            .flat_map(|&t| src[t * n..(t + 1) * n].iter().copied())
+            .collect()
+    };
+    let features = Features {
+        frames: order.len(),
+        q: pick3(&f.q),
+        qd: pick3(&f.qd),
+        theta: order
+            .iter()
+            .flat_map(|&t| f.theta[t * cols..(t + 1) * cols].iter().copied())
+            .collect(),
+        ..f.clone()
+    };
+    Problem::new(base.robot.clone(), features, base.params).unwrap()
+}
+
+#[test]
+fn gpu_matches_reference_on_long_motion() {
+    for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
+        let pr = long_problem(velocity);
+        assert!(pr.frames() > 10_000);
+        let what = format!("{} frames {velocity:?}", pr.frames());
+        compare(&pr, 16, GpuOptions::default(), &what);
+    }
+}
+
+/// UR5 with a seventh joint appended: the generator is not tied to six joints.
+fn seven_dof() -> Robot {
+    let mut r = Robot::preset("ur5").unwrap();
+    r.name = "ur5+1".into();
+    r.joints.push(Joint {
+        d: 0.05,
+        a: 0.04,
+        alpha: 0.3,
+        offset: 0.2,
+        lo: -0.6,
+        hi: 0.7,
+        mass: 0.1,
+        com: [0.0; 3],
+    });
+    r.validate().unwrap();
+    r
+}
+
+#[test]
+fn gpu_matches_reference_seven_joints() {
+    for (set, fp, mode) in [
+        (
+            "full28",
+            params(FitnessKind::EjdmJl, VelocityMode::Weighted),
+            AngleMode::Xyz,
+        ),
+        (
+            "full20",
+            params(FitnessKind::Ejdm, VelocityMode::Kinematic),
+            AngleMode::Z,
+        ),
+        (
+            "arm8",
+            params(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
+            AngleMode::Z,
+        ),
+    ] {
+        let base = problem(CMU, set, fp, angles(mode));
+        let pr = Problem::new(seven_dof(), base.features, fp).unwrap();
+        assert_eq!(pr.dof(), 7);
+        compare(
+            &pr,
+            20,
+            GpuOptions::default(),
+            &format!("7 dof {set} {fp:?}"),
+        );
+    }
+}
+
+/// One evaluator, populations that grow and shrink (buffers grow, are reused), K = 1 and a
+/// non-default workgroup size.
+#[test]
+fn gpu_reuses_buffers_across_population_sizes() {
+    let pr = problem(
+        CMU,
+        "arm4",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    for options in [
+        GpuOptions::default(),
+        GpuOptions {
+            individuals_per_invocation: 1,
+            workgroup_frames: 128,
+            ..Default::default()
+        },
+    ] {
+        let mut gpu = Gpu::with_device(&pr, device(), options).unwrap();
+        let mut reference = CpuRef::new(pr.clone());
+        for (seed, p) in [(1, 5), (2, 41), (3, 1), (4, 41)] {
+            let genomes = random_genomes(p, pr.genes(), seed, -2.0, 2.0);
+            let (mut want, mut got) = (vec![0.0; p], vec![0.0; p]);
+            reference.evaluate(&genomes, &mut want).unwrap();
+            gpu.evaluate(&genomes, &mut got).unwrap();
+            common::assert_close(
+                &got,
+                &want,
+                Tolerance::rel(1e-4),
+                &format!("{options:?} P={p}"),
+            );
+        }
+    }
+}
+
+#[test]
+fn gpu_reports_non_finite_fitness_as_infinity() {
+    let pr = problem(
+        CMU,
+        "full7",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    let p = 6;
+    let mut genomes = random_genomes(p, pr.genes(), 11, -2.0, 2.0);
+    genomes[pr.genes() + 3] = f64::NAN;
+    genomes[3 * pr.genes()] = f64::INFINITY;
+    let mut got = vec![0.0; p];
+    let mut gpu = Gpu::with_device(&pr, device(), GpuOptions::default()).unwrap();
+    gpu.evaluate(&genomes, &mut got).unwrap();
+    assert_eq!(got[1], f64::INFINITY);
+    assert_eq!(got[3], f64::INFINITY);
+    for i in [0, 2, 4, 5] {
+        assert!(got[i].is_finite() && got[i] > 0.0, "{i}: {}", got[i]);
+    }
+    let mut wrong = vec![0.0; p + 1];
+    assert!(gpu.evaluate(&genomes, &mut wrong).is_err());
+}

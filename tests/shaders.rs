@@ -1,0 +1,162 @@
+//! Every WGSL shader parses and validates with naga (all validation flags, no optional
+//! capabilities), without a device: `reduce.wgsl` as it is, and the `frames.wgsl` template
+//! as generated for every fitness function, velocity variant, angle mode, joint-limit mode,
+//! K, W placement and joint count. Each uniform struct's WGSL size equals its `#[repr(C)]`
+//! bytemuck mirror's, and every file in `shaders/` is covered here.
+
+use mocap_retarget::backend::gpu::shader::{
+    frames_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
+};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
+use mocap_retarget::mocap::{AngleMode, Features};
+use mocap_retarget::robot::{Joint, Robot};
+
+/// Parses and validates `src`, panicking with naga's report on failure.
+fn validate(src: &str, what: &str) -> naga::Module {
+    let module = naga::front::wgsl::parse_str(src)
+        .unwrap_or_else(|e| panic!("{what}: parse error:\n{}", e.emit_to_string(src)));
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("{what}: invalid:\n{}", e.emit_to_string(src)));
+    module
+}
+
+/// Size in bytes of the struct named `name` in `module`.
+fn struct_size(module: &naga::Module, name: &str) -> usize {
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).unwrap();
+    let (handle, _) = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("no struct {name}"));
+    layouter[handle].size as usize
+}
+
+/// A small synthetic problem: `n` markers, 40 frames, pairs (0,1), (2,3), (m-1, 0).
+fn synthetic(robot: Robot, n: usize, mode: AngleMode, fp: FitnessParams) -> Problem {
+    let frames = 40;
+    let cols = if mode == AngleMode::Xyz { 3 * n } else { n };
+    let wave = |i: usize| (i as f64 * 0.37).sin() * 0.5;
+    let last = robot.dof() - 1;
+    let features = Features {
+        fps: 120.0,
+        frames,
+        names: (0..n).map(|j| format!("m{j}")).collect(),
+        parents: (0..n).map(|j| j.checked_sub(1)).collect(),
+        pairs: vec![(0, 1), (2, 3), (last, 0)],
+        angle_mode: mode,
+        scale: 1.0,
+        q: (0..frames * n)
+            .map(|i| [wave(i), wave(i + 1), wave(i + 2)])
+            .collect(),
+        qd: (0..frames * n)
+            .map(|i| [wave(i + 3), wave(i + 4), wave(i + 5)])
+            .collect(),
+        theta: (0..frames * cols).map(wave).collect(),
+    };
+    Problem::new(robot, features, fp).unwrap()
+}
+
+fn seven_dof() -> Robot {
+    let mut r = Robot::preset("ur5-thesis").unwrap();
+    r.joints.push(Joint {
+        d: 0.05,
+        a: 0.04,
+        alpha: 0.3,
+        offset: 0.2,
+        lo: -0.6,
+        hi: 0.7,
+        mass: 0.1,
+        com: [0.0; 3],
+    });
+    r
+}
+
+#[test]
+fn reduce_shader_is_valid_and_matches_its_mirror() {
+    let module = validate(REDUCE_WGSL, "reduce.wgsl");
+    assert_eq!(
+        struct_size(&module, "Params"),
+        std::mem::size_of::<ReduceParams>()
+    );
+    // Both kernels share the uniform binding's minimum size.
+    assert_eq!(
+        std::mem::size_of::<ReduceParams>(),
+        std::mem::size_of::<FrameParams>()
+    );
+}
+
+#[test]
+fn generated_frames_kernels_are_valid() {
+    let kinds = [
+        FitnessKind::Ejdm,
+        FitnessKind::EjdmJl,
+        FitnessKind::Bcdm,
+        FitnessKind::Euclidean,
+        FitnessKind::BcdmEuclidean,
+    ];
+    let mut count = 0;
+    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+        for kind in kinds {
+            for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
+                for jl_mode in [JlMode::Scale, JlMode::Clamp] {
+                    if jl_mode == JlMode::Clamp && !kind.limited() {
+                        continue;
+                    }
+                    for mode in [AngleMode::Z, AngleMode::Xyz] {
+                        let fp = FitnessParams {
+                            kind,
+                            velocity,
+                            jl_mode,
+                            ..Default::default()
+                        };
+                        let pr = synthetic(robot.clone(), 5, mode, fp);
+                        for (individuals, w_in_workgroup, workgroup_frames) in
+                            [(4, true, 64), (1, false, 32), (3, true, 128)]
+                        {
+                            let cfg = KernelConfig {
+                                workgroup_frames,
+                                individuals,
+                                w_in_workgroup,
+                            };
+                            let src = frames_kernel(&pr, &cfg);
+                            let what = format!("{} {fp:?} {mode:?} {cfg:?}", robot.name);
+                            assert!(
+                                !src.lines().any(|l| l.trim().starts_with("//#")),
+                                "{what}: placeholder left"
+                            );
+                            let module = validate(&src, &what);
+                            assert_eq!(
+                                struct_size(&module, "Params"),
+                                std::mem::size_of::<FrameParams>(),
+                                "{what}"
+                            );
+                            count += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(count > 100);
+}
+
+#[test]
+fn every_shader_file_is_covered() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders");
+    let mut files: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
+    files.sort();
+    assert_eq!(files, ["frames.wgsl", "reduce.wgsl"]);
+    // The embedded copies are the files on disk.
+    let read = |f: &str| std::fs::read_to_string(format!("{dir}/{f}")).unwrap();
+    assert_eq!(read("frames.wgsl"), FRAMES_TEMPLATE);
+    assert_eq!(read("reduce.wgsl"), REDUCE_WGSL);
+}
