@@ -21,9 +21,11 @@
 // Bindings 3–5 belong to one segment of the motion (frames [seg_base, seg_base + seg_len)),
 // which includes one frame of halo at each side for the kinematic velocity.
 //
-// Dispatch: (blocks of this dispatch, individual groups of this dispatch, 1).
-//   individual group = params.ind_base + workgroup_id.y (K individuals each, batch-local)
-//   block            = params.block_base + workgroup_id.x (global, WG frames each)
+// Dispatch: (individual groups of this dispatch, blocks of this dispatch, 1).
+//   individual group = params.ind_base + workgroup_id.x (K individuals each, batch-local)
+//   block            = params.block_base + workgroup_id.y (global, WG frames each)
+// Individual groups run along x so that workgroups launched together share the same frames
+// of motion data in cache.
 //
 // Generated constants: T (frames), N (markers), COLS (angle columns), M (joints),
 // L (genes = M * COLS), K, WG, BLOCKS (blocks per individual = ceil(T / WG)), FPS.
@@ -78,8 +80,8 @@ fn main(
     @builtin(local_invocation_index) l: u32,
     @builtin(workgroup_id) g: vec3<u32>,
 ) {
-    let i0 = (params.ind_base + g.y) * K;
-    let blk = params.block_base + g.x;
+    let i0 = (params.ind_base + g.x) * K;
+    let blk = params.block_base + g.y;
     let t = blk * WG + l;
     // Frames past the end (last block only) compute on the last frame and contribute 0; they
     // still take part in the barriers below.

@@ -105,6 +105,9 @@ pub enum Command {
     Bench(BenchArgs),
     /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
     Playback(PlaybackArgs),
+    /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
+    /// combines shard folders.
+    Experiment(ExperimentCmd),
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -299,6 +302,12 @@ pub struct OptimizeArgs {
     /// Play the best trajectory back in the physics simulation afterwards.
     #[arg(long)]
     pub playback: bool,
+    /// Write DIR/checkpoint.json every N generations (0: never).
+    #[arg(long, default_value_t = 0)]
+    pub checkpoint_every: usize,
+    /// Continue from DIR/checkpoint.json if it exists (same results as an uninterrupted run).
+    #[arg(long)]
+    pub resume: bool,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -353,4 +362,62 @@ pub struct BenchArgs {
     pub ref_budget: usize,
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct ExperimentCmd {
+    #[command(subcommand)]
+    pub sub: Option<ExperimentSub>,
+    #[command(flatten)]
+    pub run: ExperimentArgs,
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum ExperimentSub {
+    /// Combine the folders of several shards into one set of tables.
+    Merge {
+        /// Shard output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Merged output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ExperimentArgs {
+    /// The experiment manifest (TOML).
+    pub manifest: Option<PathBuf>,
+    /// A built-in manifest instead: `thesis`.
+    #[arg(long, conflicts_with = "manifest")]
+    pub preset: Option<String>,
+    /// Folder with the HDM05 C3D files for `--preset thesis`.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// Continue interrupted jobs from their checkpoints (finished jobs are always kept).
+    #[arg(long)]
+    pub resume: bool,
+    /// Run only slice I of N of the job list (`I/N`, 1-based).
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Override the manifest's backend.
+    #[arg(long, value_enum)]
+    pub backend: Option<BackendKind>,
+    /// Override the manifest's population size.
+    #[arg(long)]
+    pub pop: Option<usize>,
+    /// Override the manifest's generation count.
+    #[arg(long)]
+    pub gens: Option<usize>,
+    /// Override the manifest's number of runs.
+    #[arg(long)]
+    pub runs: Option<usize>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
 }

@@ -24,7 +24,8 @@ use crate::cli::{
 };
 
 /// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md).
-const DEMO_MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
+pub(crate) const DEMO_MOTION: &str =
+    concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
@@ -69,6 +70,12 @@ pub fn run(cli: Cli) -> Result<()> {
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
         Command::Playback(args) => playback(&args),
+        Command::Experiment(cmd) => match cmd.sub {
+            Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
+                crate::experiment::merge(&dirs, &out)
+            }
+            None => crate::experiment::run(&cmd.run),
+        },
     }
 }
 
@@ -306,13 +313,13 @@ fn features_cmd(
 }
 
 /// The resolved problem of an optimize/evaluate call.
-struct Setup {
-    prepared: Prepared,
-    set: MarkerSet,
-    problem: Problem,
+pub(crate) struct Setup {
+    pub(crate) prepared: Prepared,
+    pub(crate) set: MarkerSet,
+    pub(crate) problem: Problem,
 }
 
-fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Result<Setup> {
+pub(crate) fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Result<Setup> {
     let robot = Robot::load(&fit.robot)?;
     let set = MarkerSet::load(&f.markers)?;
     if fit.fitness.needs_pairs() && !set.has_pairs() && set.name != "raw" {
@@ -383,12 +390,27 @@ struct RunConfigFile {
     indpb_resolved: f64,
 }
 
+/// What `--resume` continues from: finished runs and the run in progress.
+#[derive(serde::Deserialize)]
+struct Checkpoint {
+    fingerprint: String,
+    completed: Vec<RunResult>,
+    state: Option<RunState>,
+}
+
+#[derive(Serialize)]
+struct CheckpointRef<'a> {
+    fingerprint: &'a str,
+    completed: &'a [RunResult],
+    state: Option<&'a RunState>,
+}
+
 /// Matrix rows of a genome.
 fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
     w.chunks(cols).map(|r| r.to_vec()).collect()
 }
 
-fn optimize(args: &OptimizeArgs) -> Result<()> {
+pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
     let cfg = args.ga.config()?;
     let s = setup(&args.motion, &args.features, &args.fitness)?;
     let genes = s.problem.genes();
@@ -411,12 +433,50 @@ fn optimize(args: &OptimizeArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let started = Instant::now();
+    let fingerprint = serde_json::to_string(&json!({
+        "motion_sha256": sha256_file(&args.motion.file)?,
+        "markers": args.features.markers,
+        "robot": s.problem.robot,
+        "features": args.features.options(),
+        "fitness": s.problem.params,
+        "ga": cfg,
+    }))?;
+    let ckpt_path = args.out.join("checkpoint.json");
+    let mut results: Vec<RunResult> = Vec::with_capacity(cfg.runs);
+    let mut current: Option<RunState> = None;
+    if args.resume && ckpt_path.exists() {
+        let text = std::fs::read_to_string(&ckpt_path)
+            .with_context(|| format!("reading {}", ckpt_path.display()))?;
+        let ck: Checkpoint = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a checkpoint", ckpt_path.display()))?;
+        if ck.fingerprint != fingerprint {
+            bail!(
+                "{}: the checkpoint was written for a different configuration; remove it or use another --out",
+                ckpt_path.display()
+            );
+        }
+        results = ck.completed;
+        current = ck.state;
+    }
     let mut progress = Progress::new(args.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
-    let mut results = Vec::with_capacity(cfg.runs);
-    for r in 0..cfg.runs {
-        let mut state = RunState::new(r, cfg.seed.wrapping_add(r as u64), genes);
+    if let Some(b) = &progress.bar {
+        let done = results.len() * (cfg.gens + 1) + current.as_ref().map_or(0, |c| c.gen);
+        b.set_position(done as u64);
+    }
+    for r in results.len()..cfg.runs {
+        let mut state = current
+            .take()
+            .unwrap_or_else(|| RunState::new(r, cfg.seed.wrapping_add(r as u64), genes));
         while !state.finished(&cfg) {
             state.step(&cfg, eval.as_mut(), &mut progress)?;
+            if args.checkpoint_every > 0 && state.gen % args.checkpoint_every == 0 {
+                let ck = CheckpointRef {
+                    fingerprint: &fingerprint,
+                    completed: &results,
+                    state: Some(&state),
+                };
+                write_atomic(&ckpt_path, serde_json::to_string(&ck)?.as_bytes())?;
+            }
         }
         results.push(state.result());
     }
@@ -437,6 +497,10 @@ fn optimize(args: &OptimizeArgs) -> Result<()> {
     )?;
     if !args.quiet {
         print_summary(&args.out, &s, &results, &summary, wall);
+    }
+    if ckpt_path.exists() {
+        std::fs::remove_file(&ckpt_path)
+            .with_context(|| format!("removing {}", ckpt_path.display()))?;
     }
     if args.playback {
         playback(&PlaybackArgs {
@@ -614,21 +678,7 @@ fn evaluate(
     let p = &s.problem;
     let (rows, cols) = (p.dof(), p.columns());
     let w: Vec<f64> = if one_to_one {
-        if p.markers() != rows {
-            bail!(
-                "--one-to-one needs as many virtual markers as robot joints: marker set `{}` has {}, robot `{}` has {} (use arm6 for a 6-DOF arm)",
-                s.set.name,
-                p.markers(),
-                p.robot.name,
-                rows
-            );
-        }
-        let per = cols / p.markers();
-        let mut w = vec![0.0; rows * cols];
-        for i in 0..rows {
-            w[i * cols + i * per + per - 1] = 1.0;
-        }
-        w
+        identity_weights(p).with_context(|| format!("marker set `{}`", s.set.name))?
     } else {
         let path = weights.expect("clap requires --weights without --one-to-one");
         read_weights(path, rows, cols)?
@@ -670,6 +720,25 @@ fn evaluate(
         println!("{} frames, {} virtual markers", p.frames(), p.markers());
     }
     Ok(())
+}
+
+/// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).
+pub(crate) fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
+    let (rows, cols) = (p.dof(), p.columns());
+    if p.markers() != rows {
+        bail!(
+            "one-to-one needs as many virtual markers as robot joints: the set has {}, robot `{}` has {} (use arm6 for a 6-DOF arm)",
+            p.markers(),
+            p.robot.name,
+            rows
+        );
+    }
+    let per = cols / rows;
+    let mut w = vec![0.0; rows * cols];
+    for i in 0..rows {
+        w[i * cols + i * per + per - 1] = 1.0;
+    }
+    Ok(w)
 }
 
 /// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
@@ -755,6 +824,8 @@ fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
         out: out.to_path_buf(),
         quiet,
         playback: true,
+        checkpoint_every: 0,
+        resume: false,
     };
     if !quiet {
         eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");

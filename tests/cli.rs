@@ -350,7 +350,14 @@ fn bad_parameters_and_files_give_clear_errors() {
     assert!(with(&["--cxpb", "1.5"]).contains("cxpb"));
     assert!(with(&["--mutpb=-0.1"]).contains("mutpb"));
     assert!(with(&["--init", "2,1"]).contains("init"));
-    let err = fails(&["optimize", m.as_str(), "--markers", "nosuchset", "--out", s(&out)]);
+    let err = fails(&[
+        "optimize",
+        m.as_str(),
+        "--markers",
+        "nosuchset",
+        "--out",
+        s(&out),
+    ]);
     assert!(err.contains("nosuchset") && err.contains("preset"), "{err}");
     assert!(with(&["--robot", "nosuchrobot"]).contains("nosuchrobot"));
 

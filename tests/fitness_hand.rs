@@ -721,45 +721,76 @@ fn new_rejects_bad_weights() {
     }
 }
 
-#[test]
-fn non_finite_genomes_get_infinite_fitness_on_every_backend() {
-    let kinds = [
-        FitnessKind::Ejdm,
-        FitnessKind::EjdmJl,
-        FitnessKind::Bcdm,
-        FitnessKind::Euclidean,
-        FitnessKind::BcdmEuclidean,
-    ];
-    let bad = [
-        [f64::NAN, 1.0, 0.0, 2.0],
-        [1.0, 1.0, 0.0, f64::INFINITY],
-        [1.0, f64::NEG_INFINITY, 0.0, 2.0],
-        [1e300, 1.0, 0.0, 2.0], // θ̂ overflows to ±inf (and f32 to inf)
-    ];
-    for kind in kinds {
+const KINDS: [FitnessKind; 5] = [
+    FitnessKind::Ejdm,
+    FitnessKind::EjdmJl,
+    FitnessKind::Bcdm,
+    FitnessKind::Euclidean,
+    FitnessKind::BcdmEuclidean,
+];
+
+/// Genomes whose θ̂ or u_m are NaN or infinite in f64 (and so in f32).
+const BAD: [[f64; 4]; 4] = [
+    [f64::NAN, 1.0, 0.0, 2.0],
+    [1.0, 1.0, 0.0, f64::INFINITY],
+    [1.0, f64::NEG_INFINITY, 0.0, 2.0],
+    // t1: θ̂1 = MAX·π/4 + MAX·π/4 overflows to +inf; in f32 MAX is already +inf.
+    [f64::MAX, f64::MAX, 0.0, 2.0],
+];
+
+/// Evaluates [W, BAD...] with `eval` for every kind and velocity variant and asserts the bad
+/// genomes get +∞ and W ranks best.
+fn check_non_finite(backend: &str, eval: fn(&Problem, &[f64], &mut [f64])) {
+    let mut failures = Vec::new();
+    for kind in KINDS {
         for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
             let mut p = params(kind);
             p.velocity = velocity;
             let pr = Problem::new(robot(), paired(), p).unwrap();
-            // Population: W, then the bad genomes.
-            let genomes: Vec<f64> = W.iter().chain(bad.iter().flatten()).copied().collect();
-            let n = 1 + bad.len();
-            let mut r = vec![0.0; n];
-            let mut c = vec![0.0; n];
-            CpuRef::new(pr.clone()).evaluate(&genomes, &mut r).unwrap();
-            Cpu::new(&pr).unwrap().evaluate(&genomes, &mut c).unwrap();
-            for i in 1..n {
-                let g = &genomes[i * 4..(i + 1) * 4];
-                let what = format!("{kind:?} {velocity:?} genome {g:?}");
-                assert_eq!(pr.fitness(g), f64::INFINITY, "{what}: Problem::fitness");
-                assert_eq!(r[i], f64::INFINITY, "{what}: cpu-ref");
-                assert_eq!(c[i], f64::INFINITY, "{what}: cpu");
+            let genomes: Vec<f64> = W.iter().chain(BAD.iter().flatten()).copied().collect();
+            let n = 1 + BAD.len();
+            let mut out = vec![0.0; n];
+            eval(&pr, &genomes, &mut out);
+            assert!(
+                out[0].is_finite(),
+                "{backend} {kind:?} {velocity:?}: W is finite"
+            );
+            for (i, g) in BAD.iter().enumerate() {
+                if out[i + 1] != f64::INFINITY {
+                    failures.push(format!(
+                        "{kind:?} {velocity:?} genome {g:?}: {} (W: {})",
+                        out[i + 1],
+                        out[0]
+                    ));
+                }
             }
-            // The finite genome ranks best on both backends.
-            assert!(r[0].is_finite() && c[0].is_finite());
-            let best = |v: &[f64]| (0..n).min_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap();
-            assert_eq!(best(&r), 0);
-            assert_eq!(best(&c), 0);
         }
     }
+    assert!(
+        failures.is_empty(),
+        "{backend}: non-finite genomes not ranked worst (+inf expected):\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn non_finite_genomes_get_infinite_fitness_reference() {
+    check_non_finite("Problem::fitness", |pr, g, out| {
+        for (w, o) in g.chunks(pr.genes()).zip(out.iter_mut()) {
+            *o = pr.fitness(w);
+        }
+    });
+    check_non_finite("cpu-ref", |pr, g, out| {
+        CpuRef::new(pr.clone()).evaluate(g, out).unwrap()
+    });
+    // Evaluation (fitness field) agrees.
+    let pr = problem(FitnessKind::Ejdm);
+    assert_eq!(pr.evaluate(&BAD[0]).fitness, f64::INFINITY);
+}
+
+#[test]
+fn non_finite_genomes_get_infinite_fitness_cpu() {
+    check_non_finite("cpu", |pr, g, out| {
+        Cpu::new(pr).unwrap().evaluate(g, out).unwrap()
+    });
 }

@@ -174,8 +174,8 @@ fn gaussian_mutation_edge_probabilities() {
 
 /// Distinct fitness values with rank r (1 = best) at a shuffled index.
 fn ranked_population(p: usize) -> (Vec<f64>, Vec<usize>) {
-    // index → rank: a fixed permutation (7 is coprime with the sizes used).
-    let rank_of: Vec<usize> = (0..p).map(|i| (i * 7 + 3) % p + 1).collect();
+    // index → rank: a fixed permutation (3 is coprime with the sizes used, 7 and 10).
+    let rank_of: Vec<usize> = (0..p).map(|i| (i * 3 + 2) % p + 1).collect();
     let fitness = rank_of.iter().map(|&r| r as f64 * 1.5 - 4.0).collect();
     (fitness, rank_of)
 }

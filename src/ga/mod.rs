@@ -11,9 +11,10 @@ use serde::{Deserialize, Serialize};
 use crate::backend::Evaluator;
 use crate::error::{Error, Result};
 
-/// GA parameters (defaults: the thesis' tables 5.2 and 5.6).
+/// GA parameters (defaults: the thesis' tables 5.2 and 5.6). Missing fields in a TOML
+/// table take these defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct GaConfig {
     pub pop: usize,
     pub gens: usize,
@@ -127,9 +128,13 @@ pub struct GenRecord {
     pub run: usize,
     pub gen: usize,
     pub nevals: usize,
+    #[serde(with = "crate::report::json_f64")]
     pub min: f64,
+    #[serde(with = "crate::report::json_f64")]
     pub max: f64,
+    #[serde(with = "crate::report::json_f64")]
     pub avg: f64,
+    #[serde(with = "crate::report::json_f64")]
     pub std: f64,
 }
 
@@ -155,10 +160,12 @@ pub struct RunState {
     pub genes: usize,
     /// P × L genes.
     pub pop: Vec<f64>,
+    #[serde(with = "crate::report::json_f64::vec")]
     pub fitness: Vec<f64>,
     pub rng: ChaCha8Rng,
     pub logbook: Vec<GenRecord>,
     pub best: Vec<f64>,
+    #[serde(with = "crate::report::json_f64")]
     pub best_fitness: f64,
 }
 
@@ -170,6 +177,7 @@ pub struct RunResult {
     pub logbook: Vec<GenRecord>,
     /// Hall of fame (size 1): the best genome ever seen in this run.
     pub best: Vec<f64>,
+    #[serde(with = "crate::report::json_f64")]
     pub best_fitness: f64,
 }
 

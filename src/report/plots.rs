@@ -235,6 +235,15 @@ pub fn joint_angles_svg(
     let size = (if cols == 2 { 1200 } else { 900 }, 70 + 270 * rows as u32);
     render(path, size, |root| {
         let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
+        let mut items = vec![LegendItem::solid("commanded", colour(0).stroke_width(2))];
+        if simulated.is_some() {
+            items.push(LegendItem::dashed("simulated", colour(1).stroke_width(2)));
+        }
+        if !limits.is_empty() {
+            items.push(LegendItem::dashed("joint limits", LIMIT.stroke_width(1)));
+        }
+        legend_row(&key, &items)?;
         let panels = body.split_evenly((rows, cols));
         for (i, panel) in panels.iter().enumerate().take(dof) {
             let joint =
@@ -255,26 +264,13 @@ pub fn joint_angles_svg(
             if let Some((lo, hi)) = limit {
                 let style = LIMIT.stroke_width(1);
                 let ends = [x.start, x.end];
-                dashed(&mut chart, &ends, &[lo, lo], style, "joint limits")?;
+                dashed_unlabelled(&mut chart, &ends, &[lo, lo], style)?;
                 dashed_unlabelled(&mut chart, &ends, &[hi, hi], style)?;
             }
-            line(
-                &mut chart,
-                &times,
-                &cmd,
-                colour(0).stroke_width(2),
-                "commanded",
-            )?;
+            line_unlabelled(&mut chart, &times, &cmd, colour(0).stroke_width(2))?;
             if let Some(sim) = &sim {
-                dashed(
-                    &mut chart,
-                    &times,
-                    sim,
-                    colour(1).stroke_width(2),
-                    "simulated",
-                )?;
+                dashed_unlabelled(&mut chart, &times, sim, colour(1).stroke_width(2))?;
             }
-            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         Ok(())
     })
@@ -315,7 +311,8 @@ pub fn box_svg(path: &Path, title: &str, configs: &[(String, Vec<f64>)]) -> Resu
             .y_label_formatter(&|v| tick(*v))
             .label_style((FONT, TICK_SIZE))
             .axis_desc_style((FONT, DESC_SIZE))
-            .light_line_style(GRID)
+            .max_light_lines(1)
+            .light_line_style(GRID.mix(0.6))
             .bold_line_style(GRID)
             .draw()?;
         for (i, ((label, _), values)) in configs.iter().zip(&finite).enumerate() {
@@ -383,29 +380,24 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
     }
     let times: Vec<f64> = (0..energy.len()).map(|t| t as f64 / fps).collect();
     let (lo, hi) = finite_bounds(energy.iter().copied().chain([0.0]));
-    render(path, (960, 460), |root| {
-        let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
-        let y = zero_based(lo, hi);
-        let mut chart = cartesian(root, title, TITLE_SIZE, x, y, 60)?;
-        mesh(&mut chart, "time (s)", "kinetic energy K (J)")?;
+    render(path, (960, 500), |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
         let avg = mean(energy.iter().copied());
-        line(
-            &mut chart,
-            &times,
-            energy,
-            colour(3).stroke_width(2),
-            "K(t)",
+        let style = colour(3).stroke_width(2);
+        legend_row(
+            &key,
+            &[
+                LegendItem::solid("K(t)", style),
+                LegendItem::dashed(&format!("mean {} J", sig(avg)), LIMIT.stroke_width(1)),
+            ],
         )?;
+        let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
+        let mut chart = cartesian(&body, "", CAPTION_SIZE, x, zero_based(lo, hi), 60)?;
+        mesh(&mut chart, "time (s)", "kinetic energy K (J)")?;
+        line_unlabelled(&mut chart, &times, energy, style)?;
         let ends = [0.0, *times.last().unwrap_or(&0.0)];
-        let label = format!("mean {} J", tick(avg));
-        dashed(
-            &mut chart,
-            &ends,
-            &[avg, avg],
-            LIMIT.stroke_width(1),
-            &label,
-        )?;
-        legend(&mut chart, SeriesLabelPosition::UpperRight)
+        dashed_unlabelled(&mut chart, &ends, &[avg, avg], LIMIT.stroke_width(1))
     })
 }
 
@@ -418,51 +410,60 @@ pub fn terms_svg(path: &Path, title: &str, fps: f64, terms: &[Terms]) -> Result<
         return Err(empty(path, "no frames of fitness terms"));
     }
     let times: Vec<f64> = (0..terms.len()).map(|t| t as f64 / fps).collect();
-    let series: [(&str, &str, Vec<f64>); 3] = [
+    // (panel caption, symbol, unit).
+    let series: [(&str, &str, &str, Vec<f64>); 3] = [
         (
             "D — distance matrix",
-            "D (m)",
+            "D",
+            "m",
             terms.iter().map(|t| t.d).collect(),
         ),
         (
             "V — velocity term",
-            "V (m/s)",
+            "V",
+            "m/s",
             terms.iter().map(|t| t.v).collect(),
         ),
         (
             "E — paired Euclidean",
-            "E (m)",
+            "E",
+            "m",
             terms.iter().map(|t| t.e).collect(),
         ),
     ];
-    render(path, (960, 900), |root| {
+    render(path, (960, 920), |root| {
         let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
+        let mut items: Vec<LegendItem> = series
+            .iter()
+            .enumerate()
+            .map(|(i, (_, symbol, _, _))| {
+                LegendItem::solid(&format!("{symbol}(t)"), colour(i).stroke_width(2))
+            })
+            .collect();
+        items.push(LegendItem::dashed(
+            "mean over frames",
+            LIMIT.stroke_width(1),
+        ));
+        legend_row(&key, &items)?;
         let panels = body.split_evenly((3, 1));
         let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
-        for (i, (panel, (name, unit, values))) in panels.iter().zip(&series).enumerate() {
+        for (i, (panel, (name, symbol, unit, values))) in panels.iter().zip(&series).enumerate() {
             let (lo, hi) = finite_bounds(values.iter().copied().chain([0.0]));
-            let y = zero_based(lo, hi);
-            let mut chart = cartesian(panel, name, CAPTION_SIZE, x.clone(), y, 45)?;
-            mesh(&mut chart, "time (s)", unit)?;
-            let symbol = &unit[..1];
-            line(
-                &mut chart,
-                &times,
-                values,
-                colour(i).stroke_width(2),
-                &format!("{symbol}(t)"),
-            )?;
             let avg = mean(values.iter().copied());
-            let ends = [x.start, *times.last().unwrap_or(&0.0)];
-            let label = format!("mean {}", tick(avg));
-            dashed(
-                &mut chart,
-                &ends,
-                &[avg, avg],
-                LIMIT.stroke_width(1),
-                &label,
+            let caption = format!("{name}, mean {} {unit}", sig(avg));
+            let mut chart = cartesian(
+                panel,
+                &caption,
+                CAPTION_SIZE,
+                x.clone(),
+                zero_based(lo, hi),
+                45,
             )?;
-            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+            mesh(&mut chart, "time (s)", &format!("{symbol} ({unit})"))?;
+            line_unlabelled(&mut chart, &times, values, colour(i).stroke_width(2))?;
+            let ends = [x.start, *times.last().unwrap_or(&0.0)];
+            dashed_unlabelled(&mut chart, &ends, &[avg, avg], LIMIT.stroke_width(1))?;
         }
         Ok(())
     })
@@ -521,6 +522,7 @@ where
         .y_label_formatter(&|v| tick(*v))
         .label_style((FONT, TICK_SIZE))
         .axis_desc_style((FONT, DESC_SIZE))
+        .max_light_lines(4)
         .light_line_style(GRID.mix(0.6))
         .bold_line_style(GRID)
         .draw()?;
@@ -560,8 +562,74 @@ where
         .draw_series(LineSeries::new(Vec::new(), style))?
         .label(label)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    line_unlabelled(chart, xs, ys, style)
+}
+
+fn line_unlabelled<'a, Y>(
+    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    xs: &[f64],
+    ys: &[f64],
+    style: ShapeStyle,
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
     for segment in segments(xs, ys) {
         chart.draw_series(LineSeries::new(segment, style))?;
+    }
+    Ok(())
+}
+
+/// One entry of a legend drawn as a row above the panels of a figure.
+struct LegendItem {
+    label: String,
+    style: ShapeStyle,
+    dashed: bool,
+}
+
+impl LegendItem {
+    fn solid(label: &str, style: ShapeStyle) -> LegendItem {
+        LegendItem {
+            label: label.to_string(),
+            style,
+            dashed: false,
+        }
+    }
+    fn dashed(label: &str, style: ShapeStyle) -> LegendItem {
+        LegendItem {
+            label: label.to_string(),
+            style,
+            dashed: true,
+        }
+    }
+}
+
+/// Draws `items` centred in one row of `area`: a line sample, then its label.
+fn legend_row(area: &Area, items: &[LegendItem]) -> DrawResult {
+    const SAMPLE: i32 = 28;
+    const GAP: i32 = 7;
+    const SPACING: i32 = 30;
+    let font =
+        TextStyle::from((FONT, LEGEND_SIZE).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    let mut widths = Vec::with_capacity(items.len());
+    for item in items {
+        widths.push(SAMPLE + GAP + area.estimate_text_size(&item.label, &font)?.0 as i32);
+    }
+    let total = widths.iter().sum::<i32>() + SPACING * (items.len() as i32 - 1).max(0);
+    let (w, h) = area.dim_in_pixel();
+    let (mut x, y) = ((w as i32 - total) / 2, h as i32 / 2);
+    for (item, width) in items.iter().zip(widths) {
+        if item.dashed {
+            area.draw(&PathElement::new(vec![(x, y), (x + 11, y)], item.style))?;
+            area.draw(&PathElement::new(
+                vec![(x + 17, y), (x + SAMPLE, y)],
+                item.style,
+            ))?;
+        } else {
+            area.draw(&PathElement::new(vec![(x, y), (x + SAMPLE, y)], item.style))?;
+        }
+        area.draw_text(&item.label, &font, (x + SAMPLE + GAP, y))?;
+        x += width + SPACING;
     }
     Ok(())
 }
@@ -689,7 +757,11 @@ fn tick(v: f64) -> String {
         return "–".into();
     }
     let a = v.abs();
-    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+    if a < 1e-12 {
+        // Tick positions computed as lo + k·step land a rounding error away from zero.
+        return "0".into();
+    }
+    if !(1e-3..1e5).contains(&a) {
         return format!("{v:.2e}");
     }
     let s = format!("{v:.4}");
@@ -703,6 +775,16 @@ fn tick(v: f64) -> String {
     } else {
         s
     }
+}
+
+/// A value for a label: four significant digits (scientific beyond 1e-3..1e5).
+fn sig(v: f64) -> String {
+    let a = v.abs();
+    if !v.is_finite() || a == 0.0 || !(1e-3..1e5).contains(&a) {
+        return tick(v);
+    }
+    let decimals = (3 - a.log10().floor() as i32).max(0) as usize;
+    format!("{v:.decimals$}")
 }
 
 fn check_fps(fps: f64) -> Result<()> {

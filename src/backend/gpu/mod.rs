@@ -55,8 +55,11 @@ pub struct GpuOptions {
 
 impl Default for GpuOptions {
     fn default() -> Self {
+        // K = 4, WG = 128: each motion sample loaded serves four genomes, and the tree over
+        // 128 frames halves the partials of 64; on lavapipe (2 cores, full28, 3,990 frames)
+        // this was the fastest of K ∈ {1, 2, 4, 8} × WG ∈ {32, 64, 128} within the noise.
         GpuOptions {
-            workgroup_frames: 64,
+            workgroup_frames: 128,
             individuals_per_invocation: 4,
             max_workgroups_per_dimension: None,
             max_binding_bytes: None,
@@ -352,19 +355,19 @@ impl Gpu {
         let dim = self.max_dim as usize;
         let mut out = Vec::new();
         for (si, s) in self.segments.iter().enumerate() {
-            for x0 in (0..s.blocks as usize).step_by(dim) {
-                for y0 in (0..groups).step_by(dim) {
+            for y0 in (0..s.blocks as usize).step_by(dim) {
+                for x0 in (0..groups).step_by(dim) {
                     let p = FrameParams {
-                        ind_base: y0 as u32,
-                        block_base: s.first_block + x0 as u32,
+                        ind_base: x0 as u32,
+                        block_base: s.first_block + y0 as u32,
                         seg_base: s.base,
                         seg_len: s.len,
                     };
                     out.push(Dispatch {
                         segment: Some(si),
                         offset: push(bytes, bytemuck::bytes_of(&p)),
-                        x: (s.blocks as usize - x0).min(dim) as u32,
-                        y: (groups - y0).min(dim) as u32,
+                        x: (groups - x0).min(dim) as u32,
+                        y: (s.blocks as usize - y0).min(dim) as u32,
                     });
                 }
             }
@@ -559,11 +562,11 @@ impl Evaluator for Gpu {
             .map(|&(_, gn)| self.plan_batch(gn, &mut bytes))
             .collect();
         let entries = bytes.len() / self.param_stride as usize;
-        self.ensure_buffers(batches[0].1, groups, entries);
         let device = self.dev.device.clone();
         let queue = self.dev.queue.clone();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        self.ensure_buffers(batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
         // Written before the first submit, so every batch sees its own entries.
         queue.write_buffer(&b.params, 0, &bytes);
@@ -625,30 +628,34 @@ impl Evaluator for Gpu {
         let polled = device.poll(wgpu::PollType::wait_indefinitely());
         let oom_err = pollster::block_on(oom.pop());
         let val_err = pollster::block_on(scope.pop());
-        if let Some(e) = val_err {
-            return Err(gpu_err("evaluate", e));
+        let failure = if let Some(e) = val_err {
+            Some(gpu_err("evaluate", e))
+        } else if let Some(e) = oom_err {
+            Some(gpu_err("evaluate: out of memory", e))
+        } else if let Err(e) = polled {
+            Some(gpu_err("waiting for the device", e))
+        } else {
+            match rx.recv() {
+                Ok(Ok(())) => None,
+                Ok(Err(e)) => Some(gpu_err("reading the results back", e)),
+                Err(e) => Some(gpu_err("reading the results back", e)),
+            }
+        };
+        if let Some(e) = failure {
+            // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
+            b.staging.unmap();
+            return Err(e);
         }
-        if let Some(e) = oom_err {
-            return Err(gpu_err("evaluate: out of memory", e));
-        }
-        polled.map_err(|e| gpu_err("waiting for the device", e))?;
-        rx.recv()
-            .map_err(|e| gpu_err("reading the results back", e))?
-            .map_err(|e| gpu_err("reading the results back", e))?;
-        {
-            let view = b
-                .staging
-                .slice(..read)
-                .get_mapped_range()
-                .map_err(|e| gpu_err("reading the results back", e))?;
+        let copied = b.staging.slice(..read).get_mapped_range().map(|view| {
             let sums: &[f32] = bytemuck::cast_slice(&view);
             let t_count = self.frames as f64;
             for (o, &s) in out.iter_mut().zip(sums) {
                 let f = s as f64 / t_count;
                 *o = if f.is_finite() { f } else { f64::INFINITY };
             }
-        }
+        });
         b.staging.unmap();
+        copied.map_err(|e| gpu_err("reading the results back", e))?;
         if let Some(e) = self.dev.take_uncaptured() {
             return Err(Error::Gpu(e));
         }

@@ -1,0 +1,759 @@
+//! `experiment`: the thesis' experiment grids from a manifest, with per-job result folders,
+//! checkpoints and resume, deterministic sharding and merging, and thesis-style tables.
+//!
+//! Jobs run one after another; each job's backend already uses every core (rayon over
+//! individuals, or the GPU), so running jobs side by side would only contend.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use mocap_retarget::backend::BackendKind;
+use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
+use mocap_retarget::ga::{GaConfig, GenRecord};
+use mocap_retarget::mocap::{AngleMode, MarkerSet, RootMode, Scale};
+use mocap_retarget::report::{num, write_atomic, write_json};
+use mocap_retarget::robot::Robot;
+
+use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, GaArgs, MotionArgs, OptimizeArgs};
+use crate::commands;
+
+/// The experiment manifest (TOML). Unknown keys are errors.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Motion files, relative to the manifest's folder (or absolute).
+    pub motions: Vec<PathBuf>,
+    #[serde(default = "default_robot")]
+    pub robot: String,
+    #[serde(default = "default_backend")]
+    pub backend: BackendKind,
+    /// Checkpoint every N generations (0: only finished runs are kept).
+    #[serde(default = "default_checkpoint")]
+    pub checkpoint_every: usize,
+    #[serde(default)]
+    pub ga: GaConfig,
+    #[serde(default)]
+    pub problem: ProblemOptions,
+    #[serde(rename = "grid")]
+    pub grids: Vec<Grid>,
+}
+
+fn default_robot() -> String {
+    "ur5".into()
+}
+fn default_backend() -> BackendKind {
+    BackendKind::Auto
+}
+fn default_checkpoint() -> usize {
+    5
+}
+
+/// Feature and fitness options shared by every job.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProblemOptions {
+    pub angles: AngleMode,
+    /// A number or `auto`.
+    pub scale: String,
+    pub root_mode: RootMode,
+    pub smooth: bool,
+    pub velocity: VelocityMode,
+    pub velocity_weight: f64,
+    pub jl_gamma: f64,
+    pub jl_mode: JlMode,
+}
+
+impl Default for ProblemOptions {
+    fn default() -> Self {
+        ProblemOptions {
+            angles: AngleMode::Z,
+            scale: "1".into(),
+            root_mode: RootMode::Frame,
+            smooth: true,
+            velocity: VelocityMode::Weighted,
+            velocity_weight: 1.0,
+            jl_gamma: 0.5,
+            jl_mode: JlMode::Scale,
+        }
+    }
+}
+
+/// One grid: every motion × marker set × fitness, plus optional one-to-one evaluations.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    pub name: String,
+    #[serde(default)]
+    pub markers: Vec<String>,
+    #[serde(default)]
+    pub fitness: Vec<FitnessKind>,
+    /// Marker sets evaluated with W = identity (need as many markers as robot joints).
+    #[serde(default)]
+    pub one_to_one: Vec<String>,
+}
+
+/// One unit of work.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Job {
+    pub id: String,
+    pub grid: String,
+    pub motion: PathBuf,
+    pub markers: String,
+    /// `None` for a one-to-one evaluation.
+    pub fitness: Option<FitnessKind>,
+}
+
+/// The thesis' two grids (§7 summary tables; thesis tables 5.3/5.9/5.15 and 5.7/5.8).
+pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
+    Manifest {
+        motions,
+        robot: default_robot(),
+        backend: BackendKind::Auto,
+        checkpoint_every: default_checkpoint(),
+        ga: GaConfig::default(),
+        problem: ProblemOptions::default(),
+        grids: vec![
+            Grid {
+                name: "full-body".into(),
+                markers: vec!["full7".into(), "full20".into(), "full28".into()],
+                fitness: vec![FitnessKind::Ejdm, FitnessKind::EjdmJl],
+                one_to_one: vec![],
+            },
+            Grid {
+                name: "right-arm".into(),
+                markers: vec!["arm2".into(), "arm3".into(), "arm4".into(), "arm8".into()],
+                fitness: vec![
+                    FitnessKind::Bcdm,
+                    FitnessKind::Euclidean,
+                    FitnessKind::BcdmEuclidean,
+                ],
+                one_to_one: vec!["arm6".into()],
+            },
+        ],
+    }
+}
+
+impl Manifest {
+    /// Reads a manifest; motion paths become relative to its folder.
+    pub fn load(path: &Path) -> Result<Manifest> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut m: Manifest =
+            toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for p in &mut m.motions {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        Ok(m)
+    }
+
+    /// Rejects missing files, unknown presets and impossible combinations before any job runs.
+    pub fn validate(&self) -> Result<()> {
+        if self.motions.is_empty() {
+            bail!("manifest: `motions` is empty");
+        }
+        for (i, m) in self.motions.iter().enumerate() {
+            if !m.is_file() {
+                bail!("manifest: motions[{i}] = {} does not exist", m.display());
+            }
+        }
+        if self.grids.is_empty() {
+            bail!("manifest: no [[grid]] entries");
+        }
+        let robot = Robot::load(&self.robot).context("manifest: robot")?;
+        self.ga.validate(1).context("manifest: [ga]")?;
+        self.problem
+            .scale
+            .parse::<Scale>()
+            .map_err(|e| anyhow::anyhow!("manifest: problem.scale: {e}"))?;
+        for (gi, g) in self.grids.iter().enumerate() {
+            let here = format!("manifest: grid[{gi}] `{}`", g.name);
+            if g.markers.is_empty() && g.one_to_one.is_empty() {
+                bail!("{here}: no marker sets");
+            }
+            if !g.markers.is_empty() && g.fitness.is_empty() {
+                bail!("{here}: `markers` given but no `fitness`");
+            }
+            for m in &g.markers {
+                let set = MarkerSet::load(m).with_context(|| format!("{here}: markers `{m}`"))?;
+                for f in &g.fitness {
+                    if f.needs_pairs() && !set.has_pairs() {
+                        bail!(
+                            "{here}: fitness `{}` needs paired markers, but marker set `{m}` has none",
+                            f.name()
+                        );
+                    }
+                }
+            }
+            for m in &g.one_to_one {
+                let set =
+                    MarkerSet::load(m).with_context(|| format!("{here}: one_to_one `{m}`"))?;
+                if set.name == "raw" || set.markers.len() != robot.dof() {
+                    bail!(
+                        "{here}: one_to_one `{m}` has {} virtual markers but robot `{}` has {} joints",
+                        set.markers.len(),
+                        robot.name,
+                        robot.dof()
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The job list, in a fixed order (grid, motion, marker set, fitness).
+    pub fn jobs(&self) -> Vec<Job> {
+        let mut jobs = Vec::new();
+        for g in &self.grids {
+            for motion in &self.motions {
+                let stem = motion
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                for m in &g.markers {
+                    for f in &g.fitness {
+                        jobs.push(Job {
+                            id: sanitize(&format!("{}__{stem}__{}__{}", g.name, m, f.name())),
+                            grid: g.name.clone(),
+                            motion: motion.clone(),
+                            markers: m.clone(),
+                            fitness: Some(*f),
+                        });
+                    }
+                }
+                for m in &g.one_to_one {
+                    jobs.push(Job {
+                        id: sanitize(&format!("{}__{stem}__{}__one-to-one", g.name, m)),
+                        grid: g.name.clone(),
+                        motion: motion.clone(),
+                        markers: m.clone(),
+                        fitness: None,
+                    });
+                }
+            }
+        }
+        jobs
+    }
+}
+
+fn sanitize(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// `I/N`: the I-th (1-based) of N slices; job k belongs to slice k mod N + 1.
+pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (i, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard `{s}`: expected I/N"))?;
+    let (i, n): (usize, usize) = (
+        i.trim()
+            .parse()
+            .with_context(|| format!("--shard `{s}`: I is not a number"))?,
+        n.trim()
+            .parse()
+            .with_context(|| format!("--shard `{s}`: N is not a number"))?,
+    );
+    if n == 0 || i == 0 || i > n {
+        bail!("--shard `{s}`: need 1 ≤ I ≤ N");
+    }
+    Ok((i, n))
+}
+
+pub fn run(args: &ExperimentArgs) -> Result<()> {
+    let started = Instant::now();
+    let manifest = match (&args.manifest, &args.preset) {
+        (Some(path), None) => Manifest::load(path)?,
+        (None, Some(p)) if p == "thesis" => {
+            let mut motions = Vec::new();
+            if let Some(dir) = &args.data {
+                let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+                    .with_context(|| format!("--data {}", dir.display()))?
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|p| {
+                        let name = p
+                            .file_name()
+                            .map(|n| n.to_string_lossy().to_string())
+                            .unwrap_or_default();
+                        name.starts_with("HDM") && name.to_ascii_lowercase().ends_with(".c3d")
+                    })
+                    .collect();
+                found.sort();
+                motions = found;
+            }
+            if motions.is_empty() {
+                eprintln!(
+                    "experiment: no HDM05 C3D files (HDM*.c3d) in {}; running on the bundled motion {}",
+                    args.data.as_ref().map_or("(no --data given)".into(), |d| d.display().to_string()),
+                    commands::DEMO_MOTION
+                );
+                motions.push(PathBuf::from(commands::DEMO_MOTION));
+            }
+            thesis_manifest(motions)
+        }
+        (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis)"),
+        _ => bail!("give a MANIFEST.toml or --preset thesis"),
+    };
+    let mut manifest = manifest;
+    if let Some(b) = args.backend {
+        manifest.backend = b;
+    }
+    if let Some(p) = args.pop {
+        manifest.ga.pop = p;
+    }
+    if let Some(g) = args.gens {
+        manifest.ga.gens = g;
+    }
+    if let Some(r) = args.runs {
+        manifest.ga.runs = r;
+    }
+    manifest.validate()?;
+    let (shard_i, shard_n) = match &args.shard {
+        Some(s) => parse_shard(s)?,
+        None => (1, 1),
+    };
+    let all = manifest.jobs();
+    let mine: Vec<&Job> = all
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| k % shard_n == shard_i - 1)
+        .map(|(_, j)| j)
+        .collect();
+    let out = args
+        .out
+        .as_ref()
+        .context("experiment: --out DIR is required")?;
+    std::fs::create_dir_all(out.join("jobs"))
+        .with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(
+        &out.join("manifest.toml"),
+        toml::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    eprintln!(
+        "experiment: {} jobs in all, {} in shard {shard_i}/{shard_n}, results in {}",
+        all.len(),
+        mine.len(),
+        out.display()
+    );
+    for (k, job) in mine.iter().enumerate() {
+        let dir = out.join("jobs").join(&job.id);
+        if dir.join("summary.json").is_file() {
+            eprintln!(
+                "[{}/{}] {} finished earlier; kept",
+                k + 1,
+                mine.len(),
+                job.id
+            );
+            continue;
+        }
+        if dir.exists() && !args.resume {
+            bail!(
+                "{} exists from an earlier, unfinished run; add --resume to continue it",
+                dir.display()
+            );
+        }
+        eprintln!("[{}/{}] {}", k + 1, mine.len(), job.id);
+        run_job(&manifest, job, &dir, args.quiet)?;
+        write_json(&dir.join("job.json"), job)?;
+    }
+    aggregate(&[out.clone()], out)?;
+    eprintln!(
+        "experiment: done in {:.1} s; tables in {}",
+        started.elapsed().as_secs_f64(),
+        out.join("tables.md").display()
+    );
+    Ok(())
+}
+
+fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> OptimizeArgs {
+    let p = &manifest.problem;
+    let ga = &manifest.ga;
+    OptimizeArgs {
+        motion: MotionArgs {
+            file: job.motion.clone(),
+            up: None,
+            fps: None,
+            asf: None,
+            units: None,
+        },
+        features: FeatureArgs {
+            markers: job.markers.clone(),
+            angles: p.angles,
+            scale: p.scale.parse().expect("validated"),
+            root_mode: p.root_mode,
+            no_smooth: !p.smooth,
+        },
+        fitness: FitnessArgs {
+            robot: manifest.robot.clone(),
+            fitness: job.fitness.unwrap_or(FitnessKind::Euclidean),
+            velocity: p.velocity,
+            velocity_weight: p.velocity_weight,
+            jl_gamma: p.jl_gamma,
+            jl_mode: p.jl_mode,
+        },
+        ga: GaArgs {
+            pop: ga.pop,
+            gens: ga.gens,
+            runs: ga.runs,
+            seed: ga.seed,
+            tournament: ga.tournament,
+            cxpb: ga.cxpb,
+            mutpb: ga.mutpb,
+            indpb: ga.indpb,
+            mu: ga.mu,
+            sigma: ga.sigma,
+            init: format!("{},{}", ga.init.0, ga.init.1),
+            elite: ga.elite,
+        },
+        backend: manifest.backend,
+        out: dir.to_path_buf(),
+        quiet,
+        playback: false,
+        checkpoint_every: manifest.checkpoint_every,
+        resume: true,
+    }
+}
+
+fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()> {
+    let args = args_for(manifest, job, dir, quiet);
+    match job.fitness {
+        Some(_) => commands::optimize(&args),
+        None => {
+            let s = commands::setup(&args.motion, &args.features, &args.fitness)?;
+            let p = &s.problem;
+            let w = commands::identity_weights(p)?;
+            let ev = p.evaluate(&w);
+            std::fs::create_dir_all(dir)?;
+            write_json(
+                &dir.join("summary.json"),
+                &json!({
+                    "kind": "one-to-one",
+                    "motion": job.motion.display().to_string(),
+                    "marker_set": job.markers,
+                    "fitness": ev.fitness, "mean_D": ev.mean_d, "mean_E": ev.mean_e,
+                    "metrics": ev.metrics,
+                }),
+            )?;
+            Ok(())
+        }
+    }
+}
+
+/// One row of results.csv.
+#[derive(Debug, Clone, Serialize)]
+struct Row {
+    grid: String,
+    motion: String,
+    markers: String,
+    n: usize,
+    method: String,
+    runs: usize,
+    avg_min: Option<f64>,
+    avg_max: Option<f64>,
+    avg_avg: Option<f64>,
+    avg_std: Option<f64>,
+    best: Option<f64>,
+    mse_pos_mm2: f64,
+    rmse_pos_mm: f64,
+    mse_qom_rad2: f64,
+    #[serde(skip)]
+    logbook: Vec<GenRecord>,
+    #[serde(skip)]
+    final_best: Vec<f64>,
+}
+
+fn read_json(path: &Path) -> Result<Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+}
+
+fn row_of(dir: &Path) -> Result<Row> {
+    let job: Job = serde_json::from_value(read_json(&dir.join("job.json"))?)?;
+    let summary = read_json(&dir.join("summary.json"))?;
+    let motion = job
+        .motion
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let n = MarkerSet::load(&job.markers)
+        .map(|s| s.markers.len())
+        .unwrap_or(0);
+    let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
+    if job.fitness.is_none() {
+        let m = &summary["metrics"];
+        return Ok(Row {
+            grid: job.grid,
+            motion,
+            markers: job.markers,
+            n,
+            method: "one-to-one".into(),
+            runs: 0,
+            avg_min: None,
+            avg_max: None,
+            avg_avg: None,
+            avg_std: None,
+            best: None,
+            mse_pos_mm2: f(m, "mse_pos_mm2").unwrap_or(f64::NAN),
+            rmse_pos_mm: f(m, "rmse_pos_mm").unwrap_or(f64::NAN),
+            mse_qom_rad2: f(m, "mse_qom_rad2").unwrap_or(f64::NAN),
+            logbook: vec![],
+            final_best: vec![],
+        });
+    }
+    let best = read_json(&dir.join("best.json"))?;
+    let metrics = &best["overall"]["metrics"];
+    let final_best = best["runs"]
+        .as_array()
+        .map(|r| r.iter().filter_map(|x| f(x, "fitness")).collect())
+        .unwrap_or_default();
+    let mut logbook = Vec::new();
+    let log = std::fs::read_to_string(dir.join("logbook.csv"))?;
+    for line in log.lines().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        if v.len() == 7 {
+            let p = |s: &str| s.parse::<f64>().unwrap_or(f64::NAN);
+            logbook.push(GenRecord {
+                run: v[0].parse().unwrap_or(0),
+                gen: v[1].parse().unwrap_or(0),
+                nevals: v[2].parse().unwrap_or(0),
+                min: p(v[3]),
+                max: p(v[4]),
+                avg: p(v[5]),
+                std: p(v[6]),
+            });
+        }
+    }
+    Ok(Row {
+        grid: job.grid,
+        motion,
+        markers: job.markers,
+        n,
+        method: job
+            .fitness
+            .map(|f| f.name().to_string())
+            .unwrap_or_default(),
+        runs: summary["runs"].as_u64().unwrap_or(0) as usize,
+        avg_min: f(&summary, "avg_min"),
+        avg_max: f(&summary, "avg_max"),
+        avg_avg: f(&summary, "avg_avg"),
+        avg_std: f(&summary, "avg_std"),
+        best: f(&summary, "best"),
+        mse_pos_mm2: f(metrics, "mse_pos_mm2").unwrap_or(f64::NAN),
+        rmse_pos_mm: f(metrics, "rmse_pos_mm").unwrap_or(f64::NAN),
+        mse_qom_rad2: f(metrics, "mse_qom_rad2").unwrap_or(f64::NAN),
+        logbook,
+        final_best,
+    })
+}
+
+/// Collects every finished job under `dirs/jobs/*` into `out`: results.csv, results.json,
+/// tables.md and the comparison plots.
+pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    let mut rows: BTreeMap<String, Row> = BTreeMap::new();
+    let mut order: Vec<String> = Vec::new();
+    for d in dirs {
+        let manifest_jobs = match std::fs::read_to_string(d.join("manifest.toml")) {
+            Ok(text) => toml::from_str::<Manifest>(&text)
+                .map(|m| m.jobs())
+                .unwrap_or_default(),
+            Err(_) => vec![],
+        };
+        for j in &manifest_jobs {
+            if !order.contains(&j.id) {
+                order.push(j.id.clone());
+            }
+        }
+        let jobs = d.join("jobs");
+        let Ok(entries) = std::fs::read_dir(&jobs) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.join("summary.json").is_file() && p.join("job.json").is_file() {
+                let id = e.file_name().to_string_lossy().into_owned();
+                if !order.contains(&id) {
+                    order.push(id.clone());
+                }
+                rows.insert(id, row_of(&p)?);
+            }
+        }
+    }
+    let rows: Vec<&Row> = order.iter().filter_map(|id| rows.get(id)).collect();
+    let mut csv = String::from(
+        "grid,motion,markers,n,method,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2\n",
+    );
+    let o = |v: Option<f64>| v.map(num).unwrap_or_default();
+    for r in &rows {
+        csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.grid,
+            r.motion,
+            r.markers,
+            r.n,
+            r.method,
+            r.runs,
+            o(r.avg_min),
+            o(r.avg_max),
+            o(r.avg_avg),
+            o(r.avg_std),
+            o(r.best),
+            num(r.mse_pos_mm2),
+            num(r.rmse_pos_mm),
+            num(r.mse_qom_rad2)
+        ));
+    }
+    write_atomic(&out.join("results.csv"), csv.as_bytes())?;
+    write_json(&out.join("results.json"), &json!({ "results": rows }))?;
+    write_atomic(&out.join("tables.md"), tables(&rows).as_bytes())?;
+    plots(&rows, out)?;
+    Ok(())
+}
+
+fn tables(rows: &[&Row]) -> String {
+    let mut md = String::from("# Experiment results\n\n");
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for r in rows {
+        let k = (r.grid.clone(), r.motion.clone());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (grid, motion) in keys {
+        let sel: Vec<&&Row> = rows
+            .iter()
+            .filter(|r| r.grid == grid && r.motion == motion)
+            .collect();
+        let ga: Vec<&&Row> = sel
+            .iter()
+            .copied()
+            .filter(|r| r.avg_min.is_some())
+            .collect();
+        if !ga.is_empty() {
+            md.push_str(&format!(
+                "## {grid} — {motion}: fitness (average over runs of the final generation)\n\n\
+                 | markers | n | fitness | runs | avg min | avg max | avg mean | avg std | best |\n\
+                 |---|---:|---|---:|---:|---:|---:|---:|---:|\n"
+            ));
+            for r in &ga {
+                let f = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.4}"));
+                md.push_str(&format!(
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                    r.markers,
+                    r.n,
+                    r.method,
+                    r.runs,
+                    f(r.avg_min),
+                    f(r.avg_max),
+                    f(r.avg_avg),
+                    f(r.avg_std),
+                    f(r.best)
+                ));
+            }
+            md.push('\n');
+        }
+        md.push_str(&format!(
+            "## {grid} — {motion}: error of the best mapping\n\n\
+             | method | markers | n | mse_pos (mm²) | rmse_pos (mm) | mse_qom (rad²) |\n\
+             |---|---|---:|---:|---:|---:|\n"
+        ));
+        let mut by_method: Vec<&&Row> = sel.clone();
+        by_method.sort_by(|a, b| a.method.cmp(&b.method).then(a.n.cmp(&b.n)));
+        for r in by_method {
+            md.push_str(&format!(
+                "| {} | {} | {} | {:.1} | {:.1} | {:.4} |\n",
+                r.method, r.markers, r.n, r.mse_pos_mm2, r.rmse_pos_mm, r.mse_qom_rad2
+            ));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+/// Comparison plots per grid and motion: convergence per configuration and final-best box plots.
+fn plots(rows: &[&Row], out: &Path) -> Result<()> {
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for r in rows.iter().filter(|r| !r.logbook.is_empty()) {
+        let k = (r.grid.clone(), r.motion.clone());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (grid, motion) in keys {
+        let sel: Vec<&&Row> = rows
+            .iter()
+            .filter(|r| r.grid == grid && r.motion == motion && !r.logbook.is_empty())
+            .collect();
+        let label = |r: &Row| format!("{} {}", r.markers, r.method);
+        let conv: Vec<(String, Vec<GenRecord>)> =
+            sel.iter().map(|r| (label(r), r.logbook.clone())).collect();
+        let boxes: Vec<(String, Vec<f64>)> = sel
+            .iter()
+            .map(|r| (label(r), r.final_best.clone()))
+            .collect();
+        let stem = sanitize(&format!("{grid}__{motion}"));
+        mocap_retarget::report::plots::convergence_svg(
+            &out.join(format!("convergence__{stem}.svg")),
+            &format!("Convergence — {grid}, {motion}"),
+            &conv,
+        )?;
+        mocap_retarget::report::plots::box_svg(
+            &out.join(format!("final_best__{stem}.svg")),
+            &format!("Final best fitness per configuration — {grid}, {motion}"),
+            &boxes,
+        )?;
+    }
+    Ok(())
+}
+
+/// `experiment merge DIR... --out OUT`: copies the shards' finished jobs into OUT and writes the
+/// same tables an unsharded run produces.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    if dirs.is_empty() {
+        bail!("experiment merge: give at least one shard folder");
+    }
+    std::fs::create_dir_all(out.join("jobs"))?;
+    let mut manifest_written = false;
+    for d in dirs {
+        let jobs = d.join("jobs");
+        let entries = std::fs::read_dir(&jobs)
+            .with_context(|| format!("{}: not an experiment folder", d.display()))?;
+        if !manifest_written {
+            if let Ok(text) = std::fs::read_to_string(d.join("manifest.toml")) {
+                write_atomic(&out.join("manifest.toml"), text.as_bytes())?;
+                manifest_written = true;
+            }
+        }
+        for e in entries.flatten() {
+            let src = e.path();
+            if !src.join("summary.json").is_file() {
+                continue;
+            }
+            let dst = out.join("jobs").join(e.file_name());
+            if src.canonicalize().ok() == dst.canonicalize().ok() {
+                continue;
+            }
+            std::fs::create_dir_all(&dst)?;
+            for f in std::fs::read_dir(&src)?.flatten() {
+                if f.path().is_file() {
+                    std::fs::copy(f.path(), dst.join(f.file_name()))?;
+                }
+            }
+        }
+    }
+    aggregate(&[out.to_path_buf()], out)
+}

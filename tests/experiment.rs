@@ -1,0 +1,255 @@
+//! `experiment` end to end on a reduced grid: a run killed mid-job and resumed gives exactly
+//! the results of an uninterrupted run, finished jobs are not recomputed, shards merged give
+//! the unsharded tables, and bad manifests are rejected before any job starts.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::fixture;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
+}
+
+fn manifest(dir: &Path, body: &str) -> std::path::PathBuf {
+    let path = dir.join("m.toml");
+    let text = format!(
+        "motions = [\"{}\", \"{}\"]\nbackend = \"cpu\"\ncheckpoint_every = 1\n{body}",
+        fixture("HDM_mm_01-02_03_120.c3d").display(),
+        fixture("85_02.c3d").display()
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const GRID: &str = r#"
+[ga]
+pop = 80
+gens = 25
+runs = 2
+seed = 3
+
+[[grid]]
+name = "body"
+markers = ["full28"]
+fitness = ["ejdm"]
+
+[[grid]]
+name = "arm"
+markers = ["arm3"]
+fitness = ["euclidean"]
+one_to_one = ["arm6"]
+"#;
+
+fn run_ok(args: &[&str]) {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Every result that must be identical (timings excluded).
+fn results_of(dir: &Path) -> Vec<(String, String)> {
+    let mut out = vec![("results.csv".to_string(), read(&dir.join("results.csv")))];
+    let mut jobs: Vec<_> = std::fs::read_dir(dir.join("jobs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    jobs.sort();
+    for j in jobs {
+        for f in ["logbook.csv", "best.json", "trajectory.csv"] {
+            if j.join(f).exists() {
+                out.push((format!("{}/{f}", j.display()), read(&j.join(f))));
+            }
+        }
+    }
+    out.into_iter()
+        .map(|(k, v)| (k.rsplit("jobs/").next().unwrap().to_string(), v))
+        .collect()
+}
+
+#[test]
+fn killed_run_resumes_to_identical_results_and_shards_merge() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = manifest(tmp.path(), GRID);
+    let m = m.to_str().unwrap();
+    let full = tmp.path().join("full");
+    run_ok(&["experiment", m, "--out", full.to_str().unwrap(), "--quiet"]);
+    let tables = read(&full.join("tables.md"));
+    assert!(tables.contains("| full28 | 28 | ejdm |"), "{tables}");
+    assert!(tables.contains("| one-to-one | arm6 | 6 |"), "{tables}");
+    assert_eq!(read(&full.join("results.csv")).lines().count(), 1 + 6);
+
+    // Kill a second run as soon as a job has checkpointed, then resume it.
+    let killed = tmp.path().join("killed");
+    let mut child = bin()
+        .args([
+            "experiment",
+            m,
+            "--out",
+            killed.to_str().unwrap(),
+            "--quiet",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let ckpt = killed.join("jobs/body__HDM_mm_01-02_03_120__full28__ejdm/checkpoint.json");
+    let t0 = Instant::now();
+    while !ckpt.exists() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !killed.join("results.csv").exists(),
+        "the run finished before it was killed"
+    );
+    // Without --resume the unfinished job is not silently restarted.
+    let out = bin()
+        .args([
+            "experiment",
+            m,
+            "--out",
+            killed.to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+    run_ok(&[
+        "experiment",
+        m,
+        "--out",
+        killed.to_str().unwrap(),
+        "--quiet",
+        "--resume",
+    ]);
+    assert_eq!(results_of(&killed), results_of(&full));
+
+    // Finished jobs are kept, not recomputed: their files keep their modification times.
+    let log = killed.join("jobs/arm__85_02__arm3__euclidean/logbook.csv");
+    let before = std::fs::metadata(&log).unwrap().modified().unwrap();
+    run_ok(&[
+        "experiment",
+        m,
+        "--out",
+        killed.to_str().unwrap(),
+        "--quiet",
+        "--resume",
+    ]);
+    assert_eq!(std::fs::metadata(&log).unwrap().modified().unwrap(), before);
+
+    // Two shards merged give the unsharded tables.
+    let (a, b) = (tmp.path().join("s1"), tmp.path().join("s2"));
+    run_ok(&[
+        "experiment",
+        m,
+        "--out",
+        a.to_str().unwrap(),
+        "--shard",
+        "1/2",
+        "--quiet",
+    ]);
+    run_ok(&[
+        "experiment",
+        m,
+        "--out",
+        b.to_str().unwrap(),
+        "--shard",
+        "2/2",
+        "--quiet",
+    ]);
+    let merged = tmp.path().join("merged");
+    run_ok(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        read(&merged.join("results.csv")),
+        read(&full.join("results.csv"))
+    );
+    assert_eq!(
+        read(&merged.join("tables.md")),
+        read(&full.join("tables.md"))
+    );
+}
+
+#[test]
+fn bad_manifests_are_rejected_before_any_job() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("o");
+    let check = |body: &str, needle: &str| {
+        let m = manifest(tmp.path(), body);
+        let o = bin()
+            .args([
+                "experiment",
+                m.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "accepted: {body}");
+        assert!(err.contains(needle), "`{needle}` not in: {err}");
+        assert!(
+            !out.join("jobs").exists()
+                || std::fs::read_dir(out.join("jobs"))
+                    .unwrap()
+                    .next()
+                    .is_none()
+        );
+    };
+    check(
+        "colour = 3\n[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\n",
+        "colour",
+    );
+    check(
+        "[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\nspeed = 1\n",
+        "speed",
+    );
+    check(
+        "[[grid]]\nname = \"g\"\none_to_one = [\"full7\"]\n",
+        "one_to_one `full7`",
+    );
+    check(
+        "[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"euclidean\"]\n",
+        "paired",
+    );
+    check(
+        "[[grid]]\nname = \"g\"\nmarkers = [\"nosuch\"]\nfitness = [\"ejdm\"]\n",
+        "nosuch",
+    );
+    check(
+        "[ga]\npop = 1\n[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\n",
+        "pop",
+    );
+    let missing = tmp.path().join("missing.toml");
+    std::fs::write(&missing, "motions = [\"nope.c3d\"]\n[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\n").unwrap();
+    let o = bin()
+        .args([
+            "experiment",
+            missing.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.c3d"));
+}
