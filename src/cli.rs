@@ -105,6 +105,16 @@ pub enum Command {
     Bench(BenchArgs),
     /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
     Playback(PlaybackArgs),
+    /// List the GPU adapters wgpu sees (and which one `--backend auto` would use).
+    Devices {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the plots (SVG) and the 3-D viewer (viewer.html) of a results folder.
+    Report {
+        /// A results folder written by `optimize`.
+        dir: PathBuf,
+    },
     /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
     /// combines shard folders.
     Experiment(ExperimentCmd),
@@ -302,6 +312,9 @@ pub struct OptimizeArgs {
     /// Play the best trajectory back in the physics simulation afterwards.
     #[arg(long)]
     pub playback: bool,
+    /// Skip the plots and viewer.html at the end.
+    #[arg(long)]
+    pub no_report: bool,
     /// Write DIR/checkpoint.json every N generations (0: never).
     #[arg(long, default_value_t = 0)]
     pub checkpoint_every: usize,

@@ -70,6 +70,8 @@ pub fn run(cli: Cli) -> Result<()> {
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
         Command::Playback(args) => playback(&args),
+        Command::Report { dir } => report(&dir).map(|_| ()),
+        Command::Devices { json } => devices(json),
         Command::Experiment(cmd) => match cmd.sub {
             Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
                 crate::experiment::merge(&dirs, &out)
@@ -469,7 +471,7 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
             .unwrap_or_else(|| RunState::new(r, cfg.seed.wrapping_add(r as u64), genes));
         while !state.finished(&cfg) {
             state.step(&cfg, eval.as_mut(), &mut progress)?;
-            if args.checkpoint_every > 0 && state.gen % args.checkpoint_every == 0 {
+            if args.checkpoint_every > 0 && state.gen.is_multiple_of(args.checkpoint_every) {
                 let ck = CheckpointRef {
                     fingerprint: &fingerprint,
                     completed: &results,
@@ -512,6 +514,12 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
             json: false,
             out: None,
         })?;
+    }
+    if !args.no_report {
+        let viewer = report(&args.out)?;
+        if !args.quiet {
+            println!("viewer: {}", viewer.display());
+        }
     }
     Ok(())
 }
@@ -824,6 +832,7 @@ fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
         out: out.to_path_buf(),
         quiet,
         playback: true,
+        no_report: false,
         checkpoint_every: 0,
         resume: false,
     };
@@ -1029,15 +1038,15 @@ fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
             }
         };
         times.push(parse(vals[1], 1)?);
-        for c in 2..vals.len() {
-            angles.push(parse(vals[c], c)?);
+        for (c, v) in vals.iter().enumerate().skip(2) {
+            angles.push(parse(v, c)?);
         }
     }
     if times.len() < 2 {
         bail!("{}: needs at least 2 frames", path.display());
     }
     let dt = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
-    if !(dt > 0.0) {
+    if dt.is_nan() || dt <= 0.0 {
         bail!("{}: the time column does not increase", path.display());
     }
     let fps = (1.0 / dt * 1e6).round() / 1e6;
@@ -1154,5 +1163,178 @@ fn playback(args: &PlaybackArgs) -> Result<()> {
     }
     println!("self-collision frames: {}", r.self_collision.frames);
     println!("wrote {}/playback.csv and playback.json", out_dir.display());
+    Ok(())
+}
+
+/// Reads a logbook.csv written by `optimize`.
+pub(crate) fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    for (ln, line) in text.lines().enumerate().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        if v.len() != 7 {
+            bail!("{}:{}: expected 7 columns", path.display(), ln + 1);
+        }
+        let f = |s: &str| -> Result<f64> {
+            match s {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                "nan" => Ok(f64::NAN),
+                _ => s.parse().with_context(|| {
+                    format!("{}:{}: `{s}` is not a number", path.display(), ln + 1)
+                }),
+            }
+        };
+        let u = |s: &str| -> Result<usize> {
+            s.parse()
+                .with_context(|| format!("{}:{}: `{s}` is not a count", path.display(), ln + 1))
+        };
+        out.push(GenRecord {
+            run: u(v[0])?,
+            gen: u(v[1])?,
+            nevals: u(v[2])?,
+            min: f(v[3])?,
+            max: f(v[4])?,
+            avg: f(v[5])?,
+            std: f(v[6])?,
+        });
+    }
+    Ok(out)
+}
+
+/// The simulated angles of a playback.csv (`joint{m}_sim` columns), `[t * M + m]`.
+fn read_simulated(path: &Path, dof: usize) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let cols: Vec<usize> = (1..=dof)
+        .map(|m| {
+            header
+                .iter()
+                .position(|h| *h == format!("joint{m}_sim"))
+                .with_context(|| format!("{}: no column joint{m}_sim", path.display()))
+        })
+        .collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for (ln, line) in lines.enumerate() {
+        let v: Vec<&str> = line.split(',').collect();
+        for &c in &cols {
+            let x: f64 = v.get(c).and_then(|s| s.parse().ok()).with_context(|| {
+                format!(
+                    "{}:{}: bad value in column {}",
+                    path.display(),
+                    ln + 2,
+                    c + 1
+                )
+            })?;
+            out.push(x);
+        }
+    }
+    Ok(out)
+}
+
+/// Writes every plot and viewer.html into a results folder; returns the viewer's path.
+fn report(dir: &Path) -> Result<PathBuf> {
+    use mocap_retarget::report::{plots, viewer};
+    let text = std::fs::read_to_string(dir.join("config.toml"))
+        .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
+    let c: RunConfigFile =
+        toml::from_str(&text).with_context(|| format!("{}/config.toml", dir.display()))?;
+    let robot = Robot::load(&c.robot)?;
+    let prepared = Prepared::load(Path::new(&c.motion), &LoadOptions::default())?;
+    let set = MarkerSet::load(&c.markers)?;
+    let features = prepared.features(&set, &c.features, robot.reach())?;
+    let problem = Problem::new(robot, features, c.fitness)?;
+    let (dof, fps) = (problem.dof(), problem.features.fps);
+    let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
+    let logbook = read_logbook(&dir.join("logbook.csv"))?;
+    let label = format!("{} {}", set.name, c.fitness.kind.name());
+    let title = format!("{} — {}", prepared.motion.name(), label);
+    plots::convergence_svg(
+        &dir.join("convergence.svg"),
+        &format!("Convergence: {title}"),
+        &[(label.clone(), logbook.clone())],
+    )?;
+    let finals: Vec<f64> = (0..c.ga.runs)
+        .filter_map(|r| {
+            logbook
+                .iter()
+                .filter(|g| g.run == r)
+                .map(|g| g.min)
+                .reduce(f64::min)
+        })
+        .collect();
+    plots::box_svg(
+        &dir.join("final_best.svg"),
+        &format!("Best fitness per run: {title}"),
+        &[(label, finals)],
+    )?;
+    let commanded = problem.joint_angles(&w);
+    let simulated = match dir.join("playback.csv") {
+        p if p.is_file() => Some(read_simulated(&p, dof)?),
+        _ => None,
+    };
+    let limits: Vec<(f64, f64)> = problem.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
+    plots::joint_angles_svg(
+        &dir.join("joint_angles.svg"),
+        &format!("Joint angles: {title}"),
+        fps,
+        dof,
+        &commanded,
+        simulated.as_deref(),
+        &limits,
+    )?;
+    plots::kinetic_energy_svg(
+        &dir.join("kinetic_energy.svg"),
+        &format!("Kinetic energy of the motion ({} markers)", set.name),
+        fps,
+        &problem.features.kinetic_energy(),
+    )?;
+    plots::terms_svg(
+        &dir.join("terms.svg"),
+        &format!("Fitness terms of the best W: {title}"),
+        fps,
+        &problem.frame_terms(&w),
+    )?;
+    let viewer_path = dir.join("viewer.html");
+    viewer::write_viewer(
+        &viewer_path,
+        &viewer::ViewerData {
+            title,
+            fps,
+            frames: problem.frames(),
+            marker_names: problem.features.names.clone(),
+            marker_parents: problem.features.parents.clone(),
+            markers: problem.features.q.clone(),
+            robot_joints: dof,
+            robot: problem.positions(&commanded),
+            robot_simulated: simulated.as_ref().map(|s| problem.positions(s)),
+        },
+    )?;
+    Ok(viewer_path)
+}
+
+fn devices(as_json: bool) -> Result<()> {
+    let list = backend::gpu::list_adapters();
+    if as_json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "adapters": list }))?
+        );
+        return Ok(());
+    }
+    if list.is_empty() {
+        println!("no wgpu adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers for the software one)");
+        return Ok(());
+    }
+    for a in &list {
+        println!("{a}");
+    }
+    match list.iter().find(|a| a.hardware) {
+        Some(a) => println!("--backend auto uses: gpu on {}", a.name),
+        None => println!("--backend auto uses: cpu (no hardware GPU; `--backend gpu` runs on the software adapter)"),
+    }
     Ok(())
 }

@@ -370,7 +370,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         run_job(&manifest, job, &dir, args.quiet)?;
         write_json(&dir.join("job.json"), job)?;
     }
-    aggregate(&[out.clone()], out)?;
+    aggregate(std::slice::from_ref(out), out)?;
     eprintln!(
         "experiment: done in {:.1} s; tables in {}",
         started.elapsed().as_secs_f64(),
@@ -423,6 +423,7 @@ fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Optimize
         out: dir.to_path_buf(),
         quiet,
         playback: false,
+        no_report: true,
         checkpoint_every: manifest.checkpoint_every,
         resume: true,
     }
@@ -521,23 +522,7 @@ fn row_of(dir: &Path) -> Result<Row> {
         .as_array()
         .map(|r| r.iter().filter_map(|x| f(x, "fitness")).collect())
         .unwrap_or_default();
-    let mut logbook = Vec::new();
-    let log = std::fs::read_to_string(dir.join("logbook.csv"))?;
-    for line in log.lines().skip(1) {
-        let v: Vec<&str> = line.split(',').collect();
-        if v.len() == 7 {
-            let p = |s: &str| s.parse::<f64>().unwrap_or(f64::NAN);
-            logbook.push(GenRecord {
-                run: v[0].parse().unwrap_or(0),
-                gen: v[1].parse().unwrap_or(0),
-                nevals: v[2].parse().unwrap_or(0),
-                min: p(v[3]),
-                max: p(v[4]),
-                avg: p(v[5]),
-                std: p(v[6]),
-            });
-        }
-    }
+    let logbook = commands::read_logbook(&dir.join("logbook.csv"))?;
     Ok(Row {
         grid: job.grid,
         motion,

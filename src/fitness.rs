@@ -109,6 +109,12 @@ impl Problem {
     /// Validates the combination (pairs present where needed, pair joints within the robot,
     /// finite parameters and data).
     pub fn new(robot: Robot, features: Features, params: FitnessParams) -> Result<Problem> {
+        if features.frames < 2 {
+            return Err(Error::Data {
+                context: "features".into(),
+                what: format!("{} frames; at least 2 are needed", features.frames),
+            });
+        }
         if params.kind.needs_pairs() && features.pairs.is_empty() {
             return Err(Error::param(
                 "fitness",

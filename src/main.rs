@@ -7,6 +7,11 @@ mod experiment;
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    // Mesa's Vulkan drivers print "XDG_RUNTIME_DIR is invalid" when it is unset (headless
+    // machines, CI). Give them the temp dir; this runs before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     let cli = cli::Cli::parse();
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -449,12 +449,12 @@ fn playback_of_optimize_results_and_bad_trajectories() {
     assert!(err.contains("t.csv:6"), "{err}");
     let short: Vec<String> = traj
         .lines()
-        .map(|l| l.rsplitn(2, ',').nth(1).unwrap().to_string())
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
         .collect();
     std::fs::write(&bad, short.join("\n")).unwrap();
     assert!(fails(&["playback", s(&bad)]).contains("joint"));
     let mut missing: Vec<String> = traj.lines().map(String::from).collect();
-    missing[3] = missing[3].rsplitn(2, ',').nth(1).unwrap().to_string();
+    missing[3] = missing[3].rsplit_once(',').unwrap().0.to_string();
     std::fs::write(&bad, missing.join("\n")).unwrap();
     assert!(fails(&["playback", s(&bad)]).contains("missing column"));
 }

@@ -202,13 +202,13 @@ fn check_tournament(p: usize, k: usize, seed: u64) {
     let freq = tournament_rank_frequencies(p, k, n, seed);
     let total: f64 = (1..=p).map(|r| tournament_exact(p, k, r)).sum();
     assert!((total - 1.0).abs() < 1e-12);
-    for r in 1..=p {
+    assert_eq!(freq.len(), p + 1);
+    for (r, &f) in freq.iter().enumerate().skip(1) {
         let e = tournament_exact(p, k, r);
         let se = (e * (1.0 - e) / n as f64).sqrt();
         assert!(
-            (freq[r] - e).abs() <= 5.0 * se + 1e-12,
-            "P={p} k={k} rank {r}: frequency {} expected {e}",
-            freq[r]
+            (f - e).abs() <= 5.0 * se + 1e-12,
+            "P={p} k={k} rank {r}: frequency {f} expected {e}"
         );
     }
 }

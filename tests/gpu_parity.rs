@@ -153,8 +153,9 @@ fn gpu_matches_reference_when_split() {
             angles(AngleMode::Z),
         );
         let options = GpuOptions {
+            workgroup_frames: 32,
             max_workgroups_per_dimension: Some(3),
-            max_binding_bytes: Some(8 * 1024),
+            max_binding_bytes: Some(16 * 1024),
             ..Default::default()
         };
         let (p, what) = (101, format!("split {velocity:?}"));

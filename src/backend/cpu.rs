@@ -6,6 +6,10 @@
 //! Precision (§8): per-frame sums are accumulated in f32 (at most 2·M·n terms each), the
 //! block's frames are summed in f32 pairwise, and blocks are summed in f64.
 
+// The kernels index several fixed-size lanes in lockstep (`a[f]`, `b[f]`, `c[f]`); that is the
+// form LLVM vectorises and the clearest way to read them.
+#![allow(clippy::needless_range_loop)]
+
 use rayon::prelude::*;
 
 use super::{check_shapes, Evaluator};
@@ -260,7 +264,8 @@ unsafe fn rsqrt512(acc: &mut Lane, sq: &Lane, w: f32) {
     for c in 0..BLOCK / 16 {
         // SAFETY: c * 16 + 16 <= BLOCK, so every load and store is in bounds.
         unsafe {
-            let x = _mm512_max_ps(_mm512_loadu_ps(sq.as_ptr().add(c * 16)), tiny);
+            // max(tiny, x) returns x when x is NaN, so non-finite genomes stay non-finite.
+            let x = _mm512_max_ps(tiny, _mm512_loadu_ps(sq.as_ptr().add(c * 16)));
             let y = _mm512_rsqrt14_ps(x);
             let xy = _mm512_mul_ps(x, y);
             let corr = _mm512_fnmadd_ps(_mm512_mul_ps(half, xy), y, three_halves);
@@ -296,7 +301,8 @@ unsafe fn rsqrt256(acc: &mut Lane, sq: &Lane, w: f32) {
     for c in 0..BLOCK / 8 {
         // SAFETY: c * 8 + 8 <= BLOCK, so every load and store is in bounds.
         unsafe {
-            let x = _mm256_max_ps(_mm256_loadu_ps(sq.as_ptr().add(c * 8)), tiny);
+            // max(tiny, x) returns x when x is NaN, so non-finite genomes stay non-finite.
+            let x = _mm256_max_ps(tiny, _mm256_loadu_ps(sq.as_ptr().add(c * 8)));
             let y = _mm256_rsqrt_ps(x);
             let xy = _mm256_mul_ps(x, y);
             let corr = _mm256_fnmadd_ps(_mm256_mul_ps(half, xy), y, three_halves);

@@ -262,7 +262,7 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
         return Err(r.err("frames are declared but a frame holds no points and no analog data"));
     }
     let available = bytes.len().saturating_sub(data_start);
-    let needed = frames.checked_mul(frame_bytes).unwrap_or(usize::MAX);
+    let needed = frames.saturating_mul(frame_bytes);
     if needed > available {
         return Err(r.err(format!(
             "the header declares {frames} frames of {frame_bytes} bytes ({needed} bytes) from byte {data_start}, \
@@ -540,7 +540,7 @@ fn analog_summary(
         Some(p) if channels > 0 => param_f32(r, p, "ANALOG:RATE")? as f64,
         _ => 0.0,
     };
-    let samples_per_frame = if channels > 0 { total / channels } else { 0 };
+    let samples_per_frame = total.checked_div(channels).unwrap_or(0);
     let rate = if rate > 0.0 {
         rate
     } else {

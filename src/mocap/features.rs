@@ -177,7 +177,7 @@ impl Features {
                     .map(|t| (0..n).map(|j| norm(rel(t, j))).fold(0.0, f64::max))
                     .collect();
                 let p95 = percentile(&mut extent, 95.0);
-                if !(p95 > 0.0) {
+                if p95.is_nan() || p95 <= 0.0 {
                     return Err(Error::Data {
                         context: motion.name(),
                         what: "--scale auto: the markers never leave the root".into(),
@@ -231,6 +231,7 @@ impl Features {
     }
 
     /// Savitzky–Golay acceleration of every q_j (§5, reports only): `[t * n + j]`, m/s².
+    #[allow(clippy::needless_range_loop)] // gathers strided signals; indices are the clearest
     pub fn acceleration(&self) -> Vec<[f64; 3]> {
         let (t_count, n) = (self.frames, self.markers());
         let mut out = vec![[0.0; 3]; t_count * n];

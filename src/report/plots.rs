@@ -37,6 +37,8 @@ pub struct Series {
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+/// A chart with a linear x axis and the y axis `Y` (linear or logarithmic).
+type Chart<'a, Y> = ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>;
 
 const FONT: &str = "sans-serif";
 const TITLE_SIZE: u32 = 24;
@@ -148,7 +150,7 @@ impl Convergence {
 }
 
 fn convergence_body<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    chart: &mut Chart<'a, Y>,
     curves: &[Convergence],
     y_desc: &str,
 ) -> DrawResult
@@ -212,7 +214,7 @@ pub fn joint_angles_svg(
     if commanded.is_empty() {
         return Err(empty(path, "no frames of joint angles"));
     }
-    if commanded.len() % dof != 0 {
+    if !commanded.len().is_multiple_of(dof) {
         return Err(shape(path, "commanded", commanded.len(), dof));
     }
     if let Some(sim) = simulated {
@@ -487,30 +489,26 @@ fn render(path: &Path, size: (u32, u32), draw: impl FnOnce(&Area) -> DrawResult)
 }
 
 /// A captioned chart with a linear x axis and room for tick labels and axis descriptions.
-fn cartesian<'a, 'b, Y: AsRangedCoord<Value = f64>>(
-    area: &'b Area<'a>,
+fn cartesian<'a, Y: AsRangedCoord<Value = f64>>(
+    area: &Area<'a>,
     caption: &str,
     caption_size: u32,
     x: Range<f64>,
     y: Y,
     x_area: u32,
-) -> std::result::Result<
-    ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y::CoordDescType>>,
-    Box<dyn std::error::Error>,
-> {
-    Ok(ChartBuilder::on(area)
-        .caption(caption, (FONT, caption_size))
+) -> std::result::Result<Chart<'a, Y::CoordDescType>, Box<dyn std::error::Error>> {
+    let mut builder = ChartBuilder::on(area);
+    if !caption.is_empty() {
+        builder.caption(caption, (FONT, caption_size));
+    }
+    Ok(builder
         .margin(14)
         .x_label_area_size(x_area)
         .y_label_area_size(85)
         .build_cartesian_2d(x, y)?)
 }
 
-fn mesh<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
-    x_desc: &str,
-    y_desc: &str,
-) -> DrawResult
+fn mesh<'a, Y>(chart: &mut Chart<'a, Y>, x_desc: &str, y_desc: &str) -> DrawResult
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
@@ -529,10 +527,7 @@ where
     Ok(())
 }
 
-fn legend<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
-    position: SeriesLabelPosition,
-) -> DrawResult
+fn legend<'a, Y>(chart: &mut Chart<'a, Y>, position: SeriesLabelPosition) -> DrawResult
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
@@ -549,7 +544,7 @@ where
 
 /// A solid line through the finite points, broken at non-finite ones, with a legend entry.
 fn line<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    chart: &mut Chart<'a, Y>,
     xs: &[f64],
     ys: &[f64],
     style: ShapeStyle,
@@ -566,7 +561,7 @@ where
 }
 
 fn line_unlabelled<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    chart: &mut Chart<'a, Y>,
     xs: &[f64],
     ys: &[f64],
     style: ShapeStyle,
@@ -636,7 +631,7 @@ fn legend_row(area: &Area, items: &[LegendItem]) -> DrawResult {
 
 /// A dashed line through the finite points, broken at non-finite ones, with a legend entry.
 fn dashed<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    chart: &mut Chart<'a, Y>,
     xs: &[f64],
     ys: &[f64],
     style: ShapeStyle,
@@ -657,7 +652,7 @@ where
 }
 
 fn dashed_unlabelled<'a, Y>(
-    chart: &mut ChartContext<'a, SVGBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    chart: &mut Chart<'a, Y>,
     xs: &[f64],
     ys: &[f64],
     style: ShapeStyle,

@@ -6,7 +6,7 @@
 //! perspective projection on a 2-D canvas, so a 10,000-frame motion stays smooth. Non-finite
 //! coordinates are stored as NaN and the points (and the lines touching them) are skipped.
 //!
-//! For tests and tooling the page sets `window.viewerReady = true` after its first draw,
+//! Opening `viewer.html#frame=N` starts at frame N. For tests and tooling the page sets `window.viewerReady = true` after its first draw,
 //! keeps `window.viewerFrame` (and the `data-viewer-frame` attribute of `<body>`) at the
 //! current frame, and sets `<body data-viewer-status>` to `ok` once two animation frames have run
 //! without an error, or to `error: <message>` if a script error happens. It logs nothing to
@@ -200,7 +200,6 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
   #head h1 { font-size: 16px; margin: 0 0 4px 0; font-weight: 600; }
   .key { display: inline-block; width: 10px; height: 10px; border-radius: 5px;
     margin: 0 5px 0 16px; vertical-align: -1px; }
-  .key:first-child { margin-left: 0; }
   #help { position: absolute; right: 12px; top: 8px; color: #666; font-size: 12px;
     pointer-events: none; text-align: right; }
 </style>
@@ -208,7 +207,7 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
 <body data-viewer-status="loading" data-viewer-frame="0">
 <canvas id="view"></canvas>
 <div id="head"><h1>{{TITLE}}</h1>
-  <div id="legend"><span class="key" style="background: rgb(230, 80, 20)"></span>human
+  <div id="legend"><span class="key" style="background: rgb(230, 80, 20); margin-left: 0"></span>human
   (virtual markers)<span class="key" style="background: rgb(30, 110, 220)"></span>robot
   (commanded)<span id="simkey"><span class="key" style="background: rgb(40, 170, 80)"></span>robot
   (simulated)</span></div></div>
@@ -327,6 +326,9 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
               H / 2 - s * (dx * cam.ux + dy * cam.uy + dz * cam.uz), depth];
     }
 
+    // Depth cue for dots: larger when nearer than the orbit centre, smaller when further.
+    function nearness(p) { return Math.max(0.5, Math.min(2, view.dist / p[2])); }
+
     function segment(a, b) {
       if (!a || !b) { return; }
       ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]);
@@ -371,7 +373,8 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
       ctx.fillStyle = HUMAN;
       for (j = 0; j < N; j++) {
         if (!pts[j]) { continue; }
-        ctx.beginPath(); ctx.arc(pts[j][0], pts[j][1], 5, 0, 2 * Math.PI); ctx.fill();
+        ctx.beginPath(); ctx.arc(pts[j][0], pts[j][1], 5 * nearness(pts[j]), 0, 2 * Math.PI);
+        ctx.fill();
       }
     }
 
@@ -395,7 +398,8 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
       ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.lineCap = "round"; ctx.stroke();
       for (m = 1; m <= M; m++) {
         if (!pts[m]) { continue; }
-        ctx.beginPath(); ctx.arc(pts[m][0], pts[m][1], width * 0.95, 0, 2 * Math.PI);
+        ctx.beginPath();
+        ctx.arc(pts[m][0], pts[m][1], width * 0.95 * nearness(pts[m]), 0, 2 * Math.PI);
         ctx.fillStyle = dark; ctx.fill();
       }
     }
@@ -475,6 +479,9 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
       else if (e.key === "ArrowLeft") { setPlaying(false); setFrame(frame - 1); }
     });
 
+    // `viewer.html#frame=120` opens at frame 120 (links to a moment; used by the tests).
+    var start = /(?:^#|&)frame=(\d+)/.exec(window.location.hash);
+    if (start) { setFrame(+start[1]); }
     draw();
     dirty = false;
     window.requestAnimationFrame(tick);
