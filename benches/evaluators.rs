@@ -16,7 +16,9 @@ fn problem(frames: usize) -> Problem {
     let prepared = Prepared { motion, gaps };
     let robot = Robot::preset("ur5").unwrap();
     let set = MarkerSet::preset("full28").unwrap();
-    let features = prepared.features(&set, &FeatureOptions::default(), robot.reach()).unwrap();
+    let features = prepared
+        .features(&set, &FeatureOptions::default(), robot.reach())
+        .unwrap();
     Problem::new(robot, features, FitnessParams::default()).unwrap()
 }
 
@@ -24,7 +26,9 @@ fn genomes(p: usize, genes: usize) -> Vec<f64> {
     let mut s = 1u64;
     (0..p * genes)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             -2.0 + 4.0 * ((s >> 11) as f64 / (1u64 << 53) as f64)
         })
         .collect()
@@ -47,9 +51,11 @@ fn bench(c: &mut Criterion) {
         backends.push(("gpu", Box::new(gpu::Gpu::new(&pr).unwrap())));
     }
     for (name, eval) in backends.iter_mut() {
-        group.bench_with_input(BenchmarkId::new(*name, format!("P{pop}xT{frames}")), &(), |b, _| {
-            b.iter(|| eval.evaluate(&g, &mut out).unwrap())
-        });
+        group.bench_with_input(
+            BenchmarkId::new(*name, format!("P{pop}xT{frames}")),
+            &(),
+            |b, _| b.iter(|| eval.evaluate(&g, &mut out).unwrap()),
+        );
     }
     group.finish();
 }

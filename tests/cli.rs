@@ -3,6 +3,7 @@
 
 mod common;
 
+use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -457,4 +458,67 @@ fn playback_of_optimize_results_and_bad_trajectories() {
     missing[3] = missing[3].rsplit_once(',').unwrap().0.to_string();
     std::fs::write(&bad, missing.join("\n")).unwrap();
     assert!(fails(&["playback", s(&bad)]).contains("missing column"));
+}
+
+#[test]
+fn a_seven_dof_arm_is_a_toml_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("arm7.toml");
+    let mut toml = String::from("name = \"arm7\"\n");
+    for (d, a, alpha) in [
+        (0.34, 0.0, -FRAC_PI_2),
+        (0.0, 0.0, FRAC_PI_2),
+        (0.4, 0.0, FRAC_PI_2),
+        (0.0, 0.0, -FRAC_PI_2),
+        (0.4, 0.0, -FRAC_PI_2),
+        (0.0, 0.0, FRAC_PI_2),
+        (0.126, 0.0, 0.0),
+    ] {
+        toml.push_str(&format!(
+            "[[joint]]\nd = {d}\na = {a}\nalpha = {alpha}\nlo = -2.9\nhi = 2.9\nmass = 2.0\ncom = [0.0, 0.0, 0.05]\n"
+        ));
+    }
+    std::fs::write(&robot, toml).unwrap();
+    let out = dir.path().join("r");
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "full7",
+        "--fitness",
+        "ejdm-jl",
+        "--robot",
+        s(&robot),
+        "--pop",
+        "16",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    let best: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    assert_eq!(best["weights"].as_array().unwrap().len(), 7);
+    ok(&["playback", s(&out), "--json"]);
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "name = \"x\"\n[[joint]]\nd = 0.1\na = 0\nalpha = 0\nlo = 1\nhi = -1\n",
+    )
+    .unwrap();
+    let err = fails(&[
+        "features",
+        &f("85_02.c3d"),
+        "--robot",
+        s(&bad),
+        "--markers",
+        "full7",
+    ]);
+    assert!(err.contains("lower limit"), "{err}");
 }

@@ -454,3 +454,63 @@ fn report_serialises_to_json() {
     assert!(json.contains("\"real_time_factor\""));
     assert!(json.contains("\"velocity_commanded\""));
 }
+
+/// Regression: a fast, large command that saturates the wrist (joint 6, link inertia about its
+/// axis ≈ 1.5e-4 kg·m²). A constant ±τmax on that link changes its velocity by ~2000 rad/s per
+/// physics step; applied explicitly at saturation it made the wrist spin off by hundreds of
+/// radians. The torque limit must behave like a real motor's: bounded, finite tracking.
+#[test]
+fn saturating_the_wrist_stays_bounded() {
+    let robot = Robot::preset("ur5").unwrap();
+    let dof = robot.dof();
+    let fps = 120.0;
+    let frames = 3 * 120 + 1;
+    let mut angles = Vec::with_capacity(frames * dof);
+    for t in 0..frames {
+        let time = t as f64 / fps;
+        for i in 0..5 {
+            angles.push(0.8 * (2.0 * PI * 0.5 * time + i as f64).sin() - 0.3 * i as f64);
+        }
+        // 6 rad at 2 Hz plus a ±1.5 rad square wave at 1 Hz (steps every 0.5 s).
+        let square = if (2.0 * time).floor() as i64 % 2 == 0 {
+            1.5
+        } else {
+            -1.5
+        };
+        angles.push(6.0 * (2.0 * PI * 2.0 * time).sin() + square);
+    }
+    let traj = Trajectory { fps, dof, angles };
+    let p = simulate(&robot, &traj, &PlaybackOptions::default()).unwrap();
+    let r = &p.report;
+    eprintln!(
+        "rms {:?} rad, max {:?} rad, saturated frames {:?}, clamped steps {:?}, rtf {:.1}",
+        r.tracking.rms_rad,
+        r.tracking.max_rad,
+        r.torque.saturated_frames,
+        r.torque.clamped_steps,
+        r.real_time_factor
+    );
+    assert!(p.simulated.iter().all(|v| v.is_finite()));
+    assert!(p.simulated_vel.iter().all(|v| v.is_finite()));
+    assert!(p.torque.iter().all(|v| v.is_finite() && v.abs() <= 150.0));
+    for i in 0..dof {
+        let cmd = traj.angles.iter().skip(i).step_by(dof);
+        let ptp =
+            cmd.clone().cloned().fold(f64::MIN, f64::max) - cmd.cloned().fold(f64::MAX, f64::min);
+        let max = r.tracking.max_rad[i];
+        assert!(
+            max.is_finite() && max < 2.0 * ptp + 1.0,
+            "joint {}: max tracking error {max} rad, commanded peak-to-peak {ptp} rad",
+            i + 1
+        );
+    }
+    // The commanded wrist velocity jumps by far more than τmax/D = 1 rad/s between frames:
+    // its motor saturates whenever a new target arrives, yet it keeps up within about one
+    // target step (the error is measured at the frame instant, before the step is answered).
+    assert!(r.torque.saturated_frames[5] > 0, "{:?}", r.torque);
+    assert!(r.tracking.max_rad[5] < 3.5, "{:?}", r.tracking);
+    assert!(r.tracking.rms_rad[5] < 0.5, "{:?}", r.tracking);
+    let wrist_vel = p.simulated_vel.iter().skip(5).step_by(dof);
+    let peak_vel = wrist_vel.fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(peak_vel < 1000.0, "wrist peak velocity {peak_vel} rad/s");
+}

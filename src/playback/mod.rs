@@ -15,6 +15,33 @@
 //! output. q̇* comes from the trajectory by finite differences (central, one-sided at the
 //! ends). Playback is deterministic: rapier runs single-threaded, so the same input gives
 //! bit-identical angles and torques (the wall-clock fields of the report aside).
+//!
+//! Integration of the law: implicitly, clamp included. Over each physics step the law is
+//! evaluated at the end of the step, q⁺ = q + dt·q̇⁺ (backward Euler; τ_g at the start), and
+//! the coupled, box-constrained problem in q̇⁺ is solved by an active set over trial steps
+//! from a saved state (`ArmModel::advance` in `model.rs`): joints below the limit are rapier's
+//! implicit joint spring (kp) and damping (kd) plus the explicit kd·q̇* + τ_g, joints whose
+//! end-of-step law exceeds τmax get the explicit ±τmax, re-run until the sets agree (one step
+//! without saturation; at most four in practice). This matters at the wrist: its link
+//! inertia about the axis is ≈ 1.5e-4 kg·m², so kd/I ≈ 10⁶ s⁻¹ ≫ 1/dt, and an explicitly
+//! applied law — in particular a constant ±τmax whenever the law evaluated at the start of
+//! the step saturates, which changes the wrist velocity by ~2000 rad/s per step — overshoots
+//! and spins the link off (hundreds of radians on optimiser output). The implicit solution
+//! delivers the torque that lands on the PD law at the end of the step, and a clamped
+//! joint gets less than that in the same direction, so a step never overshoots the target;
+//! like a real motor with a high-bandwidth current loop, the wrist then saturates only in
+//! the instant a new target arrives. Considered and not used: rapier's multibody
+//! `JointMotor` (`MotorModel::ForceBased`, `max_force`) expresses the same clamped implicit
+//! spring-damper, but as velocity constraints solved by projected Gauss–Seidel (two sweeps
+//! per step at this solver setting), so the six rows, coupled through the mass matrix, are solved
+//! only approximately, and its symmetric impulse bound cannot keep τ_g inside the clamp
+//! except through a target offset that needs kp > 0.
+//!
+//! Torques reported: [`Playback::torque`] and [`TorqueUse::saturated_frames`] are the motor
+//! command at each frame instant, the law on the new target and the state at that instant
+//! (for the light wrist it saturates whenever the target jumps, for a moment far shorter
+//! than a step); [`TorqueUse::clamped_steps`] counts the physics steps in which the motor
+//! delivered ±τmax, i.e. the implicit law was cut (sustained saturation).
 
 mod collision;
 mod metrics;
@@ -146,7 +173,8 @@ pub struct Playback {
     pub simulated: Vec<f64>,
     /// Simulated joint velocities (from the multibody, not differenced), rad/s.
     pub simulated_vel: Vec<f64>,
-    /// Motor law output τ at each frame's instant, per joint, N·m.
+    /// Motor command at each frame's instant, per joint, N·m: the law on that frame's target
+    /// and the state at that instant, clamped to ±τmax (see the module doc).
     pub torque: Vec<f64>,
     /// Summary numbers.
     pub report: PlaybackReport,
@@ -155,10 +183,13 @@ pub struct Playback {
 /// Torque use per joint.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TorqueUse {
-    /// Largest |τ| over frames, N·m.
+    /// Largest |τ| over frames (the commands in [`Playback::torque`]), N·m.
     pub peak_nm: Vec<f64>,
-    /// Frames in which the law hit ±τmax.
+    /// Frames in which the command at the frame instant hit ±τmax.
     pub saturated_frames: Vec<usize>,
+    /// Physics steps in which the motor delivered ±τmax: the law, solved implicitly over the
+    /// step, was cut by the limit (sustained saturation, not only the instant a target jumps).
+    pub clamped_steps: Vec<usize>,
 }
 
 /// What a playback reports (§9).
@@ -227,6 +258,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     let mut simulated_vel = Vec::with_capacity(frames * dof);
     let mut torque = Vec::with_capacity(frames * dof);
     let mut saturated_frames = vec![0usize; dof];
+    let mut clamped_steps = vec![0usize; dof];
 
     let start = Instant::now();
     for t in 0..frames {
@@ -244,13 +276,14 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         if t + 1 == frames {
             break;
         }
-        model.drive(&gains, &out, target, target_vel);
-        model.step();
-        for _ in 1..opts.substeps {
-            let (q, qd) = model.state();
-            let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
-            model.drive(&gains, &out, target, target_vel);
-            model.step();
+        for _ in 0..opts.substeps {
+            for (i, d) in model
+                .advance(robot, &gains, target, target_vel)
+                .iter()
+                .enumerate()
+            {
+                clamped_steps[i] += usize::from(d.clamped);
+            }
         }
     }
     let wall_s = start.elapsed().as_secs_f64();
@@ -299,6 +332,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         torque: TorqueUse {
             peak_nm,
             saturated_frames,
+            clamped_steps,
         },
         violations,
         self_collision: collisions.finish(&capsules),

@@ -7,8 +7,8 @@
 //! `f64` (metres, radians, seconds, N·m).
 
 use rapier3d::prelude::{
-    GenericJointBuilder, JointAxesMask, MassProperties, MultibodyJointHandle, PhysicsWorld, Pose,
-    Real, RigidBodyBuilder, RigidBodyHandle, Rotation, Vector,
+    GenericJointBuilder, JointAxesMask, MassProperties, Multibody, MultibodyJointHandle,
+    MultibodyLink, PhysicsWorld, Pose, Real, RigidBodyBuilder, RigidBodyHandle, Rotation, Vector,
 };
 
 use rapier3d::glamx::DVec3;
@@ -41,15 +41,41 @@ pub(crate) struct MotorGains {
 pub(crate) struct MotorOutput {
     /// Clamped torque, N·m.
     pub tau: f64,
-    /// Gravity-compensation part of the unclamped law, N·m.
-    pub gravity: f64,
     /// `true` when |unclamped law| > τmax.
     pub saturated: bool,
+}
+
+/// What a joint motor delivered during one physics step (the law solved implicitly, see
+/// [`ArmModel::advance`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Delivered {
+    /// Torque, N·m: the end-of-step law, or ±τmax when clamped.
+    pub tau: f64,
+    /// `true` when the limit cut the implicit law.
+    pub clamped: bool,
+}
+
+/// A clamped joint goes back to the free set only when its law falls this fraction below
+/// τmax, so that a law sitting on the limit does not flip between the sets.
+const RELEASE_MARGIN: f64 = 1e-3;
+
+/// Most trial steps per physics step of the active set in [`ArmModel::advance`]: every joint
+/// may enter and leave the clamped set once, and one more trial confirms.
+fn max_trials(dof: usize) -> usize {
+    2 * dof + 1
+}
+
+/// The multibody state a physics step starts from (see [`ArmModel::restore`]).
+struct Snapshot {
+    links: Vec<MultibodyLink>,
+    velocities: Vec<Real>,
 }
 
 /// A rapier world holding the arm.
 pub(crate) struct ArmModel {
     world: PhysicsWorld,
+    /// Physics step, s.
+    dt: f64,
     /// Link bodies 1..=M (index i−1 is link i).
     links: Vec<RigidBodyHandle>,
     /// Multibody joint i (index i−1), between link i−1 (or the base) and link i.
@@ -185,7 +211,6 @@ pub(crate) fn motor_law(
                 gains.kp * (q_target[i] - q[i]) + gains.kd * (qd_target[i] - qd[i]) + gravity[i];
             MotorOutput {
                 tau: u.clamp(-gains.tau_max, gains.tau_max),
-                gravity: gravity[i],
                 saturated: u.abs() > gains.tau_max,
             }
         })
@@ -234,6 +259,7 @@ impl ArmModel {
 
         let mut model = ArmModel {
             world,
+            dt,
             links,
             joints,
         };
@@ -287,19 +313,147 @@ impl ArmModel {
             .collect()
     }
 
-    /// Drives every joint with `out` (the motor law at the current state) for the next step.
+    /// Advances the world by one physics step with every joint driven by the torque-limited
+    /// motor law, solved implicitly, and returns what each motor delivered during the step.
     ///
-    /// Unsaturated joints get the PD part as rapier's implicit joint spring (stiffness kp,
-    /// rest q*) and implicit joint damping (kd), plus an explicit torque kd·q̇* + τ_g; this is
-    /// the same law integrated by backward Euler, which stays stable with the thesis' gains on
-    /// a 0.2 kg wrist link where an explicit PD would not. Saturated joints get the constant
-    /// ±τmax as an explicit torque and no spring or damping. Explicit torques are applied as
-    /// equal and opposite torques about the joint axis z_{i−1} on the child and parent links,
-    /// which is exactly the generalised force τ on joint i and nothing on the others.
-    pub fn drive(
+    /// The law is evaluated at the end of the step (backward Euler):
+    /// τ_i = clamp(kp·(q*_i − q⁺_i) + kd·(q̇*_i − q̇⁺_i) + τ_g,i(q), ±τmax), q⁺ = q + dt·q̇⁺,
+    /// which is a box-constrained problem in the new velocities q̇⁺ (the joints are coupled
+    /// through the mass matrix). It is solved by an active set over trial steps from the
+    /// same saved state:
+    ///
+    /// * a joint in the free set gets rapier's implicit joint spring (stiffness kp, rest q*)
+    ///   and implicit joint damping (kd), plus the explicit torque kd·q̇* + τ_g — together
+    ///   exactly the unclamped law at the end of the step, solved with the multibody's full
+    ///   mass matrix, so it is stable with the thesis' gains on a 1.5e-4 kg·m² wrist;
+    /// * a joint whose end-of-step law exceeds τmax is moved to the clamped set and gets the
+    ///   explicit constant ±τmax (sign of the law) and no spring or damping, and the step is
+    ///   re-run. Since the unclamped implicit solution is the one that lands on the PD law,
+    ///   delivering less than it, in the same direction, never overshoots the target;
+    /// * a clamped joint whose law, at the re-run's end, no longer reaches ±τmax (through
+    ///   the coupling, once other joints were clamped) goes back to the free set.
+    ///
+    /// This ends when no joint changes set (normally after the first trial: without
+    /// saturation this is a single step), or after [`max_trials`] trials, when the last one
+    /// is kept. Explicit torques are applied as equal and opposite torques about the joint
+    /// axis z_{i−1} on the child and parent links, which is exactly the generalised force on
+    /// joint i and nothing on the others.
+    pub fn advance(
+        &mut self,
+        robot: &Robot,
+        gains: &MotorGains,
+        q_target: &[f64],
+        qd_target: &[f64],
+    ) -> Vec<Delivered> {
+        let (q, _) = self.state();
+        let gravity = if gains.gravity_comp {
+            gravity_torques(robot, &q)
+        } else {
+            vec![0.0; q.len()]
+        };
+        let saved = self.snapshot();
+        let dt = self.dt;
+        let mut clamp: Vec<Option<f64>> = vec![None; q.len()];
+        let mut delivered = Vec::with_capacity(q.len());
+        let trials = max_trials(q.len());
+        for trial in 0..trials {
+            if trial > 0 {
+                self.restore(&saved);
+            }
+            self.drive(gains, &clamp, &gravity, q_target, qd_target);
+            self.world.step();
+            let (_, v) = self.state();
+            delivered.clear();
+            let mut changed = false;
+            for i in 0..q.len() {
+                let law = gains.kp * (q_target[i] - q[i] - dt * v[i])
+                    + gains.kd * (qd_target[i] - v[i])
+                    + gravity[i];
+                delivered.push(match clamp[i] {
+                    None => Delivered {
+                        tau: law,
+                        clamped: false,
+                    },
+                    Some(c) => Delivered {
+                        tau: c,
+                        clamped: true,
+                    },
+                });
+                match clamp[i] {
+                    None if law.abs() > gains.tau_max => {
+                        clamp[i] = Some(gains.tau_max.copysign(law));
+                        changed = true;
+                    }
+                    Some(c) if law * c.signum() < gains.tau_max * (1.0 - RELEASE_MARGIN) => {
+                        clamp[i] = None;
+                        changed = true;
+                    }
+                    _ => {}
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        delivered
+    }
+
+    /// The multibody's state: its links (joint coordinates, poses) and joint velocities.
+    fn snapshot(&self) -> Snapshot {
+        let mb = self.multibody();
+        Snapshot {
+            links: mb.links().copied().collect(),
+            velocities: mb.generalized_velocity().iter().copied().collect(),
+        }
+    }
+
+    /// Puts the multibody back to `saved` and the link bodies back to its poses, so that a
+    /// step from here repeats the step from the snapshot bit for bit: rapier derives
+    /// everything else (link-body velocities and mass properties, mass matrix, Jacobians) from
+    /// these at the start of a step, and [`Self::drive`] reads the joint axes from the link
+    /// bodies' poses.
+    fn restore(&mut self, saved: &Snapshot) {
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.joints[0])
+            .expect("joint exists");
+        for (k, link) in saved.links.iter().enumerate() {
+            *mb.link_mut(k).expect("link exists") = *link;
+        }
+        mb.generalized_velocity_mut()
+            .iter_mut()
+            .zip(&saved.velocities)
+            .for_each(|(v, s)| *v = *s);
+        mb.update_rigid_bodies(&mut self.world.bodies, true);
+    }
+
+    /// The arm's multibody.
+    fn multibody(&self) -> &Multibody {
+        self.world
+            .multibody_joints
+            .get(self.joints[0])
+            .expect("joint exists")
+            .0
+    }
+
+    /// The arm's multibody, mutably.
+    fn multibody_mut(&mut self) -> &mut Multibody {
+        self.world
+            .multibody_joints
+            .get_mut(self.joints[0])
+            .expect("joint exists")
+            .0
+    }
+
+    /// Sets up one trial step: joints with `clamp[i] = Some(τ)` get the explicit torque τ and
+    /// no spring or damping; the others the implicit spring-damper and kd·q̇* + τ_g (see
+    /// [`Self::advance`]).
+    fn drive(
         &mut self,
         gains: &MotorGains,
-        out: &[MotorOutput],
+        clamp: &[Option<f64>],
+        gravity: &[f64],
         q_target: &[f64],
         qd_target: &[f64],
     ) {
@@ -308,21 +462,20 @@ impl ArmModel {
             .iter()
             .map(|h| self.world.multibody_joints.get(*h).expect("joint exists").1)
             .collect();
-        let mut explicit = vec![0.0f64; out.len()];
+        let mut explicit = vec![0.0f64; clamp.len()];
         {
-            let (mb, _) = self
-                .world
-                .multibody_joints
-                .get_mut(self.joints[0])
-                .expect("joint exists");
+            let mb = self.multibody_mut();
             for (i, &id) in ids.iter().enumerate() {
                 let assembly = mb.link(id).expect("link exists").assembly_id();
-                let (k, rest, d) = if out[i].saturated {
-                    explicit[i] = out[i].tau;
-                    (0.0, 0.0, 0.0)
-                } else {
-                    explicit[i] = gains.kd * qd_target[i] + out[i].gravity;
-                    (gains.kp, q_target[i], gains.kd)
+                let (k, rest, d) = match clamp[i] {
+                    Some(tau) => {
+                        explicit[i] = tau;
+                        (0.0, 0.0, 0.0)
+                    }
+                    None => {
+                        explicit[i] = gains.kd * qd_target[i] + gravity[i];
+                        (gains.kp, q_target[i], gains.kd)
+                    }
                 };
                 mb.damping_mut()[assembly] = d as Real;
                 mb.link_mut(id).expect("link exists").joint.set_spring(
@@ -348,10 +501,5 @@ impl ArmModel {
                 self.world.bodies[self.links[i - 1]].add_torque(-torque, true);
             }
         }
-    }
-
-    /// Advances the world by one physics step.
-    pub fn step(&mut self) {
-        self.world.step();
     }
 }
