@@ -129,13 +129,16 @@ impl Evaluator for Cpu {
         let d = &self.data;
         let genes = d.dof * d.cols;
         check_shapes(genes, genomes, out)?;
-        out.par_iter_mut()
-            .zip(genomes.par_chunks(genes))
+        let group = if d.kinematic() { 1 } else { GROUP };
+        out.par_chunks_mut(group)
+            .zip(genomes.par_chunks(group * genes))
             .for_each_init(
                 || Scratch::new(d),
                 |scratch, (o, w)| {
-                    let f = individual(d, w, scratch);
-                    *o = if f.is_finite() { f } else { f64::INFINITY };
+                    evaluate_group(d, w, o.len(), scratch);
+                    for (o, &f) in o.iter_mut().zip(&scratch.totals) {
+                        *o = if f.is_finite() { f } else { f64::INFINITY };
+                    }
                 },
             );
         Ok(())
@@ -157,9 +160,16 @@ pub fn simd_level() -> &'static str {
     "baseline"
 }
 
+/// Individuals evaluated together, block by block, so each block of motion data is read
+/// from cache once per group rather than from memory once per individual (long motions do not
+/// fit in cache). Kinematic velocity keeps whole-motion positions per individual: group of 1.
+const GROUP: usize = 4;
+
 struct Scratch {
+    /// W of each group member, `w[i * L ..]`, and its per-marker velocity weights.
     w: Vec<f32>,
     wv: Vec<f32>,
+    totals: [f64; GROUP],
     /// Joint positions of the block, `pos[(m * 3 + c)]`; for kinematic velocity the whole
     /// motion, `full[(m * 3 + c) * padded + t]`.
     pos: Vec<Lane>,
@@ -174,51 +184,64 @@ impl Scratch {
             Vec::new()
         };
         Scratch {
-            w: vec![0.0; d.dof * d.cols],
-            wv: vec![0.0; d.dof * d.n],
+            w: vec![0.0; GROUP * d.dof * d.cols],
+            wv: vec![0.0; GROUP * d.dof * d.n],
+            totals: [0.0; GROUP],
             pos: vec![[0.0; BLOCK]; d.dof * 3],
             full,
         }
     }
 }
 
-fn individual(d: &Data, w: &[f64], s: &mut Scratch) -> f64 {
+impl Data {
+    /// Whether the velocity term uses ṗ from the joint positions over time.
+    fn kinematic(&self) -> bool {
+        self.kind.weights().1 != 0.0 && self.velocity == VelocityMode::Kinematic
+    }
+}
+
+/// Evaluates `k` ≤ GROUP individuals (`w` holds their genomes) into `s.totals[..k]`.
+fn evaluate_group(d: &Data, w: &[f64], k: usize, s: &mut Scratch) {
+    let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
     for (dst, &src) in s.w.iter_mut().zip(w) {
         *dst = src as f32;
     }
-    for m in 0..d.dof {
-        for j in 0..d.n {
-            s.wv[m * d.n + j] = match d.angle_mode {
-                AngleMode::Z => s.w[m * d.cols + j],
-                AngleMode::Xyz => (0..3).map(|c| s.w[m * d.cols + 3 * j + c]).sum(),
-            };
+    for i in 0..k {
+        let wi = &s.w[i * genes..(i + 1) * genes];
+        for m in 0..d.dof {
+            for j in 0..d.n {
+                s.wv[i * mn + m * d.n + j] = match d.angle_mode {
+                    AngleMode::Z => wi[m * d.cols + j],
+                    AngleMode::Xyz => (0..3).map(|c| wi[m * d.cols + 3 * j + c]).sum(),
+                };
+            }
         }
     }
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { individual_avx512(d, s) };
+            return unsafe { group_avx512(d, s, k) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: as above.
-            return unsafe { individual_avx2(d, s) };
+            return unsafe { group_avx2(d, s, k) };
         }
     }
-    individual_generic::<Exact>(d, s)
+    group_generic::<Exact>(d, s, k)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn individual_avx512(d: &Data, s: &mut Scratch) -> f64 {
-    individual_generic::<Rsqrt512>(d, s)
+unsafe fn group_avx512(d: &Data, s: &mut Scratch, k: usize) {
+    group_generic::<Rsqrt512>(d, s, k)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn individual_avx2(d: &Data, s: &mut Scratch) -> f64 {
-    individual_generic::<Rsqrt256>(d, s)
+unsafe fn group_avx2(d: &Data, s: &mut Scratch, k: usize) {
+    group_generic::<Rsqrt256>(d, s, k)
 }
 
 /// Adds `w · sqrt(sq[f])` to `acc[f]` for a whole lane: the square roots are the kernel's
@@ -314,36 +337,97 @@ unsafe fn rsqrt256(acc: &mut Lane, sq: &Lane, w: f32) {
 }
 
 #[inline(always)]
-fn individual_generic<R: Roots>(d: &Data, s: &mut Scratch) -> f64 {
+fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
     let (wd, wv_on, we) = d.kind.weights();
     let use_v = wv_on != 0.0;
-    let kinematic = use_v && d.velocity == VelocityMode::Kinematic;
+    let kinematic = d.kinematic();
     let (wd, wvel, we) = (wd as f32, wv_on as f32 * d.lambda, we as f32);
+    let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
+    let Scratch {
+        w,
+        wv,
+        totals,
+        pos,
+        full,
+    } = s;
     if kinematic {
+        debug_assert_eq!(
+            k, 1,
+            "kinematic velocity evaluates one individual at a time"
+        );
         for b in (0..d.padded).step_by(BLOCK) {
-            block_positions(d, &s.w, b, &mut s.pos);
-            for (mc, lane) in s.pos.iter().enumerate() {
-                s.full[mc * d.padded + b..mc * d.padded + b + BLOCK].copy_from_slice(lane);
+            block_positions(d, &w[..genes], b, pos);
+            for (mc, lane) in pos.iter().enumerate() {
+                full[mc * d.padded + b..mc * d.padded + b + BLOCK].copy_from_slice(lane);
             }
         }
     }
-    let mut total = 0.0f64;
+    totals.fill(0.0);
     let mut acc: Lane = [0.0; BLOCK];
     let mut vel: [Lane; 3] = [[0.0; BLOCK]; 3];
     let mut sq: Lane = [0.0; BLOCK];
     for b in (0..d.padded).step_by(BLOCK) {
-        if kinematic {
-            for (mc, lane) in s.pos.iter_mut().enumerate() {
-                lane.copy_from_slice(&s.full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
+        for i in 0..k {
+            let wv = &wv[i * mn..(i + 1) * mn];
+            if kinematic {
+                for (mc, lane) in pos.iter_mut().enumerate() {
+                    lane.copy_from_slice(&full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
+                }
+            } else {
+                block_positions(d, &w[i * genes..(i + 1) * genes], b, pos);
             }
-        } else {
-            block_positions(d, &s.w, b, &mut s.pos);
-        }
-        acc.fill(0.0);
-        for m in 0..d.dof {
-            let (px, py, pz) = (&s.pos[m * 3], &s.pos[m * 3 + 1], &s.pos[m * 3 + 2]);
-            if wd != 0.0 {
-                for j in 0..d.n {
+            acc.fill(0.0);
+            for m in 0..d.dof {
+                let (px, py, pz) = (&pos[m * 3], &pos[m * 3 + 1], &pos[m * 3 + 2]);
+                if wd != 0.0 {
+                    for j in 0..d.n {
+                        let o = j * d.padded + b;
+                        let qx = lane(&d.q[0], o);
+                        let qy = lane(&d.q[1], o);
+                        let qz = lane(&d.q[2], o);
+                        for f in 0..BLOCK {
+                            let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
+                            sq[f] = dx * dx + dy * dy + dz * dz;
+                        }
+                        R::acc(&mut acc, &sq, wd);
+                    }
+                }
+                if use_v {
+                    if kinematic {
+                        kinematic_velocity(d, full, m, b, &mut vel);
+                    } else {
+                        for l in vel.iter_mut() {
+                            l.fill(0.0);
+                        }
+                        for j in 0..d.n {
+                            let wmj = wv[m * d.n + j];
+                            let o = j * d.padded + b;
+                            for (c, l) in vel.iter_mut().enumerate() {
+                                let qd = lane(&d.qd[c], o);
+                                for f in 0..BLOCK {
+                                    l[f] += wmj * qd[f];
+                                }
+                            }
+                        }
+                    }
+                    for j in 0..d.n {
+                        let o = j * d.padded + b;
+                        let qx = lane(&d.qd[0], o);
+                        let qy = lane(&d.qd[1], o);
+                        let qz = lane(&d.qd[2], o);
+                        for f in 0..BLOCK {
+                            let dx = vel[0][f] - qx[f];
+                            let dy = vel[1][f] - qy[f];
+                            let dz = vel[2][f] - qz[f];
+                            sq[f] = dx * dx + dy * dy + dz * dz;
+                        }
+                        R::acc(&mut acc, &sq, wvel);
+                    }
+                }
+            }
+            if we != 0.0 {
+                for &(m, j) in &d.pairs {
+                    let (px, py, pz) = (&pos[m * 3], &pos[m * 3 + 1], &pos[m * 3 + 2]);
                     let o = j * d.padded + b;
                     let qx = lane(&d.q[0], o);
                     let qy = lane(&d.q[1], o);
@@ -352,60 +436,16 @@ fn individual_generic<R: Roots>(d: &Data, s: &mut Scratch) -> f64 {
                         let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
                         sq[f] = dx * dx + dy * dy + dz * dz;
                     }
-                    R::acc(&mut acc, &sq, wd);
+                    R::acc(&mut acc, &sq, we);
                 }
             }
-            if use_v {
-                if kinematic {
-                    kinematic_velocity(d, &s.full, m, b, &mut vel);
-                } else {
-                    for l in vel.iter_mut() {
-                        l.fill(0.0);
-                    }
-                    for j in 0..d.n {
-                        let wmj = s.wv[m * d.n + j];
-                        let o = j * d.padded + b;
-                        for (c, l) in vel.iter_mut().enumerate() {
-                            let qd = lane(&d.qd[c], o);
-                            for f in 0..BLOCK {
-                                l[f] += wmj * qd[f];
-                            }
-                        }
-                    }
-                }
-                for j in 0..d.n {
-                    let o = j * d.padded + b;
-                    let qx = lane(&d.qd[0], o);
-                    let qy = lane(&d.qd[1], o);
-                    let qz = lane(&d.qd[2], o);
-                    for f in 0..BLOCK {
-                        let dx = vel[0][f] - qx[f];
-                        let dy = vel[1][f] - qy[f];
-                        let dz = vel[2][f] - qz[f];
-                        sq[f] = dx * dx + dy * dy + dz * dz;
-                    }
-                    R::acc(&mut acc, &sq, wvel);
-                }
-            }
+            let valid = (d.frames - b).min(BLOCK);
+            totals[i] += pairwise(&acc[..valid]) as f64;
         }
-        if we != 0.0 {
-            for &(m, j) in &d.pairs {
-                let (px, py, pz) = (&s.pos[m * 3], &s.pos[m * 3 + 1], &s.pos[m * 3 + 2]);
-                let o = j * d.padded + b;
-                let qx = lane(&d.q[0], o);
-                let qy = lane(&d.q[1], o);
-                let qz = lane(&d.q[2], o);
-                for f in 0..BLOCK {
-                    let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
-                    sq[f] = dx * dx + dy * dy + dz * dz;
-                }
-                R::acc(&mut acc, &sq, we);
-            }
-        }
-        let valid = (d.frames - b).min(BLOCK);
-        total += pairwise(&acc[..valid]) as f64;
     }
-    total / d.frames as f64
+    for t in totals[..k].iter_mut() {
+        *t /= d.frames as f64;
+    }
 }
 
 #[inline(always)]
