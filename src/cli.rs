@@ -260,6 +260,25 @@ pub struct GaArgs {
     pub elite: usize,
 }
 
+impl From<&GaConfig> for GaArgs {
+    fn from(c: &GaConfig) -> Self {
+        GaArgs {
+            pop: c.pop,
+            gens: c.gens,
+            runs: c.runs,
+            seed: c.seed,
+            tournament: c.tournament,
+            cxpb: c.cxpb,
+            mutpb: c.mutpb,
+            indpb: c.indpb,
+            mu: c.mu,
+            sigma: c.sigma,
+            init: format!("{},{}", c.init.0, c.init.1),
+            elite: c.elite,
+        }
+    }
+}
+
 impl GaArgs {
     pub fn config(&self) -> anyhow::Result<GaConfig> {
         let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();

@@ -19,7 +19,7 @@ use mocap_retarget::mocap::{AngleMode, MarkerSet, RootMode, Scale};
 use mocap_retarget::report::{num, write_atomic, write_json};
 use mocap_retarget::robot::Robot;
 
-use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, GaArgs, MotionArgs, OptimizeArgs};
+use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs};
 use crate::commands;
 
 /// The experiment manifest (TOML). Unknown keys are errors.
@@ -405,20 +405,7 @@ fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Optimize
             jl_gamma: p.jl_gamma,
             jl_mode: p.jl_mode,
         },
-        ga: GaArgs {
-            pop: ga.pop,
-            gens: ga.gens,
-            runs: ga.runs,
-            seed: ga.seed,
-            tournament: ga.tournament,
-            cxpb: ga.cxpb,
-            mutpb: ga.mutpb,
-            indpb: ga.indpb,
-            mu: ga.mu,
-            sigma: ga.sigma,
-            init: format!("{},{}", ga.init.0, ga.init.1),
-            elite: ga.elite,
-        },
+        ga: ga.into(),
         backend: manifest.backend,
         out: dir.to_path_buf(),
         quiet,
@@ -609,20 +596,23 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn tables(rows: &[&Row]) -> String {
-    let mut md = String::from("# Experiment results\n\n");
-    let mut keys: Vec<(String, String)> = Vec::new();
-    for r in rows {
-        let k = (r.grid.clone(), r.motion.clone());
-        if !keys.contains(&k) {
-            keys.push(k);
+/// Rows grouped by (grid, motion), in first-seen order: one table or plot per group.
+fn by_grid_and_motion<'a>(rows: &[&'a Row]) -> Vec<((String, String), Vec<&'a Row>)> {
+    let mut groups: Vec<((String, String), Vec<&Row>)> = Vec::new();
+    for &r in rows {
+        let key = (r.grid.clone(), r.motion.clone());
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, v)) => v.push(r),
+            None => groups.push((key, vec![r])),
         }
     }
-    for (grid, motion) in keys {
-        let sel: Vec<&&Row> = rows
-            .iter()
-            .filter(|r| r.grid == grid && r.motion == motion)
-            .collect();
+    groups
+}
+
+fn tables(rows: &[&Row]) -> String {
+    let mut md = String::from("# Experiment results\n\n");
+    for ((grid, motion), sel) in by_grid_and_motion(rows) {
+        let sel: Vec<&&Row> = sel.iter().collect();
         let ga: Vec<&&Row> = sel
             .iter()
             .copied()
@@ -671,18 +661,12 @@ fn tables(rows: &[&Row]) -> String {
 
 /// Comparison plots per grid and motion: convergence per configuration and final-best box plots.
 fn plots(rows: &[&Row], out: &Path) -> Result<()> {
-    let mut keys: Vec<(String, String)> = Vec::new();
-    for r in rows.iter().filter(|r| !r.logbook.is_empty()) {
-        let k = (r.grid.clone(), r.motion.clone());
-        if !keys.contains(&k) {
-            keys.push(k);
-        }
-    }
-    for (grid, motion) in keys {
-        let sel: Vec<&&Row> = rows
-            .iter()
-            .filter(|r| r.grid == grid && r.motion == motion && !r.logbook.is_empty())
-            .collect();
+    let with_logbook: Vec<&Row> = rows
+        .iter()
+        .copied()
+        .filter(|r| !r.logbook.is_empty())
+        .collect();
+    for ((grid, motion), sel) in by_grid_and_motion(&with_logbook) {
         let label = |r: &Row| format!("{} {}", r.markers, r.method);
         let conv: Vec<(String, Vec<GenRecord>)> =
             sel.iter().map(|r| (label(r), r.logbook.clone())).collect();
