@@ -208,10 +208,10 @@ pub struct FitnessArgs {
     #[arg(long, value_enum, default_value = "weighted")]
     pub velocity: VelocityMode,
     /// λ of EJDM.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub velocity_weight: f64,
     /// γ of EJDM-JL.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     pub jl_gamma: f64,
     #[arg(long, value_enum, default_value = "scale")]
     pub jl_mode: JlMode,
@@ -244,17 +244,19 @@ pub struct GaArgs {
     pub tournament: usize,
     #[arg(long, default_value_t = 0.5)]
     pub cxpb: f64,
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
     pub mutpb: f64,
     /// Per-gene mutation probability (default 1/L).
     #[arg(long)]
     pub indpb: Option<f64>,
-    #[arg(long, default_value_t = 0.0)]
+    /// Mean of the Gaussian mutation noise.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub mu: f64,
-    #[arg(long, default_value_t = 1.0)]
+    /// Standard deviation of the Gaussian mutation noise.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub sigma: f64,
     /// Initial gene range `lo,hi`.
-    #[arg(long, default_value = "-2,2")]
+    #[arg(long, default_value = "-2,2", allow_hyphen_values = true)]
     pub init: String,
     #[arg(long, default_value_t = 0)]
     pub elite: usize,

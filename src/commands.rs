@@ -1,5 +1,6 @@
 //! The subcommands. Each validates its whole configuration before starting work.
 
+use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -81,6 +82,14 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Writes text to stdout; a closed pipe (`| head`) ends the output quietly.
+fn stdout(text: &str) -> Result<()> {
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
 fn load_prepared(m: &MotionArgs) -> Result<Prepared> {
     Ok(Prepared::load(&m.file, &m.load_options()?)?)
 }
@@ -115,35 +124,38 @@ fn inspect(m: &MotionArgs, as_json: bool) -> Result<()> {
         "warnings": motion.warnings,
     });
     if as_json {
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-        return Ok(());
+        return stdout(&(serde_json::to_string_pretty(&doc)? + "\n"));
     }
-    println!("file:        {}", m.file.display());
-    println!("format:      {}", motion.format.name());
-    println!("rate:        {} Hz", motion.fps);
-    println!(
+    let mut t = String::new();
+    writeln!(t, "file:        {}", m.file.display())?;
+    writeln!(t, "format:      {}", motion.format.name())?;
+    writeln!(t, "rate:        {} Hz", motion.fps)?;
+    writeln!(
+        t,
         "frames:      {} ({:.2} s), first frame {}",
         motion.frames,
         motion.duration(),
         motion.first_frame
-    );
-    println!("units:       {} (converted to m)", motion.file_units);
-    println!(
+    )?;
+    writeln!(t, "units:       {} (converted to m)", motion.file_units)?;
+    writeln!(
+        t,
         "up axis:     {:?} in the file (data are z-up)",
         motion.file_up
-    );
-    println!(
+    )?;
+    writeln!(
+        t,
         "analog:      {} channels at {} Hz ({} samples/frame)",
         analog.channels, analog.rate, analog.samples_per_frame
-    );
+    )?;
     for w in &motion.warnings {
-        println!("warning:     {w}");
+        writeln!(t, "warning:     {w}")?;
     }
-    println!("markers:     {}", motion.markers());
+    writeln!(t, "markers:     {}", motion.markers())?;
     for (k, l) in motion.labels.iter().enumerate() {
-        println!("  {l:<24} missing {:>6}", motion.missing(k));
+        writeln!(t, "  {l:<24} missing {:>6}", motion.missing(k))?;
     }
-    Ok(())
+    stdout(&t)
 }
 
 fn export(m: &MotionArgs, out: &Path, fill: bool) -> Result<()> {
@@ -309,7 +321,7 @@ fn features_cmd(
     };
     match out {
         Some(p) => write_atomic(p, text.as_bytes())?,
-        None => std::io::stdout().lock().write_all(text.as_bytes())?,
+        None => stdout(&text)?,
     }
     Ok(())
 }
@@ -379,9 +391,14 @@ impl Observer for Progress {
 struct RunConfigFile {
     program: String,
     version: String,
+    /// Absolute path of the motion file.
     motion: String,
     motion_sha256: String,
+    /// How the motion was read (`--up`, `--fps`, `--asf`, `--units`).
+    load: LoadOptions,
+    /// The `--markers` argument as given.
     markers: String,
+    /// The `--robot` argument as given.
     robot: String,
     backend_requested: String,
     backend: String,
@@ -390,6 +407,40 @@ struct RunConfigFile {
     ga: GaConfig,
     genes: usize,
     indpb_resolved: f64,
+    /// The full marker set and robot definitions, so the folder does not depend on the TOML
+    /// files they came from.
+    marker_set: MarkerSet,
+    robot_definition: Robot,
+}
+
+impl RunConfigFile {
+    fn read(dir: &Path) -> Result<Option<RunConfigFile>> {
+        let path = dir.join("config.toml");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok(Some(
+                toml::from_str(&text).with_context(|| format!("{}", path.display()))?,
+            )),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    }
+
+    /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
+    /// must still have the recorded SHA-256.
+    fn problem(&self, motion: Option<&Path>) -> Result<(Prepared, Problem)> {
+        let path = motion.map_or_else(|| PathBuf::from(&self.motion), Path::to_path_buf);
+        if motion.is_none() && sha256_file(&path)? != self.motion_sha256 {
+            bail!(
+                "{} changed since the optimisation (SHA-256 differs); pass --motion to use it anyway",
+                path.display()
+            );
+        }
+        let prepared = Prepared::load(&path, &self.load)?;
+        let robot = self.robot_definition.clone();
+        let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
+        let problem = Problem::new(robot, features, self.fitness)?;
+        Ok((prepared, problem))
+    }
 }
 
 /// What `--resume` continues from: finished runs and the run in progress.
@@ -437,6 +488,8 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
     let started = Instant::now();
     let fingerprint = serde_json::to_string(&json!({
         "motion_sha256": sha256_file(&args.motion.file)?,
+        "load": args.motion.load_options()?,
+        "backend": chosen.name(),
         "markers": args.features.markers,
         "robot": s.problem.robot,
         "features": args.features.options(),
@@ -444,6 +497,23 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
         "ga": cfg,
     }))?;
     let ckpt_path = args.out.join("checkpoint.json");
+    if !args.resume {
+        // A fresh optimisation: files derived from an earlier result in this folder would
+        // describe the wrong W.
+        let stale = [
+            "checkpoint.json",
+            "playback.csv",
+            "playback.json",
+            "viewer.html",
+        ];
+        for entry in std::fs::read_dir(&args.out)?.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if stale.contains(&name.as_str()) || name.ends_with(".svg") {
+                std::fs::remove_file(entry.path())
+                    .with_context(|| format!("removing stale {}", entry.path().display()))?;
+            }
+        }
+    }
     let mut results: Vec<RunResult> = Vec::with_capacity(cfg.runs);
     let mut current: Option<RunState> = None;
     if args.resume && ckpt_path.exists() {
@@ -487,16 +557,7 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
     }
     let wall = started.elapsed().as_secs_f64();
     let summary = ga::summarize(&results);
-    write_results(
-        args,
-        &cfg,
-        &s,
-        chosen,
-        &backend_desc,
-        &results,
-        &summary,
-        wall,
-    )?;
+    write_results(args, &cfg, &s, &backend_desc, &results, &summary, wall)?;
     if !args.quiet {
         print_summary(&args.out, &s, &results, &summary, wall);
     }
@@ -529,7 +590,6 @@ fn write_results(
     args: &OptimizeArgs,
     cfg: &GaConfig,
     s: &Setup,
-    chosen: BackendKind,
     backend_desc: &str,
     results: &[RunResult],
     summary: &ga::Summary,
@@ -541,17 +601,23 @@ fn write_results(
     let config = RunConfigFile {
         program: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        motion: args.motion.file.display().to_string(),
+        motion: std::fs::canonicalize(&args.motion.file)
+            .unwrap_or_else(|_| args.motion.file.clone())
+            .display()
+            .to_string(),
         motion_sha256: sha256_file(&args.motion.file)?,
+        load: args.motion.load_options()?,
         markers: args.features.markers.clone(),
         robot: args.fitness.robot.clone(),
         backend_requested: args.backend.name().into(),
-        backend: format!("{} ({backend_desc})", chosen.name()),
+        backend: backend_desc.to_string(),
         features: args.features.options(),
         fitness: p.params,
         ga: cfg.clone(),
         genes: p.genes(),
         indpb_resolved: cfg.indpb_for(p.genes()),
+        marker_set: s.set.clone(),
+        robot_definition: p.robot.clone(),
     };
     let toml_text = toml::to_string_pretty(&config).context("serialising config.toml")?;
     write_atomic(&out.join("config.toml"), toml_text.as_bytes())?;
@@ -633,12 +699,29 @@ fn write_results(
         "avg_avg": summary.avg_avg, "avg_std": summary.avg_std,
         "best": summary.best, "best_run": summary.best_run,
         "frames": p.frames(),
-        "filled_samples": s.prepared.gaps.iter().map(|g| g.filled).sum::<usize>(),
+        "filled_samples": filled_samples(s)?,
         "wall_s": wall,
         "s_per_generation": wall / (cfg.runs * (cfg.gens + 1)) as f64,
     });
     write_json(&out.join("summary.json"), &summary_doc)?;
     Ok(())
+}
+
+/// §1.3's report: gap-filled samples of every label the marker set uses.
+fn filled_samples(s: &Setup) -> Result<serde_json::Map<String, Value>> {
+    let resolved = s.set.resolve(&s.prepared.motion, &s.prepared.usable())?;
+    let mut used: Vec<usize> = resolved.slots.iter().flatten().copied().collect();
+    used.sort_unstable();
+    used.dedup();
+    Ok(used
+        .into_iter()
+        .map(|k| {
+            (
+                s.prepared.gaps[k].label.clone(),
+                json!(s.prepared.gaps[k].filled),
+            )
+        })
+        .collect())
 }
 
 fn print_summary(out: &Path, s: &Setup, results: &[RunResult], summary: &ga::Summary, wall: f64) {
@@ -689,6 +772,7 @@ fn evaluate(
         identity_weights(p).with_context(|| format!("marker set `{}`", s.set.name))?
     } else {
         let path = weights.expect("clap requires --weights without --one-to-one");
+        check_weights_origin(path, &s)?;
         read_weights(path, rows, cols)?
     };
     let (mut eval, _) = backend::create(backend_kind, p)?;
@@ -747,6 +831,35 @@ pub(crate) fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
         w[i * cols + i * per + per - 1] = 1.0;
     }
     Ok(w)
+}
+
+/// A best.json records the problem its W was optimised for; refuse one made for another
+/// marker set, angle mode or robot even when the matrix shape happens to fit.
+fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let doc: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let p = &s.problem;
+    let checks = [
+        ("marker_set", json!(s.set.name)),
+        ("angles", serde_json::to_value(p.features.angle_mode)?),
+        ("robot", serde_json::to_value(&p.robot)?),
+    ];
+    for (key, want) in checks {
+        if let Some(got) = doc.get(key) {
+            if *got != want {
+                let show = |v: &Value| v.get("name").cloned().unwrap_or_else(|| v.clone());
+                bail!(
+                    "{}: W was optimised for {key} {} but this evaluation uses {}",
+                    path.display(),
+                    show(got),
+                    show(&want)
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
@@ -837,8 +950,8 @@ fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Path) -> Resu
     if markers == 0 {
         bail!("--markers must be at least 1");
     }
-    if !(fps.is_finite() && fps > 0.0) {
-        bail!("--fps {fps} must be > 0");
+    if !(1.0..=100_000.0).contains(&fps) {
+        bail!("--fps {fps} must be between 1 and 100000 Hz");
     }
     let motion = mocap::synth::synthesize(frames, markers, fps, seed);
     write_atomic(out, &c3d::write_c3d(&motion))?;
@@ -882,14 +995,19 @@ fn bench(args: &BenchArgs) -> Result<()> {
     for g in genomes.chunks_mut(genes) {
         ga::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
     }
-    let mut rows: Vec<Value> = Vec::new();
-    let mut medians: Vec<(String, f64)> = Vec::new();
-    for name in args
+    let names: Vec<&str> = args
         .backends
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-    {
+        .collect();
+    anyhow::ensure!(
+        !names.is_empty(),
+        "--backends is empty (e.g. cpu-ref,cpu,gpu)"
+    );
+    let mut rows: Vec<Value> = Vec::new();
+    let mut medians: Vec<(String, f64)> = Vec::new();
+    for name in names {
         let kind = <BackendKind as clap::ValueEnum>::from_str(name, true)
             .map_err(|_| anyhow::anyhow!("unknown backend `{name}` in --backends"))?;
         let (mut eval, chosen) = backend::create(kind, &problem)?;
@@ -946,7 +1064,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "bench: {source}, P {pop}, {} markers, {} ({:?} velocity), median of {} reps",
+        "bench: {source}, P {pop}, {} markers, {} ({:?} velocity), median of {} reps (cpu-ref: at most 3, on a subset)",
         problem.markers(),
         problem.params.kind.name(),
         problem.params.velocity,
@@ -1032,12 +1150,44 @@ fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
     if times.len() < 2 {
         bail!("{}: needs at least 2 frames", path.display());
     }
+    if let Some(i) = (1..times.len()).find(|&i| times[i] <= times[i - 1]) {
+        bail!(
+            "{}: time does not increase at data row {} ({} after {})",
+            path.display(),
+            i + 1,
+            times[i],
+            times[i - 1]
+        );
+    }
     let dt = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
     if dt.is_nan() || dt <= 0.0 {
         bail!("{}: the time column does not increase", path.display());
     }
     let fps = (1.0 / dt * 1e6).round() / 1e6;
     Ok(playback::Trajectory { fps, dof, angles })
+}
+
+/// §6 metrics of the commanded and the simulated angles of a results folder's best W.
+fn playback_metrics(
+    c: &RunConfigFile,
+    motion: Option<&Path>,
+    dir: &Path,
+    traj: &playback::Trajectory,
+    result: &playback::Playback,
+) -> Result<Value> {
+    let (prepared, problem) = c.problem(motion)?;
+    if problem.frames() != traj.frames() {
+        bail!(
+            "the trajectory has {} frames, but the motion {} has {}",
+            traj.frames(),
+            prepared.motion.source.display(),
+            problem.frames()
+        );
+    }
+    let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+    let commanded = problem.evaluate_angles(&best, &traj.angles);
+    let simulated = problem.evaluate_angles(&best, &result.simulated);
+    Ok(json!({ "commanded": commanded, "simulated": simulated }))
 }
 
 fn playback(args: &PlaybackArgs) -> Result<()> {
@@ -1051,18 +1201,12 @@ fn playback(args: &PlaybackArgs) -> Result<()> {
             .unwrap_or_default();
         (parent, args.input.clone())
     };
-    let config: Option<RunConfigFile> = match std::fs::read_to_string(dir.join("config.toml")) {
-        Ok(text) => {
-            Some(toml::from_str(&text).with_context(|| format!("{}/config.toml", dir.display()))?)
-        }
-        Err(_) => None,
+    let config = RunConfigFile::read(&dir)?;
+    let robot = match (&args.robot, &config) {
+        (Some(spec), _) => Robot::load(spec)?,
+        (None, Some(c)) => c.robot_definition.clone(),
+        (None, None) => Robot::preset("ur5").expect("built-in preset"),
     };
-    let robot_spec = args
-        .robot
-        .clone()
-        .or_else(|| config.as_ref().map(|c| c.robot.clone()))
-        .unwrap_or_else(|| "ur5".into());
-    let robot = Robot::load(&robot_spec)?;
     let traj = read_trajectory(&traj_path)?;
     if traj.dof != robot.dof() {
         bail!(
@@ -1079,31 +1223,16 @@ fn playback(args: &PlaybackArgs) -> Result<()> {
         ..Default::default()
     };
     let result = playback::simulate(&robot, &traj, &opts)?;
-    // The §6 metrics from the simulated angles, when the problem can be rebuilt.
+    // The §6 metrics from the simulated angles, when the problem can be rebuilt; the
+    // simulation itself only needs the trajectory, so a missing motion is a warning.
     let metrics = match &config {
-        Some(c) => {
-            let motion = args
-                .motion
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(&c.motion));
-            let prepared = Prepared::load(&motion, &LoadOptions::default())?;
-            let set = MarkerSet::load(&c.markers)?;
-            let features = prepared.features(&set, &c.features, robot.reach())?;
-            let problem = Problem::new(robot.clone(), features, c.fitness)?;
-            if problem.frames() != traj.frames() {
-                bail!(
-                    "{}: {} frames, but the motion {} has {}",
-                    traj_path.display(),
-                    traj.frames(),
-                    motion.display(),
-                    problem.frames()
-                );
+        Some(c) => match playback_metrics(c, args.motion.as_deref(), &dir, &traj, &result) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                eprintln!("warning: no §6 metrics in playback.json: {e:#}");
+                None
             }
-            let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
-            let commanded = problem.evaluate_angles(&best, &traj.angles);
-            let simulated = problem.evaluate_angles(&best, &result.simulated);
-            Some(json!({ "commanded": commanded, "simulated": simulated }))
-        }
+        },
         None => None,
     };
     let out_dir = args.out.clone().unwrap_or(dir);
@@ -1128,7 +1257,7 @@ fn playback(args: &PlaybackArgs) -> Result<()> {
     }
     write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
     let mut doc = serde_json::to_value(&result.report)?;
-    doc["metrics"] = metrics.unwrap_or(Value::Null);
+    doc["metrics"] = metrics.clone().unwrap_or(Value::Null);
     write_json(&out_dir.join("playback.json"), &doc)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
@@ -1146,6 +1275,25 @@ fn playback(args: &PlaybackArgs) -> Result<()> {
             m + 1,
             r.tracking.rms_rad[m],
             r.tracking.max_rad[m]
+        );
+    }
+    let v = &r.violations;
+    let frames = |c: &playback::LimitViolations| c.frames.iter().sum::<usize>();
+    println!(
+        "limit violations (joint-frames): velocity {} commanded / {} simulated, acceleration {} / {}",
+        frames(&v.velocity_commanded),
+        frames(&v.velocity_simulated),
+        frames(&v.acceleration_commanded),
+        frames(&v.acceleration_simulated)
+    );
+    if let Some(m) = &metrics {
+        let g = |k: &str, f: &str| m[k]["metrics"][f].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "rmse_pos {:.1} mm commanded, {:.1} mm simulated; mse_qom {:.4} / {:.4} rad²",
+            g("commanded", "rmse_pos_mm"),
+            g("simulated", "rmse_pos_mm"),
+            g("commanded", "mse_qom_rad2"),
+            g("simulated", "mse_qom_rad2")
         );
     }
     println!("self-collision frames: {}", r.self_collision.frames);
@@ -1225,15 +1373,10 @@ fn read_simulated(path: &Path, dof: usize) -> Result<Vec<f64>> {
 /// Writes every plot and viewer.html into a results folder; returns the viewer's path.
 fn report(dir: &Path) -> Result<PathBuf> {
     use mocap_retarget::report::{plots, viewer};
-    let text = std::fs::read_to_string(dir.join("config.toml"))
+    let c = RunConfigFile::read(dir)?
         .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
-    let c: RunConfigFile =
-        toml::from_str(&text).with_context(|| format!("{}/config.toml", dir.display()))?;
-    let robot = Robot::load(&c.robot)?;
-    let prepared = Prepared::load(Path::new(&c.motion), &LoadOptions::default())?;
-    let set = MarkerSet::load(&c.markers)?;
-    let features = prepared.features(&set, &c.features, robot.reach())?;
-    let problem = Problem::new(robot, features, c.fitness)?;
+    let (prepared, problem) = c.problem(None)?;
+    let set = &c.marker_set;
     let (dof, fps) = (problem.dof(), problem.features.fps);
     let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
     let logbook = read_logbook(&dir.join("logbook.csv"))?;

@@ -15,7 +15,7 @@ use serde_json::{json, Value};
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
 use mocap_retarget::ga::{GaConfig, GenRecord};
-use mocap_retarget::mocap::{AngleMode, MarkerSet, RootMode, Scale};
+use mocap_retarget::mocap::{AngleMode, MarkerSet, Prepared, RootMode, Scale};
 use mocap_retarget::report::{num, write_atomic, write_json};
 use mocap_retarget::robot::Robot;
 
@@ -169,6 +169,14 @@ impl Manifest {
         }
         let robot = Robot::load(&self.robot).context("manifest: robot")?;
         self.ga.validate(1).context("manifest: [ga]")?;
+        for (name, v) in [
+            ("velocity_weight", self.problem.velocity_weight),
+            ("jl_gamma", self.problem.jl_gamma),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("manifest: problem.{name} = {v}: must be a finite number ≥ 0");
+            }
+        }
         self.problem
             .scale
             .parse::<Scale>()
@@ -205,18 +213,61 @@ impl Manifest {
                 }
             }
         }
+        // Every marker set must resolve against every motion (labels present and usable).
+        for motion in &self.motions {
+            let prepared = Prepared::load(motion, &Default::default())
+                .with_context(|| format!("manifest: motion {}", motion.display()))?;
+            for g in &self.grids {
+                for m in g.markers.iter().chain(&g.one_to_one) {
+                    let set = MarkerSet::load(m)?;
+                    set.resolve(&prepared.motion, &prepared.usable())
+                        .with_context(|| {
+                            format!("manifest: grid `{}`, motion {}", g.name, motion.display())
+                        })?;
+                }
+            }
+        }
+        let mut ids: Vec<String> = self.jobs().into_iter().map(|j| j.id).collect();
+        ids.sort();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            bail!("manifest: two jobs would share the folder `{}` (duplicate grid name or marker set?)", w[0]);
+        }
         Ok(())
+    }
+
+    /// What a finished job's results depend on besides the job itself; a job folder computed
+    /// under another configuration is not silently reused.
+    fn fingerprint(&self, job: &Job) -> Result<String> {
+        Ok(serde_json::to_string(&json!({
+            "job": job,
+            "motion_sha256": mocap_retarget::report::sha256_file(&job.motion)?,
+            "robot": self.robot,
+            "backend": self.backend,
+            "ga": self.ga,
+            "problem": self.problem,
+        }))?)
     }
 
     /// The job list, in a fixed order (grid, motion, marker set, fitness).
     pub fn jobs(&self) -> Vec<Job> {
+        let stems: Vec<String> = self
+            .motions
+            .iter()
+            .map(|m| {
+                m.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            })
+            .collect();
         let mut jobs = Vec::new();
         for g in &self.grids {
-            for motion in &self.motions {
-                let stem = motion
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default();
+            for (mi, motion) in self.motions.iter().enumerate() {
+                // Two motions with the same file name get their list position in the id.
+                let stem = if stems.iter().filter(|s| **s == stems[mi]).count() > 1 {
+                    format!("{}-{}", stems[mi], mi + 1)
+                } else {
+                    stems[mi].clone()
+                };
                 for m in &g.markers {
                     for f in &g.fitness {
                         jobs.push(Job {
@@ -351,6 +402,16 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     );
     for (k, job) in mine.iter().enumerate() {
         let dir = out.join("jobs").join(&job.id);
+        let fingerprint = manifest.fingerprint(job)?;
+        if dir.join("job.json").is_file() {
+            let recorded = read_json(&dir.join("job.json"))?;
+            if recorded.get("fingerprint").and_then(Value::as_str) != Some(fingerprint.as_str()) {
+                bail!(
+                    "{} was computed with a different configuration (manifest, overrides or motion file changed); use another --out",
+                    dir.display()
+                );
+            }
+        }
         if dir.join("summary.json").is_file() {
             eprintln!(
                 "[{}/{}] {} finished earlier; kept",
@@ -367,8 +428,11 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             );
         }
         eprintln!("[{}/{}] {}", k + 1, mine.len(), job.id);
+        // job.json first: a job with summary.json but no job.json never exists.
+        let mut record = serde_json::to_value(job)?;
+        record["fingerprint"] = json!(fingerprint);
+        write_json(&dir.join("job.json"), &record)?;
         run_job(&manifest, job, &dir, args.quiet)?;
-        write_json(&dir.join("job.json"), job)?;
     }
     aggregate(std::slice::from_ref(out), out)?;
     eprintln!(
@@ -399,7 +463,8 @@ fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Optimize
         },
         fitness: FitnessArgs {
             robot: manifest.robot.clone(),
-            fitness: job.fitness.unwrap_or(FitnessKind::Euclidean),
+            // One-to-one jobs evaluate W = I on the §6 metrics; bcdm needs no pairs.
+            fitness: job.fitness.unwrap_or(FitnessKind::Bcdm),
             velocity: p.velocity,
             velocity_weight: p.velocity_weight,
             jl_gamma: p.jl_gamma,
@@ -432,7 +497,7 @@ fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()
                     "kind": "one-to-one",
                     "motion": job.motion.display().to_string(),
                     "marker_set": job.markers,
-                    "fitness": ev.fitness, "mean_D": ev.mean_d, "mean_E": ev.mean_e,
+                    "mean_D": ev.mean_d, "mean_E": ev.mean_e,
                     "metrics": ev.metrics,
                 }),
             )?;

@@ -76,12 +76,15 @@ pub enum JlMode {
 /// Everything that defines the fitness besides the data.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FitnessParams {
+    /// Which fitness function.
     pub kind: FitnessKind,
+    /// Which velocity matrix variant.
     pub velocity: VelocityMode,
     /// λ of EJDM.
     pub velocity_weight: f64,
     /// γ of EJDM-JL.
     pub jl_gamma: f64,
+    /// Scale or clamp out-of-limit angles.
     pub jl_mode: JlMode,
 }
 
@@ -423,9 +426,13 @@ pub struct Terms {
 /// The §6 metrics of a solution.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
+    /// Mean over frames and pairs of |p_m − q_j|², mm².
     pub mse_pos_mm2: f64,
+    /// √mse_pos_mm2, mm.
     pub rmse_pos_mm: f64,
+    /// Mean over frames of (Σ_m θ̂_m − Σ_j θ_j)², rad².
     pub mse_qom_rad2: f64,
+    /// Largest |θ̂| over frames and joints, rad.
     pub max_abs_joint_rad: f64,
     /// Per joint: fraction of frames outside the robot's limits.
     pub outside_limits: Vec<f64>,

@@ -289,6 +289,23 @@ fn optimize_is_reproducible_and_writes_every_file() {
         "--markers",
         "full20",
     ]);
+    assert!(err.contains("optimised for marker_set \"full7\""), "{err}");
+    // A bare weights file of the wrong shape.
+    let bare = dir.path().join("w.json");
+    let row = vec![0.0; 7];
+    std::fs::write(
+        &bare,
+        serde_json::json!({ "weights": vec![row; 6] }).to_string(),
+    )
+    .unwrap();
+    let err = fails(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--weights",
+        s(&bare),
+        "--markers",
+        "full20",
+    ]);
     assert!(err.contains("L mismatch"), "{err}");
 }
 
@@ -521,4 +538,63 @@ fn a_seven_dof_arm_is_a_toml_file() {
         "full7",
     ]);
     assert!(err.contains("lower limit"), "{err}");
+}
+
+#[test]
+fn playback_and_report_rebuild_the_problem_with_the_recorded_load_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("up");
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--up",
+        "y",
+        "--markers",
+        "arm3",
+        "--fitness",
+        "bcdm",
+        "--pop",
+        "16",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
+    let best: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    let report: Value = serde_json::from_str(&ok(&["playback", s(&out), "--json"])).unwrap();
+    let want = best["overall"]["fitness_ref"].as_f64().unwrap();
+    let got = report["metrics"]["commanded"]["fitness"].as_f64().unwrap();
+    assert!(
+        (got - want).abs() <= 1e-9 * want,
+        "playback recomputed {got}, optimize had {want}"
+    );
+    assert!(out.join("viewer.html").is_file() && out.join("joint_angles.svg").is_file());
+    // A second optimisation into the same folder removes the first one's derived files.
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm3",
+        "--fitness",
+        "bcdm",
+        "--pop",
+        "16",
+        "--gens",
+        "1",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    assert!(!out.join("playback.json").exists() && !out.join("viewer.html").exists());
 }

@@ -253,3 +253,43 @@ fn bad_manifests_are_rejected_before_any_job() {
         .unwrap();
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope.c3d"));
 }
+
+#[test]
+fn motions_with_the_same_file_name_get_their_own_jobs() {
+    let tmp = tempfile::tempdir().unwrap();
+    for sub in ["a", "b"] {
+        std::fs::create_dir_all(tmp.path().join(sub)).unwrap();
+        std::fs::copy(fixture("85_02.c3d"), tmp.path().join(sub).join("x.c3d")).unwrap();
+    }
+    let m = tmp.path().join("m.toml");
+    std::fs::write(
+        &m,
+        "motions = [\"a/x.c3d\", \"b/x.c3d\"]\nbackend = \"cpu\"\n[ga]\npop = 8\ntournament = 3\ngens = 1\nruns = 1\n\
+         [[grid]]\nname = \"g\"\nmarkers = [\"arm3\"]\nfitness = [\"bcdm\"]\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("o");
+    run_ok(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(read(&out.join("results.csv")).lines().count(), 3);
+    // Changing the configuration of finished jobs is refused rather than mixed into the tables.
+    let o = bin()
+        .args([
+            "experiment",
+            m.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--pop",
+            "10",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("different configuration"));
+}

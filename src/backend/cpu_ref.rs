@@ -11,6 +11,7 @@ pub struct CpuRef {
 }
 
 impl CpuRef {
+    /// The reference evaluator of `problem`.
     pub fn new(problem: Problem) -> Self {
         CpuRef { problem }
     }

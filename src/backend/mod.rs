@@ -34,6 +34,7 @@ pub enum BackendKind {
 }
 
 impl BackendKind {
+    /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             BackendKind::Auto => "auto",

@@ -16,17 +16,25 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaConfig {
+    /// Population size P.
     pub pop: usize,
+    /// Generations G after the initial population.
     pub gens: usize,
+    /// Independent runs.
     pub runs: usize,
     /// Run r uses seed + r.
     pub seed: u64,
+    /// Tournament size k.
     pub tournament: usize,
+    /// Probability that a pair of offspring is crossed over.
     pub cxpb: f64,
+    /// Probability that an offspring is mutated.
     pub mutpb: f64,
     /// Per-gene mutation probability; `None` means 1/L.
     pub indpb: Option<f64>,
+    /// Mean of the Gaussian mutation noise.
     pub mu: f64,
+    /// Standard deviation of the Gaussian mutation noise.
     pub sigma: f64,
     /// Initial genes uniform in [init.0, init.1].
     pub init: (f64, f64),
@@ -158,12 +166,14 @@ pub struct RunState {
     /// Next generation to produce (0 means the initial population is not evaluated yet).
     pub gen: usize,
     pub genes: usize,
-    /// P × L genes.
+    /// P × L genes (non-finite ones survive the JSON round trip too).
+    #[serde(with = "crate::report::json_f64::vec")]
     pub pop: Vec<f64>,
     #[serde(with = "crate::report::json_f64::vec")]
     pub fitness: Vec<f64>,
     pub rng: ChaCha8Rng,
     pub logbook: Vec<GenRecord>,
+    #[serde(with = "crate::report::json_f64::vec")]
     pub best: Vec<f64>,
     #[serde(with = "crate::report::json_f64")]
     pub best_fitness: f64,
@@ -176,6 +186,7 @@ pub struct RunResult {
     pub seed: u64,
     pub logbook: Vec<GenRecord>,
     /// Hall of fame (size 1): the best genome ever seen in this run.
+    #[serde(with = "crate::report::json_f64::vec")]
     pub best: Vec<f64>,
     #[serde(with = "crate::report::json_f64")]
     pub best_fitness: f64,

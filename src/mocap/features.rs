@@ -77,7 +77,9 @@ impl Default for FeatureOptions {
 /// The features of one motion under one marker set.
 #[derive(Debug, Clone, Serialize)]
 pub struct Features {
+    /// Frame rate, Hz.
     pub fps: f64,
+    /// Frames T.
     pub frames: usize,
     /// Virtual marker names (n).
     pub names: Vec<String>,
@@ -311,7 +313,7 @@ const BODY_MASS: f64 = 88.8;
 /// Body segment a virtual marker belongs to, by its name (documented choice: the marker at a
 /// joint belongs to the segment distal to it, e.g. the elbow to the forearm).
 fn segment_of(name: &str) -> (&'static str, f64, char) {
-    let lower = name.to_ascii_lowercase();
+    let lower = crate::mocap::motion::strip_subject(name).to_ascii_lowercase();
     let side = match lower.chars().next() {
         Some('l') if lower.len() > 1 && !lower.starts_with("lower") => 'l',
         Some('r') => 'r',

@@ -203,7 +203,7 @@ impl MarkerSet {
     pub fn raw(motion: &Motion, usable: &[bool]) -> MarkerSet {
         let mut markers = vec![];
         let mut helpers = vec![];
-        let has = |l: &str| motion.find_label(l).is_some();
+        let has = |l: &str| motion.find_label(l).is_some_and(|k| usable[k]);
         let chest = has("STRN") && has("T10");
         let first = motion
             .labels
@@ -284,9 +284,13 @@ impl MarkerSet {
             if all[..i].iter().any(|o| o.name == m.name) {
                 return Err(err(format!("virtual marker `{}` is defined twice", m.name)));
             }
-            if m.sources.is_empty() || m.sources.iter().any(|s| s.trim().is_empty()) {
+            if m.sources.is_empty()
+                || m.sources
+                    .iter()
+                    .any(|s| s.split('|').any(|a| a.trim().is_empty()))
+            {
                 return Err(err(format!(
-                    "virtual marker `{}` has an empty source",
+                    "virtual marker `{}` has an empty source or label alternative",
                     m.name
                 )));
             }
@@ -302,6 +306,12 @@ impl MarkerSet {
                     m.name
                 )));
             }
+        }
+        if let Some(m) = self.markers.iter().find(|m| m.parent == m.name) {
+            return Err(err(format!(
+                "virtual marker `{}` is its own parent (its angle would always be 0)",
+                m.name
+            )));
         }
         if !self.markers.iter().any(|m| m.name == self.root) {
             return Err(err(format!(

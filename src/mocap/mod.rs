@@ -20,7 +20,7 @@ pub use markerset::MarkerSet;
 pub use motion::{Format, Motion, UpAxis};
 
 /// Options for [`load`].
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LoadOptions {
     /// Overrides the detected vertical axis (`--up`).
     pub up: Option<UpAxis>,

@@ -168,8 +168,11 @@ impl Robot {
                 return Err(err(format!("joint {}: mass {} must be > 0", i + 1, j.mass)));
             }
         }
-        if !(self.velocity_limit > 0.0 && self.acceleration_limit > 0.0) {
-            return Err(err("velocity and acceleration limits must be > 0".into()));
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(positive(self.velocity_limit) && positive(self.acceleration_limit)) {
+            return Err(err(
+                "velocity and acceleration limits must be finite and > 0".into(),
+            ));
         }
         Ok(())
     }
