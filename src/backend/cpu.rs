@@ -247,15 +247,15 @@ unsafe fn group_avx2(d: &Data, s: &mut Scratch, k: usize) {
 /// Adds `w · sqrt(sq[f])` to `acc[f]` for a whole lane: the square roots are the kernel's
 /// bottleneck (2·M·n per frame), so each SIMD level gets its fastest accurate form.
 trait Roots {
-    fn acc(acc: &mut Lane, sq: &Lane, w: f32);
+    fn acc(acc: &mut Chunk, sq: &Chunk, w: f32);
 }
 
 /// IEEE square root (vectorised by the compiler where the target allows).
 struct Exact;
 impl Roots for Exact {
     #[inline(always)]
-    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
-        for f in 0..BLOCK {
+    fn acc(acc: &mut Chunk, sq: &Chunk, w: f32) {
+        for f in 0..CHUNK {
             acc[f] += w * sq[f].sqrt();
         }
     }
@@ -268,7 +268,7 @@ struct Rsqrt512;
 #[cfg(target_arch = "x86_64")]
 impl Roots for Rsqrt512 {
     #[inline(always)]
-    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
+    fn acc(acc: &mut Chunk, sq: &Chunk, w: f32) {
         // SAFETY: Rsqrt512 is only instantiated inside `individual_avx512`, which runs after
         // avx512f was detected.
         unsafe { rsqrt512(acc, sq, w) }
@@ -278,14 +278,14 @@ impl Roots for Rsqrt512 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn rsqrt512(acc: &mut Lane, sq: &Lane, w: f32) {
+unsafe fn rsqrt512(acc: &mut Chunk, sq: &Chunk, w: f32) {
     use std::arch::x86_64::*;
     let wv = _mm512_set1_ps(w);
     let tiny = _mm512_set1_ps(1e-30);
     let half = _mm512_set1_ps(0.5);
     let three_halves = _mm512_set1_ps(1.5);
-    for c in 0..BLOCK / 16 {
-        // SAFETY: c * 16 + 16 <= BLOCK, so every load and store is in bounds.
+    for c in 0..CHUNK / 16 {
+        // SAFETY: c * 16 + 16 <= CHUNK, so every load and store is in bounds.
         unsafe {
             // max(tiny, x) returns x when x is NaN, so non-finite genomes stay non-finite.
             let x = _mm512_max_ps(tiny, _mm512_loadu_ps(sq.as_ptr().add(c * 16)));
@@ -305,8 +305,8 @@ struct Rsqrt256;
 #[cfg(target_arch = "x86_64")]
 impl Roots for Rsqrt256 {
     #[inline(always)]
-    fn acc(acc: &mut Lane, sq: &Lane, w: f32) {
-        // SAFETY: only instantiated inside `individual_avx2`, which runs after avx2 and fma
+    fn acc(acc: &mut Chunk, sq: &Chunk, w: f32) {
+        // SAFETY: only instantiated inside `group_avx2`, which runs after avx2 and fma
         // were detected.
         unsafe { rsqrt256(acc, sq, w) }
     }
@@ -315,14 +315,14 @@ impl Roots for Rsqrt256 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn rsqrt256(acc: &mut Lane, sq: &Lane, w: f32) {
+unsafe fn rsqrt256(acc: &mut Chunk, sq: &Chunk, w: f32) {
     use std::arch::x86_64::*;
     let wv = _mm256_set1_ps(w);
     let tiny = _mm256_set1_ps(1e-30);
     let half = _mm256_set1_ps(0.5);
     let three_halves = _mm256_set1_ps(1.5);
-    for c in 0..BLOCK / 8 {
-        // SAFETY: c * 8 + 8 <= BLOCK, so every load and store is in bounds.
+    for c in 0..CHUNK / 8 {
+        // SAFETY: c * 8 + 8 <= CHUNK, so every load and store is in bounds.
         unsafe {
             // max(tiny, x) returns x when x is NaN, so non-finite genomes stay non-finite.
             let x = _mm256_max_ps(tiny, _mm256_loadu_ps(sq.as_ptr().add(c * 8)));
@@ -363,9 +363,9 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
         }
     }
     totals.fill(0.0);
-    let mut acc: Lane = [0.0; BLOCK];
-    let mut vel: [Lane; 3] = [[0.0; BLOCK]; 3];
-    let mut sq: Lane = [0.0; BLOCK];
+    let mut acc_block: Lane = [0.0; BLOCK];
+    // Kinematic velocities ṗ_m of the block, one set of lanes per joint.
+    let mut vel_k: Vec<[Lane; 3]> = vec![[[0.0; BLOCK]; 3]; if kinematic { d.dof } else { 0 }];
     for b in (0..d.padded).step_by(BLOCK) {
         for i in 0..k {
             let wv = &wv[i * mn..(i + 1) * mn];
@@ -373,79 +373,93 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
                 for (mc, lane) in pos.iter_mut().enumerate() {
                     lane.copy_from_slice(&full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
                 }
+                for (m, v) in vel_k.iter_mut().enumerate() {
+                    kinematic_velocity(d, full, m, b, v);
+                }
             } else {
                 block_positions(d, &w[i * genes..(i + 1) * genes], b, pos);
             }
-            acc.fill(0.0);
-            for m in 0..d.dof {
-                let (px, py, pz) = (&pos[m * 3], &pos[m * 3 + 1], &pos[m * 3 + 2]);
-                if wd != 0.0 {
-                    for j in 0..d.n {
-                        let o = j * d.padded + b;
-                        let qx = lane(&d.q[0], o);
-                        let qy = lane(&d.q[1], o);
-                        let qz = lane(&d.q[2], o);
-                        for f in 0..BLOCK {
-                            let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
-                            sq[f] = dx * dx + dy * dy + dz * dz;
-                        }
-                        R::acc(&mut acc, &sq, wd);
-                    }
-                }
-                if use_v {
-                    if kinematic {
-                        kinematic_velocity(d, full, m, b, &mut vel);
-                    } else {
-                        for l in vel.iter_mut() {
-                            l.fill(0.0);
-                        }
+            // 16 frames at a time, so the accumulator, the joint position and the velocity
+            // vector stay in registers over the whole marker loop.
+            for c0 in (0..BLOCK).step_by(CHUNK) {
+                let mut acc: Chunk = [0.0; CHUNK];
+                for m in 0..d.dof {
+                    if wd != 0.0 {
+                        let p = [
+                            chunk(&pos[m * 3], c0),
+                            chunk(&pos[m * 3 + 1], c0),
+                            chunk(&pos[m * 3 + 2], c0),
+                        ];
                         for j in 0..d.n {
-                            let wmj = wv[m * d.n + j];
-                            let o = j * d.padded + b;
-                            for (c, l) in vel.iter_mut().enumerate() {
-                                let qd = lane(&d.qd[c], o);
-                                for f in 0..BLOCK {
-                                    l[f] += wmj * qd[f];
+                            distance_acc::<R>(&mut acc, &p, &d.q, j * d.padded + b + c0, wd);
+                        }
+                    }
+                    if use_v {
+                        let u = if kinematic {
+                            [
+                                chunk(&vel_k[m][0], c0),
+                                chunk(&vel_k[m][1], c0),
+                                chunk(&vel_k[m][2], c0),
+                            ]
+                        } else {
+                            let mut u = [[0.0f32; CHUNK]; 3];
+                            for j in 0..d.n {
+                                let wmj = wv[m * d.n + j];
+                                let o = j * d.padded + b + c0;
+                                for (c, uc) in u.iter_mut().enumerate() {
+                                    let qd = chunk(&d.qd[c], o);
+                                    for f in 0..CHUNK {
+                                        uc[f] += wmj * qd[f];
+                                    }
                                 }
                             }
+                            u
+                        };
+                        for j in 0..d.n {
+                            distance_acc::<R>(&mut acc, &u, &d.qd, j * d.padded + b + c0, wvel);
                         }
                     }
-                    for j in 0..d.n {
-                        let o = j * d.padded + b;
-                        let qx = lane(&d.qd[0], o);
-                        let qy = lane(&d.qd[1], o);
-                        let qz = lane(&d.qd[2], o);
-                        for f in 0..BLOCK {
-                            let dx = vel[0][f] - qx[f];
-                            let dy = vel[1][f] - qy[f];
-                            let dz = vel[2][f] - qz[f];
-                            sq[f] = dx * dx + dy * dy + dz * dz;
-                        }
-                        R::acc(&mut acc, &sq, wvel);
+                }
+                if we != 0.0 {
+                    for &(m, j) in &d.pairs {
+                        let p = [
+                            chunk(&pos[m * 3], c0),
+                            chunk(&pos[m * 3 + 1], c0),
+                            chunk(&pos[m * 3 + 2], c0),
+                        ];
+                        distance_acc::<R>(&mut acc, &p, &d.q, j * d.padded + b + c0, we);
                     }
                 }
-            }
-            if we != 0.0 {
-                for &(m, j) in &d.pairs {
-                    let (px, py, pz) = (&pos[m * 3], &pos[m * 3 + 1], &pos[m * 3 + 2]);
-                    let o = j * d.padded + b;
-                    let qx = lane(&d.q[0], o);
-                    let qy = lane(&d.q[1], o);
-                    let qz = lane(&d.q[2], o);
-                    for f in 0..BLOCK {
-                        let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
-                        sq[f] = dx * dx + dy * dy + dz * dz;
-                    }
-                    R::acc(&mut acc, &sq, we);
-                }
+                acc_block[c0..c0 + CHUNK].copy_from_slice(&acc);
             }
             let valid = (d.frames - b).min(BLOCK);
-            totals[i] += pairwise(&acc[..valid]) as f64;
+            totals[i] += pairwise(&acc_block[..valid]) as f64;
         }
     }
     for t in totals[..k].iter_mut() {
         *t /= d.frames as f64;
     }
+}
+
+/// Frames per register-resident chunk: one AVX-512 register, two AVX2 ones.
+const CHUNK: usize = 16;
+type Chunk = [f32; CHUNK];
+
+#[inline(always)]
+fn chunk(v: &[f32], o: usize) -> Chunk {
+    v[o..o + CHUNK].try_into().expect("chunk in range")
+}
+
+/// acc += w · |a − x_j| over a chunk of frames, x_j read from `x[c][o..o + CHUNK]`.
+#[inline(always)]
+fn distance_acc<R: Roots>(acc: &mut Chunk, a: &[Chunk; 3], x: &[Vec<f32>; 3], o: usize, w: f32) {
+    let (xx, xy, xz) = (chunk(&x[0], o), chunk(&x[1], o), chunk(&x[2], o));
+    let mut sq: Chunk = [0.0; CHUNK];
+    for f in 0..CHUNK {
+        let (dx, dy, dz) = (a[0][f] - xx[f], a[1][f] - xy[f], a[2][f] - xz[f]);
+        sq[f] = dx * dx + dy * dy + dz * dz;
+    }
+    R::acc(acc, &sq, w);
 }
 
 #[inline(always)]
