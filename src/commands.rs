@@ -24,9 +24,23 @@ use crate::cli::{
     PlaybackArgs,
 };
 
-/// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md).
-pub(crate) const DEMO_MOTION: &str =
-    concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
+/// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md), in the source tree and
+/// embedded in the binary so an installed `mocap-retarget` has it too.
+const DEMO_MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
+const DEMO_BYTES: &[u8] = include_bytes!("../data/HDM_mm_01-02_03_120.c3d");
+
+/// A path to the demo motion: the source tree's copy, or the embedded one written to `dir`.
+pub(crate) fn demo_motion(dir: &Path) -> Result<PathBuf> {
+    let source = PathBuf::from(DEMO_MOTION);
+    if source.is_file() {
+        return Ok(source);
+    }
+    let copy = dir.join("HDM_mm_01-02_03_120.c3d");
+    if !copy.is_file() {
+        write_atomic(&copy, DEMO_BYTES)?;
+    }
+    Ok(copy)
+}
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
@@ -906,7 +920,7 @@ fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
 fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
     let args = OptimizeArgs {
         motion: MotionArgs {
-            file: PathBuf::from(DEMO_MOTION),
+            file: demo_motion(out)?,
             up: None,
             fps: None,
             asf: None,

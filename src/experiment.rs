@@ -347,12 +347,17 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 motions = found;
             }
             if motions.is_empty() {
+                let out = args
+                    .out
+                    .as_ref()
+                    .context("experiment: --out DIR is required")?;
+                let bundled = commands::demo_motion(out)?;
                 eprintln!(
                     "experiment: no HDM05 C3D files (HDM*.c3d) in {}; running on the bundled motion {}",
                     args.data.as_ref().map_or("(no --data given)".into(), |d| d.display().to_string()),
-                    commands::DEMO_MOTION
+                    bundled.display()
                 );
-                motions.push(PathBuf::from(commands::DEMO_MOTION));
+                motions.push(bundled);
             }
             thesis_manifest(motions)
         }
