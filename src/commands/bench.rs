@@ -1,0 +1,153 @@
+//! `bench` and `devices`: timing the backends and listing adapters.
+
+use super::*;
+
+pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
+    let robot = Robot::preset("ur5").expect("preset");
+    let set = MarkerSet::load(&args.markers)?;
+    let (prepared, source) = match &args.motion {
+        Some(path) => (
+            Prepared::load(path, &LoadOptions::default())?,
+            path.display().to_string(),
+        ),
+        None => {
+            let mut motion = mocap::synth::synthesize(args.frames, 41, 120.0, 0);
+            let gaps = mocap::gaps::fill_gaps(&mut motion);
+            (
+                Prepared { motion, gaps },
+                format!("synthetic ({} frames)", args.frames),
+            )
+        }
+    };
+    let features = prepared.features(&set, &FeatureOptions::default(), robot.reach())?;
+    let params = FitnessParams {
+        kind: args.fitness,
+        velocity: args.velocity,
+        ..Default::default()
+    };
+    let problem = Problem::new(robot, features, params)?;
+    let (pop, frames) = (args.pop, problem.frames());
+    anyhow::ensure!(pop >= 1, "--pop must be at least 1");
+    anyhow::ensure!(args.reps >= 1, "--reps must be at least 1");
+    let genes = problem.genes();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    let mut genomes = vec![0.0; pop * genes];
+    for g in genomes.chunks_mut(genes) {
+        ga::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
+    }
+    let names: Vec<&str> = args
+        .backends
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    anyhow::ensure!(
+        !names.is_empty(),
+        "--backends is empty (e.g. cpu-ref,cpu,gpu)"
+    );
+    let mut rows: Vec<Value> = Vec::new();
+    let mut medians: Vec<(String, f64)> = Vec::new();
+    for name in names {
+        let kind = <BackendKind as clap::ValueEnum>::from_str(name, true)
+            .map_err(|_| anyhow::anyhow!("unknown backend `{name}` in --backends"))?;
+        let (mut eval, chosen) = backend::create(kind, &problem)?;
+        // cpu-ref is slow: time it on a subset of the population and scale.
+        let sub = if chosen == BackendKind::CpuRef {
+            (args.ref_budget / frames).clamp(1, pop)
+        } else {
+            pop
+        };
+        let g = &genomes[..sub * genes];
+        let mut out = vec![0.0; sub];
+        eval.evaluate(g, &mut out)?;
+        let reps = if chosen == BackendKind::CpuRef {
+            args.reps.min(3)
+        } else {
+            args.reps
+        };
+        let mut times = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let t0 = Instant::now();
+            eval.evaluate(g, &mut out)?;
+            times.push(t0.elapsed().as_secs_f64() * pop as f64 / sub as f64);
+        }
+        times.sort_by(f64::total_cmp);
+        let median = times[times.len() / 2];
+        medians.push((chosen.name().to_string(), median));
+        rows.push(json!({
+            "backend": chosen.name(),
+            "adapter": eval.describe(),
+            "pop": pop,
+            "frames": frames,
+            "markers": problem.markers(),
+            "fitness": problem.params.kind.name(),
+            "velocity": problem.params.velocity,
+            "median_s": median,
+            "individual_frames_per_s": (pop * frames) as f64 / median,
+            "timed_individuals": sub,
+        }));
+    }
+    let base = |b: &str| medians.iter().find(|(n, _)| n == b).map(|(_, t)| *t);
+    for (row, (_, t)) in rows.iter_mut().zip(&medians) {
+        if let Some(r) = base("cpu-ref") {
+            row["speedup_vs_cpu_ref"] = json!(r / t);
+        }
+        if let Some(c) = base("cpu") {
+            row["speedup_vs_cpu"] = json!(c / t);
+        }
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "motion": source, "results": rows }))?
+        );
+        return Ok(());
+    }
+    println!(
+        "bench: {source}, P {pop}, {} markers, {} ({:?} velocity), median of {} reps (cpu-ref: at most 3, on a subset)",
+        problem.markers(),
+        problem.params.kind.name(),
+        problem.params.velocity,
+        args.reps
+    );
+    println!(
+        "{:<8} {:>12} {:>16} {:>10} {:>10}  device",
+        "backend", "median s", "ind-frames/s", "vs ref", "vs cpu"
+    );
+    for r in &rows {
+        let f = |k: &str| r.get(k).and_then(Value::as_f64);
+        println!(
+            "{:<8} {:>12.6} {:>16.4e} {:>10} {:>10}  {}",
+            r["backend"].as_str().unwrap_or(""),
+            f("median_s").unwrap_or(f64::NAN),
+            f("individual_frames_per_s").unwrap_or(f64::NAN),
+            f("speedup_vs_cpu_ref").map_or("-".into(), |v| format!("{v:.1}x")),
+            f("speedup_vs_cpu").map_or("-".into(), |v| format!("{v:.2}x")),
+            r["adapter"].as_str().unwrap_or("")
+        );
+    }
+    Ok(())
+}
+
+pub(crate) fn devices(as_json: bool) -> Result<()> {
+    let list = backend::gpu::list_adapters();
+    if as_json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "adapters": list }))?
+        );
+        return Ok(());
+    }
+    if list.is_empty() {
+        println!("no wgpu adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers for the software one)");
+        return Ok(());
+    }
+    for a in &list {
+        println!("{a}");
+    }
+    match list.iter().find(|a| a.hardware) {
+        Some(a) => println!("--backend auto uses: gpu on {}", a.name),
+        None => println!("--backend auto uses: cpu (no hardware GPU; `--backend gpu` runs on the software adapter)"),
+    }
+    Ok(())
+}

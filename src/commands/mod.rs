@@ -1,0 +1,309 @@
+//! The subcommands. Each validates its whole configuration before starting work.
+
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use mocap_retarget::backend::{self, BackendKind};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};
+use mocap_retarget::ga::{self, GaConfig, GenRecord, Observer, RunResult, RunState};
+use mocap_retarget::mocap::{
+    self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
+};
+use mocap_retarget::playback;
+use mocap_retarget::report::{num, sha256_file, write_atomic, write_json};
+use mocap_retarget::robot::Robot;
+
+use crate::cli::{
+    BenchArgs, Cli, Command, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs, OutFormat,
+    PlaybackArgs,
+};
+
+mod bench;
+mod motion;
+mod optimize;
+mod report;
+mod simulate;
+
+use bench::*;
+use motion::*;
+use optimize::*;
+use report::*;
+use simulate::*;
+
+pub(crate) use optimize::{optimize, read_logbook};
+
+/// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md), in the source tree and
+/// embedded in the binary so an installed `mocap-retarget` has it too.
+const DEMO_MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
+const DEMO_BYTES: &[u8] = include_bytes!("../../data/HDM_mm_01-02_03_120.c3d");
+
+/// A path to the demo motion: the source tree's copy, or the embedded one written to `dir`.
+pub(crate) fn demo_motion(dir: &Path) -> Result<PathBuf> {
+    let source = PathBuf::from(DEMO_MOTION);
+    if source.is_file() {
+        return Ok(source);
+    }
+    let copy = dir.join("HDM_mm_01-02_03_120.c3d");
+    if !copy.is_file() {
+        write_atomic(&copy, DEMO_BYTES)?;
+    }
+    Ok(copy)
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Inspect { motion, json } => inspect(&motion, json),
+        Command::Export { motion, out, fill } => export(&motion, &out, fill),
+        Command::Features {
+            motion,
+            features,
+            robot,
+            format,
+            out,
+        } => features_cmd(&motion, &features, &robot, format, out.as_deref()),
+        Command::Optimize(args) => optimize(&args),
+        Command::Evaluate {
+            motion,
+            features,
+            fitness,
+            weights,
+            one_to_one,
+            backend,
+            json,
+        } => evaluate(
+            &motion,
+            &features,
+            &fitness,
+            weights.as_deref(),
+            one_to_one,
+            backend,
+            json,
+        ),
+        Command::Demo {
+            out,
+            backend,
+            quiet,
+        } => demo(&out, backend, quiet),
+        Command::Synth {
+            frames,
+            markers,
+            fps,
+            seed,
+            out,
+        } => synth(frames, markers, fps, seed, &out),
+        Command::Bench(args) => bench(&args),
+        Command::Playback(args) => playback(&args),
+        Command::Report { dir } => report(&dir).map(|_| ()),
+        Command::Devices { json } => devices(json),
+        Command::Experiment(cmd) => match cmd.sub {
+            Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
+                crate::experiment::merge(&dirs, &out)
+            }
+            None => crate::experiment::run(&cmd.run),
+        },
+    }
+}
+
+/// Writes text to stdout; a closed pipe (`| head`) ends the output quietly.
+pub(crate) fn stdout(text: &str) -> Result<()> {
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
+pub(crate) fn load_prepared(m: &MotionArgs) -> Result<Prepared> {
+    Ok(Prepared::load(&m.file, &m.load_options()?)?)
+}
+
+/// Loads motion, marker set and robot and computes the features.
+pub(crate) fn features_of(
+    m: &MotionArgs,
+    f: &FeatureArgs,
+    robot: &Robot,
+) -> Result<(Prepared, Features)> {
+    let set = MarkerSet::load(&f.markers)?;
+    let prepared = load_prepared(m)?;
+    let features = prepared
+        .features(&set, &f.options(), robot.reach())
+        .with_context(|| format!("{}", m.file.display()))?;
+    Ok((prepared, features))
+}
+
+/// The resolved problem of an optimize/evaluate call.
+pub(crate) struct Setup {
+    pub(crate) prepared: Prepared,
+    pub(crate) set: MarkerSet,
+    pub(crate) problem: Problem,
+}
+
+pub(crate) fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Result<Setup> {
+    let robot = Robot::load(&fit.robot)?;
+    let set = MarkerSet::load(&f.markers)?;
+    if fit.fitness.needs_pairs() && !set.has_pairs() && set.name != "raw" {
+        bail!(
+            "fitness `{}` needs a marker set with paired robot joints; `{}` has none (use arm2 … arm8 or add `joint = N` to members)",
+            fit.fitness.name(),
+            set.name
+        );
+    }
+    let (prepared, features) = features_of(m, f, &robot)?;
+    let problem = Problem::new(robot, features, fit.params())?;
+    Ok(Setup {
+        prepared,
+        set,
+        problem,
+    })
+}
+
+/// `config.toml` of a results folder: every resolved parameter, enough to rebuild the problem.
+#[derive(Serialize, serde::Deserialize)]
+pub(crate) struct RunConfigFile {
+    program: String,
+    version: String,
+    /// Absolute path of the motion file.
+    motion: String,
+    motion_sha256: String,
+    /// How the motion was read (`--up`, `--fps`, `--asf`, `--units`).
+    load: LoadOptions,
+    /// The `--markers` argument as given.
+    markers: String,
+    /// The `--robot` argument as given.
+    robot: String,
+    backend_requested: String,
+    backend: String,
+    features: FeatureOptions,
+    fitness: FitnessParams,
+    ga: GaConfig,
+    genes: usize,
+    indpb_resolved: f64,
+    /// The full marker set and robot definitions, so the folder does not depend on the TOML
+    /// files they came from.
+    marker_set: MarkerSet,
+    robot_definition: Robot,
+}
+
+impl RunConfigFile {
+    fn read(dir: &Path) -> Result<Option<RunConfigFile>> {
+        let path = dir.join("config.toml");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok(Some(
+                toml::from_str(&text).with_context(|| format!("{}", path.display()))?,
+            )),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+    }
+
+    /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
+    /// must still have the recorded SHA-256.
+    fn problem(&self, motion: Option<&Path>) -> Result<(Prepared, Problem)> {
+        let path = motion.map_or_else(|| PathBuf::from(&self.motion), Path::to_path_buf);
+        if motion.is_none() && sha256_file(&path)? != self.motion_sha256 {
+            bail!(
+                "{} changed since the optimisation (SHA-256 differs); pass --motion to use it anyway",
+                path.display()
+            );
+        }
+        let prepared = Prepared::load(&path, &self.load)?;
+        let robot = self.robot_definition.clone();
+        let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
+        let problem = Problem::new(robot, features, self.fitness)?;
+        Ok((prepared, problem))
+    }
+}
+
+/// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).
+pub(crate) fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
+    let (rows, cols) = (p.dof(), p.columns());
+    if p.markers() != rows {
+        bail!(
+            "one-to-one needs as many virtual markers as robot joints: the set has {}, robot `{}` has {} (use arm6 for a 6-DOF arm)",
+            p.markers(),
+            p.robot.name,
+            rows
+        );
+    }
+    let per = cols / rows;
+    let mut w = vec![0.0; rows * cols];
+    for i in 0..rows {
+        w[i * cols + i * per + per - 1] = 1.0;
+    }
+    Ok(w)
+}
+
+/// A best.json records the problem its W was optimised for; refuse one made for another
+/// marker set, angle mode or robot even when the matrix shape happens to fit.
+pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let doc: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let p = &s.problem;
+    let checks = [
+        ("marker_set", json!(s.set.name)),
+        ("angles", serde_json::to_value(p.features.angle_mode)?),
+        ("robot", serde_json::to_value(&p.robot)?),
+    ];
+    for (key, want) in checks {
+        if let Some(got) = doc.get(key) {
+            if *got != want {
+                let show = |v: &Value| v.get("name").cloned().unwrap_or_else(|| v.clone());
+                bail!(
+                    "{}: W was optimised for {key} {} but this evaluation uses {}",
+                    path.display(),
+                    show(got),
+                    show(&want)
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
+pub(crate) fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let doc: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let Some(mat) = doc.get("weights").and_then(Value::as_array) else {
+        bail!("{}: no top-level `weights` array", path.display());
+    };
+    if mat.len() != rows {
+        bail!(
+            "{}: `weights` has {} rows but the robot has {rows} joints (L mismatch: need {rows} × {cols})",
+            path.display(),
+            mat.len()
+        );
+    }
+    let mut w = Vec::with_capacity(rows * cols);
+    for (i, row) in mat.iter().enumerate() {
+        let row = row
+            .as_array()
+            .with_context(|| format!("{}: weights row {i} is not an array", path.display()))?;
+        if row.len() != cols {
+            bail!(
+                "{}: weights row {i} has {} columns but the marker set gives {cols} (L mismatch: need {rows} × {cols})",
+                path.display(),
+                row.len()
+            );
+        }
+        for (j, v) in row.iter().enumerate() {
+            match v.as_f64() {
+                Some(x) if x.is_finite() => w.push(x),
+                _ => bail!(
+                    "{}: weights[{i}][{j}] = {v} is not a finite number",
+                    path.display()
+                ),
+            }
+        }
+    }
+    Ok(w)
+}

@@ -1,0 +1,79 @@
+//! `report`: the plots and the 3-D viewer of a results folder.
+
+use super::*;
+
+/// Writes every plot and viewer.html into a results folder; returns the viewer's path.
+pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
+    use mocap_retarget::report::{plots, viewer};
+    let c = RunConfigFile::read(dir)?
+        .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
+    let (prepared, problem) = c.problem(None)?;
+    let set = &c.marker_set;
+    let (dof, fps) = (problem.dof(), problem.features.fps);
+    let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
+    let logbook = read_logbook(&dir.join("logbook.csv"))?;
+    let label = format!("{} {}", set.name, c.fitness.kind.name());
+    let title = format!("{} — {}", prepared.motion.name(), label);
+    plots::convergence_svg(
+        &dir.join("convergence.svg"),
+        &format!("Convergence: {title}"),
+        &[(label.clone(), logbook.clone())],
+    )?;
+    let finals: Vec<f64> = (0..c.ga.runs)
+        .filter_map(|r| {
+            logbook
+                .iter()
+                .filter(|g| g.run == r)
+                .map(|g| g.min)
+                .reduce(f64::min)
+        })
+        .collect();
+    plots::box_svg(
+        &dir.join("final_best.svg"),
+        &format!("Best fitness per run: {title}"),
+        &[(label, finals)],
+    )?;
+    let commanded = problem.joint_angles(&w);
+    let simulated = match dir.join("playback.csv") {
+        p if p.is_file() => Some(read_simulated(&p, dof)?),
+        _ => None,
+    };
+    let limits: Vec<(f64, f64)> = problem.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
+    plots::joint_angles_svg(
+        &dir.join("joint_angles.svg"),
+        &format!("Joint angles: {title}"),
+        fps,
+        dof,
+        &commanded,
+        simulated.as_deref(),
+        &limits,
+    )?;
+    plots::kinetic_energy_svg(
+        &dir.join("kinetic_energy.svg"),
+        &format!("Kinetic energy of the motion ({} markers)", set.name),
+        fps,
+        &problem.features.kinetic_energy(),
+    )?;
+    plots::terms_svg(
+        &dir.join("terms.svg"),
+        &format!("Fitness terms of the best W: {title}"),
+        fps,
+        &problem.frame_terms(&w),
+    )?;
+    let viewer_path = dir.join("viewer.html");
+    viewer::write_viewer(
+        &viewer_path,
+        &viewer::ViewerData {
+            title,
+            fps,
+            frames: problem.frames(),
+            marker_names: problem.features.names.clone(),
+            marker_parents: problem.features.parents.clone(),
+            markers: problem.features.q.clone(),
+            robot_joints: dof,
+            robot: problem.positions(&commanded),
+            robot_simulated: simulated.as_ref().map(|s| problem.positions(s)),
+        },
+    )?;
+    Ok(viewer_path)
+}

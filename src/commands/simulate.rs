@@ -1,0 +1,247 @@
+//! `playback`: a results folder's trajectory through the rapier3d simulation.
+
+use super::*;
+
+/// Reads a trajectory.csv (`frame,time,joint1..jointM`), naming the line of any bad value.
+pub(crate) fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let Some((_, header)) = lines.next() else {
+        bail!("{}: empty file", path.display());
+    };
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    if cols.len() < 3 || cols[0] != "frame" || cols[1] != "time" {
+        bail!(
+            "{}: header must be `frame,time,joint1,…`; found `{header}`",
+            path.display()
+        );
+    }
+    for (i, c) in cols[2..].iter().enumerate() {
+        if *c != format!("joint{}", i + 1) {
+            bail!(
+                "{}: column {} is `{c}`, expected `joint{}`",
+                path.display(),
+                i + 3,
+                i + 1
+            );
+        }
+    }
+    let dof = cols.len() - 2;
+    let mut times = Vec::new();
+    let mut angles = Vec::new();
+    for (ln, line) in lines {
+        let vals: Vec<&str> = line.split(',').map(str::trim).collect();
+        if vals.len() != cols.len() {
+            bail!(
+                "{}:{}: {} values, the header has {} columns (missing column?)",
+                path.display(),
+                ln + 1,
+                vals.len(),
+                cols.len()
+            );
+        }
+        let parse = |v: &str, c: usize| -> Result<f64> {
+            match v.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(x),
+                _ => bail!(
+                    "{}:{}: column `{}` is `{v}`, not a finite number",
+                    path.display(),
+                    ln + 1,
+                    cols[c]
+                ),
+            }
+        };
+        times.push(parse(vals[1], 1)?);
+        for (c, v) in vals.iter().enumerate().skip(2) {
+            angles.push(parse(v, c)?);
+        }
+    }
+    if times.len() < 2 {
+        bail!("{}: needs at least 2 frames", path.display());
+    }
+    if let Some(i) = (1..times.len()).find(|&i| times[i] <= times[i - 1]) {
+        bail!(
+            "{}: time does not increase at data row {} ({} after {})",
+            path.display(),
+            i + 1,
+            times[i],
+            times[i - 1]
+        );
+    }
+    let dt = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
+    if dt.is_nan() || dt <= 0.0 {
+        bail!("{}: the time column does not increase", path.display());
+    }
+    let fps = (1.0 / dt * 1e6).round() / 1e6;
+    Ok(playback::Trajectory { fps, dof, angles })
+}
+
+/// §6 metrics of the commanded and the simulated angles of a results folder's best W.
+pub(crate) fn playback_metrics(
+    c: &RunConfigFile,
+    motion: Option<&Path>,
+    dir: &Path,
+    traj: &playback::Trajectory,
+    result: &playback::Playback,
+) -> Result<Value> {
+    let (prepared, problem) = c.problem(motion)?;
+    if problem.frames() != traj.frames() {
+        bail!(
+            "the trajectory has {} frames, but the motion {} has {}",
+            traj.frames(),
+            prepared.motion.source.display(),
+            problem.frames()
+        );
+    }
+    let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+    let commanded = problem.evaluate_angles(&best, &traj.angles);
+    let simulated = problem.evaluate_angles(&best, &result.simulated);
+    Ok(json!({ "commanded": commanded, "simulated": simulated }))
+}
+
+pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
+    let (dir, traj_path) = if args.input.is_dir() {
+        (args.input.clone(), args.input.join("trajectory.csv"))
+    } else {
+        let parent = args
+            .input
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        (parent, args.input.clone())
+    };
+    let config = RunConfigFile::read(&dir)?;
+    let robot = match (&args.robot, &config) {
+        (Some(spec), _) => Robot::load(spec)?,
+        (None, Some(c)) => c.robot_definition.clone(),
+        (None, None) => Robot::preset("ur5").expect("built-in preset"),
+    };
+    let traj = read_trajectory(&traj_path)?;
+    if traj.dof != robot.dof() {
+        bail!(
+            "{}: {} joint columns, but robot `{}` has {} joints",
+            traj_path.display(),
+            traj.dof,
+            robot.name,
+            robot.dof()
+        );
+    }
+    let opts = playback::PlaybackOptions {
+        substeps: args.substeps,
+        gravity_comp: !args.no_gravity_comp,
+        ..Default::default()
+    };
+    let result = playback::simulate(&robot, &traj, &opts)?;
+    // The §6 metrics from the simulated angles, when the problem can be rebuilt; the
+    // simulation itself only needs the trajectory, so a missing motion is a warning.
+    let metrics = match &config {
+        Some(c) => match playback_metrics(c, args.motion.as_deref(), &dir, &traj, &result) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                eprintln!("warning: no §6 metrics in playback.json: {e:#}");
+                None
+            }
+        },
+        None => None,
+    };
+    let out_dir = args.out.clone().unwrap_or(dir);
+    let dof = robot.dof();
+    let mut csv = String::from("frame,time");
+    for kind in ["cmd", "sim", "torque"] {
+        for m in 1..=dof {
+            csv.push_str(&format!(",joint{m}_{kind}"));
+        }
+    }
+    csv.push('\n');
+    for t in 0..traj.frames() {
+        csv.push_str(&format!("{t},{}", num(t as f64 / traj.fps)));
+        for v in traj.angles[t * dof..(t + 1) * dof]
+            .iter()
+            .chain(&result.simulated[t * dof..(t + 1) * dof])
+            .chain(&result.torque[t * dof..(t + 1) * dof])
+        {
+            csv.push_str(&format!(",{}", num(*v)));
+        }
+        csv.push('\n');
+    }
+    write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
+    let mut doc = serde_json::to_value(&result.report)?;
+    doc["metrics"] = metrics.clone().unwrap_or(Value::Null);
+    write_json(&out_dir.join("playback.json"), &doc)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+        return Ok(());
+    }
+    let r = &result.report;
+    println!(
+        "playback: {} frames at {} Hz, {} substeps, real-time factor {:.1}",
+        r.frames, r.fps, r.substeps, r.real_time_factor
+    );
+    println!("{:>6} {:>12} {:>12}", "joint", "rms err rad", "max err rad");
+    for m in 0..dof {
+        println!(
+            "{:>6} {:>12.5} {:>12.5}",
+            m + 1,
+            r.tracking.rms_rad[m],
+            r.tracking.max_rad[m]
+        );
+    }
+    let v = &r.violations;
+    let frames = |c: &playback::LimitViolations| c.frames.iter().sum::<usize>();
+    println!(
+        "limit violations (joint-frames): velocity {} commanded / {} simulated, acceleration {} / {}",
+        frames(&v.velocity_commanded),
+        frames(&v.velocity_simulated),
+        frames(&v.acceleration_commanded),
+        frames(&v.acceleration_simulated)
+    );
+    if let Some(m) = &metrics {
+        let g = |k: &str, f: &str| m[k]["metrics"][f].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "rmse_pos {:.1} mm commanded, {:.1} mm simulated; mse_qom {:.4} / {:.4} rad²",
+            g("commanded", "rmse_pos_mm"),
+            g("simulated", "rmse_pos_mm"),
+            g("commanded", "mse_qom_rad2"),
+            g("simulated", "mse_qom_rad2")
+        );
+    }
+    println!("self-collision frames: {}", r.self_collision.frames);
+    println!("wrote {}/playback.csv and playback.json", out_dir.display());
+    Ok(())
+}
+
+/// The simulated angles of a playback.csv (`joint{m}_sim` columns), `[t * M + m]`.
+pub(crate) fn read_simulated(path: &Path, dof: usize) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let cols: Vec<usize> = (1..=dof)
+        .map(|m| {
+            header
+                .iter()
+                .position(|h| *h == format!("joint{m}_sim"))
+                .with_context(|| format!("{}: no column joint{m}_sim", path.display()))
+        })
+        .collect::<Result<_>>()?;
+    let mut out = Vec::new();
+    for (ln, line) in lines.enumerate() {
+        let v: Vec<&str> = line.split(',').collect();
+        for &c in &cols {
+            let x: f64 = v.get(c).and_then(|s| s.parse().ok()).with_context(|| {
+                format!(
+                    "{}:{}: bad value in column {}",
+                    path.display(),
+                    ln + 2,
+                    c + 1
+                )
+            })?;
+            out.push(x);
+        }
+    }
+    Ok(out)
+}
