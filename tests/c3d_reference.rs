@@ -141,3 +141,43 @@ fn writer_output_reads_back() {
         }
     }
 }
+
+#[test]
+fn more_than_255_points_use_labels2() {
+    let motion = mocap_retarget::mocap::synth::synthesize(12, 300, 100.0, 1);
+    let bytes = mocap_retarget::mocap::c3d::write_c3d(&motion);
+    assert!(bytes.windows(7).any(|w| w == b"LABELS2"));
+    let back = parse_c3d(Path::new("many.c3d"), &bytes).unwrap();
+    assert_eq!(back.labels.len(), 300);
+    assert_eq!(back.labels, motion.labels);
+    assert_eq!(back.frames, 12);
+}
+
+#[test]
+fn y_screen_selects_the_up_axis_and_up_overrides_it() {
+    use mocap_retarget::mocap::UpAxis;
+    let motion = mocap_retarget::mocap::synth::synthesize(10, 5, 100.0, 1);
+    let mut bytes = mocap_retarget::mocap::c3d::write_c3d(&motion);
+    // The writer says Y_SCREEN = +Z; make it +Y: the reader must rotate (x, y, z) → (x, −z, y).
+    let at = bytes.windows(8).position(|w| w == b"Y_SCREEN").unwrap();
+    let data = at + 8 + 2 + 1 + 1 + 2; // name, offset, type, ndims, dims
+    assert_eq!(&bytes[data..data + 2], b"+Z");
+    bytes[data + 1] = b'Y';
+    let path = Path::new("yup.c3d");
+    let y = parse_c3d(path, &bytes)
+        .unwrap()
+        .into_motion(path, None)
+        .unwrap();
+    assert_eq!(y.file_up, UpAxis::Y);
+    let z = parse_c3d(path, &bytes)
+        .unwrap()
+        .into_motion(path, Some(UpAxis::Z))
+        .unwrap();
+    for (a, b) in y.positions.iter().zip(&z.positions) {
+        assert!(
+            (a[0] - b[0]).abs() < 1e-12
+                && (a[1] + b[2]).abs() < 1e-12
+                && (a[2] - b[1]).abs() < 1e-12
+        );
+    }
+}
