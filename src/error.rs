@@ -31,8 +31,16 @@ pub enum Error {
         available: String,
     },
     /// A marker the set uses has no valid sample at all.
-    #[error("marker `{label}` has no valid sample in any of the {frames} frames")]
-    NoValidSample { label: String, frames: usize },
+    #[error(
+        "marker set `{set}`: virtual marker `{marker}` uses label `{label}`, which has no valid \
+         sample in any of the {frames} frames"
+    )]
+    NoValidSample {
+        set: String,
+        marker: String,
+        label: String,
+        frames: usize,
+    },
     /// A marker set definition is inconsistent (unknown parent, no root, cycle, ...).
     #[error("marker set `{set}`: {what}")]
     MarkerSet { set: String, what: String },

@@ -598,3 +598,33 @@ fn playback_and_report_rebuild_the_problem_with_the_recorded_load_options() {
     ]);
     assert!(!out.join("playback.json").exists() && !out.join("viewer.html").exists());
 }
+
+#[test]
+fn a_used_marker_without_any_valid_sample_is_an_error_and_an_unused_one_is_not() {
+    // FunctionalWalk.c3d has no valid sample of its head and C7 markers at all.
+    let err = fails(&["features", &f("FunctionalWalk.c3d"), "--markers", "full7"]);
+    assert!(
+        err.contains("no valid sample")
+            && err.contains("virtual marker `thorax`")
+            && err.contains("`C7`"),
+        "{err}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let set = dir.path().join("legs.toml");
+    std::fs::write(
+        &set,
+        "name = \"legs\"\nroot = \"pelvis\"\n\
+         [[marker]]\nname = \"pelvis\"\nsources = [\"LASI\", \"RASI\"]\nparent = \"lknee\"\n\
+         [[marker]]\nname = \"lknee\"\nsources = [\"LKNE\"]\nparent = \"pelvis\"\njoint = 2\n",
+    )
+    .unwrap();
+    let doc: Value = serde_json::from_str(&ok(&[
+        "features",
+        &f("FunctionalWalk.c3d"),
+        "--markers",
+        s(&set),
+    ]))
+    .unwrap();
+    assert_eq!(doc["names"], serde_json::json!(["pelvis", "lknee"]));
+    assert_eq!(doc["pairs"], serde_json::json!([[1, 1]]));
+}

@@ -369,6 +369,8 @@ impl MarkerSet {
                 })?;
                 if !usable[k] {
                     return Err(Error::NoValidSample {
+                        set: set.name.clone(),
+                        marker: m.name.clone(),
                         label: motion.labels[k].clone(),
                         frames: motion.frames,
                     });
