@@ -295,13 +295,13 @@ pub fn box_svg(path: &Path, title: &str, configs: &[(String, Vec<f64>)]) -> Resu
         .collect();
     let (lo, hi) = finite_bounds(finite.iter().flatten().copied());
     let n = configs.len();
-    let width = (260 + 130 * n as u32).clamp(640, 1400);
+    let width = (260 + 130 * n as u32).clamp(640, 1800);
     render(path, (width, 600), |root| {
         let x = -0.5..n as f64 - 0.5;
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, TITLE_SIZE))
             .margin(20)
-            .x_label_area_size(60)
+            .x_label_area_size(72)
             .y_label_area_size(90)
             .build_cartesian_2d(x, padded(lo, hi))?;
         chart
@@ -323,7 +323,13 @@ pub fn box_svg(path: &Path, title: &str, configs: &[(String, Vec<f64>)]) -> Resu
             let name_at = chart.backend_coord(&(c, chart.y_range().start));
             let style = TextStyle::from((FONT, DESC_SIZE - 1).into_font())
                 .pos(Pos::new(HPos::Center, VPos::Top));
-            root.draw_text(label, &style, (name_at.0, name_at.1 + 8))?;
+            // "markers method" labels go on two lines so many configurations stay legible.
+            let (first, second) = label.split_once(' ').unwrap_or((label.as_str(), ""));
+            root.draw_text(first, &style, (name_at.0, name_at.1 + 8))?;
+            if !second.is_empty() {
+                let line = DESC_SIZE as i32 + 2;
+                root.draw_text(second, &style, (name_at.0, name_at.1 + 8 + line))?;
+            }
             if values.is_empty() {
                 continue;
             }
