@@ -182,13 +182,16 @@ where
             )))?;
         }
         let solid = col.stroke_width(3);
-        line(chart, &c.gens, &c.min, solid, &format!("{} best", c.label))?;
-        dashed(
+        let best = format!("{} best", c.label);
+        draw_line(chart, &c.gens, &c.min, solid, Stroke::Solid, Some(&best))?;
+        let mean = format!("{} mean", c.label);
+        draw_line(
             chart,
             &c.gens,
             &c.mean,
             col.stroke_width(2),
-            &format!("{} mean", c.label),
+            Stroke::Dashed,
+            Some(&mean),
         )?;
     }
     legend(chart, SeriesLabelPosition::UpperRight)
@@ -266,12 +269,26 @@ pub fn joint_angles_svg(
             if let Some((lo, hi)) = limit {
                 let style = LIMIT.stroke_width(1);
                 let ends = [x.start, x.end];
-                dashed_unlabelled(&mut chart, &ends, &[lo, lo], style)?;
-                dashed_unlabelled(&mut chart, &ends, &[hi, hi], style)?;
+                draw_line(&mut chart, &ends, &[lo, lo], style, Stroke::Dashed, None)?;
+                draw_line(&mut chart, &ends, &[hi, hi], style, Stroke::Dashed, None)?;
             }
-            line_unlabelled(&mut chart, &times, &cmd, colour(0).stroke_width(2))?;
+            draw_line(
+                &mut chart,
+                &times,
+                &cmd,
+                colour(0).stroke_width(2),
+                Stroke::Solid,
+                None,
+            )?;
             if let Some(sim) = &sim {
-                dashed_unlabelled(&mut chart, &times, sim, colour(1).stroke_width(2))?;
+                draw_line(
+                    &mut chart,
+                    &times,
+                    sim,
+                    colour(1).stroke_width(2),
+                    Stroke::Dashed,
+                    None,
+                )?;
             }
         }
         Ok(())
@@ -403,9 +420,16 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
         let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
         let mut chart = cartesian(&body, "", CAPTION_SIZE, x, zero_based(lo, hi), 60)?;
         mesh(&mut chart, "time (s)", "kinetic energy K (J)")?;
-        line_unlabelled(&mut chart, &times, energy, style)?;
+        draw_line(&mut chart, &times, energy, style, Stroke::Solid, None)?;
         let ends = [0.0, *times.last().unwrap_or(&0.0)];
-        dashed_unlabelled(&mut chart, &ends, &[avg, avg], LIMIT.stroke_width(1))
+        draw_line(
+            &mut chart,
+            &ends,
+            &[avg, avg],
+            LIMIT.stroke_width(1),
+            Stroke::Dashed,
+            None,
+        )
     })
 }
 
@@ -469,9 +493,23 @@ pub fn terms_svg(path: &Path, title: &str, fps: f64, terms: &[Terms]) -> Result<
                 45,
             )?;
             mesh(&mut chart, "time (s)", &format!("{symbol} ({unit})"))?;
-            line_unlabelled(&mut chart, &times, values, colour(i).stroke_width(2))?;
+            draw_line(
+                &mut chart,
+                &times,
+                values,
+                colour(i).stroke_width(2),
+                Stroke::Solid,
+                None,
+            )?;
             let ends = [x.start, *times.last().unwrap_or(&0.0)];
-            dashed_unlabelled(&mut chart, &ends, &[avg, avg], LIMIT.stroke_width(1))?;
+            draw_line(
+                &mut chart,
+                &ends,
+                &[avg, avg],
+                LIMIT.stroke_width(1),
+                Stroke::Dashed,
+                None,
+            )?;
         }
         Ok(())
     })
@@ -548,35 +586,48 @@ where
     Ok(())
 }
 
-/// A solid line through the finite points, broken at non-finite ones, with a legend entry.
-fn line<'a, Y>(
-    chart: &mut Chart<'a, Y>,
-    xs: &[f64],
-    ys: &[f64],
-    style: ShapeStyle,
-    label: &str,
-) -> DrawResult
-where
-    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
-{
-    chart
-        .draw_series(LineSeries::new(Vec::new(), style))?
-        .label(label)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
-    line_unlabelled(chart, xs, ys, style)
+/// How a series is stroked.
+#[derive(Clone, Copy, PartialEq)]
+enum Stroke {
+    Solid,
+    Dashed,
 }
 
-fn line_unlabelled<'a, Y>(
+/// A line through the finite points, broken at non-finite ones, with a legend entry when
+/// `label` is given.
+fn draw_line<'a, Y>(
     chart: &mut Chart<'a, Y>,
     xs: &[f64],
     ys: &[f64],
     style: ShapeStyle,
+    stroke: Stroke,
+    label: Option<&str>,
 ) -> DrawResult
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    if let Some(label) = label {
+        let entry = chart
+            .draw_series(LineSeries::new(Vec::new(), style))?
+            .label(label);
+        match stroke {
+            Stroke::Solid => {
+                entry.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+            }
+            Stroke::Dashed => {
+                entry.legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (9, 0)], style)
+                        + PathElement::new(vec![(15, 0), (24, 0)], style)
+                });
+            }
+        }
+    }
     for segment in segments(xs, ys) {
-        chart.draw_series(LineSeries::new(segment, style))?;
+        match stroke {
+            Stroke::Solid => chart.draw_series(LineSeries::new(segment, style))?,
+            Stroke::Dashed => chart.draw_series(DashedLineSeries::new(segment, 9, 6, style))?,
+        };
     }
     Ok(())
 }
@@ -631,43 +682,6 @@ fn legend_row(area: &Area, items: &[LegendItem]) -> DrawResult {
         }
         area.draw_text(&item.label, &font, (x + SAMPLE + GAP, y))?;
         x += width + SPACING;
-    }
-    Ok(())
-}
-
-/// A dashed line through the finite points, broken at non-finite ones, with a legend entry.
-fn dashed<'a, Y>(
-    chart: &mut Chart<'a, Y>,
-    xs: &[f64],
-    ys: &[f64],
-    style: ShapeStyle,
-    label: &str,
-) -> DrawResult
-where
-    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
-{
-    chart
-        .draw_series(LineSeries::new(Vec::new(), style))?
-        .label(label)
-        .legend(move |(x, y)| {
-            EmptyElement::at((x, y))
-                + PathElement::new(vec![(0, 0), (9, 0)], style)
-                + PathElement::new(vec![(15, 0), (24, 0)], style)
-        });
-    dashed_unlabelled(chart, xs, ys, style)
-}
-
-fn dashed_unlabelled<'a, Y>(
-    chart: &mut Chart<'a, Y>,
-    xs: &[f64],
-    ys: &[f64],
-    style: ShapeStyle,
-) -> DrawResult
-where
-    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
-{
-    for segment in segments(xs, ys) {
-        chart.draw_series(DashedLineSeries::new(segment, 9, 6, style))?;
     }
     Ok(())
 }
