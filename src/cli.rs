@@ -7,8 +7,8 @@ use clap::{Args, Parser, Subcommand};
 
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
-use mocap_retarget::ga::GaConfig;
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
+use mocap_retarget::optim::GaConfig;
 
 #[derive(Debug, Parser)]
 #[command(

@@ -14,9 +14,9 @@ use serde_json::{json, Value};
 
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
-use mocap_retarget::ga::{GaConfig, GenRecord};
+use mocap_retarget::io::{num, write_atomic, write_json};
 use mocap_retarget::mocap::{AngleMode, MarkerSet, Prepared, RootMode, Scale};
-use mocap_retarget::report::{num, write_atomic, write_json};
+use mocap_retarget::optim::{GaConfig, GenRecord};
 use mocap_retarget::robot::Robot;
 
 use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs};
@@ -240,7 +240,7 @@ impl Manifest {
     fn fingerprint(&self, job: &Job) -> Result<String> {
         Ok(serde_json::to_string(&json!({
             "job": job,
-            "motion_sha256": mocap_retarget::report::sha256_file(&job.motion)?,
+            "motion_sha256": mocap_retarget::io::sha256_file(&job.motion)?,
             "robot": self.robot,
             "backend": self.backend,
             "ga": self.ga,

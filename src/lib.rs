@@ -2,8 +2,9 @@
 //!
 //! The data flow is one-way: [`mocap`] reads and reduces a recording to per-frame features,
 //! [`robot`] describes the arm, [`fitness`] defines the numbers a weight matrix W is judged
-//! by, [`backend`] evaluates whole populations (CPU reference, fast CPU, GPU), [`ga`] runs
-//! the DEAP-style genetic algorithm, and [`playback`] simulates the result in rapier3d.
+//! by, [`backend`] evaluates whole populations (CPU reference, fast CPU, GPU), [`optim`] holds
+//! the optimisers behind one ask/tell seam and the driver that runs them, and [`playback`]
+//! simulates the result in rapier3d. [`io`] has the file helpers every writer uses.
 
 pub mod error;
 pub mod mocap;
@@ -12,6 +13,7 @@ pub mod robot;
 pub use error::{Error, Result};
 pub mod backend;
 pub mod fitness;
-pub mod ga;
+pub mod io;
+pub mod optim;
 pub mod playback;
 pub mod report;

@@ -628,3 +628,92 @@ fn a_used_marker_without_any_valid_sample_is_an_error_and_an_unused_one_is_not()
     assert_eq!(doc["names"], serde_json::json!(["pelvis", "lknee"]));
     assert_eq!(doc["pairs"], serde_json::json!([[1, 1]]));
 }
+
+/// The GA behind the ask/tell seam gives the logbooks and best W the pre-seam engine wrote
+/// (tests/data/golden, produced by commit 67591ec's binary with the same arguments, cpu-ref).
+#[test]
+fn ga_logbooks_and_best_weights_equal_the_pre_seam_engine() {
+    let tmp = tempfile::tempdir().unwrap();
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden");
+    let cases: [(&str, &[&str]); 3] = [
+        (
+            "ejdm",
+            &[
+                "--markers",
+                "full20",
+                "--fitness",
+                "ejdm",
+                "--pop",
+                "40",
+                "--gens",
+                "8",
+            ],
+        ),
+        (
+            "ejdm-jl",
+            &[
+                "--markers",
+                "full20",
+                "--fitness",
+                "ejdm-jl",
+                "--pop",
+                "40",
+                "--gens",
+                "8",
+            ],
+        ),
+        (
+            "euclid",
+            &[
+                "--markers",
+                "arm4",
+                "--fitness",
+                "euclidean",
+                "--pop",
+                "30",
+                "--gens",
+                "6",
+            ],
+        ),
+    ];
+    for (name, extra) in cases {
+        let out = tmp.path().join(name);
+        let (runs, seed, elite) = if name == "euclid" {
+            ("1", "3", "0")
+        } else {
+            ("2", "7", "2")
+        };
+        let mut args = vec![
+            "optimize",
+            &f("85_02.c3d"),
+            "--runs",
+            runs,
+            "--seed",
+            seed,
+            "--elite",
+            elite,
+            "--backend",
+            "cpu-ref",
+            "--quiet",
+            "--no-report",
+            "--out",
+            s(&out),
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        args.extend(extra.iter().map(|a| a.to_string()));
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        ok(&refs);
+        let got = std::fs::read_to_string(out.join("logbook.csv")).unwrap();
+        let want = std::fs::read_to_string(golden.join(name).join("logbook.csv")).unwrap();
+        assert_eq!(got, want, "{name}: logbook.csv differs from the golden one");
+        let best: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+        let want: Value = serde_json::from_str(
+            &std::fs::read_to_string(golden.join(name).join("best_weights.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(best["weights"], want["weights"], "{name}: best W differs");
+    }
+}

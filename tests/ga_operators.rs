@@ -1,18 +1,44 @@
 //! Contract (§7): the GA operators follow their definitions (DEAP semantics) — exact crossover
 //! point distribution, gene swapping, Gaussian mutation rates and noise, tournament selection
-//! pressure, uniform initialisation, parameter validation — and a whole `ga::run` is
-//! reproducible, keeps a consistent logbook and hall of fame, honours elitism, and equals a
-//! `RunState` stepped (and checkpointed) by hand.
+//! pressure, uniform initialisation, parameter validation — and a whole GA run through the
+//! [`Driver`] is reproducible, keeps a consistent logbook and hall of fame, honours elitism,
+//! equals the ask/tell optimiser stepped by hand, and resumes from a checkpoint bit for bit.
 
 use std::collections::HashMap;
 
 use mocap_retarget::backend::Evaluator;
-use mocap_retarget::ga::{self, ops, GaConfig, GenRecord, Observer, RunResult, RunState, Silent};
+use mocap_retarget::optim::{
+    self, ops, Checkpoint, CheckpointSink, Driver, Ga, GaConfig, GenRecord, Observer, Optimizer,
+    OptimizerConfig, Ranking, RunResult, Silent, Value,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
+}
+
+/// Fitness-only values, as the driver hands them to an optimiser.
+fn values(f: &[f64]) -> Vec<Value> {
+    f.iter().map(|&x| Value::fitness(x)).collect()
+}
+
+/// The driver of a GA configuration.
+fn driver(cfg: &GaConfig, genes: usize) -> mocap_retarget::Result<Driver> {
+    Driver::new(OptimizerConfig::Ga(cfg.clone()), genes, Ranking::Fitness)
+}
+
+/// One GA generation stepped by hand through ask/tell, values from `f`; returns the recorded
+/// generation's values.
+fn step_by_hand(ga: &mut Ga, f: impl Fn(&[f64]) -> f64) -> Vec<Value> {
+    let req = ga.ask().unwrap();
+    let l = ga.genes();
+    let told: Vec<Value> = req
+        .genomes
+        .chunks(l)
+        .map(|g| Value::fitness(f(g)))
+        .collect();
+    ga.tell(&told, None).unwrap().unwrap().values
 }
 
 /// Exact distribution of the §7 recipe: c1 uniform in [1, L], c2 uniform in [1, L−1];
@@ -185,7 +211,7 @@ fn tournament_rank_frequencies(p: usize, k: usize, n: usize, seed: u64) -> Vec<f
     let mut r = rng(seed);
     let mut counts = vec![0usize; p + 1];
     for _ in 0..n {
-        let w = ops::tournament(&fitness, k, &mut r);
+        let w = ops::tournament(&values(&fitness), k, Ranking::Fitness, &mut r);
         counts[rank_of[w]] += 1;
     }
     counts.iter().map(|&c| c as f64 / n as f64).collect()
@@ -245,7 +271,10 @@ fn tournament_with_huge_k_picks_the_best() {
     let (fitness, rank_of) = ranked_population(10);
     let mut r = rng(9);
     for _ in 0..2000 {
-        assert_eq!(rank_of[ops::tournament(&fitness, 500, &mut r)], 1);
+        assert_eq!(
+            rank_of[ops::tournament(&values(&fitness), 500, Ranking::Fitness, &mut r)],
+            1
+        );
     }
 }
 
@@ -257,7 +286,7 @@ fn tournament_ties_and_infinities() {
     let n = 50_000;
     let mut counts = [0usize; 5];
     for _ in 0..n {
-        counts[ops::tournament(&fitness, 4, &mut r)] += 1;
+        counts[ops::tournament(&values(&fitness), 4, Ranking::Fitness, &mut r)] += 1;
     }
     for c in counts {
         let f = c as f64 / n as f64;
@@ -267,7 +296,7 @@ fn tournament_ties_and_infinities() {
     let fitness = [f64::INFINITY, 1.0, f64::INFINITY, f64::INFINITY];
     let mut wins_inf = 0usize;
     for _ in 0..n {
-        if ops::tournament(&fitness, 3, &mut r) != 1 {
+        if ops::tournament(&values(&fitness), 3, Ranking::Fitness, &mut r) != 1 {
             wins_inf += 1;
         }
     }
@@ -544,12 +573,12 @@ fn validate_rejects_bad_parameters() {
     for (what, cfg) in edges {
         assert!(cfg.validate(6).is_ok(), "{what} should be accepted");
     }
-    // ga::run validates too.
+    // The driver validates too.
     let cfg = GaConfig {
         tournament: 0,
         ..ok
     };
-    assert!(ga::run(&cfg, 0, 6, &mut Sphere::new(6), &mut Silent).is_err());
+    assert!(driver(&cfg, 6).is_err());
 }
 
 #[test]
@@ -633,7 +662,10 @@ fn cfg() -> GaConfig {
 fn run(cfg: &GaConfig, run: usize) -> (RunResult, Sphere, Recorder) {
     let mut ev = Sphere::new(L);
     let mut obs = Recorder::default();
-    let res = ga::run(cfg, run, L, &mut ev, &mut obs).unwrap();
+    let res = driver(cfg, L)
+        .unwrap()
+        .run_one(run, &mut ev, &mut obs)
+        .unwrap();
     (res, ev, obs)
 }
 
@@ -761,22 +793,29 @@ fn nevals_counts_changed_individuals() {
 #[test]
 fn recorded_statistics_describe_the_population() {
     let c = cfg();
-    let mut st = RunState::new(0, c.seed, L);
-    let mut ev = Sphere::new(L);
-    while !st.finished(&c) {
-        st.step(&c, &mut ev, &mut Silent).unwrap();
-        assert_eq!(st.pop.len(), c.pop * L);
-        assert_eq!(st.fitness.len(), c.pop);
-        // Every carried fitness is its genome's (also those not re-evaluated).
-        for (g, &f) in st.pop.chunks(L).zip(&st.fitness) {
-            assert_eq!(sphere(g), f);
+    let (res, _, _) = run(&c, 0);
+    let mut ga = Ga::new(c.clone(), L, c.seed, Ranking::Fitness);
+    let mut gen = 0;
+    while !ga.done() {
+        let told = step_by_hand(&mut ga, sphere);
+        assert_eq!(ga.population().len(), c.pop * L);
+        assert_eq!(ga.values().len(), c.pop);
+        assert_eq!(
+            told,
+            ga.values(),
+            "the record describes the whole population"
+        );
+        // Every carried value is its genome's (also those not re-evaluated).
+        for (g, v) in ga.population().chunks(L).zip(ga.values()) {
+            assert_eq!(sphere(g), v.f);
         }
-        let row = st.logbook.last().unwrap();
-        let n = st.fitness.len() as f64;
-        let avg = st.fitness.iter().sum::<f64>() / n;
-        let var0 = st.fitness.iter().map(|x| (x - avg).powi(2)).sum::<f64>() / n;
-        let min = st.fitness.iter().copied().fold(f64::INFINITY, f64::min);
-        let max = st.fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let f: Vec<f64> = ga.values().iter().map(|v| v.f).collect();
+        let row = &res.logbook[gen];
+        let n = f.len() as f64;
+        let avg = f.iter().sum::<f64>() / n;
+        let var0 = f.iter().map(|x| (x - avg).powi(2)).sum::<f64>() / n;
+        let min = f.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = f.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         assert_eq!(row.min, min);
         assert_eq!(row.max, max);
         assert!((row.avg - avg).abs() <= 1e-12 * avg.abs().max(1.0));
@@ -784,23 +823,24 @@ fn recorded_statistics_describe_the_population() {
             (row.std - var0.sqrt()).abs() <= 1e-12 * var0.sqrt().max(1.0),
             "ddof 0"
         );
-        assert!(st.best_fitness <= min);
+        gen += 1;
     }
+    assert_eq!(gen, c.gens + 1);
     // Generation 0's genes lie in the init interval.
-    let mut st = RunState::new(0, 7, L);
-    st.step(&c, &mut Sphere::new(L), &mut Silent).unwrap();
-    assert!(st.pop.iter().all(|&x| (-2.0..=2.0).contains(&x)));
+    let mut ga = Ga::new(c.clone(), L, 7, Ranking::Fitness);
+    step_by_hand(&mut ga, sphere);
+    assert!(ga.population().iter().all(|&x| (-2.0..=2.0).contains(&x)));
 }
 
 #[test]
 fn stats_hand_example() {
     // [1, 2, 3, 4]: avg 2.5, population variance (2.25 + 0.25 + 0.25 + 2.25) / 4 = 1.25
     // (ddof 1 would give 5/3).
-    let r = ga::stats(2, 7, 3, &[3.0, 1.0, 4.0, 2.0]);
+    let r = optim::stats(2, 7, 3, &[3.0, 1.0, 4.0, 2.0]);
     assert_eq!((r.run, r.gen, r.nevals), (2, 7, 3));
     assert_eq!((r.min, r.max, r.avg), (1.0, 4.0, 2.5));
     assert!((r.std - 1.25f64.sqrt()).abs() < 1e-15);
-    let r = ga::stats(0, 0, 0, &[5.0; 3]);
+    let r = optim::stats(0, 0, 0, &[5.0; 3]);
     assert_eq!(r.std, 0.0);
 }
 
@@ -853,43 +893,71 @@ fn without_elitism_the_minimum_can_rise() {
 }
 
 #[test]
-fn run_state_stepped_equals_run() {
+fn ask_tell_by_hand_equals_the_driver() {
     for (run_idx, c) in [(0usize, cfg()), (2, GaConfig { elite: 2, ..cfg() })] {
         let (res, _, _) = run(&c, run_idx);
-        let mut st = RunState::new(run_idx, c.seed + run_idx as u64, L);
-        let mut ev = Sphere::new(L);
-        let mut steps = 0;
-        while !st.finished(&c) {
-            st.step(&c, &mut ev, &mut Silent).unwrap();
-            steps += 1;
+        let mut ga = Ga::new(c.clone(), L, c.seed + run_idx as u64, Ranking::Fitness);
+        let mut rows = Vec::new();
+        while !ga.done() {
+            let req = ga.ask().unwrap();
+            let told: Vec<Value> = req
+                .genomes
+                .chunks(L)
+                .map(|g| Value::fitness(sphere(g)))
+                .collect();
+            let gen = ga.tell(&told, None).unwrap().unwrap();
+            let f: Vec<f64> = gen.values.iter().map(|v| v.f).collect();
+            rows.push(optim::stats(run_idx, rows.len(), gen.nevals, &f));
         }
-        assert_eq!(steps, c.gens + 1);
-        let r = st.result();
-        assert_eq!(r.logbook, res.logbook);
-        assert_eq!(r.best, res.best);
-        assert_eq!(r.best_fitness, res.best_fitness);
-        assert_eq!((r.run, r.seed), (res.run, res.seed));
+        assert_eq!(rows.len(), c.gens + 1);
+        assert_eq!(rows, res.logbook);
+        assert_eq!((res.run, res.seed), (run_idx, c.seed + run_idx as u64));
+    }
+}
+
+/// Keeps every checkpoint the driver saves.
+struct Keep(usize, Vec<Checkpoint>);
+impl CheckpointSink for Keep {
+    fn every(&self) -> usize {
+        self.0
+    }
+    fn save(&mut self, ck: &Checkpoint) -> mocap_retarget::Result<()> {
+        self.1.push(ck.clone());
+        Ok(())
     }
 }
 
 #[test]
-fn run_state_resumes_from_a_checkpoint_bit_for_bit() {
-    let c = cfg();
-    let (res, _, _) = run(&c, 0);
-    let mut st = RunState::new(0, c.seed, L);
-    let mut ev = Sphere::new(L);
-    for _ in 0..10 {
-        st.step(&c, &mut ev, &mut Silent).unwrap();
+fn driver_resumes_from_a_checkpoint_bit_for_bit() {
+    let c = GaConfig { runs: 2, ..cfg() };
+    let d = driver(&c, L).unwrap();
+    let full = d
+        .run(&mut Sphere::new(L), &mut Silent, &mut Keep(0, vec![]), None)
+        .unwrap();
+    let mut keep = Keep(10, vec![]);
+    d.run(&mut Sphere::new(L), &mut Silent, &mut keep, None)
+        .unwrap();
+    // Checkpoints after generations 10 and 20 of each run.
+    assert_eq!(keep.1.len(), 4);
+    for ck in keep.1 {
+        // Through JSON, as checkpoint.json stores it.
+        let json = serde_json::to_string(&ck).unwrap();
+        let back: Checkpoint = serde_json::from_str(&json).unwrap();
+        let resumed = d
+            .run(
+                &mut Sphere::new(L),
+                &mut Silent,
+                &mut Keep(0, vec![]),
+                Some(back),
+            )
+            .unwrap();
+        assert_eq!(resumed.len(), full.len());
+        for (a, b) in resumed.iter().zip(&full) {
+            assert_eq!(a.logbook, b.logbook);
+            assert_eq!(a.best, b.best);
+            assert_eq!(a.best_fitness.to_bits(), b.best_fitness.to_bits());
+        }
     }
-    let json = serde_json::to_string(&st).unwrap();
-    drop(st);
-    let mut st: RunState = serde_json::from_str(&json).unwrap();
-    while !st.finished(&c) {
-        st.step(&c, &mut ev, &mut Silent).unwrap();
-    }
-    let r = st.result();
-    assert_eq!(r.logbook, res.logbook);
-    assert_eq!(r.best, res.best);
 }
 
 /// Sphere, but NaN for genomes whose first gene is positive.
@@ -909,26 +977,32 @@ impl Evaluator for Poisoned {
 #[test]
 fn non_finite_fitness_ranks_worst() {
     let c = cfg();
-    let mut st = RunState::new(0, c.seed, L);
-    while !st.finished(&c) {
-        st.step(&c, &mut Poisoned, &mut Silent).unwrap();
-        for (g, &f) in st.pop.chunks(L).zip(&st.fitness) {
+    let poisoned = |g: &[f64]| if g[0] > 0.0 { f64::NAN } else { sphere(g) };
+    let mut ga = Ga::new(c.clone(), L, c.seed, Ranking::Fitness);
+    let mut first_max = None;
+    while !ga.done() {
+        let told = step_by_hand(&mut ga, poisoned);
+        for (g, v) in ga.population().chunks(L).zip(&told) {
             if g[0] > 0.0 {
-                assert_eq!(f, f64::INFINITY, "NaN is stored as +∞");
+                assert_eq!(v.f, f64::INFINITY, "NaN is stored as +∞");
             } else {
-                assert_eq!(f, sphere(g));
+                assert_eq!(v.f, sphere(g));
             }
         }
-        let row = st.logbook.last().unwrap();
-        assert!(row.min.is_finite(), "gen {}: min {}", row.gen, row.min);
-        assert!(st.best_fitness.is_finite());
-        assert!(
-            st.best[0] <= 0.0,
-            "the hall of fame never holds a NaN genome"
-        );
+        let min = told.iter().map(|v| v.f).fold(f64::INFINITY, f64::min);
+        assert!(min.is_finite(), "min {min}");
+        first_max.get_or_insert(told.iter().map(|v| v.f).fold(0.0, f64::max));
     }
     // Generation 0 (uniform in [−2, 2]) has some NaN individuals: max is +∞.
-    assert_eq!(st.logbook[0].max, f64::INFINITY);
+    assert_eq!(first_max, Some(f64::INFINITY));
+    // Through the driver: the hall of fame never holds a NaN genome.
+    let res = driver(&c, L)
+        .unwrap()
+        .run_one(0, &mut Poisoned, &mut Silent)
+        .unwrap();
+    assert!(res.best_fitness.is_finite());
+    assert!(res.best[0] <= 0.0);
+    assert_eq!(res.logbook[0].max, f64::INFINITY);
 }
 
 #[test]
@@ -969,7 +1043,7 @@ fn summarize_averages_final_generations() {
             best_fitness: 2.5,
         },
     ];
-    let s = ga::summarize(&results);
+    let s = optim::summarize(&results);
     assert_eq!(s.runs, 3);
     assert_eq!(s.avg_min, 2.0);
     assert_eq!(s.avg_max, 7.0);

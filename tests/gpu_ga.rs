@@ -8,8 +8,8 @@ mod common;
 use common::problem;
 use mocap_retarget::backend::{cpu::Cpu, gpu::Gpu};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams};
-use mocap_retarget::ga::{self, GaConfig, Silent};
 use mocap_retarget::mocap::FeatureOptions;
+use mocap_retarget::optim::{Driver, GaConfig, OptimizerConfig, Ranking, Silent};
 
 #[test]
 fn gpu_generation_zero_matches_cpu() {
@@ -32,8 +32,9 @@ fn gpu_generation_zero_matches_cpu() {
     };
     let mut gpu = Gpu::new(&pr).expect("a wgpu adapter (lavapipe in CI)");
     let mut cpu = Cpu::new(&pr).unwrap();
-    let a = ga::run(&cfg, 0, pr.genes(), &mut gpu, &mut Silent).unwrap();
-    let b = ga::run(&cfg, 0, pr.genes(), &mut cpu, &mut Silent).unwrap();
+    let driver = Driver::new(OptimizerConfig::Ga(cfg), pr.genes(), Ranking::Fitness).unwrap();
+    let a = driver.run_one(0, &mut gpu, &mut Silent).unwrap();
+    let b = driver.run_one(0, &mut cpu, &mut Silent).unwrap();
     let (g, c) = (&a.logbook[0], &b.logbook[0]);
     for (x, y, what) in [
         (g.min, c.min, "min"),

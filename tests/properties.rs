@@ -7,9 +7,9 @@ use std::f64::consts::FRAC_PI_2;
 
 use mocap_retarget::backend::{cpu::Cpu, cpu_ref::CpuRef, Evaluator};
 use mocap_retarget::fitness::{limit, FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
-use mocap_retarget::ga::ops;
 use mocap_retarget::mocap::features::segment_angles;
 use mocap_retarget::mocap::{AngleMode, Features};
+use mocap_retarget::optim::ops;
 use mocap_retarget::robot::Robot;
 use proptest::prelude::*;
 use rand::SeedableRng;

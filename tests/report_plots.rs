@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use mocap_retarget::fitness::Terms;
-use mocap_retarget::ga::GenRecord;
+use mocap_retarget::optim::GenRecord;
 use mocap_retarget::report::plots;
 
 fn out_dir() -> (Option<tempfile::TempDir>, PathBuf) {

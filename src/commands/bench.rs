@@ -33,7 +33,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
     let mut genomes = vec![0.0; pop * genes];
     for g in genomes.chunks_mut(genes) {
-        ga::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
+        optim::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
     }
     let names: Vec<&str> = args
         .backends

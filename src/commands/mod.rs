@@ -11,12 +11,15 @@ use serde_json::{json, Value};
 
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};
-use mocap_retarget::ga::{self, GaConfig, GenRecord, Observer, RunResult, RunState};
+use mocap_retarget::io::{num, sha256_file, write_atomic, write_json};
 use mocap_retarget::mocap::{
     self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
 };
+use mocap_retarget::optim::{
+    self, summarize, Checkpoint, CheckpointSink, Driver, GaConfig, GenRecord, Observer,
+    OptimizerConfig, Ranking, RunResult, Summary,
+};
 use mocap_retarget::playback;
-use mocap_retarget::report::{num, sha256_file, write_atomic, write_json};
 use mocap_retarget::robot::Robot;
 
 use crate::cli::{

@@ -36,19 +36,35 @@ impl Observer for Progress {
     }
 }
 
-/// What `--resume` continues from: finished runs and the run in progress.
-#[derive(serde::Deserialize)]
-pub(crate) struct Checkpoint {
+/// checkpoint.json: the driver's checkpoint and the configuration it belongs to.
+#[derive(Serialize, serde::Deserialize)]
+pub(crate) struct CheckpointFile {
     fingerprint: String,
-    completed: Vec<RunResult>,
-    state: Option<RunState>,
+    checkpoint: Checkpoint,
 }
 
-#[derive(Serialize)]
-pub(crate) struct CheckpointRef<'a> {
+/// Writes checkpoint.json every `every` generations.
+struct FileSink<'a> {
+    path: PathBuf,
     fingerprint: &'a str,
-    completed: &'a [RunResult],
-    state: Option<&'a RunState>,
+    every: usize,
+}
+
+impl CheckpointSink for FileSink<'_> {
+    fn every(&self) -> usize {
+        self.every
+    }
+    fn save(&mut self, checkpoint: &Checkpoint) -> mocap_retarget::Result<()> {
+        let file = CheckpointFile {
+            fingerprint: self.fingerprint.to_string(),
+            checkpoint: checkpoint.clone(),
+        };
+        let text = serde_json::to_string(&file).map_err(|e| mocap_retarget::Error::Data {
+            context: self.path.display().to_string(),
+            what: e.to_string(),
+        })?;
+        write_atomic(&self.path, text.as_bytes())
+    }
 }
 
 /// Matrix rows of a genome.
@@ -107,12 +123,11 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
             }
         }
     }
-    let mut results: Vec<RunResult> = Vec::with_capacity(cfg.runs);
-    let mut current: Option<RunState> = None;
+    let mut resume: Option<Checkpoint> = None;
     if args.resume && ckpt_path.exists() {
         let text = std::fs::read_to_string(&ckpt_path)
             .with_context(|| format!("reading {}", ckpt_path.display()))?;
-        let ck: Checkpoint = serde_json::from_str(&text)
+        let ck: CheckpointFile = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a checkpoint", ckpt_path.display()))?;
         if ck.fingerprint != fingerprint {
             bail!(
@@ -120,36 +135,26 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
                 ckpt_path.display()
             );
         }
-        results = ck.completed;
-        current = ck.state;
+        resume = Some(ck.checkpoint);
     }
     let mut progress = Progress::new(args.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
-    if let Some(b) = &progress.bar {
-        let done = results.len() * (cfg.gens + 1) + current.as_ref().map_or(0, |c| c.gen);
+    if let (Some(b), Some(ck)) = (&progress.bar, &resume) {
+        let done = ck.completed.len() * (cfg.gens + 1)
+            + ck.current.as_ref().map_or(0, |c| c.logbook.len());
         b.set_position(done as u64);
     }
-    for r in results.len()..cfg.runs {
-        let mut state = current
-            .take()
-            .unwrap_or_else(|| RunState::new(r, cfg.seed.wrapping_add(r as u64), genes));
-        while !state.finished(&cfg) {
-            state.step(&cfg, eval.as_mut(), &mut progress)?;
-            if args.checkpoint_every > 0 && state.gen.is_multiple_of(args.checkpoint_every) {
-                let ck = CheckpointRef {
-                    fingerprint: &fingerprint,
-                    completed: &results,
-                    state: Some(&state),
-                };
-                write_atomic(&ckpt_path, serde_json::to_string(&ck)?.as_bytes())?;
-            }
-        }
-        results.push(state.result());
-    }
+    let driver = Driver::new(OptimizerConfig::Ga(cfg.clone()), genes, Ranking::Fitness)?;
+    let mut sink = FileSink {
+        path: ckpt_path.clone(),
+        fingerprint: &fingerprint,
+        every: args.checkpoint_every,
+    };
+    let results = driver.run(eval.as_mut(), &mut progress, &mut sink, resume)?;
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
     let wall = started.elapsed().as_secs_f64();
-    let summary = ga::summarize(&results);
+    let summary = summarize(&results);
     write_results(args, &cfg, &s, &backend_desc, &results, &summary, wall)?;
     if !args.quiet {
         print_summary(&args.out, &s, &results, &summary, wall);
@@ -185,7 +190,7 @@ pub(crate) fn write_results(
     s: &Setup,
     backend_desc: &str,
     results: &[RunResult],
-    summary: &ga::Summary,
+    summary: &Summary,
     wall: f64,
 ) -> Result<()> {
     let out = &args.out;
@@ -321,7 +326,7 @@ pub(crate) fn print_summary(
     out: &Path,
     s: &Setup,
     results: &[RunResult],
-    summary: &ga::Summary,
+    summary: &Summary,
     wall: f64,
 ) {
     println!(

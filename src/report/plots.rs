@@ -25,8 +25,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::error::{Error, Result};
 use crate::fitness::Terms;
-use crate::ga::GenRecord;
-use crate::report::write_atomic;
+use crate::io::write_atomic;
+use crate::optim::GenRecord;
 
 /// A labelled series of values (one per generation, frame or run).
 #[derive(Debug, Clone, PartialEq)]

@@ -15,7 +15,7 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::report::write_atomic;
+use crate::io::write_atomic;
 
 /// Everything the viewer shows. Positions are in the robot frame, metres, z up.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,14 +4,16 @@
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
-/// Index of the tournament winner: `k` aspirants drawn uniformly with replacement, lowest
-/// fitness wins (the first drawn among equals, as Python's `min` does). Non-finite values
-/// have already been mapped to +∞, so they never win against a finite one.
-pub fn tournament<R: Rng>(fitness: &[f64], k: usize, rng: &mut R) -> usize {
-    let mut best = rng.random_range(0..fitness.len());
+use super::{Ranking, Value};
+
+/// Index of the tournament winner: `k` aspirants drawn uniformly with replacement, the best
+/// by `ranking` wins (the first drawn among equals, as Python's `min` does). Non-finite values
+/// are +∞ (see [`Value::new`]), so they never win against a finite one.
+pub fn tournament<R: Rng>(values: &[Value], k: usize, ranking: Ranking, rng: &mut R) -> usize {
+    let mut best = rng.random_range(0..values.len());
     for _ in 1..k {
-        let i = rng.random_range(0..fitness.len());
-        if fitness[i] < fitness[best] {
+        let i = rng.random_range(0..values.len());
+        if ranking.better(&values[i], &values[best]) {
             best = i;
         }
     }

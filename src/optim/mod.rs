@@ -1,0 +1,205 @@
+//! Optimisers behind one ask/tell seam (§13), and the [`Driver`] that owns the loop around them.
+//!
+//! An optimiser proposes a batch of genomes ([`Optimizer::ask`]), receives their values
+//! ([`Optimizer::tell`]) and keeps all its state in one serialisable struct; it never calls an
+//! evaluator itself (evosax's ask/tell). The [`Driver`] (argmin's `Executor`) owns everything
+//! else: runs and their seeds, the evaluator calls, observers (progress, logbook), checkpoints
+//! and the hall of fame. Every optimiser sees the same problem: genomes of L real genes
+//! (W row-major), values ranked by the §10 order ([`Ranking`]).
+//!
+//! Adding an optimiser: implement [`Optimizer`] in a new file with a serde-serialisable state,
+//! add a variant to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`].
+
+pub mod driver;
+pub mod ga;
+pub mod ops;
+
+use std::cmp::Ordering;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+
+pub use driver::{
+    stats, summarize, Checkpoint, CheckpointSink, Driver, GenRecord, NoCheckpoints, Observer,
+    RunProgress, RunResult, Silent, Summary,
+};
+pub use ga::{Ga, GaConfig};
+
+/// What an optimiser learns about one genome: the fitness f (§6, minimised) and the total
+/// violation G (§10; 0 when feasibility is not computed). Non-finite values are stored as +∞,
+/// so they rank worst and never best.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Value {
+    #[serde(with = "crate::io::json_f64")]
+    pub f: f64,
+    #[serde(with = "crate::io::json_f64")]
+    pub g: f64,
+}
+
+impl Value {
+    /// A value with fitness `f` and violation `g`, non-finite entries mapped to +∞.
+    pub fn new(f: f64, g: f64) -> Value {
+        let clean = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
+        Value {
+            f: clean(f),
+            g: clean(g),
+        }
+    }
+
+    /// A value of fitness alone (G = 0).
+    pub fn fitness(f: f64) -> Value {
+        Value::new(f, 0.0)
+    }
+}
+
+/// G at or below this counts as feasible (§10).
+pub const FEASIBLE: f64 = 1e-9;
+
+/// The order candidates are ranked by (§10): tournaments, elitism, the hall of fame and every
+/// optimiser use it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ranking {
+    /// By fitness f alone (the thesis' method; G is only reported).
+    #[default]
+    Fitness,
+    /// Deb's feasibility rules: smaller G first, feasible ones (G ≤ 1e-9) equal, then f.
+    Strict,
+    /// By f + ρ·G.
+    Penalty { rho: f64 },
+}
+
+impl Ranking {
+    /// `Less` when `a` ranks before (is better than) `b`.
+    pub fn cmp(self, a: &Value, b: &Value) -> Ordering {
+        match self {
+            Ranking::Fitness => a.f.total_cmp(&b.f),
+            Ranking::Strict => {
+                let g = |v: &Value| if v.g <= FEASIBLE { 0.0 } else { v.g };
+                g(a).total_cmp(&g(b)).then(a.f.total_cmp(&b.f))
+            }
+            Ranking::Penalty { rho } => (a.f + rho * a.g).total_cmp(&(b.f + rho * b.g)),
+        }
+    }
+
+    /// Whether `a` ranks strictly before `b`.
+    pub fn better(self, a: &Value, b: &Value) -> bool {
+        self.cmp(a, b) == Ordering::Less
+    }
+
+    /// Indices of `values` best first; ties keep their order (stable).
+    pub fn ranked(self, values: &[Value]) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..values.len()).collect();
+        idx.sort_by(|&a, &b| self.cmp(&values[a], &values[b]));
+        idx
+    }
+}
+
+/// A batch an optimiser wants evaluated: `genomes` is count × L, row-major; `gradients` asks for
+/// ∇f of each as well. An empty batch is valid (a GA generation that changed nobody).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Request {
+    pub genomes: Vec<f64>,
+    pub gradients: bool,
+}
+
+/// What a [`Optimizer::tell`] that completes a generation (or iteration) reports for the
+/// logbook: evaluations and gradients it cost, and the values the statistics describe (the GA's
+/// whole population, CMA-ES's offspring, …).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generation {
+    pub nevals: usize,
+    pub ngrads: usize,
+    pub values: Vec<Value>,
+}
+
+/// The ask/tell seam every optimiser implements.
+pub trait Optimizer {
+    /// Genes per genome L.
+    fn genes(&self) -> usize;
+    /// The next batch to evaluate.
+    fn ask(&mut self) -> Result<Request>;
+    /// The values (and, when asked, the gradients, count × L) of the last ask, in order.
+    /// Returns the generation's record when this tell completed one.
+    fn tell(&mut self, values: &[Value], gradients: Option<&[f64]>) -> Result<Option<Generation>>;
+    /// Whether the optimiser has finished (budget spent or converged).
+    fn done(&self) -> bool;
+}
+
+/// Every optimiser, as one serialisable type: checkpoints hold it, and the driver runs it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AnyOptimizer {
+    Ga(Ga),
+}
+
+impl Optimizer for AnyOptimizer {
+    fn genes(&self) -> usize {
+        match self {
+            AnyOptimizer::Ga(o) => o.genes(),
+        }
+    }
+    fn ask(&mut self) -> Result<Request> {
+        match self {
+            AnyOptimizer::Ga(o) => o.ask(),
+        }
+    }
+    fn tell(&mut self, values: &[Value], gradients: Option<&[f64]>) -> Result<Option<Generation>> {
+        match self {
+            AnyOptimizer::Ga(o) => o.tell(values, gradients),
+        }
+    }
+    fn done(&self) -> bool {
+        match self {
+            AnyOptimizer::Ga(o) => o.done(),
+        }
+    }
+}
+
+/// The configuration of one optimiser, from which the driver builds one per run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OptimizerConfig {
+    Ga(GaConfig),
+}
+
+impl OptimizerConfig {
+    /// The name used on the command line and in reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            OptimizerConfig::Ga(_) => "ga",
+        }
+    }
+    /// Independent runs (run r uses seed + r).
+    pub fn runs(&self) -> usize {
+        match self {
+            OptimizerConfig::Ga(c) => c.runs,
+        }
+    }
+    /// Seed of run 0.
+    pub fn seed(&self) -> u64 {
+        match self {
+            OptimizerConfig::Ga(c) => c.seed,
+        }
+    }
+    /// Generations (or iterations) a run records, for progress bars; `None` when unknown.
+    pub fn generations(&self) -> Option<usize> {
+        match self {
+            OptimizerConfig::Ga(c) => Some(c.gens + 1),
+        }
+    }
+    /// Checks every parameter against the genome length.
+    pub fn validate(&self, genes: usize) -> Result<()> {
+        match self {
+            OptimizerConfig::Ga(c) => c.validate(genes),
+        }
+    }
+    /// A fresh optimiser for one run.
+    pub fn build(&self, genes: usize, seed: u64, ranking: Ranking) -> Result<AnyOptimizer> {
+        self.validate(genes)?;
+        Ok(match self {
+            OptimizerConfig::Ga(c) => AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking)),
+        })
+    }
+}
