@@ -287,6 +287,29 @@ struct BoneDraft {
     limits_line: usize,
 }
 
+/// A skeleton while its ASF file is read, line by line.
+struct SkeletonDraft<'a> {
+    path: &'a Path,
+    section: Section,
+    warnings: Vec<String>,
+    length_value: Option<f64>,
+    angle_scale: f64,
+    root_order: Option<Vec<RootChannel>>,
+    root_axis: [Axis; 3],
+    root_position: [f64; 3],
+    root_orientation: [f64; 3],
+    /// Bones whose `end` has been read.
+    drafts: Vec<BoneDraft>,
+    /// The bone whose `begin` … `end` block is open.
+    draft: Option<BoneDraft>,
+    /// Whether the last bone line was `limits`, so a line starting with `(` continues it.
+    in_limits: bool,
+    /// `(line, parent, child)` from `:hierarchy`.
+    edges: Vec<(usize, String, String)>,
+    hierarchy_open: bool,
+    seen_hierarchy: bool,
+}
+
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Section {
     Preamble,
@@ -360,326 +383,39 @@ fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
     })
 }
 
-impl Skeleton {
-    fn parse(path: &Path, text: &str) -> Result<Skeleton> {
-        let fmt = |line: usize, what: String| Error::format(path, format!("line {line}: {what}"));
-        let mut warnings = Vec::new();
-        let mut length_value = None;
-        let mut angle_scale = std::f64::consts::PI / 180.0;
-        let mut root_order: Option<Vec<RootChannel>> = None;
-        let mut root_axis = [Axis::X, Axis::Y, Axis::Z];
-        let mut root_position = [0.0; 3];
-        let mut root_orientation = [0.0; 3];
-        let mut drafts: Vec<BoneDraft> = Vec::new();
-        let mut draft: Option<BoneDraft> = None;
-        let mut in_limits = false;
-        let mut edges: Vec<(usize, String, String)> = Vec::new();
-        let mut hierarchy_open = false;
-        let mut seen_hierarchy = false;
-        let mut section = Section::Preamble;
-        let last_line = text.split('\n').count();
+/// A format error on `line` of `path`.
+fn line_error(path: &Path, line: usize, what: String) -> Error {
+    Error::format(path, format!("line {line}: {what}"))
+}
 
+impl Skeleton {
+    /// Parses an ASF file: each content line goes to the parser of its section.
+    fn parse(path: &Path, text: &str) -> Result<Skeleton> {
+        let mut draft = SkeletonDraft::new(path);
         for (n, line) in content_lines(text) {
             let tokens: Vec<&str> = line.split_whitespace().collect();
             let key = tokens[0];
             if key.starts_with(':') {
-                if draft.is_some() {
-                    return Err(fmt(n, "`:` keyword inside a bone's begin … end".into()));
-                }
-                in_limits = false;
-                section = match key.to_ascii_lowercase().as_str() {
-                    ":units" => Section::Units,
-                    ":root" => Section::Root,
-                    ":bonedata" => Section::BoneData,
-                    ":hierarchy" => {
-                        seen_hierarchy = true;
-                        Section::Hierarchy
-                    }
-                    ":version" | ":name" | ":documentation" => Section::Other,
-                    other => {
-                        warnings.push(format!("line {n}: ignored unknown ASF section `{other}`"));
-                        Section::Other
-                    }
-                };
+                draft.keyword(n, key)?;
                 continue;
             }
             let args = &tokens[1..];
-            match section {
+            match draft.section {
                 Section::Preamble => {
-                    return Err(fmt(
+                    return Err(line_error(
+                        path,
                         n,
                         format!("unexpected `{line}` before the first `:` keyword"),
                     ))
                 }
                 Section::Other => {}
-                Section::Units => match key.to_ascii_lowercase().as_str() {
-                    "length" => {
-                        let v = parse_finite(
-                            path,
-                            n,
-                            args.first().copied().unwrap_or(""),
-                            "length unit",
-                        )?;
-                        if v <= 0.0 {
-                            return Err(fmt(n, format!("length unit {v} must be positive")));
-                        }
-                        length_value = Some(v);
-                    }
-                    "angle" => {
-                        angle_scale = angle_unit(path, n, args.first().copied().unwrap_or(""))?
-                    }
-                    "mass" => {}
-                    other => warnings.push(format!("line {n}: ignored unknown unit `{other}`")),
-                },
-                Section::Root => match key.to_ascii_lowercase().as_str() {
-                    "order" => {
-                        let mut order = Vec::with_capacity(args.len().min(6));
-                        for tok in args {
-                            let t = tok.to_ascii_uppercase();
-                            let axis = t.chars().nth(1).and_then(Axis::from_char);
-                            let ch = match (t.len(), t.chars().next(), axis) {
-                                (2, Some('T'), Some(a)) => RootChannel::Translation(a),
-                                (2, Some('R'), Some(a)) => RootChannel::Rotation(a),
-                                _ => return Err(fmt(n, format!("unknown root channel `{tok}`"))),
-                            };
-                            if order.contains(&ch) {
-                                return Err(fmt(n, format!("root channel `{tok}` listed twice")));
-                            }
-                            order.push(ch);
-                        }
-                        root_order = Some(order);
-                    }
-                    "axis" => {
-                        let tok = args.first().copied().unwrap_or("");
-                        root_axis = parse_order(path, n, tok)?;
-                    }
-                    "position" => root_position = parse_vec3(path, n, args, "position")?,
-                    "orientation" => root_orientation = parse_vec3(path, n, args, "orientation")?,
-                    other => {
-                        warnings.push(format!("line {n}: ignored unknown root field `{other}`"))
-                    }
-                },
-                Section::BoneData => {
-                    let lower = key.to_ascii_lowercase();
-                    if in_limits && key.starts_with('(') {
-                        if let Some(d) = draft.as_mut() {
-                            push_limits(path, n, &tokens, &mut d.limits)?;
-                        }
-                        continue;
-                    }
-                    in_limits = false;
-                    match (lower.as_str(), draft.as_mut()) {
-                        ("begin", None) => {
-                            draft = Some(BoneDraft {
-                                line: n,
-                                ..BoneDraft::default()
-                            });
-                        }
-                        ("begin", Some(_)) => return Err(fmt(n, "`begin` inside a bone".into())),
-                        ("end", Some(_)) => {
-                            drafts.extend(draft.take());
-                        }
-                        (_, None) => {
-                            return Err(fmt(n, format!("`{key}` outside a bone's begin … end")))
-                        }
-                        ("id", Some(_)) | ("bodymass", Some(_)) | ("cofmass", Some(_)) => {}
-                        ("name", Some(d)) => {
-                            let name = args
-                                .first()
-                                .ok_or_else(|| fmt(n, "`name` without a name".into()))?;
-                            d.name = Some((*name).to_string());
-                        }
-                        ("direction", Some(d)) => {
-                            d.direction = Some(parse_vec3(path, n, args, "direction")?)
-                        }
-                        ("length", Some(d)) => {
-                            let v = parse_finite(
-                                path,
-                                n,
-                                args.first().copied().unwrap_or(""),
-                                "length",
-                            )?;
-                            d.length = Some(v);
-                        }
-                        ("axis", Some(d)) => {
-                            if args.len() != 4 {
-                                return Err(fmt(
-                                    n,
-                                    format!(
-                                        "`axis` needs 3 angles and an order, found {} values",
-                                        args.len()
-                                    ),
-                                ));
-                            }
-                            let angles = parse_vec3(path, n, &args[..3], "axis")?;
-                            d.axis = Some((angles, parse_order(path, n, args[3])?));
-                        }
-                        ("dof", Some(d)) => {
-                            for tok in args {
-                                let t = tok.to_ascii_lowercase();
-                                let axis = match t.as_str() {
-                                    "rx" => Axis::X,
-                                    "ry" => Axis::Y,
-                                    "rz" => Axis::Z,
-                                    "tx" | "ty" | "tz" | "l" => return Err(fmt(n, format!("bone dof `{tok}` (translation/length) is not supported"))),
-                                    _ => return Err(fmt(n, format!("unknown dof `{tok}`"))),
-                                };
-                                if d.dof.contains(&axis) {
-                                    return Err(fmt(n, format!("dof `{tok}` listed twice")));
-                                }
-                                d.dof.push(axis);
-                            }
-                        }
-                        ("limits", Some(d)) => {
-                            d.limits_line = n;
-                            push_limits(path, n, args, &mut d.limits)?;
-                            in_limits = true;
-                        }
-                        (_, Some(_)) => {
-                            warnings.push(format!("line {n}: ignored unknown bone field `{key}`"))
-                        }
-                    }
-                }
-                Section::Hierarchy => match key.to_ascii_lowercase().as_str() {
-                    "begin" => hierarchy_open = true,
-                    "end" => hierarchy_open = false,
-                    _ if !hierarchy_open => {
-                        return Err(fmt(n, format!("`{key}` outside :hierarchy begin … end")))
-                    }
-                    _ => {
-                        for child in args {
-                            edges.push((n, key.to_string(), (*child).to_string()));
-                        }
-                    }
-                },
+                Section::Units => draft.units_line(n, key, args)?,
+                Section::Root => draft.root_line(n, key, args)?,
+                Section::BoneData => draft.bonedata_line(n, &tokens)?,
+                Section::Hierarchy => draft.hierarchy_line(n, key, args)?,
             }
         }
-        if let Some(d) = draft {
-            return Err(fmt(
-                d.line,
-                "bone `begin` without `end` (truncated file?)".into(),
-            ));
-        }
-        if hierarchy_open {
-            return Err(fmt(
-                last_line,
-                "end of file inside :hierarchy begin … end (truncated file?)".into(),
-            ));
-        }
-        let root_order = root_order.ok_or_else(|| {
-            fmt(
-                last_line,
-                "end of file without a `:root` `order` line".into(),
-            )
-        })?;
-        if !seen_hierarchy && !drafts.is_empty() {
-            return Err(fmt(
-                last_line,
-                "end of file without a `:hierarchy` section".into(),
-            ));
-        }
-        let length_value = length_value.unwrap_or_else(|| {
-            warnings.push("no `:units length`; assuming 1 (inches)".into());
-            1.0
-        });
-
-        let mut bones = Vec::with_capacity(drafts.len());
-        let mut index: HashMap<String, usize> = HashMap::new();
-        let mut first_value = root_order.len();
-        for d in drafts {
-            let line = d.line;
-            let missing = |what: &str| fmt(line, format!("bone has no `{what}`"));
-            let name = d.name.ok_or_else(|| missing("name"))?;
-            if name.eq_ignore_ascii_case("root") || index.contains_key(&name) {
-                return Err(fmt(
-                    line,
-                    format!("bone name `{name}` is used twice (or is `root`)"),
-                ));
-            }
-            let direction = d.direction.ok_or_else(|| missing("direction"))?;
-            let length = d.length.ok_or_else(|| missing("length"))?;
-            let (angles, order) = d.axis.ok_or_else(|| missing("axis"))?;
-            if !d.limits.is_empty() && d.limits.len() != 2 * d.dof.len() {
-                return Err(fmt(
-                    d.limits_line,
-                    format!(
-                        "bone `{name}` has {} dof but {} limit values (expected 2 per dof)",
-                        d.dof.len(),
-                        d.limits.len()
-                    ),
-                ));
-            }
-            index.insert(name.clone(), bones.len());
-            let dof_count = d.dof.len();
-            bones.push(Bone {
-                line,
-                name,
-                direction,
-                length,
-                c: ordered_rotation(&order, angles.map(|a| a * angle_scale)),
-                dof: d.dof,
-                parent: None,
-                first_value,
-            });
-            first_value += dof_count;
-        }
-
-        let mut has_parent = vec![false; bones.len()];
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); bones.len() + 1];
-        for (n, parent, child) in &edges {
-            let p = if parent.eq_ignore_ascii_case("root") {
-                bones.len()
-            } else {
-                *index
-                    .get(parent)
-                    .ok_or_else(|| fmt(*n, format!("unknown bone `{parent}` in :hierarchy")))?
-            };
-            let c = *index
-                .get(child)
-                .ok_or_else(|| fmt(*n, format!("unknown bone `{child}` in :hierarchy")))?;
-            if has_parent[c] {
-                return Err(fmt(
-                    *n,
-                    format!("bone `{child}` has two parents in :hierarchy"),
-                ));
-            }
-            has_parent[c] = true;
-            bones[c].parent = (p < bones.len()).then_some(p);
-            children[p].push(c);
-        }
-        let mut fk_order = Vec::with_capacity(bones.len());
-        let mut queue = children[bones.len()].clone();
-        let mut head = 0;
-        while let Some(&b) = queue.get(head) {
-            head += 1;
-            fk_order.push(b);
-            queue.extend_from_slice(&children[b]);
-        }
-        if fk_order.len() != bones.len() {
-            if let Some(b) = (0..bones.len()).find(|b| !fk_order.contains(b)) {
-                return Err(fmt(
-                    bones[b].line,
-                    format!(
-                        "bone `{}` is not connected to the root in :hierarchy",
-                        bones[b].name
-                    ),
-                ));
-            }
-        }
-
-        Ok(Skeleton {
-            metres_per_unit: METRES_PER_INCH / length_value,
-            units_label: format!("in/{length_value}"),
-            angle_scale,
-            root_c: ordered_rotation(&root_axis, root_orientation.map(|a| a * angle_scale)),
-            root_order,
-            root_axis,
-            root_position,
-            bones,
-            fk_order,
-            values_per_frame: first_value,
-            warnings,
-        })
+        draft.finish(text.split('\n').count())
     }
 
     /// The default values of one frame: the ASF root position for root translations, zero for
@@ -731,6 +467,416 @@ impl Skeleton {
             out[b + 1] = add(start, mat_vec(&global, segment));
             globals[b] = global;
         }
+    }
+}
+
+impl<'a> SkeletonDraft<'a> {
+    /// An empty skeleton with the ASF defaults (degrees, `XYZ` root axis, root at the origin).
+    fn new(path: &'a Path) -> SkeletonDraft<'a> {
+        SkeletonDraft {
+            path,
+            section: Section::Preamble,
+            warnings: Vec::new(),
+            length_value: None,
+            angle_scale: std::f64::consts::PI / 180.0,
+            root_order: None,
+            root_axis: [Axis::X, Axis::Y, Axis::Z],
+            root_position: [0.0; 3],
+            root_orientation: [0.0; 3],
+            drafts: Vec::new(),
+            draft: None,
+            in_limits: false,
+            edges: Vec::new(),
+            hierarchy_open: false,
+            seen_hierarchy: false,
+        }
+    }
+
+    /// A format error on `line` of this file.
+    fn err(&self, line: usize, what: String) -> Error {
+        line_error(self.path, line, what)
+    }
+
+    /// Parses a `:` keyword line: `:version`, `:name` and `:documentation` (whose lines are
+    /// skipped), `:units`, `:root`, `:bonedata`, `:hierarchy`; others are skipped with a warning.
+    fn keyword(&mut self, n: usize, key: &str) -> Result<()> {
+        if self.draft.is_some() {
+            return Err(self.err(n, "`:` keyword inside a bone's begin … end".into()));
+        }
+        self.in_limits = false;
+        self.section = match key.to_ascii_lowercase().as_str() {
+            ":units" => Section::Units,
+            ":root" => Section::Root,
+            ":bonedata" => Section::BoneData,
+            ":hierarchy" => {
+                self.seen_hierarchy = true;
+                Section::Hierarchy
+            }
+            ":version" | ":name" | ":documentation" => Section::Other,
+            other => {
+                self.warnings
+                    .push(format!("line {n}: ignored unknown ASF section `{other}`"));
+                Section::Other
+            }
+        };
+        Ok(())
+    }
+
+    /// Parses one `:units` line (`length`, `angle`, `mass`).
+    fn units_line(&mut self, n: usize, key: &str, args: &[&str]) -> Result<()> {
+        match key.to_ascii_lowercase().as_str() {
+            "length" => {
+                let v = parse_finite(
+                    self.path,
+                    n,
+                    args.first().copied().unwrap_or(""),
+                    "length unit",
+                )?;
+                if v <= 0.0 {
+                    return Err(self.err(n, format!("length unit {v} must be positive")));
+                }
+                self.length_value = Some(v);
+            }
+            "angle" => {
+                self.angle_scale = angle_unit(self.path, n, args.first().copied().unwrap_or(""))?
+            }
+            "mass" => {}
+            other => self
+                .warnings
+                .push(format!("line {n}: ignored unknown unit `{other}`")),
+        }
+        Ok(())
+    }
+
+    /// Parses one `:root` line (`order`, `axis`, `position`, `orientation`).
+    fn root_line(&mut self, n: usize, key: &str, args: &[&str]) -> Result<()> {
+        match key.to_ascii_lowercase().as_str() {
+            "order" => self.root_order = Some(parse_root_order(self.path, n, args)?),
+            "axis" => {
+                let tok = args.first().copied().unwrap_or("");
+                self.root_axis = parse_order(self.path, n, tok)?;
+            }
+            "position" => self.root_position = parse_vec3(self.path, n, args, "position")?,
+            "orientation" => self.root_orientation = parse_vec3(self.path, n, args, "orientation")?,
+            other => self
+                .warnings
+                .push(format!("line {n}: ignored unknown root field `{other}`")),
+        }
+        Ok(())
+    }
+
+    /// Parses one `:bonedata` line: a bone's `begin` or `end`, a field between them, or a
+    /// continuation line of its `limits`.
+    fn bonedata_line(&mut self, n: usize, tokens: &[&str]) -> Result<()> {
+        let key = tokens[0];
+        let lower = key.to_ascii_lowercase();
+        if self.in_limits && key.starts_with('(') {
+            if let Some(d) = self.draft.as_mut() {
+                push_limits(self.path, n, tokens, &mut d.limits)?;
+            }
+            return Ok(());
+        }
+        self.in_limits = false;
+        match (lower.as_str(), self.draft.as_mut()) {
+            ("begin", None) => {
+                self.draft = Some(BoneDraft {
+                    line: n,
+                    ..BoneDraft::default()
+                });
+            }
+            ("begin", Some(_)) => return Err(self.err(n, "`begin` inside a bone".into())),
+            ("end", Some(_)) => {
+                self.drafts.extend(self.draft.take());
+            }
+            (_, None) => return Err(self.err(n, format!("`{key}` outside a bone's begin … end"))),
+            (_, Some(d)) => {
+                self.in_limits = d.field(self.path, n, key, &tokens[1..], &mut self.warnings)?
+            }
+        }
+        Ok(())
+    }
+
+    /// Parses one `:hierarchy` line: `begin`, `end`, or a parent followed by its children.
+    fn hierarchy_line(&mut self, n: usize, key: &str, args: &[&str]) -> Result<()> {
+        match key.to_ascii_lowercase().as_str() {
+            "begin" => self.hierarchy_open = true,
+            "end" => self.hierarchy_open = false,
+            _ if !self.hierarchy_open => {
+                return Err(self.err(n, format!("`{key}` outside :hierarchy begin … end")))
+            }
+            _ => {
+                for child in args {
+                    self.edges.push((n, key.to_string(), (*child).to_string()));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that the file ended cleanly and builds the skeleton; `last_line` is the file's
+    /// last line number, for messages.
+    fn finish(mut self, last_line: usize) -> Result<Skeleton> {
+        if let Some(d) = &self.draft {
+            return Err(self.err(
+                d.line,
+                "bone `begin` without `end` (truncated file?)".into(),
+            ));
+        }
+        if self.hierarchy_open {
+            return Err(self.err(
+                last_line,
+                "end of file inside :hierarchy begin … end (truncated file?)".into(),
+            ));
+        }
+        let root_order = self.root_order.take().ok_or_else(|| {
+            self.err(
+                last_line,
+                "end of file without a `:root` `order` line".into(),
+            )
+        })?;
+        if !self.seen_hierarchy && !self.drafts.is_empty() {
+            return Err(self.err(
+                last_line,
+                "end of file without a `:hierarchy` section".into(),
+            ));
+        }
+        let length_value = self.length_value.unwrap_or_else(|| {
+            self.warnings
+                .push("no `:units length`; assuming 1 (inches)".into());
+            1.0
+        });
+        let angle_scale = self.angle_scale;
+        let (mut bones, index, values_per_frame) =
+            build_bones(self.path, self.drafts, root_order.len(), angle_scale)?;
+        let fk_order = link_hierarchy(self.path, &mut bones, &index, &self.edges)?;
+        Ok(Skeleton {
+            metres_per_unit: METRES_PER_INCH / length_value,
+            units_label: format!("in/{length_value}"),
+            angle_scale,
+            root_c: ordered_rotation(
+                &self.root_axis,
+                self.root_orientation.map(|a| a * angle_scale),
+            ),
+            root_order,
+            root_axis: self.root_axis,
+            root_position: self.root_position,
+            bones,
+            fk_order,
+            values_per_frame,
+            warnings: self.warnings,
+        })
+    }
+}
+
+/// Checks the bones of `:bonedata` and lays out their dof values after the root's
+/// `root_values`; returns the bones, their indices by name and the values per frame.
+fn build_bones(
+    path: &Path,
+    drafts: Vec<BoneDraft>,
+    root_values: usize,
+    angle_scale: f64,
+) -> Result<(Vec<Bone>, HashMap<String, usize>, usize)> {
+    let mut bones = Vec::with_capacity(drafts.len());
+    let mut index: HashMap<String, usize> = HashMap::new();
+    let mut first_value = root_values;
+    for d in drafts {
+        let line = d.line;
+        let missing = |what: &str| line_error(path, line, format!("bone has no `{what}`"));
+        let name = d.name.ok_or_else(|| missing("name"))?;
+        if name.eq_ignore_ascii_case("root") || index.contains_key(&name) {
+            return Err(line_error(
+                path,
+                line,
+                format!("bone name `{name}` is used twice (or is `root`)"),
+            ));
+        }
+        let direction = d.direction.ok_or_else(|| missing("direction"))?;
+        let length = d.length.ok_or_else(|| missing("length"))?;
+        let (angles, order) = d.axis.ok_or_else(|| missing("axis"))?;
+        if !d.limits.is_empty() && d.limits.len() != 2 * d.dof.len() {
+            return Err(line_error(
+                path,
+                d.limits_line,
+                format!(
+                    "bone `{name}` has {} dof but {} limit values (expected 2 per dof)",
+                    d.dof.len(),
+                    d.limits.len()
+                ),
+            ));
+        }
+        index.insert(name.clone(), bones.len());
+        let dof_count = d.dof.len();
+        bones.push(Bone {
+            line,
+            name,
+            direction,
+            length,
+            c: ordered_rotation(&order, angles.map(|a| a * angle_scale)),
+            dof: d.dof,
+            parent: None,
+            first_value,
+        });
+        first_value += dof_count;
+    }
+    Ok((bones, index, first_value))
+}
+
+/// Sets each bone's parent from the `:hierarchy` `edges` (line, parent, child) and returns the
+/// bone indices with every parent before its children.
+fn link_hierarchy(
+    path: &Path,
+    bones: &mut [Bone],
+    index: &HashMap<String, usize>,
+    edges: &[(usize, String, String)],
+) -> Result<Vec<usize>> {
+    let mut has_parent = vec![false; bones.len()];
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); bones.len() + 1];
+    for (n, parent, child) in edges {
+        let p = if parent.eq_ignore_ascii_case("root") {
+            bones.len()
+        } else {
+            *index.get(parent).ok_or_else(|| {
+                line_error(path, *n, format!("unknown bone `{parent}` in :hierarchy"))
+            })?
+        };
+        let c = *index
+            .get(child)
+            .ok_or_else(|| line_error(path, *n, format!("unknown bone `{child}` in :hierarchy")))?;
+        if has_parent[c] {
+            return Err(line_error(
+                path,
+                *n,
+                format!("bone `{child}` has two parents in :hierarchy"),
+            ));
+        }
+        has_parent[c] = true;
+        bones[c].parent = (p < bones.len()).then_some(p);
+        children[p].push(c);
+    }
+    let mut fk_order = Vec::with_capacity(bones.len());
+    let mut queue = children[bones.len()].clone();
+    let mut head = 0;
+    while let Some(&b) = queue.get(head) {
+        head += 1;
+        fk_order.push(b);
+        queue.extend_from_slice(&children[b]);
+    }
+    if fk_order.len() != bones.len() {
+        if let Some(b) = (0..bones.len()).find(|b| !fk_order.contains(b)) {
+            return Err(line_error(
+                path,
+                bones[b].line,
+                format!(
+                    "bone `{}` is not connected to the root in :hierarchy",
+                    bones[b].name
+                ),
+            ));
+        }
+    }
+    Ok(fk_order)
+}
+
+/// Parses the channels of the root's `order` line (`TX TY TZ RX RY RZ`, any order and case).
+fn parse_root_order(path: &Path, line: usize, tokens: &[&str]) -> Result<Vec<RootChannel>> {
+    let mut order = Vec::with_capacity(tokens.len().min(6));
+    for tok in tokens {
+        let t = tok.to_ascii_uppercase();
+        let axis = t.chars().nth(1).and_then(Axis::from_char);
+        let ch = match (t.len(), t.chars().next(), axis) {
+            (2, Some('T'), Some(a)) => RootChannel::Translation(a),
+            (2, Some('R'), Some(a)) => RootChannel::Rotation(a),
+            _ => {
+                return Err(line_error(
+                    path,
+                    line,
+                    format!("unknown root channel `{tok}`"),
+                ))
+            }
+        };
+        if order.contains(&ch) {
+            return Err(line_error(
+                path,
+                line,
+                format!("root channel `{tok}` listed twice"),
+            ));
+        }
+        order.push(ch);
+    }
+    Ok(order)
+}
+
+/// Appends the rotation axes of a bone's `dof` line (`rx ry rz`, any order and case) to `out`.
+fn push_dof(path: &Path, line: usize, tokens: &[&str], out: &mut Vec<Axis>) -> Result<()> {
+    for tok in tokens {
+        let t = tok.to_ascii_lowercase();
+        let axis = match t.as_str() {
+            "rx" => Axis::X,
+            "ry" => Axis::Y,
+            "rz" => Axis::Z,
+            "tx" | "ty" | "tz" | "l" => {
+                return Err(line_error(
+                    path,
+                    line,
+                    format!("bone dof `{tok}` (translation/length) is not supported"),
+                ))
+            }
+            _ => return Err(line_error(path, line, format!("unknown dof `{tok}`"))),
+        };
+        if out.contains(&axis) {
+            return Err(line_error(path, line, format!("dof `{tok}` listed twice")));
+        }
+        out.push(axis);
+    }
+    Ok(())
+}
+
+impl BoneDraft {
+    /// Parses one field line inside a bone's `begin` … `end`; returns whether it was a
+    /// `limits` line, which following lines starting with `(` continue.
+    fn field(
+        &mut self,
+        path: &Path,
+        n: usize,
+        key: &str,
+        args: &[&str],
+        warnings: &mut Vec<String>,
+    ) -> Result<bool> {
+        match key.to_ascii_lowercase().as_str() {
+            "id" | "bodymass" | "cofmass" => {}
+            "name" => {
+                let name = args
+                    .first()
+                    .ok_or_else(|| line_error(path, n, "`name` without a name".into()))?;
+                self.name = Some((*name).to_string());
+            }
+            "direction" => self.direction = Some(parse_vec3(path, n, args, "direction")?),
+            "length" => {
+                let v = parse_finite(path, n, args.first().copied().unwrap_or(""), "length")?;
+                self.length = Some(v);
+            }
+            "axis" => {
+                if args.len() != 4 {
+                    return Err(line_error(
+                        path,
+                        n,
+                        format!(
+                            "`axis` needs 3 angles and an order, found {} values",
+                            args.len()
+                        ),
+                    ));
+                }
+                let angles = parse_vec3(path, n, &args[..3], "axis")?;
+                self.axis = Some((angles, parse_order(path, n, args[3])?));
+            }
+            "dof" => push_dof(path, n, args, &mut self.dof)?,
+            "limits" => {
+                self.limits_line = n;
+                push_limits(path, n, args, &mut self.limits)?;
+                return Ok(true);
+            }
+            _ => warnings.push(format!("line {n}: ignored unknown bone field `{key}`")),
+        }
+        Ok(false)
     }
 }
 
