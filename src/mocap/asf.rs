@@ -908,140 +908,206 @@ struct AmcData {
     frames: Vec<Vec<f64>>,
 }
 
+/// An AMC file while it is read, line by line.
+struct AmcReader<'a> {
+    path: &'a Path,
+    skel: &'a Skeleton,
+    /// Segment index by name: 0 for `root`, bone index + 1 for a bone.
+    index: HashMap<&'a str, usize>,
+    angle_scale: f64,
+    frames: Vec<Vec<f64>>,
+    first_frame: i64,
+    last_number: i64,
+    gap_warned: bool,
+    /// Segments set in the current frame, and those the first frame set (every frame must match).
+    seen: Vec<bool>,
+    first_seen: Option<Vec<bool>>,
+    /// Line of the current frame's number.
+    frame_line: usize,
+    defaults: Vec<f64>,
+}
+
+/// Parses an AMC file into one value vector per frame for the bones of `skel`.
 fn parse_amc(
     path: &Path,
     text: &str,
     skel: &Skeleton,
     warnings: &mut Vec<String>,
 ) -> Result<AmcData> {
-    let fmt = |line: usize, what: String| Error::format(path, format!("line {line}: {what}"));
-    let mut index: HashMap<&str, usize> = skel
-        .bones
-        .iter()
-        .enumerate()
-        .map(|(i, b)| (b.name.as_str(), i + 1))
-        .collect();
-    index.insert("root", 0);
-    let segments = skel.bones.len() + 1;
-    let mut angle_scale = skel.angle_scale;
-    let mut frames: Vec<Vec<f64>> = Vec::new();
-    let mut first_frame = 0i64;
-    let mut last_number = 0i64;
-    let mut gap_warned = false;
-    // Segments set in the current frame, and those the first frame set (every frame must match).
-    let mut seen = vec![false; segments];
-    let mut first_seen: Option<Vec<bool>> = None;
-    let mut frame_line = 0usize;
-    let defaults = skel.default_values();
-
-    let check_complete = |seen: &[bool],
-                          first_seen: &Option<Vec<bool>>,
-                          number: i64,
-                          line: usize|
-     -> Result<()> {
-        if !seen.iter().any(|&s| s) {
-            return Err(fmt(
-                line,
-                format!("frame {number} has no segment lines (truncated file?)"),
-            ));
-        }
-        if let Some(first) = first_seen {
-            if let Some(s) = (0..segments).find(|&s| first[s] && !seen[s]) {
-                let name = if s == 0 {
-                    "root"
-                } else {
-                    skel.bones[s - 1].name.as_str()
-                };
-                return Err(fmt(line, format!("frame {number} has no `{name}`, which the first frame has (truncated file?)")));
-            }
-        }
-        Ok(())
-    };
-
+    let mut amc = AmcReader::new(path, skel);
     for (n, line) in content_lines(text) {
         let tokens: Vec<&str> = line.split_whitespace().collect();
         let key = tokens[0];
         if key.starts_with(':') {
-            if !frames.is_empty() {
-                return Err(fmt(n, format!("keyword `{key}` after frame data")));
-            }
-            match key.to_ascii_uppercase().as_str() {
-                ":DEGREES" => angle_scale = std::f64::consts::PI / 180.0,
-                ":RADIANS" => angle_scale = 1.0,
-                ":FULLY-SPECIFIED" => {}
-                other => warnings.push(format!(
-                    "{}: line {n}: ignored AMC keyword `{other}`",
-                    crate::mocap::motion::file_name(path)
-                )),
-            }
-            continue;
-        }
-        if tokens.len() == 1
+            amc.keyword(n, key, warnings)?;
+        } else if tokens.len() == 1
             && key
                 .bytes()
                 .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+')
         {
-            let number: i64 = key
-                .parse()
-                .map_err(|_| fmt(n, format!("bad frame number `{key}`")))?;
-            if !frames.is_empty() {
-                check_complete(&seen, &first_seen, last_number, frame_line)?;
-                if first_seen.is_none() {
-                    first_seen = Some(seen.clone());
-                }
-                if number != last_number.wrapping_add(1) && !gap_warned {
-                    gap_warned = true;
-                    warnings.push(format!("{}: line {n}: frame {number} follows frame {last_number}; frames are taken in file order", crate::mocap::motion::file_name(path)));
-                }
-            } else {
-                first_frame = number;
-            }
-            last_number = number;
-            frame_line = n;
-            seen.iter_mut().for_each(|s| *s = false);
-            frames.push(defaults.clone());
-            continue;
+            amc.frame_number(n, key, warnings)?;
+        } else {
+            amc.segment_line(n, &tokens)?;
         }
-        let Some(values) = frames.last_mut() else {
-            return Err(fmt(n, format!("`{key}` before the first frame number")));
+    }
+    if amc.frames.is_empty() {
+        let last = text.split('\n').count();
+        return Err(line_error(
+            path,
+            last,
+            "end of file before any frame (truncated file?)".into(),
+        ));
+    }
+    amc.check_complete()?;
+    Ok(AmcData {
+        first_frame: amc.first_frame,
+        angle_scale: amc.angle_scale,
+        frames: amc.frames,
+    })
+}
+
+impl<'a> AmcReader<'a> {
+    /// A reader with no frames yet, angles in the ASF's unit.
+    fn new(path: &'a Path, skel: &'a Skeleton) -> AmcReader<'a> {
+        let mut index: HashMap<&str, usize> = skel
+            .bones
+            .iter()
+            .enumerate()
+            .map(|(i, b)| (b.name.as_str(), i + 1))
+            .collect();
+        index.insert("root", 0);
+        AmcReader {
+            path,
+            skel,
+            index,
+            angle_scale: skel.angle_scale,
+            frames: Vec::new(),
+            first_frame: 0,
+            last_number: 0,
+            gap_warned: false,
+            seen: vec![false; skel.bones.len() + 1],
+            first_seen: None,
+            frame_line: 0,
+            defaults: skel.default_values(),
+        }
+    }
+
+    /// A format error on `line` of this file.
+    fn err(&self, line: usize, what: String) -> Error {
+        line_error(self.path, line, what)
+    }
+
+    /// Parses a `:` keyword line (`:DEGREES`, `:RADIANS`, `:FULLY-SPECIFIED`; others are
+    /// skipped with a warning), which must come before the first frame.
+    fn keyword(&mut self, n: usize, key: &str, warnings: &mut Vec<String>) -> Result<()> {
+        if !self.frames.is_empty() {
+            return Err(self.err(n, format!("keyword `{key}` after frame data")));
+        }
+        match key.to_ascii_uppercase().as_str() {
+            ":DEGREES" => self.angle_scale = std::f64::consts::PI / 180.0,
+            ":RADIANS" => self.angle_scale = 1.0,
+            ":FULLY-SPECIFIED" => {}
+            other => warnings.push(format!(
+                "{}: line {n}: ignored AMC keyword `{other}`",
+                crate::mocap::motion::file_name(self.path)
+            )),
+        }
+        Ok(())
+    }
+
+    /// Parses a frame-number line: checks the previous frame and starts a new one.
+    fn frame_number(&mut self, n: usize, key: &str, warnings: &mut Vec<String>) -> Result<()> {
+        let number: i64 = key
+            .parse()
+            .map_err(|_| self.err(n, format!("bad frame number `{key}`")))?;
+        if !self.frames.is_empty() {
+            self.check_complete()?;
+            if self.first_seen.is_none() {
+                self.first_seen = Some(self.seen.clone());
+            }
+            if number != self.last_number.wrapping_add(1) && !self.gap_warned {
+                self.gap_warned = true;
+                warnings.push(format!(
+                    "{}: line {n}: frame {number} follows frame {}; frames are taken in file order",
+                    crate::mocap::motion::file_name(self.path),
+                    self.last_number
+                ));
+            }
+        } else {
+            self.first_frame = number;
+        }
+        self.last_number = number;
+        self.frame_line = n;
+        self.seen.iter_mut().for_each(|s| *s = false);
+        self.frames.push(self.defaults.clone());
+        Ok(())
+    }
+
+    /// Parses a segment line (`<bone or root> <values>…`) into the current frame.
+    fn segment_line(&mut self, n: usize, tokens: &[&str]) -> Result<()> {
+        let key = tokens[0];
+        let Some(values) = self.frames.last_mut() else {
+            return Err(self.err(n, format!("`{key}` before the first frame number")));
         };
-        let s = *index
-            .get(key)
-            .ok_or_else(|| fmt(n, format!("unknown bone `{key}` (not in the ASF)")))?;
-        if seen[s] {
-            return Err(fmt(
+        let s = *self.index.get(key).ok_or_else(|| {
+            line_error(
+                self.path,
                 n,
-                format!("`{key}` appears twice in frame {last_number}"),
+                format!("unknown bone `{key}` (not in the ASF)"),
+            )
+        })?;
+        if self.seen[s] {
+            return Err(line_error(
+                self.path,
+                n,
+                format!("`{key}` appears twice in frame {}", self.last_number),
             ));
         }
-        seen[s] = true;
+        self.seen[s] = true;
         let (first, count) = if s == 0 {
-            (0, skel.root_order.len())
+            (0, self.skel.root_order.len())
         } else {
-            (skel.bones[s - 1].first_value, skel.bones[s - 1].dof.len())
+            let bone = &self.skel.bones[s - 1];
+            (bone.first_value, bone.dof.len())
         };
         let args = &tokens[1..];
         if args.len() != count {
-            return Err(fmt(
+            return Err(line_error(
+                self.path,
                 n,
                 format!("`{key}` needs {count} values, found {}", args.len()),
             ));
         }
         for (i, tok) in args.iter().enumerate() {
-            values[first + i] = parse_finite(path, n, tok, key)?;
+            values[first + i] = parse_finite(self.path, n, tok, key)?;
         }
+        Ok(())
     }
-    if frames.is_empty() {
-        let last = text.split('\n').count();
-        return Err(fmt(
-            last,
-            "end of file before any frame (truncated file?)".into(),
-        ));
+
+    /// Checks that the current frame set some segment, and every segment the first frame set.
+    fn check_complete(&self) -> Result<()> {
+        let number = self.last_number;
+        if !self.seen.iter().any(|&s| s) {
+            return Err(self.err(
+                self.frame_line,
+                format!("frame {number} has no segment lines (truncated file?)"),
+            ));
+        }
+        if let Some(first) = &self.first_seen {
+            if let Some(s) = (0..self.seen.len()).find(|&s| first[s] && !self.seen[s]) {
+                let name = if s == 0 {
+                    "root"
+                } else {
+                    self.skel.bones[s - 1].name.as_str()
+                };
+                return Err(self.err(
+                    self.frame_line,
+                    format!(
+                        "frame {number} has no `{name}`, which the first frame has (truncated file?)"
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
-    check_complete(&seen, &first_seen, last_number, frame_line)?;
-    Ok(AmcData {
-        first_frame,
-        angle_scale,
-        frames,
-    })
 }
