@@ -144,6 +144,69 @@ pub fn read_c3d(path: &Path, up: Option<UpAxis>) -> Result<Motion> {
 
 /// Parses the bytes of a C3D file. Values stay in file units.
 pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
+    let (r, header) = parse_header(path, bytes)?;
+    let params = parse_params(&r, header.param_start)?;
+    let layout = point_layout(&r, &params, &header)?;
+    let get = |g: &str, n: &str| params.get(&(g.to_string(), n.to_string()));
+    let labels = point_labels(&r, &params, header.points)?;
+    let units = get("POINT", "UNITS")
+        .map(|p| param_string(&r, p, "POINT:UNITS"))
+        .transpose()?
+        .map(|v| v.into_iter().next().unwrap_or_default());
+    let y_screen = get("POINT", "Y_SCREEN")
+        .map(|p| param_string(&r, p, "POINT:Y_SCREEN"))
+        .transpose()?
+        .and_then(|v| v.into_iter().next());
+    let points = read_points(&r, &layout)?;
+    let analog = analog_summary(&r, &params, layout.rate, header.analog_total)?;
+    Ok(C3dFile {
+        processor: r.proc,
+        scale: layout.scale,
+        rate: layout.rate,
+        first_frame: layout.first_frame,
+        frames: layout.frames,
+        labels,
+        units,
+        y_screen,
+        points,
+        analog,
+    })
+}
+
+/// The 512-byte header's words that the parameter section may override.
+struct Header {
+    /// Byte offset of the parameter section.
+    param_start: usize,
+    points: usize,
+    /// Analog samples per frame, all channels together.
+    analog_total: usize,
+    first: i64,
+    last: i64,
+    scale: f32,
+    data_block: usize,
+    rate: f32,
+}
+
+/// Where the point data lie and how they are stored, from the header and the parameters.
+struct PointLayout {
+    /// `POINT:SCALE`, or the header's (negative: float storage).
+    scale: f32,
+    /// `POINT:RATE`, or the header's, Hz.
+    rate: f64,
+    first_frame: i64,
+    frames: usize,
+    /// Points per frame.
+    points: usize,
+    /// Byte offset of the data section.
+    data_start: usize,
+    /// Bytes per stored value: 4 for floats, 2 for integers.
+    word: usize,
+    /// Bytes per frame, points and analog samples together.
+    frame_bytes: usize,
+}
+
+/// Parses the header: the key byte, the parameter block's processor type and the header words.
+fn parse_header<'a>(path: &'a Path, bytes: &'a [u8]) -> Result<(Reader<'a>, Header)> {
     if bytes.len() < 512 {
         return Err(Error::format(
             path,
@@ -188,20 +251,30 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
     let r = Reader { path, bytes, proc };
 
     // Header words (1-based word numbers in the C3D documentation).
-    let hdr_points = r.u16(2, "header point count")? as usize;
-    let hdr_analog_total = r.u16(4, "header analog count")? as usize;
-    let hdr_first = r.u16(6, "header first frame")? as i64;
-    let hdr_last = r.u16(8, "header last frame")? as i64;
-    let hdr_scale = r.f32(12, "header scale")?;
-    let hdr_data_block = r.u16(16, "header data block")? as usize;
-    let hdr_rate = r.f32(20, "header frame rate")?;
+    let header = Header {
+        param_start: pstart,
+        points: r.u16(2, "header point count")? as usize,
+        analog_total: r.u16(4, "header analog count")? as usize,
+        first: r.u16(6, "header first frame")? as i64,
+        last: r.u16(8, "header last frame")? as i64,
+        scale: r.f32(12, "header scale")?,
+        data_block: r.u16(16, "header data block")? as usize,
+        rate: r.f32(20, "header frame rate")?,
+    };
+    Ok((r, header))
+}
 
-    let params = parse_params(&r, pstart)?;
+/// Parses the point scale, rate, data start and frame range from the parameters (or the
+/// header), and checks that the data section they describe fits in the file.
+fn point_layout(
+    r: &Reader,
+    params: &HashMap<(String, String), Param>,
+    hdr: &Header,
+) -> Result<PointLayout> {
     let get = |g: &str, n: &str| params.get(&(g.to_string(), n.to_string()));
-
     let scale = match get("POINT", "SCALE") {
-        Some(p) => param_f32(&r, p, "POINT:SCALE")?,
-        None => hdr_scale,
+        Some(p) => param_f32(r, p, "POINT:SCALE")?,
+        None => hdr.scale,
     };
     if !scale.is_finite() || scale == 0.0 {
         return Err(r.err(format!(
@@ -209,34 +282,67 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
         )));
     }
     let rate = match get("POINT", "RATE") {
-        Some(p) => param_f32(&r, p, "POINT:RATE")? as f64,
-        None => hdr_rate as f64,
+        Some(p) => param_f32(r, p, "POINT:RATE")? as f64,
+        None => hdr.rate as f64,
     };
     if !(rate.is_finite() && rate > 0.0) {
         return Err(r.err(format!("frame rate POINT:RATE is {rate}; it must be > 0")));
     }
     let data_block = match get("POINT", "DATA_START") {
-        Some(p) if hdr_data_block == 0 => param_u16(&r, p, "POINT:DATA_START")? as usize,
-        _ => hdr_data_block,
+        Some(p) if hdr.data_block == 0 => param_u16(r, p, "POINT:DATA_START")? as usize,
+        _ => hdr.data_block,
     };
     if data_block == 0 {
         return Err(r.err("data section starts at block 0"));
     }
     let data_start = (data_block - 1) * 512;
+    let (frames, first_frame) = frame_range(r, params, hdr)?;
 
-    // Frame count: the header holds 16-bit frame numbers; long recordings carry the true
-    // range in TRIAL:ACTUAL_START/END_FIELD (two 16-bit words each) or POINT:FRAMES.
-    let mut frames = if hdr_last >= hdr_first {
-        (hdr_last - hdr_first + 1) as usize
+    let word = if scale < 0.0 { 4 } else { 2 };
+    let frame_bytes = (hdr.points * 4 + hdr.analog_total) * word;
+    if frames > 0 && frame_bytes == 0 {
+        return Err(r.err("frames are declared but a frame holds no points and no analog data"));
+    }
+    let available = r.bytes.len().saturating_sub(data_start);
+    let needed = frames.saturating_mul(frame_bytes);
+    if needed > available {
+        return Err(r.err(format!(
+            "the header declares {frames} frames of {frame_bytes} bytes ({needed} bytes) from byte {data_start}, \
+             but only {available} bytes follow (truncated file or corrupt frame count)"
+        )));
+    }
+    Ok(PointLayout {
+        scale,
+        rate,
+        first_frame,
+        frames,
+        points: hdr.points,
+        data_start,
+        word,
+        frame_bytes,
+    })
+}
+
+/// Parses the frame count and first frame: the header's, unless the parameters give more.
+fn frame_range(
+    r: &Reader,
+    params: &HashMap<(String, String), Param>,
+    hdr: &Header,
+) -> Result<(usize, i64)> {
+    let get = |g: &str, n: &str| params.get(&(g.to_string(), n.to_string()));
+    // The header holds 16-bit frame numbers; long recordings carry the true range in
+    // TRIAL:ACTUAL_START/END_FIELD (two 16-bit words each) or POINT:FRAMES.
+    let mut frames = if hdr.last >= hdr.first {
+        (hdr.last - hdr.first + 1) as usize
     } else {
         0
     };
-    let mut first_frame = hdr_first;
+    let mut first_frame = hdr.first;
     if let (Some(s), Some(e)) = (
         get("TRIAL", "ACTUAL_START_FIELD"),
         get("TRIAL", "ACTUAL_END_FIELD"),
     ) {
-        let (s, e) = (param_u32(&r, s)?, param_u32(&r, e)?);
+        let (s, e) = (param_u32(r, s)?, param_u32(r, e)?);
         if let (Some(s), Some(e)) = (s, e) {
             if e >= s && (e - s + 1) as usize > frames {
                 frames = (e - s + 1) as usize;
@@ -246,47 +352,29 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
     }
     if let Some(p) = get("POINT", "FRAMES") {
         let n = if p.ty == 4 {
-            param_f32(&r, p, "POINT:FRAMES")? as f64
+            param_f32(r, p, "POINT:FRAMES")? as f64
         } else {
-            param_u16(&r, p, "POINT:FRAMES")? as f64
+            param_u16(r, p, "POINT:FRAMES")? as f64
         };
-        if n.is_finite() && n > frames as f64 && hdr_last == 65535 {
+        if n.is_finite() && n > frames as f64 && hdr.last == 65535 {
             frames = n as usize;
         }
     }
+    Ok((frames, first_frame))
+}
 
-    let float = scale < 0.0;
-    let word = if float { 4 } else { 2 };
-    let frame_bytes = (hdr_points * 4 + hdr_analog_total) * word;
-    if frames > 0 && frame_bytes == 0 {
-        return Err(r.err("frames are declared but a frame holds no points and no analog data"));
-    }
-    let available = bytes.len().saturating_sub(data_start);
-    let needed = frames.saturating_mul(frame_bytes);
-    if needed > available {
-        return Err(r.err(format!(
-            "the header declares {frames} frames of {frame_bytes} bytes ({needed} bytes) from byte {data_start}, \
-             but only {available} bytes follow (truncated file or corrupt frame count)"
-        )));
-    }
-
-    let labels = point_labels(&r, &params, hdr_points)?;
-    let units = get("POINT", "UNITS")
-        .map(|p| param_string(&r, p, "POINT:UNITS"))
-        .transpose()?
-        .map(|v| v.into_iter().next().unwrap_or_default());
-    let y_screen = get("POINT", "Y_SCREEN")
-        .map(|p| param_string(&r, p, "POINT:Y_SCREEN"))
-        .transpose()?
-        .and_then(|v| v.into_iter().next());
-
+/// Parses the points of the data section, frame-major, as `[x, y, z, residual]`.
+fn read_points(r: &Reader, layout: &PointLayout) -> Result<Vec<[f32; 4]>> {
     // Points: 4 words each; the 4th holds the camera mask (high byte) and residual
     // (low byte × |scale|), negative when the sample is invalid.
+    let scale = layout.scale;
+    let float = scale < 0.0;
+    let word = layout.word;
     let abs_scale = scale.abs();
-    let mut points = Vec::with_capacity(frames * hdr_points);
-    for t in 0..frames {
-        let base = data_start + t * frame_bytes;
-        for k in 0..hdr_points {
+    let mut points = Vec::with_capacity(layout.frames * layout.points);
+    for t in 0..layout.frames {
+        let base = layout.data_start + t * layout.frame_bytes;
+        for k in 0..layout.points {
             let off = base + k * 4 * word;
             let (xyz, w4) = if float {
                 let v = [
@@ -312,20 +400,7 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<C3dFile> {
             points.push([xyz[0], xyz[1], xyz[2], res]);
         }
     }
-
-    let analog = analog_summary(&r, &params, rate, hdr_analog_total)?;
-    Ok(C3dFile {
-        processor: proc,
-        scale,
-        rate,
-        first_frame,
-        frames,
-        labels,
-        units,
-        y_screen,
-        points,
-        analog,
-    })
+    Ok(points)
 }
 
 impl C3dFile {
@@ -383,6 +458,7 @@ impl C3dFile {
     }
 }
 
+/// Parses the parameter section at byte `pstart` into its parameters by (group, name).
 fn parse_params(r: &Reader, pstart: usize) -> Result<HashMap<(String, String), Param>> {
     let mut groups: HashMap<i8, String> = HashMap::new();
     let mut raw: Vec<(i8, String, Param)> = Vec::new();
