@@ -339,9 +339,13 @@ pub struct OptimizeArgs {
     /// Write DIR/checkpoint.json every N generations (0: never).
     #[arg(long, default_value_t = 0)]
     pub checkpoint_every: usize,
-    /// Continue from DIR/checkpoint.json if it exists (same results as an uninterrupted run).
-    #[arg(long)]
+    /// Continue from the checkpoint of an interrupted run into this folder, if there is one
+    /// (same results as an uninterrupted run); an existing folder is replaced at the end.
+    #[arg(long, conflicts_with = "force")]
     pub resume: bool,
+    /// Replace an existing results folder (without it, an existing --out is refused).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Clone, Args)]

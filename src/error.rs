@@ -60,6 +60,14 @@ pub enum Error {
     /// The GPU backend could not be created or failed while running.
     #[error("gpu: {0}")]
     Gpu(String),
+    /// Another process holds the lock of a results folder.
+    #[error(
+        "{path} is being written by {holder} (its lock is held); wait for it or use another folder"
+    )]
+    Locked { path: PathBuf, holder: String },
+    /// A results folder exists and the run was not told to resume or replace it.
+    #[error("{path} exists; pass --resume to continue it or --force to replace it")]
+    Exists { path: PathBuf },
     /// A TOML or JSON document failed to parse.
     #[error("{path}: {what}")]
     Parse { path: PathBuf, what: String },
@@ -77,7 +85,7 @@ impl Error {
         }
     }
 
-    /// A format error tied to a path.
+    /// A format error tied to a path (or `path:line`).
     pub fn format(path: impl Into<PathBuf>, what: impl Into<String>) -> Self {
         Error::Format {
             path: path.into(),

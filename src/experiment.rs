@@ -17,6 +17,7 @@ use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
 use mocap_retarget::io::{num, write_atomic, write_json};
 use mocap_retarget::mocap::{AngleMode, MarkerSet, Prepared, RootMode, Scale};
 use mocap_retarget::optim::{GaConfig, GenRecord};
+use mocap_retarget::results::{Existing, OneToOneSummary, ResultsDir, Summary};
 use mocap_retarget::robot::Robot;
 
 use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs};
@@ -407,14 +408,18 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     );
     for (k, job) in mine.iter().enumerate() {
         let dir = out.join("jobs").join(&job.id);
+        let work = ResultsDir::work_path(&dir)?;
         let fingerprint = manifest.fingerprint(job)?;
-        if dir.join("job.json").is_file() {
-            let recorded = read_json(&dir.join("job.json"))?;
-            if recorded.get("fingerprint").and_then(Value::as_str) != Some(fingerprint.as_str()) {
-                bail!(
-                    "{} was computed with a different configuration (manifest, overrides or motion file changed); use another --out",
-                    dir.display()
-                );
+        for d in [&dir, &work] {
+            if d.join("job.json").is_file() {
+                let recorded = read_json(&d.join("job.json"))?;
+                if recorded.get("fingerprint").and_then(Value::as_str) != Some(fingerprint.as_str())
+                {
+                    bail!(
+                        "{} was computed with a different configuration (manifest, overrides or motion file changed); use another --out",
+                        dir.display()
+                    );
+                }
             }
         }
         if dir.join("summary.json").is_file() {
@@ -426,17 +431,18 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             );
             continue;
         }
-        if dir.exists() && !args.resume {
+        if work.exists() && !args.resume {
             bail!(
                 "{} exists from an earlier, unfinished run; add --resume to continue it",
-                dir.display()
+                work.display()
             );
         }
         eprintln!("[{}/{}] {}", k + 1, mine.len(), job.id);
-        // job.json first: a job with summary.json but no job.json never exists.
+        // job.json first, in the staging folder the job publishes: a job with summary.json
+        // but no job.json never exists.
         let mut record = serde_json::to_value(job)?;
         record["fingerprint"] = json!(fingerprint);
-        write_json(&dir.join("job.json"), &record)?;
+        write_json(&work.join("job.json"), &record)?;
         run_job(&manifest, job, &dir, args.quiet)?;
     }
     aggregate(std::slice::from_ref(out), out)?;
@@ -483,6 +489,7 @@ fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Optimize
         no_report: true,
         checkpoint_every: manifest.checkpoint_every,
         resume: true,
+        force: false,
     }
 }
 
@@ -495,17 +502,17 @@ fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()
             let p = &s.problem;
             let w = commands::identity_weights(p)?;
             let ev = p.evaluate(&w);
-            std::fs::create_dir_all(dir)?;
-            write_json(
-                &dir.join("summary.json"),
-                &json!({
-                    "kind": "one-to-one",
-                    "motion": job.motion.display().to_string(),
-                    "marker_set": job.markers,
-                    "mean_D": ev.mean_d, "mean_E": ev.mean_e,
-                    "metrics": ev.metrics,
-                }),
-            )?;
+            let results = ResultsDir::create(dir, Existing::Resume)?;
+            Summary::OneToOne(OneToOneSummary {
+                kind: "one-to-one".into(),
+                motion: job.motion.display().to_string(),
+                marker_set: job.markers.clone(),
+                mean_d: ev.mean_d,
+                mean_e: ev.mean_e,
+                metrics: ev.metrics,
+            })
+            .write(results.work())?;
+            results.publish()?;
             Ok(())
         }
     }
@@ -579,7 +586,7 @@ fn row_of(dir: &Path) -> Result<Row> {
         .as_array()
         .map(|r| r.iter().filter_map(|x| f(x, "fitness")).collect())
         .unwrap_or_default();
-    let logbook = commands::read_logbook(&dir.join("logbook.csv"))?;
+    let logbook = mocap_retarget::results::read_logbook(&dir.join("logbook.csv"))?;
     Ok(Row {
         grid: job.grid,
         motion,
@@ -626,7 +633,9 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
         };
         for e in entries.flatten() {
             let p = e.path();
-            if p.join("summary.json").is_file() && p.join("job.json").is_file() {
+            // Hidden entries are locks and staging folders of unfinished jobs.
+            let hidden = e.file_name().to_string_lossy().starts_with('.');
+            if !hidden && p.join("summary.json").is_file() && p.join("job.json").is_file() {
                 let id = e.file_name().to_string_lossy().into_owned();
                 if !order.contains(&id) {
                     order.push(id.clone());
@@ -779,7 +788,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
         }
         for e in entries.flatten() {
             let src = e.path();
-            if !src.join("summary.json").is_file() {
+            if e.file_name().to_string_lossy().starts_with('.')
+                || !src.join("summary.json").is_file()
+            {
                 continue;
             }
             let dst = out.join("jobs").join(e.file_name());

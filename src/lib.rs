@@ -17,3 +17,4 @@ pub mod io;
 pub mod optim;
 pub mod playback;
 pub mod report;
+pub mod results;

@@ -575,8 +575,9 @@ fn playback_and_report_rebuild_the_problem_with_the_recorded_load_options() {
         "playback recomputed {got}, optimize had {want}"
     );
     assert!(out.join("viewer.html").is_file() && out.join("joint_angles.svg").is_file());
-    // A second optimisation into the same folder removes the first one's derived files.
-    ok(&[
+    // A second optimisation into the same folder is refused without --force, and with it
+    // replaces the whole folder (none of the first one's derived files survive).
+    let again = [
         "optimize",
         &f("85_02.c3d"),
         "--markers",
@@ -595,8 +596,22 @@ fn playback_and_report_rebuild_the_problem_with_the_recorded_load_options() {
         "--no-report",
         "--out",
         s(&out),
-    ]);
+    ];
+    let err = fails(&again);
+    assert!(err.contains("exists") && err.contains("--force"), "{err}");
+    assert!(
+        out.join("viewer.html").exists(),
+        "a refused run leaves the folder alone"
+    );
+    let mut forced = again.to_vec();
+    forced.push("--force");
+    ok(&forced);
     assert!(!out.join("playback.json").exists() && !out.join("viewer.html").exists());
+    let name = out.file_name().unwrap().to_str().unwrap();
+    assert!(
+        !dir.path().join(format!(".{name}.work")).exists(),
+        "the staging folder is gone once published"
+    );
 }
 
 #[test]
@@ -716,4 +731,58 @@ fn ga_logbooks_and_best_weights_equal_the_pre_seam_engine() {
         .unwrap();
         assert_eq!(best["weights"], want["weights"], "{name}: best W differs");
     }
+}
+
+/// A second process writing the same --out fails at once, naming the first one's pid; the
+/// first one's result is whole.
+#[test]
+fn a_concurrent_writer_is_refused_and_names_the_holder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("busy");
+    let args = |seed: &str| {
+        vec![
+            "optimize".to_string(),
+            f("85_02.c3d"),
+            "--markers".into(),
+            "full20".into(),
+            "--pop".into(),
+            "60".into(),
+            "--gens".into(),
+            "30".into(),
+            "--runs".into(),
+            "1".into(),
+            "--seed".into(),
+            seed.into(),
+            "--backend".into(),
+            "cpu-ref".into(),
+            "--quiet".into(),
+            "--no-report".into(),
+            "--out".into(),
+            s(&out).into(),
+        ]
+    };
+    let mut first = bin()
+        .args(args("4"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let lock = dir.path().join(".busy.lock");
+    let t0 = std::time::Instant::now();
+    while std::fs::read_to_string(&lock).map_or(true, |s| s.is_empty())
+        && t0.elapsed().as_secs() < 60
+    {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let second: Vec<String> = args("3").into_iter().chain(["--force".into()]).collect();
+    let refs: Vec<&str> = second.iter().map(String::as_str).collect();
+    let started = std::time::Instant::now();
+    let err = fails(&refs);
+    assert!(started.elapsed().as_secs() < 10, "refused at once");
+    assert!(
+        err.contains(&format!("process {}", first.id())),
+        "names the holder: {err}"
+    );
+    assert!(first.wait().unwrap().success());
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("seed = 4"), "the first run's folder, whole");
 }

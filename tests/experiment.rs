@@ -103,7 +103,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let ckpt = killed.join("jobs/body__HDM_mm_01-02_03_120__full28__ejdm/checkpoint.json");
+    let ckpt = killed.join("jobs/.body__HDM_mm_01-02_03_120__full28__ejdm.work/checkpoint.json");
     let t0 = Instant::now();
     while !ckpt.exists() && t0.elapsed() < Duration::from_secs(120) {
         std::thread::sleep(Duration::from_millis(5));

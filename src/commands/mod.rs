@@ -20,6 +20,10 @@ use mocap_retarget::optim::{
     OptimizerConfig, Ranking, RunResult, Summary,
 };
 use mocap_retarget::playback;
+use mocap_retarget::results::{
+    self, Best, Existing, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
+    TrajectoryFile,
+};
 use mocap_retarget::robot::Robot;
 
 use crate::cli::{
@@ -39,7 +43,7 @@ use optimize::*;
 use report::*;
 use simulate::*;
 
-pub(crate) use optimize::{optimize, read_logbook};
+pub(crate) use optimize::optimize;
 
 /// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md), in the source tree and
 /// embedded in the binary so an installed `mocap-retarget` has it too.
@@ -101,8 +105,19 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
-        Command::Playback(args) => playback(&args),
-        Command::Report { dir } => report(&dir).map(|_| ()),
+        Command::Playback(args) => {
+            // Playback adds files to a results folder: no other writer may swap it meanwhile.
+            let folder = args
+                .out
+                .clone()
+                .or_else(|| args.input.is_dir().then(|| args.input.clone()));
+            let _lock = folder.map(|d| results::Lock::acquire(&d)).transpose()?;
+            playback(&args)
+        }
+        Command::Report { dir } => {
+            let _lock = results::Lock::acquire(&dir)?;
+            report(&dir).map(|_| ())
+        }
         Command::Devices { json } => devices(json),
         Command::Experiment(cmd) => match cmd.sub {
             Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
@@ -163,63 +178,6 @@ pub(crate) fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Resul
         set,
         problem,
     })
-}
-
-/// `config.toml` of a results folder: every resolved parameter, enough to rebuild the problem.
-#[derive(Serialize, serde::Deserialize)]
-pub(crate) struct RunConfigFile {
-    program: String,
-    version: String,
-    /// Absolute path of the motion file.
-    motion: String,
-    motion_sha256: String,
-    /// How the motion was read (`--up`, `--fps`, `--asf`, `--units`).
-    load: LoadOptions,
-    /// The `--markers` argument as given.
-    markers: String,
-    /// The `--robot` argument as given.
-    robot: String,
-    backend_requested: String,
-    backend: String,
-    features: FeatureOptions,
-    fitness: FitnessParams,
-    ga: GaConfig,
-    genes: usize,
-    indpb_resolved: f64,
-    /// The full marker set and robot definitions, so the folder does not depend on the TOML
-    /// files they came from.
-    marker_set: MarkerSet,
-    robot_definition: Robot,
-}
-
-impl RunConfigFile {
-    fn read(dir: &Path) -> Result<Option<RunConfigFile>> {
-        let path = dir.join("config.toml");
-        match std::fs::read_to_string(&path) {
-            Ok(text) => Ok(Some(
-                toml::from_str(&text).with_context(|| format!("{}", path.display()))?,
-            )),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
-        }
-    }
-
-    /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
-    /// must still have the recorded SHA-256.
-    fn problem(&self, motion: Option<&Path>) -> Result<(Prepared, Problem)> {
-        let path = motion.map_or_else(|| PathBuf::from(&self.motion), Path::to_path_buf);
-        if motion.is_none() && sha256_file(&path)? != self.motion_sha256 {
-            bail!(
-                "{} changed since the optimisation (SHA-256 differs); pass --motion to use it anyway",
-                path.display()
-            );
-        }
-        let prepared = Prepared::load(&path, &self.load)?;
-        let robot = self.robot_definition.clone();
-        let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
-        let problem = Problem::new(robot, features, self.fitness)?;
-        Ok((prepared, problem))
-    }
 }
 
 /// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).

@@ -92,8 +92,15 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
             backend_desc
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    // Locked and staged before any work: an unwritable or busy --out fails now, and the
+    // folder appears complete or not at all.
+    let existing = match (args.resume, args.force) {
+        (true, _) => Existing::Resume,
+        (false, true) => Existing::Replace,
+        (false, false) => Existing::Refuse,
+    };
+    let dir = ResultsDir::create(&args.out, existing)?;
+    let work = dir.work().to_path_buf();
     let started = Instant::now();
     let fingerprint = serde_json::to_string(&json!({
         "motion_sha256": sha256_file(&args.motion.file)?,
@@ -105,24 +112,7 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
         "fitness": s.problem.params,
         "ga": cfg,
     }))?;
-    let ckpt_path = args.out.join("checkpoint.json");
-    if !args.resume {
-        // A fresh optimisation: files derived from an earlier result in this folder would
-        // describe the wrong W.
-        let stale = [
-            "checkpoint.json",
-            "playback.csv",
-            "playback.json",
-            "viewer.html",
-        ];
-        for entry in std::fs::read_dir(&args.out)?.flatten() {
-            let name = entry.file_name().to_string_lossy().into_owned();
-            if stale.contains(&name.as_str()) || name.ends_with(".svg") {
-                std::fs::remove_file(entry.path())
-                    .with_context(|| format!("removing stale {}", entry.path().display()))?;
-            }
-        }
-    }
+    let ckpt_path = dir.checkpoint();
     let mut resume: Option<Checkpoint> = None;
     if args.resume && ckpt_path.exists() {
         let text = std::fs::read_to_string(&ckpt_path)
@@ -155,17 +145,19 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
     }
     let wall = started.elapsed().as_secs_f64();
     let summary = summarize(&results);
-    write_results(args, &cfg, &s, &backend_desc, &results, &summary, wall)?;
-    if !args.quiet {
-        print_summary(&args.out, &s, &results, &summary, wall);
-    }
-    if ckpt_path.exists() {
-        std::fs::remove_file(&ckpt_path)
-            .with_context(|| format!("removing {}", ckpt_path.display()))?;
-    }
+    write_results(
+        &work,
+        args,
+        &cfg,
+        &s,
+        &backend_desc,
+        &results,
+        &summary,
+        wall,
+    )?;
     if args.playback {
         playback(&PlaybackArgs {
-            input: args.out.clone(),
+            input: work.clone(),
             motion: None,
             robot: None,
             substeps: 4,
@@ -175,9 +167,13 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
         })?;
     }
     if !args.no_report {
-        let viewer = report(&args.out)?;
-        if !args.quiet {
-            println!("viewer: {}", viewer.display());
+        report(&work)?;
+    }
+    let published = dir.publish()?;
+    if !args.quiet {
+        print_summary(&published, &s, &results, &summary, wall);
+        if !args.no_report {
+            println!("viewer: {}", published.join("viewer.html").display());
         }
     }
     Ok(())
@@ -185,6 +181,7 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn write_results(
+    out: &Path,
     args: &OptimizeArgs,
     cfg: &GaConfig,
     s: &Setup,
@@ -193,10 +190,9 @@ pub(crate) fn write_results(
     summary: &Summary,
     wall: f64,
 ) -> Result<()> {
-    let out = &args.out;
     let p = &s.problem;
     let cols = p.columns();
-    let config = RunConfigFile {
+    RunConfig {
         program: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
         motion: std::fs::canonicalize(&args.motion.file)
@@ -216,109 +212,79 @@ pub(crate) fn write_results(
         indpb_resolved: cfg.indpb_for(p.genes()),
         marker_set: s.set.clone(),
         robot_definition: p.robot.clone(),
-    };
-    let toml_text = toml::to_string_pretty(&config).context("serialising config.toml")?;
-    write_atomic(&out.join("config.toml"), toml_text.as_bytes())?;
-
-    let mut log = String::from("run,gen,nevals,min,max,avg,std\n");
-    for r in results {
-        for g in &r.logbook {
-            log.push_str(&format!(
-                "{},{},{},{},{},{},{}\n",
-                g.run,
-                g.gen,
-                g.nevals,
-                num(g.min),
-                num(g.max),
-                num(g.avg),
-                num(g.std)
-            ));
-        }
     }
-    write_atomic(&out.join("logbook.csv"), log.as_bytes())?;
-
-    let per_run: Vec<Value> = results
+    .write(out)?;
+    results::write_logbook(out, results)?;
+    let per_run: Vec<RunBest> = results
         .iter()
         .map(|r| {
             let ev = p.evaluate(&r.best);
-            json!({
-                "run": r.run,
-                "seed": r.seed,
-                "fitness": r.best_fitness,
-                "fitness_ref": ev.fitness,
-                "mean_D": ev.mean_d, "mean_V": ev.mean_v, "mean_E": ev.mean_e,
-                "weights": weights_matrix(&r.best, cols),
-                "metrics": ev.metrics,
-            })
+            RunBest {
+                run: r.run,
+                seed: r.seed,
+                fitness: r.best_fitness,
+                fitness_ref: ev.fitness,
+                mean_d: ev.mean_d,
+                mean_v: ev.mean_v,
+                mean_e: ev.mean_e,
+                weights: weights_matrix(&r.best, cols),
+                metrics: ev.metrics,
+            }
         })
         .collect();
     let best = &results[summary.best_run];
-    let best_doc = json!({
-        "program": env!("CARGO_PKG_NAME"),
-        "version": env!("CARGO_PKG_VERSION"),
-        "seed": cfg.seed,
-        "motion": args.motion.file.display().to_string(),
-        "marker_set": s.set.name,
-        "markers": p.features.names,
-        "pairs": p.features.pairs,
-        "angles": p.features.angle_mode,
-        "robot": p.robot,
-        "fitness": p.params,
-        "backend": backend_desc,
-        "weights": weights_matrix(&best.best, cols),
-        "overall": per_run[summary.best_run],
-        "runs": per_run,
-    });
-    write_json(&out.join("best.json"), &best_doc)?;
-
-    let angles = p.joint_angles(&best.best);
-    let m_count = p.dof();
-    let mut traj = String::from("frame,time");
-    for m in 1..=m_count {
-        traj.push_str(&format!(",joint{m}"));
+    Best {
+        program: env!("CARGO_PKG_NAME").into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        seed: cfg.seed,
+        motion: args.motion.file.display().to_string(),
+        marker_set: s.set.name.clone(),
+        markers: p.features.names.clone(),
+        pairs: p.features.pairs.clone(),
+        angles: p.features.angle_mode,
+        robot: p.robot.clone(),
+        fitness: p.params,
+        backend: backend_desc.to_string(),
+        weights: weights_matrix(&best.best, cols),
+        overall: per_run[summary.best_run].clone(),
+        runs: per_run,
     }
-    traj.push('\n');
-    for t in 0..p.frames() {
-        traj.push_str(&format!("{t},{}", num(t as f64 / p.features.fps)));
-        for a in &angles[t * m_count..(t + 1) * m_count] {
-            traj.push_str(&format!(",{}", num(*a)));
-        }
-        traj.push('\n');
-    }
-    write_atomic(&out.join("trajectory.csv"), traj.as_bytes())?;
-
-    let summary_doc = json!({
-        "motion": args.motion.file.display().to_string(),
-        "marker_set": s.set.name,
-        "fitness": p.params.kind.name(),
-        "backend": backend_desc,
-        "pop": cfg.pop, "gens": cfg.gens, "runs": cfg.runs, "seed": cfg.seed,
-        "avg_min": summary.avg_min, "avg_max": summary.avg_max,
-        "avg_avg": summary.avg_avg, "avg_std": summary.avg_std,
-        "best": summary.best, "best_run": summary.best_run,
-        "frames": p.frames(),
-        "filled_samples": filled_samples(s)?,
-        "wall_s": wall,
-        "s_per_generation": wall / (cfg.runs * (cfg.gens + 1)) as f64,
-    });
-    write_json(&out.join("summary.json"), &summary_doc)?;
+    .write(out)?;
+    TrajectoryFile::at_rate(p.features.fps, p.dof(), p.joint_angles(&best.best))
+        .write(&out.join(TrajectoryFile::FILE))?;
+    SummaryFile::Optimize(OptimizeSummary {
+        motion: args.motion.file.display().to_string(),
+        marker_set: s.set.name.clone(),
+        fitness: p.params.kind.name().into(),
+        backend: backend_desc.to_string(),
+        pop: cfg.pop,
+        gens: cfg.gens,
+        runs: cfg.runs,
+        seed: cfg.seed,
+        avg_min: summary.avg_min,
+        avg_max: summary.avg_max,
+        avg_avg: summary.avg_avg,
+        avg_std: summary.avg_std,
+        best: summary.best,
+        best_run: summary.best_run,
+        frames: p.frames(),
+        filled_samples: filled_samples(s)?,
+        wall_s: wall,
+        s_per_generation: wall / (cfg.runs * (cfg.gens + 1)) as f64,
+    })
+    .write(out)?;
     Ok(())
 }
 
 /// §1.3's report: gap-filled samples of every label the marker set uses.
-pub(crate) fn filled_samples(s: &Setup) -> Result<serde_json::Map<String, Value>> {
+pub(crate) fn filled_samples(s: &Setup) -> Result<std::collections::BTreeMap<String, usize>> {
     let resolved = s.set.resolve(&s.prepared.motion, &s.prepared.usable())?;
     let mut used: Vec<usize> = resolved.slots.iter().flatten().copied().collect();
     used.sort_unstable();
     used.dedup();
     Ok(used
         .into_iter()
-        .map(|k| {
-            (
-                s.prepared.gaps[k].label.clone(),
-                json!(s.prepared.gaps[k].filled),
-            )
-        })
+        .map(|k| (s.prepared.gaps[k].label.clone(), s.prepared.gaps[k].filled))
         .collect())
 }
 
@@ -450,47 +416,11 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
         no_report: false,
         checkpoint_every: 0,
         resume: false,
+        force: true,
     };
     if !quiet {
         eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");
     }
     optimize(&args)?;
     Ok(())
-}
-
-/// Reads a logbook.csv written by `optimize`.
-pub(crate) fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut out = Vec::new();
-    for (ln, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<&str> = line.split(',').collect();
-        if v.len() != 7 {
-            bail!("{}:{}: expected 7 columns", path.display(), ln + 1);
-        }
-        let f = |s: &str| -> Result<f64> {
-            match s {
-                "inf" => Ok(f64::INFINITY),
-                "-inf" => Ok(f64::NEG_INFINITY),
-                "nan" => Ok(f64::NAN),
-                _ => s.parse().with_context(|| {
-                    format!("{}:{}: `{s}` is not a number", path.display(), ln + 1)
-                }),
-            }
-        };
-        let u = |s: &str| -> Result<usize> {
-            s.parse()
-                .with_context(|| format!("{}:{}: `{s}` is not a count", path.display(), ln + 1))
-        };
-        out.push(GenRecord {
-            run: u(v[0])?,
-            gen: u(v[1])?,
-            nevals: u(v[2])?,
-            min: f(v[3])?,
-            max: f(v[4])?,
-            avg: f(v[5])?,
-            std: f(v[6])?,
-        });
-    }
-    Ok(out)
 }

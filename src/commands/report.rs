@@ -5,13 +5,13 @@ use super::*;
 /// Writes every plot and viewer.html into a results folder; returns the viewer's path.
 pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
     use mocap_retarget::report::{plots, viewer};
-    let c = RunConfigFile::read(dir)?
+    let c = RunConfig::read(dir)?
         .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
     let (prepared, problem) = c.problem(None)?;
     let set = &c.marker_set;
     let (dof, fps) = (problem.dof(), problem.features.fps);
     let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
-    let logbook = read_logbook(&dir.join("logbook.csv"))?;
+    let logbook = results::read_logbook(&dir.join(results::LOGBOOK))?;
     let label = format!("{} {}", set.name, c.fitness.kind.name());
     let title = format!("{} — {}", prepared.motion.name(), label);
     plots::convergence_svg(

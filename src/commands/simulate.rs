@@ -2,87 +2,19 @@
 
 use super::*;
 
-/// Reads a trajectory.csv (`frame,time,joint1..jointM`), naming the line of any bad value.
+/// Reads a trajectory.csv as the playback's commanded trajectory.
 pub(crate) fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let Some((_, header)) = lines.next() else {
-        bail!("{}: empty file", path.display());
-    };
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    if cols.len() < 3 || cols[0] != "frame" || cols[1] != "time" {
-        bail!(
-            "{}: header must be `frame,time,joint1,…`; found `{header}`",
-            path.display()
-        );
-    }
-    for (i, c) in cols[2..].iter().enumerate() {
-        if *c != format!("joint{}", i + 1) {
-            bail!(
-                "{}: column {} is `{c}`, expected `joint{}`",
-                path.display(),
-                i + 3,
-                i + 1
-            );
-        }
-    }
-    let dof = cols.len() - 2;
-    let mut times = Vec::new();
-    let mut angles = Vec::new();
-    for (ln, line) in lines {
-        let vals: Vec<&str> = line.split(',').map(str::trim).collect();
-        if vals.len() != cols.len() {
-            bail!(
-                "{}:{}: {} values, the header has {} columns (missing column?)",
-                path.display(),
-                ln + 1,
-                vals.len(),
-                cols.len()
-            );
-        }
-        let parse = |v: &str, c: usize| -> Result<f64> {
-            match v.parse::<f64>() {
-                Ok(x) if x.is_finite() => Ok(x),
-                _ => bail!(
-                    "{}:{}: column `{}` is `{v}`, not a finite number",
-                    path.display(),
-                    ln + 1,
-                    cols[c]
-                ),
-            }
-        };
-        times.push(parse(vals[1], 1)?);
-        for (c, v) in vals.iter().enumerate().skip(2) {
-            angles.push(parse(v, c)?);
-        }
-    }
-    if times.len() < 2 {
-        bail!("{}: needs at least 2 frames", path.display());
-    }
-    if let Some(i) = (1..times.len()).find(|&i| times[i] <= times[i - 1]) {
-        bail!(
-            "{}: time does not increase at data row {} ({} after {})",
-            path.display(),
-            i + 1,
-            times[i],
-            times[i - 1]
-        );
-    }
-    let dt = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
-    if dt.is_nan() || dt <= 0.0 {
-        bail!("{}: the time column does not increase", path.display());
-    }
-    let fps = (1.0 / dt * 1e6).round() / 1e6;
-    Ok(playback::Trajectory { fps, dof, angles })
+    let t = TrajectoryFile::read(path)?;
+    Ok(playback::Trajectory {
+        fps: t.fps(),
+        dof: t.dof,
+        angles: t.angles,
+    })
 }
 
 /// §6 metrics of the commanded and the simulated angles of a results folder's best W.
 pub(crate) fn playback_metrics(
-    c: &RunConfigFile,
+    c: &RunConfig,
     motion: Option<&Path>,
     dir: &Path,
     traj: &playback::Trajectory,
@@ -114,7 +46,7 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
             .unwrap_or_default();
         (parent, args.input.clone())
     };
-    let config = RunConfigFile::read(&dir)?;
+    let config = RunConfig::read(&dir)?;
     let robot = match (&args.robot, &config) {
         (Some(spec), _) => Robot::load(spec)?,
         (None, Some(c)) => c.robot_definition.clone(),

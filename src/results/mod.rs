@@ -1,0 +1,427 @@
+//! The results-folder format: one typed struct per file, read and written only here, and
+//! [`ResultsDir`] (lock, staging, atomic publish). The binary, playback, report and
+//! experiments all go through this module.
+//!
+//! A folder written by `optimize` holds `config.toml` ([`RunConfig`]: every resolved
+//! parameter, enough to rebuild the problem), `logbook.csv` ([`write_logbook`]), `best.json`
+//! ([`Best`]), `trajectory.csv` ([`TrajectoryFile`]) and `summary.json` ([`Summary`]); playback
+//! and report add derived files beside them.
+
+mod dir;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use dir::{Existing, Lock, ResultsDir};
+
+use crate::error::{Error, Result};
+use crate::fitness::{FitnessParams, Metrics, Problem};
+use crate::io::{num, sha256_file, write_atomic, write_json};
+use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
+use crate::optim::{GaConfig, GenRecord, RunResult};
+use crate::robot::Robot;
+
+fn parse_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Parse {
+        path: path.to_path_buf(),
+        what: e.to_string(),
+    }
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+}
+
+/// A format error at `path:line` (1-based line).
+fn at_line(path: &Path, ln: usize, what: String) -> Error {
+    Error::format(format!("{}:{ln}", path.display()), what)
+}
+
+fn read_json_file<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    serde_json::from_str(&read_text(path)?).map_err(|e| parse_err(path, e))
+}
+
+/// `config.toml`: every resolved parameter of a run, enough to rebuild its problem.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    pub program: String,
+    pub version: String,
+    /// Absolute path of the motion file.
+    pub motion: String,
+    pub motion_sha256: String,
+    /// How the motion was read (`--up`, `--fps`, `--asf`, `--units`).
+    pub load: LoadOptions,
+    /// The `--markers` argument as given.
+    pub markers: String,
+    /// The `--robot` argument as given.
+    pub robot: String,
+    pub backend_requested: String,
+    pub backend: String,
+    pub features: FeatureOptions,
+    pub fitness: FitnessParams,
+    pub ga: GaConfig,
+    pub genes: usize,
+    pub indpb_resolved: f64,
+    /// The full marker set and robot definitions, so the folder does not depend on the TOML
+    /// files they came from.
+    pub marker_set: MarkerSet,
+    pub robot_definition: Robot,
+}
+
+impl RunConfig {
+    /// The file name inside a results folder.
+    pub const FILE: &'static str = "config.toml";
+
+    /// Reads `dir/config.toml`; `None` when the folder has none.
+    pub fn read(dir: &Path) -> Result<Option<RunConfig>> {
+        let path = dir.join(Self::FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => Ok(Some(
+                toml::from_str(&text).map_err(|e| parse_err(&path, e))?,
+            )),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(Error::io(&path, e)),
+        }
+    }
+
+    /// Writes `dir/config.toml`.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let text = toml::to_string_pretty(self).map_err(|e| Error::Data {
+            context: Self::FILE.into(),
+            what: e.to_string(),
+        })?;
+        write_atomic(&dir.join(Self::FILE), text.as_bytes())
+    }
+
+    /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
+    /// must still have the recorded SHA-256.
+    pub fn problem(&self, motion: Option<&Path>) -> Result<(Prepared, Problem)> {
+        let path = motion.map_or_else(|| PathBuf::from(&self.motion), Path::to_path_buf);
+        if motion.is_none() && sha256_file(&path)? != self.motion_sha256 {
+            return Err(Error::Data {
+                context: path.display().to_string(),
+                what: "changed since the optimisation (SHA-256 differs); pass --motion to use \
+                       it anyway"
+                    .into(),
+            });
+        }
+        let prepared = Prepared::load(&path, &self.load)?;
+        let robot = self.robot_definition.clone();
+        let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
+        let problem = Problem::new(robot, features, self.fitness)?;
+        Ok((prepared, problem))
+    }
+}
+
+/// The logbook file name.
+pub const LOGBOOK: &str = "logbook.csv";
+
+/// Writes every run's logbook rows to `dir/logbook.csv` (`run,gen,nevals,min,max,avg,std`;
+/// non-finite values spelled `inf`/`nan`).
+pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
+    let mut log = String::from("run,gen,nevals,min,max,avg,std\n");
+    for g in results.iter().flat_map(|r| &r.logbook) {
+        log.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            g.run,
+            g.gen,
+            g.nevals,
+            num(g.min),
+            num(g.max),
+            num(g.avg),
+            num(g.std)
+        ));
+    }
+    write_atomic(&dir.join(LOGBOOK), log.as_bytes())
+}
+
+/// Reads a logbook.csv written by [`write_logbook`], naming the line of any bad value.
+pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
+    let text = read_text(path)?;
+    let bad = |ln: usize, what: String| at_line(path, ln + 1, what);
+    let mut out = Vec::new();
+    for (ln, line) in text.lines().enumerate().skip(1) {
+        let v: Vec<&str> = line.split(',').collect();
+        if v.len() != 7 {
+            return Err(bad(ln, "expected 7 columns".into()));
+        }
+        let f = |s: &str| -> Result<f64> {
+            match s {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                "nan" => Ok(f64::NAN),
+                _ => s
+                    .parse()
+                    .map_err(|_| bad(ln, format!("`{s}` is not a number"))),
+            }
+        };
+        let u = |s: &str| -> Result<usize> {
+            s.parse()
+                .map_err(|_| bad(ln, format!("`{s}` is not a count")))
+        };
+        out.push(GenRecord {
+            run: u(v[0])?,
+            gen: u(v[1])?,
+            nevals: u(v[2])?,
+            min: f(v[3])?,
+            max: f(v[4])?,
+            avg: f(v[5])?,
+            std: f(v[6])?,
+        });
+    }
+    Ok(out)
+}
+
+/// One run's best genome as `best.json` reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunBest {
+    pub run: usize,
+    pub seed: u64,
+    /// Fitness the optimiser's backend gave it.
+    pub fitness: f64,
+    /// The f64 reference fitness (`cpu-ref`).
+    pub fitness_ref: f64,
+    #[serde(rename = "mean_D")]
+    pub mean_d: f64,
+    #[serde(rename = "mean_V")]
+    pub mean_v: f64,
+    #[serde(rename = "mean_E")]
+    pub mean_e: f64,
+    /// W, M rows × columns.
+    pub weights: Vec<Vec<f64>>,
+    pub metrics: Metrics,
+}
+
+/// `best.json`: the best W over all runs, the problem it was optimised for, and every run's best.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    pub program: String,
+    pub version: String,
+    pub seed: u64,
+    pub motion: String,
+    pub marker_set: String,
+    /// Virtual marker names.
+    pub markers: Vec<String>,
+    /// (robot joint, marker) pairs, 0-based.
+    pub pairs: Vec<(usize, usize)>,
+    pub angles: crate::mocap::AngleMode,
+    pub robot: Robot,
+    pub fitness: FitnessParams,
+    pub backend: String,
+    /// The best W, M rows × columns.
+    pub weights: Vec<Vec<f64>>,
+    pub overall: RunBest,
+    pub runs: Vec<RunBest>,
+}
+
+impl Best {
+    /// The file name inside a results folder.
+    pub const FILE: &'static str = "best.json";
+
+    pub fn read(dir: &Path) -> Result<Best> {
+        read_json_file(&dir.join(Self::FILE))
+    }
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&dir.join(Self::FILE), self)
+    }
+}
+
+/// `summary.json` of an optimisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OptimizeSummary {
+    pub motion: String,
+    pub marker_set: String,
+    pub fitness: String,
+    pub backend: String,
+    pub pop: usize,
+    pub gens: usize,
+    pub runs: usize,
+    pub seed: u64,
+    pub avg_min: f64,
+    pub avg_max: f64,
+    pub avg_avg: f64,
+    pub avg_std: f64,
+    pub best: f64,
+    pub best_run: usize,
+    pub frames: usize,
+    /// Gap-filled samples of every label the marker set uses (§1.3).
+    pub filled_samples: std::collections::BTreeMap<String, usize>,
+    pub wall_s: f64,
+    pub s_per_generation: f64,
+}
+
+/// `summary.json` of a one-to-one evaluation (W = identity, §6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OneToOneSummary {
+    /// Always `one-to-one`.
+    pub kind: String,
+    pub motion: String,
+    pub marker_set: String,
+    #[serde(rename = "mean_D")]
+    pub mean_d: f64,
+    #[serde(rename = "mean_E")]
+    pub mean_e: f64,
+    pub metrics: Metrics,
+}
+
+/// `summary.json`, either kind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Summary {
+    OneToOne(OneToOneSummary),
+    Optimize(OptimizeSummary),
+}
+
+impl Summary {
+    /// The file name inside a results folder; its presence marks a finished job.
+    pub const FILE: &'static str = "summary.json";
+
+    pub fn read(dir: &Path) -> Result<Summary> {
+        read_json_file(&dir.join(Self::FILE))
+    }
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&dir.join(Self::FILE), self)
+    }
+}
+
+/// `trajectory.csv`: θ̂ per frame, `frame,time,joint1,…,jointM` (rad).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryFile {
+    /// Frame index per row.
+    pub frames: Vec<usize>,
+    /// Time per row, s.
+    pub times: Vec<f64>,
+    /// Joints per row.
+    pub dof: usize,
+    /// Angles, row-major `[row * dof + joint]`, rad.
+    pub angles: Vec<f64>,
+}
+
+impl TrajectoryFile {
+    /// The file name inside a results folder.
+    pub const FILE: &'static str = "trajectory.csv";
+
+    /// Frames at `fps` from frame 0.
+    pub fn at_rate(fps: f64, dof: usize, angles: Vec<f64>) -> TrajectoryFile {
+        let rows = angles.len() / dof.max(1);
+        TrajectoryFile {
+            frames: (0..rows).collect(),
+            times: (0..rows).map(|t| t as f64 / fps).collect(),
+            dof,
+            angles,
+        }
+    }
+
+    /// The CSV text.
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("frame,time");
+        for m in 1..=self.dof {
+            s.push_str(&format!(",joint{m}"));
+        }
+        s.push('\n');
+        for (row, (f, t)) in self.frames.iter().zip(&self.times).enumerate() {
+            s.push_str(&format!("{f},{}", num(*t)));
+            for a in &self.angles[row * self.dof..(row + 1) * self.dof] {
+                s.push_str(&format!(",{}", num(*a)));
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Writes `path` atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        write_atomic(path, self.to_csv().as_bytes())
+    }
+
+    /// Reads a trajectory.csv, naming the line and column of any bad value. Needs at least two
+    /// rows with increasing times.
+    pub fn read(path: &Path) -> Result<TrajectoryFile> {
+        let text = read_text(path)?;
+        let bad = |what: String| Error::format(path, what);
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, header)) = lines.next() else {
+            return Err(bad("empty file".into()));
+        };
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        if cols.len() < 3 || cols[0] != "frame" || cols[1] != "time" {
+            return Err(bad(format!(
+                "header must be `frame,time,joint1,…`; found `{header}`"
+            )));
+        }
+        for (i, c) in cols[2..].iter().enumerate() {
+            if *c != format!("joint{}", i + 1) {
+                return Err(bad(format!(
+                    "column {} is `{c}`, expected `joint{}`",
+                    i + 3,
+                    i + 1
+                )));
+            }
+        }
+        let dof = cols.len() - 2;
+        let (mut frames, mut times, mut angles) = (Vec::new(), Vec::new(), Vec::new());
+        for (ln, line) in lines {
+            let vals: Vec<&str> = line.split(',').map(str::trim).collect();
+            if vals.len() != cols.len() {
+                return Err(at_line(
+                    path,
+                    ln + 1,
+                    format!(
+                        "{} values, the header has {} columns (missing column?)",
+                        vals.len(),
+                        cols.len()
+                    ),
+                ));
+            }
+            let parse = |v: &str, c: usize| -> Result<f64> {
+                match v.parse::<f64>() {
+                    Ok(x) if x.is_finite() => Ok(x),
+                    _ => Err(at_line(
+                        path,
+                        ln + 1,
+                        format!("column `{}` is `{v}`, not a finite number", cols[c]),
+                    )),
+                }
+            };
+            frames.push(vals[0].parse::<usize>().map_err(|_| {
+                at_line(
+                    path,
+                    ln + 1,
+                    format!("frame `{}` is not a frame number", vals[0]),
+                )
+            })?);
+            times.push(parse(vals[1], 1)?);
+            for (c, v) in vals.iter().enumerate().skip(2) {
+                angles.push(parse(v, c)?);
+            }
+        }
+        if times.len() < 2 {
+            return Err(bad("needs at least 2 frames".into()));
+        }
+        if let Some(i) = (1..times.len()).find(|&i| times[i] <= times[i - 1]) {
+            return Err(bad(format!(
+                "time does not increase at data row {} ({} after {})",
+                i + 1,
+                times[i],
+                times[i - 1]
+            )));
+        }
+        Ok(TrajectoryFile {
+            frames,
+            times,
+            dof,
+            angles,
+        })
+    }
+
+    /// The frame rate the times imply (mean step, rounded to 1e-6 Hz).
+    pub fn fps(&self) -> f64 {
+        let n = self.times.len();
+        let dt = (self.times[n - 1] - self.times[0]) / (n - 1) as f64;
+        (1.0 / dt * 1e6).round() / 1e6
+    }
+}
