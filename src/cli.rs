@@ -5,10 +5,20 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+
 use mocap_retarget::backend::BackendKind;
+use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
 use mocap_retarget::optim::GaConfig;
+
+/// A clap parser for a library [`Choice`]: its names are the possible values (listed in
+/// `--help` and in errors).
+fn choice<T: Choice + Send + Sync + Clone>() -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(T::ALL.iter().map(|v| v.name()))
+        .map(|s| T::parse(&s).expect("clap accepted one of the possible values"))
+}
 
 #[derive(Debug, Parser)]
 #[command(
@@ -72,7 +82,7 @@ pub enum Command {
         /// Evaluate W = identity (needs as many virtual markers as robot joints).
         #[arg(long, conflicts_with = "weights")]
         one_to_one: bool,
-        #[arg(long, value_enum, default_value = "cpu-ref")]
+        #[arg(long, value_parser = choice::<BackendKind>(), default_value = "cpu-ref")]
         backend: BackendKind,
         #[arg(long)]
         json: bool,
@@ -82,7 +92,7 @@ pub enum Command {
         /// Results folder.
         #[arg(long, default_value = "results/demo")]
         out: PathBuf,
-        #[arg(long, value_enum, default_value = "auto")]
+        #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
         backend: BackendKind,
         #[arg(long)]
         quiet: bool,
@@ -174,12 +184,12 @@ pub struct FeatureArgs {
     /// Marker set: a preset (full7, full20, full28, raw, arm2, arm3, arm4, arm6, arm8) or a TOML file.
     #[arg(long, default_value = "full20")]
     pub markers: String,
-    #[arg(long, value_enum, default_value = "z")]
+    #[arg(long, value_parser = choice::<AngleMode>(), default_value = "z")]
     pub angles: AngleMode,
     /// A positive number or `auto` (robot reach / 95th percentile of the marker extent).
     #[arg(long, default_value = "1")]
     pub scale: Scale,
-    #[arg(long, value_enum, default_value = "frame")]
+    #[arg(long, value_parser = choice::<RootMode>(), default_value = "frame")]
     pub root_mode: RootMode,
     /// Skip the Butterworth smoothing of velocities.
     #[arg(long)]
@@ -203,9 +213,9 @@ pub struct FitnessArgs {
     /// Robot: a preset (ur5, ur5-thesis) or a TOML file.
     #[arg(long, default_value = "ur5")]
     pub robot: String,
-    #[arg(long, value_enum, default_value = "ejdm")]
+    #[arg(long, value_parser = choice::<FitnessKind>(), default_value = "ejdm")]
     pub fitness: FitnessKind,
-    #[arg(long, value_enum, default_value = "weighted")]
+    #[arg(long, value_parser = choice::<VelocityMode>(), default_value = "weighted")]
     pub velocity: VelocityMode,
     /// λ of EJDM.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
@@ -213,7 +223,7 @@ pub struct FitnessArgs {
     /// γ of EJDM-JL.
     #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     pub jl_gamma: f64,
-    #[arg(long, value_enum, default_value = "scale")]
+    #[arg(long, value_parser = choice::<JlMode>(), default_value = "scale")]
     pub jl_mode: JlMode,
 }
 
@@ -322,7 +332,7 @@ pub struct OptimizeArgs {
     pub fitness: FitnessArgs,
     #[command(flatten)]
     pub ga: GaArgs,
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
     pub backend: BackendKind,
     /// Results folder.
     #[arg(long)]
@@ -387,9 +397,9 @@ pub struct BenchArgs {
     pub motion: Option<PathBuf>,
     #[arg(long, default_value = "full28")]
     pub markers: String,
-    #[arg(long, value_enum, default_value = "ejdm")]
+    #[arg(long, value_parser = choice::<FitnessKind>(), default_value = "ejdm")]
     pub fitness: FitnessKind,
-    #[arg(long, value_enum, default_value = "weighted")]
+    #[arg(long, value_parser = choice::<VelocityMode>(), default_value = "weighted")]
     pub velocity: VelocityMode,
     /// Timed repetitions per backend (after one warm-up).
     #[arg(long, default_value_t = 5)]
@@ -444,7 +454,7 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub shard: Option<String>,
     /// Override the manifest's backend.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<BackendKind>())]
     pub backend: Option<BackendKind>,
     /// Override the manifest's population size.
     #[arg(long)]

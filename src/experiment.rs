@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
 use mocap_retarget::backend::BackendKind;
+use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
 use mocap_retarget::io::{num, write_atomic, write_json};
 use mocap_retarget::mocap::{AngleMode, MarkerSet, Prepared, RootMode, Scale};

@@ -3,12 +3,13 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
 use crate::mocap::features::{AngleMode, Features};
 use crate::robot::Robot;
 
 /// Fitness functions of §6 (all minimised).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum FitnessKind {
     /// mean_t [D + λV].
@@ -24,16 +25,6 @@ pub enum FitnessKind {
 }
 
 impl FitnessKind {
-    /// The name used on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            FitnessKind::Ejdm => "ejdm",
-            FitnessKind::EjdmJl => "ejdm-jl",
-            FitnessKind::Bcdm => "bcdm",
-            FitnessKind::Euclidean => "euclidean",
-            FitnessKind::BcdmEuclidean => "bcdm-euclidean",
-        }
-    }
     /// Weight of D, V and E in the per-frame sum (λ applied to V by the caller).
     pub fn weights(self) -> (f64, f64, f64) {
         match self {
@@ -53,8 +44,16 @@ impl FitnessKind {
     }
 }
 
+choice!(FitnessKind {
+    Ejdm => "ejdm",
+    EjdmJl => "ejdm-jl",
+    Bcdm => "bcdm",
+    Euclidean => "euclidean",
+    BcdmEuclidean => "bcdm-euclidean",
+});
+
 /// The velocity matrix variant of §6.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum VelocityMode {
     /// u_m = Σ_j W_mj q̇_j (thesis eq. 4.11–4.12).
@@ -64,7 +63,7 @@ pub enum VelocityMode {
 }
 
 /// What happens to a joint angle outside its limits (EJDM-JL).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum JlMode {
     /// θ̂ ← γ θ̂, once.
@@ -72,6 +71,15 @@ pub enum JlMode {
     /// θ̂ ← clamp(θ̂, lo, hi).
     Clamp,
 }
+
+choice!(VelocityMode {
+    Weighted => "weighted",
+    Kinematic => "kinematic",
+});
+choice!(JlMode {
+    Scale => "scale",
+    Clamp => "clamp",
+});
 
 /// Everything that defines the fitness besides the data.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -6,6 +6,7 @@
 //! the optimisers behind one ask/tell seam and the driver that runs them, and [`playback`]
 //! simulates the result in rapier3d. [`io`] has the file helpers every writer uses.
 
+pub mod choice;
 pub mod error;
 pub mod mocap;
 pub mod robot;

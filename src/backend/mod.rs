@@ -20,7 +20,7 @@ pub trait Evaluator {
 }
 
 /// Which evaluator to use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum BackendKind {
     /// A GPU adapter if one exists, else `cpu`.
@@ -33,17 +33,12 @@ pub enum BackendKind {
     Gpu,
 }
 
-impl BackendKind {
-    /// The name used on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            BackendKind::Auto => "auto",
-            BackendKind::CpuRef => "cpu-ref",
-            BackendKind::Cpu => "cpu",
-            BackendKind::Gpu => "gpu",
-        }
-    }
-}
+crate::choice::choice!(BackendKind {
+    Auto => "auto",
+    CpuRef => "cpu-ref",
+    Cpu => "cpu",
+    Gpu => "gpu",
+});
 
 /// Builds the evaluator for `kind`; returns it with the concrete backend chosen.
 pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {

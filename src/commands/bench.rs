@@ -48,8 +48,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     let mut rows: Vec<Value> = Vec::new();
     let mut medians: Vec<(String, f64)> = Vec::new();
     for name in names {
-        let kind = <BackendKind as clap::ValueEnum>::from_str(name, true)
-            .map_err(|_| anyhow::anyhow!("unknown backend `{name}` in --backends"))?;
+        let kind = BackendKind::parse(name).map_err(|e| anyhow::anyhow!("--backends: {e}"))?;
         let (mut eval, chosen) = backend::create(kind, &problem)?;
         // cpu-ref is slow: time it on a subset of the population and scale.
         let sub = if chosen == BackendKind::CpuRef {

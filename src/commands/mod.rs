@@ -10,6 +10,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 
 use mocap_retarget::backend::{self, BackendKind};
+use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};
 use mocap_retarget::io::{num, sha256_file, write_atomic, write_json};
 use mocap_retarget::mocap::{

@@ -12,7 +12,7 @@ use crate::mocap::markerset::Resolved;
 use crate::mocap::motion::Motion;
 
 /// Which mocap angles feed W (§4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AngleMode {
     /// θ_j = θz, one column per virtual marker.
@@ -22,7 +22,7 @@ pub enum AngleMode {
 }
 
 /// How q is made relative to the root (§3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RootMode {
     /// Subtract M_root(t) every frame.
@@ -30,6 +30,12 @@ pub enum RootMode {
     /// Subtract M_root(0): keeps the human's travel.
     First,
 }
+
+crate::choice::choice!(AngleMode { Z => "z", Xyz => "xyz" });
+crate::choice::choice!(RootMode {
+    Frame => "frame",
+    First => "first",
+});
 
 /// The scale s of §3.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
