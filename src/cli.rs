@@ -11,7 +11,8 @@ use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::GaConfig;
+use mocap_retarget::optim::{GaConfig, OptimizerConfig};
+use mocap_retarget::run::RunSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
 /// `--help` and in errors).
@@ -468,4 +469,43 @@ pub struct ExperimentArgs {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// The library's validated run specification from the motion, feature and fitness options.
+pub fn run_spec(
+    m: &MotionArgs,
+    f: &FeatureArgs,
+    fit: &FitnessArgs,
+    optimizer: OptimizerConfig,
+    backend: BackendKind,
+    checkpoint_every: usize,
+) -> anyhow::Result<RunSpec> {
+    let spec = RunSpec {
+        motion: m.file.clone(),
+        load: m.load_options()?,
+        markers: f.markers.clone(),
+        robot: fit.robot.clone(),
+        features: f.options(),
+        fitness: fit.params(),
+        optimizer,
+        backend,
+        checkpoint_every,
+    };
+    spec.validate()?;
+    Ok(spec)
+}
+
+impl TryFrom<&OptimizeArgs> for RunSpec {
+    type Error = anyhow::Error;
+
+    fn try_from(a: &OptimizeArgs) -> anyhow::Result<RunSpec> {
+        run_spec(
+            &a.motion,
+            &a.features,
+            &a.fitness,
+            OptimizerConfig::Ga(a.ga.config()?),
+            a.backend,
+            a.checkpoint_every,
+        )
+    }
 }

@@ -14,14 +14,15 @@ use serde_json::{json, Value};
 
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
-use mocap_retarget::fitness::{FitnessKind, JlMode, VelocityMode};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::io::{num, write_atomic, write_json};
-use mocap_retarget::mocap::{AngleMode, MarkerSet, Prepared, RootMode, Scale};
-use mocap_retarget::optim::{GaConfig, GenRecord};
+use mocap_retarget::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
+use mocap_retarget::optim::{GaConfig, GenRecord, OptimizerConfig};
 use mocap_retarget::results::{Existing, OneToOneSummary, ResultsDir, Summary};
 use mocap_retarget::robot::Robot;
+use mocap_retarget::run::{self, RunSpec};
 
-use crate::cli::{ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs};
+use crate::cli::ExperimentArgs;
 use crate::commands;
 
 /// The experiment manifest (TOML). Unknown keys are errors.
@@ -455,53 +456,51 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
     Ok(())
 }
 
-fn args_for(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> OptimizeArgs {
+/// The run specification of a job (one-to-one jobs evaluate W = I on the §6 metrics; bcdm
+/// needs no pairs).
+fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
     let p = &manifest.problem;
-    let ga = &manifest.ga;
-    OptimizeArgs {
-        motion: MotionArgs {
-            file: job.motion.clone(),
-            up: None,
-            fps: None,
-            asf: None,
-            units: None,
-        },
-        features: FeatureArgs {
-            markers: job.markers.clone(),
+    RunSpec {
+        motion: job.motion.clone(),
+        load: Default::default(),
+        markers: job.markers.clone(),
+        robot: manifest.robot.clone(),
+        features: FeatureOptions {
             angles: p.angles,
             scale: p.scale.parse().expect("validated"),
             root_mode: p.root_mode,
-            no_smooth: !p.smooth,
+            smooth: p.smooth,
         },
-        fitness: FitnessArgs {
-            robot: manifest.robot.clone(),
-            // One-to-one jobs evaluate W = I on the §6 metrics; bcdm needs no pairs.
-            fitness: job.fitness.unwrap_or(FitnessKind::Bcdm),
+        fitness: FitnessParams {
+            kind: job.fitness.unwrap_or(FitnessKind::Bcdm),
             velocity: p.velocity,
             velocity_weight: p.velocity_weight,
             jl_gamma: p.jl_gamma,
             jl_mode: p.jl_mode,
         },
-        ga: ga.into(),
+        optimizer: OptimizerConfig::Ga(manifest.ga.clone()),
         backend: manifest.backend,
-        out: dir.to_path_buf(),
-        quiet,
-        playback: false,
-        no_report: true,
         checkpoint_every: manifest.checkpoint_every,
-        resume: true,
-        force: false,
     }
 }
 
 fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()> {
-    let args = args_for(manifest, job, dir, quiet);
+    let spec = spec_for(manifest, job);
     match job.fitness {
-        Some(_) => commands::optimize(&args),
+        Some(_) => commands::optimize_spec(
+            &spec,
+            &commands::OutputOptions {
+                out: dir.to_path_buf(),
+                existing: Existing::Resume,
+                quiet,
+                playback: false,
+                report: false,
+            },
+        ),
         None => {
-            let s = commands::setup(&args.motion, &args.features, &args.fitness)?;
+            let s = run::setup(&spec)?;
             let p = &s.problem;
-            let w = commands::identity_weights(p)?;
+            let w = run::identity_weights(p)?;
             let ev = p.evaluate(&w);
             let results = ResultsDir::create(dir, Existing::Resume)?;
             Summary::OneToOne(OneToOneSummary {

@@ -19,3 +19,4 @@ pub mod optim;
 pub mod playback;
 pub mod report;
 pub mod results;
+pub mod run;

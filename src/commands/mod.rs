@@ -6,26 +6,20 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use serde::Serialize;
 use serde_json::{json, Value};
 
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::choice::Choice;
-use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};
-use mocap_retarget::io::{num, sha256_file, write_atomic, write_json};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem};
+use mocap_retarget::io::{num, write_atomic, write_json};
 use mocap_retarget::mocap::{
     self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
 };
-use mocap_retarget::optim::{
-    self, summarize, Checkpoint, CheckpointSink, Driver, GaConfig, GenRecord, Observer,
-    OptimizerConfig, Ranking, RunResult, Summary,
-};
+use mocap_retarget::optim::{self, GaConfig, GenRecord, Observer, OptimizerConfig};
 use mocap_retarget::playback;
-use mocap_retarget::results::{
-    self, Best, Existing, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
-    TrajectoryFile,
-};
+use mocap_retarget::results::{self, Existing, ResultsDir, RunConfig, TrajectoryFile};
 use mocap_retarget::robot::Robot;
+use mocap_retarget::run::{self, RunSpec, Setup};
 
 use crate::cli::{
     BenchArgs, Cli, Command, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs, OutFormat,
@@ -44,20 +38,21 @@ use optimize::*;
 use report::*;
 use simulate::*;
 
-pub(crate) use optimize::optimize;
+pub(crate) use optimize::{optimize, optimize_spec, OutputOptions};
 
 /// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md), in the source tree and
 /// embedded in the binary so an installed `mocap-retarget` has it too.
 const DEMO_MOTION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/data/HDM_mm_01-02_03_120.c3d");
 const DEMO_BYTES: &[u8] = include_bytes!("../../data/HDM_mm_01-02_03_120.c3d");
 
-/// A path to the demo motion: the source tree's copy, or the embedded one written to `dir`.
+/// A path to the demo motion: the source tree's copy, or the embedded one written beside the
+/// results folder `dir` (not into it: publishing replaces the folder).
 pub(crate) fn demo_motion(dir: &Path) -> Result<PathBuf> {
     let source = PathBuf::from(DEMO_MOTION);
     if source.is_file() {
         return Ok(source);
     }
-    let copy = dir.join("HDM_mm_01-02_03_120.c3d");
+    let copy = dir.with_file_name("HDM_mm_01-02_03_120.c3d");
     if !copy.is_file() {
         write_atomic(&copy, DEMO_BYTES)?;
     }
@@ -153,51 +148,6 @@ pub(crate) fn features_of(
         .features(&set, &f.options(), robot.reach())
         .with_context(|| format!("{}", m.file.display()))?;
     Ok((prepared, features))
-}
-
-/// The resolved problem of an optimize/evaluate call.
-pub(crate) struct Setup {
-    pub(crate) prepared: Prepared,
-    pub(crate) set: MarkerSet,
-    pub(crate) problem: Problem,
-}
-
-pub(crate) fn setup(m: &MotionArgs, f: &FeatureArgs, fit: &FitnessArgs) -> Result<Setup> {
-    let robot = Robot::load(&fit.robot)?;
-    let set = MarkerSet::load(&f.markers)?;
-    if fit.fitness.needs_pairs() && !set.has_pairs() && set.name != "raw" {
-        bail!(
-            "fitness `{}` needs a marker set with paired robot joints; `{}` has none (use arm2 … arm8 or add `joint = N` to members)",
-            fit.fitness.name(),
-            set.name
-        );
-    }
-    let (prepared, features) = features_of(m, f, &robot)?;
-    let problem = Problem::new(robot, features, fit.params())?;
-    Ok(Setup {
-        prepared,
-        set,
-        problem,
-    })
-}
-
-/// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).
-pub(crate) fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
-    let (rows, cols) = (p.dof(), p.columns());
-    if p.markers() != rows {
-        bail!(
-            "one-to-one needs as many virtual markers as robot joints: the set has {}, robot `{}` has {} (use arm6 for a 6-DOF arm)",
-            p.markers(),
-            p.robot.name,
-            rows
-        );
-    }
-    let per = cols / rows;
-    let mut w = vec![0.0; rows * cols];
-    for i in 0..rows {
-        w[i * cols + i * per + per - 1] = 1.0;
-    }
-    Ok(w)
 }
 
 /// A best.json records the problem its W was optimised for; refuse one made for another

@@ -36,53 +36,45 @@ impl Observer for Progress {
     }
 }
 
-/// checkpoint.json: the driver's checkpoint and the configuration it belongs to.
-#[derive(Serialize, serde::Deserialize)]
-pub(crate) struct CheckpointFile {
-    fingerprint: String,
-    checkpoint: Checkpoint,
-}
-
-/// Writes checkpoint.json every `every` generations.
-struct FileSink<'a> {
-    path: PathBuf,
-    fingerprint: &'a str,
-    every: usize,
-}
-
-impl CheckpointSink for FileSink<'_> {
-    fn every(&self) -> usize {
-        self.every
-    }
-    fn save(&mut self, checkpoint: &Checkpoint) -> mocap_retarget::Result<()> {
-        let file = CheckpointFile {
-            fingerprint: self.fingerprint.to_string(),
-            checkpoint: checkpoint.clone(),
-        };
-        let text = serde_json::to_string(&file).map_err(|e| mocap_retarget::Error::Data {
-            context: self.path.display().to_string(),
-            what: e.to_string(),
-        })?;
-        write_atomic(&self.path, text.as_bytes())
-    }
-}
-
-/// Matrix rows of a genome.
-pub(crate) fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
-    w.chunks(cols).map(|r| r.to_vec()).collect()
+/// How `optimize` and `demo` treat the results folder and what they do after the optimiser.
+pub(crate) struct OutputOptions {
+    pub(crate) out: PathBuf,
+    pub(crate) existing: Existing,
+    pub(crate) quiet: bool,
+    pub(crate) playback: bool,
+    pub(crate) report: bool,
 }
 
 pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
-    let cfg = args.ga.config()?;
-    let s = setup(&args.motion, &args.features, &args.fitness)?;
+    let spec = RunSpec::try_from(args)?;
+    let existing = match (args.resume, args.force) {
+        (true, _) => Existing::Resume,
+        (false, true) => Existing::Replace,
+        (false, false) => Existing::Refuse,
+    };
+    optimize_spec(
+        &spec,
+        &OutputOptions {
+            out: args.out.clone(),
+            existing,
+            quiet: args.quiet,
+            playback: args.playback,
+            report: !args.no_report,
+        },
+    )
+}
+
+/// Optimises `spec` into a results folder: staged, played back and reported on there, then
+/// published in one step.
+pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
+    let s = run::setup(spec)?;
     let genes = s.problem.genes();
-    cfg.validate(genes)?;
-    let (mut eval, chosen) = backend::create(args.backend, &s.problem)?;
+    let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
     let backend_desc = eval.describe();
-    if !args.quiet {
+    if !o.quiet {
         eprintln!(
             "{}: {} frames, marker set {} (n = {}), robot {} (M = {}), {} genes, backend {}",
-            args.motion.file.display(),
+            spec.motion.display(),
             s.problem.frames(),
             s.set.name,
             s.problem.markers(),
@@ -94,68 +86,23 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
     }
     // Locked and staged before any work: an unwritable or busy --out fails now, and the
     // folder appears complete or not at all.
-    let existing = match (args.resume, args.force) {
-        (true, _) => Existing::Resume,
-        (false, true) => Existing::Replace,
-        (false, false) => Existing::Refuse,
-    };
-    let dir = ResultsDir::create(&args.out, existing)?;
+    let dir = ResultsDir::create(&o.out, o.existing)?;
     let work = dir.work().to_path_buf();
-    let started = Instant::now();
-    let fingerprint = serde_json::to_string(&json!({
-        "motion_sha256": sha256_file(&args.motion.file)?,
-        "load": args.motion.load_options()?,
-        "backend": chosen.name(),
-        "markers": args.features.markers,
-        "robot": s.problem.robot,
-        "features": args.features.options(),
-        "fitness": s.problem.params,
-        "ga": cfg,
-    }))?;
-    let ckpt_path = dir.checkpoint();
-    let mut resume: Option<Checkpoint> = None;
-    if args.resume && ckpt_path.exists() {
-        let text = std::fs::read_to_string(&ckpt_path)
-            .with_context(|| format!("reading {}", ckpt_path.display()))?;
-        let ck: CheckpointFile = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a checkpoint", ckpt_path.display()))?;
-        if ck.fingerprint != fingerprint {
-            bail!(
-                "{}: the checkpoint was written for a different configuration; remove it or use another --out",
-                ckpt_path.display()
-            );
-        }
-        resume = Some(ck.checkpoint);
-    }
-    let mut progress = Progress::new(args.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
-    if let (Some(b), Some(ck)) = (&progress.bar, &resume) {
-        let done = ck.completed.len() * (cfg.gens + 1)
-            + ck.current.as_ref().map_or(0, |c| c.logbook.len());
-        b.set_position(done as u64);
-    }
-    let driver = Driver::new(OptimizerConfig::Ga(cfg.clone()), genes, Ranking::Fitness)?;
-    let mut sink = FileSink {
-        path: ckpt_path.clone(),
-        fingerprint: &fingerprint,
-        every: args.checkpoint_every,
-    };
-    let results = driver.run(eval.as_mut(), &mut progress, &mut sink, resume)?;
+    let cfg = spec.ga();
+    let mut progress = Progress::new(o.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
+    let outcome = run::optimize(
+        spec,
+        &s,
+        eval.as_mut(),
+        chosen,
+        &backend_desc,
+        &dir,
+        &mut progress,
+    )?;
     if let Some(b) = &progress.bar {
         b.finish_and_clear();
     }
-    let wall = started.elapsed().as_secs_f64();
-    let summary = summarize(&results);
-    write_results(
-        &work,
-        args,
-        &cfg,
-        &s,
-        &backend_desc,
-        &results,
-        &summary,
-        wall,
-    )?;
-    if args.playback {
+    if o.playback {
         playback(&PlaybackArgs {
             input: work.clone(),
             motion: None,
@@ -166,135 +113,21 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
             out: None,
         })?;
     }
-    if !args.no_report {
+    if o.report {
         report(&work)?;
     }
     let published = dir.publish()?;
-    if !args.quiet {
-        print_summary(&published, &s, &results, &summary, wall);
-        if !args.no_report {
+    if !o.quiet {
+        print_summary(&published, &s, &outcome);
+        if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
         }
     }
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn write_results(
-    out: &Path,
-    args: &OptimizeArgs,
-    cfg: &GaConfig,
-    s: &Setup,
-    backend_desc: &str,
-    results: &[RunResult],
-    summary: &Summary,
-    wall: f64,
-) -> Result<()> {
-    let p = &s.problem;
-    let cols = p.columns();
-    RunConfig {
-        program: env!("CARGO_PKG_NAME").into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        motion: std::fs::canonicalize(&args.motion.file)
-            .unwrap_or_else(|_| args.motion.file.clone())
-            .display()
-            .to_string(),
-        motion_sha256: sha256_file(&args.motion.file)?,
-        load: args.motion.load_options()?,
-        markers: args.features.markers.clone(),
-        robot: args.fitness.robot.clone(),
-        backend_requested: args.backend.name().into(),
-        backend: backend_desc.to_string(),
-        features: args.features.options(),
-        fitness: p.params,
-        ga: cfg.clone(),
-        genes: p.genes(),
-        indpb_resolved: cfg.indpb_for(p.genes()),
-        marker_set: s.set.clone(),
-        robot_definition: p.robot.clone(),
-    }
-    .write(out)?;
-    results::write_logbook(out, results)?;
-    let per_run: Vec<RunBest> = results
-        .iter()
-        .map(|r| {
-            let ev = p.evaluate(&r.best);
-            RunBest {
-                run: r.run,
-                seed: r.seed,
-                fitness: r.best_fitness,
-                fitness_ref: ev.fitness,
-                mean_d: ev.mean_d,
-                mean_v: ev.mean_v,
-                mean_e: ev.mean_e,
-                weights: weights_matrix(&r.best, cols),
-                metrics: ev.metrics,
-            }
-        })
-        .collect();
-    let best = &results[summary.best_run];
-    Best {
-        program: env!("CARGO_PKG_NAME").into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        seed: cfg.seed,
-        motion: args.motion.file.display().to_string(),
-        marker_set: s.set.name.clone(),
-        markers: p.features.names.clone(),
-        pairs: p.features.pairs.clone(),
-        angles: p.features.angle_mode,
-        robot: p.robot.clone(),
-        fitness: p.params,
-        backend: backend_desc.to_string(),
-        weights: weights_matrix(&best.best, cols),
-        overall: per_run[summary.best_run].clone(),
-        runs: per_run,
-    }
-    .write(out)?;
-    TrajectoryFile::at_rate(p.features.fps, p.dof(), p.joint_angles(&best.best))
-        .write(&out.join(TrajectoryFile::FILE))?;
-    SummaryFile::Optimize(OptimizeSummary {
-        motion: args.motion.file.display().to_string(),
-        marker_set: s.set.name.clone(),
-        fitness: p.params.kind.name().into(),
-        backend: backend_desc.to_string(),
-        pop: cfg.pop,
-        gens: cfg.gens,
-        runs: cfg.runs,
-        seed: cfg.seed,
-        avg_min: summary.avg_min,
-        avg_max: summary.avg_max,
-        avg_avg: summary.avg_avg,
-        avg_std: summary.avg_std,
-        best: summary.best,
-        best_run: summary.best_run,
-        frames: p.frames(),
-        filled_samples: filled_samples(s)?,
-        wall_s: wall,
-        s_per_generation: wall / (cfg.runs * (cfg.gens + 1)) as f64,
-    })
-    .write(out)?;
-    Ok(())
-}
-
-/// §1.3's report: gap-filled samples of every label the marker set uses.
-pub(crate) fn filled_samples(s: &Setup) -> Result<std::collections::BTreeMap<String, usize>> {
-    let resolved = s.set.resolve(&s.prepared.motion, &s.prepared.usable())?;
-    let mut used: Vec<usize> = resolved.slots.iter().flatten().copied().collect();
-    used.sort_unstable();
-    used.dedup();
-    Ok(used
-        .into_iter()
-        .map(|k| (s.prepared.gaps[k].label.clone(), s.prepared.gaps[k].filled))
-        .collect())
-}
-
-pub(crate) fn print_summary(
-    out: &Path,
-    s: &Setup,
-    results: &[RunResult],
-    summary: &Summary,
-    wall: f64,
-) {
+pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) {
+    let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
     println!(
         "{} on {} with {} ({}), {} runs in {:.1} s",
         s.problem.params.kind.name(),
@@ -335,11 +168,19 @@ pub(crate) fn evaluate(
     backend_kind: BackendKind,
     as_json: bool,
 ) -> Result<()> {
-    let s = setup(m, f, fit)?;
+    let spec = crate::cli::run_spec(
+        m,
+        f,
+        fit,
+        OptimizerConfig::Ga(GaConfig::default()),
+        backend_kind,
+        0,
+    )?;
+    let s = run::setup(&spec)?;
     let p = &s.problem;
     let (rows, cols) = (p.dof(), p.columns());
     let w: Vec<f64> = if one_to_one {
-        identity_weights(p).with_context(|| format!("marker set `{}`", s.set.name))?
+        run::identity_weights(p).with_context(|| format!("marker set `{}`", s.set.name))?
     } else {
         let path = weights.expect("clap requires --weights without --one-to-one");
         check_weights_origin(path, &s)?;
@@ -385,42 +226,32 @@ pub(crate) fn evaluate(
 }
 
 pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
-    let args = OptimizeArgs {
-        motion: MotionArgs {
-            file: demo_motion(out)?,
-            up: None,
-            fps: None,
-            asf: None,
-            units: None,
+    let spec = RunSpec {
+        motion: demo_motion(out)?,
+        load: LoadOptions::default(),
+        markers: "full20".into(),
+        robot: "ur5".into(),
+        features: FeatureOptions::default(),
+        fitness: FitnessParams {
+            kind: FitnessKind::Ejdm,
+            ..Default::default()
         },
-        features: FeatureArgs {
-            markers: "full20".into(),
-            angles: mocap::AngleMode::Z,
-            scale: mocap::Scale::Fixed(1.0),
-            root_mode: mocap::RootMode::Frame,
-            no_smooth: false,
-        },
-        fitness: FitnessArgs {
-            robot: "ur5".into(),
-            fitness: FitnessKind::Ejdm,
-            velocity: VelocityMode::Weighted,
-            velocity_weight: 1.0,
-            jl_gamma: 0.5,
-            jl_mode: mocap_retarget::fitness::JlMode::Scale,
-        },
-        ga: (&GaConfig::default()).into(),
+        optimizer: OptimizerConfig::Ga(GaConfig::default()),
         backend: backend_kind,
-        out: out.to_path_buf(),
-        quiet,
-        playback: true,
-        no_report: false,
         checkpoint_every: 0,
-        resume: false,
-        force: true,
     };
     if !quiet {
         eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");
     }
-    optimize(&args)?;
-    Ok(())
+    optimize_spec(
+        &spec,
+        &OutputOptions {
+            out: out.to_path_buf(),
+            // The demo's folder is the demo's: a second demo replaces it.
+            existing: Existing::Replace,
+            quiet,
+            playback: true,
+            report: true,
+        },
+    )
 }

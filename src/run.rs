@@ -1,0 +1,362 @@
+//! One optimisation run, as the library does it for every front end (`optimize`, `demo`,
+//! `experiment`): a validated [`RunSpec`] is resolved into a [`Setup`] (motion read, marker
+//! set and robot loaded, problem built), then [`optimize`] runs the optimiser through the
+//! [`Driver`] on an evaluator and writes every result file into a [`ResultsDir`]'s staging
+//! folder, checkpointing there so that `--resume` continues bit for bit.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::backend::{BackendKind, Evaluator};
+use crate::choice::Choice;
+use crate::error::{Error, Result};
+use crate::fitness::{FitnessParams, Problem};
+use crate::io::{sha256_file, write_atomic};
+use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
+use crate::optim::{
+    summarize, Checkpoint, CheckpointSink, Driver, GaConfig, Observer, OptimizerConfig, Ranking,
+    RunResult, Summary,
+};
+use crate::results::{
+    self, Best, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
+    TrajectoryFile,
+};
+use crate::robot::Robot;
+
+/// Everything that defines an optimisation run, validated before any work starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// The motion file.
+    pub motion: PathBuf,
+    /// How to read it (`--up`, `--fps`, `--asf`, `--units`).
+    pub load: LoadOptions,
+    /// Marker set: a preset name or a TOML path, as given.
+    pub markers: String,
+    /// Robot: a preset name or a file path, as given.
+    pub robot: String,
+    pub features: FeatureOptions,
+    pub fitness: FitnessParams,
+    pub optimizer: OptimizerConfig,
+    pub backend: BackendKind,
+    /// Checkpoint every this many generations (0: never).
+    pub checkpoint_every: usize,
+}
+
+impl RunSpec {
+    /// Checks the numbers that need no data: frame rates, fitness parameters.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(f) = self.load.fps {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(Error::param("fps", f, "must be a finite number > 0"));
+            }
+        }
+        for (name, v) in [
+            ("velocity-weight", self.fitness.velocity_weight),
+            ("jl-gamma", self.fitness.jl_gamma),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The GA configuration (the only optimiser a results folder records today).
+    pub fn ga(&self) -> &GaConfig {
+        match &self.optimizer {
+            OptimizerConfig::Ga(c) => c,
+        }
+    }
+}
+
+/// A spec resolved against its data: the loaded motion, the marker set and the problem.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub prepared: Prepared,
+    pub set: MarkerSet,
+    pub problem: Problem,
+}
+
+/// Loads the robot, the marker set and the motion and builds the problem of `spec`.
+pub fn setup(spec: &RunSpec) -> Result<Setup> {
+    spec.validate()?;
+    let robot = Robot::load(&spec.robot)?;
+    let set = MarkerSet::load(&spec.markers)?;
+    if spec.fitness.kind.needs_pairs() && !set.has_pairs() && set.name != "raw" {
+        return Err(Error::param(
+            "fitness",
+            spec.fitness.kind.name(),
+            format!(
+                "needs a marker set with paired robot joints; `{}` has none (use arm2 … arm8 or \
+                 add `joint = N` to members)",
+                set.name
+            ),
+        ));
+    }
+    let prepared = Prepared::load(&spec.motion, &spec.load)?;
+    let features = prepared
+        .features(&set, &spec.features, robot.reach())
+        .map_err(|e| Error::Data {
+            context: spec.motion.display().to_string(),
+            what: e.to_string(),
+        })?;
+    let problem = Problem::new(robot, features, spec.fitness)?;
+    spec.optimizer.validate(problem.genes())?;
+    Ok(Setup {
+        prepared,
+        set,
+        problem,
+    })
+}
+
+/// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).
+pub fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
+    let (rows, cols) = (p.dof(), p.columns());
+    if p.markers() != rows {
+        return Err(Error::param(
+            "markers",
+            p.markers(),
+            format!(
+                "one-to-one needs as many virtual markers as robot joints, robot `{}` has {rows} \
+                 (use arm6 for a 6-DOF arm)",
+                p.robot.name
+            ),
+        ));
+    }
+    let per = cols / rows;
+    let mut w = vec![0.0; rows * cols];
+    for i in 0..rows {
+        w[i * cols + i * per + per - 1] = 1.0;
+    }
+    Ok(w)
+}
+
+/// Gap-filled samples of every label the marker set uses (§1.3).
+pub fn filled_samples(s: &Setup) -> Result<BTreeMap<String, usize>> {
+    let resolved = s.set.resolve(&s.prepared.motion, &s.prepared.usable())?;
+    let mut used: Vec<usize> = resolved.slots.iter().flatten().copied().collect();
+    used.sort_unstable();
+    used.dedup();
+    Ok(used
+        .into_iter()
+        .map(|k| (s.prepared.gaps[k].label.clone(), s.prepared.gaps[k].filled))
+        .collect())
+}
+
+/// Matrix rows of a genome.
+pub fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
+    w.chunks(cols).map(|r| r.to_vec()).collect()
+}
+
+/// checkpoint.json: the driver's checkpoint and the configuration it belongs to.
+#[derive(Serialize, Deserialize)]
+struct CheckpointFile {
+    fingerprint: String,
+    checkpoint: Checkpoint,
+}
+
+/// Writes checkpoint.json into the staging folder every `every` generations.
+struct FileSink<'a> {
+    path: PathBuf,
+    fingerprint: &'a str,
+    every: usize,
+}
+
+impl CheckpointSink for FileSink<'_> {
+    fn every(&self) -> usize {
+        self.every
+    }
+    fn save(&mut self, checkpoint: &Checkpoint) -> Result<()> {
+        let file = CheckpointFile {
+            fingerprint: self.fingerprint.to_string(),
+            checkpoint: checkpoint.clone(),
+        };
+        let text = serde_json::to_string(&file).map_err(|e| Error::Data {
+            context: self.path.display().to_string(),
+            what: e.to_string(),
+        })?;
+        write_atomic(&self.path, text.as_bytes())
+    }
+}
+
+/// What a finished optimisation reports.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub results: Vec<RunResult>,
+    pub summary: Summary,
+    pub wall_s: f64,
+}
+
+/// Optimises `s` (built from `spec`) on `eval` (whose backend is `chosen`, described as
+/// `backend_desc`) and writes config.toml, logbook.csv, best.json, trajectory.csv and
+/// summary.json into `dir`'s staging folder, continuing from its checkpoint when one is there.
+pub fn optimize(
+    spec: &RunSpec,
+    s: &Setup,
+    eval: &mut dyn Evaluator,
+    chosen: BackendKind,
+    backend_desc: &str,
+    dir: &ResultsDir,
+    obs: &mut dyn Observer,
+) -> Result<Outcome> {
+    let started = Instant::now();
+    let genes = s.problem.genes();
+    let fingerprint = serde_json::to_string(&serde_json::json!({
+        "motion_sha256": sha256_file(&spec.motion)?,
+        "load": spec.load,
+        "backend": chosen.name(),
+        "markers": spec.markers,
+        "robot": s.problem.robot,
+        "features": spec.features,
+        "fitness": s.problem.params,
+        "ga": spec.ga(),
+    }))
+    .map_err(|e| Error::Data {
+        context: "fingerprint".into(),
+        what: e.to_string(),
+    })?;
+    let ckpt_path = dir.checkpoint();
+    let resume = match std::fs::read_to_string(&ckpt_path) {
+        Ok(text) => {
+            let ck: CheckpointFile = serde_json::from_str(&text).map_err(|e| Error::Parse {
+                path: ckpt_path.clone(),
+                what: format!("not a checkpoint: {e}"),
+            })?;
+            if ck.fingerprint != fingerprint {
+                return Err(Error::Data {
+                    context: ckpt_path.display().to_string(),
+                    what: "the checkpoint was written for a different configuration; remove it \
+                           or use another --out"
+                        .into(),
+                });
+            }
+            Some(ck.checkpoint)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(Error::io(&ckpt_path, e)),
+    };
+    let driver = Driver::new(spec.optimizer.clone(), genes, Ranking::Fitness)?;
+    let mut sink = FileSink {
+        path: ckpt_path,
+        fingerprint: &fingerprint,
+        every: spec.checkpoint_every,
+    };
+    let results = driver.run(eval, obs, &mut sink, resume)?;
+    let summary = summarize(&results);
+    let wall_s = started.elapsed().as_secs_f64();
+    write_results(
+        dir.work(),
+        spec,
+        s,
+        backend_desc,
+        &results,
+        &summary,
+        wall_s,
+    )?;
+    Ok(Outcome {
+        results,
+        summary,
+        wall_s,
+    })
+}
+
+/// Writes the result files of finished runs into `out`.
+fn write_results(
+    out: &Path,
+    spec: &RunSpec,
+    s: &Setup,
+    backend_desc: &str,
+    results: &[RunResult],
+    summary: &Summary,
+    wall: f64,
+) -> Result<()> {
+    let p = &s.problem;
+    let cols = p.columns();
+    let cfg = spec.ga();
+    let sha = sha256_file(&spec.motion)?;
+    RunConfig {
+        program: env!("CARGO_PKG_NAME").into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        motion: std::fs::canonicalize(&spec.motion)
+            .unwrap_or_else(|_| spec.motion.clone())
+            .display()
+            .to_string(),
+        motion_sha256: sha,
+        load: spec.load.clone(),
+        markers: spec.markers.clone(),
+        robot: spec.robot.clone(),
+        backend_requested: spec.backend.name().into(),
+        backend: backend_desc.to_string(),
+        features: spec.features,
+        fitness: p.params,
+        ga: cfg.clone(),
+        genes: p.genes(),
+        indpb_resolved: cfg.indpb_for(p.genes()),
+        marker_set: s.set.clone(),
+        robot_definition: p.robot.clone(),
+    }
+    .write(out)?;
+    results::write_logbook(out, results)?;
+    let per_run: Vec<RunBest> = results
+        .iter()
+        .map(|r| {
+            let ev = p.evaluate(&r.best);
+            RunBest {
+                run: r.run,
+                seed: r.seed,
+                fitness: r.best_fitness,
+                fitness_ref: ev.fitness,
+                mean_d: ev.mean_d,
+                mean_v: ev.mean_v,
+                mean_e: ev.mean_e,
+                weights: weights_matrix(&r.best, cols),
+                metrics: ev.metrics,
+            }
+        })
+        .collect();
+    let best = &results[summary.best_run];
+    let motion = spec.motion.display().to_string();
+    Best {
+        program: env!("CARGO_PKG_NAME").into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        seed: cfg.seed,
+        motion: motion.clone(),
+        marker_set: s.set.name.clone(),
+        markers: p.features.names.clone(),
+        pairs: p.features.pairs.clone(),
+        angles: p.features.angle_mode,
+        robot: p.robot.clone(),
+        fitness: p.params,
+        backend: backend_desc.to_string(),
+        weights: weights_matrix(&best.best, cols),
+        overall: per_run[summary.best_run].clone(),
+        runs: per_run,
+    }
+    .write(out)?;
+    TrajectoryFile::at_rate(p.features.fps, p.dof(), p.joint_angles(&best.best))
+        .write(&out.join(TrajectoryFile::FILE))?;
+    SummaryFile::Optimize(OptimizeSummary {
+        motion,
+        marker_set: s.set.name.clone(),
+        fitness: p.params.kind.name().into(),
+        backend: backend_desc.to_string(),
+        pop: cfg.pop,
+        gens: cfg.gens,
+        runs: cfg.runs,
+        seed: cfg.seed,
+        avg_min: summary.avg_min,
+        avg_max: summary.avg_max,
+        avg_avg: summary.avg_avg,
+        avg_std: summary.avg_std,
+        best: summary.best,
+        best_run: summary.best_run,
+        frames: p.frames(),
+        filled_samples: filled_samples(s)?,
+        wall_s: wall,
+        s_per_generation: wall / (cfg.runs * (cfg.gens + 1)) as f64,
+    })
+    .write(out)
+}
