@@ -68,6 +68,9 @@ pub enum Error {
     /// A results folder exists and the run was not told to resume or replace it.
     #[error("{path} exists; pass --resume to continue it or --force to replace it")]
     Exists { path: PathBuf },
+    /// An experiment manifest, job folder or shard set is unusable; the message says where.
+    #[error("{0}")]
+    Experiment(String),
     /// A TOML or JSON document failed to parse.
     #[error("{path}: {what}")]
     Parse { path: PathBuf, what: String },

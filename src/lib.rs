@@ -8,6 +8,7 @@
 
 pub mod choice;
 pub mod error;
+pub mod experiment;
 pub mod mocap;
 pub mod robot;
 

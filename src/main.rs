@@ -2,7 +2,6 @@
 
 mod cli;
 mod commands;
-mod experiment;
 
 use clap::Parser;
 

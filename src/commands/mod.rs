@@ -22,23 +22,25 @@ use mocap_retarget::robot::Robot;
 use mocap_retarget::run::{self, RunSpec, Setup};
 
 use crate::cli::{
-    BenchArgs, Cli, Command, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs, OutFormat,
-    PlaybackArgs,
+    BenchArgs, Cli, Command, ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs,
+    OutFormat, PlaybackArgs,
 };
 
 mod bench;
+mod experiment;
 mod motion;
 mod optimize;
 mod report;
 mod simulate;
 
 use bench::*;
+use experiment::*;
 use motion::*;
 use optimize::*;
 use report::*;
 use simulate::*;
 
-pub(crate) use optimize::{optimize, optimize_spec, OutputOptions};
+pub(crate) use optimize::optimize;
 
 /// The bundled demo motion (HDM05, CC BY-SA 3.0; see data/README.md), in the source tree and
 /// embedded in the binary so an installed `mocap-retarget` has it too.
@@ -117,9 +119,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Devices { json } => devices(json),
         Command::Experiment(cmd) => match cmd.sub {
             Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
-                crate::experiment::merge(&dirs, &out)
+                Ok(mocap_retarget::experiment::merge(&dirs, &out)?)
             }
-            None => crate::experiment::run(&cmd.run),
+            None => experiment(&cmd.run),
         },
     }
 }

@@ -8,7 +8,7 @@ pub(crate) struct Progress {
 }
 
 impl Progress {
-    fn new(quiet: bool, total: u64) -> Progress {
+    pub(crate) fn new(quiet: bool, total: u64) -> Progress {
         let bar = (!quiet).then(|| {
             let b = indicatif::ProgressBar::new(total);
             b.set_style(

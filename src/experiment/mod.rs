@@ -2,28 +2,55 @@
 //! checkpoints and resume, deterministic sharding and merging, and thesis-style tables.
 //!
 //! Jobs run one after another; each job's backend already uses every core (rayon over
-//! individuals, or the GPU), so running jobs side by side would only contend.
+//! individuals, or the GPU), so running jobs side by side would only contend. What happens is
+//! reported through [`Hooks`]; nothing here prints.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use crate::backend::{self, BackendKind};
+use crate::choice::Choice;
+use crate::error::{Error, Result};
+use crate::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
+use crate::io::{num, write_atomic, write_json};
+use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
+use crate::optim::{GaConfig, GenRecord, Observer, OptimizerConfig};
+use crate::results::{Existing, Lock, OneToOneSummary, ResultsDir, Summary};
+use crate::robot::Robot;
+use crate::run::{self, RunSpec};
+
+/// Returns an experiment error from a format string.
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err(Error::Experiment(format!($($t)*)))
+    };
+}
+
+/// anyhow-style context for the many file and parse steps of an experiment.
+trait Context<T> {
+    fn context(self, what: &str) -> Result<T>;
+    fn with_context<S: std::fmt::Display>(self, what: impl FnOnce() -> S) -> Result<T>;
+}
+
+impl<T> Context<T> for Option<T> {
+    fn context(self, what: &str) -> Result<T> {
+        self.ok_or_else(|| Error::Experiment(what.to_string()))
+    }
+    fn with_context<S: std::fmt::Display>(self, what: impl FnOnce() -> S) -> Result<T> {
+        self.ok_or_else(|| Error::Experiment(what().to_string()))
+    }
+}
+
+impl<T, E: std::fmt::Display> Context<T> for std::result::Result<T, E> {
+    fn context(self, what: &str) -> Result<T> {
+        self.map_err(|e| Error::Experiment(format!("{what}: {e}")))
+    }
+    fn with_context<S: std::fmt::Display>(self, what: impl FnOnce() -> S) -> Result<T> {
+        self.map_err(|e| Error::Experiment(format!("{}: {e}", what())))
+    }
+}
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-
-use mocap_retarget::backend::BackendKind;
-use mocap_retarget::choice::Choice;
-use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
-use mocap_retarget::io::{num, write_atomic, write_json};
-use mocap_retarget::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
-use mocap_retarget::optim::{GaConfig, GenRecord, OptimizerConfig};
-use mocap_retarget::results::{Existing, OneToOneSummary, ResultsDir, Summary};
-use mocap_retarget::robot::Robot;
-use mocap_retarget::run::{self, RunSpec};
-
-use crate::cli::ExperimentArgs;
-use crate::commands;
 
 /// The experiment manifest (TOML). Unknown keys are errors.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -183,7 +210,7 @@ impl Manifest {
         self.problem
             .scale
             .parse::<Scale>()
-            .map_err(|e| anyhow::anyhow!("manifest: problem.scale: {e}"))?;
+            .map_err(|e| Error::Experiment(format!("manifest: problem.scale: {e}")))?;
         for (gi, g) in self.grids.iter().enumerate() {
             let here = format!("manifest: grid[{gi}] `{}`", g.name);
             if g.markers.is_empty() && g.one_to_one.is_empty() {
@@ -241,14 +268,15 @@ impl Manifest {
     /// What a finished job's results depend on besides the job itself; a job folder computed
     /// under another configuration is not silently reused.
     fn fingerprint(&self, job: &Job) -> Result<String> {
-        Ok(serde_json::to_string(&json!({
+        serde_json::to_string(&json!({
             "job": job,
-            "motion_sha256": mocap_retarget::io::sha256_file(&job.motion)?,
+            "motion_sha256": crate::io::sha256_file(&job.motion)?,
             "robot": self.robot,
             "backend": self.backend,
             "ga": self.ga,
             "problem": self.problem,
-        }))?)
+        }))
+        .context("fingerprint")
     }
 
     /// The job list, in a fixed order (grid, motion, marker set, fitness).
@@ -328,63 +356,35 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
     Ok((i, n))
 }
 
-pub fn run(args: &ExperimentArgs) -> Result<()> {
-    let started = Instant::now();
-    let manifest = match (&args.manifest, &args.preset) {
-        (Some(path), None) => Manifest::load(path)?,
-        (None, Some(p)) if p == "thesis" => {
-            let mut motions = Vec::new();
-            if let Some(dir) = &args.data {
-                let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-                    .with_context(|| format!("--data {}", dir.display()))?
-                    .filter_map(|e| e.ok().map(|e| e.path()))
-                    .filter(|p| {
-                        let name = p
-                            .file_name()
-                            .map(|n| n.to_string_lossy().to_string())
-                            .unwrap_or_default();
-                        name.starts_with("HDM") && name.to_ascii_lowercase().ends_with(".c3d")
-                    })
-                    .collect();
-                found.sort();
-                motions = found;
-            }
-            if motions.is_empty() {
-                let out = args
-                    .out
-                    .as_ref()
-                    .context("experiment: --out DIR is required")?;
-                let bundled = commands::demo_motion(out)?;
-                eprintln!(
-                    "experiment: no HDM05 C3D files (HDM*.c3d) in {}; running on the bundled motion {}",
-                    args.data.as_ref().map_or("(no --data given)".into(), |d| d.display().to_string()),
-                    bundled.display()
-                );
-                motions.push(bundled);
-            }
-            thesis_manifest(motions)
-        }
-        (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis)"),
-        _ => bail!("give a MANIFEST.toml or --preset thesis"),
-    };
-    let mut manifest = manifest;
-    if let Some(b) = args.backend {
-        manifest.backend = b;
-    }
-    if let Some(p) = args.pop {
-        manifest.ga.pop = p;
-    }
-    if let Some(g) = args.gens {
-        manifest.ga.gens = g;
-    }
-    if let Some(r) = args.runs {
-        manifest.ga.runs = r;
-    }
+/// Receives what an experiment does, job by job (the binary prints it and shows progress).
+pub trait Hooks {
+    /// The job list is known: `all` jobs, `mine` in this shard.
+    fn start(&mut self, all: usize, mine: usize, shard: (usize, usize), out: &Path);
+    /// Job `k` (0-based) of this shard was finished earlier and is kept.
+    fn kept(&mut self, k: usize, n: usize, job: &Job);
+    /// Job `k` starts; returns the observer of its optimisation (progress).
+    fn job(&mut self, k: usize, n: usize, job: &Job) -> Box<dyn Observer>;
+}
+
+/// How to run a manifest's jobs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Continue interrupted jobs from their checkpoints.
+    pub resume: bool,
+    /// This shard (1-based I of N).
+    pub shard: (usize, usize),
+}
+
+/// Runs this shard's jobs of a validated manifest into `out` (finished jobs are kept, never
+/// recomputed), then writes the tables and plots of every finished job there.
+pub fn run(manifest: &Manifest, out: &Path, opts: RunOptions, hooks: &mut dyn Hooks) -> Result<()> {
     manifest.validate()?;
-    let (shard_i, shard_n) = match &args.shard {
-        Some(s) => parse_shard(s)?,
-        None => (1, 1),
-    };
+    let (shard_i, shard_n) = opts.shard;
+    if shard_n == 0 || shard_i == 0 || shard_i > shard_n {
+        bail!("shard {shard_i}/{shard_n}: need 1 ≤ I ≤ N");
+    }
+    // One experiment writer per folder.
+    let _lock = Lock::acquire(out)?;
     let all = manifest.jobs();
     let mine: Vec<&Job> = all
         .iter()
@@ -392,22 +392,15 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
         .filter(|(k, _)| k % shard_n == shard_i - 1)
         .map(|(_, j)| j)
         .collect();
-    let out = args
-        .out
-        .as_ref()
-        .context("experiment: --out DIR is required")?;
     std::fs::create_dir_all(out.join("jobs"))
         .with_context(|| format!("creating {}", out.display()))?;
     write_atomic(
         &out.join("manifest.toml"),
-        toml::to_string_pretty(&manifest)?.as_bytes(),
+        toml::to_string_pretty(manifest)
+            .context("manifest.toml")?
+            .as_bytes(),
     )?;
-    eprintln!(
-        "experiment: {} jobs in all, {} in shard {shard_i}/{shard_n}, results in {}",
-        all.len(),
-        mine.len(),
-        out.display()
-    );
+    hooks.start(all.len(), mine.len(), opts.shard, out);
     for (k, job) in mine.iter().enumerate() {
         let dir = out.join("jobs").join(&job.id);
         let work = ResultsDir::work_path(&dir)?;
@@ -425,35 +418,41 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             }
         }
         if dir.join("summary.json").is_file() {
-            eprintln!(
-                "[{}/{}] {} finished earlier; kept",
-                k + 1,
-                mine.len(),
-                job.id
-            );
+            hooks.kept(k, mine.len(), job);
             continue;
         }
-        if work.exists() && !args.resume {
+        if work.exists() && !opts.resume {
             bail!(
                 "{} exists from an earlier, unfinished run; add --resume to continue it",
                 work.display()
             );
         }
-        eprintln!("[{}/{}] {}", k + 1, mine.len(), job.id);
+        let mut obs = hooks.job(k, mine.len(), job);
         // job.json first, in the staging folder the job publishes: a job with summary.json
         // but no job.json never exists.
-        let mut record = serde_json::to_value(job)?;
+        let mut record = serde_json::to_value(job).context("job.json")?;
         record["fingerprint"] = json!(fingerprint);
         write_json(&work.join("job.json"), &record)?;
-        run_job(&manifest, job, &dir, args.quiet)?;
+        run_job(manifest, job, &dir, obs.as_mut())?;
     }
-    aggregate(std::slice::from_ref(out), out)?;
-    eprintln!(
-        "experiment: done in {:.1} s; tables in {}",
-        started.elapsed().as_secs_f64(),
-        out.join("tables.md").display()
-    );
-    Ok(())
+    aggregate(std::slice::from_ref(&out.to_path_buf()), out)
+}
+
+/// The HDM05 C3D files (`HDM*.c3d`) in `dir`, sorted, for the thesis preset.
+pub fn hdm05_motions(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("--data {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default();
+            name.starts_with("HDM") && name.to_ascii_lowercase().ends_with(".c3d")
+        })
+        .collect();
+    found.sort();
+    Ok(found)
 }
 
 /// The run specification of a job (one-to-one jobs evaluate W = I on the §6 metrics; bcdm
@@ -484,25 +483,19 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
     }
 }
 
-fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()> {
+fn run_job(manifest: &Manifest, job: &Job, dir: &Path, obs: &mut dyn Observer) -> Result<()> {
     let spec = spec_for(manifest, job);
+    let s = run::setup(&spec)?;
+    let results = ResultsDir::create(dir, Existing::Resume)?;
     match job.fitness {
-        Some(_) => commands::optimize_spec(
-            &spec,
-            &commands::OutputOptions {
-                out: dir.to_path_buf(),
-                existing: Existing::Resume,
-                quiet,
-                playback: false,
-                report: false,
-            },
-        ),
+        Some(_) => {
+            let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
+            let desc = eval.describe();
+            run::optimize(&spec, &s, eval.as_mut(), chosen, &desc, &results, obs)?;
+        }
         None => {
-            let s = run::setup(&spec)?;
             let p = &s.problem;
-            let w = run::identity_weights(p)?;
-            let ev = p.evaluate(&w);
-            let results = ResultsDir::create(dir, Existing::Resume)?;
+            let ev = p.evaluate(&run::identity_weights(p)?);
             Summary::OneToOne(OneToOneSummary {
                 kind: "one-to-one".into(),
                 motion: job.motion.display().to_string(),
@@ -512,10 +505,10 @@ fn run_job(manifest: &Manifest, job: &Job, dir: &Path, quiet: bool) -> Result<()
                 metrics: ev.metrics,
             })
             .write(results.work())?;
-            results.publish()?;
-            Ok(())
         }
     }
+    results.publish()?;
+    Ok(())
 }
 
 /// One row of results.csv.
@@ -548,7 +541,8 @@ fn read_json(path: &Path) -> Result<Value> {
 }
 
 fn row_of(dir: &Path) -> Result<Row> {
-    let job: Job = serde_json::from_value(read_json(&dir.join("job.json"))?)?;
+    let job: Job = serde_json::from_value(read_json(&dir.join("job.json"))?)
+        .with_context(|| format!("{}", dir.join("job.json").display()))?;
     let summary = read_json(&dir.join("summary.json"))?;
     let motion = job
         .motion
@@ -586,7 +580,7 @@ fn row_of(dir: &Path) -> Result<Row> {
         .as_array()
         .map(|r| r.iter().filter_map(|x| f(x, "fitness")).collect())
         .unwrap_or_default();
-    let logbook = mocap_retarget::results::read_logbook(&dir.join("logbook.csv"))?;
+    let logbook = crate::results::read_logbook(&dir.join("logbook.csv"))?;
     Ok(Row {
         grid: job.grid,
         motion,
@@ -754,12 +748,12 @@ fn plots(rows: &[&Row], out: &Path) -> Result<()> {
             .map(|r| (label(r), r.final_best.clone()))
             .collect();
         let stem = sanitize(&format!("{grid}__{motion}"));
-        mocap_retarget::report::plots::convergence_svg(
+        crate::report::plots::convergence_svg(
             &out.join(format!("convergence__{stem}.svg")),
             &format!("Convergence — {grid}, {motion}"),
             &conv,
         )?;
-        mocap_retarget::report::plots::box_svg(
+        crate::report::plots::box_svg(
             &out.join(format!("final_best__{stem}.svg")),
             &format!("Final best fitness per configuration — {grid}, {motion}"),
             &boxes,
@@ -774,7 +768,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
     if dirs.is_empty() {
         bail!("experiment merge: give at least one shard folder");
     }
-    std::fs::create_dir_all(out.join("jobs"))?;
+    std::fs::create_dir_all(out.join("jobs")).map_err(|e| Error::io(out.join("jobs"), e))?;
     let mut manifest_written = false;
     for d in dirs {
         let jobs = d.join("jobs");
@@ -797,10 +791,14 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
             if src.canonicalize().ok() == dst.canonicalize().ok() {
                 continue;
             }
-            std::fs::create_dir_all(&dst)?;
-            for f in std::fs::read_dir(&src)?.flatten() {
+            std::fs::create_dir_all(&dst).map_err(|e| Error::io(&dst, e))?;
+            for f in std::fs::read_dir(&src)
+                .map_err(|e| Error::io(&src, e))?
+                .flatten()
+            {
                 if f.path().is_file() {
-                    std::fs::copy(f.path(), dst.join(f.file_name()))?;
+                    std::fs::copy(f.path(), dst.join(f.file_name()))
+                        .map_err(|e| Error::io(f.path(), e))?;
                 }
             }
         }

@@ -1,0 +1,92 @@
+//! `experiment` and `experiment merge`: the manifest (or the thesis preset) from the command
+//! line, progress on stderr, the library's job runner.
+
+use super::*;
+
+use mocap_retarget::experiment::{self, Hooks, Job, Manifest, RunOptions};
+
+/// Prints the job list and shows each job's progress.
+struct Printer {
+    quiet: bool,
+    /// Generations a job records (all runs), the length of its progress bar.
+    generations: u64,
+}
+
+impl Hooks for Printer {
+    fn start(&mut self, all: usize, mine: usize, (i, n): (usize, usize), out: &Path) {
+        eprintln!(
+            "experiment: {all} jobs in all, {mine} in shard {i}/{n}, results in {}",
+            out.display()
+        );
+    }
+    fn kept(&mut self, k: usize, n: usize, job: &Job) {
+        eprintln!("[{}/{n}] {} finished earlier; kept", k + 1, job.id);
+    }
+    fn job(&mut self, k: usize, n: usize, job: &Job) -> Box<dyn Observer> {
+        eprintln!("[{}/{n}] {}", k + 1, job.id);
+        Box::new(Progress::new(self.quiet, self.generations))
+    }
+}
+
+pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
+    let started = Instant::now();
+    let out = args
+        .out
+        .as_ref()
+        .context("experiment: --out DIR is required")?;
+    let mut manifest = match (&args.manifest, &args.preset) {
+        (Some(path), None) => Manifest::load(path)?,
+        (None, Some(p)) if p == "thesis" => {
+            let mut motions = match &args.data {
+                Some(dir) => experiment::hdm05_motions(dir)?,
+                None => Vec::new(),
+            };
+            if motions.is_empty() {
+                let bundled = demo_motion(out)?;
+                eprintln!(
+                    "experiment: no HDM05 C3D files (HDM*.c3d) in {}; running on the bundled motion {}",
+                    args.data.as_ref().map_or("(no --data given)".into(), |d| d.display().to_string()),
+                    bundled.display()
+                );
+                motions.push(bundled);
+            }
+            experiment::thesis_manifest(motions)
+        }
+        (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis)"),
+        _ => bail!("give a MANIFEST.toml or --preset thesis"),
+    };
+    if let Some(b) = args.backend {
+        manifest.backend = b;
+    }
+    if let Some(p) = args.pop {
+        manifest.ga.pop = p;
+    }
+    if let Some(g) = args.gens {
+        manifest.ga.gens = g;
+    }
+    if let Some(r) = args.runs {
+        manifest.ga.runs = r;
+    }
+    let shard = match &args.shard {
+        Some(s) => experiment::parse_shard(s)?,
+        None => (1, 1),
+    };
+    experiment::run(
+        &manifest,
+        out,
+        RunOptions {
+            resume: args.resume,
+            shard,
+        },
+        &mut Printer {
+            quiet: args.quiet,
+            generations: (manifest.ga.runs * (manifest.ga.gens + 1)) as u64,
+        },
+    )?;
+    eprintln!(
+        "experiment: done in {:.1} s; tables in {}",
+        started.elapsed().as_secs_f64(),
+        out.join("tables.md").display()
+    );
+    Ok(())
+}
