@@ -7,9 +7,12 @@
 //! and the hall of fame. Every optimiser sees the same problem: genomes of L real genes
 //! (W row-major), values ranked by the §10 order ([`Ranking`]).
 //!
+//! Optimisers: [`Ga`] (§7, the default) and [`Cmaes`] (sep- or full CMA-ES with IPOP restarts).
+//!
 //! Adding an optimiser: implement [`Optimizer`] in a new file with a serde-serialisable state,
 //! add a variant to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`].
 
+pub mod cmaes;
 pub mod driver;
 pub mod ga;
 pub mod ops;
@@ -20,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 
+pub use cmaes::{Cmaes, CmaesConfig, CmaesParams};
 pub use driver::{
     stats, summarize, Checkpoint, CheckpointSink, Driver, GenRecord, NoCheckpoints, Observer,
     RunProgress, RunResult, Silent, Summary,
@@ -132,27 +136,32 @@ pub trait Optimizer {
 #[serde(rename_all = "kebab-case")]
 pub enum AnyOptimizer {
     Ga(Ga),
+    Cmaes(Cmaes),
 }
 
 impl Optimizer for AnyOptimizer {
     fn genes(&self) -> usize {
         match self {
             AnyOptimizer::Ga(o) => o.genes(),
+            AnyOptimizer::Cmaes(o) => o.genes(),
         }
     }
     fn ask(&mut self) -> Result<Request> {
         match self {
             AnyOptimizer::Ga(o) => o.ask(),
+            AnyOptimizer::Cmaes(o) => o.ask(),
         }
     }
     fn tell(&mut self, values: &[Value], gradients: Option<&[f64]>) -> Result<Option<Generation>> {
         match self {
             AnyOptimizer::Ga(o) => o.tell(values, gradients),
+            AnyOptimizer::Cmaes(o) => o.tell(values, gradients),
         }
     }
     fn done(&self) -> bool {
         match self {
             AnyOptimizer::Ga(o) => o.done(),
+            AnyOptimizer::Cmaes(o) => o.done(),
         }
     }
 }
@@ -162,6 +171,7 @@ impl Optimizer for AnyOptimizer {
 #[serde(rename_all = "kebab-case")]
 pub enum OptimizerConfig {
     Ga(GaConfig),
+    Cmaes(CmaesConfig),
 }
 
 impl OptimizerConfig {
@@ -169,30 +179,36 @@ impl OptimizerConfig {
     pub fn name(&self) -> &'static str {
         match self {
             OptimizerConfig::Ga(_) => "ga",
+            OptimizerConfig::Cmaes(_) => "cmaes",
         }
     }
     /// Independent runs (run r uses seed + r).
     pub fn runs(&self) -> usize {
         match self {
             OptimizerConfig::Ga(c) => c.runs,
+            OptimizerConfig::Cmaes(c) => c.runs,
         }
     }
     /// Seed of run 0.
     pub fn seed(&self) -> u64 {
         match self {
             OptimizerConfig::Ga(c) => c.seed,
+            OptimizerConfig::Cmaes(c) => c.seed,
         }
     }
     /// Generations (or iterations) a run records, for progress bars; `None` when unknown.
     pub fn generations(&self) -> Option<usize> {
         match self {
             OptimizerConfig::Ga(c) => Some(c.gens + 1),
+            // IPOP restarts change λ, so the count is not known in advance.
+            OptimizerConfig::Cmaes(_) => None,
         }
     }
     /// Checks every parameter against the genome length.
     pub fn validate(&self, genes: usize) -> Result<()> {
         match self {
             OptimizerConfig::Ga(c) => c.validate(genes),
+            OptimizerConfig::Cmaes(c) => c.validate(genes),
         }
     }
     /// A fresh optimiser for one run.
@@ -200,6 +216,9 @@ impl OptimizerConfig {
         self.validate(genes)?;
         Ok(match self {
             OptimizerConfig::Ga(c) => AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking)),
+            OptimizerConfig::Cmaes(c) => {
+                AnyOptimizer::Cmaes(Cmaes::new(c.clone(), genes, seed, ranking))
+            }
         })
     }
 }
