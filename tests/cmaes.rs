@@ -2,7 +2,8 @@
 //! parameters for the chosen λ (sep-CMA-ES learning rates by default, full covariance on
 //! request) and IPOP restarts. Through the [`Driver`] it solves the sphere (sep and full), a
 //! rotated ill-conditioned ellipsoid (full, and better than sep) and Rosenbrock (full) within
-//! its evaluation budget, never spends more than that budget, is reproducible for a seed and
+//! its evaluation budget, never spends more than that budget (a generation that does not fit
+//! is skipped; flat fitness restarts at once), is reproducible for a seed and
 //! differs for another, and resumes from a JSON checkpoint bit for bit. It ranks by the §10
 //! order (with `strict`, the best ends feasible on a half-infeasible problem), doubles λ on a
 //! restart (visible in the logbook's `nevals`), and rejects invalid parameters by name.
@@ -364,6 +365,7 @@ fn evaluations_never_exceed_the_budget() {
             .logbook
             .iter()
             .all(|r| (r.nevals / pop).is_power_of_two()));
+        // The run ended because the next generation (λ, or 2λ after a restart) did not fit.
         let last = res.logbook.last().unwrap().nevals;
         assert!(
             spent + last > evals || spent + 2 * last > evals,
@@ -553,4 +555,22 @@ fn without_ipop_a_converged_run_stops_early() {
     assert!(res.logbook.iter().all(|r| r.nevals == 64));
     // Stopped by the stall criterion: no progress by more than tol_fun = 1e-12.
     assert!(res.best_fitness < 1e-12, "{}", res.best_fitness);
+}
+
+fn flat(_: &[f64]) -> f64 {
+    1.0
+}
+
+#[test]
+fn flat_fitness_restarts_at_once_and_skips_what_does_not_fit() {
+    let c = CmaesConfig {
+        pop: 4,
+        evals: 100,
+        ..cfg(true)
+    };
+    let (res, spent) = run(&c, flat, 3, 0);
+    let lambdas: Vec<usize> = res.logbook.iter().map(|r| r.nevals).collect();
+    // 4 + 8 + 16 + 32 = 60; the next generation (64) would exceed 100 and is skipped.
+    assert_eq!(lambdas, [4, 8, 16, 32]);
+    assert_eq!(spent, 60);
 }
