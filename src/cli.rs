@@ -11,7 +11,7 @@ use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{GaConfig, OptimizerConfig};
+use mocap_retarget::optim::{CmaesConfig, GaConfig, OptimizerConfig};
 use mocap_retarget::run::RunSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
@@ -240,11 +240,25 @@ impl FitnessArgs {
     }
 }
 
-/// GA options (§7).
+/// Which optimiser (§13).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OptimizerArg {
+    /// The thesis' genetic algorithm (§7).
+    Ga,
+    /// (μ/μ_w, λ)-CMA-ES, diagonal (sep) by default, IPOP restarts.
+    Cmaes,
+}
+
+/// Optimiser options: shared ones, the GA's (§7) and CMA-ES's (§13).
 #[derive(Debug, Clone, Args)]
 pub struct GaArgs {
-    #[arg(long, default_value_t = 300)]
-    pub pop: usize,
+    /// Optimiser: `ga` (the thesis' method) or `cmaes`.
+    #[arg(long, value_enum, default_value = "ga")]
+    pub optimizer: OptimizerArg,
+    /// Population: the GA's P (default 300) or CMA-ES's λ (default 64).
+    #[arg(long)]
+    pub pop: Option<usize>,
+    /// GA generations after the initial population.
     #[arg(long, default_value_t = 50)]
     pub gens: usize,
     #[arg(long, default_value_t = 3)]
@@ -271,29 +285,39 @@ pub struct GaArgs {
     pub init: String,
     #[arg(long, default_value_t = 0)]
     pub elite: usize,
-}
-
-impl From<&GaConfig> for GaArgs {
-    fn from(c: &GaConfig) -> Self {
-        GaArgs {
-            pop: c.pop,
-            gens: c.gens,
-            runs: c.runs,
-            seed: c.seed,
-            tournament: c.tournament,
-            cxpb: c.cxpb,
-            mutpb: c.mutpb,
-            indpb: c.indpb,
-            mu: c.mu,
-            sigma: c.sigma,
-            init: format!("{},{}", c.init.0, c.init.1),
-            elite: c.elite,
-        }
-    }
+    /// CMA-ES initial step size σ₀.
+    #[arg(long, default_value_t = 0.3)]
+    pub sigma0: f64,
+    /// CMA-ES start: every gene of x₀.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub x0: f64,
+    /// CMA-ES with the full covariance matrix (default: sep-CMA-ES, diagonal).
+    #[arg(long)]
+    pub cma_full: bool,
+    /// CMA-ES budget of fitness evaluations per run (default 8,192: what the thesis GA spends).
+    #[arg(long, default_value_t = 8192)]
+    pub evals: usize,
 }
 
 impl GaArgs {
-    pub fn config(&self) -> anyhow::Result<GaConfig> {
+    /// The optimiser configuration these options describe.
+    pub fn config(&self) -> anyhow::Result<OptimizerConfig> {
+        Ok(match self.optimizer {
+            OptimizerArg::Ga => OptimizerConfig::Ga(self.ga()?),
+            OptimizerArg::Cmaes => OptimizerConfig::Cmaes(CmaesConfig {
+                pop: self.pop.unwrap_or(CmaesConfig::default().pop),
+                sigma0: self.sigma0,
+                x0: self.x0,
+                full: self.cma_full,
+                evals: self.evals,
+                runs: self.runs,
+                seed: self.seed,
+                ..CmaesConfig::default()
+            }),
+        })
+    }
+
+    fn ga(&self) -> anyhow::Result<GaConfig> {
         let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();
         let parse = |s: &str| s.parse::<f64>().ok();
         let init = match parts.as_slice() {
@@ -307,7 +331,7 @@ impl GaArgs {
             _ => anyhow::bail!("invalid --init `{}`: expected `lo,hi`", self.init),
         };
         Ok(GaConfig {
-            pop: self.pop,
+            pop: self.pop.unwrap_or(GaConfig::default().pop),
             gens: self.gens,
             runs: self.runs,
             seed: self.seed,
@@ -503,7 +527,7 @@ impl TryFrom<&OptimizeArgs> for RunSpec {
             &a.motion,
             &a.features,
             &a.fitness,
-            OptimizerConfig::Ga(a.ga.config()?),
+            a.ga.config()?,
             a.backend,
             a.checkpoint_every,
         )

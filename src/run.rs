@@ -17,8 +17,8 @@ use crate::fitness::{FitnessParams, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
 use crate::optim::{
-    summarize, Checkpoint, CheckpointSink, Driver, GaConfig, Observer, OptimizerConfig, Ranking,
-    RunResult, Summary,
+    summarize, Checkpoint, CheckpointSink, Driver, Observer, OptimizerConfig, Ranking, RunResult,
+    Summary,
 };
 use crate::results::{
     self, Best, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
@@ -62,13 +62,6 @@ impl RunSpec {
             }
         }
         Ok(())
-    }
-
-    /// The GA configuration (the only optimiser a results folder records today).
-    pub fn ga(&self) -> &GaConfig {
-        match &self.optimizer {
-            OptimizerConfig::Ga(c) => c,
-        }
     }
 }
 
@@ -212,7 +205,7 @@ pub fn optimize(
         "robot": s.problem.robot,
         "features": spec.features,
         "fitness": s.problem.params,
-        "ga": spec.ga(),
+        "optimizer": spec.optimizer,
     }))
     .map_err(|e| Error::Data {
         context: "fingerprint".into(),
@@ -275,7 +268,7 @@ fn write_results(
 ) -> Result<()> {
     let p = &s.problem;
     let cols = p.columns();
-    let cfg = spec.ga();
+    let opt = &spec.optimizer;
     let sha = sha256_file(&spec.motion)?;
     RunConfig {
         program: env!("CARGO_PKG_NAME").into(),
@@ -292,9 +285,12 @@ fn write_results(
         backend: backend_desc.to_string(),
         features: spec.features,
         fitness: p.params,
-        ga: cfg.clone(),
+        optimizer: opt.clone(),
         genes: p.genes(),
-        indpb_resolved: cfg.indpb_for(p.genes()),
+        indpb_resolved: match opt {
+            OptimizerConfig::Ga(c) => Some(c.indpb_for(p.genes())),
+            _ => None,
+        },
         marker_set: s.set.clone(),
         robot_definition: p.robot.clone(),
     }
@@ -319,10 +315,12 @@ fn write_results(
         .collect();
     let best = &results[summary.best_run];
     let motion = spec.motion.display().to_string();
+    // Generations of the longest run (CMA-ES runs differ: restarts and budget).
+    let generations = results.iter().map(|r| r.logbook.len()).max().unwrap_or(0);
     Best {
         program: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        seed: cfg.seed,
+        seed: opt.seed(),
         motion: motion.clone(),
         marker_set: s.set.name.clone(),
         markers: p.features.names.clone(),
@@ -342,11 +340,15 @@ fn write_results(
         motion,
         marker_set: s.set.name.clone(),
         fitness: p.params.kind.name().into(),
+        optimizer: opt.name().into(),
         backend: backend_desc.to_string(),
-        pop: cfg.pop,
-        gens: cfg.gens,
-        runs: cfg.runs,
-        seed: cfg.seed,
+        pop: match opt {
+            OptimizerConfig::Ga(c) => c.pop,
+            OptimizerConfig::Cmaes(c) => c.pop,
+        },
+        gens: generations.saturating_sub(1),
+        runs: results.len(),
+        seed: opt.seed(),
         avg_min: summary.avg_min,
         avg_max: summary.avg_max,
         avg_avg: summary.avg_avg,
@@ -356,7 +358,12 @@ fn write_results(
         frames: p.frames(),
         filled_samples: filled_samples(s)?,
         wall_s: wall,
-        s_per_generation: wall / (cfg.runs * (cfg.gens + 1)) as f64,
+        s_per_generation: wall
+            / results
+                .iter()
+                .map(|r| r.logbook.len())
+                .sum::<usize>()
+                .max(1) as f64,
     })
     .write(out)
 }

@@ -786,3 +786,66 @@ fn a_concurrent_writer_is_refused_and_names_the_holder() {
     let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(config.contains("seed = 4"), "the first run's folder, whole");
 }
+
+/// `--optimizer cmaes` runs through the same results folder: the budget is respected per run,
+/// the summary names the optimiser, and playback/report read the folder back.
+#[test]
+fn cmaes_optimizes_into_an_ordinary_results_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cma");
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--optimizer",
+        "cmaes",
+        "--evals",
+        "1000",
+        "--pop",
+        "16",
+        "--runs",
+        "2",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["optimizer"], "cmaes");
+    assert_eq!(summary["pop"], 16);
+    let log = std::fs::read_to_string(out.join("logbook.csv")).unwrap();
+    for run in ["0", "1"] {
+        let spent: usize = log
+            .lines()
+            .skip(1)
+            .filter(|l| l.starts_with(&format!("{run},")))
+            .map(|l| l.split(',').nth(2).unwrap().parse::<usize>().unwrap())
+            .sum();
+        assert!(spent <= 1000 && spent >= 900, "run {run} spent {spent}");
+    }
+    let best = summary["best"].as_f64().unwrap();
+    let first_min: f64 = log
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(3)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        best.is_finite() && best < first_min,
+        "best {best} vs generation 0 {first_min}"
+    );
+    assert!(out.join("viewer.html").is_file());
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(
+        config.contains("[cmaes]") && !config.contains("[ga]"),
+        "{config}"
+    );
+}

@@ -66,6 +66,7 @@ fn typed_files_round_trip() {
         motion: "walk.c3d".into(),
         marker_set: "full20".into(),
         fitness: "ejdm".into(),
+        optimizer: "ga".into(),
         backend: "cpu".into(),
         pop: 300,
         gens: 50,

@@ -1,4 +1,5 @@
-//! `optimize`, `evaluate`, `demo`: the GA run, its results folder, checkpoints and resume.
+//! `optimize`, `evaluate`, `demo`: an optimiser run into its results folder (checkpoints and
+//! resume live in the library's `run` module), and the evaluation of a given W.
 
 use super::*;
 
@@ -8,15 +9,25 @@ pub(crate) struct Progress {
 }
 
 impl Progress {
+    /// A bar of `total` generations, or a spinner when the count is not known in advance
+    /// (`total` = 0: CMA-ES, whose restarts change the generation size).
     pub(crate) fn new(quiet: bool, total: u64) -> Progress {
         let bar = (!quiet).then(|| {
-            let b = indicatif::ProgressBar::new(total);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
+            let (b, template) = if total > 0 {
+                (
+                    indicatif::ProgressBar::new(total),
                     "{elapsed_precise} [{bar:30}] {pos}/{len} gens  {msg}",
                 )
-                .expect("valid template")
-                .progress_chars("=> "),
+            } else {
+                (
+                    indicatif::ProgressBar::new_spinner(),
+                    "{elapsed_precise} {spinner} {pos} gens  {msg}",
+                )
+            };
+            b.set_style(
+                indicatif::ProgressStyle::with_template(template)
+                    .expect("valid template")
+                    .progress_chars("=> "),
             );
             b
         });
@@ -88,8 +99,9 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     // folder appears complete or not at all.
     let dir = ResultsDir::create(&o.out, o.existing)?;
     let work = dir.work().to_path_buf();
-    let cfg = spec.ga();
-    let mut progress = Progress::new(o.quiet, (cfg.runs * (cfg.gens + 1)) as u64);
+    let opt = &spec.optimizer;
+    let total = opt.generations().map_or(0, |g| opt.runs() * g);
+    let mut progress = Progress::new(o.quiet, total as u64);
     let outcome = run::optimize(
         spec,
         &s,

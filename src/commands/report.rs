@@ -19,7 +19,7 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
         &format!("Convergence: {title}"),
         &[(label.clone(), logbook.clone())],
     )?;
-    let finals: Vec<f64> = (0..c.ga.runs)
+    let finals: Vec<f64> = (0..c.optimizer.runs())
         .filter_map(|r| {
             logbook
                 .iter()

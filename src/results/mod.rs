@@ -19,7 +19,7 @@ use crate::error::{Error, Result};
 use crate::fitness::{FitnessParams, Metrics, Problem};
 use crate::io::{num, sha256_file, write_atomic, write_json};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
-use crate::optim::{GaConfig, GenRecord, RunResult};
+use crate::optim::{GenRecord, OptimizerConfig, RunResult};
 use crate::robot::Robot;
 
 fn parse_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -60,9 +60,13 @@ pub struct RunConfig {
     pub backend: String,
     pub features: FeatureOptions,
     pub fitness: FitnessParams,
-    pub ga: GaConfig,
+    /// The optimiser and its parameters (a `[ga]` or `[cmaes]` table).
+    #[serde(flatten)]
+    pub optimizer: OptimizerConfig,
     pub genes: usize,
-    pub indpb_resolved: f64,
+    /// The GA's per-gene mutation probability after defaults (1/L).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub indpb_resolved: Option<f64>,
     /// The full marker set and robot definitions, so the folder does not depend on the TOML
     /// files they came from.
     pub marker_set: MarkerSet,
@@ -233,7 +237,11 @@ pub struct OptimizeSummary {
     pub motion: String,
     pub marker_set: String,
     pub fitness: String,
+    /// `ga` or `cmaes`.
+    #[serde(default = "default_optimizer")]
+    pub optimizer: String,
     pub backend: String,
+    /// The GA's P or CMA-ES's initial λ.
     pub pop: usize,
     pub gens: usize,
     pub runs: usize,
@@ -249,6 +257,10 @@ pub struct OptimizeSummary {
     pub filled_samples: std::collections::BTreeMap<String, usize>,
     pub wall_s: f64,
     pub s_per_generation: f64,
+}
+
+fn default_optimizer() -> String {
+    "ga".into()
 }
 
 /// `summary.json` of a one-to-one evaluation (W = identity, §6).
