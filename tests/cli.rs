@@ -826,7 +826,7 @@ fn cmaes_optimizes_into_an_ordinary_results_folder() {
             .filter(|l| l.starts_with(&format!("{run},")))
             .map(|l| l.split(',').nth(2).unwrap().parse::<usize>().unwrap())
             .sum();
-        assert!(spent <= 1000 && spent >= 900, "run {run} spent {spent}");
+        assert!((900..=1000).contains(&spent), "run {run} spent {spent}");
     }
     let best = summary["best"].as_f64().unwrap();
     let first_min: f64 = log
