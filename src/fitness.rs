@@ -25,14 +25,15 @@ pub enum FitnessKind {
 }
 
 impl FitnessKind {
-    /// Weight of D, V and E in the per-frame sum (λ applied to V by the caller).
-    pub fn weights(self) -> (f64, f64, f64) {
-        match self {
+    /// Weights of D, V and E in the per-frame sum (λ applied to V by the caller).
+    pub fn weights(self) -> TermWeights {
+        let (d, v, e) = match self {
             FitnessKind::Ejdm | FitnessKind::EjdmJl => (1.0, 1.0, 0.0),
             FitnessKind::Bcdm => (1.0, 0.0, 0.0),
             FitnessKind::Euclidean => (0.0, 0.0, 1.0),
             FitnessKind::BcdmEuclidean => (1.0, 0.0, 1.0),
-        }
+        };
+        TermWeights { d, v, e }
     }
     /// Whether joint limits are applied to θ̂.
     pub fn limited(self) -> bool {
@@ -41,6 +42,24 @@ impl FitnessKind {
     /// Whether the fitness uses the paired Euclidean term.
     pub fn needs_pairs(self) -> bool {
         matches!(self, FitnessKind::Euclidean | FitnessKind::BcdmEuclidean)
+    }
+}
+
+/// Weights of the three §6 terms in a fitness function's per-frame sum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TermWeights {
+    /// Weight of the distance matrix D.
+    pub d: f64,
+    /// Weight of the velocity matrix V (before λ).
+    pub v: f64,
+    /// Weight of the paired Euclidean term E.
+    pub e: f64,
+}
+
+impl TermWeights {
+    /// Whether the velocity term takes part.
+    pub fn uses_velocity(self) -> bool {
+        self.v != 0.0
     }
 }
 
@@ -291,7 +310,11 @@ impl Problem {
 
     /// The fitness value of §6 from per-frame terms: the frame mean of the weighted sum.
     pub fn combine(&self, terms: &[Terms]) -> f64 {
-        let (wd, wv, we) = self.params.kind.weights();
+        let TermWeights {
+            d: wd,
+            v: wv,
+            e: we,
+        } = self.params.kind.weights();
         let lambda = self.params.velocity_weight;
         let total: f64 = terms
             .iter()

@@ -849,3 +849,19 @@ fn cmaes_optimizes_into_an_ordinary_results_folder() {
         "{config}"
     );
 }
+
+/// A reader that stops early (`| head -1`) ends the program without a panic message.
+#[test]
+fn a_closed_stdout_is_a_quiet_exit() {
+    let mut child = bin()
+        .args(["inspect", &f("FunctionalWalk.c3d")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.is_empty(), "nothing on stderr: {err}");
+}

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use super::{check_shapes, Evaluator};
 use crate::error::Result;
-use crate::fitness::{FitnessKind, JlMode, Problem, VelocityMode};
+use crate::fitness::{FitnessKind, JlMode, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
 /// Frames per block: 64 f32 lanes fill four AVX-512 registers per quantity.
@@ -178,7 +178,7 @@ struct Scratch {
 
 impl Scratch {
     fn new(d: &Data) -> Scratch {
-        let full = if d.velocity == VelocityMode::Kinematic && d.kind.weights().1 != 0.0 {
+        let full = if d.velocity == VelocityMode::Kinematic && d.kind.weights().uses_velocity() {
             vec![0.0; d.dof * 3 * d.padded]
         } else {
             Vec::new()
@@ -196,7 +196,7 @@ impl Scratch {
 impl Data {
     /// Whether the velocity term uses ṗ from the joint positions over time.
     fn kinematic(&self) -> bool {
-        self.kind.weights().1 != 0.0 && self.velocity == VelocityMode::Kinematic
+        self.kind.weights().uses_velocity() && self.velocity == VelocityMode::Kinematic
     }
 }
 
@@ -338,7 +338,11 @@ unsafe fn rsqrt256(acc: &mut Chunk, sq: &Chunk, w: f32) {
 
 #[inline(always)]
 fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
-    let (wd, wv_on, we) = d.kind.weights();
+    let TermWeights {
+        d: wd,
+        v: wv_on,
+        e: we,
+    } = d.kind.weights();
     let use_v = wv_on != 0.0;
     let kinematic = d.kinematic();
     let (wd, wvel, we) = (wd as f32, wv_on as f32 * d.lambda, we as f32);

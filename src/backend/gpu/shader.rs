@@ -11,7 +11,7 @@ use std::fmt::Write;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::fitness::{JlMode, Problem, VelocityMode};
+use crate::fitness::{JlMode, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
 /// The template of the frames kernel (see its header for bindings).
@@ -75,7 +75,8 @@ impl KernelConfig {
 
 /// Whether V is the weighted variant and is used at all.
 fn weighted_v(problem: &Problem) -> bool {
-    problem.params.kind.weights().1 != 0.0 && problem.params.velocity == VelocityMode::Weighted
+    problem.params.kind.weights().uses_velocity()
+        && problem.params.velocity == VelocityMode::Weighted
 }
 
 /// Floats of a separate W' array per individual (xyz angles with weighted V), else 0.
@@ -281,7 +282,11 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let t_count = problem.frames();
     let blocks = t_count.div_ceil(wg);
     let params = &problem.params;
-    let (wd, wv_on, we) = params.kind.weights();
+    let TermWeights {
+        d: wd,
+        v: wv_on,
+        e: we,
+    } = params.kind.weights();
     let wvl = wv_on * params.velocity_weight;
     let use_d = wd != 0.0;
     let use_v = wv_on != 0.0;
