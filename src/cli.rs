@@ -481,13 +481,13 @@ pub struct ExperimentArgs {
     /// Override the manifest's backend.
     #[arg(long, value_parser = choice::<BackendKind>())]
     pub backend: Option<BackendKind>,
-    /// Override the manifest's population size.
+    /// Override the manifest's GA population size.
     #[arg(long)]
     pub pop: Option<usize>,
     /// Override the manifest's generation count.
     #[arg(long)]
     pub gens: Option<usize>,
-    /// Override the manifest's number of runs.
+    /// Override the manifest's number of runs (GA and CMA-ES).
     #[arg(long)]
     pub runs: Option<usize>,
     /// No progress bars.

@@ -86,7 +86,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
     run_ok(&["experiment", m, "--out", full.to_str().unwrap(), "--quiet"]);
     let tables = read(&full.join("tables.md"));
     assert!(tables.contains("| full28 | 28 | ejdm |"), "{tables}");
-    assert!(tables.contains("| one-to-one | arm6 | 6 |"), "{tables}");
+    assert!(tables.contains("| one-to-one | - | arm6 | 6 |"), "{tables}");
     assert_eq!(read(&full.join("results.csv")).lines().count(), 1 + 6);
 
     // Kill a second run as soon as a job has checkpointed, then resume it.
@@ -292,4 +292,85 @@ fn motions_with_the_same_file_name_get_their_own_jobs() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("different configuration"));
+}
+
+/// An `optimizer` grid axis runs each markers × fitness pair with every optimiser listed, into
+/// its own job folder, and the tables compare them side by side.
+#[test]
+fn the_optimizer_axis_compares_ga_and_cmaes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = manifest(
+        tmp.path(),
+        r#"
+[ga]
+pop = 30
+gens = 8
+runs = 2
+
+[cmaes]
+pop = 16
+evals = 250
+runs = 2
+
+[[grid]]
+name = "arm"
+markers = ["arm3"]
+fitness = ["euclidean"]
+optimizer = ["ga", "cmaes"]
+"#,
+    );
+    let out = tmp.path().join("out");
+    run_ok(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    for id in [
+        "arm__85_02__arm3__euclidean",
+        "arm__85_02__arm3__euclidean__cmaes",
+    ] {
+        assert!(
+            out.join("jobs").join(id).join("summary.json").is_file(),
+            "{id}"
+        );
+    }
+    let cma = read(&out.join("jobs/arm__85_02__arm3__euclidean__cmaes/config.toml"));
+    assert!(
+        cma.contains("[cmaes]") && cma.contains("evals = 250"),
+        "{cma}"
+    );
+    let csv = read(&out.join("results.csv"));
+    assert!(
+        csv.starts_with("grid,motion,markers,n,method,optimizer,"),
+        "{csv}"
+    );
+    // Two motions × two optimisers.
+    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    assert!(
+        csv.contains(",euclidean,cmaes,") && csv.contains(",euclidean,ga,"),
+        "{csv}"
+    );
+    let tables = read(&out.join("tables.md"));
+    assert!(
+        tables.contains("| arm3 | 3 | euclidean | cmaes | 2 |"),
+        "{tables}"
+    );
+    // An unknown optimiser is rejected before any job.
+    let bad = manifest(
+        tmp.path(),
+        "[[grid]]\nname = \"x\"\nmarkers = [\"arm3\"]\nfitness = [\"bcdm\"]\noptimizer = [\"lbfgs2\"]\n",
+    );
+    let o = bin()
+        .args([
+            "experiment",
+            bad.to_str().unwrap(),
+            "--out",
+            tmp.path().join("bad").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("lbfgs2"));
 }

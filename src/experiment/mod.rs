@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use crate::io::{num, write_atomic, write_json};
 use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
-use crate::optim::{GaConfig, GenRecord, Observer, OptimizerConfig};
+use crate::optim::{CmaesConfig, GaConfig, GenRecord, Observer, OptimizerConfig, OptimizerKind};
 use crate::results::{Existing, Lock, OneToOneSummary, ResultsDir, Summary};
 use crate::robot::Robot;
 use crate::run::{self, RunSpec};
@@ -67,6 +67,9 @@ pub struct Manifest {
     pub checkpoint_every: usize,
     #[serde(default)]
     pub ga: GaConfig,
+    /// CMA-ES parameters, for grids with `optimizer = ["cmaes", …]`.
+    #[serde(default)]
+    pub cmaes: CmaesConfig,
     #[serde(default)]
     pub problem: ProblemOptions,
     #[serde(rename = "grid")]
@@ -125,6 +128,9 @@ pub struct Grid {
     /// Marker sets evaluated with W = identity (need as many markers as robot joints).
     #[serde(default)]
     pub one_to_one: Vec<String>,
+    /// Optimisers every markers × fitness pair is run with (default: the GA alone).
+    #[serde(default)]
+    pub optimizer: Vec<OptimizerKind>,
 }
 
 /// One unit of work.
@@ -136,6 +142,8 @@ pub struct Job {
     pub markers: String,
     /// `None` for a one-to-one evaluation.
     pub fitness: Option<FitnessKind>,
+    #[serde(default)]
+    pub optimizer: OptimizerKind,
 }
 
 /// The thesis' two grids (§7 summary tables; thesis tables 5.3/5.9/5.15 and 5.7/5.8).
@@ -146,6 +154,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
         backend: BackendKind::Auto,
         checkpoint_every: default_checkpoint(),
         ga: GaConfig::default(),
+        cmaes: CmaesConfig::default(),
         problem: ProblemOptions::default(),
         grids: vec![
             Grid {
@@ -153,6 +162,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                 markers: vec!["full7".into(), "full20".into(), "full28".into()],
                 fitness: vec![FitnessKind::Ejdm, FitnessKind::EjdmJl],
                 one_to_one: vec![],
+                optimizer: vec![],
             },
             Grid {
                 name: "right-arm".into(),
@@ -163,6 +173,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                     FitnessKind::BcdmEuclidean,
                 ],
                 one_to_one: vec!["arm6".into()],
+                optimizer: vec![],
             },
         ],
     }
@@ -199,6 +210,7 @@ impl Manifest {
         }
         let robot = Robot::load(&self.robot).context("manifest: robot")?;
         self.ga.validate(1).context("manifest: [ga]")?;
+        self.cmaes.validate(1).context("manifest: [cmaes]")?;
         for (name, v) in [
             ("velocity_weight", self.problem.velocity_weight),
             ("jl_gamma", self.problem.jl_gamma),
@@ -273,13 +285,22 @@ impl Manifest {
             "motion_sha256": crate::io::sha256_file(&job.motion)?,
             "robot": self.robot,
             "backend": self.backend,
-            "ga": self.ga,
+            "optimizer": self.optimizer_config(job.optimizer),
             "problem": self.problem,
         }))
         .context("fingerprint")
     }
 
-    /// The job list, in a fixed order (grid, motion, marker set, fitness).
+    /// The parameters of an optimiser as this manifest sets them.
+    pub fn optimizer_config(&self, kind: OptimizerKind) -> OptimizerConfig {
+        match kind {
+            OptimizerKind::Ga => OptimizerConfig::Ga(self.ga.clone()),
+            OptimizerKind::Cmaes => OptimizerConfig::Cmaes(self.cmaes.clone()),
+        }
+    }
+
+    /// The job list, in a fixed order (grid, motion, marker set, fitness, optimiser). GA jobs
+    /// keep the plain id `grid__motion__markers__fitness`; others add `__optimizer`.
     pub fn jobs(&self) -> Vec<Job> {
         let stems: Vec<String> = self
             .motions
@@ -299,15 +320,27 @@ impl Manifest {
                 } else {
                     stems[mi].clone()
                 };
+                let optimizers = if g.optimizer.is_empty() {
+                    vec![OptimizerKind::Ga]
+                } else {
+                    g.optimizer.clone()
+                };
                 for m in &g.markers {
                     for f in &g.fitness {
-                        jobs.push(Job {
-                            id: sanitize(&format!("{}__{stem}__{}__{}", g.name, m, f.name())),
-                            grid: g.name.clone(),
-                            motion: motion.clone(),
-                            markers: m.clone(),
-                            fitness: Some(*f),
-                        });
+                        for &o in &optimizers {
+                            let mut id = format!("{}__{stem}__{}__{}", g.name, m, f.name());
+                            if o != OptimizerKind::Ga {
+                                id = format!("{id}__{}", o.name());
+                            }
+                            jobs.push(Job {
+                                id: sanitize(&id),
+                                grid: g.name.clone(),
+                                motion: motion.clone(),
+                                markers: m.clone(),
+                                fitness: Some(*f),
+                                optimizer: o,
+                            });
+                        }
                     }
                 }
                 for m in &g.one_to_one {
@@ -317,6 +350,7 @@ impl Manifest {
                         motion: motion.clone(),
                         markers: m.clone(),
                         fitness: None,
+                        optimizer: OptimizerKind::Ga,
                     });
                 }
             }
@@ -477,7 +511,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             jl_gamma: p.jl_gamma,
             jl_mode: p.jl_mode,
         },
-        optimizer: OptimizerConfig::Ga(manifest.ga.clone()),
+        optimizer: manifest.optimizer_config(job.optimizer),
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
     }
@@ -519,6 +553,8 @@ struct Row {
     markers: String,
     n: usize,
     method: String,
+    /// `ga`, `cmaes`; empty for one-to-one.
+    optimizer: String,
     runs: usize,
     avg_min: Option<f64>,
     avg_max: Option<f64>,
@@ -561,6 +597,7 @@ fn row_of(dir: &Path) -> Result<Row> {
             markers: job.markers,
             n,
             method: "one-to-one".into(),
+            optimizer: String::new(),
             runs: 0,
             avg_min: None,
             avg_max: None,
@@ -590,6 +627,7 @@ fn row_of(dir: &Path) -> Result<Row> {
             .fitness
             .map(|f| f.name().to_string())
             .unwrap_or_default(),
+        optimizer: job.optimizer.name().into(),
         runs: summary["runs"].as_u64().unwrap_or(0) as usize,
         avg_min: f(&summary, "avg_min"),
         avg_max: f(&summary, "avg_max"),
@@ -640,17 +678,18 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
     }
     let rows: Vec<&Row> = order.iter().filter_map(|id| rows.get(id)).collect();
     let mut csv = String::from(
-        "grid,motion,markers,n,method,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2\n",
+        "grid,motion,markers,n,method,optimizer,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2\n",
     );
     let o = |v: Option<f64>| v.map(num).unwrap_or_default();
     for r in &rows {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.grid,
             r.motion,
             r.markers,
             r.n,
             r.method,
+            r.optimizer,
             r.runs,
             o(r.avg_min),
             o(r.avg_max),
@@ -694,16 +733,17 @@ fn tables(rows: &[&Row]) -> String {
         if !ga.is_empty() {
             md.push_str(&format!(
                 "## {grid} — {motion}: fitness (average over runs of the final generation)\n\n\
-                 | markers | n | fitness | runs | avg min | avg max | avg mean | avg std | best |\n\
-                 |---|---:|---|---:|---:|---:|---:|---:|---:|\n"
+                 | markers | n | fitness | optimizer | runs | avg min | avg max | avg mean | avg std | best |\n\
+                 |---|---:|---|---|---:|---:|---:|---:|---:|---:|\n"
             ));
             for r in &ga {
                 let f = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.4}"));
                 md.push_str(&format!(
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                     r.markers,
                     r.n,
                     r.method,
+                    r.optimizer,
                     r.runs,
                     f(r.avg_min),
                     f(r.avg_max),
@@ -716,15 +756,26 @@ fn tables(rows: &[&Row]) -> String {
         }
         md.push_str(&format!(
             "## {grid} — {motion}: error of the best mapping\n\n\
-             | method | markers | n | mse_pos (mm²) | rmse_pos (mm) | mse_qom (rad²) |\n\
-             |---|---|---:|---:|---:|---:|\n"
+             | method | optimizer | markers | n | mse_pos (mm²) | rmse_pos (mm) | mse_qom (rad²) |\n\
+             |---|---|---|---:|---:|---:|---:|\n"
         ));
         let mut by_method: Vec<&&Row> = sel.clone();
-        by_method.sort_by(|a, b| a.method.cmp(&b.method).then(a.n.cmp(&b.n)));
+        by_method
+            .sort_by(|a, b| (&a.method, &a.optimizer, a.n).cmp(&(&b.method, &b.optimizer, b.n)));
         for r in by_method {
             md.push_str(&format!(
-                "| {} | {} | {} | {:.1} | {:.1} | {:.4} |\n",
-                r.method, r.markers, r.n, r.mse_pos_mm2, r.rmse_pos_mm, r.mse_qom_rad2
+                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.4} |\n",
+                r.method,
+                if r.optimizer.is_empty() {
+                    "-"
+                } else {
+                    &r.optimizer
+                },
+                r.markers,
+                r.n,
+                r.mse_pos_mm2,
+                r.rmse_pos_mm,
+                r.mse_qom_rad2
             ));
         }
         md.push('\n');
@@ -740,7 +791,10 @@ fn plots(rows: &[&Row], out: &Path) -> Result<()> {
         .filter(|r| !r.logbook.is_empty())
         .collect();
     for ((grid, motion), sel) in by_grid_and_motion(&with_logbook) {
-        let label = |r: &Row| format!("{} {}", r.markers, r.method);
+        let label = |r: &Row| match r.optimizer.as_str() {
+            "ga" | "" => format!("{} {}", r.markers, r.method),
+            o => format!("{} {} {o}", r.markers, r.method),
+        };
         let conv: Vec<(String, Vec<GenRecord>)> =
             sel.iter().map(|r| (label(r), r.logbook.clone())).collect();
         let boxes: Vec<(String, Vec<f64>)> = sel

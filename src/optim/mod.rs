@@ -166,6 +166,22 @@ impl Optimizer for AnyOptimizer {
     }
 }
 
+/// Which optimiser, by name (a manifest's `optimizer` grid axis).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OptimizerKind {
+    /// §7.
+    #[default]
+    Ga,
+    /// §13.
+    Cmaes,
+}
+
+crate::choice::choice!(OptimizerKind {
+    Ga => "ga",
+    Cmaes => "cmaes",
+});
+
 /// The configuration of one optimiser, from which the driver builds one per run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
