@@ -541,6 +541,9 @@ impl Evaluator for Gpu {
         )
     }
 
+    /// One evaluation in three steps: per batch, [`Gpu::upload_batch`] (genomes as f32) and
+    /// [`Gpu::encode_batch`] (the frames and reduction dispatches, the copy to staging), one
+    /// submit each; then [`Gpu::read_back`] maps the whole population's sums once.
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         check_shapes(self.genes, genomes, out)?;
         let p = out.len();
@@ -563,68 +566,26 @@ impl Evaluator for Gpu {
             .collect();
         let entries = bytes.len() / self.param_stride as usize;
         let device = self.dev.device.clone();
-        let queue = self.dev.queue.clone();
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         self.ensure_buffers(batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
         // Written before the first submit, so every batch sees its own entries.
-        queue.write_buffer(&b.params, 0, &bytes);
-        let genes = self.genes;
+        self.dev.queue.write_buffer(&b.params, 0, &bytes);
         for (&(g0, gn), plan) in batches.iter().zip(&plans) {
             let (first, count) = (g0 * k, gn * k);
-            self.host.clear();
-            self.host.resize(count * genes, 0.0);
-            let rows = p.min(first + count) - first;
-            for (dst, &src) in self
-                .host
-                .iter_mut()
-                .zip(&genomes[first * genes..(first + rows) * genes])
-            {
-                *dst = src as f32;
-            }
-            // queue.write_buffer is staged and lands before this batch's submit, after the
-            // previous batch's work (the queue is ordered), so one genome buffer serves all.
-            queue.write_buffer(&b.genomes, 0, bytemuck::cast_slice(&self.host));
-            let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("evaluate"),
-            });
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("fitness"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.frames_pipeline);
-                for d in plan.iter().filter(|d| d.segment.is_some()) {
-                    let seg = d.segment.expect("filtered");
-                    pass.set_bind_group(0, &b.frame_groups[seg], &[d.offset]);
-                    pass.dispatch_workgroups(d.x, d.y, 1);
-                }
-                // Same pass: wgpu orders dispatches that write then read `partials`.
-                pass.set_pipeline(&self.reduce_pipeline);
-                for d in plan.iter().filter(|d| d.segment.is_none()) {
-                    pass.set_bind_group(0, &b.reduce_group, &[d.offset]);
-                    pass.dispatch_workgroups(d.x, d.y, 1);
-                }
-            }
-            enc.copy_buffer_to_buffer(
-                &b.sums,
-                0,
-                &b.staging,
-                (first * 4) as u64,
-                (count * 4) as u64,
+            upload_batch(
+                &self.dev.queue,
+                b,
+                &mut self.host,
+                genomes,
+                self.genes,
+                first,
+                count,
             );
-            queue.submit([enc.finish()]);
+            let commands = self.encode_batch(b, plan, first, count);
+            self.dev.queue.submit([commands]);
         }
-        // One map for the whole population; poll blocks until the last submit is done and the
-        // map callback has run.
-        let read = (p * 4) as u64;
-        let (tx, rx) = std::sync::mpsc::channel();
-        b.staging
-            .slice(..read)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
         let polled = device.poll(wgpu::PollType::wait_indefinitely());
         let oom_err = pollster::block_on(oom.pop());
         let val_err = pollster::block_on(scope.pop());
@@ -635,13 +596,108 @@ impl Evaluator for Gpu {
         } else if let Err(e) = polled {
             Some(gpu_err("waiting for the device", e))
         } else {
-            match rx.recv() {
-                Ok(Ok(())) => None,
-                Ok(Err(e)) => Some(gpu_err("reading the results back", e)),
-                Err(e) => Some(gpu_err("reading the results back", e)),
-            }
+            None
         };
         if let Some(e) = failure {
+            return Err(e);
+        }
+        self.read_back(b, out)?;
+        if let Some(e) = self.dev.take_uncaptured() {
+            return Err(Error::Gpu(e));
+        }
+        Ok(())
+    }
+}
+
+/// Writes the genomes of individuals [first, first + count) as f32 into the genome buffer
+/// (zeros past the population's end). `queue.write_buffer` is staged and lands before this
+/// batch's submit, after the previous batch's work (the queue is ordered), so one genome buffer
+/// serves every batch.
+fn upload_batch(
+    queue: &wgpu::Queue,
+    b: &Buffers,
+    host: &mut Vec<f32>,
+    genomes: &[f64],
+    genes: usize,
+    first: usize,
+    count: usize,
+) {
+    let p = genomes.len() / genes;
+    host.clear();
+    host.resize(count * genes, 0.0);
+    let rows = p.min(first + count) - first;
+    for (dst, &src) in host
+        .iter_mut()
+        .zip(&genomes[first * genes..(first + rows) * genes])
+    {
+        *dst = src as f32;
+    }
+    queue.write_buffer(&b.genomes, 0, bytemuck::cast_slice(host));
+}
+
+impl Gpu {
+    /// The commands of one batch: every frames dispatch, then the reductions, in one compute
+    /// pass, and the copy of its sums into the staging buffer at the batch's offset.
+    fn encode_batch(
+        &self,
+        b: &Buffers,
+        plan: &[Dispatch],
+        first: usize,
+        count: usize,
+    ) -> wgpu::CommandBuffer {
+        let mut enc = self
+            .dev
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("evaluate"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("fitness"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.frames_pipeline);
+            for d in plan.iter().filter(|d| d.segment.is_some()) {
+                let seg = d.segment.expect("filtered");
+                pass.set_bind_group(0, &b.frame_groups[seg], &[d.offset]);
+                pass.dispatch_workgroups(d.x, d.y, 1);
+            }
+            // Same pass: wgpu orders dispatches that write then read `partials`.
+            pass.set_pipeline(&self.reduce_pipeline);
+            for d in plan.iter().filter(|d| d.segment.is_none()) {
+                pass.set_bind_group(0, &b.reduce_group, &[d.offset]);
+                pass.dispatch_workgroups(d.x, d.y, 1);
+            }
+        }
+        enc.copy_buffer_to_buffer(
+            &b.sums,
+            0,
+            &b.staging,
+            (first * 4) as u64,
+            (count * 4) as u64,
+        );
+        enc.finish()
+    }
+
+    /// Maps the population's sums (after the last submit finished) once and writes f = sum / T
+    /// in f64, +∞ for non-finite values. The staging buffer is left unmapped, also on error.
+    fn read_back(&self, b: &Buffers, out: &mut [f64]) -> Result<()> {
+        let read = (out.len() * 4) as u64;
+        let (tx, rx) = std::sync::mpsc::channel();
+        b.staging
+            .slice(..read)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+        // Blocks until the map callback has run.
+        let polled = self.dev.device.poll(wgpu::PollType::wait_indefinitely());
+        let mapped = match (polled, rx.recv()) {
+            (Err(e), _) => Err(gpu_err("waiting for the device", e)),
+            (Ok(_), Ok(Ok(()))) => Ok(()),
+            (Ok(_), Ok(Err(e))) => Err(gpu_err("reading the results back", e)),
+            (Ok(_), Err(e)) => Err(gpu_err("reading the results back", e)),
+        };
+        if let Err(e) = mapped {
             // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
             b.staging.unmap();
             return Err(e);
@@ -655,10 +711,6 @@ impl Evaluator for Gpu {
             }
         });
         b.staging.unmap();
-        copied.map_err(|e| gpu_err("reading the results back", e))?;
-        if let Some(e) = self.dev.take_uncaptured() {
-            return Err(Error::Gpu(e));
-        }
-        Ok(())
+        copied.map_err(|e| gpu_err("reading the results back", e))
     }
 }
