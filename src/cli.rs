@@ -63,7 +63,7 @@ pub enum Command {
         robot: String,
         #[arg(long, value_enum, default_value = "json")]
         format: OutFormat,
-        /// Output file (stdout without it).
+        /// Output file, `-` for stdout (without it: stdout unless that is a terminal).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -164,10 +164,7 @@ pub enum UpArg {
 
 impl MotionArgs {
     pub fn load_options(&self) -> anyhow::Result<LoadOptions> {
-        if let Some(f) = self.fps {
-            anyhow::ensure!(f.is_finite() && f > 0.0, "invalid --fps {f}: must be > 0");
-        }
-        Ok(LoadOptions {
+        let opts = LoadOptions {
             up: self.up.map(|u| match u {
                 UpArg::Y => UpAxis::Y,
                 UpArg::Z => UpAxis::Z,
@@ -175,7 +172,9 @@ impl MotionArgs {
             fps: self.fps,
             asf: self.asf.clone(),
             units: self.units.clone(),
-        })
+        };
+        opts.validate()?;
+        Ok(opts)
     }
 }
 

@@ -48,11 +48,7 @@ pub struct RunSpec {
 impl RunSpec {
     /// Checks the numbers that need no data: frame rates, fitness parameters.
     pub fn validate(&self) -> Result<()> {
-        if let Some(f) = self.load.fps {
-            if !(f.is_finite() && f > 0.0) {
-                return Err(Error::param("fps", f, "must be a finite number > 0"));
-            }
-        }
+        self.load.validate()?;
         for (name, v) in [
             ("velocity-weight", self.fitness.velocity_weight),
             ("jl-gamma", self.fitness.jl_gamma),
@@ -239,6 +235,20 @@ pub fn optimize(
     };
     let results = driver.run(eval, obs, &mut sink, resume)?;
     let summary = summarize(&results);
+    if !summary.best.is_finite() {
+        return Err(Error::Data {
+            context: format!(
+                "{} on {}",
+                s.problem.params.kind.name(),
+                spec.motion.display()
+            ),
+            what: format!(
+                "no genome has a finite fitness (best {}): the robot, scale or weights are out \
+                 of any usable range; nothing was written",
+                summary.best
+            ),
+        });
+    }
     let wall_s = started.elapsed().as_secs_f64();
     write_results(
         dir.work(),

@@ -865,3 +865,110 @@ fn a_closed_stdout_is_a_quiet_exit() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.is_empty(), "nothing on stderr: {err}");
 }
+
+/// Sanity bounds: physical inputs outside any usable range are refused with the value and the
+/// range, before any work; `--out -` prints features to stdout.
+#[test]
+fn absurd_inputs_are_refused_and_dash_is_stdout() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("huge.toml");
+    std::fs::write(
+        &robot,
+        "name = \"huge\"\n[[joint]]\nd = 1e308\na = 0.0\nalpha = 0.0\nlo = -1.0\nhi = 1.0\n\
+         [[joint]]\nd = 0.0\na = 1.0\nalpha = 0.0\nlo = -1.0\nhi = 1.0\n",
+    )
+    .unwrap();
+    let out = dir.path().join("r");
+    let err = fails(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm2",
+        "--robot",
+        s(&robot),
+        "--pop",
+        "8",
+        "--gens",
+        "1",
+        "--runs",
+        "1",
+        "--out",
+        s(&out),
+    ]);
+    assert!(err.contains("longer than 100 m"), "{err}");
+    assert!(!out.exists());
+    let err = fails(&[
+        "inspect",
+        &f("HDM_mm_throwBasketball_011_120.amc"),
+        "--asf",
+        &f("HDM_mm.asf"),
+        "--fps",
+        "1e300",
+    ]);
+    assert!(err.contains("fps") && err.contains("100000"), "{err}");
+    // Weights beyond 1e6 are refused by name.
+    let best = dir.path().join("best.json");
+    let row = format!("[{}]", ["1e308"; 2].join(","));
+    std::fs::write(
+        &best,
+        format!("{{\"weights\": [{}]}}", [row.as_str(); 6].join(",")),
+    )
+    .unwrap();
+    let err = fails(&[
+        "evaluate",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm2",
+        "--weights",
+        s(&best),
+    ]);
+    assert!(
+        err.contains("weights[0][0]") && err.contains("1e6"),
+        "{err}"
+    );
+    // `--out -` is stdout.
+    let json = ok(&[
+        "features",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm2",
+        "--out",
+        "-",
+    ]);
+    let doc: Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(doc["frames"], 810);
+    assert!(!Path::new("-").exists());
+}
+
+/// A run in which no genome gets a finite fitness fails, says so, and publishes nothing.
+#[test]
+fn a_run_without_any_finite_fitness_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("inf");
+    let err = fails(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm2",
+        "--init=-1e300,1e300",
+        "--tournament",
+        "2",
+        "--mutpb",
+        "0",
+        "--cxpb",
+        "0",
+        "--pop",
+        "8",
+        "--gens",
+        "1",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
+    assert!(err.contains("no genome has a finite fitness"), "{err}");
+    assert!(!out.exists(), "nothing published");
+}

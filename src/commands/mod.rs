@@ -181,6 +181,9 @@ pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
     Ok(())
 }
 
+/// The largest |W_ij| a weights file may hold.
+const MAX_WEIGHT: f64 = 1e6;
+
 /// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
 pub(crate) fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
     let text =
@@ -211,7 +214,12 @@ pub(crate) fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<
         }
         for (j, v) in row.iter().enumerate() {
             match v.as_f64() {
-                Some(x) if x.is_finite() => w.push(x),
+                Some(x) if x.is_finite() && x.abs() <= MAX_WEIGHT => w.push(x),
+                Some(x) if x.is_finite() => bail!(
+                    "{}: weights[{i}][{j}] = {x} is larger than {MAX_WEIGHT:e} in magnitude (no \
+                     mapping needs it; joint angles would be meaningless)",
+                    path.display()
+                ),
                 _ => bail!(
                     "{}: weights[{i}][{j}] = {v} is not a finite number",
                     path.display()

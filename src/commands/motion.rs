@@ -218,7 +218,18 @@ pub(crate) fn features_cmd(
         }
     };
     match out {
-        Some(p) => write_atomic(p, text.as_bytes())?,
+        Some(p) if p != Path::new("-") => write_atomic(p, text.as_bytes())?,
+        Some(_) => stdout(&text)?,
+        None if std::io::IsTerminal::is_terminal(&std::io::stdout()) => bail!(
+            "features: {} frames × {n} markers are {:.1} MB of {}; pass --out FILE, or --out - \
+             to print them here anyway",
+            feat.frames,
+            text.len() as f64 / 1e6,
+            match format {
+                OutFormat::Json => "JSON",
+                OutFormat::Csv => "CSV",
+            }
+        ),
         None => stdout(&text)?,
     }
     Ok(())

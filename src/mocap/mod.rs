@@ -32,8 +32,32 @@ pub struct LoadOptions {
     pub units: Option<String>,
 }
 
+/// The frame rates a motion may have, Hz (`--fps`, and what files state).
+pub const FPS_RANGE: std::ops::RangeInclusive<f64> = 1.0..=100_000.0;
+
+impl LoadOptions {
+    /// Checks the options that are numbers: `--fps` within [`FPS_RANGE`].
+    pub fn validate(&self) -> Result<()> {
+        if let Some(f) = self.fps {
+            if !FPS_RANGE.contains(&f) {
+                return Err(Error::param(
+                    "fps",
+                    f,
+                    format!(
+                        "must lie in [{}, {}] Hz",
+                        FPS_RANGE.start(),
+                        FPS_RANGE.end()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Reads a motion file of any supported format, in metres and z-up.
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Motion> {
+    opts.validate()?;
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())

@@ -75,6 +75,9 @@ const UR5_INERTIA: [(f64, [f64; 3]); 6] = [
 /// The thesis' UR5 joint limits, degrees, symmetric (±).
 const UR5_LIMITS_DEG: [f64; 6] = [45.0, 75.0, 45.0, 75.0, 15.0, 35.0];
 
+/// The longest link length (|d|, |a|) a robot may have, m.
+pub const MAX_LINK_M: f64 = 100.0;
+
 /// Names of the built-in robots.
 pub const PRESETS: &[&str] = &["ur5", "ur5-thesis"];
 
@@ -155,6 +158,16 @@ impl Robot {
             let vals = [j.d, j.a, j.alpha, j.offset, j.lo, j.hi, j.mass];
             if vals.iter().chain(j.com.iter()).any(|v| !v.is_finite()) {
                 return Err(err(format!("joint {} has a non-finite value", i + 1)));
+            }
+            // Physical sanity: no arm has a 100 m link; beyond it f32 kernels lose all meaning
+            // long before they overflow (a 1e308 link made every fitness +∞).
+            for (name, v) in [("d", j.d), ("a", j.a)] {
+                if v.abs() > MAX_LINK_M {
+                    return Err(err(format!(
+                        "joint {}: {name} = {v} m is longer than {MAX_LINK_M} m",
+                        i + 1
+                    )));
+                }
             }
             if j.lo >= j.hi {
                 return Err(err(format!(
