@@ -455,6 +455,9 @@ pub enum ExperimentSub {
         /// Merged output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Merge even when some job of the manifest has no finished result (a failed shard).
+        #[arg(long)]
+        allow_partial: bool,
     },
 }
 

@@ -172,6 +172,39 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
         "--quiet",
     ]);
     let merged = tmp.path().join("merged");
+    // One shard alone is an incomplete set: refused (nothing written) unless --allow-partial.
+    let partial = tmp.path().join("partial");
+    let o = bin()
+        .args([
+            "experiment",
+            "merge",
+            a.to_str().unwrap(),
+            "--out",
+            partial.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("3 of 6 jobs") && err.contains("--allow-partial"),
+        "{err}"
+    );
+    assert!(!partial.exists());
+    let o = bin()
+        .args([
+            "experiment",
+            "merge",
+            a.to_str().unwrap(),
+            "--out",
+            partial.to_str().unwrap(),
+            "--allow-partial",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("3 of 6 jobs from 1 folders"));
+    assert_eq!(read(&partial.join("results.csv")).lines().count(), 1 + 3);
     run_ok(&[
         "experiment",
         "merge",
@@ -373,4 +406,42 @@ optimizer = ["ga", "cmaes"]
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("lbfgs2"));
+}
+
+/// Every file a manifest names is relative to the manifest: marker-set and robot TOML files
+/// too, wherever the command is run from.
+#[test]
+fn marker_set_and_robot_files_resolve_against_the_manifest() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sub = tmp.path().join("study");
+    std::fs::create_dir(&sub).unwrap();
+    std::fs::write(
+        sub.join("shoulder_wrist.toml"),
+        "name = \"sw\"\nroot = \"rshoulder\"\n[[marker]]\nname = \"rshoulder\"\nsources = [\"RSHO\"]\nparent = \"rwrist\"\njoint = 1\n[[marker]]\nname = \"rwrist\"\nsources = [\"RWRA\", \"RWRB\"]\nparent = \"rshoulder\"\njoint = 3\n",
+    )
+    .unwrap();
+    let ur5 = toml::to_string(&mocap_retarget::robot::Robot::preset("ur5").unwrap()).unwrap();
+    std::fs::write(sub.join("arm.toml"), ur5).unwrap();
+    let m = sub.join("m.toml");
+    std::fs::write(
+        &m,
+        format!(
+            "motions = [\"{}\"]\nrobot = \"arm.toml\"\nbackend = \"cpu\"\n[ga]\npop = 10\ngens = 1\nruns = 1\ntournament = 2\n[[grid]]\nname = \"g\"\nmarkers = [\"shoulder_wrist.toml\"]\nfitness = [\"euclidean\"]\n",
+            fixture("85_02.c3d").display()
+        ),
+    )
+    .unwrap();
+    // Run from a different working directory than the manifest's.
+    let out = bin()
+        .current_dir(tmp.path())
+        .args(["experiment", "study/m.toml", "--out", "res", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = read(&tmp.path().join("res/results.csv"));
+    assert!(csv.contains("shoulder_wrist.toml"), "{csv}");
 }

@@ -91,3 +91,22 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
     );
     Ok(())
 }
+
+pub(crate) fn merge(dirs: &[PathBuf], out: &Path, allow_partial: bool) -> Result<()> {
+    let r = experiment::merge(dirs, out, allow_partial)?;
+    eprintln!(
+        "experiment merge: {} of {} jobs from {} folders into {}",
+        r.merged,
+        r.expected,
+        r.folders,
+        out.display()
+    );
+    if !r.missing.is_empty() {
+        eprintln!(
+            "experiment merge: partial — {} jobs missing: {}",
+            r.missing.len(),
+            r.missing.join(", ")
+        );
+    }
+    Ok(())
+}

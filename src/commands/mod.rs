@@ -118,9 +118,11 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Devices { json } => devices(json),
         Command::Experiment(cmd) => match cmd.sub {
-            Some(crate::cli::ExperimentSub::Merge { dirs, out }) => {
-                Ok(mocap_retarget::experiment::merge(&dirs, &out)?)
-            }
+            Some(crate::cli::ExperimentSub::Merge {
+                dirs,
+                out,
+                allow_partial,
+            }) => merge(&dirs, &out, allow_partial),
             None => experiment(&cmd.run),
         },
     }

@@ -74,6 +74,10 @@ pub struct Manifest {
     pub problem: ProblemOptions,
     #[serde(rename = "grid")]
     pub grids: Vec<Grid>,
+    /// The manifest's folder: marker-set and robot files named relative to the manifest are
+    /// found there (motions are made absolute on load).
+    #[serde(skip)]
+    pub base: Option<PathBuf>,
 }
 
 fn default_robot() -> String {
@@ -156,6 +160,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
         ga: GaConfig::default(),
         cmaes: CmaesConfig::default(),
         problem: ProblemOptions::default(),
+        base: None,
         grids: vec![
             Grid {
                 name: "full-body".into(),
@@ -192,7 +197,24 @@ impl Manifest {
                 *p = base.join(&*p);
             }
         }
+        m.base = Some(base.to_path_buf());
         Ok(m)
+    }
+
+    /// A `markers` or `robot` entry as a loadable argument: presets and absolute paths as they
+    /// are, a relative file path against the manifest's folder (every file a manifest names is
+    /// relative to it, like its motions).
+    pub fn resolve(&self, entry: &str) -> String {
+        let presets = crate::mocap::markerset::PRESETS
+            .iter()
+            .chain(crate::robot::PRESETS);
+        if presets.clone().any(|p| *p == entry) || Path::new(entry).is_absolute() {
+            return entry.to_string();
+        }
+        match &self.base {
+            Some(base) => base.join(entry).display().to_string(),
+            None => entry.to_string(),
+        }
     }
 
     /// Rejects missing files, unknown presets and impossible combinations before any job runs.
@@ -208,7 +230,7 @@ impl Manifest {
         if self.grids.is_empty() {
             bail!("manifest: no [[grid]] entries");
         }
-        let robot = Robot::load(&self.robot).context("manifest: robot")?;
+        let robot = Robot::load(&self.resolve(&self.robot)).context("manifest: robot")?;
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
         for (name, v) in [
@@ -232,7 +254,8 @@ impl Manifest {
                 bail!("{here}: `markers` given but no `fitness`");
             }
             for m in &g.markers {
-                let set = MarkerSet::load(m).with_context(|| format!("{here}: markers `{m}`"))?;
+                let set = MarkerSet::load(&self.resolve(m))
+                    .with_context(|| format!("{here}: markers `{m}`"))?;
                 for f in &g.fitness {
                     if f.needs_pairs() && !set.has_pairs() {
                         bail!(
@@ -243,8 +266,8 @@ impl Manifest {
                 }
             }
             for m in &g.one_to_one {
-                let set =
-                    MarkerSet::load(m).with_context(|| format!("{here}: one_to_one `{m}`"))?;
+                let set = MarkerSet::load(&self.resolve(m))
+                    .with_context(|| format!("{here}: one_to_one `{m}`"))?;
                 if set.name == "raw" || set.markers.len() != robot.dof() {
                     bail!(
                         "{here}: one_to_one `{m}` has {} virtual markers but robot `{}` has {} joints",
@@ -261,7 +284,7 @@ impl Manifest {
                 .with_context(|| format!("manifest: motion {}", motion.display()))?;
             for g in &self.grids {
                 for m in g.markers.iter().chain(&g.one_to_one) {
-                    let set = MarkerSet::load(m)?;
+                    let set = MarkerSet::load(&self.resolve(m))?;
                     set.resolve(&prepared.motion, &prepared.usable())
                         .with_context(|| {
                             format!("manifest: grid `{}`, motion {}", g.name, motion.display())
@@ -496,8 +519,8 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
     RunSpec {
         motion: job.motion.clone(),
         load: Default::default(),
-        markers: job.markers.clone(),
-        robot: manifest.robot.clone(),
+        markers: manifest.resolve(&job.markers),
+        robot: manifest.resolve(&manifest.robot),
         features: FeatureOptions {
             angles: p.angles,
             scale: p.scale.parse().expect("validated"),
@@ -816,46 +839,94 @@ fn plots(rows: &[&Row], out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What [`merge`] combined.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MergeReport {
+    /// Shard folders read.
+    pub folders: usize,
+    /// Jobs of the manifest.
+    pub expected: usize,
+    /// Finished jobs found and merged.
+    pub merged: usize,
+    /// Jobs of the manifest without a finished result in any folder.
+    pub missing: Vec<String>,
+}
+
 /// `experiment merge DIR... --out OUT`: copies the shards' finished jobs into OUT and writes the
-/// same tables an unsharded run produces.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<()> {
+/// same tables an unsharded run produces. A set in which some job of the manifest has no finished
+/// result (a failed or missing shard) is refused before anything is written, unless
+/// `allow_partial`.
+pub fn merge(dirs: &[PathBuf], out: &Path, allow_partial: bool) -> Result<MergeReport> {
     if dirs.is_empty() {
         bail!("experiment merge: give at least one shard folder");
     }
-    std::fs::create_dir_all(out.join("jobs")).map_err(|e| Error::io(out.join("jobs"), e))?;
-    let mut manifest_written = false;
+    let mut manifest_text = None;
+    let mut expected: Vec<String> = Vec::new();
+    let mut found: BTreeMap<String, PathBuf> = BTreeMap::new();
     for d in dirs {
-        let jobs = d.join("jobs");
-        let entries = std::fs::read_dir(&jobs)
+        let entries = std::fs::read_dir(d.join("jobs"))
             .with_context(|| format!("{}: not an experiment folder", d.display()))?;
-        if !manifest_written {
-            if let Ok(text) = std::fs::read_to_string(d.join("manifest.toml")) {
-                write_atomic(&out.join("manifest.toml"), text.as_bytes())?;
-                manifest_written = true;
+        if let Ok(text) = std::fs::read_to_string(d.join("manifest.toml")) {
+            let m: Manifest = toml::from_str(&text)
+                .with_context(|| format!("{}", d.join("manifest.toml").display()))?;
+            for j in m.jobs() {
+                if !expected.contains(&j.id) {
+                    expected.push(j.id);
+                }
             }
+            manifest_text.get_or_insert(text);
         }
         for e in entries.flatten() {
-            let src = e.path();
-            if e.file_name().to_string_lossy().starts_with('.')
-                || !src.join("summary.json").is_file()
-            {
-                continue;
-            }
-            let dst = out.join("jobs").join(e.file_name());
-            if src.canonicalize().ok() == dst.canonicalize().ok() {
-                continue;
-            }
-            std::fs::create_dir_all(&dst).map_err(|e| Error::io(&dst, e))?;
-            for f in std::fs::read_dir(&src)
-                .map_err(|e| Error::io(&src, e))?
-                .flatten()
-            {
-                if f.path().is_file() {
-                    std::fs::copy(f.path(), dst.join(f.file_name()))
-                        .map_err(|e| Error::io(f.path(), e))?;
-                }
+            let name = e.file_name().to_string_lossy().into_owned();
+            if !name.starts_with('.') && e.path().join("summary.json").is_file() {
+                found.entry(name).or_insert_with(|| e.path());
             }
         }
     }
-    aggregate(&[out.to_path_buf()], out)
+    let missing: Vec<String> = expected
+        .iter()
+        .filter(|id| !found.contains_key(*id))
+        .cloned()
+        .collect();
+    if !missing.is_empty() && !allow_partial {
+        let shown: Vec<&str> = missing.iter().take(5).map(String::as_str).collect();
+        bail!(
+            "experiment merge: {} of {} jobs have no finished result in the {} folders given ({}{}); \
+             a shard failed or is missing — rerun it with --resume, or pass --allow-partial to merge \
+             what there is",
+            missing.len(),
+            expected.len(),
+            dirs.len(),
+            shown.join(", "),
+            if missing.len() > shown.len() { ", …" } else { "" }
+        );
+    }
+    let _lock = Lock::acquire(out)?;
+    std::fs::create_dir_all(out.join("jobs")).map_err(|e| Error::io(out.join("jobs"), e))?;
+    if let Some(text) = &manifest_text {
+        write_atomic(&out.join("manifest.toml"), text.as_bytes())?;
+    }
+    for (name, src) in &found {
+        let dst = out.join("jobs").join(name);
+        if src.canonicalize().ok() == dst.canonicalize().ok() {
+            continue;
+        }
+        std::fs::create_dir_all(&dst).map_err(|e| Error::io(&dst, e))?;
+        for f in std::fs::read_dir(src)
+            .map_err(|e| Error::io(src, e))?
+            .flatten()
+        {
+            if f.path().is_file() {
+                std::fs::copy(f.path(), dst.join(f.file_name()))
+                    .map_err(|e| Error::io(f.path(), e))?;
+            }
+        }
+    }
+    aggregate(&[out.to_path_buf()], out)?;
+    Ok(MergeReport {
+        folders: dirs.len(),
+        expected: expected.len(),
+        merged: found.len(),
+        missing,
+    })
 }
