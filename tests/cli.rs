@@ -972,3 +972,21 @@ fn a_run_without_any_finite_fitness_fails() {
     assert!(err.contains("no genome has a finite fitness"), "{err}");
     assert!(!out.exists(), "nothing published");
 }
+
+/// Small first-use errors: a skeleton alone, a synth file with the wrong extension; TRC frame
+/// numbers are the file's own, as in the CSV export.
+#[test]
+fn first_use_errors_and_trc_frame_numbers() {
+    let err = fails(&["inspect", &f("HDM_mm.asf")]);
+    assert!(err.contains("AMC"), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let trc = dir.path().join("x.trc");
+    let err = fails(&["synth", "--frames", "20", "--out", s(&trc)]);
+    assert!(err.contains(".c3d"), "{err}");
+    assert!(!trc.exists());
+    // FunctionalWalk.c3d starts at frame 480.
+    ok(&["export", &f("FunctionalWalk.c3d"), s(&trc)]);
+    let text = std::fs::read_to_string(&trc).unwrap();
+    let first = text.lines().nth(6).unwrap();
+    assert!(first.starts_with("480\t"), "{first}");
+}

@@ -144,7 +144,12 @@ pub(crate) fn export_trc(m: &Motion, out: &Path) -> String {
     }
     s.push_str("\n\n");
     for t in 0..m.frames {
-        s.push_str(&format!("{}\t{}", t + 1, num(t as f64 / m.fps)));
+        // The file's own frame numbers, as the CSV export writes them.
+        s.push_str(&format!(
+            "{}\t{}",
+            m.first_frame + t as i64,
+            num(t as f64 / m.fps)
+        ));
         for k in 0..m.markers() {
             for c in m.trajectory(k)[t] {
                 s.push('\t');
@@ -236,6 +241,15 @@ pub(crate) fn features_cmd(
 }
 
 pub(crate) fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Path) -> Result<()> {
+    let ext = out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if ext.as_deref() != Some("c3d") {
+        bail!(
+            "{}: synth writes C3D; name the output `….c3d` (convert with `export` afterwards)",
+            out.display()
+        );
+    }
     if frames < 8 {
         bail!("--frames {frames}: at least 8 frames are needed");
     }

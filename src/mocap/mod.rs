@@ -77,6 +77,11 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Motion> {
             y_up(asf::read_asf_amc(&asf, path, opts.fps)?, opts.up)
         }
         "bvh" => y_up(bvh::read_bvh(path, opts.units.as_deref())?, opts.up),
+        "asf" => Err(Error::format(
+            path,
+            "an ASF file is a skeleton without motion; give its AMC motion file instead (the ASF \
+             beside it is found, or pass --asf FILE)",
+        )),
         _ => {
             if !path.exists() {
                 return Err(Error::io(
