@@ -404,6 +404,10 @@ pub struct PlaybackArgs {
     /// Where playback.csv and playback.json go (default: beside the trajectory).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The folder named in messages when the files are written into a staging folder that is
+    /// published later (set by `optimize --playback`, not a command-line option).
+    #[arg(skip)]
+    pub published_as: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]

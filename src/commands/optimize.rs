@@ -123,6 +123,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
             no_gravity_comp: false,
             json: false,
             out: None,
+            published_as: Some(o.out.clone()),
         })?;
     }
     if o.report {

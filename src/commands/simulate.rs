@@ -142,7 +142,8 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         );
     }
     println!("self-collision frames: {}", r.self_collision.frames);
-    println!("wrote {}/playback.csv and playback.json", out_dir.display());
+    let shown = args.published_as.as_ref().unwrap_or(&out_dir);
+    println!("wrote {}/playback.csv and playback.json", shown.display());
     Ok(())
 }
 
