@@ -8,10 +8,13 @@
 //! order (with `strict`, the best ends feasible on a half-infeasible problem), doubles λ on a
 //! restart (visible in the logbook's `nevals`), and rejects invalid parameters by name.
 
+mod common;
+
+use common::Keep;
 use mocap_retarget::backend::Evaluator;
 use mocap_retarget::optim::{
-    Checkpoint, CheckpointSink, Cmaes, CmaesConfig, CmaesParams, Driver, Optimizer,
-    OptimizerConfig, Ranking, RunResult, Silent, Value, FEASIBLE,
+    Checkpoint, Cmaes, CmaesConfig, CmaesParams, Driver, Optimizer, OptimizerConfig, Ranking,
+    RunResult, Silent, Value, FEASIBLE,
 };
 
 /// A test function of L genes as a batch evaluator, counting evaluations.
@@ -387,18 +390,6 @@ fn runs_are_reproducible_and_seed_dependent() {
         assert_eq!(other.seed, c.seed + 1);
         assert_ne!(a.logbook, other.logbook);
         assert_ne!(a.best, other.best);
-    }
-}
-
-/// Keeps every checkpoint the driver saves.
-struct Keep(usize, Vec<Checkpoint>);
-impl CheckpointSink for Keep {
-    fn every(&self) -> usize {
-        self.0
-    }
-    fn save(&mut self, ck: &Checkpoint) -> mocap_retarget::Result<()> {
-        self.1.push(ck.clone());
-        Ok(())
     }
 }
 

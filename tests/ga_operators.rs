@@ -4,12 +4,15 @@
 //! [`Driver`] is reproducible, keeps a consistent logbook and hall of fame, honours elitism,
 //! equals the ask/tell optimiser stepped by hand, and resumes from a checkpoint bit for bit.
 
+mod common;
+
+use common::Keep;
 use std::collections::HashMap;
 
 use mocap_retarget::backend::Evaluator;
 use mocap_retarget::optim::{
-    self, ops, Checkpoint, CheckpointSink, Driver, Ga, GaConfig, GenRecord, Observer, Optimizer,
-    OptimizerConfig, Ranking, RunResult, Silent, Value,
+    self, ops, Checkpoint, Driver, Ga, GaConfig, GenRecord, Observer, Optimizer, OptimizerConfig,
+    Ranking, RunResult, Silent, Value,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -912,18 +915,6 @@ fn ask_tell_by_hand_equals_the_driver() {
         assert_eq!(rows.len(), c.gens + 1);
         assert_eq!(rows, res.logbook);
         assert_eq!((res.run, res.seed), (run_idx, c.seed + run_idx as u64));
-    }
-}
-
-/// Keeps every checkpoint the driver saves.
-struct Keep(usize, Vec<Checkpoint>);
-impl CheckpointSink for Keep {
-    fn every(&self) -> usize {
-        self.0
-    }
-    fn save(&mut self, ck: &Checkpoint) -> mocap_retarget::Result<()> {
-        self.1.push(ck.clone());
-        Ok(())
     }
 }
 

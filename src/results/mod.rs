@@ -244,14 +244,10 @@ pub struct OptimizeSummary {
     /// The GA's P or CMA-ES's initial λ.
     pub pop: usize,
     pub gens: usize,
-    pub runs: usize,
     pub seed: u64,
-    pub avg_min: f64,
-    pub avg_max: f64,
-    pub avg_avg: f64,
-    pub avg_std: f64,
-    pub best: f64,
-    pub best_run: usize,
+    /// The thesis' summary over runs (runs, averages of the final generation, best).
+    #[serde(flatten)]
+    pub over_runs: crate::optim::Summary,
     pub frames: usize,
     /// Gap-filled samples of every label the marker set uses (§1.3).
     pub filled_samples: std::collections::BTreeMap<String, usize>,

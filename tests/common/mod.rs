@@ -76,3 +76,18 @@ pub fn random_genomes(p: usize, genes: usize, seed: u64, lo: f64, hi: f64) -> Ve
         })
         .collect()
 }
+
+use mocap_retarget::optim::{Checkpoint, CheckpointSink};
+
+/// A checkpoint sink that saves every `.0` generations into `.1` (tests of resume).
+pub struct Keep(pub usize, pub Vec<Checkpoint>);
+
+impl CheckpointSink for Keep {
+    fn every(&self) -> usize {
+        self.0
+    }
+    fn save(&mut self, ck: &Checkpoint) -> mocap_retarget::Result<()> {
+        self.1.push(ck.clone());
+        Ok(())
+    }
+}
