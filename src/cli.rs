@@ -361,9 +361,12 @@ pub struct OptimizeArgs {
     /// Results folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// No progress bar.
+    /// No progress (the results table is still printed).
     #[arg(long)]
     pub quiet: bool,
+    /// Nothing but errors.
+    #[arg(long)]
+    pub silent: bool,
     /// Play the best trajectory back in the physics simulation afterwards.
     #[arg(long)]
     pub playback: bool,
@@ -408,6 +411,9 @@ pub struct PlaybackArgs {
     /// published later (set by `optimize --playback`, not a command-line option).
     #[arg(skip)]
     pub published_as: Option<PathBuf>,
+    /// No text report (set by `optimize --silent --playback`).
+    #[arg(skip)]
+    pub silent: bool,
 }
 
 #[derive(Debug, Clone, Args)]

@@ -990,3 +990,60 @@ fn first_use_errors_and_trc_frame_numbers() {
     let first = text.lines().nth(6).unwrap();
     assert!(first.starts_with("480\t"), "{first}");
 }
+
+/// Progress in a log (stderr not a terminal) is plain lines with an ETA; `--quiet` drops the
+/// progress but keeps the results table; `--silent` prints nothing.
+#[test]
+fn progress_lines_quiet_and_silent() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |out: &Path| {
+        vec![
+            "optimize".to_string(),
+            f("85_02.c3d"),
+            "--markers".into(),
+            "arm2".into(),
+            "--pop".into(),
+            "10".into(),
+            "--gens".into(),
+            "19".into(),
+            "--runs".into(),
+            "1".into(),
+            "--tournament".into(),
+            "2".into(),
+            "--backend".into(),
+            "cpu".into(),
+            "--no-report".into(),
+            "--out".into(),
+            s(out).into(),
+        ]
+    };
+    let run_with = |extra: &[&str], name: &str| {
+        let mut a = args(&dir.path().join(name));
+        a.extend(extra.iter().map(|x| x.to_string()));
+        let o = bin().args(&a).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (out, err) = run_with(&[], "plain");
+    let lines: Vec<&str> = err.lines().filter(|l| l.contains(" gens  run ")).collect();
+    // 20 generations, one line every 20th of them.
+    assert_eq!(lines.len(), 20, "{err}");
+    assert!(
+        lines[0].contains("1/20 gens") && lines[0].contains("ETA"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines[19].contains("20/20 gens"), "{}", lines[19]);
+    assert!(out.contains("best fitness"), "{out}");
+    let (out, err) = run_with(&["--quiet"], "quiet");
+    assert!(!err.contains(" gens "), "{err}");
+    assert!(
+        out.contains("best fitness"),
+        "--quiet keeps the results: {out}"
+    );
+    let (out, err) = run_with(&["--silent"], "silent");
+    assert!(out.is_empty() && err.is_empty(), "--silent: {out} / {err}");
+}

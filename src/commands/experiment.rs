@@ -24,7 +24,7 @@ impl Hooks for Printer {
     }
     fn job(&mut self, k: usize, n: usize, job: &Job) -> Box<dyn Observer> {
         eprintln!("[{}/{n}] {}", k + 1, job.id);
-        Box::new(Progress::new(self.quiet, self.generations))
+        Box::new(Progress::new(!self.quiet, self.generations))
     }
 }
 

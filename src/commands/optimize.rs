@@ -3,35 +3,68 @@
 
 use super::*;
 
-/// Progress on stderr: run, generation, best fitness, evaluations per second.
+/// Progress on stderr: a bar with ETA on a terminal; elsewhere (a Slurm log, a pipe) one plain
+/// line every twentieth of the run (or every 10 generations when the total is unknown).
 pub(crate) struct Progress {
     bar: Option<indicatif::ProgressBar>,
+    plain: Option<PlainProgress>,
+}
+
+struct PlainProgress {
+    started: Instant,
+    total: u64,
+    done: u64,
+    every: u64,
 }
 
 impl Progress {
-    /// A bar of `total` generations, or a spinner when the count is not known in advance
-    /// (`total` = 0: CMA-ES, whose restarts change the generation size).
-    pub(crate) fn new(quiet: bool, total: u64) -> Progress {
-        let bar = (!quiet).then(|| {
-            let (b, template) = if total > 0 {
-                (
-                    indicatif::ProgressBar::new(total),
-                    "{elapsed_precise} [{bar:30}] {pos}/{len} gens  {msg}",
-                )
-            } else {
-                (
-                    indicatif::ProgressBar::new_spinner(),
-                    "{elapsed_precise} {spinner} {pos} gens  {msg}",
-                )
+    /// Progress over `total` generations (0: not known in advance, e.g. CMA-ES with restarts),
+    /// or nothing when `show` is false.
+    pub(crate) fn new(show: bool, total: u64) -> Progress {
+        if !show {
+            return Progress {
+                bar: None,
+                plain: None,
             };
-            b.set_style(
-                indicatif::ProgressStyle::with_template(template)
-                    .expect("valid template")
-                    .progress_chars("=> "),
-            );
-            b
-        });
-        Progress { bar }
+        }
+        if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            return Progress {
+                bar: None,
+                plain: Some(PlainProgress {
+                    started: Instant::now(),
+                    total,
+                    done: 0,
+                    every: if total > 0 { (total / 20).max(1) } else { 10 },
+                }),
+            };
+        }
+        let (b, template) = if total > 0 {
+            (
+                indicatif::ProgressBar::new(total),
+                "{elapsed_precise} [{bar:30}] {pos}/{len} gens  ETA {eta}  {msg}",
+            )
+        } else {
+            (
+                indicatif::ProgressBar::new_spinner(),
+                "{elapsed_precise} {spinner} {pos} gens  {msg}",
+            )
+        };
+        b.set_style(
+            indicatif::ProgressStyle::with_template(template)
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Progress {
+            bar: Some(b),
+            plain: None,
+        }
+    }
+
+    /// Removes the bar (plain lines stay in the log).
+    pub(crate) fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
     }
 }
 
@@ -44,6 +77,29 @@ impl Observer for Progress {
                 r.run, r.gen, best, eps
             ));
         }
+        if let Some(p) = &mut self.plain {
+            p.done += 1;
+            if p.done.is_multiple_of(p.every) || p.done == p.total {
+                let secs = p.started.elapsed().as_secs_f64();
+                let eta = if p.total > 0 {
+                    format!(
+                        "  ETA {:.0} s",
+                        secs / p.done as f64 * (p.total - p.done.min(p.total)) as f64
+                    )
+                } else {
+                    String::new()
+                };
+                let of = if p.total > 0 {
+                    format!("/{}", p.total)
+                } else {
+                    String::new()
+                };
+                eprintln!(
+                    "{secs:.1} s  {}{of} gens  run {} gen {}  best {best:.4}  {eps:.0} evals/s{eta}",
+                    p.done, r.run, r.gen
+                );
+            }
+        }
     }
 }
 
@@ -51,7 +107,10 @@ impl Observer for Progress {
 pub(crate) struct OutputOptions {
     pub(crate) out: PathBuf,
     pub(crate) existing: Existing,
+    /// No progress (the results are still printed).
     pub(crate) quiet: bool,
+    /// Nothing but errors.
+    pub(crate) silent: bool,
     pub(crate) playback: bool,
     pub(crate) report: bool,
 }
@@ -68,7 +127,8 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
         &OutputOptions {
             out: args.out.clone(),
             existing,
-            quiet: args.quiet,
+            quiet: args.quiet || args.silent,
+            silent: args.silent,
             playback: args.playback,
             report: !args.no_report,
         },
@@ -101,7 +161,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     let work = dir.work().to_path_buf();
     let opt = &spec.optimizer;
     let total = opt.generations().map_or(0, |g| opt.runs() * g);
-    let mut progress = Progress::new(o.quiet, total as u64);
+    let mut progress = Progress::new(!o.quiet, total as u64);
     let outcome = run::optimize(
         spec,
         &s,
@@ -111,9 +171,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         &dir,
         &mut progress,
     )?;
-    if let Some(b) = &progress.bar {
-        b.finish_and_clear();
-    }
+    progress.finish();
     if o.playback {
         playback(&PlaybackArgs {
             input: work.clone(),
@@ -124,13 +182,14 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
             json: false,
             out: None,
             published_as: Some(o.out.clone()),
+            silent: o.silent,
         })?;
     }
     if o.report {
         report(&work)?;
     }
     let published = dir.publish()?;
-    if !o.quiet {
+    if !o.silent {
         print_summary(&published, &s, &outcome);
         if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
@@ -263,6 +322,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
             // The demo's folder is the demo's: a second demo replaces it.
             existing: Existing::Replace,
             quiet,
+            silent: false,
             playback: true,
             report: true,
         },

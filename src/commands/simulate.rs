@@ -108,6 +108,9 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&doc)?);
         return Ok(());
     }
+    if args.silent {
+        return Ok(());
+    }
     let r = &result.report;
     println!(
         "playback: {} frames at {} Hz, {} substeps, real-time factor {:.1}",
