@@ -1047,3 +1047,21 @@ fn progress_lines_quiet_and_silent() {
     let (out, err) = run_with(&["--silent"], "silent");
     assert!(out.is_empty() && err.is_empty(), "--silent: {out} / {err}");
 }
+
+/// Reader warnings reach every command that reads a motion, not only `inspect`.
+#[test]
+fn reader_warnings_appear_in_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("w.csv");
+    let o = run(&[
+        "export",
+        &f("dataset-2_wave-right-hand_normal_001.bvh"),
+        s(&csv),
+    ]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning:") && err.contains("guessed `cm`"),
+        "{err}"
+    );
+}

@@ -136,8 +136,18 @@ pub(crate) fn stdout(text: &str) -> Result<()> {
     }
 }
 
+/// Prints what a reader noticed and assumed ("guessed cm", "assuming 120 Hz") on stderr, in
+/// every command that reads a motion, not only `inspect`.
+pub(crate) fn warn_reader(motion: &Motion) {
+    for w in &motion.warnings {
+        eprintln!("warning: {}: {w}", motion.name());
+    }
+}
+
 pub(crate) fn load_prepared(m: &MotionArgs) -> Result<Prepared> {
-    Ok(Prepared::load(&m.file, &m.load_options()?)?)
+    let prepared = Prepared::load(&m.file, &m.load_options()?)?;
+    warn_reader(&prepared.motion);
+    Ok(prepared)
 }
 
 /// Loads motion, marker set and robot and computes the features.

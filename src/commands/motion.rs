@@ -70,7 +70,9 @@ pub(crate) fn export(m: &MotionArgs, out: &Path, fill: bool) -> Result<()> {
     let motion = if fill {
         load_prepared(m)?.motion
     } else {
-        mocap::load(&m.file, &m.load_options()?)?
+        let motion = mocap::load(&m.file, &m.load_options()?)?;
+        warn_reader(&motion);
+        motion
     };
     let ext = out
         .extension()

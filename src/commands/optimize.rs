@@ -139,6 +139,9 @@ pub(crate) fn optimize(args: &OptimizeArgs) -> Result<()> {
 /// published in one step.
 pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     let s = run::setup(spec)?;
+    if !o.silent {
+        warn_reader(&s.prepared.motion);
+    }
     let genes = s.problem.genes();
     let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
     let backend_desc = eval.describe();
@@ -249,6 +252,7 @@ pub(crate) fn evaluate(
         0,
     )?;
     let s = run::setup(&spec)?;
+    warn_reader(&s.prepared.motion);
     let p = &s.problem;
     let (rows, cols) = (p.dof(), p.columns());
     let w: Vec<f64> = if one_to_one {
