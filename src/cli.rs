@@ -213,8 +213,10 @@ pub struct FitnessArgs {
     /// Robot: a preset (ur5, ur5-thesis) or a TOML file.
     #[arg(long, default_value = "ur5")]
     pub robot: String,
-    #[arg(long, value_parser = choice::<FitnessKind>(), default_value = "ejdm")]
-    pub fitness: FitnessKind,
+    /// Fitness function (default ejdm; `evaluate --weights best.json` defaults to the one the W
+    /// was optimised for).
+    #[arg(long, value_parser = choice::<FitnessKind>())]
+    pub fitness: Option<FitnessKind>,
     #[arg(long, value_parser = choice::<VelocityMode>(), default_value = "weighted")]
     pub velocity: VelocityMode,
     /// λ of EJDM.
@@ -230,7 +232,7 @@ pub struct FitnessArgs {
 impl FitnessArgs {
     pub fn params(&self) -> FitnessParams {
         FitnessParams {
-            kind: self.fitness,
+            kind: self.fitness.unwrap_or(FitnessKind::Ejdm),
             velocity: self.velocity,
             velocity_weight: self.velocity_weight,
             jl_gamma: self.jl_gamma,

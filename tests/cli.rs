@@ -1065,3 +1065,63 @@ fn reader_warnings_appear_in_every_command() {
         "{err}"
     );
 }
+
+/// `evaluate --weights best.json` judges W by the fitness it was optimised for; an explicit
+/// `--fitness` overrides it and the output says so.
+#[test]
+fn evaluate_uses_the_recorded_fitness_unless_told_otherwise() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    ok(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--pop",
+        "12",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--tournament",
+        "2",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    let best = out.join("best.json");
+    let recorded: Value = serde_json::from_str(&std::fs::read_to_string(&best).unwrap()).unwrap();
+    let want = recorded["overall"]["fitness_ref"].as_f64().unwrap();
+    let args = [
+        "evaluate",
+        &f("85_02.c3d"),
+        "--markers",
+        "arm4",
+        "--weights",
+        s(&best),
+        "--json",
+    ];
+    let doc: Value = serde_json::from_str(&ok(&args)).unwrap();
+    assert_eq!(
+        doc["fitness_ref"].as_f64().unwrap(),
+        want,
+        "euclidean, not the ejdm default"
+    );
+    assert!(doc["note"].is_null());
+    let mut other = args.to_vec();
+    other.extend(["--fitness", "bcdm"]);
+    let o = run(&other);
+    assert!(o.status.success());
+    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let note = doc["note"].as_str().unwrap();
+    assert!(
+        note.contains("euclidean") && note.contains("bcdm"),
+        "{note}"
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("note:"));
+}

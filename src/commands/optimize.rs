@@ -243,7 +243,7 @@ pub(crate) fn evaluate(
     backend_kind: BackendKind,
     as_json: bool,
 ) -> Result<()> {
-    let spec = crate::cli::run_spec(
+    let mut spec = crate::cli::run_spec(
         m,
         f,
         fit,
@@ -251,6 +251,25 @@ pub(crate) fn evaluate(
         backend_kind,
         0,
     )?;
+    // A W is judged by the fitness it was optimised for unless --fitness says otherwise (then
+    // the output says so).
+    let mut note = None;
+    if let Some(recorded) = weights.map(recorded_fitness).transpose()?.flatten() {
+        match fit.fitness {
+            None => spec.fitness = recorded,
+            Some(kind) if recorded != spec.fitness => {
+                note = Some(format!(
+                    "W was optimised for {} ({:?} velocity, λ {}, γ {}); evaluated with {} as asked",
+                    recorded.kind.name(),
+                    recorded.velocity,
+                    recorded.velocity_weight,
+                    recorded.jl_gamma,
+                    kind.name()
+                ));
+            }
+            Some(_) => {}
+        }
+    }
     let s = run::setup(&spec)?;
     warn_reader(&s.prepared.motion);
     let p = &s.problem;
@@ -266,7 +285,11 @@ pub(crate) fn evaluate(
     let mut out = [0.0];
     eval.evaluate(&w, &mut out)?;
     let ev = p.evaluate(&w);
+    if let Some(n) = &note {
+        eprintln!("note: {n}");
+    }
     let doc = json!({
+        "note": note,
         "fitness": out[0],
         "fitness_ref": ev.fitness,
         "backend": eval.describe(),
@@ -299,6 +322,20 @@ pub(crate) fn evaluate(
         println!("{} frames, {} virtual markers", p.frames(), p.markers());
     }
     Ok(())
+}
+
+/// The fitness parameters a best.json records (`None` for a weights file without them).
+fn recorded_fitness(path: &Path) -> Result<Option<FitnessParams>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let doc: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    match doc.get("fitness") {
+        Some(v) => Ok(Some(serde_json::from_value(v.clone()).with_context(
+            || format!("{}: `fitness` is not a fitness description", path.display()),
+        )?)),
+        None => Ok(None),
+    }
 }
 
 pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
