@@ -22,8 +22,33 @@ fn main() -> std::process::ExitCode {
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", printable(&format!("{e:#}")));
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// An error message safe for a terminal: control characters (an ESC from a file's parameter
+/// name, say) are shown escaped, and a run of more than 200 characters without a space (a
+/// 4 MB token from a damaged file) is cut, saying how long it was.
+fn printable(msg: &str) -> String {
+    const LONGEST: usize = 200;
+    let mut out = String::with_capacity(msg.len().min(4096));
+    for (i, word) in msg.split(' ').enumerate() {
+        if i > 0 {
+            out.push(' ');
+        }
+        let chars = word.chars().count();
+        for c in word.chars().take(LONGEST) {
+            if c.is_control() && c != '\n' && c != '\t' {
+                out.extend(c.escape_default());
+            } else {
+                out.push(c);
+            }
+        }
+        if chars > LONGEST {
+            out.push_str(&format!("… ({chars} characters)"));
+        }
+    }
+    out
 }

@@ -1125,3 +1125,25 @@ fn evaluate_uses_the_recorded_fitness_unless_told_otherwise() {
     );
     assert!(String::from_utf8_lossy(&o.stderr).contains("note:"));
 }
+
+/// Error messages never carry raw control bytes or endless tokens to the terminal.
+#[test]
+fn error_messages_escape_control_bytes_and_cut_long_tokens() {
+    let dir = tempfile::tempdir().unwrap();
+    let evil = dir.path().join("a\u{1b}[31mred.c3d");
+    std::fs::write(&evil, b"not a c3d file").unwrap();
+    let err = fails(&["inspect", s(&evil)]);
+    assert!(!err.contains('\u{1b}'), "{err:?}");
+    assert!(err.contains("\\u{1b}[31mred.c3d"), "{err}");
+    let long = "x".repeat(5000);
+    let err = fails(&[
+        "optimize",
+        &f("85_02.c3d"),
+        "--markers",
+        &long,
+        "--out",
+        "/tmp/never",
+    ]);
+    assert!(err.len() < 1000, "{} characters", err.len());
+    assert!(err.contains("… (5001 characters)"), "the token and its colon: {err}");
+}
