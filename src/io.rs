@@ -39,6 +39,45 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_atomic(path, text.as_bytes())
 }
 
+/// Checks that `value` of option `name` lies in [lo, hi]; the error names the option, the value
+/// and the range. Run sizes are checked with it before anything is allocated.
+pub fn check_range(name: &str, value: usize, lo: usize, hi: usize) -> Result<()> {
+    if (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(Error::param(
+            name,
+            value,
+            format!("must lie in [{lo}, {hi}]"),
+        ))
+    }
+}
+
+/// Memory this machine can still give (Linux `MemAvailable`), bytes; `None` elsewhere.
+pub fn available_memory() -> Option<u128> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Fails, saying how much is needed and how much there is, when `bytes` (an estimate of what
+/// `what` will allocate) exceed the available memory.
+pub fn check_memory(what: &str, bytes: u128) -> Result<()> {
+    let gib = |b: u128| b as f64 / (1u128 << 30) as f64;
+    match available_memory() {
+        Some(avail) if bytes > avail => Err(Error::Data {
+            context: what.to_string(),
+            what: format!(
+                "needs about {:.1} GiB of memory, but only {:.1} GiB are available",
+                gib(bytes),
+                gib(avail)
+            ),
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// Formats a float for CSV: shortest round-trip representation, `inf`/`nan` spelled out.
 pub fn num(v: f64) -> String {
     if v.is_finite() {

@@ -1145,5 +1145,75 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
         "/tmp/never",
     ]);
     assert!(err.len() < 1000, "{} characters", err.len());
-    assert!(err.contains("… (5001 characters)"), "the token and its colon: {err}");
+    assert!(
+        err.contains("… (5001 characters)"),
+        "the token and its colon: {err}"
+    );
+}
+
+/// Huge run sizes are refused before any allocation, naming the option, the value and the
+/// range (they used to panic with a capacity overflow or abort the process).
+#[test]
+fn huge_sizes_are_refused_before_any_allocation() {
+    let max = "18446744073709551615";
+    for (args, option) in [
+        (
+            vec!["optimize", "M", "--runs", max, "--out", "/tmp/never"],
+            "runs",
+        ),
+        (
+            vec!["optimize", "M", "--pop", max, "--out", "/tmp/never"],
+            "pop",
+        ),
+        (
+            vec![
+                "optimize",
+                "M",
+                "--pop",
+                "100000000",
+                "--tournament",
+                "2",
+                "--out",
+                "/tmp/never",
+            ],
+            "pop",
+        ),
+        (
+            vec![
+                "optimize",
+                "M",
+                "--runs",
+                "100000000",
+                "--out",
+                "/tmp/never",
+            ],
+            "runs",
+        ),
+        (
+            vec!["synth", "--frames", max, "--out", "/tmp/never.c3d"],
+            "frames",
+        ),
+        (
+            vec!["synth", "--frames", "100000000", "--out", "/tmp/never.c3d"],
+            "frames",
+        ),
+        (
+            vec!["synth", "--markers", max, "--out", "/tmp/never.c3d"],
+            "markers",
+        ),
+        (vec!["bench", "--pop", max], "pop"),
+        (vec!["bench", "--frames", max], "frames"),
+    ] {
+        let motion = f("85_02.c3d");
+        let args: Vec<&str> = args
+            .iter()
+            .map(|a| if *a == "M" { motion.as_str() } else { a })
+            .collect();
+        let err = fails(&args);
+        assert!(
+            err.contains(&format!("`{option}`")) && err.contains("must lie in ["),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!Path::new("/tmp/never").exists());
 }

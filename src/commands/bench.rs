@@ -3,6 +3,12 @@
 use super::*;
 
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
+    // Sizes before anything is allocated.
+    check_range("pop", args.pop, 1, optim::MAX_POP)?;
+    check_range("reps", args.reps, 1, 10_000)?;
+    if args.motion.is_none() {
+        check_range("frames", args.frames, 8, MAX_SYNTH_FRAMES)?;
+    }
     let robot = Robot::preset("ur5").expect("preset");
     let set = MarkerSet::load(&args.markers)?;
     let (prepared, source) = match &args.motion {
@@ -27,9 +33,11 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     };
     let problem = Problem::new(robot, features, params)?;
     let (pop, frames) = (args.pop, problem.frames());
-    anyhow::ensure!(pop >= 1, "--pop must be at least 1");
-    anyhow::ensure!(args.reps >= 1, "--reps must be at least 1");
     let genes = problem.genes();
+    check_memory(
+        &format!("bench --pop {pop} on {genes} genes"),
+        pop as u128 * genes as u128 * 8,
+    )?;
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
     let mut genomes = vec![0.0; pop * genes];
     for g in genomes.chunks_mut(genes) {

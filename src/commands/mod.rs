@@ -11,7 +11,7 @@ use serde_json::{json, Value};
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::choice::Choice;
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem};
-use mocap_retarget::io::{num, write_atomic, write_json};
+use mocap_retarget::io::{check_memory, check_range, num, write_atomic, write_json};
 use mocap_retarget::mocap::{
     self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
 };

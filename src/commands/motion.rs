@@ -242,6 +242,11 @@ pub(crate) fn features_cmd(
     Ok(())
 }
 
+/// Largest `synth --frames`.
+pub(crate) const MAX_SYNTH_FRAMES: usize = 10_000_000;
+/// Largest `synth --markers`.
+pub(crate) const MAX_SYNTH_MARKERS: usize = 10_000;
+
 pub(crate) fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Path) -> Result<()> {
     let ext = out
         .extension()
@@ -252,12 +257,13 @@ pub(crate) fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Pa
             out.display()
         );
     }
-    if frames < 8 {
-        bail!("--frames {frames}: at least 8 frames are needed");
-    }
-    if markers == 0 {
-        bail!("--markers must be at least 1");
-    }
+    check_range("frames", frames, 8, MAX_SYNTH_FRAMES)?;
+    check_range("markers", markers, 1, MAX_SYNTH_MARKERS)?;
+    // Positions (3 f64) and the C3D image (4 f32) of every sample.
+    check_memory(
+        &format!("synth --frames {frames} --markers {markers}"),
+        frames as u128 * markers as u128 * (24 + 16),
+    )?;
     if !(1.0..=100_000.0).contains(&fps) {
         bail!("--fps {fps} must be between 1 and 100000 Hz");
     }

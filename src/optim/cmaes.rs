@@ -106,13 +106,9 @@ impl CmaesConfig {
                 Err(Error::param(name, v, "must be finite and > 0"))
             }
         };
-        if self.pop < 2 {
-            return Err(Error::param(
-                "pop",
-                self.pop,
-                "CMA-ES needs at least 2 offspring per generation",
-            ));
-        }
+        crate::io::check_range("pop", self.pop, 2, super::MAX_POP)?;
+        crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
+        crate::io::check_range("evals", self.evals, 2, super::MAX_EVALS)?;
         positive("sigma0", self.sigma0)?;
         if !self.x0.is_finite() {
             return Err(Error::param("x0", self.x0, "must be finite"));
@@ -122,13 +118,6 @@ impl CmaesConfig {
                 "evals",
                 self.evals,
                 format!("the budget must hold one generation of pop = {}", self.pop),
-            ));
-        }
-        if self.runs == 0 {
-            return Err(Error::param(
-                "runs",
-                self.runs,
-                "at least one run is needed",
             ));
         }
         if !(self.tol_fun.is_finite() && self.tol_fun >= 0.0) {
@@ -151,7 +140,13 @@ impl CmaesConfig {
         if genes == 0 {
             return Err(Error::param("genes", genes, "the genome is empty"));
         }
-        Ok(())
+        // Mean, paths, covariance (L × L when full) and λ samples, f64.
+        let l = genes as u128;
+        let cov = if self.full { 3 * l * l } else { 3 * l };
+        crate::io::check_memory(
+            &format!("CMA-ES on {genes} genes with λ {}", self.pop),
+            8 * (cov + 2 * self.pop as u128 * l),
+        )
     }
 }
 

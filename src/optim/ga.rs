@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{ops, Generation, Optimizer, Ranking, Request, Value};
 use crate::error::{Error, Result};
+use crate::io::{check_memory, check_range};
 
 /// GA parameters (defaults: the thesis' tables 5.2 and 5.6). Missing fields in a TOML
 /// table take these defaults.
@@ -69,20 +70,9 @@ impl GaConfig {
                 Err(Error::param(name, v, "a probability must lie in [0, 1]"))
             }
         };
-        if self.pop < 2 {
-            return Err(Error::param(
-                "pop",
-                self.pop,
-                "the population needs at least 2 individuals",
-            ));
-        }
-        if self.runs == 0 {
-            return Err(Error::param(
-                "runs",
-                self.runs,
-                "at least one run is needed",
-            ));
-        }
+        check_range("pop", self.pop, 2, super::MAX_POP)?;
+        check_range("gens", self.gens, 0, super::MAX_GENS)?;
+        check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         if self.tournament == 0 || self.tournament > self.pop {
             return Err(Error::param(
                 "tournament",
@@ -119,7 +109,11 @@ impl GaConfig {
         if genes == 0 {
             return Err(Error::param("genes", genes, "the genome is empty"));
         }
-        Ok(())
+        // Population, offspring and the evaluated batch, P × L f64 each.
+        check_memory(
+            &format!("a GA population of {} × {genes} genes", self.pop),
+            3 * self.pop as u128 * genes as u128 * 8,
+        )
     }
 
     /// The per-gene mutation probability for genome length `genes`.

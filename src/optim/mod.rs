@@ -57,6 +57,15 @@ impl Value {
     }
 }
 
+/// Largest population (GA P, CMA-ES λ) a run may ask for.
+pub const MAX_POP: usize = 1_000_000;
+/// Largest number of GA generations.
+pub const MAX_GENS: usize = 1_000_000;
+/// Largest number of independent runs.
+pub const MAX_RUNS: usize = 10_000;
+/// Largest evaluation budget per run.
+pub const MAX_EVALS: usize = 1_000_000_000;
+
 /// G at or below this counts as feasible (§10).
 pub const FEASIBLE: f64 = 1e-9;
 
