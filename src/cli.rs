@@ -116,6 +116,12 @@ pub enum Command {
     Bench(BenchArgs),
     /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
     Playback(PlaybackArgs),
+    /// Show a marker set: `markers show PRESET [--toml]` prints it as a TOML file to start a
+    /// custom set from.
+    Markers {
+        #[command(subcommand)]
+        sub: MarkersSub,
+    },
     /// List the GPU adapters wgpu sees (and which one `--backend auto` would use).
     Devices {
         #[arg(long)]
@@ -129,6 +135,18 @@ pub enum Command {
     /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
     /// combines shard folders.
     Experiment(ExperimentCmd),
+}
+
+#[derive(Debug, Clone, Subcommand)]
+pub enum MarkersSub {
+    /// Print a preset (full7, full20, full28, arm2, arm3, arm4, arm6, arm8) or a TOML set.
+    Show {
+        /// Preset name or TOML file.
+        set: String,
+        /// As a TOML marker-set file (loadable with `--markers FILE`).
+        #[arg(long)]
+        toml: bool,
+    },
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]

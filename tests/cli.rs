@@ -1217,3 +1217,37 @@ fn huge_sizes_are_refused_before_any_allocation() {
     }
     assert!(!Path::new("/tmp/never").exists());
 }
+
+/// `markers show PRESET --toml` prints a file that loads as the same marker set.
+#[test]
+fn markers_show_toml_is_a_loadable_copy_of_the_preset() {
+    let dir = tempfile::tempdir().unwrap();
+    for preset in ["full20", "arm4"] {
+        let text = ok(&["markers", "show", preset, "--toml"]);
+        let file = dir.path().join(format!("{preset}.toml"));
+        std::fs::write(&file, &text).unwrap();
+        let from_file = ok(&[
+            "features",
+            &f("85_02.c3d"),
+            "--markers",
+            s(&file),
+            "--out",
+            "-",
+        ]);
+        let from_preset = ok(&[
+            "features",
+            &f("85_02.c3d"),
+            "--markers",
+            preset,
+            "--out",
+            "-",
+        ]);
+        assert_eq!(from_file, from_preset, "{preset}");
+    }
+    let table = ok(&["markers", "show", "arm4"]);
+    assert!(
+        table.contains("rwrist") && table.contains("joint 3"),
+        "{table}"
+    );
+    assert!(fails(&["markers", "show", "nope"]).contains("neither a preset"));
+}

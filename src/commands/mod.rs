@@ -117,6 +117,9 @@ pub fn run(cli: Cli) -> Result<()> {
             report(&dir).map(|_| ())
         }
         Command::Devices { json } => devices(json),
+        Command::Markers {
+            sub: crate::cli::MarkersSub::Show { set, toml },
+        } => markers_show(&set, toml),
         Command::Experiment(cmd) => match cmd.sub {
             Some(crate::cli::ExperimentSub::Merge {
                 dirs,

@@ -275,3 +275,43 @@ pub(crate) fn synth(frames: usize, markers: usize, fps: f64, seed: u64, out: &Pa
     );
     Ok(())
 }
+
+/// `markers show SET [--toml]`: a marker set as a table, or as a TOML file to edit.
+pub(crate) fn markers_show(spec: &str, as_toml: bool) -> Result<()> {
+    if spec == "raw" {
+        bail!("`raw` is built from each motion's own labels (every label its own marker); see SPEC §2 — nothing to show without a motion");
+    }
+    let set = MarkerSet::load(spec)?;
+    if as_toml {
+        let text = toml::to_string_pretty(&set)?;
+        return stdout(&format!(
+            "# Marker set `{}` (SPEC §2). Save as a file, edit, and pass it as --markers FILE.\n\
+             # sources: label slots, alternatives separated by `|`; joint: paired robot joint (1-based).\n{text}",
+            set.name
+        ));
+    }
+    let mut t = String::new();
+    writeln!(
+        t,
+        "marker set {} (root {}), {} members",
+        set.name,
+        set.root,
+        set.markers.len()
+    )?;
+    for m in set.markers.iter().chain(&set.helpers) {
+        let helper = if set.helpers.contains(m) {
+            " (helper)"
+        } else {
+            ""
+        };
+        let joint = m.joint.map_or(String::new(), |j| format!("  joint {j}"));
+        writeln!(
+            t,
+            "  {:<12} = {:<40} parent {}{joint}{helper}",
+            m.name,
+            m.sources.join(", "),
+            m.parent
+        )?;
+    }
+    stdout(&t)
+}
