@@ -21,14 +21,16 @@ pub enum Error {
     UnknownFormat { path: PathBuf },
     /// A marker set member needs a label the motion does not have.
     #[error(
-        "marker set `{set}`: virtual marker `{marker}` needs one of [{alternatives}], \
-         but the motion has none of them; its labels are: {available}"
+        "marker set `{set}`: virtual marker `{marker}` needs {alternatives}, \
+         but the motion has none of them; its labels are: {available}\n{hint}"
     )]
     MissingLabel {
         set: String,
         marker: String,
         alternatives: String,
         available: String,
+        /// How to write a marker set for the file: a TOML member using its labels.
+        hint: String,
     },
     /// A marker the set uses has no valid sample at all.
     #[error(

@@ -66,7 +66,8 @@ pub(crate) fn inspect(m: &MotionArgs, as_json: bool) -> Result<()> {
     stdout(&t)
 }
 
-pub(crate) fn export(m: &MotionArgs, out: &Path, fill: bool) -> Result<()> {
+/// `export MOTION OUT`: CSV (metres) or TRC (mm); `OUT` = `-` writes to standard output.
+pub(crate) fn export(m: &MotionArgs, out: &Path, fill: bool, format: Option<&str>) -> Result<()> {
     let motion = if fill {
         load_prepared(m)?.motion
     } else {
@@ -74,15 +75,33 @@ pub(crate) fn export(m: &MotionArgs, out: &Path, fill: bool) -> Result<()> {
         warn_reader(&motion);
         motion
     };
-    let ext = out
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
+    let to_stdout = out == Path::new("-");
+    let ext = match format {
+        Some(f) => f.to_string(),
+        None if to_stdout => "csv".to_string(),
+        None => out
+            .extension()
+            .map(|e| e.to_string_lossy().to_ascii_lowercase())
+            .unwrap_or_default(),
+    };
     let text = match ext.as_str() {
         "csv" => export_csv(&motion),
-        "trc" => export_trc(&motion, out),
-        _ => bail!("{}: output must end in .csv or .trc", out.display()),
+        "trc" => export_trc(
+            &motion,
+            &if to_stdout {
+                m.file.with_extension("trc")
+            } else {
+                out.to_path_buf()
+            },
+        ),
+        _ => bail!(
+            "{}: output must end in .csv or .trc (or give --format)",
+            out.display()
+        ),
     };
+    if to_stdout {
+        return stdout(&text);
+    }
     write_atomic(out, text.as_bytes())?;
     eprintln!(
         "wrote {} ({} frames, {} markers)",
@@ -283,10 +302,11 @@ pub(crate) fn markers_show(spec: &str, as_toml: bool) -> Result<()> {
     }
     let set = MarkerSet::load(spec)?;
     if as_toml {
-        let text = toml::to_string_pretty(&set)?;
+        let text = toml::to_string(&set)?;
         return stdout(&format!(
             "# Marker set `{}` (SPEC §2). Save as a file, edit, and pass it as --markers FILE.\n\
-             # sources: label slots, alternatives separated by `|`; joint: paired robot joint (1-based).\n{text}",
+             # sources: label slots, alternatives separated by `|`; a list of such lists gives source forms\n\
+             # tried in order (C3D labels, BVH joints, Acclaim bones, SPEC §2.1); joint: paired robot joint (1-based).\n{text}",
             set.name
         ));
     }
@@ -309,9 +329,13 @@ pub(crate) fn markers_show(spec: &str, as_toml: bool) -> Result<()> {
             t,
             "  {:<12} = {:<40} parent {}{joint}{helper}",
             m.name,
-            m.sources.join(", "),
+            m.sources[0].join(", "),
             m.parent
         )?;
+        // Further source forms (§2.1: the skeleton names), one per line.
+        for alt in &m.sources[1..] {
+            writeln!(t, "  {:<12}   or {}", "", alt.join(", "))?;
+        }
     }
     stdout(&t)
 }

@@ -172,6 +172,17 @@ pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> 
         file_units: skeleton.units_label.clone(),
         file_up: UpAxis::Y,
         labels,
+        // Marker 0 is the root; bone b is marker b + 1 and its parent bone p marker p + 1.
+        skeleton: Some(
+            std::iter::once(None)
+                .chain(
+                    skeleton
+                        .bones
+                        .iter()
+                        .map(|b| Some(b.parent.map_or(0, |p| p + 1))),
+                )
+                .collect(),
+        ),
         frames,
         positions,
         analog: None,

@@ -149,6 +149,7 @@ pub fn read_bvh(path: &Path, units: Option<&str>) -> Result<Motion> {
         file_units,
         file_up: UpAxis::Y,
         labels: nodes.iter().map(|n| n.name.clone()).collect(),
+        skeleton: Some(nodes.iter().map(|n| n.parent).collect()),
         frames: frame_count,
         positions,
         analog: None,

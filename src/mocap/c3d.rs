@@ -446,6 +446,7 @@ impl C3dFile {
             file_units: units,
             file_up: up.unwrap_or(file_up),
             labels: self.labels,
+            skeleton: None,
             frames: self.frames,
             positions,
             analog: Some(self.analog),

@@ -1,25 +1,65 @@
 //! Marker sets (§2): virtual markers built from label slots, their parents and paired joints.
 //! Presets are built in; user sets load from TOML with the same fields.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::mocap::motion::Motion;
+use crate::mocap::motion::{strip_subject, Motion};
 
 /// One virtual marker: the mean of its slots' positions (thesis eq. 3.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VirtualMarker {
     pub name: String,
-    /// Each slot lists alternative labels separated by `|`; the first found in the file is used.
-    pub sources: Vec<String>,
+    /// Source alternatives (§2.1), each a full list of slots; the first alternative whose
+    /// slots all resolve in the file is used. Each slot lists alternative labels separated by
+    /// `|`; the first found in the file is used. In TOML either one list of slots
+    /// (`["LASI", "RASI"]`) or a list of such lists (`[["LASI", "RASI"], ["root"], ["Hips"]]`).
+    #[serde(
+        serialize_with = "sources_form::serialize",
+        deserialize_with = "sources_form::deserialize"
+    )]
+    pub sources: Vec<Vec<String>>,
     /// Another virtual marker (member or helper) used for the angle (§4).
     pub parent: String,
     /// Paired robot joint, 1-based (Euclidean fitness, §6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<usize>,
+}
+
+/// The two TOML forms of `sources`: one list of slots, or a list of alternatives. A set with a
+/// single alternative is written in the old flat form, so existing files read the same.
+mod sources_form {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Deserialize, Serialize)]
+    #[serde(untagged)]
+    enum Form {
+        Flat(Vec<String>),
+        Alternatives(Vec<Vec<String>>),
+    }
+
+    pub fn serialize<S: Serializer>(v: &[Vec<String>], s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            [one] => one.serialize(s),
+            many => many.serialize(s),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<String>>, D::Error> {
+        match Form::deserialize(d).map_err(|_| {
+            serde::de::Error::custom(
+                "`sources` must be a list of label slots (`[\"LASI\", \"RASI|RFWT\"]`) or a list \
+                 of such lists, one per alternative (`[[\"LASI\", \"RASI\"], [\"root\"]]`)",
+            )
+        })? {
+            Form::Flat(slots) => Ok(vec![slots]),
+            Form::Alternatives(alts) => Ok(alts),
+        }
+    }
 }
 
 /// A marker set: members (which the robot follows) plus helpers (used only as parents).
@@ -57,7 +97,7 @@ fn slot(label: &str) -> String {
 fn vm(name: &str, sources: &[&str], parent: &str, joint: Option<usize>) -> VirtualMarker {
     VirtualMarker {
         name: name.to_string(),
-        sources: sources.iter().map(|s| slot(s)).collect(),
+        sources: vec![sources.iter().map(|s| slot(s)).collect()],
         parent: parent.to_string(),
         joint,
     }
@@ -75,7 +115,7 @@ fn full20_members(with_segments: bool) -> Vec<VirtualMarker> {
         let l = |x: &str| format!("{p}{x}");
         let mk = |name: String, label: String, parent: String| VirtualMarker {
             name,
-            sources: vec![slot(&label)],
+            sources: vec![vec![slot(&label)]],
             parent,
             joint: None,
         };
@@ -89,7 +129,7 @@ fn full20_members(with_segments: bool) -> Vec<VirtualMarker> {
         }
         m.push(VirtualMarker {
             name: n("wrist"),
-            sources: vec![l("WRA"), l("WRB")],
+            sources: vec![vec![l("WRA"), l("WRB")]],
             parent: if with_segments {
                 n("forearm")
             } else {
@@ -100,7 +140,7 @@ fn full20_members(with_segments: bool) -> Vec<VirtualMarker> {
         m.push(mk(n("hand"), l("FIN"), n("wrist")));
         m.push(VirtualMarker {
             name: n("hip"),
-            sources: vec![slot(&l("ASI")), slot(&l("PSI"))],
+            sources: vec![vec![slot(&l("ASI")), slot(&l("PSI"))]],
             parent: "pelvis".into(),
             joint: None,
         });
@@ -118,20 +158,101 @@ fn full20_members(with_segments: bool) -> Vec<VirtualMarker> {
     m
 }
 
+/// §2.1: the skeleton names of the joints the presets use — (joint, BVH spellings, Acclaim bone).
+/// In sided entries `{Side}` is Left/Right, `{S}` is L/R and `{s}` is l/r.
+const SKELETON_JOINTS: &[(&str, &str, &str)] = &[
+    ("pelvis", "Hips|Hip|Pelvis", "root"),
+    ("chest", "Chest|Spine2|Spine1|UpperChest", "thorax"),
+    ("neck", "Neck|Neck1", "lowerneck"),
+    ("head", "Head", "head"),
+    ("shoulder", "{Side}Arm|UpperArm_{S}", "{s}clavicle"),
+    (
+        "elbow",
+        "{Side}ForeArm|LowerArm_{S}|Forearm_{S}",
+        "{s}humerus",
+    ),
+    ("wrist", "{Side}Hand|Hand_{S}", "{s}radius"),
+    (
+        "hand",
+        "{Side}Hand_End|Hand_{S}_End|{Side}HandMiddle1|{Side}HandIndex1",
+        "{s}hand",
+    ),
+    ("hip", "{Side}UpLeg|UpperLeg_{S}|Thigh_{S}", "{s}hipjoint"),
+    ("knee", "{Side}Leg|LowerLeg_{S}|Shin_{S}", "{s}femur"),
+    ("ankle", "{Side}Foot|Foot_{S}", "{s}tibia"),
+    ("foot", "{Side}ToeBase|Toes_{S}|{Side}Toe", "{s}foot"),
+];
+
+/// Segment members that a skeleton has no joint for: the midpoint of two joints (§2.1).
+const SKELETON_MIDPOINTS: &[(&str, &str, &str)] = &[
+    ("uparm", "shoulder", "elbow"),
+    ("forearm", "elbow", "wrist"),
+    ("thigh", "hip", "knee"),
+    ("shin", "knee", "ankle"),
+];
+
+/// The skeleton source alternatives (BVH first, then Acclaim) of a preset member, by its
+/// virtual name (`pelvis`, `lshoulder`, `ruparm`, …; full7's `thorax`, `lwrist`, `lankle` are
+/// the chest, wrist and ankle). Empty for a name with no skeleton form.
+///
+/// BVH comes before Acclaim because its names cannot be mistaken for Acclaim bones, whereas an
+/// Acclaim bone name can equal a BVH joint of another meaning (`lfoot` is the Acclaim toe end,
+/// `L_Foot` a BVH ankle) once `_` is ignored.
+fn skeleton_sources(name: &str) -> Vec<Vec<String>> {
+    let joint = |j: &str, side: Option<(&str, &str, &str)>| -> Option<(String, String)> {
+        let &(_, bvh, acclaim) = SKELETON_JOINTS.iter().find(|(n, _, _)| *n == j)?;
+        let fill = |t: &str| match side {
+            Some((long, upper, lower)) => t
+                .replace("{Side}", long)
+                .replace("{S}", upper)
+                .replace("{s}", lower),
+            None => t.to_string(),
+        };
+        Some((fill(bvh), fill(acclaim)))
+    };
+    let unsided = match name {
+        "thorax" => Some("chest"),
+        "pelvis" | "chest" | "neck" | "head" => Some(name),
+        _ => None,
+    };
+    if let Some(j) = unsided {
+        let (bvh, acclaim) = joint(j, None).expect("unsided joints are in the table");
+        return vec![vec![bvh], vec![acclaim]];
+    }
+    let side = match name.as_bytes().first() {
+        Some(b'l') => ("Left", "L", "l"),
+        Some(b'r') => ("Right", "R", "r"),
+        _ => return vec![],
+    };
+    let rest = &name[1..];
+    if let Some(&(_, a, b)) = SKELETON_MIDPOINTS.iter().find(|(n, _, _)| *n == rest) {
+        let (Some(a), Some(b)) = (joint(a, Some(side)), joint(b, Some(side))) else {
+            return vec![];
+        };
+        return vec![vec![a.0, b.0], vec![a.1, b.1]];
+    }
+    match joint(rest, Some(side)) {
+        Some((bvh, acclaim)) if !["pelvis", "chest", "neck", "head"].contains(&rest) => {
+            vec![vec![bvh], vec![acclaim]]
+        }
+        _ => vec![],
+    }
+}
+
 impl MarkerSet {
     /// A built-in set by name. `raw` needs the motion's labels, see [`MarkerSet::raw`].
     pub fn preset(name: &str) -> Option<MarkerSet> {
         let neck = || vec![vm("neck", &["C7", "CLAV"], "neck", None)];
         let rshoulder = || vm("rshoulder", &["RSHO"], "neck", Some(1));
         let rwrist = |parent: &str, j| vm("rwrist", &["RWRA", "RWRB"], parent, Some(j));
-        let set = |name: &str, root: &str, markers, helpers| MarkerSet {
+        let make = |name: &str, root: &str, markers, helpers| MarkerSet {
             name: name.to_string(),
             root: root.to_string(),
             markers,
             helpers,
         };
-        Some(match name {
-            "full7" => set(
+        let mut set = match name {
+            "full7" => make(
                 "full7",
                 "pelvis",
                 vec![
@@ -145,9 +266,9 @@ impl MarkerSet {
                 ],
                 vec![],
             ),
-            "full20" => set("full20", "pelvis", full20_members(false), vec![]),
-            "full28" => set("full28", "pelvis", full20_members(true), vec![]),
-            "arm2" => set(
+            "full20" => make("full20", "pelvis", full20_members(false), vec![]),
+            "full28" => make("full28", "pelvis", full20_members(true), vec![]),
+            "arm2" => make(
                 "arm2",
                 "rshoulder",
                 vec![rshoulder(), rwrist("rshoulder", 3)],
@@ -162,9 +283,9 @@ impl MarkerSet {
                 if name == "arm4" {
                     m.push(vm("rhand", &["RFIN"], "rwrist", Some(6)));
                 }
-                set(name, "rshoulder", m, neck())
+                make(name, "rshoulder", m, neck())
             }
-            "arm6" => set(
+            "arm6" => make(
                 "arm6",
                 "rshoulder",
                 vec![
@@ -177,7 +298,7 @@ impl MarkerSet {
                 ],
                 neck(),
             ),
-            "arm8" => set(
+            "arm8" => make(
                 "arm8",
                 "RSHO",
                 vec![
@@ -193,14 +314,24 @@ impl MarkerSet {
                 neck(),
             ),
             _ => return None,
-        })
+        };
+        // arm8 names skin markers one by one and has no skeleton form (§2.1).
+        if name != "arm8" {
+            for m in set.markers.iter_mut().chain(set.helpers.iter_mut()) {
+                m.sources.extend(skeleton_sources(&m.name));
+            }
+        }
+        Some(set)
     }
 
     /// The `raw` set for a motion: every label its own virtual marker plus an added `pelvis`
     /// (mean of the four pelvis markers, the root), all parented to `pelvis`; `pelvis`'s
     /// parent is `chest` = STRN,T10 if both exist, else the first marker. Labels with no valid
-    /// sample are left out.
+    /// sample are left out. On a skeleton file see [`MarkerSet::raw_skeleton`].
     pub fn raw(motion: &Motion, usable: &[bool]) -> MarkerSet {
+        if let Some(parents) = &motion.skeleton {
+            return MarkerSet::raw_skeleton(motion, usable, parents);
+        }
         let mut markers = vec![];
         let mut helpers = vec![];
         let has = |l: &str| motion.find_label(l).is_some_and(|k| usable[k]);
@@ -224,7 +355,7 @@ impl MarkerSet {
         for (label, _) in motion.labels.iter().zip(usable).filter(|(_, &u)| u) {
             markers.push(VirtualMarker {
                 name: label.clone(),
-                sources: vec![label.clone()],
+                sources: vec![vec![label.clone()]],
                 parent: "pelvis".into(),
                 joint: None,
             });
@@ -237,7 +368,65 @@ impl MarkerSet {
         }
     }
 
-    /// A preset name or a path to a TOML file (`raw` is resolved against a motion later).
+    /// `raw` on a skeleton file (§2.1): every joint is a marker, named by its label, whose
+    /// parent is its skeleton parent (the nearest usable ancestor). The root is the pelvis as
+    /// the skeleton forms resolve it (`Hips`, `root`, …), else the hierarchy's root. A joint
+    /// without a parent other than the root (e.g. a BVH `joint_Root` above `Hips`) gets the
+    /// root as parent; the root itself gets the chest if there is one, else its first child.
+    fn raw_skeleton(motion: &Motion, usable: &[bool], parents: &[Option<usize>]) -> MarkerSet {
+        let labels = LabelIndex::new(motion);
+        let resolve_joint = |name: &str| {
+            skeleton_sources(name).iter().find_map(|alt| {
+                let slot = alt.first()?;
+                slot.split('|')
+                    .find_map(|a| labels.find(a.trim()))
+                    .filter(|&k| usable[k])
+            })
+        };
+        let hierarchy_root = (0..motion.labels.len()).find(|&k| usable[k] && parents[k].is_none());
+        let root = resolve_joint("pelvis").or(hierarchy_root);
+        let usable_parent = |mut k: usize| loop {
+            match parents.get(k).copied().flatten() {
+                Some(p) if usable[p] => return Some(p),
+                Some(p) => k = p,
+                None => return None,
+            }
+        };
+        let root_parent = root.and_then(|r| {
+            resolve_joint("chest")
+                .filter(|&c| c != r)
+                .or_else(|| {
+                    (0..motion.labels.len()).find(|&k| usable[k] && usable_parent(k) == Some(r))
+                })
+                .or_else(|| (0..motion.labels.len()).find(|&k| usable[k] && k != r))
+        });
+        let markers = (0..motion.labels.len())
+            .filter(|&k| usable[k])
+            .map(|k| {
+                let parent = if Some(k) == root {
+                    root_parent.unwrap_or(k)
+                } else {
+                    usable_parent(k).filter(|&p| p != k).or(root).unwrap_or(k)
+                };
+                VirtualMarker {
+                    name: motion.labels[k].clone(),
+                    sources: vec![vec![motion.labels[k].clone()]],
+                    parent: motion.labels[parent].clone(),
+                    joint: None,
+                }
+            })
+            .collect();
+        MarkerSet {
+            name: "raw".into(),
+            root: root.map(|r| motion.labels[r].clone()).unwrap_or_default(),
+            markers,
+            helpers: vec![],
+        }
+    }
+
+    /// A preset name or a path to a TOML file (`raw` is resolved against a motion later). The
+    /// file is either a marker set itself or a file with a `[marker_set]` table, such as a
+    /// results folder's `config.toml`, whose set is then used.
     pub fn load(spec: &str) -> Result<MarkerSet> {
         if spec == "raw" {
             return Ok(MarkerSet {
@@ -262,15 +451,21 @@ impl MarkerSet {
             ));
         }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let set: MarkerSet = toml::from_str(&text).map_err(|e| Error::Parse {
+        let parse_error = |e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
             what: e.to_string(),
-        })?;
+        };
+        let value: toml::Table = toml::from_str(&text).map_err(parse_error)?;
+        let set: MarkerSet = match value.get("marker_set") {
+            Some(toml::Value::Table(t)) => t.clone().try_into().map_err(parse_error)?,
+            _ => toml::from_str(&text).map_err(parse_error)?,
+        };
         set.validate()?;
         Ok(set)
     }
 
-    /// Structural checks: unique names, known parents and root, at least one member.
+    /// Structural checks: unique names, known parents and root, at least one member. Linear in
+    /// the number of virtual markers (a 100,000-joint `raw` skeleton validates at once).
     pub fn validate(&self) -> Result<()> {
         let err = |what: String| Error::MarkerSet {
             set: self.name.clone(),
@@ -279,22 +474,27 @@ impl MarkerSet {
         if self.markers.is_empty() {
             return Err(err("has no markers".into()));
         }
-        let all: Vec<&VirtualMarker> = self.markers.iter().chain(&self.helpers).collect();
-        for (i, m) in all.iter().enumerate() {
-            if all[..i].iter().any(|o| o.name == m.name) {
+        let mut names: HashMap<&str, usize> = HashMap::with_capacity(self.markers.len());
+        for (i, m) in self.markers.iter().chain(&self.helpers).enumerate() {
+            if names.insert(m.name.as_str(), i).is_some() {
                 return Err(err(format!("virtual marker `{}` is defined twice", m.name)));
             }
-            if m.sources.is_empty()
-                || m.sources
-                    .iter()
-                    .any(|s| s.split('|').any(|a| a.trim().is_empty()))
-            {
+        }
+        for m in self.markers.iter().chain(&self.helpers) {
+            let empty = m.sources.is_empty()
+                || m.sources.iter().any(|alt| {
+                    alt.is_empty()
+                        || alt
+                            .iter()
+                            .any(|s| s.split('|').any(|a| a.trim().is_empty()))
+                });
+            if empty {
                 return Err(err(format!(
                     "virtual marker `{}` has an empty source or label alternative",
                     m.name
                 )));
             }
-            if !all.iter().any(|o| o.name == m.parent) {
+            if !names.contains_key(m.parent.as_str()) {
                 return Err(err(format!(
                     "virtual marker `{}` has parent `{}`, which is not in the set",
                     m.name, m.parent
@@ -344,9 +544,58 @@ pub struct Resolved {
     pub pairs: Vec<(usize, usize)>,
 }
 
+/// A motion's labels indexed for constant-time lookup with the rules of
+/// [`Motion::find_label`] (case-insensitive; an exact match wins over a subject-prefixed one),
+/// and on skeleton files also with `_`, `-` and spaces ignored (§2.1: `Hand_R_End` = `HandREnd`).
+/// The first of several equal labels wins, as in `find_label`.
+struct LabelIndex {
+    exact: HashMap<String, usize>,
+    stripped: HashMap<String, usize>,
+    loose: Option<HashMap<String, usize>>,
+}
+
+/// A skeleton joint name with case, `_`, `-` and spaces ignored.
+fn loose(name: &str) -> String {
+    name.chars()
+        .filter(|c| !matches!(c, '_' | '-' | ' '))
+        .flat_map(char::to_lowercase)
+        .collect()
+}
+
+impl LabelIndex {
+    fn new(motion: &Motion) -> LabelIndex {
+        let index = |key: &dyn Fn(&str) -> String| {
+            let mut map = HashMap::with_capacity(motion.labels.len());
+            for (k, l) in motion.labels.iter().enumerate() {
+                map.entry(key(l)).or_insert(k);
+            }
+            map
+        };
+        LabelIndex {
+            exact: index(&|l| l.to_lowercase()),
+            stripped: index(&|l| strip_subject(l).to_lowercase()),
+            loose: motion.skeleton.as_ref().map(|_| index(&loose)),
+        }
+    }
+
+    fn find(&self, name: &str) -> Option<usize> {
+        let lower = name.to_lowercase();
+        self.exact
+            .get(&lower)
+            .or_else(|| self.stripped.get(&lower))
+            .or_else(|| self.loose.as_ref()?.get(&loose(name)))
+            .copied()
+    }
+}
+
+/// At most this many of a file's labels are listed in an error message.
+const LABELS_SHOWN: usize = 60;
+
 impl MarkerSet {
     /// Binds every slot to a motion label. `usable[k]` is false for markers with no valid
-    /// sample. Fails naming the virtual marker, its alternatives and the file's labels.
+    /// sample. Of a virtual marker's source alternatives the first whose slots all resolve to
+    /// usable labels is used (§2.1). Fails naming the virtual marker, its alternatives and the
+    /// file's labels, with a TOML example for writing a set that fits the file.
     pub fn resolve(&self, motion: &Motion, usable: &[bool]) -> Result<Resolved> {
         let set = if self.name == "raw" && self.markers.is_empty() {
             MarkerSet::raw(motion, usable)
@@ -354,32 +603,55 @@ impl MarkerSet {
             self.clone()
         };
         set.validate()?;
+        let labels = LabelIndex::new(motion);
         let all: Vec<&VirtualMarker> = set.markers.iter().chain(&set.helpers).collect();
         let mut slots = Vec::with_capacity(all.len());
         for m in &all {
-            let mut idx = Vec::with_capacity(m.sources.len());
-            for s in &m.sources {
-                let alts: Vec<&str> = s.split('|').map(str::trim).collect();
-                let found = alts.iter().find_map(|a| motion.find_label(a));
-                let k = found.ok_or_else(|| Error::MissingLabel {
+            // Per alternative: its slots' label indices, or the first slot that is not found.
+            let bind = |alt: &Vec<String>| -> std::result::Result<Vec<usize>, usize> {
+                alt.iter()
+                    .enumerate()
+                    .map(|(i, s)| s.split('|').find_map(|a| labels.find(a.trim())).ok_or(i))
+                    .collect()
+            };
+            let bound: Vec<_> = m.sources.iter().map(bind).collect();
+            if let Some(Ok(idx)) = bound
+                .iter()
+                .find(|b| b.as_ref().is_ok_and(|idx| idx.iter().all(|&k| usable[k])))
+            {
+                slots.push(idx.clone());
+                continue;
+            }
+            if let Some(Ok(idx)) = bound.iter().find(|b| b.is_ok()) {
+                let k = *idx.iter().find(|&&k| !usable[k]).expect("an unusable slot");
+                return Err(Error::NoValidSample {
                     set: set.name.clone(),
                     marker: m.name.clone(),
-                    alternatives: alts.join(" | "),
-                    available: motion.labels.join(", "),
-                })?;
-                if !usable[k] {
-                    return Err(Error::NoValidSample {
-                        set: set.name.clone(),
-                        marker: m.name.clone(),
-                        label: motion.labels[k].clone(),
-                        frames: motion.frames,
-                    });
-                }
-                idx.push(k);
+                    label: motion.labels[k].clone(),
+                    frames: motion.frames,
+                });
             }
-            slots.push(idx);
+            if motion.skeleton.is_some()
+                && self.name == "arm8"
+                && Some(self) == MarkerSet::preset("arm8").as_ref()
+            {
+                return Err(Error::MarkerSet {
+                    set: set.name.clone(),
+                    what: format!(
+                        "arm8 names skin markers one by one and has no skeleton form (SPEC §2.1), \
+                         and {} is a skeleton file; use arm6 (the one-to-one set) or arm4",
+                        motion.name()
+                    ),
+                });
+            }
+            return Err(missing_label(&set, m, &bound, motion));
         }
-        let pos = |name: &str| all.iter().position(|o| o.name == name).unwrap_or(0);
+        let index: HashMap<&str, usize> = all
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (o.name.as_str(), i))
+            .collect();
+        let pos = |name: &str| index.get(name).copied().unwrap_or(0);
         let parents = set.markers.iter().map(|m| pos(&m.parent)).collect();
         let root = pos(&set.root);
         let pairs = set
@@ -396,6 +668,72 @@ impl MarkerSet {
             root,
             pairs,
         })
+    }
+}
+
+/// The error for a virtual marker none of whose alternatives resolves: the first missing slot
+/// of its first alternative, its other forms, the file's labels (at most [`LABELS_SHOWN`]) and
+/// a copy-pasteable TOML member that uses the file's own labels.
+fn missing_label(
+    set: &MarkerSet,
+    m: &VirtualMarker,
+    bound: &[std::result::Result<Vec<usize>, usize>],
+    motion: &Motion,
+) -> Error {
+    let slot_of = |alt: usize| {
+        let i = *bound[alt].as_ref().expect_err("unresolved");
+        m.sources[alt][i]
+            .split('|')
+            .map(str::trim)
+            .collect::<Vec<_>>()
+            .join(" | ")
+    };
+    let mut alternatives = format!("one of [{}]", slot_of(0));
+    if m.sources.len() > 1 {
+        let others: Vec<String> = (1..m.sources.len())
+            .map(|a| format!("[{}]", m.sources[a].join(", ")))
+            .collect();
+        alternatives.push_str(&format!(
+            " (or, on a skeleton file, {})",
+            others.join(" or ")
+        ));
+    }
+    let mut available = motion
+        .labels
+        .iter()
+        .take(LABELS_SHOWN)
+        .cloned()
+        .collect::<Vec<_>>()
+        .join(", ");
+    if motion.labels.len() > LABELS_SHOWN {
+        available.push_str(&format!(", … ({} labels in all)", motion.labels.len()));
+    }
+    let example: Vec<String> = motion
+        .labels
+        .iter()
+        .take(2)
+        .map(|l| format!("{:?}", l))
+        .collect();
+    let preset = if MarkerSet::preset(&set.name).is_some() {
+        set.name.as_str()
+    } else {
+        "full20"
+    };
+    let hint = format!(
+        "To use this file's own labels, write the marker set as a TOML file and pass \
+         `--markers FILE`: start from `mocap-retarget markers show {preset} --toml > my-set.toml` \
+         and edit the members' `sources`, e.g.\n\n\
+         [[marker]]\nname = {name:?}\nsources = [{labels}]\nparent = {parent:?}\n",
+        name = m.name,
+        labels = example.join(", "),
+        parent = m.parent,
+    );
+    Error::MissingLabel {
+        set: set.name.clone(),
+        marker: m.name.clone(),
+        alternatives,
+        available,
+        hint,
     }
 }
 

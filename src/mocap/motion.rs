@@ -65,6 +65,10 @@ pub struct Motion {
     pub file_up: UpAxis,
     /// Marker labels, trimmed, in file order.
     pub labels: Vec<String>,
+    /// For a skeleton file (ASF/AMC, BVH), where the "markers" are joints: each marker's
+    /// parent joint (its index in `labels`; `None` for the hierarchy's root). `None` for
+    /// marker files (C3D). Used by the skeleton forms of the marker sets (§2.1).
+    pub skeleton: Option<Vec<Option<usize>>>,
     /// Number of frames `T`.
     pub frames: usize,
     /// `K * T` positions in metres, z-up, marker-major.

@@ -197,6 +197,7 @@ pub fn synthesize(frames: usize, markers: usize, fps: f64, seed: u64) -> Motion 
         file_units: "m".into(),
         file_up: UpAxis::Z,
         labels,
+        skeleton: None,
         frames,
         positions,
         analog: None,
