@@ -46,11 +46,14 @@ pub enum Command {
     Export {
         #[command(flatten)]
         motion: MotionArgs,
-        /// Output file, `.csv` or `.trc`.
+        /// Output file, `.csv` or `.trc`; `-` writes to standard output.
         out: PathBuf,
         /// Fill gaps (§1.3) instead of leaving missing samples empty.
         #[arg(long)]
         fill: bool,
+        /// Output format; by default from OUT's extension (`csv` for `-`).
+        #[arg(long, value_parser = ["csv", "trc"])]
+        format: Option<String>,
     },
     /// Print or write the per-frame q, q̇ and θ of a marker set (§3–§5).
     Features {

@@ -937,6 +937,19 @@ fn absurd_inputs_are_refused_and_dash_is_stdout() {
     ]);
     let doc: Value = serde_json::from_str(&json).unwrap();
     assert_eq!(doc["frames"], 810);
+    // `export MOTION -` writes CSV (or `--format trc`) to stdout, the same bytes as the file.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("m.csv");
+    ok(&["export", &f("85_02.c3d"), s(&file)]);
+    let csv = ok(&["export", &f("85_02.c3d"), "-"]);
+    assert_eq!(csv, std::fs::read_to_string(&file).unwrap());
+    let trc = ok(&["export", &f("85_02.c3d"), "-", "--format", "trc"]);
+    assert!(trc.starts_with("PathFileType"), "{}", &trc[..80]);
+    assert_eq!(
+        trc.lines().count(),
+        810 + 6,
+        "5 header lines, a blank line, 810 frames"
+    );
     assert!(!Path::new("-").exists());
 }
 

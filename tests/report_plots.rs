@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use mocap_retarget::fitness::Terms;
+use mocap_retarget::fitness::{FitnessKind, Terms};
 use mocap_retarget::optim::GenRecord;
 use mocap_retarget::report::plots;
 
@@ -235,7 +235,20 @@ fn every_figure_is_valid_svg_with_its_series() {
         })
         .collect();
     let p = dir.join("terms.svg");
-    plots::terms_svg(&p, "Fitness terms of the best solution", FPS, &terms).unwrap();
+    let layout = plots::TermsLayout {
+        uses: FitnessKind::BcdmEuclidean.weights(),
+        joints: 6,
+        markers: 4,
+        pairs: 4,
+    };
+    plots::terms_svg(
+        &p,
+        "Fitness terms of the best solution",
+        FPS,
+        &terms,
+        layout,
+    )
+    .unwrap();
     let svg = parse(&p);
     assert_has_text(
         &svg,
@@ -250,7 +263,41 @@ fn every_figure_is_valid_svg_with_its_series() {
         ],
         "terms.svg",
     );
+    // Captions say what D, V and E sum over and which term the fitness does not weigh.
+    let caption = |start: &str| {
+        svg.text
+            .iter()
+            .find(|t| t.starts_with(start))
+            .unwrap_or_else(|| panic!("no caption {start:?} in {:?}", svg.text))
+            .clone()
+    };
+    assert!(caption("D — ").contains("sum over 6×4 joint–marker pairs; mean 20.4"));
+    assert!(caption("V — ").ends_with("m/s (not in this fitness)"));
+    assert!(caption("E — ").contains("sum over 4 paired joints"));
     assert!(svg.lines >= 3, "terms.svg: {} lines", svg.lines);
+
+    // A set without pairs under `ejdm`: E is zero everywhere and not weighed, so no E panel.
+    let no_e: Vec<Terms> = terms
+        .iter()
+        .map(|t| Terms {
+            e: 0.0,
+            d: t.d,
+            v: t.v,
+        })
+        .collect();
+    let layout = plots::TermsLayout {
+        uses: FitnessKind::Ejdm.weights(),
+        pairs: 0,
+        ..layout
+    };
+    let p = dir.join("terms_no_e.svg");
+    plots::terms_svg(&p, "ejdm, no pairs", FPS, &no_e, layout).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert!(text.contains("D (m)") && text.contains("V (m/s)"));
+    assert!(
+        !text.contains("E (m)") && !text.contains("E(t)"),
+        "no E panel"
+    );
 }
 
 #[test]
@@ -273,7 +320,19 @@ fn empty_or_inconsistent_input_is_an_error() {
     assert!(plots::box_svg(&p, "t", &[]).is_err());
     assert!(plots::kinetic_energy_svg(&p, "t", FPS, &[]).is_err());
     assert!(plots::kinetic_energy_svg(&p, "t", 0.0, &[1.0]).is_err());
-    assert!(plots::terms_svg(&p, "t", FPS, &[]).is_err());
+    assert!(plots::terms_svg(
+        &p,
+        "t",
+        FPS,
+        &[],
+        plots::TermsLayout {
+            uses: FitnessKind::Ejdm.weights(),
+            joints: 6,
+            markers: 2,
+            pairs: 0
+        }
+    )
+    .is_err());
     assert!(plots::joint_angles_svg(&p, "t", FPS, DOF, &[], None, &[]).is_err());
     assert!(plots::joint_angles_svg(&p, "t", FPS, DOF, &[0.0; 7], None, &[]).is_err());
     assert!(plots::joint_angles_svg(&p, "t", FPS, DOF, &[0.0; 12], Some(&[0.0; 6]), &[]).is_err());

@@ -64,7 +64,12 @@ pub(crate) fn demo_motion(dir: &Path) -> Result<PathBuf> {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Inspect { motion, json } => inspect(&motion, json),
-        Command::Export { motion, out, fill } => export(&motion, &out, fill),
+        Command::Export {
+            motion,
+            out,
+            fill,
+            format,
+        } => export(&motion, &out, fill, format.as_deref()),
         Command::Features {
             motion,
             features,

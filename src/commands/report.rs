@@ -59,6 +59,12 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
         &format!("Fitness terms of the best W: {title}"),
         fps,
         &problem.frame_terms(&w),
+        plots::TermsLayout {
+            uses: problem.params.kind.weights(),
+            joints: dof,
+            markers: problem.markers(),
+            pairs: problem.features.pairs.len(),
+        },
     )?;
     let viewer_path = dir.join("viewer.html");
     viewer::write_viewer(

@@ -24,7 +24,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::error::{Error, Result};
-use crate::fitness::Terms;
+use crate::fitness::{TermWeights, Terms};
 use crate::io::write_atomic;
 use crate::optim::GenRecord;
 
@@ -433,43 +433,78 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
     })
 }
 
+/// What the terms plot says about the problem besides the per-frame values: which terms the
+/// fitness weighs, and how many (joint, marker) pairs each term sums over.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TermsLayout {
+    /// The fitness function's weights of D, V and E (§6); a zero weight is noted.
+    pub uses: TermWeights,
+    /// Robot joints M.
+    pub joints: usize,
+    /// Virtual markers n.
+    pub markers: usize,
+    /// Paired (joint, marker) couples of the marker set (E's sum).
+    pub pairs: usize,
+}
+
 /// The §6 fitness terms of the best solution per frame: D (distance matrix, m), V (velocity
 /// term, m/s) and E (paired Euclidean, m), one panel each with its own unit and its mean as a
-/// dashed line.
-pub fn terms_svg(path: &Path, title: &str, fps: f64, terms: &[Terms]) -> Result<()> {
+/// dashed line. Each caption says what the term sums over (D and V are sums over all M·n
+/// joint–marker pairs, so their size grows with the set) and whether the fitness uses it. A
+/// term that the fitness does not weigh and that is zero in every frame (E of a set without
+/// pairs) gets no panel.
+pub fn terms_svg(
+    path: &Path,
+    title: &str,
+    fps: f64,
+    terms: &[Terms],
+    layout: TermsLayout,
+) -> Result<()> {
     check_fps(fps)?;
     if terms.is_empty() {
         return Err(empty(path, "no frames of fitness terms"));
     }
     let times: Vec<f64> = (0..terms.len()).map(|t| t as f64 / fps).collect();
-    // (panel caption, symbol, unit).
-    let series: [(&str, &str, &str, Vec<f64>); 3] = [
+    let (m, n) = (layout.joints, layout.markers);
+    let all_pairs = format!("sum over {m}×{n} joint–marker pairs");
+    // (panel caption, symbol, unit, weight in the fitness, values).
+    type Series<'a> = (String, &'a str, &'a str, f64, Vec<f64>);
+    let mut series: Vec<Series> = vec![
         (
-            "D — distance matrix",
+            format!("D — distance matrix, {all_pairs}"),
             "D",
             "m",
+            layout.uses.d,
             terms.iter().map(|t| t.d).collect(),
         ),
         (
-            "V — velocity term",
+            format!("V — velocity term, {all_pairs}"),
             "V",
             "m/s",
+            layout.uses.v,
             terms.iter().map(|t| t.v).collect(),
         ),
         (
-            "E — paired Euclidean",
+            format!(
+                "E — paired Euclidean, sum over {} paired joint{}",
+                layout.pairs,
+                if layout.pairs == 1 { "" } else { "s" }
+            ),
             "E",
             "m",
+            layout.uses.e,
             terms.iter().map(|t| t.e).collect(),
         ),
     ];
-    render(path, (960, 920), |root| {
+    series.retain(|(_, _, _, weight, values)| *weight != 0.0 || values.iter().any(|&v| v != 0.0));
+    let height = 140 + 260 * series.len() as u32;
+    render(path, (960, height), |root| {
         let body = root.titled(title, (FONT, TITLE_SIZE))?;
         let (key, body) = body.split_vertically(34);
         let mut items: Vec<LegendItem> = series
             .iter()
             .enumerate()
-            .map(|(i, (_, symbol, _, _))| {
+            .map(|(i, (_, symbol, _, _, _))| {
                 LegendItem::solid(&format!("{symbol}(t)"), colour(i).stroke_width(2))
             })
             .collect();
@@ -478,12 +513,19 @@ pub fn terms_svg(path: &Path, title: &str, fps: f64, terms: &[Terms]) -> Result<
             LIMIT.stroke_width(1),
         ));
         legend_row(&key, &items)?;
-        let panels = body.split_evenly((3, 1));
+        let panels = body.split_evenly((series.len(), 1));
         let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
-        for (i, (panel, (name, symbol, unit, values))) in panels.iter().zip(&series).enumerate() {
+        for (i, (panel, (name, symbol, unit, weight, values))) in
+            panels.iter().zip(&series).enumerate()
+        {
             let (lo, hi) = finite_bounds(values.iter().copied().chain([0.0]));
             let avg = mean(values.iter().copied());
-            let caption = format!("{name}, mean {} {unit}", sig(avg));
+            let unused = if *weight == 0.0 {
+                " (not in this fitness)"
+            } else {
+                ""
+            };
+            let caption = format!("{name}; mean {} {unit}{unused}", sig(avg));
             let mut chart = cartesian(
                 panel,
                 &caption,
