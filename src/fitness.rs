@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
+use crate::feasibility::{self, Feasibility, FeasibilityParams};
 use crate::mocap::features::{AngleMode, Features};
 use crate::robot::Robot;
 
@@ -133,6 +134,8 @@ pub struct Problem {
     pub robot: Robot,
     pub features: Features,
     pub params: FitnessParams,
+    /// The §10 settings every report of this problem uses (and constrained ranking ranks by).
+    pub feasibility: FeasibilityParams,
 }
 
 impl Problem {
@@ -183,7 +186,25 @@ impl Problem {
             robot,
             features,
             params,
+            feasibility: FeasibilityParams::default(),
         })
+    }
+
+    /// The same problem with §10 settings `f` (validated).
+    pub fn with_feasibility(mut self, f: FeasibilityParams) -> Result<Problem> {
+        f.validate()?;
+        self.feasibility = f;
+        Ok(self)
+    }
+
+    /// The §10 report of genome `w`.
+    pub fn feasibility_of(&self, w: &[f64]) -> Feasibility {
+        self.feasibility_of_angles(&self.joint_angles(w))
+    }
+
+    /// The §10 report of joint angles θ̂ (frame-major), e.g. simulated ones.
+    pub fn feasibility_of_angles(&self, angles: &[f64]) -> Feasibility {
+        feasibility::feasibility(&self.robot, angles, self.features.fps, &self.feasibility)
     }
 
     /// Robot degrees of freedom M (rows of W).
@@ -233,7 +254,8 @@ impl Problem {
         }
         if self.params.kind.limited() {
             for (o, j) in out.iter_mut().zip(&self.robot.joints) {
-                *o = limit(*o, j.lo, j.hi, self.params.jl_gamma, self.params.jl_mode);
+                let (lo, hi) = j.jl_range();
+                *o = limit(*o, lo, hi, self.params.jl_gamma, self.params.jl_mode);
             }
         }
     }
@@ -350,6 +372,7 @@ impl Problem {
             mean_v: mean(|t| t.v),
             mean_e: mean(|t| t.e),
             metrics: self.metrics(angles),
+            feasibility: self.feasibility_of_angles(angles),
         }
     }
 
@@ -465,7 +488,8 @@ pub struct Metrics {
     pub mse_qom_rad2: f64,
     /// Largest |θ̂| over frames and joints, rad.
     pub max_abs_joint_rad: f64,
-    /// Per joint: fraction of frames outside the robot's limits.
+    /// Per joint: fraction of frames outside the robot's physical position limits (lo, hi;
+    /// not the EJDM-JL range).
     pub outside_limits: Vec<f64>,
 }
 
@@ -477,4 +501,6 @@ pub struct Evaluation {
     pub mean_v: f64,
     pub mean_e: f64,
     pub metrics: Metrics,
+    /// The §10 report (always computed, whatever the ranking).
+    pub feasibility: Feasibility,
 }

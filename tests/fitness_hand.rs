@@ -108,6 +108,7 @@ fn joint(lo: f64, hi: f64) -> Joint {
         hi,
         mass: 1.0,
         com: [0.0; 3],
+        ..Default::default()
     }
 }
 
@@ -115,9 +116,10 @@ fn joint(lo: f64, hi: f64) -> Joint {
 fn planar(limits: [(f64, f64); 2]) -> Robot {
     Robot {
         name: "planar2".into(),
-        velocity_limit: 10.0,
-        acceleration_limit: 15.0,
+        velocity_limit: None,
+        acceleration_limit: None,
         joints: limits.iter().map(|&(lo, hi)| joint(lo, hi)).collect(),
+        assumed: vec![],
     }
 }
 

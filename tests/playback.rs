@@ -239,17 +239,16 @@ fn gravity_torques_alone_hold_the_arm_with_zero_gains() {
 
 #[test]
 fn torque_limit_caps_the_motor_and_the_arm_sags() {
-    let robot = Robot::preset("ur5").unwrap();
+    let mut robot = Robot::preset("ur5").unwrap();
+    for j in &mut robot.joints {
+        j.effort = 20.0;
+    }
     let traj = Trajectory {
         fps: 100.0,
         dof: 6,
         angles: [0.0; 6].repeat(101),
     };
-    let opts = PlaybackOptions {
-        tau_max: 20.0,
-        ..PlaybackOptions::default()
-    };
-    let p = simulate(&robot, &traj, &opts).unwrap();
+    let p = simulate(&robot, &traj, &PlaybackOptions::default()).unwrap();
     let r = &p.report;
     // The outstretched UR5 needs about 53 N·m at the shoulder and 16 N·m at the elbow.
     assert!(r.torque.saturated_frames[1] > 50, "{:?}", r.torque);
@@ -286,7 +285,7 @@ fn fast_trajectory_violates_the_velocity_limit() {
     let robot = Robot::preset("ur5").unwrap();
     let dof = robot.dof();
     let fps = 100.0;
-    // Joint 1 ramps at 15 rad/s for 0.2 s (limit 3.2π ≈ 10.05 rad/s), others stay put.
+    // Joint 1 ramps at 15 rad/s for 0.2 s (limit 3.15 rad/s), others stay put.
     let mut angles = Vec::new();
     for t in 0..=40 {
         let time = t as f64 / fps;

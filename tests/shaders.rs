@@ -72,6 +72,7 @@ fn seven_dof() -> Robot {
         hi: 0.7,
         mass: 0.1,
         com: [0.0; 3],
+        ..Default::default()
     });
     r
 }

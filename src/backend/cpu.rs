@@ -89,8 +89,8 @@ impl Cpu {
                     j.alpha.sin() as f32,
                     j.alpha.cos() as f32,
                     j.offset as f32,
-                    j.lo as f32,
-                    j.hi as f32,
+                    j.jl_range().0 as f32,
+                    j.jl_range().1 as f32,
                 ]
             })
             .collect();

@@ -10,6 +10,7 @@ use serde_json::{json, Value};
 
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::choice::Choice;
+use mocap_retarget::feasibility::{self, Feasibility};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem};
 use mocap_retarget::io::{check_memory, check_range, num, write_atomic, write_json};
 use mocap_retarget::mocap::{
@@ -152,6 +153,13 @@ pub(crate) fn warn_reader(motion: &Motion) {
     }
 }
 
+/// Prints what loading a robot file assumed for the fields it lacks (older files).
+pub(crate) fn warn_robot(robot: &mocap_retarget::robot::Robot) {
+    for w in &robot.assumed {
+        eprintln!("warning: {w}");
+    }
+}
+
 pub(crate) fn load_prepared(m: &MotionArgs) -> Result<Prepared> {
     let prepared = Prepared::load(&m.file, &m.load_options()?)?;
     warn_reader(&prepared.motion);
@@ -183,19 +191,38 @@ pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
     let checks = [
         ("marker_set", json!(s.set.name)),
         ("angles", serde_json::to_value(p.features.angle_mode)?),
-        ("robot", serde_json::to_value(&p.robot)?),
     ];
     for (key, want) in checks {
         if let Some(got) = doc.get(key) {
             if *got != want {
-                let show = |v: &Value| v.get("name").cloned().unwrap_or_else(|| v.clone());
                 bail!(
-                    "{}: W was optimised for {key} {} but this evaluation uses {}",
+                    "{}: W was optimised for {key} {got} but this evaluation uses {want}",
                     path.display(),
-                    show(got),
-                    show(&want)
                 );
             }
+        }
+    }
+    // The robot: only its kinematic chain matters to W (limits, capsules and masses may be
+    // refined later without invalidating it).
+    if let Some(got) = doc.get("robot") {
+        let recorded: Robot = serde_json::from_value(got.clone())
+            .with_context(|| format!("{}: `robot` is not a robot description", path.display()))?;
+        let chain = |r: &Robot| -> Vec<[f64; 4]> {
+            r.joints
+                .iter()
+                .map(|j| [j.d, j.a, j.alpha, j.offset])
+                .collect()
+        };
+        if chain(&recorded) != chain(&p.robot) {
+            bail!(
+                "{}: W was optimised for robot `{}` ({} joints), whose kinematic chain (DH rows) \
+                 differs from this evaluation's robot `{}` ({} joints)",
+                path.display(),
+                recorded.name,
+                recorded.dof(),
+                p.robot.name,
+                p.robot.dof()
+            );
         }
     }
     Ok(())

@@ -192,6 +192,7 @@ pub(crate) fn features_cmd(
     out: Option<&Path>,
 ) -> Result<()> {
     let robot = Robot::load(robot)?;
+    warn_robot(&robot);
     let (_, feat) = features_of(m, f, &robot)?;
     let n = feat.markers();
     let cols = feat.angle_columns();

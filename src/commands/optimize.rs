@@ -141,6 +141,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     let s = run::setup(spec)?;
     if !o.silent {
         warn_reader(&s.prepared.motion);
+        warn_robot(&s.problem.robot);
     }
     let genes = s.problem.genes();
     let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
@@ -231,6 +232,14 @@ pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) {
         "best fitness {:.5} (run {})",
         summary.best, summary.best_run
     );
+    if let Some(best) = results.iter().find(|r| r.run == summary.best_run) {
+        let f = s.problem.feasibility_of(&best.best);
+        println!("{}", feasibility_line(&f));
+        println!(
+            "{}",
+            feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames())
+        );
+    }
     println!("results in {}", out.display());
 }
 
@@ -272,6 +281,7 @@ pub(crate) fn evaluate(
     }
     let s = run::setup(&spec)?;
     warn_reader(&s.prepared.motion);
+    warn_robot(&s.problem.robot);
     let p = &s.problem;
     let (rows, cols) = (p.dof(), p.columns());
     let w: Vec<f64> = if one_to_one {
@@ -285,6 +295,7 @@ pub(crate) fn evaluate(
     let mut out = [0.0];
     eval.evaluate(&w, &mut out)?;
     let ev = p.evaluate(&w);
+    let verdict = feasibility::verdict(&p.robot.name, &ev.feasibility.failing(), p.frames());
     if let Some(n) = &note {
         eprintln!("note: {n}");
     }
@@ -303,6 +314,8 @@ pub(crate) fn evaluate(
         "outside_limits": ev.metrics.outside_limits,
         "frames": p.frames(),
         "markers": p.markers(),
+        "feasibility": ev.feasibility,
+        "verdict": verdict,
     });
     if as_json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
@@ -320,8 +333,32 @@ pub(crate) fn evaluate(
             ev.metrics.max_abs_joint_rad
         );
         println!("{} frames, {} virtual markers", p.frames(), p.markers());
+        println!("{}", feasibility_line(&ev.feasibility));
+        println!("{verdict}");
     }
     Ok(())
+}
+
+/// One line of the §10 report: G, the time scale and each kind's mean and frame count.
+pub(crate) fn feasibility_line(f: &Feasibility) -> String {
+    let kinds = [
+        ("pos", f.pos),
+        ("vel", f.vel),
+        ("acc", f.acc),
+        ("floor", f.floor),
+        ("coll", f.coll),
+    ];
+    let parts: Vec<String> = kinds
+        .iter()
+        .map(|(name, k)| format!("{name} {:.3e} ({} frames)", k.mean, k.frames))
+        .collect();
+    format!(
+        "feasibility at k = {}: G {:.4e} ({}); {}",
+        f.time_scale,
+        f.g,
+        if f.feasible { "feasible" } else { "infeasible" },
+        parts.join(", ")
+    )
 }
 
 /// The fitness parameters a best.json records (`None` for a weights file without them).

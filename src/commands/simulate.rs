@@ -48,7 +48,11 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
     };
     let config = RunConfig::read(&dir)?;
     let robot = match (&args.robot, &config) {
-        (Some(spec), _) => Robot::load(spec)?,
+        (Some(spec), _) => {
+            let robot = Robot::load(spec)?;
+            warn_robot(&robot);
+            robot
+        }
         (None, Some(c)) => c.robot_definition.clone(),
         (None, None) => Robot::preset("ur5").expect("built-in preset"),
     };

@@ -31,8 +31,8 @@ pub struct CollisionPair {
 /// Self-collision summary of a playback.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SelfCollision {
-    /// Capsule radius used for every link, m.
-    pub link_radius_m: f64,
+    /// Capsule radius of each link, m (the robot's `radius` per joint).
+    pub link_radius_m: Vec<f64>,
     /// Link pairs checked (1-based), see [`LinkCapsules::new`] for which.
     pub checked_pairs: Vec<[usize; 2]>,
     /// Frames in which at least one checked pair penetrates.
@@ -43,17 +43,18 @@ pub struct SelfCollision {
 
 /// The capsules of every link in its own DH frame, and the pairs to test.
 pub(crate) struct LinkCapsules {
-    radius: f64,
+    radius: Vec<f64>,
     capsules: Vec<Vec<Capsule>>,
     pairs: Vec<(usize, usize)>,
 }
 
 impl LinkCapsules {
-    /// Capsules of radius `radius` (m) for `robot`. A pair of links (j, k), j < k, is checked
-    /// when k ≥ j + 2 and the links between them are together longer than 2·radius: links
-    /// joined directly, or only through links too short to separate two capsules, touch at
-    /// their shared joints by construction, which is not a collision.
-    pub fn new(robot: &Robot, radius: f64) -> Self {
+    /// Capsules of each joint's radius (m) for `robot`. A pair of links (j, k), j < k, is
+    /// checked when k ≥ j + 2 and the links between them are together longer than r_j + r_k
+    /// (§10): links joined directly, or only through links too short to separate two capsules,
+    /// touch at their shared joints by construction, which is not a collision.
+    pub fn new(robot: &Robot) -> Self {
+        let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
         let to_vec = |v: rapier3d::glamx::DVec3| Vector::new(v.x as Real, v.y as Real, v.z as Real);
         let mut capsules = Vec::with_capacity(robot.dof());
         let mut lengths = Vec::with_capacity(robot.dof());
@@ -64,7 +65,7 @@ impl LinkCapsules {
             let mut caps = Vec::new();
             for (a, b) in [(start, corner), (corner, end)] {
                 if (b - a).length() > 1e-6 {
-                    caps.push(Capsule::new(to_vec(a), to_vec(b), radius as Real));
+                    caps.push(Capsule::new(to_vec(a), to_vec(b), j.radius as Real));
                 }
             }
             capsules.push(caps);
@@ -75,7 +76,10 @@ impl LinkCapsules {
         for j in 0..n {
             for k in j + 2..n {
                 let between: f64 = lengths[j + 1..k].iter().sum();
-                if between > 2.0 * radius && !capsules[j].is_empty() && !capsules[k].is_empty() {
+                if between > radius[j] + radius[k]
+                    && !capsules[j].is_empty()
+                    && !capsules[k].is_empty()
+                {
                     pairs.push((j, k));
                 }
             }
@@ -87,9 +91,9 @@ impl LinkCapsules {
         }
     }
 
-    /// The radius, m.
-    pub fn radius(&self) -> f64 {
-        self.radius
+    /// The radius of each link's capsules, m.
+    pub fn radius(&self) -> Vec<f64> {
+        self.radius.clone()
     }
 
     /// Checked pairs, 1-based.

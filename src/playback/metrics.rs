@@ -90,8 +90,9 @@ impl TrackingError {
 /// Frames where |value| exceeds a limit, per joint.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LimitViolations {
-    /// The limit checked against (rad/s or rad/s²).
-    pub limit: f64,
+    /// Per joint: the limit checked against (rad/s or rad/s²); `None` (not checked) for a
+    /// joint without one.
+    pub limit: Vec<Option<f64>>,
     /// Number of frames with |value| > limit, per joint.
     pub frames: Vec<usize>,
     /// First such frame (0-based), per joint; `None` when the joint never exceeds the limit.
@@ -103,10 +104,10 @@ pub struct LimitViolations {
 }
 
 impl LimitViolations {
-    /// Checks `values` (frame-major, `dof` per frame) against `limit`.
-    pub fn check(values: &[f64], dof: usize, limit: f64) -> Self {
+    /// Checks `values` (frame-major, `dof` per frame) against each joint's `limit`.
+    pub fn check(values: &[f64], dof: usize, limit: &[Option<f64>]) -> Self {
         let mut v = LimitViolations {
-            limit,
+            limit: limit.to_vec(),
             frames: vec![0; dof],
             first_frame: vec![None; dof],
             peak: vec![0.0; dof],
@@ -119,7 +120,7 @@ impl LimitViolations {
                 v.peak[i] = a;
                 v.peak_frame[i] = t;
             }
-            if a > limit {
+            if limit[i].is_some_and(|l| a > l) {
                 v.frames[i] += 1;
                 v.first_frame[i].get_or_insert(t);
             }
@@ -164,7 +165,9 @@ mod tests {
 
     #[test]
     fn limit_check_counts_frames_and_peaks_per_joint() {
-        let v = LimitViolations::check(&[1.0, -5.0, 3.0, 0.5, -4.0, 0.0], 2, 2.5);
+        let v = LimitViolations::check(&[1.0, -5.0, 3.0, 0.5, -4.0, 0.0], 2, &[Some(2.5); 2]);
+        let unchecked = LimitViolations::check(&[9.0, 9.0], 2, &[None, Some(10.0)]);
+        assert_eq!(unchecked.frames, vec![0, 0]);
         assert_eq!(v.frames, vec![2, 1]);
         assert_eq!(v.first_frame, vec![Some(1), Some(0)]);
         assert_eq!(v.peak, vec![4.0, 5.0]);

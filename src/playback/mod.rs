@@ -71,10 +71,6 @@ pub struct PlaybackOptions {
     pub kp: f64,
     /// Velocity gain D, N·m·s/rad.
     pub kd: f64,
-    /// Motor torque limit τmax, N·m (limits the total, gravity compensation included).
-    pub tau_max: f64,
-    /// Radius of the link capsules used for self-collision checks and the inertia stand-in, m.
-    pub link_radius: f64,
 }
 
 impl Default for PlaybackOptions {
@@ -84,8 +80,6 @@ impl Default for PlaybackOptions {
             gravity_comp: true,
             kp: 250.0,
             kd: 150.0,
-            tau_max: 150.0,
-            link_radius: 0.04,
         }
     }
 }
@@ -103,11 +97,6 @@ impl PlaybackOptions {
         for (name, v) in [("kp", self.kp), ("kd", self.kd)] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::param(name, v, "must be finite and ≥ 0"));
-            }
-        }
-        for (name, v) in [("tau_max", self.tau_max), ("link_radius", self.link_radius)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::param(name, v, "must be finite and > 0"));
             }
         }
         Ok(())
@@ -244,14 +233,16 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     let gains = MotorGains {
         kp: opts.kp,
         kd: opts.kd,
-        tau_max: opts.tau_max,
+        // τmax per joint: the robot's effort limits (limits the total, gravity compensation
+        // included).
+        tau_max: robot.joints.iter().map(|j| j.effort).collect(),
         gravity_comp: opts.gravity_comp,
     };
     let commanded_vel = gradient(&traj.angles, dof, fps);
 
-    let mut model = ArmModel::new(robot, dt, opts.link_radius);
+    let mut model = ArmModel::new(robot, dt);
     model.set_state(&traj.angles[..dof]);
-    let capsules = LinkCapsules::new(robot, opts.link_radius);
+    let capsules = LinkCapsules::new(robot);
     let mut collisions = CollisionLog::new(&capsules);
 
     let mut simulated = Vec::with_capacity(frames * dof);
@@ -302,18 +293,20 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     }
 
     let sim_vel_fd = gradient(&simulated, dof, fps);
+    let vmax: Vec<Option<f64>> = robot.joints.iter().map(|j| Some(j.vmax)).collect();
+    let amax: Vec<Option<f64>> = robot.joints.iter().map(|j| j.amax).collect();
     let violations = Violations {
-        velocity_commanded: LimitViolations::check(&commanded_vel, dof, robot.velocity_limit),
-        velocity_simulated: LimitViolations::check(&sim_vel_fd, dof, robot.velocity_limit),
+        velocity_commanded: LimitViolations::check(&commanded_vel, dof, &vmax),
+        velocity_simulated: LimitViolations::check(&sim_vel_fd, dof, &vmax),
         acceleration_commanded: LimitViolations::check(
             &second_difference(&traj.angles, dof, fps),
             dof,
-            robot.acceleration_limit,
+            &amax,
         ),
         acceleration_simulated: LimitViolations::check(
             &second_difference(&simulated, dof, fps),
             dof,
-            robot.acceleration_limit,
+            &amax,
         ),
     };
     let mut peak_nm = vec![0.0f64; dof];
@@ -355,7 +348,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
 /// `angles` (rad) directly (no simulation); reproduces [`Robot::joint_positions`]. Missing
 /// angles count as zero, extra ones are ignored.
 pub fn multibody_link_positions(robot: &Robot, angles: &[f64]) -> Vec<[f64; 3]> {
-    let mut model = ArmModel::new(robot, 1.0 / 480.0, PlaybackOptions::default().link_radius);
+    let mut model = ArmModel::new(robot, 1.0 / 480.0);
     model.set_state(angles);
     model
         .link_poses()

@@ -23,14 +23,15 @@ pub const GRAVITY: f64 = 9.81;
 const REVOLUTE_COORD: usize = 3;
 
 /// Gains and limit of the joint motor law τ = clamp(kp·(q* − q) + kd·(q̇* − q̇) + τ_g, ±τmax).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct MotorGains {
     /// Position gain, N·m/rad.
     pub kp: f64,
     /// Velocity gain, N·m·s/rad.
     pub kd: f64,
     /// Torque limit, N·m.
-    pub tau_max: f64,
+    /// Per joint: the robot's effort limit, N·m.
+    pub tau_max: Vec<f64>,
     /// Whether τ_g (the model's gravity-holding torque) is part of the law.
     pub gravity_comp: bool,
 }
@@ -210,17 +211,17 @@ pub(crate) fn motor_law(
             let u =
                 gains.kp * (q_target[i] - q[i]) + gains.kd * (qd_target[i] - qd[i]) + gravity[i];
             MotorOutput {
-                tau: u.clamp(-gains.tau_max, gains.tau_max),
-                saturated: u.abs() > gains.tau_max,
+                tau: u.clamp(-gains.tau_max[i], gains.tau_max[i]),
+                saturated: u.abs() > gains.tau_max[i],
             }
         })
         .collect()
 }
 
 impl ArmModel {
-    /// Builds the multibody for `robot` with physics step `dt` (s). `link_radius` (m) sizes
-    /// the inertia stand-in (see [`link_mass_properties`]).
-    pub fn new(robot: &Robot, dt: f64, link_radius: f64) -> Self {
+    /// Builds the multibody for `robot` with physics step `dt` (s). Each joint's capsule
+    /// radius sizes its link's inertia stand-in (see [`link_mass_properties`]).
+    pub fn new(robot: &Robot, dt: f64) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY as Real);
         world.integration_parameters.dt = dt as Real;
@@ -236,7 +237,7 @@ impl ArmModel {
             let body = world.bodies.insert(
                 RigidBodyBuilder::dynamic()
                     .can_sleep(false)
-                    .additional_mass_properties(link_mass_properties(j, link_radius)),
+                    .additional_mass_properties(link_mass_properties(j, j.radius)),
             );
             let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
                 .local_frame1(parent_joint_frame(j))
@@ -380,11 +381,11 @@ impl ArmModel {
                     },
                 });
                 match clamp[i] {
-                    None if law.abs() > gains.tau_max => {
-                        clamp[i] = Some(gains.tau_max.copysign(law));
+                    None if law.abs() > gains.tau_max[i] => {
+                        clamp[i] = Some(gains.tau_max[i].copysign(law));
                         changed = true;
                     }
-                    Some(c) if law * c.signum() < gains.tau_max * (1.0 - RELEASE_MARGIN) => {
+                    Some(c) if law * c.signum() < gains.tau_max[i] * (1.0 - RELEASE_MARGIN) => {
                         clamp[i] = None;
                         changed = true;
                     }

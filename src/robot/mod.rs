@@ -9,11 +9,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// One revolute joint in standard Denavit–Hartenberg form, plus its limits and the inertia
-/// of the link it moves. Lengths in metres, angles in radians.
+/// One revolute joint in standard Denavit–Hartenberg form, plus its physical limits, its
+/// EJDM-JL range, its collision capsule and the inertia of the link it moves (§6). Lengths in
+/// metres, angles in radians.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Joint {
+    /// The controller's name of the joint (UR5: `shoulder_pan_joint`, …); `joint<i>` when a
+    /// file gives none. Trajectory columns and exports use it.
+    #[serde(default)]
+    pub name: String,
     /// Offset along the previous z axis, m.
     pub d: f64,
     /// Length along the new x axis, m.
@@ -23,10 +28,31 @@ pub struct Joint {
     /// Constant added to the joint variable, rad.
     #[serde(default)]
     pub offset: f64,
-    /// Lower joint limit, rad (EJDM-JL and the limit report).
+    /// Physical lower position limit, rad (limit report, feasibility `pos`, plots).
     pub lo: f64,
-    /// Upper joint limit, rad.
+    /// Physical upper position limit, rad.
     pub hi: f64,
+    /// Lower end of the EJDM-JL range (§6), rad; `lo` when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jl_lo: Option<f64>,
+    /// Upper end of the EJDM-JL range, rad; `hi` when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jl_hi: Option<f64>,
+    /// Velocity limit, rad/s.
+    #[serde(default = "default_vmax")]
+    pub vmax: f64,
+    /// Acceleration limit, rad/s²; absent when not known (then not checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub amax: Option<f64>,
+    /// Effort (torque) limit, N·m: the playback motors' saturation.
+    #[serde(default = "default_effort")]
+    pub effort: f64,
+    /// Radius of the link's collision capsule, m (§10).
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+    /// Home angle, rad: where `--bias` starts (§10).
+    #[serde(default)]
+    pub home: f64,
     /// Mass of the link this joint drives, kg (playback).
     #[serde(default = "default_mass")]
     pub mass: f64,
@@ -35,8 +61,54 @@ pub struct Joint {
     pub com: [f64; 3],
 }
 
+impl Joint {
+    /// The EJDM-JL range (jl_lo, jl_hi), which defaults to the physical limits.
+    pub fn jl_range(&self) -> (f64, f64) {
+        (self.jl_lo.unwrap_or(self.lo), self.jl_hi.unwrap_or(self.hi))
+    }
+}
+
+impl Default for Joint {
+    /// A unit-free revolute joint at the origin with the defaults a robot file may omit.
+    fn default() -> Self {
+        Joint {
+            name: String::new(),
+            d: 0.0,
+            a: 0.0,
+            alpha: 0.0,
+            offset: 0.0,
+            lo: -PI,
+            hi: PI,
+            jl_lo: None,
+            jl_hi: None,
+            vmax: default_vmax(),
+            amax: None,
+            effort: default_effort(),
+            radius: default_radius(),
+            home: 0.0,
+            mass: default_mass(),
+            com: [0.0; 3],
+        }
+    }
+}
+
 fn default_mass() -> f64 {
     1.0
+}
+/// Assumed velocity limit of a joint whose file gives none: π rad/s (180°/s, at or below
+/// most arms' joints; UR5 3.15–3.2, Panda 2.2–2.6).
+fn default_vmax() -> f64 {
+    PI
+}
+/// Assumed effort limit of a joint whose file gives none: 150 N·m (the single value the
+/// playback used before per-joint limits).
+fn default_effort() -> f64 {
+    150.0
+}
+/// Default collision-capsule radius, m (§6).
+pub const DEFAULT_RADIUS: f64 = 0.04;
+fn default_radius() -> f64 {
+    DEFAULT_RADIUS
 }
 
 /// A serial revolute arm.
@@ -44,22 +116,20 @@ fn default_mass() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct Robot {
     pub name: String,
-    /// Joint velocity limit used for playback checks, rad/s (§9: 3.2π).
-    #[serde(default = "default_vel_limit")]
-    pub velocity_limit: f64,
-    /// Joint acceleration limit used for playback checks, rad/s² (§9: 15).
-    #[serde(default = "default_acc_limit")]
-    pub acceleration_limit: f64,
+    /// Older robot files: one velocity limit for every joint, rad/s. Read only to fill the
+    /// joints' `vmax` when they have none; never written.
+    #[serde(default, skip_serializing)]
+    pub velocity_limit: Option<f64>,
+    /// Older robot files: one acceleration limit for every joint, rad/s². Read only to fill
+    /// the joints' `amax` when they have none; never written.
+    #[serde(default, skip_serializing)]
+    pub acceleration_limit: Option<f64>,
     /// The joints from base to tool.
     #[serde(rename = "joint")]
     pub joints: Vec<Joint>,
-}
-
-fn default_vel_limit() -> f64 {
-    3.2 * PI
-}
-fn default_acc_limit() -> f64 {
-    15.0
+    /// What loading assumed for fields the file did not give (a warning per line).
+    #[serde(skip)]
+    pub assumed: Vec<String>,
 }
 
 /// Published UR5 link masses (kg) and centres of mass in the DH link frames (m).
@@ -72,8 +142,26 @@ const UR5_INERTIA: [(f64, [f64; 3]); 6] = [
     (0.1879, [0.0, 0.0, -0.001159]),
 ];
 
-/// The thesis' UR5 joint limits, degrees, symmetric (±).
-const UR5_LIMITS_DEG: [f64; 6] = [45.0, 75.0, 45.0, 75.0, 15.0, 35.0];
+/// The thesis' UR5 joint ranges, degrees, symmetric (±): the EJDM-JL range of the presets.
+const UR5_JL_DEG: [f64; 6] = [45.0, 75.0, 45.0, 75.0, 15.0, 35.0];
+
+/// UR5 controller joint names (Universal Robots' description package).
+const UR5_NAMES: [&str; 6] = [
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+];
+/// UR5 velocity limits, rad/s (Universal Robots' description package, joint_limits.yaml).
+const UR5_VMAX: [f64; 6] = [3.15, 3.15, 3.15, 3.2, 3.2, 3.2];
+/// UR5 maximum joint torques, N·m (the maker's published values).
+const UR5_EFFORT: [f64; 6] = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0];
+/// UR5 acceleration limit, rad/s², every joint: not published by the maker, an assumption (§6).
+pub const UR5_AMAX_ASSUMED: f64 = 15.0;
+/// UR5 home pose, rad: the arm pointing up (§10).
+const UR5_HOME: [f64; 6] = [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0];
 
 /// The longest link length (|d|, |a|) a robot may have, m.
 pub const MAX_LINK_M: f64 = 100.0;
@@ -99,14 +187,22 @@ impl Robot {
         };
         let joints = (0..6)
             .map(|i| {
-                let lim = UR5_LIMITS_DEG[i].to_radians();
+                let jl = UR5_JL_DEG[i].to_radians();
                 Joint {
+                    name: UR5_NAMES[i].to_string(),
                     d: d[i],
                     a: a[i],
                     alpha: alpha[i],
                     offset: 0.0,
-                    lo: -lim,
-                    hi: lim,
+                    lo: -2.0 * PI,
+                    hi: 2.0 * PI,
+                    jl_lo: Some(-jl),
+                    jl_hi: Some(jl),
+                    vmax: UR5_VMAX[i],
+                    amax: Some(UR5_AMAX_ASSUMED),
+                    effort: UR5_EFFORT[i],
+                    radius: DEFAULT_RADIUS,
+                    home: UR5_HOME[i],
                     mass: UR5_INERTIA[i].0,
                     com: UR5_INERTIA[i].1,
                 }
@@ -114,9 +210,10 @@ impl Robot {
             .collect();
         Some(Robot {
             name: name.to_string(),
-            velocity_limit: default_vel_limit(),
-            acceleration_limit: default_acc_limit(),
+            velocity_limit: None,
+            acceleration_limit: None,
             joints,
+            assumed: vec![],
         })
     }
 
@@ -137,12 +234,103 @@ impl Robot {
             ));
         }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let robot: Robot = toml::from_str(&text).map_err(|e| Error::Parse {
+        let parse_error = |e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
             what: e.to_string(),
-        })?;
+        };
+        let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
+        let mut robot: Robot = toml::from_str(&text).map_err(parse_error)?;
+        robot.fill_missing(&table);
         robot.validate()?;
         Ok(robot)
+    }
+
+    /// Fills the per-joint fields an older robot file lacks and records in `assumed` what was
+    /// assumed: names `joint<i>`, `vmax` from the file's `velocity_limit` (else π rad/s),
+    /// `amax` from its `acceleration_limit` (else none: not checked), `effort` 150 N·m,
+    /// `radius` 0.04 m, `home` 0.
+    fn fill_missing(&mut self, table: &toml::Table) {
+        let given = |i: usize, key: &str| {
+            table
+                .get("joint")
+                .and_then(|j| j.as_array())
+                .and_then(|a| a.get(i))
+                .and_then(|j| j.as_table())
+                .is_some_and(|t| t.contains_key(key))
+        };
+        let dof = self.joints.len();
+        let missing = |key: &str| (0..dof).filter(|&i| !given(i, key)).collect::<Vec<_>>();
+        let joints_list = |idx: &[usize]| {
+            if idx.len() == dof {
+                "every joint".to_string()
+            } else {
+                let n: Vec<String> = idx.iter().map(|i| (i + 1).to_string()).collect();
+                format!(
+                    "joint{} {}",
+                    if idx.len() == 1 { "" } else { "s" },
+                    n.join(", ")
+                )
+            }
+        };
+        let robot = self.name.clone();
+        let mut notes = vec![];
+        let mut note = |idx: &[usize], what: String| {
+            if !idx.is_empty() {
+                notes.push(format!("robot `{robot}`: {} {what}", joints_list(idx)));
+            }
+        };
+        let names = missing("name");
+        note(
+            &names,
+            "has no `name`; assuming joint1, joint2, … (the controller's names belong there)"
+                .into(),
+        );
+        let vmax = missing("vmax");
+        let v = self.velocity_limit.unwrap_or(default_vmax());
+        note(
+            &vmax,
+            format!(
+                "has no `vmax`; assuming {v} rad/s{}",
+                if self.velocity_limit.is_some() {
+                    " (the file's velocity_limit)"
+                } else {
+                    ""
+                }
+            ),
+        );
+        let amax = missing("amax");
+        match self.acceleration_limit {
+            Some(a) => note(
+                &amax,
+                format!("has no `amax`; assuming {a} rad/s² (the file's acceleration_limit)"),
+            ),
+            None => note(
+                &amax,
+                "has no `amax`; its acceleration is not checked".into(),
+            ),
+        }
+        let effort = missing("effort");
+        note(
+            &effort,
+            format!("has no `effort`; assuming {} N·m", default_effort()),
+        );
+        let radius = missing("radius");
+        note(
+            &radius,
+            format!("has no `radius`; assuming {DEFAULT_RADIUS} m capsules"),
+        );
+        self.assumed.extend(notes);
+        for (i, j) in self.joints.iter_mut().enumerate() {
+            if j.name.is_empty() {
+                j.name = format!("joint{}", i + 1);
+            }
+            if vmax.contains(&i) {
+                j.vmax = v;
+            }
+            if amax.contains(&i) {
+                j.amax = self.acceleration_limit;
+            }
+        }
     }
 
     /// Checks that every number is finite and every limit interval is non-empty.
@@ -154,38 +342,68 @@ impl Robot {
         if self.joints.is_empty() {
             return Err(err("has no joints".into()));
         }
+        let mut names = std::collections::HashSet::new();
         for (i, j) in self.joints.iter().enumerate() {
-            let vals = [j.d, j.a, j.alpha, j.offset, j.lo, j.hi, j.mass];
-            if vals.iter().chain(j.com.iter()).any(|v| !v.is_finite()) {
-                return Err(err(format!("joint {} has a non-finite value", i + 1)));
+            let n = i + 1;
+            let (jl_lo, jl_hi) = j.jl_range();
+            let vals = [
+                j.d, j.a, j.alpha, j.offset, j.lo, j.hi, jl_lo, jl_hi, j.vmax, j.effort, j.radius,
+                j.home, j.mass,
+            ];
+            let amax = j.amax.unwrap_or(1.0);
+            if vals
+                .iter()
+                .chain(j.com.iter())
+                .chain([&amax])
+                .any(|v| !v.is_finite())
+            {
+                return Err(err(format!("joint {n} has a non-finite value")));
             }
             // Physical sanity: no arm has a 100 m link; beyond it f32 kernels lose all meaning
             // long before they overflow (a 1e308 link made every fitness +∞).
             for (name, v) in [("d", j.d), ("a", j.a)] {
                 if v.abs() > MAX_LINK_M {
                     return Err(err(format!(
-                        "joint {}: {name} = {v} m is longer than {MAX_LINK_M} m",
-                        i + 1
+                        "joint {n}: {name} = {v} m is longer than {MAX_LINK_M} m"
                     )));
                 }
             }
             if j.lo >= j.hi {
                 return Err(err(format!(
-                    "joint {}: lower limit {} is not below upper limit {}",
-                    i + 1,
-                    j.lo,
-                    j.hi
+                    "joint {n}: lower limit {} is not below upper limit {}",
+                    j.lo, j.hi
                 )));
             }
-            if j.mass <= 0.0 {
-                return Err(err(format!("joint {}: mass {} must be > 0", i + 1, j.mass)));
+            if jl_lo >= jl_hi {
+                return Err(err(format!(
+                    "joint {n}: EJDM-JL range jl_lo {jl_lo} is not below jl_hi {jl_hi}"
+                )));
             }
-        }
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        if !(positive(self.velocity_limit) && positive(self.acceleration_limit)) {
-            return Err(err(
-                "velocity and acceleration limits must be finite and > 0".into(),
-            ));
+            if !(j.lo..=j.hi).contains(&j.home) {
+                return Err(err(format!(
+                    "joint {n}: home {} is outside its limits [{}, {}]",
+                    j.home, j.lo, j.hi
+                )));
+            }
+            for (name, v, unit) in [
+                ("mass", j.mass, "kg"),
+                ("vmax", j.vmax, "rad/s"),
+                ("amax", amax, "rad/s²"),
+                ("effort", j.effort, "N·m"),
+            ] {
+                if v <= 0.0 {
+                    return Err(err(format!("joint {n}: {name} = {v} {unit} must be > 0")));
+                }
+            }
+            if !(0.0..=1.0).contains(&j.radius) {
+                return Err(err(format!(
+                    "joint {n}: radius = {} m must be in [0, 1]",
+                    j.radius
+                )));
+            }
+            if !names.insert(j.name.as_str()) {
+                return Err(err(format!("joint {n}: name `{}` is used twice", j.name)));
+            }
         }
         Ok(())
     }

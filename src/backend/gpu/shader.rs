@@ -203,7 +203,7 @@ fn fk_function(problem: &Problem) -> String {
     for (m, j) in joints.iter().enumerate() {
         let mut angle = format!("x{m}");
         if p.kind.limited() {
-            let (lo, hi) = (lit(j.lo), lit(j.hi));
+            let (lo, hi) = (lit(j.jl_range().0), lit(j.jl_range().1));
             let limited = match p.jl_mode {
                 JlMode::Scale => format!("{} * x{m}", lit(p.jl_gamma)),
                 JlMode::Clamp => format!("clamp(x{m}, {lo}, {hi})"),

@@ -1,0 +1,444 @@
+//! §10 feasibility, defined once here in plain f64: how far a joint trajectory θ̂(t) is from
+//! being executable by the robot — position limits, velocity and acceleration limits at a time
+//! scale k, the mounting plane (floor) and self-collision of the link capsules. Every report
+//! (evaluate, optimize, retarget, playback) and every backend's G is this definition.
+//!
+//! Per-frame violations are dimensionless and ≥ 0; G is the frame mean of the kinds that count
+//! (`--constraints`); a solution is feasible when G ≤ [`FEASIBLE`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::robot::Robot;
+
+/// A solution is feasible when G ≤ this (§10).
+pub const FEASIBLE: f64 = 1e-9;
+
+/// Legs of a link shorter than this are dropped (§10), m.
+const MIN_LEG_M: f64 = 1e-6;
+
+/// The five kinds of violation, in report order.
+pub const KINDS: [&str; 5] = ["pos", "vel", "acc", "floor", "coll"];
+
+/// Which kinds count in G (`--constraints pos,vel,acc,floor,coll`; all by default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Constraints {
+    pub pos: bool,
+    pub vel: bool,
+    pub acc: bool,
+    pub floor: bool,
+    pub coll: bool,
+}
+
+impl Default for Constraints {
+    fn default() -> Self {
+        Constraints {
+            pos: true,
+            vel: true,
+            acc: true,
+            floor: true,
+            coll: true,
+        }
+    }
+}
+
+impl Constraints {
+    /// Parses a comma-separated list of kinds (`pos,vel`); `all` is every kind.
+    pub fn parse(text: &str) -> Result<Constraints> {
+        if text.trim() == "all" {
+            return Ok(Constraints::default());
+        }
+        let mut c = Constraints {
+            pos: false,
+            vel: false,
+            acc: false,
+            floor: false,
+            coll: false,
+        };
+        for kind in text.split(',').map(str::trim) {
+            match kind {
+                "pos" => c.pos = true,
+                "vel" => c.vel = true,
+                "acc" => c.acc = true,
+                "floor" => c.floor = true,
+                "coll" => c.coll = true,
+                other => {
+                    return Err(Error::param(
+                        "constraints",
+                        other,
+                        format!("is not a constraint kind ({} or all)", KINDS.join(", ")),
+                    ))
+                }
+            }
+        }
+        Ok(c)
+    }
+
+    /// The kinds as a list, in [`KINDS`] order.
+    pub fn names(&self) -> Vec<&'static str> {
+        KINDS
+            .iter()
+            .zip(self.mask())
+            .filter(|(_, on)| *on)
+            .map(|(k, _)| *k)
+            .collect()
+    }
+
+    fn mask(&self) -> [bool; 5] {
+        [self.pos, self.vel, self.acc, self.floor, self.coll]
+    }
+}
+
+/// The settings of §10 besides the robot: which kinds count, the time scale and the floor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FeasibilityParams {
+    /// Kinds that count in G.
+    #[serde(default)]
+    pub constraints: Constraints,
+    /// k ≥ 1: the robot executes frame t at time t·k/fps (`--time-scale`).
+    #[serde(default = "one")]
+    pub time_scale: f64,
+    /// Height of the mounting plane in the base frame, m; `None` = no floor (`--no-floor`).
+    #[serde(default = "floor_zero")]
+    pub floor: Option<f64>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn floor_zero() -> Option<f64> {
+    Some(0.0)
+}
+
+impl Default for FeasibilityParams {
+    fn default() -> Self {
+        FeasibilityParams {
+            constraints: Constraints::default(),
+            time_scale: 1.0,
+            floor: Some(0.0),
+        }
+    }
+}
+
+impl FeasibilityParams {
+    /// Checks the time scale (k in [1, 1000]) and the floor height (|z| ≤ 100 m).
+    pub fn validate(&self) -> Result<()> {
+        if !(self.time_scale.is_finite() && (1.0..=1000.0).contains(&self.time_scale)) {
+            return Err(Error::param(
+                "time-scale",
+                self.time_scale,
+                "must be in [1, 1000] (k = 2 plays the motion at half speed)",
+            ));
+        }
+        if let Some(z) = self.floor {
+            if !(z.is_finite() && z.abs() <= 100.0) {
+                return Err(Error::param(
+                    "floor",
+                    z,
+                    "must be a height in [-100, 100] m",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One kind's share of a report: its mean over frames and how many frames violate it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct KindReport {
+    pub mean: f64,
+    pub frames: usize,
+}
+
+/// The §10 report of one trajectory (the `"feasibility"` object of every JSON output).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Feasibility {
+    /// Mean over frames of the counted kinds' violations.
+    #[serde(rename = "G")]
+    pub g: f64,
+    /// G ≤ 1e-9.
+    pub feasible: bool,
+    /// The time scale k the velocities and accelerations were taken at.
+    pub time_scale: f64,
+    pub pos: KindReport,
+    pub vel: KindReport,
+    pub acc: KindReport,
+    pub floor: KindReport,
+    pub coll: KindReport,
+}
+
+impl Feasibility {
+    /// The kinds with violating frames, as (name for people, frames), in report order.
+    pub fn failing(&self) -> Vec<(&'static str, usize)> {
+        [
+            ("position limits", self.pos.frames),
+            ("velocity", self.vel.frames),
+            ("acceleration", self.acc.frames),
+            ("floor", self.floor.frames),
+            ("self-collision", self.coll.frames),
+        ]
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .collect()
+    }
+}
+
+/// The §9 verdict line: `executable on ROBOT: yes`, or `NO — ` with each failing check and
+/// its frame count (and `extra` checks such as playback's torque saturation).
+pub fn verdict(robot: &str, failing: &[(&str, usize)], frames: usize) -> String {
+    if failing.is_empty() {
+        return format!("executable on {robot}: yes");
+    }
+    let list: Vec<String> = failing
+        .iter()
+        .map(|(what, n)| format!("{what} {n}/{frames} frames"))
+        .collect();
+    format!("executable on {robot}: NO — {}", list.join(", "))
+}
+
+/// One capsule segment in the base frame, with the index of the link it belongs to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    pub link: usize,
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+}
+
+/// The link capsules of a robot (§10): which link pairs are checked for self-collision.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Capsules {
+    /// Radius of link i's capsules, m.
+    pub radius: Vec<f64>,
+    /// Checked pairs (j, k), 0-based, j < k.
+    pub pairs: Vec<(usize, usize)>,
+}
+
+impl Capsules {
+    /// Link i is checked against link k ≥ i + 2 when the links strictly between them are
+    /// together longer than r_i + r_k (links joined directly, or only through links too short
+    /// to separate them, touch at their shared joint by construction). A link without a leg
+    /// longer than 1e-6 m has no capsule and is never checked.
+    pub fn new(robot: &Robot) -> Capsules {
+        let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
+        let length: Vec<f64> = robot.joints.iter().map(|j| j.d.abs() + j.a.abs()).collect();
+        let has = |i: usize| {
+            let j = &robot.joints[i];
+            j.d.abs() >= MIN_LEG_M || j.a.abs() >= MIN_LEG_M
+        };
+        let n = robot.dof();
+        let mut pairs = Vec::new();
+        for j in 0..n {
+            for k in j + 2..n {
+                let between: f64 = length[j + 1..k].iter().sum();
+                if between > radius[j] + radius[k] && has(j) && has(k) {
+                    pairs.push((j, k));
+                }
+            }
+        }
+        Capsules { radius, pairs }
+    }
+}
+
+/// The capsule segments of every link for joint angles `theta`: link i's d-leg from o_{i−1}
+/// along z_{i−1} by d_i to the corner c_i, and its a-leg from c_i to o_i (§10); legs shorter
+/// than 1e-6 m are dropped. Appends to `out` in link order.
+pub fn segments(robot: &Robot, theta: &[f64], out: &mut Vec<Segment>) {
+    out.clear();
+    let frames = robot.frames(theta);
+    let mut origin = [0.0; 3];
+    let mut z = [0.0, 0.0, 1.0];
+    for (i, (j, f)) in robot.joints.iter().zip(&frames).enumerate() {
+        let corner = [
+            origin[0] + j.d * z[0],
+            origin[1] + j.d * z[1],
+            origin[2] + j.d * z[2],
+        ];
+        let end = [f[0][3], f[1][3], f[2][3]];
+        for (a, b) in [(origin, corner), (corner, end)] {
+            if dist(a, b) >= MIN_LEG_M {
+                out.push(Segment { link: i, a, b });
+            }
+        }
+        origin = end;
+        z = [f[0][2], f[1][2], f[2][2]];
+    }
+}
+
+/// Smallest distance between two points of segments p0–p1 and q0–q1: the standard
+/// closest-points computation (Ericson, Real-Time Collision Detection §5.1.9), robust for
+/// parallel and zero-length segments.
+pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) -> f64 {
+    const EPS: f64 = 1e-18;
+    let d1 = sub(p1, p0);
+    let d2 = sub(q1, q0);
+    let r = sub(p0, q0);
+    let a = dot(d1, d1);
+    let e = dot(d2, d2);
+    let f = dot(d2, r);
+    let (s, t);
+    if a <= EPS && e <= EPS {
+        return dist(p0, q0);
+    }
+    if a <= EPS {
+        s = 0.0;
+        t = (f / e).clamp(0.0, 1.0);
+    } else {
+        let c = dot(d1, r);
+        if e <= EPS {
+            t = 0.0;
+            s = (-c / a).clamp(0.0, 1.0);
+        } else {
+            let b = dot(d1, d2);
+            let denom = a * e - b * b;
+            // Parallel segments (denom ≈ 0): any s works; take 0 and let t follow.
+            let mut s0 = if denom > EPS * a * e {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let mut t0 = (b * s0 + f) / e;
+            if t0 < 0.0 {
+                t0 = 0.0;
+                s0 = (-c / a).clamp(0.0, 1.0);
+            } else if t0 > 1.0 {
+                t0 = 1.0;
+                s0 = ((b - c) / a).clamp(0.0, 1.0);
+            }
+            s = s0;
+            t = t0;
+        }
+    }
+    let cp = add(p0, scale(d1, s));
+    let cq = add(q0, scale(d2, t));
+    dist(cp, cq)
+}
+
+/// numpy.gradient along frames (central differences, one-sided first-order at the ends,
+/// `edge_order=1`) with spacing `delta`, per joint. Frame-major `[t * dof + i]`.
+pub fn gradient(x: &[f64], dof: usize, delta: f64) -> Vec<f64> {
+    let frames = x.len() / dof.max(1);
+    let mut out = vec![0.0; x.len()];
+    if frames < 2 {
+        return out;
+    }
+    for t in 0..frames {
+        let (a, b, span) = if t == 0 {
+            (0, 1, delta)
+        } else if t + 1 == frames {
+            (t - 1, t, delta)
+        } else {
+            (t - 1, t + 1, 2.0 * delta)
+        };
+        for i in 0..dof {
+            out[t * dof + i] = (x[b * dof + i] - x[a * dof + i]) / span;
+        }
+    }
+    out
+}
+
+/// Per-frame violations of the five kinds, `[t][kind]` in [`KINDS`] order.
+pub fn frame_violations(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    params: &FeasibilityParams,
+) -> Vec<[f64; 5]> {
+    let dof = robot.dof();
+    let frames = angles.len() / dof.max(1);
+    let delta = params.time_scale / fps;
+    let vel = gradient(angles, dof, delta);
+    let acc = gradient(&vel, dof, delta);
+    let capsules = Capsules::new(robot);
+    let mut segs = Vec::new();
+    let mut out = Vec::with_capacity(frames);
+    for t in 0..frames {
+        let th = &angles[t * dof..(t + 1) * dof];
+        let mut g = [0.0; 5];
+        for (i, j) in robot.joints.iter().enumerate() {
+            let a = th[i];
+            g[0] += (a - j.hi).max(0.0) + (j.lo - a).max(0.0);
+            g[1] += (vel[t * dof + i].abs() - j.vmax).max(0.0) / j.vmax;
+            if let Some(amax) = j.amax {
+                g[2] += (acc[t * dof + i].abs() - amax).max(0.0) / amax;
+            }
+        }
+        segments(robot, th, &mut segs);
+        if let Some(z) = params.floor {
+            for s in segs.iter().filter(|s| s.link >= 1) {
+                let r = capsules.radius[s.link];
+                g[3] += (z + r - s.a[2].min(s.b[2])).max(0.0);
+            }
+        }
+        for &(j, k) in &capsules.pairs {
+            let reach = capsules.radius[j] + capsules.radius[k];
+            for sj in segs.iter().filter(|s| s.link == j) {
+                for sk in segs.iter().filter(|s| s.link == k) {
+                    g[4] += (reach - segment_distance(sj.a, sj.b, sk.a, sk.b)).max(0.0);
+                }
+            }
+        }
+        out.push(g);
+    }
+    out
+}
+
+/// The §10 report of a trajectory `angles` (θ̂ after any JL transform, frame-major, rad) at
+/// `fps` Hz: G over the counted kinds, each kind's mean and violating-frame count.
+pub fn feasibility(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    params: &FeasibilityParams,
+) -> Feasibility {
+    let per_frame = frame_violations(robot, angles, fps, params);
+    summarize(&per_frame, params)
+}
+
+/// Folds per-frame violations into a report.
+pub fn summarize(per_frame: &[[f64; 5]], params: &FeasibilityParams) -> Feasibility {
+    let frames = per_frame.len().max(1) as f64;
+    let mask = params.constraints.mask();
+    let mut kinds = [KindReport::default(); 5];
+    let mut total = 0.0;
+    for g in per_frame {
+        for k in 0..5 {
+            kinds[k].mean += g[k];
+            kinds[k].frames += usize::from(g[k] > 0.0);
+            if mask[k] {
+                total += g[k];
+            }
+        }
+    }
+    for k in &mut kinds {
+        k.mean /= frames;
+    }
+    let g = total / frames;
+    let g = if g.is_finite() { g } else { f64::INFINITY };
+    Feasibility {
+        g,
+        feasible: g <= FEASIBLE,
+        time_scale: params.time_scale,
+        pos: kinds[0],
+        vel: kinds[1],
+        acc: kinds[2],
+        floor: kinds[3],
+        coll: kinds[4],
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let d = sub(a, b);
+    dot(d, d).sqrt()
+}
