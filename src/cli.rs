@@ -9,9 +9,10 @@ use clap::builder::{PossibleValuesParser, TypedValueParser};
 
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
+use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{CmaesConfig, GaConfig, OptimizerConfig};
+use mocap_retarget::optim::{CmaesConfig, GaConfig, OptimizerConfig, Ranking};
 use mocap_retarget::run::RunSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
@@ -248,6 +249,51 @@ pub struct FitnessArgs {
     pub jl_gamma: f64,
     #[arg(long, value_parser = choice::<JlMode>(), default_value = "scale")]
     pub jl_mode: JlMode,
+    #[command(flatten)]
+    pub feasibility: FeasibilityArgs,
+}
+
+/// §10: how the violation G is computed and whether the optimiser ranks by it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FeasibilityArgs {
+    /// Ranking: `off` (the thesis: f alone, G only reported), `strict` (Deb's rules: smaller G
+    /// first, then f) or `penalty:ρ` (f + ρ·G).
+    #[arg(long, default_value = "off")]
+    pub feasibility: String,
+    /// Kinds that count in G: a comma list of pos, vel, acc, floor, coll, or `all`.
+    #[arg(long, default_value = "all")]
+    pub constraints: String,
+    /// k ≥ 1: the robot executes frame t at time t·k/fps (k = 2 is half speed).
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Height of the mounting plane in the base frame, m (default 0).
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "no_floor")]
+    pub floor: Option<f64>,
+    /// No floor check (an arm hanging from a ceiling or on a tall pedestal).
+    #[arg(long)]
+    pub no_floor: bool,
+}
+
+impl FeasibilityArgs {
+    /// The §10 settings.
+    pub fn params(&self) -> anyhow::Result<FeasibilityParams> {
+        let p = FeasibilityParams {
+            constraints: Constraints::parse(&self.constraints)?,
+            time_scale: self.time_scale,
+            floor: if self.no_floor {
+                None
+            } else {
+                Some(self.floor.unwrap_or(0.0))
+            },
+        };
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The ranking the optimiser uses.
+    pub fn ranking(&self) -> anyhow::Result<Ranking> {
+        Ok(Ranking::parse(&self.feasibility)?)
+    }
 }
 
 impl FitnessArgs {
@@ -546,6 +592,8 @@ pub fn run_spec(
         robot: fit.robot.clone(),
         features: f.options(),
         fitness: fit.params(),
+        feasibility: fit.feasibility.params()?,
+        ranking: fit.feasibility.ranking()?,
         optimizer,
         backend,
         checkpoint_every,

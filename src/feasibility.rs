@@ -98,9 +98,40 @@ pub struct FeasibilityParams {
     /// k ≥ 1: the robot executes frame t at time t·k/fps (`--time-scale`).
     #[serde(default = "one")]
     pub time_scale: f64,
-    /// Height of the mounting plane in the base frame, m; `None` = no floor (`--no-floor`).
-    #[serde(default = "floor_zero")]
+    /// Height of the mounting plane in the base frame, m; `None` = no floor (`--no-floor`),
+    /// written `"none"` (TOML has no null).
+    #[serde(default = "floor_zero", with = "floor_form")]
     pub floor: Option<f64>,
+}
+
+/// `floor` in files: a height in metres, or `"none"`.
+mod floor_form {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(untagged)]
+    enum Form {
+        Height(f64),
+        Word(String),
+    }
+
+    pub fn serialize<S: Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(z) => Form::Height(*z),
+            None => Form::Word("none".into()),
+        }
+        .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        match Form::deserialize(d)? {
+            Form::Height(z) => Ok(Some(z)),
+            Form::Word(w) if w == "none" => Ok(None),
+            Form::Word(w) => Err(serde::de::Error::custom(format!(
+                "floor must be a height in metres or \"none\", not {w:?}"
+            ))),
+        }
+    }
 }
 
 fn one() -> f64 {

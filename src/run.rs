@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::{BackendKind, Evaluator};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
+use crate::feasibility::FeasibilityParams;
 use crate::fitness::{FitnessParams, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
@@ -39,6 +40,10 @@ pub struct RunSpec {
     pub robot: String,
     pub features: FeatureOptions,
     pub fitness: FitnessParams,
+    /// §10 settings: the kinds counted in G, the time scale, the floor.
+    pub feasibility: FeasibilityParams,
+    /// How candidates are ranked (§10 `--feasibility`).
+    pub ranking: Ranking,
     pub optimizer: OptimizerConfig,
     pub backend: BackendKind,
     /// Checkpoint every this many generations (0: never).
@@ -92,7 +97,8 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
             context: spec.motion.display().to_string(),
             what: e.to_string(),
         })?;
-    let problem = Problem::new(robot, features, spec.fitness)?;
+    let problem =
+        Problem::new(robot, features, spec.fitness)?.with_feasibility(spec.feasibility)?;
     spec.optimizer.validate(problem.genes())?;
     Ok(Setup {
         prepared,
@@ -227,7 +233,7 @@ pub fn optimize(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => return Err(Error::io(&ckpt_path, e)),
     };
-    let driver = Driver::new(spec.optimizer.clone(), genes, Ranking::Fitness)?;
+    let driver = Driver::new(spec.optimizer.clone(), genes, spec.ranking)?;
     let mut sink = FileSink {
         path: ckpt_path,
         fingerprint: &fingerprint,
@@ -295,6 +301,8 @@ fn write_results(
         backend: backend_desc.to_string(),
         features: spec.features,
         fitness: p.params,
+        feasibility: p.feasibility,
+        ranking: spec.ranking.name(),
         optimizer: opt.clone(),
         genes: p.genes(),
         indpb_resolved: match opt {
@@ -346,6 +354,7 @@ fn write_results(
     .write(out)?;
     TrajectoryFile::at_rate(p.features.fps, p.dof(), p.joint_angles(&best.best))
         .write(&out.join(TrajectoryFile::FILE))?;
+    let feasible = p.feasibility_of(&best.best);
     SummaryFile::Optimize(OptimizeSummary {
         motion,
         marker_set: s.set.name.clone(),
@@ -368,6 +377,12 @@ fn write_results(
                 .map(|r| r.logbook.len())
                 .sum::<usize>()
                 .max(1) as f64,
+        verdict: Some(crate::feasibility::verdict(
+            &p.robot.name,
+            &feasible.failing(),
+            p.frames(),
+        )),
+        feasibility: Some(feasible),
     })
     .write(out)
 }

@@ -1006,6 +1006,8 @@ fn summarize_averages_final_generations() {
         max,
         avg,
         std,
+        feasible: None,
+        g_min: None,
     };
     let first = |run| GenRecord {
         gen: 0,

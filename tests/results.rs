@@ -84,6 +84,13 @@ fn typed_files_round_trip() {
         filled_samples: BTreeMap::from([("LASI".to_string(), 3usize)]),
         wall_s: 6.0,
         s_per_generation: 0.04,
+        feasibility: Some(mocap_retarget::feasibility::summarize(
+            &[[0.0, 0.5, 0.0, 0.0, 0.25], [0.0; 5]],
+            &Default::default(),
+        )),
+        verdict: Some(
+            "executable on ur5: NO — velocity 1/2 frames, self-collision 1/2 frames".into(),
+        ),
     });
     opt.write(d).unwrap();
     assert_eq!(Summary::read(d).unwrap(), opt);
@@ -106,6 +113,8 @@ fn typed_files_round_trip() {
         max: f64::INFINITY,
         avg: 2.0 / 3.0,
         std: 0.1,
+        feasible: None,
+        g_min: None,
     };
     let results = vec![
         RunResult {

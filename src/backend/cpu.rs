@@ -51,6 +51,8 @@ struct Data {
 pub struct Cpu {
     data: Data,
     threads: usize,
+    /// The problem itself, for G (§10) by the f64 definition.
+    problem: Problem,
 }
 
 impl Cpu {
@@ -116,6 +118,7 @@ impl Cpu {
                 angle_mode: f.angle_mode,
             },
             threads: rayon::current_num_threads(),
+            problem: problem.clone(),
         })
     }
 }
@@ -123,6 +126,11 @@ impl Cpu {
 impl Evaluator for Cpu {
     fn describe(&self) -> String {
         format!("cpu (f32, {} threads, {})", self.threads, simd_level())
+    }
+
+    /// G by the f64 definition on the host threads (no SIMD kernel for §10 yet).
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        super::host_violations(&self.problem, genomes, out, self.threads)
     }
 
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {

@@ -30,4 +30,8 @@ impl Evaluator for CpuRef {
         }
         Ok(())
     }
+
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        super::host_violations(&self.problem, genomes, out, 1)
+    }
 }

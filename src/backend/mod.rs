@@ -17,6 +17,40 @@ pub trait Evaluator {
     /// `genomes` is P × L row-major (L = [`Problem::genes`]); writes P fitness values to `out`.
     /// Non-finite fitness values are reported as +∞ (ranked worst).
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()>;
+    /// The §10 total violation G of each genome (P values into `out`), for constrained
+    /// ranking. An evaluator that cannot compute it says so.
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        let _ = (genomes, out);
+        Err(crate::Error::param(
+            "feasibility",
+            self.describe(),
+            "this evaluator does not compute the §10 violation G",
+        ))
+    }
+}
+
+/// G of each genome by the f64 definition ([`Problem::feasibility_of`]) on up to `threads`
+/// host threads. `cpu-ref` uses it with one thread; `cpu` and `gpu` use it too for now, so
+/// their G equals the reference exactly (a SIMD/WGSL kernel for G is future work).
+pub(crate) fn host_violations(
+    problem: &Problem,
+    genomes: &[f64],
+    out: &mut [f64],
+    threads: usize,
+) -> Result<()> {
+    let genes = problem.genes();
+    check_shapes(genes, genomes, out)?;
+    let per = out.len().div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|scope| {
+        for (g, o) in genomes.chunks(per * genes).zip(out.chunks_mut(per)) {
+            scope.spawn(move || {
+                for (w, v) in g.chunks(genes).zip(o.iter_mut()) {
+                    *v = problem.feasibility_of(w).g;
+                }
+            });
+        }
+    });
+    Ok(())
 }
 
 /// Which evaluator to use.

@@ -386,6 +386,8 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
             kind: FitnessKind::Ejdm,
             ..Default::default()
         },
+        feasibility: Default::default(),
+        ranking: Default::default(),
         optimizer: OptimizerConfig::Ga(GaConfig::default()),
         backend: backend_kind,
         checkpoint_every: 0,

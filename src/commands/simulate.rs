@@ -105,8 +105,28 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         csv.push('\n');
     }
     write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
+    // The §9 verdict: the commanded trajectory's §10 report as played (k = 1, the floor at the
+    // mounting plane), plus the simulation's torque saturation.
+    let feas = feasibility::feasibility(
+        &robot,
+        &traj.angles,
+        traj.fps,
+        &feasibility::FeasibilityParams::default(),
+    );
+    let mut failing = feas.failing();
+    let saturated = result.report.torque.frames_saturated;
+    if saturated > 0 {
+        let at = failing
+            .iter()
+            .position(|(what, _)| matches!(*what, "floor" | "self-collision"))
+            .unwrap_or(failing.len());
+        failing.insert(at, ("torque saturation", saturated));
+    }
+    let verdict = feasibility::verdict(&robot.name, &failing, traj.frames());
     let mut doc = serde_json::to_value(&result.report)?;
     doc["metrics"] = metrics.clone().unwrap_or(Value::Null);
+    doc["feasibility"] = serde_json::to_value(&feas)?;
+    doc["verdict"] = json!(verdict);
     write_json(&out_dir.join("playback.json"), &doc)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
@@ -151,6 +171,8 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
     println!("self-collision frames: {}", r.self_collision.frames);
     let shown = args.published_as.as_ref().unwrap_or(&out_dir);
     println!("wrote {}/playback.csv and playback.json", shown.display());
+    println!("{}", feasibility_line(&feas));
+    println!("{verdict}");
     Ok(())
 }
 

@@ -534,6 +534,8 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             jl_gamma: p.jl_gamma,
             jl_mode: p.jl_mode,
         },
+        feasibility: Default::default(),
+        ranking: Default::default(),
         optimizer: manifest.optimizer_config(job.optimizer),
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, Value};
+use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, Value, FEASIBLE};
 use crate::backend::Evaluator;
 use crate::error::{Error, Result};
 
@@ -25,6 +25,12 @@ pub struct GenRecord {
     pub avg: f64,
     #[serde(with = "crate::io::json_f64")]
     pub std: f64,
+    /// Constrained ranking (§10): individuals of the generation with G ≤ 1e-9.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feasible: Option<usize>,
+    /// Constrained ranking: the generation's smallest G.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub g_min: Option<f64>,
 }
 
 /// Receives every generation's statistics (progress bars, logbooks).
@@ -224,10 +230,15 @@ impl Driver {
         }
         let count = request.genomes.len() / l;
         let mut f = vec![0.0; count];
+        // G only when the ranking uses it (§10 `off` ranks by f alone).
+        let mut g = vec![0.0; count];
         if count > 0 {
             eval.evaluate(&request.genomes, &mut f)?;
+            if self.ranking != Ranking::Fitness {
+                eval.violations(&request.genomes, &mut g)?;
+            }
         }
-        let values: Vec<Value> = f.iter().map(|&x| Value::fitness(x)).collect();
+        let values: Vec<Value> = f.iter().zip(&g).map(|(&f, &g)| Value::new(f, g)).collect();
         // Hall of fame of size 1: the first strictly better genome wins.
         for (g, v) in request.genomes.chunks(l).zip(&values) {
             if progress.best.is_empty() || self.ranking.better(v, &progress.best_value) {
@@ -239,7 +250,12 @@ impl Driver {
             return Ok(false);
         };
         let f: Vec<f64> = generation.values.iter().map(|v| v.f).collect();
-        let record = stats(progress.run, progress.logbook.len(), generation.nevals, &f);
+        let mut record = stats(progress.run, progress.logbook.len(), generation.nevals, &f);
+        if self.ranking != Ranking::Fitness {
+            let vs = &generation.values;
+            record.feasible = Some(vs.iter().filter(|v| v.g <= FEASIBLE).count());
+            record.g_min = Some(vs.iter().map(|v| v.g).fold(f64::INFINITY, f64::min));
+        }
         let secs = started.elapsed().as_secs_f64().max(1e-9);
         obs.generation(
             &record,
@@ -264,6 +280,8 @@ pub fn stats(run: usize, gen: usize, nevals: usize, f: &[f64]) -> GenRecord {
         max: f.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         avg,
         std: var.sqrt(),
+        feasible: None,
+        g_min: None,
     }
 }
 

@@ -67,7 +67,7 @@ pub const MAX_RUNS: usize = 10_000;
 pub const MAX_EVALS: usize = 1_000_000_000;
 
 /// G at or below this counts as feasible (§10).
-pub const FEASIBLE: f64 = 1e-9;
+pub use crate::feasibility::FEASIBLE;
 
 /// The order candidates are ranked by (§10): tournaments, elitism, the hall of fame and every
 /// optimiser use it.
@@ -84,6 +84,37 @@ pub enum Ranking {
 }
 
 impl Ranking {
+    /// Parses `--feasibility`: `off` (f alone), `strict` (Deb's rules) or `penalty:ρ` (ρ > 0).
+    pub fn parse(text: &str) -> Result<Ranking> {
+        let bad = |why: &str| crate::Error::param("feasibility", text, why.to_string());
+        match text.trim() {
+            "off" => Ok(Ranking::Fitness),
+            "strict" => Ok(Ranking::Strict),
+            other => {
+                let rho = other
+                    .strip_prefix("penalty:")
+                    .ok_or_else(|| bad("must be off, strict or penalty:ρ (e.g. penalty:100)"))?;
+                let rho: f64 = rho
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad("ρ in penalty:ρ must be a number"))?;
+                if !(rho.is_finite() && rho > 0.0 && rho <= 1e12) {
+                    return Err(bad("ρ in penalty:ρ must be in (0, 1e12]"));
+                }
+                Ok(Ranking::Penalty { rho })
+            }
+        }
+    }
+
+    /// The `--feasibility` spelling of this ranking.
+    pub fn name(self) -> String {
+        match self {
+            Ranking::Fitness => "off".into(),
+            Ranking::Strict => "strict".into(),
+            Ranking::Penalty { rho } => format!("penalty:{rho}"),
+        }
+    }
+
     /// `Less` when `a` ranks before (is better than) `b`.
     pub fn cmp(self, a: &Value, b: &Value) -> Ordering {
         match self {

@@ -174,8 +174,10 @@ pub struct Playback {
 pub struct TorqueUse {
     /// Largest |τ| over frames (the commands in [`Playback::torque`]), N·m.
     pub peak_nm: Vec<f64>,
-    /// Frames in which the command at the frame instant hit ±τmax.
+    /// Frames in which the command at the frame instant hit ±τmax, per joint.
     pub saturated_frames: Vec<usize>,
+    /// Frames in which any joint's command hit its ±τmax.
+    pub frames_saturated: usize,
     /// Physics steps in which the motor delivered ±τmax: the law, solved implicitly over the
     /// step, was cut by the limit (sustained saturation, not only the instant a target jumps).
     pub clamped_steps: Vec<usize>,
@@ -249,6 +251,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     let mut simulated_vel = Vec::with_capacity(frames * dof);
     let mut torque = Vec::with_capacity(frames * dof);
     let mut saturated_frames = vec![0usize; dof];
+    let mut frames_saturated = 0usize;
     let mut clamped_steps = vec![0usize; dof];
 
     let start = Instant::now();
@@ -258,6 +261,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         let (q, qd) = model.state();
         collisions.record(&capsules, t, &capsules.penetrations(&model.link_poses())?);
         let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
+        frames_saturated += usize::from(out.iter().any(|o| o.saturated));
         for (i, o) in out.iter().enumerate() {
             torque.push(o.tau);
             saturated_frames[i] += usize::from(o.saturated);
@@ -325,6 +329,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         torque: TorqueUse {
             peak_nm,
             saturated_frames,
+            frames_saturated,
             clamped_steps,
         },
         violations,

@@ -60,6 +60,12 @@ pub struct RunConfig {
     pub backend: String,
     pub features: FeatureOptions,
     pub fitness: FitnessParams,
+    /// §10 settings (kinds counted in G, time scale, floor); defaults in older folders.
+    #[serde(default)]
+    pub feasibility: crate::feasibility::FeasibilityParams,
+    /// The `--feasibility` ranking (`off`, `strict`, `penalty:ρ`).
+    #[serde(default = "default_ranking")]
+    pub ranking: String,
     /// The optimiser and its parameters (a `[ga]` or `[cmaes]` table).
     #[serde(flatten)]
     pub optimizer: OptimizerConfig,
@@ -113,7 +119,8 @@ impl RunConfig {
         let prepared = Prepared::load(&path, &self.load)?;
         let robot = self.robot_definition.clone();
         let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
-        let problem = Problem::new(robot, features, self.fitness)?;
+        let problem =
+            Problem::new(robot, features, self.fitness)?.with_feasibility(self.feasibility)?;
         Ok((prepared, problem))
     }
 }
@@ -124,10 +131,20 @@ pub const LOGBOOK: &str = "logbook.csv";
 /// Writes every run's logbook rows to `dir/logbook.csv` (`run,gen,nevals,min,max,avg,std`;
 /// non-finite values spelled `inf`/`nan`).
 pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
-    let mut log = String::from("run,gen,nevals,min,max,avg,std\n");
+    // Constrained ranking (§10) adds the columns `feasible` and `g_min`.
+    let constrained = results
+        .iter()
+        .flat_map(|r| &r.logbook)
+        .any(|g| g.feasible.is_some());
+    let mut log = String::from("run,gen,nevals,min,max,avg,std");
+    log.push_str(if constrained {
+        ",feasible,g_min\n"
+    } else {
+        "\n"
+    });
     for g in results.iter().flat_map(|r| &r.logbook) {
         log.push_str(&format!(
-            "{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{}",
             g.run,
             g.gen,
             g.nevals,
@@ -136,6 +153,14 @@ pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
             num(g.avg),
             num(g.std)
         ));
+        if constrained {
+            log.push_str(&format!(
+                ",{},{}",
+                g.feasible.unwrap_or(0),
+                num(g.g_min.unwrap_or(f64::INFINITY))
+            ));
+        }
+        log.push('\n');
     }
     write_atomic(&dir.join(LOGBOOK), log.as_bytes())
 }
@@ -147,8 +172,11 @@ pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
     let mut out = Vec::new();
     for (ln, line) in text.lines().enumerate().skip(1) {
         let v: Vec<&str> = line.split(',').collect();
-        if v.len() != 7 {
-            return Err(bad(ln, "expected 7 columns".into()));
+        if v.len() != 7 && v.len() != 9 {
+            return Err(bad(
+                ln,
+                "expected 7 columns (9 with feasible, g_min)".into(),
+            ));
         }
         let f = |s: &str| -> Result<f64> {
             match s {
@@ -172,6 +200,8 @@ pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
             max: f(v[4])?,
             avg: f(v[5])?,
             std: f(v[6])?,
+            feasible: v.get(7).map(|s| u(s)).transpose()?,
+            g_min: v.get(8).map(|s| f(s)).transpose()?,
         });
     }
     Ok(out)
@@ -253,6 +283,16 @@ pub struct OptimizeSummary {
     pub filled_samples: std::collections::BTreeMap<String, usize>,
     pub wall_s: f64,
     pub s_per_generation: f64,
+    /// The §10 report of the best W (absent in folders written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feasibility: Option<crate::feasibility::Feasibility>,
+    /// The §9 verdict line of the best W, e.g. `executable on ur5: yes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdict: Option<String>,
+}
+
+fn default_ranking() -> String {
+    "off".into()
 }
 
 fn default_optimizer() -> String {

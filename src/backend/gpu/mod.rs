@@ -110,6 +110,9 @@ struct Dispatch {
 
 /// The GPU evaluator.
 pub struct Gpu {
+    /// The problem itself, for G (§10), computed on the host by the f64 definition (no WGSL
+    /// kernel for it yet).
+    problem: Problem,
     dev: GpuDevice,
     cfg: KernelConfig,
     frames: usize,
@@ -237,6 +240,7 @@ impl Gpu {
             segments,
             buffers: None,
             host: Vec::new(),
+            problem: problem.clone(),
         })
     }
 
@@ -539,6 +543,11 @@ impl Evaluator for Gpu {
                 ", W from storage"
             }
         )
+    }
+
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        super::host_violations(&self.problem, genomes, out, threads)
     }
 
     /// One evaluation in three steps: per batch, [`Gpu::upload_batch`] (genomes as f32) and
