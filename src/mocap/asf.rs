@@ -98,12 +98,16 @@ pub(crate) fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
-/// Reads a text file as bytes, decodes it lossily (non-UTF-8 bytes become U+FFFD) and turns
-/// CRLF and bare CR line endings into LF, so line numbers are right whatever the file mixes.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
-    Ok(text.replace("\r\n", "\n").replace('\r', "\n"))
+/// Reads a file's bytes, or says which file could not be read.
+pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Decodes a text file's bytes lossily (non-UTF-8 bytes become U+FFFD) and turns CRLF and bare
+/// CR line endings into LF, so line numbers are right whatever the file mixes.
+pub(crate) fn decode_text(bytes: &[u8]) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    text.replace("\r\n", "\n").replace('\r', "\n")
 }
 
 /// Parses a finite number, or says which token on which line is wrong.
@@ -132,7 +136,22 @@ pub(crate) fn parse_finite(path: &Path, line: usize, token: &str, what: &str) ->
 /// Errors: [`Error::Io`] if a file cannot be read, [`Error::Format`] (file and line) for any
 /// malformed content, [`Error::Parameter`] for a non-positive `fps`.
 pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> {
-    let skeleton = Skeleton::parse(asf, &read_text(asf)?)?;
+    let asf_bytes = read_bytes(asf)?;
+    let amc_bytes = read_bytes(amc)?;
+    parse_asf_amc(asf, &asf_bytes, amc, &amc_bytes, fps)
+}
+
+/// [`read_asf_amc`] on files already in memory: `asf_bytes` and `amc_bytes` are the contents
+/// of the files `asf` and `amc` (the paths name them in messages, and the AMC's gives the frame
+/// rate when `fps` is `None`).
+pub fn parse_asf_amc(
+    asf: &Path,
+    asf_bytes: &[u8],
+    amc: &Path,
+    amc_bytes: &[u8],
+    fps: Option<f64>,
+) -> Result<Motion> {
+    let skeleton = Skeleton::parse(asf, &decode_text(asf_bytes))?;
     let asf_name = crate::mocap::motion::file_name(asf);
     let mut warnings: Vec<String> = skeleton
         .warnings
@@ -150,7 +169,7 @@ pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> 
             DEFAULT_AMC_FPS
         }),
     };
-    let amc_data = parse_amc(amc, &read_text(amc)?, &skeleton, &mut warnings)?;
+    let amc_data = parse_amc(amc, &decode_text(amc_bytes), &skeleton, &mut warnings)?;
     let k = skeleton.bones.len() + 1;
     let frames = amc_data.frames.len();
     let mut positions = vec![[0.0; 3]; k * frames];

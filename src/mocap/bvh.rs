@@ -15,7 +15,8 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::mocap::asf::{
-    add, axis_rotation, mat_mul, mat_vec, parse_finite, read_text, Axis, Mat3, IDENTITY,
+    add, axis_rotation, decode_text, mat_mul, mat_vec, parse_finite, read_bytes, Axis, Mat3,
+    IDENTITY,
 };
 use crate::mocap::motion::{metres_per_unit, Format, Motion, UpAxis};
 
@@ -58,7 +59,13 @@ struct Node {
 /// Errors: [`Error::Io`] if the file cannot be read, [`Error::Format`] (file and line) for any
 /// malformed content, [`Error::Parameter`] for an unknown `units`.
 pub fn read_bvh(path: &Path, units: Option<&str>) -> Result<Motion> {
-    let text = read_text(path)?;
+    parse_bvh(path, &read_bytes(path)?, units)
+}
+
+/// [`read_bvh`] on a file already in memory: `bytes` are the contents of the file `path` (the
+/// path names it in messages).
+pub fn parse_bvh(path: &Path, bytes: &[u8], units: Option<&str>) -> Result<Motion> {
+    let text = decode_text(bytes);
     let lines: Vec<&str> = text.split('\n').collect();
     let (nodes, values_per_frame, motion_line) = parse_hierarchy(path, &lines)?;
     let mut warnings = Vec::new();
