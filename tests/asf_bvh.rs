@@ -446,6 +446,64 @@ fn bvh_errors_name_file_and_line() {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Reader allocations are bounded by the input size.
+
+/// The fixture ASF with `extra` more bones appended (a second `:bonedata` and `:hierarchy`),
+/// each a child of the root with three dofs, which the fixture AMC never mentions.
+fn asf_with_extra_bones(extra: usize) -> String {
+    let mut text = std::fs::read_to_string(fixture(ASF)).unwrap();
+    text.push_str("\n:bonedata\n");
+    for i in 0..extra {
+        text.push_str(&format!(
+            "  begin\n    name extra{i}\n    direction 1 0 0\n    length 1\n    axis 0 0 0 XYZ\n    dof rx ry rz\n  end\n"
+        ));
+    }
+    text.push_str(":hierarchy\n  begin\n    root");
+    for i in 0..extra {
+        text.push_str(&format!(" extra{i}"));
+    }
+    text.push_str("\n  end\n");
+    text
+}
+
+#[test]
+fn asf_with_10000_extra_bones_is_refused_before_allocating_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let asf = write(dir.path(), "many_bones.asf", &asf_with_extra_bones(10_000));
+    // 10031 markers × 561 frames: 135 MB of positions and 135 MB of dof values for 1.5 MB of
+    // text; the reader refuses, naming the ASF, both counts and the bytes.
+    let what = format_error(read_asf_amc(&asf, &fixture(AMC), None), &asf);
+    for part in [
+        "10031 markers",
+        "10030 bones",
+        "561 frames",
+        "need 269989104 bytes",
+        "bytes",
+        AMC,
+    ] {
+        assert!(what.contains(part), "`{what}` lacks `{part}`");
+    }
+}
+
+#[test]
+fn asf_with_a_few_extra_bones_still_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let asf = write(dir.path(), "more_bones.asf", &asf_with_extra_bones(100));
+    let m = read_asf_amc(&asf, &fixture(AMC), None).unwrap();
+    assert_eq!((m.markers(), m.frames), (131, 561));
+    // Bones the AMC never mentions keep their rest pose relative to the root.
+    let (root, extra) = (at(&m, "root", 100), at(&m, "extra7", 100));
+    let d = (0..3)
+        .map(|i| (extra[i] - root[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        (d - ASF_UNIT).abs() < 1e-9,
+        "extra bone {d} m from the root"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
 // Robustness: cut and corrupted fixtures never panic.
 
 /// A deterministic pseudo-random sequence (64-bit LCG, Knuth's constants), seeded.

@@ -110,6 +110,53 @@ pub(crate) fn decode_text(bytes: &[u8]) -> String {
     text.replace("\r\n", "\n").replace('\r', "\n")
 }
 
+/// Bytes a reader may allocate for a motion's frames per byte of the files it reads, on top of
+/// [`READ_BUDGET_FLOOR`]. Marker count and frame count come from different places (ASF bones ×
+/// AMC frames, BVH nodes × `Frames:`), so their product is not bounded by the input size: a
+/// skeleton with thousands of bones and a long motion would otherwise allocate gigabytes from a
+/// megabyte of text. Real recordings need 0.5–2 bytes per input byte (HDM05's ASF/AMC 1.6, the
+/// BVH fixture 0.5); a root-only AMC with terse numbers for a 30-bone skeleton, the most
+/// output per byte a plausible file gives, about 50.
+pub const READ_BYTES_PER_INPUT_BYTE: u128 = 64;
+/// The part of the read budget that does not depend on the input size (small files may make
+/// a few hundred kilobytes of output with any skeleton).
+pub const READ_BUDGET_FLOOR: u128 = 1 << 20;
+
+/// The most bytes a reader may allocate for the frames of a motion read from `input_bytes`
+/// bytes of files.
+pub fn read_budget(input_bytes: usize) -> u128 {
+    READ_BYTES_PER_INPUT_BYTE * input_bytes as u128 + READ_BUDGET_FLOOR
+}
+
+/// Checks, before allocating, that `needed` bytes for `markers` × `frames` lie within the read
+/// budget of `input_bytes` and within the memory the machine has; the error names `path`,
+/// `what` the markers are, both counts and the bytes.
+pub(crate) fn check_read_size(
+    path: &Path,
+    what: &str,
+    markers: usize,
+    frames: usize,
+    needed: u128,
+    input_bytes: usize,
+) -> Result<()> {
+    let budget = read_budget(input_bytes);
+    let mib = |b: u128| b as f64 / (1u128 << 20) as f64;
+    if needed > budget {
+        return Err(Error::format(
+            path,
+            format!(
+                "{markers} markers ({what}) × {frames} frames need {needed} bytes ({:.1} MiB), \
+                 more than the {budget} bytes ({:.1} MiB) a reader allows for {input_bytes} bytes \
+                 of input ({READ_BYTES_PER_INPUT_BYTE} per byte + {READ_BUDGET_FLOOR}); \
+                 the marker count does not fit this motion (wrong or corrupt file?)",
+                mib(needed),
+                mib(budget)
+            ),
+        ));
+    }
+    crate::io::check_memory(&crate::mocap::motion::file_name(path), needed)
+}
+
 /// Parses a finite number, or says which token on which line is wrong.
 pub(crate) fn parse_finite(path: &Path, line: usize, token: &str, what: &str) -> Result<f64> {
     match token.parse::<f64>() {
@@ -134,7 +181,9 @@ pub(crate) fn parse_finite(path: &Path, line: usize, token: &str, what: &str) ->
 /// `first_frame` is the first AMC frame number. Bones the AMC never mentions keep zero rotation.
 ///
 /// Errors: [`Error::Io`] if a file cannot be read, [`Error::Format`] (file and line) for any
-/// malformed content, [`Error::Parameter`] for a non-positive `fps`.
+/// malformed content, or when the skeleton's markers × the motion's frames would need more
+/// memory than [`read_budget`] allows for the two files' size, [`Error::Parameter`] for a
+/// non-positive `fps`.
 pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> {
     let asf_bytes = read_bytes(asf)?;
     let amc_bytes = read_bytes(amc)?;
@@ -151,7 +200,8 @@ pub fn parse_asf_amc(
     amc_bytes: &[u8],
     fps: Option<f64>,
 ) -> Result<Motion> {
-    let skeleton = Skeleton::parse(asf, &decode_text(asf_bytes))?;
+    let asf_text = decode_text(asf_bytes);
+    let skeleton = Skeleton::parse(asf, &asf_text)?;
     let asf_name = crate::mocap::motion::file_name(asf);
     let mut warnings: Vec<String> = skeleton
         .warnings
@@ -169,8 +219,30 @@ pub fn parse_asf_amc(
             DEFAULT_AMC_FPS
         }),
     };
-    let amc_data = parse_amc(amc, &decode_text(amc_bytes), &skeleton, &mut warnings)?;
+    let amc_text = decode_text(amc_bytes);
+    // Every frame gets a position for every bone, mentioned in the AMC or not, so check the
+    // frames' memory (values while parsing, then positions) before any frame is stored.
     let k = skeleton.bones.len() + 1;
+    let frames = content_lines(&amc_text)
+        .filter(|(_, l)| frame_number_token(l).is_some())
+        .count();
+    let per_frame = k * std::mem::size_of::<[f64; 3]>()
+        + skeleton.values_per_frame * std::mem::size_of::<f64>()
+        + std::mem::size_of::<Vec<f64>>();
+    check_read_size(
+        asf,
+        &format!(
+            "the root and {} bones of this skeleton, for {}",
+            skeleton.bones.len(),
+            crate::mocap::motion::file_name(amc)
+        ),
+        k,
+        frames,
+        frames as u128 * per_frame as u128,
+        asf_bytes.len() + amc_bytes.len(),
+    )?;
+    drop(asf_text);
+    let amc_data = parse_amc(amc, &amc_text, &skeleton, &mut warnings)?;
     let frames = amc_data.frames.len();
     let mut positions = vec![[0.0; 3]; k * frames];
     let mut pose = vec![[0.0; 3]; k];
@@ -919,6 +991,20 @@ fn push_limits(path: &Path, line: usize, tokens: &[&str], out: &mut Vec<f64>) ->
     Ok(())
 }
 
+/// The token of an AMC content line that is a frame number (one token of digits and signs).
+fn frame_number_token(line: &str) -> Option<&str> {
+    let mut tokens = line.split_whitespace();
+    match (tokens.next(), tokens.next()) {
+        (Some(t), None)
+            if t.bytes()
+                .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+') =>
+        {
+            Some(t)
+        }
+        _ => None,
+    }
+}
+
 /// The frames of an AMC file, as value vectors laid out like [`Skeleton::default_values`].
 struct AmcData {
     first_frame: i64,
@@ -959,11 +1045,7 @@ fn parse_amc(
         let key = tokens[0];
         if key.starts_with(':') {
             amc.keyword(n, key, warnings)?;
-        } else if tokens.len() == 1
-            && key
-                .bytes()
-                .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+')
-        {
+        } else if frame_number_token(line).is_some() {
             amc.frame_number(n, key, warnings)?;
         } else {
             amc.segment_line(n, &tokens)?;
