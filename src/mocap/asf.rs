@@ -395,8 +395,9 @@ struct SkeletonDraft<'a> {
     draft: Option<BoneDraft>,
     /// Whether the last bone line was `limits`, so a line starting with `(` continues it.
     in_limits: bool,
-    /// `(line, parent, child)` from `:hierarchy`.
-    edges: Vec<(usize, String, String)>,
+    /// `(line, parent, children)` from `:hierarchy` (the parent once per line, not per child,
+    /// so a long line of children does not copy a long parent name over and over).
+    edges: Vec<(usize, String, Vec<String>)>,
     hierarchy_open: bool,
     seen_hierarchy: bool,
 }
@@ -696,9 +697,8 @@ impl<'a> SkeletonDraft<'a> {
                 return Err(self.err(n, format!("`{key}` outside :hierarchy begin … end")))
             }
             _ => {
-                for child in args {
-                    self.edges.push((n, key.to_string(), (*child).to_string()));
-                }
+                let children = args.iter().map(|c| (*c).to_string()).collect();
+                self.edges.push((n, key.to_string(), children));
             }
         }
         Ok(())
@@ -812,16 +812,19 @@ fn build_bones(
     Ok((bones, index, first_value))
 }
 
-/// Sets each bone's parent from the `:hierarchy` `edges` (line, parent, child) and returns the
-/// bone indices with every parent before its children.
+/// Sets each bone's parent from the `:hierarchy` `edges` (line, parent, children) and returns
+/// the bone indices with every parent before its children.
 fn link_hierarchy(
     path: &Path,
     bones: &mut [Bone],
     index: &HashMap<String, usize>,
-    edges: &[(usize, String, String)],
+    edges: &[(usize, String, Vec<String>)],
 ) -> Result<Vec<usize>> {
     let mut has_parent = vec![false; bones.len()];
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); bones.len() + 1];
+    let edges = edges
+        .iter()
+        .flat_map(|(n, parent, kids)| kids.iter().map(move |child| (n, parent, child)));
     for (n, parent, child) in edges {
         let p = if parent.eq_ignore_ascii_case("root") {
             bones.len()
@@ -853,7 +856,10 @@ fn link_hierarchy(
         queue.extend_from_slice(&children[b]);
     }
     if fk_order.len() != bones.len() {
-        if let Some(b) = (0..bones.len()).find(|b| !fk_order.contains(b)) {
+        // A bool per bone, not `fk_order.contains`, which is quadratic in the bone count.
+        let mut reached = vec![false; bones.len()];
+        fk_order.iter().for_each(|&b| reached[b] = true);
+        if let Some(b) = (0..bones.len()).find(|&b| !reached[b]) {
             return Err(line_error(
                 path,
                 bones[b].line,
