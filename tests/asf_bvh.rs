@@ -503,6 +503,42 @@ fn asf_with_a_few_extra_bones_still_loads() {
     );
 }
 
+#[test]
+fn bvh_with_many_joints_and_frames_is_refused_before_allocating() {
+    // 5000 joints without channels and 100000 one-value frames: 12 GB of positions from
+    // 350 kB of text.
+    let mut text = String::from("HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+    for i in 0..5000 {
+        text.push_str(&format!("JOINT j{i}\n{{\nOFFSET 0 1 0\n}}\n"));
+    }
+    text.push_str("}\nMOTION\nFrames: 100000\nFrame Time: 0.01\n");
+    text.push_str(&"0\n".repeat(100_000));
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "wide.bvh", &text);
+    let what = format_error(read_bvh(&path, Some("cm")), &path);
+    for part in ["5001 markers", "100000 frames", "need 12002400000 bytes"] {
+        assert!(what.contains(part), "`{what}` lacks `{part}`");
+    }
+}
+
+#[test]
+fn bvh_end_site_names_are_bounded() {
+    // Each End Site is named after its joint: 30000 of them under a joint with a 100 kB name
+    // would be 3 GB of names from 1 MB of text.
+    let name = "n".repeat(100_000);
+    let mut text = format!("HIERARCHY\nROOT {name}\n{{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+    text.push_str(&"End Site\n{\nOFFSET 0 1 0\n}\n".repeat(30_000));
+    text.push_str("}\nMOTION\nFrames: 1\nFrame Time: 0.01\n0\n");
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "sites.bvh", &text);
+    let what = format_error(read_bvh(&path, Some("cm")), &path);
+    assert!(what.contains("End Site names"), "{what}");
+    // The same with a short name loads: 30000 End Sites are fine in themselves.
+    let text = text.replace(&name, "Hips");
+    let path = write(dir.path(), "sites_short.bvh", &text);
+    assert_eq!(read_bvh(&path, Some("cm")).unwrap().markers(), 30_001);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Robustness: cut and corrupted fixtures never panic.
 

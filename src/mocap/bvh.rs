@@ -15,8 +15,8 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::mocap::asf::{
-    add, axis_rotation, decode_text, mat_mul, mat_vec, parse_finite, read_bytes, Axis, Mat3,
-    IDENTITY,
+    add, axis_rotation, check_read_size, decode_text, mat_mul, mat_vec, parse_finite, read_budget,
+    read_bytes, Axis, Mat3, IDENTITY,
 };
 use crate::mocap::motion::{metres_per_unit, Format, Motion, UpAxis};
 
@@ -57,7 +57,9 @@ struct Node {
 /// number when within 1e-4 of one. `first_frame` is 1.
 ///
 /// Errors: [`Error::Io`] if the file cannot be read, [`Error::Format`] (file and line) for any
-/// malformed content, [`Error::Parameter`] for an unknown `units`.
+/// malformed content, or when its nodes × frames (or its End Site names) would need more
+/// memory than [`read_budget`] allows for the file's size, [`Error::Parameter`] for an unknown
+/// `units`.
 pub fn read_bvh(path: &Path, units: Option<&str>) -> Result<Motion> {
     parse_bvh(path, &read_bytes(path)?, units)
 }
@@ -67,7 +69,7 @@ pub fn read_bvh(path: &Path, units: Option<&str>) -> Result<Motion> {
 pub fn parse_bvh(path: &Path, bytes: &[u8], units: Option<&str>) -> Result<Motion> {
     let text = decode_text(bytes);
     let lines: Vec<&str> = text.split('\n').collect();
-    let (nodes, values_per_frame, motion_line) = parse_hierarchy(path, &lines)?;
+    let (nodes, values_per_frame, motion_line) = parse_hierarchy(path, &lines, bytes.len())?;
     let mut warnings = Vec::new();
 
     let (scale, file_units) = match units {
@@ -118,6 +120,14 @@ pub fn parse_bvh(path: &Path, bytes: &[u8], units: Option<&str>) -> Result<Motio
     }
 
     let k = nodes.len();
+    check_read_size(
+        path,
+        "the joints and End Sites of the hierarchy",
+        k,
+        frame_count,
+        (k * std::mem::size_of::<[f64; 3]>()) as u128 * frame_count as u128,
+        bytes.len(),
+    )?;
     let mut positions = vec![[0.0; 3]; k * frame_count];
     let mut values = vec![0.0; values_per_frame];
     let mut pose = vec![[0.0; 3]; k];
@@ -212,7 +222,13 @@ fn rest_height(nodes: &[Node]) -> f64 {
 
 /// Parses HIERARCHY up to the `MOTION` line. Returns the nodes in file order (parents first),
 /// the number of channel values per frame and the 0-based index of the `MOTION` line.
-fn parse_hierarchy(path: &Path, lines: &[&str]) -> Result<(Vec<Node>, usize, usize)> {
+/// `input_bytes` (the file's size) bounds the bytes of End Site names, which repeat their
+/// joint's name.
+fn parse_hierarchy(
+    path: &Path,
+    lines: &[&str],
+    input_bytes: usize,
+) -> Result<(Vec<Node>, usize, usize)> {
     let fmt = |line: usize, what: String| Error::format(path, format!("line {line}: {what}"));
     let mut tokens = lines
         .iter()
@@ -234,6 +250,7 @@ fn parse_hierarchy(path: &Path, lines: &[&str]) -> Result<(Vec<Node>, usize, usi
     let mut pending: Option<usize> = None;
     let mut offset_seen: Vec<bool> = Vec::new();
     let mut values_per_frame = 0usize;
+    let mut end_site_name_bytes = 0u128;
     let mut line = n;
     loop {
         let (n, tok) = next("the hierarchy, before MOTION", line)?;
@@ -289,6 +306,20 @@ fn parse_hierarchy(path: &Path, lines: &[&str]) -> Result<(Vec<Node>, usize, usi
                     Some(&p) if !nodes[p].end_site => p,
                     _ => return Err(fmt(n, "`End Site` outside a joint".into())),
                 };
+                // Each End Site copies its joint's name, so many End Sites under a joint with a
+                // long name would make names quadratic in the file size.
+                end_site_name_bytes += nodes[parent].name.len() as u128 + 4;
+                if end_site_name_bytes > read_budget(input_bytes) {
+                    return Err(fmt(
+                        n,
+                        format!(
+                            "End Site names would need {end_site_name_bytes} bytes, more than \
+                             {} for a {input_bytes}-byte file (thousands of End Sites under \
+                             joints with long names?)",
+                            read_budget(input_bytes)
+                        ),
+                    ));
+                }
                 pending = Some(nodes.len());
                 nodes.push(Node {
                     name: format!("{}_End", nodes[parent].name),
