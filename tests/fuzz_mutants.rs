@@ -34,7 +34,8 @@ use std::time::Instant;
 use common::{fixture, C3D_FIXTURES};
 use mocap_retarget::mocap::asf::{parse_asf_amc, read_budget};
 use mocap_retarget::mocap::bvh::parse_bvh;
-use mocap_retarget::mocap::c3d::parse_c3d;
+use mocap_retarget::mocap::c3d::{parse_c3d, write_c3d};
+use mocap_retarget::mocap::synth::synthesize;
 
 // ---------------------------------------------------------------------------------------------
 // A counting allocator: live and peak bytes per thread (tests run on several threads; each
@@ -916,4 +917,96 @@ fn bvh_mutants_never_panic_and_allocate_within_bounds() {
     );
     report("BVH", 1, &tally, started);
     assert_count(&tally, BVH_MUTANTS);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Regression tests: hostile inputs found by reading the readers and by this harness.
+
+/// The error message of `result`, which must be an error.
+fn error_of<T>(result: mocap_retarget::Result<T>) -> String {
+    match result {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("expected an error"),
+    }
+}
+
+#[test]
+fn c3d_overlapping_parameter_records_are_refused_without_copying_the_file_over_and_over() {
+    // Records 9 bytes apart (name `A`, `next` 6), each claiming a 255 × 8 float array that
+    // runs over the next 906 records: each record copied 8 kB, 80 MB in all for this 90 kB
+    // file (quadratic: a 1 MB file of them would copy 21 GB with 255 × 255 arrays).
+    let mut b = vec![0u8; 512];
+    b[0] = 2;
+    b[1] = 0x50;
+    b.extend_from_slice(&[0, 0, 1, 84]);
+    for _ in 0..10_000 {
+        b.extend_from_slice(&[1, 1, b'A', 6, 0, 4, 2, 255, 8]);
+    }
+    let (result, peak) = peak_during(|| parse_c3d(Path::new("overlap.c3d"), &b).map(|_| ()));
+    let e = error_of(result);
+    assert!(e.contains("overlap") && e.contains("overlap.c3d"), "{e}");
+    assert!(
+        peak <= 2 * b.len(),
+        "{peak} bytes allocated for a {}-byte file",
+        b.len()
+    );
+}
+
+#[test]
+fn c3d_group_id_minus_128_does_not_overflow() {
+    // The first group record's id byte 0x80 is group −128, whose negation overflows an i8 (a
+    // panic where overflow checks are on, as in debug builds; the harness found it so).
+    let mut b = write_c3d(&synthesize(10, 3, 60.0, 0));
+    assert_eq!(&b[512 + 4 + 2..512 + 4 + 7], b"POINT");
+    b[512 + 4 + 1] = 0x80;
+    let _ = parse_c3d(Path::new("group.c3d"), &b);
+}
+
+#[test]
+fn c3d_trial_range_of_2_to_the_32_frames_is_refused() {
+    // TRIAL:ACTUAL_START_FIELD 0 and ACTUAL_END_FIELD 2^32 − 1: 2^32 frames, which overflowed
+    // the u32 frame count (wrapping to 0 in release builds, so the range was silently ignored).
+    let mut b = write_c3d(&synthesize(10, 3, 60.0, 0));
+    for (name, value) in [
+        (&b"ACTUAL_START_FIELD"[..], [0u8; 4]),
+        (&b"ACTUAL_END_FIELD"[..], [0xff; 4]),
+    ] {
+        let at = b.windows(name.len()).position(|w| w == name).unwrap();
+        let data = at + name.len() + 2 + 2 + 1; // name, offset, type, ndims, dim
+        b[data..data + 4].copy_from_slice(&value);
+    }
+    let e = error_of(parse_c3d(Path::new("range.c3d"), &b));
+    assert!(e.contains("4294967296 frames"), "{e}");
+}
+
+#[test]
+fn asf_with_10000_extra_bones_stays_within_the_memory_bound() {
+    // The hardening issue's case (tests/asf_bvh.rs checks the message): 10 000 bones appended
+    // to the fixture ASF, read with the fixture AMC, needed 270 MB of frames.
+    let mut asf = String::from_utf8(read(ASF)).unwrap();
+    asf.push_str("\n:bonedata\n");
+    for i in 0..10_000 {
+        asf.push_str(&format!(
+            "begin\nname extra{i}\ndirection 1 0 0\nlength 1\naxis 0 0 0 XYZ\ndof rx ry rz\nend\n"
+        ));
+    }
+    asf.push_str(":hierarchy\nbegin\nroot");
+    for i in 0..10_000 {
+        asf.push_str(&format!(" extra{i}"));
+    }
+    asf.push_str("\nend\n");
+    let amc = read(AMC);
+    let (result, peak) = peak_during(|| {
+        parse_asf_amc(Path::new(ASF), asf.as_bytes(), Path::new(AMC), &amc, None).map(|_| ())
+    });
+    let e = error_of(result);
+    assert!(
+        e.contains("10031 markers") && e.contains("561 frames"),
+        "{e}"
+    );
+    let input = asf.len() + amc.len();
+    assert!(
+        peak <= memory_bound(input) && peak < 32 << 20,
+        "{peak} bytes allocated for {input} bytes of input"
+    );
 }

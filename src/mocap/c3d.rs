@@ -344,8 +344,10 @@ fn frame_range(
     ) {
         let (s, e) = (param_u32(r, s)?, param_u32(r, e)?);
         if let (Some(s), Some(e)) = (s, e) {
-            if e >= s && (e - s + 1) as usize > frames {
-                frames = (e - s + 1) as usize;
+            // In u64: start 0 and end 2^32 − 1 are 2^32 frames, which overflow a u32.
+            let count = (e as u64 + 1).saturating_sub(s as u64) as usize;
+            if e >= s && count > frames {
+                frames = count;
                 first_frame = s as i64;
             }
         }
@@ -460,9 +462,14 @@ impl C3dFile {
 
 /// Parses the parameter section at byte `pstart` into its parameters by (group, name).
 fn parse_params(r: &Reader, pstart: usize) -> Result<HashMap<(String, String), Param>> {
-    let mut groups: HashMap<i8, String> = HashMap::new();
+    let mut groups: HashMap<i16, String> = HashMap::new();
     let mut raw: Vec<(i8, String, Param)> = Vec::new();
     let mut off = pstart + 4;
+    // Bytes the records read so far span. Records of a real file follow one another, so their
+    // spans add up to less than the file; a corrupt `next` offset can make records overlap,
+    // and then every record (at most 4 bytes further on) would copy up to the whole rest of
+    // the file: memory quadratic in the file size.
+    let mut spanned = 0usize;
     // Each record is at least 4 bytes further on, so this bounds the loop by the file size.
     while off + 4 <= r.bytes.len() {
         let nlen = r.u8(off, "parameter name length")? as i8;
@@ -477,8 +484,10 @@ fn parse_params(r: &Reader, pstart: usize) -> Result<HashMap<(String, String), P
         let next_at = off + 2 + nlen;
         let next = r.u16(next_at, "parameter offset")? as i16;
         let body = next_at + 2;
+        spanned += 2 + nlen + 2;
         if id < 0 {
-            groups.insert(-id, name);
+            // -(-128) overflows an i8: the group ids are kept as i16.
+            groups.insert(-(id as i16), name);
         } else {
             let ty = r.u8(body, "parameter type")? as i8;
             let ndim = r.u8(body + 1, "parameter dimensions")? as usize;
@@ -503,9 +512,17 @@ fn parse_params(r: &Reader, pstart: usize) -> Result<HashMap<(String, String), P
                 .try_fold(1usize, |a, &d| a.checked_mul(d))
                 .and_then(|c| c.checked_mul(elem))
                 .ok_or_else(|| r.err(format!("parameter `{name}` is impossibly large")))?;
-            let data = r
-                .slice(body + 2 + ndim, count, &format!("parameter `{name}` data"))?
-                .to_vec();
+            let data = r.slice(body + 2 + ndim, count, &format!("parameter `{name}` data"))?;
+            spanned += 2 + ndim + count;
+            if spanned > r.bytes.len() {
+                return Err(r.err(format!(
+                    "parameter `{name}` at byte {off}: the parameter records so far span \
+                     {spanned} bytes, more than the {}-byte file (records overlap: corrupt \
+                     parameter offsets)",
+                    r.bytes.len()
+                )));
+            }
+            let data = data.to_vec();
             raw.push((id, name, Param { ty, dims, data }));
         }
         if next <= 0 {
@@ -515,7 +532,7 @@ fn parse_params(r: &Reader, pstart: usize) -> Result<HashMap<(String, String), P
     }
     let mut out = HashMap::new();
     for (id, name, p) in raw {
-        if let Some(g) = groups.get(&id) {
+        if let Some(g) = groups.get(&(id as i16)) {
             out.insert((g.clone(), name), p);
         }
     }
