@@ -446,6 +446,100 @@ fn bvh_errors_name_file_and_line() {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Reader allocations are bounded by the input size.
+
+/// The fixture ASF with `extra` more bones appended (a second `:bonedata` and `:hierarchy`),
+/// each a child of the root with three dofs, which the fixture AMC never mentions.
+fn asf_with_extra_bones(extra: usize) -> String {
+    let mut text = std::fs::read_to_string(fixture(ASF)).unwrap();
+    text.push_str("\n:bonedata\n");
+    for i in 0..extra {
+        text.push_str(&format!(
+            "  begin\n    name extra{i}\n    direction 1 0 0\n    length 1\n    axis 0 0 0 XYZ\n    dof rx ry rz\n  end\n"
+        ));
+    }
+    text.push_str(":hierarchy\n  begin\n    root");
+    for i in 0..extra {
+        text.push_str(&format!(" extra{i}"));
+    }
+    text.push_str("\n  end\n");
+    text
+}
+
+#[test]
+fn asf_with_10000_extra_bones_is_refused_before_allocating_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let asf = write(dir.path(), "many_bones.asf", &asf_with_extra_bones(10_000));
+    // 10031 markers × 561 frames: 135 MB of positions and 135 MB of dof values for 1.5 MB of
+    // text; the reader refuses, naming the ASF, both counts and the bytes.
+    let what = format_error(read_asf_amc(&asf, &fixture(AMC), None), &asf);
+    for part in [
+        "10031 markers",
+        "10030 bones",
+        "561 frames",
+        "need 269989104 bytes",
+        "bytes",
+        AMC,
+    ] {
+        assert!(what.contains(part), "`{what}` lacks `{part}`");
+    }
+}
+
+#[test]
+fn asf_with_a_few_extra_bones_still_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let asf = write(dir.path(), "more_bones.asf", &asf_with_extra_bones(100));
+    let m = read_asf_amc(&asf, &fixture(AMC), None).unwrap();
+    assert_eq!((m.markers(), m.frames), (131, 561));
+    // Bones the AMC never mentions keep their rest pose relative to the root.
+    let (root, extra) = (at(&m, "root", 100), at(&m, "extra7", 100));
+    let d = (0..3)
+        .map(|i| (extra[i] - root[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        (d - ASF_UNIT).abs() < 1e-9,
+        "extra bone {d} m from the root"
+    );
+}
+
+#[test]
+fn bvh_with_many_joints_and_frames_is_refused_before_allocating() {
+    // 5000 joints without channels and 100000 one-value frames: 12 GB of positions from
+    // 350 kB of text.
+    let mut text = String::from("HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+    for i in 0..5000 {
+        text.push_str(&format!("JOINT j{i}\n{{\nOFFSET 0 1 0\n}}\n"));
+    }
+    text.push_str("}\nMOTION\nFrames: 100000\nFrame Time: 0.01\n");
+    text.push_str(&"0\n".repeat(100_000));
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "wide.bvh", &text);
+    let what = format_error(read_bvh(&path, Some("cm")), &path);
+    for part in ["5001 markers", "100000 frames", "need 12002400000 bytes"] {
+        assert!(what.contains(part), "`{what}` lacks `{part}`");
+    }
+}
+
+#[test]
+fn bvh_end_site_names_are_bounded() {
+    // Each End Site is named after its joint: 30000 of them under a joint with a 100 kB name
+    // would be 3 GB of names from 1 MB of text.
+    let name = "n".repeat(100_000);
+    let mut text = format!("HIERARCHY\nROOT {name}\n{{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n");
+    text.push_str(&"End Site\n{\nOFFSET 0 1 0\n}\n".repeat(30_000));
+    text.push_str("}\nMOTION\nFrames: 1\nFrame Time: 0.01\n0\n");
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "sites.bvh", &text);
+    let what = format_error(read_bvh(&path, Some("cm")), &path);
+    assert!(what.contains("End Site names"), "{what}");
+    // The same with a short name loads: 30000 End Sites are fine in themselves.
+    let text = text.replace(&name, "Hips");
+    let path = write(dir.path(), "sites_short.bvh", &text);
+    assert_eq!(read_bvh(&path, Some("cm")).unwrap().markers(), 30_001);
+}
+
+// ---------------------------------------------------------------------------------------------
 // Robustness: cut and corrupted fixtures never panic.
 
 /// A deterministic pseudo-random sequence (64-bit LCG, Knuth's constants), seeded.

@@ -98,12 +98,63 @@ pub(crate) fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
-/// Reads a text file as bytes, decodes it lossily (non-UTF-8 bytes become U+FFFD) and turns
-/// CRLF and bare CR line endings into LF, so line numbers are right whatever the file mixes.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&bytes);
-    Ok(text.replace("\r\n", "\n").replace('\r', "\n"))
+/// Reads a file's bytes, or says which file could not be read.
+pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// Decodes a text file's bytes lossily (non-UTF-8 bytes become U+FFFD) and turns CRLF and bare
+/// CR line endings into LF, so line numbers are right whatever the file mixes.
+pub(crate) fn decode_text(bytes: &[u8]) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    text.replace("\r\n", "\n").replace('\r', "\n")
+}
+
+/// Bytes a reader may allocate for a motion's frames per byte of the files it reads, on top of
+/// [`READ_BUDGET_FLOOR`]. Marker count and frame count come from different places (ASF bones ×
+/// AMC frames, BVH nodes × `Frames:`), so their product is not bounded by the input size: a
+/// skeleton with thousands of bones and a long motion would otherwise allocate gigabytes from a
+/// megabyte of text. Real recordings need 0.5–2 bytes per input byte (HDM05's ASF/AMC 1.6, the
+/// BVH fixture 0.5); a root-only AMC with terse numbers for a 30-bone skeleton, the most
+/// output per byte a plausible file gives, about 50.
+pub const READ_BYTES_PER_INPUT_BYTE: u128 = 64;
+/// The part of the read budget that does not depend on the input size (small files may make
+/// a few hundred kilobytes of output with any skeleton).
+pub const READ_BUDGET_FLOOR: u128 = 1 << 20;
+
+/// The most bytes a reader may allocate for the frames of a motion read from `input_bytes`
+/// bytes of files.
+pub fn read_budget(input_bytes: usize) -> u128 {
+    READ_BYTES_PER_INPUT_BYTE * input_bytes as u128 + READ_BUDGET_FLOOR
+}
+
+/// Checks, before allocating, that `needed` bytes for `markers` × `frames` lie within the read
+/// budget of `input_bytes` and within the memory the machine has; the error names `path`,
+/// `what` the markers are, both counts and the bytes.
+pub(crate) fn check_read_size(
+    path: &Path,
+    what: &str,
+    markers: usize,
+    frames: usize,
+    needed: u128,
+    input_bytes: usize,
+) -> Result<()> {
+    let budget = read_budget(input_bytes);
+    let mib = |b: u128| b as f64 / (1u128 << 20) as f64;
+    if needed > budget {
+        return Err(Error::format(
+            path,
+            format!(
+                "{markers} markers ({what}) × {frames} frames need {needed} bytes ({:.1} MiB), \
+                 more than the {budget} bytes ({:.1} MiB) a reader allows for {input_bytes} bytes \
+                 of input ({READ_BYTES_PER_INPUT_BYTE} per byte + {READ_BUDGET_FLOOR}); \
+                 the marker count does not fit this motion (wrong or corrupt file?)",
+                mib(needed),
+                mib(budget)
+            ),
+        ));
+    }
+    crate::io::check_memory(&crate::mocap::motion::file_name(path), needed)
 }
 
 /// Parses a finite number, or says which token on which line is wrong.
@@ -130,9 +181,27 @@ pub(crate) fn parse_finite(path: &Path, line: usize, token: &str, what: &str) ->
 /// `first_frame` is the first AMC frame number. Bones the AMC never mentions keep zero rotation.
 ///
 /// Errors: [`Error::Io`] if a file cannot be read, [`Error::Format`] (file and line) for any
-/// malformed content, [`Error::Parameter`] for a non-positive `fps`.
+/// malformed content, or when the skeleton's markers × the motion's frames would need more
+/// memory than [`read_budget`] allows for the two files' size, [`Error::Parameter`] for a
+/// non-positive `fps`.
 pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> {
-    let skeleton = Skeleton::parse(asf, &read_text(asf)?)?;
+    let asf_bytes = read_bytes(asf)?;
+    let amc_bytes = read_bytes(amc)?;
+    parse_asf_amc(asf, &asf_bytes, amc, &amc_bytes, fps)
+}
+
+/// [`read_asf_amc`] on files already in memory: `asf_bytes` and `amc_bytes` are the contents
+/// of the files `asf` and `amc` (the paths name them in messages, and the AMC's gives the frame
+/// rate when `fps` is `None`).
+pub fn parse_asf_amc(
+    asf: &Path,
+    asf_bytes: &[u8],
+    amc: &Path,
+    amc_bytes: &[u8],
+    fps: Option<f64>,
+) -> Result<Motion> {
+    let asf_text = decode_text(asf_bytes);
+    let skeleton = Skeleton::parse(asf, &asf_text)?;
     let asf_name = crate::mocap::motion::file_name(asf);
     let mut warnings: Vec<String> = skeleton
         .warnings
@@ -150,8 +219,30 @@ pub fn read_asf_amc(asf: &Path, amc: &Path, fps: Option<f64>) -> Result<Motion> 
             DEFAULT_AMC_FPS
         }),
     };
-    let amc_data = parse_amc(amc, &read_text(amc)?, &skeleton, &mut warnings)?;
+    let amc_text = decode_text(amc_bytes);
+    // Every frame gets a position for every bone, mentioned in the AMC or not, so check the
+    // frames' memory (values while parsing, then positions) before any frame is stored.
     let k = skeleton.bones.len() + 1;
+    let frames = content_lines(&amc_text)
+        .filter(|(_, l)| frame_number_token(l).is_some())
+        .count();
+    let per_frame = k * std::mem::size_of::<[f64; 3]>()
+        + skeleton.values_per_frame * std::mem::size_of::<f64>()
+        + std::mem::size_of::<Vec<f64>>();
+    check_read_size(
+        asf,
+        &format!(
+            "the root and {} bones of this skeleton, for {}",
+            skeleton.bones.len(),
+            crate::mocap::motion::file_name(amc)
+        ),
+        k,
+        frames,
+        frames as u128 * per_frame as u128,
+        asf_bytes.len() + amc_bytes.len(),
+    )?;
+    drop(asf_text);
+    let amc_data = parse_amc(amc, &amc_text, &skeleton, &mut warnings)?;
     let frames = amc_data.frames.len();
     let mut positions = vec![[0.0; 3]; k * frames];
     let mut pose = vec![[0.0; 3]; k];
@@ -315,8 +406,9 @@ struct SkeletonDraft<'a> {
     draft: Option<BoneDraft>,
     /// Whether the last bone line was `limits`, so a line starting with `(` continues it.
     in_limits: bool,
-    /// `(line, parent, child)` from `:hierarchy`.
-    edges: Vec<(usize, String, String)>,
+    /// `(line, parent, children)` from `:hierarchy` (the parent once per line, not per child,
+    /// so a long line of children does not copy a long parent name over and over).
+    edges: Vec<(usize, String, Vec<String>)>,
     hierarchy_open: bool,
     seen_hierarchy: bool,
 }
@@ -616,9 +708,8 @@ impl<'a> SkeletonDraft<'a> {
                 return Err(self.err(n, format!("`{key}` outside :hierarchy begin … end")))
             }
             _ => {
-                for child in args {
-                    self.edges.push((n, key.to_string(), (*child).to_string()));
-                }
+                let children = args.iter().map(|c| (*c).to_string()).collect();
+                self.edges.push((n, key.to_string(), children));
             }
         }
         Ok(())
@@ -732,16 +823,19 @@ fn build_bones(
     Ok((bones, index, first_value))
 }
 
-/// Sets each bone's parent from the `:hierarchy` `edges` (line, parent, child) and returns the
-/// bone indices with every parent before its children.
+/// Sets each bone's parent from the `:hierarchy` `edges` (line, parent, children) and returns
+/// the bone indices with every parent before its children.
 fn link_hierarchy(
     path: &Path,
     bones: &mut [Bone],
     index: &HashMap<String, usize>,
-    edges: &[(usize, String, String)],
+    edges: &[(usize, String, Vec<String>)],
 ) -> Result<Vec<usize>> {
     let mut has_parent = vec![false; bones.len()];
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); bones.len() + 1];
+    let edges = edges
+        .iter()
+        .flat_map(|(n, parent, kids)| kids.iter().map(move |child| (n, parent, child)));
     for (n, parent, child) in edges {
         let p = if parent.eq_ignore_ascii_case("root") {
             bones.len()
@@ -773,7 +867,10 @@ fn link_hierarchy(
         queue.extend_from_slice(&children[b]);
     }
     if fk_order.len() != bones.len() {
-        if let Some(b) = (0..bones.len()).find(|b| !fk_order.contains(b)) {
+        // A bool per bone, not `fk_order.contains`, which is quadratic in the bone count.
+        let mut reached = vec![false; bones.len()];
+        fk_order.iter().for_each(|&b| reached[b] = true);
+        if let Some(b) = (0..bones.len()).find(|&b| !reached[b]) {
             return Err(line_error(
                 path,
                 bones[b].line,
@@ -911,6 +1008,20 @@ fn push_limits(path: &Path, line: usize, tokens: &[&str], out: &mut Vec<f64>) ->
     Ok(())
 }
 
+/// The token of an AMC content line that is a frame number (one token of digits and signs).
+fn frame_number_token(line: &str) -> Option<&str> {
+    let mut tokens = line.split_whitespace();
+    match (tokens.next(), tokens.next()) {
+        (Some(t), None)
+            if t.bytes()
+                .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+') =>
+        {
+            Some(t)
+        }
+        _ => None,
+    }
+}
+
 /// The frames of an AMC file, as value vectors laid out like [`Skeleton::default_values`].
 struct AmcData {
     first_frame: i64,
@@ -951,11 +1062,7 @@ fn parse_amc(
         let key = tokens[0];
         if key.starts_with(':') {
             amc.keyword(n, key, warnings)?;
-        } else if tokens.len() == 1
-            && key
-                .bytes()
-                .all(|b| b.is_ascii_digit() || b == b'-' || b == b'+')
-        {
+        } else if frame_number_token(line).is_some() {
             amc.frame_number(n, key, warnings)?;
         } else {
             amc.segment_line(n, &tokens)?;
