@@ -289,3 +289,168 @@ fn a_seven_dof_arm_gets_capsules_and_pairs_for_every_link() {
     let f = feasibility(&r, &home.repeat(5), FPS, &FeasibilityParams::default());
     assert!(f.feasible, "{f:?}");
 }
+
+fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn motion() -> String {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/mocap/85_02.c3d");
+    p.display().to_string()
+}
+
+/// The keys every JSON output's `"feasibility"` object has, exactly (issue: evaluate --json).
+fn assert_feasibility_object(v: &serde_json::Value, what: &str) {
+    let obj = v
+        .as_object()
+        .unwrap_or_else(|| panic!("{what}: no feasibility object"));
+    let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "G",
+            "acc",
+            "coll",
+            "feasible",
+            "floor",
+            "pos",
+            "time_scale",
+            "vel"
+        ],
+        "{what}"
+    );
+    for k in ["pos", "vel", "acc", "floor", "coll"] {
+        assert!(obj[k]["mean"].as_f64().unwrap() >= 0.0, "{what}: {k}");
+        assert!(obj[k]["frames"].as_u64().is_some(), "{what}: {k}");
+    }
+}
+
+#[test]
+fn strict_ranking_is_recorded_and_every_output_carries_the_report_and_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r");
+    let m = motion();
+    let text = run_ok(&[
+        "optimize",
+        &m,
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--pop",
+        "16",
+        "--tournament",
+        "2",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--feasibility",
+        "strict",
+        "--time-scale",
+        "2",
+        "--no-floor",
+        "--no-report",
+        "--playback",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("executable on"))
+        .unwrap();
+    assert!(last.starts_with("executable on ur5: "), "{text}");
+    // The logbook gains `feasible` and `g_min`; config.toml records every §10 setting.
+    let log = std::fs::read_to_string(out.join("logbook.csv")).unwrap();
+    assert!(
+        log.starts_with("run,gen,nevals,min,max,avg,std,feasible,g_min\n"),
+        "{log}"
+    );
+    assert_eq!(log.lines().nth(1).unwrap().split(',').count(), 9);
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("ranking = \"strict\""), "{config}");
+    assert!(config.contains("time_scale = 2.0"), "{config}");
+    assert!(config.contains("floor = \"none\""), "{config}");
+    // summary.json and playback.json have the report and the verdict.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_feasibility_object(&summary["feasibility"], "summary.json");
+    assert_eq!(summary["feasibility"]["time_scale"], 2.0);
+    assert!(summary["verdict"]
+        .as_str()
+        .unwrap()
+        .starts_with("executable on ur5: "));
+    let playback: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("playback.json")).unwrap()).unwrap();
+    assert_feasibility_object(&playback["feasibility"], "playback.json");
+    assert!(playback["verdict"]
+        .as_str()
+        .unwrap()
+        .starts_with("executable on ur5: "));
+
+    // evaluate --json: the object exactly; the text ends with the verdict line.
+    let best = out.join("best.json");
+    let json = run_ok(&[
+        "evaluate",
+        &m,
+        "--markers",
+        "arm4",
+        "--weights",
+        best.to_str().unwrap(),
+        "--json",
+    ]);
+    let doc: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_feasibility_object(&doc["feasibility"], "evaluate --json");
+    let g = doc["feasibility"]["G"].as_f64().unwrap();
+    assert_eq!(doc["feasibility"]["feasible"], g <= 1e-9);
+    let text = run_ok(&[
+        "evaluate",
+        &m,
+        "--markers",
+        "arm4",
+        "--weights",
+        best.to_str().unwrap(),
+    ]);
+    assert!(
+        text.trim_end()
+            .lines()
+            .last()
+            .unwrap()
+            .starts_with("executable on ur5: "),
+        "{text}"
+    );
+}
+
+#[test]
+fn bad_feasibility_options_are_refused_by_name() {
+    let m = motion();
+    for (args, want) in [
+        (vec!["--feasibility", "lenient"], "feasibility"),
+        (vec!["--feasibility", "penalty:-1"], "penalty"),
+        (vec!["--constraints", "pos,speed"], "speed"),
+        (vec!["--time-scale", "0.5"], "time-scale"),
+        (vec!["--floor", "1e300"], "floor"),
+    ] {
+        let mut all = vec!["evaluate", m.as_str(), "--markers", "arm6", "--one-to-one"];
+        all.extend(&args);
+        let out = bin().args(&all).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted");
+        assert!(
+            err.contains(want) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}
