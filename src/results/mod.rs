@@ -316,6 +316,8 @@ pub struct OneToOneSummary {
 /// `summary.json`, either kind.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
+// One value per results folder, read or written once: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Summary {
     OneToOne(OneToOneSummary),
     Optimize(OptimizeSummary),
