@@ -9,6 +9,7 @@ use clap::builder::{PossibleValuesParser, TypedValueParser};
 
 use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
+use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
@@ -120,6 +121,12 @@ pub enum Command {
     Bench(BenchArgs),
     /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
     Playback(PlaybackArgs),
+    /// Apply a W found earlier to another take (§11): trajectory, §6 metrics, §10 report and the
+    /// executable verdict, with the marker set, robot and options the W was optimised with.
+    Retarget(RetargetArgs),
+    /// Resample a results folder's (or a trajectory.csv's) joint trajectory for a controller
+    /// (§11): csv, json, ROS 2 JointTrajectory YAML or a URScript program.
+    ExportTrajectory(ExportTrajectoryArgs),
     /// Show a marker set: `markers show PRESET [--toml]` prints it as a TOML file to start a
     /// custom set from.
     Markers {
@@ -216,6 +223,10 @@ pub struct FeatureArgs {
     /// Skip the Butterworth smoothing of velocities.
     #[arg(long)]
     pub no_smooth: bool,
+    /// Low-pass each column of θ(t) at cutoff C (fraction of Nyquist, 0 < C < 1) before W
+    /// applies (§10): mocap noise otherwise becomes joint accelerations no arm can follow.
+    #[arg(long)]
+    pub angle_filter: Option<f64>,
 }
 
 impl FeatureArgs {
@@ -225,6 +236,7 @@ impl FeatureArgs {
             scale: self.scale,
             root_mode: self.root_mode,
             smooth: !self.no_smooth,
+            angle_filter: self.angle_filter,
         }
     }
 }
@@ -450,6 +462,65 @@ pub struct OptimizeArgs {
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
     /// Replace an existing results folder (without it, an existing --out is refused).
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct RetargetArgs {
+    /// The new take, and how to read it.
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    /// The results folder (or its best.json) whose W to apply; its config.toml gives the marker
+    /// set, robot, feature, fitness and §10 options.
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Results folder for the retargeted take.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override the recorded marker set (must give the same number of virtual markers).
+    #[arg(long)]
+    pub markers: Option<String>,
+    /// Override the recorded robot (must have the same number of joints).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Override the recorded time scale k of the §10 report.
+    #[arg(long)]
+    pub time_scale: Option<f64>,
+    /// Skip the plots and viewer.html.
+    #[arg(long)]
+    pub no_report: bool,
+    /// Replace an existing --out folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ExportTrajectoryArgs {
+    /// A results folder (optimize or retarget) or a trajectory.csv.
+    pub input: PathBuf,
+    /// Output format.
+    #[arg(long, value_parser = choice::<ExportFormat>())]
+    pub format: ExportFormat,
+    /// Samples per second (default: the motion's fps; UR controllers: 125 for CB3, 500 for
+    /// e-Series).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Slow the motion by K ≥ 1, or `auto`: the smallest K with no velocity or acceleration
+    /// violation.
+    #[arg(long, default_value = "1")]
+    pub time_scale: String,
+    /// Output file; `-` writes to standard output.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Robot for a bare trajectory.csv (default: the results' robot, else ur5).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Export even when the §10 checks fail (position, floor, self-collision, or velocity and
+    /// acceleration at the chosen K).
     #[arg(long)]
     pub force: bool,
 }

@@ -9,6 +9,7 @@
 pub mod choice;
 pub mod error;
 pub mod experiment;
+pub mod export;
 pub mod feasibility;
 pub mod mocap;
 pub mod robot;

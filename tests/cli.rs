@@ -237,7 +237,10 @@ fn optimize_is_reproducible_and_writes_every_file() {
     ));
     assert!(config.contains("seed = 5"));
     let traj = std::fs::read_to_string(a.join("trajectory.csv")).unwrap();
-    assert!(traj.starts_with("frame,time,joint1,joint2,joint3,joint4,joint5,joint6\n"));
+    assert!(traj.starts_with(
+        "frame,time_s,shoulder_pan_joint_rad,shoulder_lift_joint_rad,elbow_joint_rad,\
+         wrist_1_joint_rad,wrist_2_joint_rad,wrist_3_joint_rad\n"
+    ));
     assert_eq!(traj.lines().count(), 811);
     assert!(!a.read_dir().unwrap().any(|e| e
         .unwrap()

@@ -137,7 +137,11 @@ fn typed_files_round_trip() {
     let all: Vec<GenRecord> = results.iter().flat_map(|r| r.logbook.clone()).collect();
     assert_eq!(back, all, "every f64 (and +∞) survives the CSV");
 
-    let traj = TrajectoryFile::at_rate(120.0, 2, vec![0.0, 1.0, 0.5, -1.0, 1e-17, 2.0]);
+    let traj = TrajectoryFile::at_rate(
+        120.0,
+        vec!["shoulder".into(), "elbow".into()],
+        vec![0.0, 1.0, 0.5, -1.0, 1e-17, 2.0],
+    );
     let path = d.join("trajectory.csv");
     traj.write(&path).unwrap();
     let back = TrajectoryFile::read(&path).unwrap();

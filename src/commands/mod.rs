@@ -23,8 +23,8 @@ use mocap_retarget::robot::Robot;
 use mocap_retarget::run::{self, RunSpec, Setup};
 
 use crate::cli::{
-    BenchArgs, Cli, Command, ExperimentArgs, FeatureArgs, FitnessArgs, MotionArgs, OptimizeArgs,
-    OutFormat, PlaybackArgs,
+    BenchArgs, Cli, Command, ExperimentArgs, ExportTrajectoryArgs, FeatureArgs, FitnessArgs,
+    MotionArgs, OptimizeArgs, OutFormat, PlaybackArgs, RetargetArgs,
 };
 
 mod bench;
@@ -33,6 +33,7 @@ mod motion;
 mod optimize;
 mod report;
 mod simulate;
+mod trajectory;
 
 use bench::*;
 use experiment::*;
@@ -40,6 +41,7 @@ use motion::*;
 use optimize::*;
 use report::*;
 use simulate::*;
+use trajectory::*;
 
 pub(crate) use optimize::optimize;
 
@@ -109,6 +111,8 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
+        Command::Retarget(args) => retarget(&args),
+        Command::ExportTrajectory(args) => export_trajectory(&args),
         Command::Playback(args) => {
             // Playback adds files to a results folder: no other writer may swap it meanwhile.
             let folder = args

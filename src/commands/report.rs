@@ -11,28 +11,32 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
     let set = &c.marker_set;
     let (dof, fps) = (problem.dof(), problem.features.fps);
     let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
-    let logbook = results::read_logbook(&dir.join(results::LOGBOOK))?;
     let label = format!("{} {}", set.name, c.fitness.kind.name());
     let title = format!("{} — {}", prepared.motion.name(), label);
-    plots::convergence_svg(
-        &dir.join("convergence.svg"),
-        &format!("Convergence: {title}"),
-        &[(label.clone(), logbook.clone())],
-    )?;
-    let finals: Vec<f64> = (0..c.optimizer.runs())
-        .filter_map(|r| {
-            logbook
-                .iter()
-                .filter(|g| g.run == r)
-                .map(|g| g.min)
-                .reduce(f64::min)
-        })
-        .collect();
-    plots::box_svg(
-        &dir.join("final_best.svg"),
-        &format!("Best fitness per run: {title}"),
-        &[(label, finals)],
-    )?;
+    // Convergence plots for an optimisation; a retargeted take has no logbook.
+    let logbook_path = dir.join(results::LOGBOOK);
+    if logbook_path.is_file() {
+        let logbook = results::read_logbook(&logbook_path)?;
+        plots::convergence_svg(
+            &dir.join("convergence.svg"),
+            &format!("Convergence: {title}"),
+            &[(label.clone(), logbook.clone())],
+        )?;
+        let finals: Vec<f64> = (0..c.optimizer.runs())
+            .filter_map(|r| {
+                logbook
+                    .iter()
+                    .filter(|g| g.run == r)
+                    .map(|g| g.min)
+                    .reduce(f64::min)
+            })
+            .collect();
+        plots::box_svg(
+            &dir.join("final_best.svg"),
+            &format!("Best fitness per run: {title}"),
+            &[(label, finals)],
+        )?;
+    }
     let commanded = problem.joint_angles(&w);
     let simulated = match dir.join("playback.csv") {
         p if p.is_file() => Some(read_simulated(&p, dof)?),

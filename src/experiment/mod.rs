@@ -526,6 +526,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             scale: p.scale.parse().expect("validated"),
             root_mode: p.root_mode,
             smooth: p.smooth,
+            angle_filter: None,
         },
         fitness: FitnessParams {
             kind: job.fitness.unwrap_or(FitnessKind::Bcdm),

@@ -67,6 +67,10 @@ pub struct FeatureOptions {
     pub root_mode: RootMode,
     /// Butterworth smoothing of the velocities (§5); false is `--no-smooth`.
     pub smooth: bool,
+    /// `--angle-filter C` (§10): each column of θ(t) low-passed with the zero-phase
+    /// Butterworth filter of §5 at cutoff C (fraction of Nyquist, 0 < C < 1) before W applies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub angle_filter: Option<f64>,
 }
 
 impl Default for FeatureOptions {
@@ -76,6 +80,7 @@ impl Default for FeatureOptions {
             scale: Scale::Fixed(1.0),
             root_mode: RootMode::Frame,
             smooth: true,
+            angle_filter: None,
         }
     }
 }
@@ -218,6 +223,9 @@ impl Features {
                     }
                 }
             }
+        }
+        if let Some(c) = opts.angle_filter {
+            filter_columns(&mut theta, na, c)?;
         }
         let parents = set
             .parents
@@ -377,4 +385,35 @@ mod tests {
         let mut v: Vec<f64> = (1..=10).map(f64::from).collect();
         assert!((percentile(&mut v, 95.0) - 9.55).abs() < 1e-12);
     }
+}
+
+/// Low-passes every column of a frame-major `[t * cols + c]` array with the §5 zero-phase
+/// Butterworth filter (order 2) at cutoff `c` (fraction of Nyquist).
+fn filter_columns(x: &mut [f64], cols: usize, c: f64) -> Result<()> {
+    if !(c.is_finite() && c > 0.0 && c < 1.0) {
+        return Err(crate::Error::param(
+            "angle-filter",
+            c,
+            "must be a cutoff between 0 and 1 (fraction of Nyquist)",
+        ));
+    }
+    let (b, a) = crate::mocap::filter::butter2_lowpass(c);
+    let frames = x.len() / cols.max(1);
+    let mut column = vec![0.0; frames];
+    for j in 0..cols {
+        for t in 0..frames {
+            column[t] = x[t * cols + j];
+        }
+        if !crate::mocap::filter::filtfilt_in_place(&b, &a, &mut column) {
+            return Err(crate::Error::param(
+                "angle-filter",
+                c,
+                format!("needs more than 6 frames; the motion has {frames}"),
+            ));
+        }
+        for t in 0..frames {
+            x[t * cols + j] = column[t];
+        }
+    }
+    Ok(())
 }

@@ -335,7 +335,8 @@ impl Summary {
     }
 }
 
-/// `trajectory.csv`: θ̂ per frame, `frame,time,joint1,…,jointM` (rad).
+/// `trajectory.csv`: θ̂ per frame, `frame,time_s,<joint name>_rad…` (§11; files written before
+/// joint names, `frame,time,joint1,…`, still read).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrajectoryFile {
     /// Frame index per row.
@@ -344,6 +345,8 @@ pub struct TrajectoryFile {
     pub times: Vec<f64>,
     /// Joints per row.
     pub dof: usize,
+    /// The controller's joint names (`joint1`, … in older files).
+    pub names: Vec<String>,
     /// Angles, row-major `[row * dof + joint]`, rad.
     pub angles: Vec<f64>,
 }
@@ -352,22 +355,24 @@ impl TrajectoryFile {
     /// The file name inside a results folder.
     pub const FILE: &'static str = "trajectory.csv";
 
-    /// Frames at `fps` from frame 0.
-    pub fn at_rate(fps: f64, dof: usize, angles: Vec<f64>) -> TrajectoryFile {
+    /// Frames at `fps` from frame 0, for joints `names`.
+    pub fn at_rate(fps: f64, names: Vec<String>, angles: Vec<f64>) -> TrajectoryFile {
+        let dof = names.len();
         let rows = angles.len() / dof.max(1);
         TrajectoryFile {
             frames: (0..rows).collect(),
             times: (0..rows).map(|t| t as f64 / fps).collect(),
             dof,
+            names,
             angles,
         }
     }
 
     /// The CSV text.
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("frame,time");
-        for m in 1..=self.dof {
-            s.push_str(&format!(",joint{m}"));
+        let mut s = String::from("frame,time_s");
+        for n in &self.names {
+            s.push_str(&format!(",{n}_rad"));
         }
         s.push('\n');
         for (row, (f, t)) in self.frames.iter().zip(&self.times).enumerate() {
@@ -398,18 +403,34 @@ impl TrajectoryFile {
             return Err(bad("empty file".into()));
         };
         let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-        if cols.len() < 3 || cols[0] != "frame" || cols[1] != "time" {
+        if cols.len() < 3 || cols[0] != "frame" || !matches!(cols[1], "time" | "time_s") {
             return Err(bad(format!(
-                "header must be `frame,time,joint1,…`; found `{header}`"
+                "header must be `frame,time_s,<joint>_rad,…`; found `{header}`"
             )));
         }
+        let old = cols[1] == "time";
+        let mut names = Vec::with_capacity(cols.len() - 2);
         for (i, c) in cols[2..].iter().enumerate() {
-            if *c != format!("joint{}", i + 1) {
-                return Err(bad(format!(
-                    "column {} is `{c}`, expected `joint{}`",
-                    i + 3,
-                    i + 1
-                )));
+            let name = if old {
+                (*c == format!("joint{}", i + 1)).then(|| c.to_string())
+            } else {
+                c.strip_suffix("_rad")
+                    .filter(|n| !n.is_empty())
+                    .map(str::to_string)
+            };
+            match name {
+                Some(n) => names.push(n),
+                None => {
+                    return Err(bad(format!(
+                        "column {} is `{c}`, expected {}",
+                        i + 3,
+                        if old {
+                            format!("`joint{}`", i + 1)
+                        } else {
+                            "a joint name ending in `_rad`".into()
+                        }
+                    )))
+                }
             }
         }
         let dof = cols.len() - 2;
@@ -464,6 +485,7 @@ impl TrajectoryFile {
             frames,
             times,
             dof,
+            names,
             angles,
         })
     }

@@ -401,11 +401,27 @@ impl Robot {
                     j.radius
                 )));
             }
-            if !names.insert(j.name.as_str()) {
+            if !j.name.is_empty() && !names.insert(j.name.as_str()) {
                 return Err(err(format!("joint {n}: name `{}` is used twice", j.name)));
             }
         }
         Ok(())
+    }
+
+    /// The controller's joint names, base to tool.
+    /// A joint without a name (a description built in code) is `joint<i>`.
+    pub fn joint_names(&self) -> Vec<String> {
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| {
+                if j.name.is_empty() {
+                    format!("joint{}", i + 1)
+                } else {
+                    j.name.clone()
+                }
+            })
+            .collect()
     }
 
     /// Degrees of freedom `M`.
