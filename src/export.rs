@@ -14,6 +14,20 @@ use crate::error::{Error, Result};
 use crate::feasibility::{gradient, Feasibility};
 use crate::robot::Robot;
 
+/// The formats `export-trajectory` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExportFormat {
+    /// `time_s,<joint>_rad…,<joint>_rad_s…`.
+    Csv,
+    /// Times, positions and velocities with units in the keys.
+    Json,
+    /// A `trajectory_msgs/msg/JointTrajectory` as YAML.
+    Ros2,
+    /// A URScript program for a UR controller.
+    Urscript,
+}
+
 choice!(ExportFormat {
     Csv => "csv",
     Json => "json",
@@ -148,7 +162,12 @@ impl Resampled {
     pub fn render(&self, format: ExportFormat) -> Result<String> {
         Ok(match format {
             ExportFormat::Csv => self.csv(),
-            ExportFormat::Json => serde_json::to_string_pretty(self)? + "\n",
+            ExportFormat::Json => {
+                serde_json::to_string_pretty(self).map_err(|e| Error::Data {
+                    context: "export json".into(),
+                    what: e.to_string(),
+                })? + "\n"
+            }
             ExportFormat::Ros2 => self.ros2(),
             ExportFormat::Urscript => self.urscript(),
         })

@@ -352,8 +352,12 @@ fn write_results(
         runs: per_run,
     }
     .write(out)?;
-    TrajectoryFile::at_rate(p.features.fps, p.robot.joint_names(), p.joint_angles(&best.best))
-        .write(&out.join(TrajectoryFile::FILE))?;
+    TrajectoryFile::at_rate(
+        p.features.fps,
+        p.robot.joint_names(),
+        p.joint_angles(&best.best),
+    )
+    .write(&out.join(TrajectoryFile::FILE))?;
     let feasible = p.feasibility_of(&best.best);
     SummaryFile::Optimize(OptimizeSummary {
         motion,

@@ -41,10 +41,16 @@ fn resampling_a_known_trajectory_at_125_and_500_hz() {
             assert!((t - k as f64 / rate).abs() < 1e-15);
             for m in 0..6 {
                 let want = HOME[m] + (m + 1) as f64 * 0.1 * t;
-                assert!((r.positions_rad[k][m] - want).abs() < 1e-12, "{rate} Hz k {k}");
+                assert!(
+                    (r.positions_rad[k][m] - want).abs() < 1e-12,
+                    "{rate} Hz k {k}"
+                );
                 // numpy.gradient of a line is exact, at the ends too.
                 let v = r.velocities_rad_s[k][m];
-                assert!((v - (m + 1) as f64 * 0.1).abs() < 1e-9, "{rate} Hz k {k}: {v}");
+                assert!(
+                    (v - (m + 1) as f64 * 0.1).abs() < 1e-9,
+                    "{rate} Hz k {k}: {v}"
+                );
             }
         }
     }
@@ -66,7 +72,10 @@ fn resampling_a_known_trajectory_at_125_and_500_hz() {
     assert_eq!(r.time_s.len(), 26);
     let k = 3; // 0.12 s: 20 % from frame 1 to frame 2
     assert!((r.positions_rad[k][0] - (0.01 + 0.2 * 0.03)).abs() < 1e-12);
-    assert!((r.positions_rad[25][0] - 1.0).abs() < 1e-12, "ends on the last frame");
+    assert!(
+        (r.positions_rad[25][0] - 1.0).abs() < 1e-12,
+        "ends on the last frame"
+    );
     assert!(resample(&names(), &sq, 10.0, 1.0, 0.0).is_err());
     assert!(resample(&names(), &sq, 10.0, 1.0, f64::NAN).is_err());
 }
@@ -172,11 +181,18 @@ fn check_urscript(text: &str, samples: usize, dt: f64) {
         out
     };
     let joints = |q: &str| {
-        let inner = q.strip_prefix('[').and_then(|q| q.strip_suffix(']')).unwrap();
+        let inner = q
+            .strip_prefix('[')
+            .and_then(|q| q.strip_suffix(']'))
+            .unwrap();
         let v: Vec<&str> = inner.split(", ").collect();
         assert_eq!(v.len(), 6, "{q}");
         for x in v {
-            assert_eq!(x.split('.').nth(1).map(str::len), Some(6), "six decimals: {x}");
+            assert_eq!(
+                x.split('.').nth(1).map(str::len),
+                Some(6),
+                "six decimals: {x}"
+            );
             x.parse::<f64>().unwrap();
         }
     };
@@ -209,7 +225,11 @@ fn urscript_has_one_servoj_per_sample_and_passes_the_grammar() {
         .render(ExportFormat::Csv)
         .unwrap();
     assert!(csv.starts_with("time_s,shoulder_pan_joint_rad,"));
-    assert!(csv.lines().next().unwrap().ends_with(",wrist_3_joint_rad_s"));
+    assert!(csv
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",wrist_3_joint_rad_s"));
     assert_eq!(csv.lines().count(), 127);
 }
 
@@ -257,28 +277,69 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
     std::fs::write(&traj, csv).unwrap();
     let out = dir.path().join("prog.script");
     let (good, _, err) = run(&[
-        "export-trajectory", s(&traj), "--format", "urscript", "--out", s(&out),
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "urscript",
+        "--out",
+        s(&out),
     ]);
     assert!(!good && !out.exists());
-    assert!(err.contains("refusing") && err.contains("velocity") && err.contains("acceleration"), "{err}");
+    assert!(
+        err.contains("refusing") && err.contains("velocity") && err.contains("acceleration"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"));
     let (good, _, err) = run(&[
-        "export-trajectory", s(&traj), "--format", "urscript", "--time-scale", "auto",
-        "--rate", "125", "--out", s(&out),
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "urscript",
+        "--time-scale",
+        "auto",
+        "--rate",
+        "125",
+        "--out",
+        s(&out),
     ]);
     assert!(good, "{err}");
     assert!(err.contains("time scale auto: K = "), "{err}");
     let text = std::fs::read_to_string(&out).unwrap();
-    let servos = text.lines().filter(|l| l.trim_start().starts_with("servoj(")).count();
-    assert!(servos > 200, "slowed down and resampled at 125 Hz: {servos}");
+    let servos = text
+        .lines()
+        .filter(|l| l.trim_start().starts_with("servoj("))
+        .count();
+    assert!(
+        servos > 200,
+        "slowed down and resampled at 125 Hz: {servos}"
+    );
     // --force exports at K = 1 anyway, with a warning; `-` is stdout.
     let (good, yaml, err) = run(&[
-        "export-trajectory", s(&traj), "--format", "ros2", "--force", "--out", "-",
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--force",
+        "--out",
+        "-",
     ]);
     assert!(good && err.contains("--force"), "{err}");
-    assert_eq!(YamlLoader::load_from_str(&yaml).unwrap()[0]["points"].as_vec().unwrap().len(), 200);
+    assert_eq!(
+        YamlLoader::load_from_str(&yaml).unwrap()[0]["points"]
+            .as_vec()
+            .unwrap()
+            .len(),
+        200
+    );
     let (good, _, err) = run(&[
-        "export-trajectory", s(&traj), "--format", "csv", "--time-scale", "fast", "--out", "-",
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "csv",
+        "--time-scale",
+        "fast",
+        "--out",
+        "-",
     ]);
     assert!(!good && err.contains("fast"), "{err}");
 }
@@ -288,30 +349,74 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a");
     ok(&[
-        "optimize", s(&fixture("85_02.c3d")), "--markers", "full20", "--pop", "16",
-        "--tournament", "2", "--gens", "2", "--runs", "1", "--silent", "--no-report",
-        "--out", s(&a),
+        "optimize",
+        s(&fixture("85_02.c3d")),
+        "--markers",
+        "full20",
+        "--pop",
+        "16",
+        "--tournament",
+        "2",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--silent",
+        "--no-report",
+        "--out",
+        s(&a),
     ]);
     // The same take: the retargeted fitness is the optimisation's reference fitness.
     let same = dir.path().join("same");
     let doc: serde_json::Value = serde_json::from_str(&ok(&[
-        "retarget", s(&fixture("85_02.c3d")), "--weights", s(&a), "--out", s(&same),
-        "--no-report", "--json",
+        "retarget",
+        s(&fixture("85_02.c3d")),
+        "--weights",
+        s(&a),
+        "--out",
+        s(&same),
+        "--no-report",
+        "--json",
     ]))
     .unwrap();
     let best: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("best.json")).unwrap()).unwrap();
     let want = best["overall"]["fitness_ref"].as_f64().unwrap();
-    assert!((doc["fitness"].as_f64().unwrap() - want).abs() <= 1e-9 * want, "{doc}");
+    assert!(
+        (doc["fitness"].as_f64().unwrap() - want).abs() <= 1e-9 * want,
+        "{doc}"
+    );
     // Another take (HDM05, also full20 labels): a complete folder that playback and export
     // take as they take an optimisation's.
     let b = dir.path().join("b");
     let text = ok(&[
-        "retarget", s(Path::new(env!("CARGO_MANIFEST_DIR")).join("data/HDM_mm_01-02_03_120.c3d").as_path()),
-        "--weights", s(&a.join("best.json")), "--out", s(&b), "--time-scale", "2",
+        "retarget",
+        s(Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("data/HDM_mm_01-02_03_120.c3d")
+            .as_path()),
+        "--weights",
+        s(&a.join("best.json")),
+        "--out",
+        s(&b),
+        "--time-scale",
+        "2",
     ]);
-    assert!(text.trim_end().lines().last().unwrap().starts_with("executable on ur5: "), "{text}");
-    for f in ["config.toml", "best.json", "trajectory.csv", "summary.json", "viewer.html", "joint_angles.svg"] {
+    assert!(
+        text.trim_end()
+            .lines()
+            .last()
+            .unwrap()
+            .starts_with("executable on ur5: "),
+        "{text}"
+    );
+    for f in [
+        "config.toml",
+        "best.json",
+        "trajectory.csv",
+        "summary.json",
+        "viewer.html",
+        "joint_angles.svg",
+    ] {
         assert!(b.join(f).is_file(), "{f}");
     }
     let summary: serde_json::Value =
@@ -320,9 +425,33 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
     assert_eq!(summary["feasibility"]["time_scale"], 2.0);
     assert_eq!(summary["frames"], 3990);
     ok(&["playback", s(&b), "--json"]);
-    ok(&["export-trajectory", s(&b), "--format", "json", "--force", "--out", s(&dir.path().join("t.json"))]);
+    ok(&[
+        "export-trajectory",
+        s(&b),
+        "--format",
+        "json",
+        "--force",
+        "--out",
+        s(&dir.path().join("t.json")),
+    ]);
     // An existing folder is refused; --force replaces it.
-    let (good, _, err) = run(&["retarget", s(&fixture("85_02.c3d")), "--weights", s(&a), "--out", s(&same)]);
+    let (good, _, err) = run(&[
+        "retarget",
+        s(&fixture("85_02.c3d")),
+        "--weights",
+        s(&a),
+        "--out",
+        s(&same),
+    ]);
     assert!(!good && !err.contains("panicked"), "{err}");
-    ok(&["retarget", s(&fixture("85_02.c3d")), "--weights", s(&a), "--out", s(&same), "--force", "--no-report"]);
+    ok(&[
+        "retarget",
+        s(&fixture("85_02.c3d")),
+        "--weights",
+        s(&a),
+        "--out",
+        s(&same),
+        "--force",
+        "--no-report",
+    ]);
 }

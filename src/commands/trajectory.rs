@@ -107,7 +107,11 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         problem.robot.name,
         problem.frames()
     );
-    println!("fitness ({}): {:.6}", problem.params.kind.name(), ev.fitness);
+    println!(
+        "fitness ({}): {:.6}",
+        problem.params.kind.name(),
+        ev.fitness
+    );
     println!(
         "rmse_pos {:.2} mm  mse_qom {:.5} rad²  max |θ̂| {:.3} rad",
         ev.metrics.rmse_pos_mm, ev.metrics.mse_qom_rad2, ev.metrics.max_abs_joint_rad
@@ -156,9 +160,10 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
             eprintln!("time scale auto: K = {k:.6} (the slowest joint at its vmax/amax)");
             k
         }
-        text => text.parse::<f64>().ok().with_context(|| {
-            format!("--time-scale `{text}` is neither a number nor `auto`")
-        })?,
+        text => text
+            .parse::<f64>()
+            .ok()
+            .with_context(|| format!("--time-scale `{text}` is neither a number nor `auto`"))?,
     };
     let base = config
         .as_ref()
