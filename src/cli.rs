@@ -227,6 +227,9 @@ pub struct FeatureArgs {
     /// applies (§10): mocap noise otherwise becomes joint accelerations no arm can follow.
     #[arg(long)]
     pub angle_filter: Option<f64>,
+    /// Affine mapping θ̂ = Wθ + b (M more genes); b starts at the robot's home pose (§10).
+    #[arg(long)]
+    pub bias: bool,
 }
 
 impl FeatureArgs {
@@ -237,6 +240,7 @@ impl FeatureArgs {
             root_mode: self.root_mode,
             smooth: !self.no_smooth,
             angle_filter: self.angle_filter,
+            bias: self.bias,
         }
     }
 }

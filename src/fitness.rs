@@ -397,7 +397,8 @@ impl Problem {
                 sq += d * d;
             }
             let robot: f64 = angles[t * m_count..(t + 1) * m_count].iter().sum();
-            let human: f64 = f.theta[t * cols..(t + 1) * cols].iter().sum();
+            // Σ_j θ_j over the mocap angles (not the bias column of ones).
+            let human: f64 = f.theta[t * cols..t * cols + f.human_columns()].iter().sum();
             qom += (robot - human).powi(2);
         }
         let mse = sq / (t_count * all_pairs.len()) as f64;

@@ -107,8 +107,29 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
     })
 }
 
+/// Where every optimiser starts (§10): 0, except with `--bias` the bias genes (W's last
+/// column) at the robot's home pose; empty when all are 0.
+pub fn start_centre(p: &Problem) -> Vec<f64> {
+    if !p.features.bias {
+        return Vec::new();
+    }
+    let cols = p.columns();
+    let mut centre = vec![0.0; p.genes()];
+    for (m, j) in p.robot.joints.iter().enumerate() {
+        centre[m * cols + cols - 1] = j.home;
+    }
+    centre
+}
+
 /// The one-to-one mapping: θ̂_m = θ_m (the z angle of marker m with `--angles xyz`).
 pub fn identity_weights(p: &Problem) -> Result<Vec<f64>> {
+    if p.features.bias {
+        return Err(Error::param(
+            "bias",
+            "on",
+            "the one-to-one mapping has no bias; evaluate it without --bias",
+        ));
+    }
     let (rows, cols) = (p.dof(), p.columns());
     if p.markers() != rows {
         return Err(Error::param(
@@ -233,7 +254,8 @@ pub fn optimize(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => return Err(Error::io(&ckpt_path, e)),
     };
-    let driver = Driver::new(spec.optimizer.clone(), genes, spec.ranking)?;
+    let mut driver = Driver::new(spec.optimizer.clone(), genes, spec.ranking)?;
+    driver.centre = start_centre(&s.problem);
     let mut sink = FileSink {
         path: ckpt_path,
         fingerprint: &fingerprint,

@@ -135,6 +135,7 @@ fn features(pairs: Vec<(usize, usize)>) -> Features {
         parents: vec![None, Some(0)],
         pairs,
         angle_mode: AngleMode::Z,
+        bias: false,
         scale: 1.0,
         q: vec![
             [1.0, 0.0, 0.0],

@@ -246,6 +246,7 @@ fn case() -> impl Strategy<Value = Case> {
                         parents: (0..n).map(|j| j.checked_sub(1)).collect(),
                         pairs,
                         angle_mode: if xyz { AngleMode::Xyz } else { AngleMode::Z },
+                        bias: false,
                         scale: 1.0,
                         q,
                         qd,

@@ -49,6 +49,7 @@ fn synthetic(robot: Robot, n: usize, mode: AngleMode, fp: FitnessParams) -> Prob
         parents: (0..n).map(|j| j.checked_sub(1)).collect(),
         pairs: vec![(0, 1), (2, 3), (last, 0)],
         angle_mode: mode,
+        bias: false,
         scale: 1.0,
         q: (0..frames * n)
             .map(|i| [wave(i), wave(i + 1), wave(i + 2)])

@@ -527,6 +527,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             root_mode: p.root_mode,
             smooth: p.smooth,
             angle_filter: None,
+            bias: false,
         },
         fitness: FitnessParams {
             kind: job.fitness.unwrap_or(FitnessKind::Bcdm),

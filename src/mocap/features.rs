@@ -71,6 +71,10 @@ pub struct FeatureOptions {
     /// Butterworth filter of §5 at cutoff C (fraction of Nyquist, 0 < C < 1) before W applies.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub angle_filter: Option<f64>,
+    /// `--bias` (§10): θ gets a last column of ones, so W's last column is the bias b in
+    /// θ̂ = Wθ + b (M more genes).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub bias: bool,
 }
 
 impl Default for FeatureOptions {
@@ -81,6 +85,7 @@ impl Default for FeatureOptions {
             root_mode: RootMode::Frame,
             smooth: true,
             angle_filter: None,
+            bias: false,
         }
     }
 }
@@ -99,13 +104,16 @@ pub struct Features {
     /// (robot joint 0-based, marker index) pairs of the set.
     pub pairs: Vec<(usize, usize)>,
     pub angle_mode: AngleMode,
+    /// θ has a last column of ones for the bias (`--bias`, §10).
+    pub bias: bool,
     /// The scale s actually used.
     pub scale: f64,
     /// q_j(t), m, robot frame: `q[t * n + j]`.
     pub q: Vec<[f64; 3]>,
     /// q̇_j(t), m/s: `qd[t * n + j]`.
     pub qd: Vec<[f64; 3]>,
-    /// θ(t), rad: `theta[t * na + c]` with na = n (z) or 3n (xyz).
+    /// θ(t), rad: `theta[t * na + c]` with na = n (z) or 3n (xyz), plus one column of ones
+    /// with `--bias`.
     pub theta: Vec<f64>,
 }
 
@@ -129,6 +137,11 @@ impl Features {
 
     /// Number of angle columns (n or 3n), i.e. the columns of W.
     pub fn angle_columns(&self) -> usize {
+        self.human_columns() + usize::from(self.bias)
+    }
+
+    /// Columns of θ that are mocap angles (n, or 3n with `--angles xyz`): all but the bias's.
+    pub fn human_columns(&self) -> usize {
         match self.angle_mode {
             AngleMode::Z => self.markers(),
             AngleMode::Xyz => 3 * self.markers(),
@@ -227,6 +240,13 @@ impl Features {
         if let Some(c) = opts.angle_filter {
             filter_columns(&mut theta, na, c)?;
         }
+        if opts.bias {
+            // A constant last column: W's last column is the bias b (θ̂ = Wθ + b).
+            theta = theta
+                .chunks(na)
+                .flat_map(|row| row.iter().copied().chain([1.0]))
+                .collect();
+        }
         let parents = set
             .parents
             .iter()
@@ -239,6 +259,7 @@ impl Features {
             parents,
             pairs: set.pairs.clone(),
             angle_mode: opts.angles,
+            bias: opts.bias,
             scale,
             q,
             qd,

@@ -234,6 +234,9 @@ pub struct Cmaes {
     cfg: CmaesConfig,
     genes: usize,
     ranking: Ranking,
+    /// Added to x₀ per gene at every (re)start (empty: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    centre: Vec<f64>,
     rng: ChaCha8Rng,
     /// Evaluations told so far, over all restarts.
     evals: usize,
@@ -270,6 +273,13 @@ pub struct Cmaes {
 }
 
 impl Cmaes {
+    /// The same fresh run with its mean starting at centre + x₀ (empty: x₀).
+    pub fn centred(mut self, centre: &[f64]) -> Cmaes {
+        self.centre = centre.to_vec();
+        self.reset();
+        self
+    }
+
     /// A fresh run with seed `seed`; nothing is evaluated yet.
     pub fn new(cfg: CmaesConfig, genes: usize, seed: u64, ranking: Ranking) -> Cmaes {
         let mut es = Cmaes {
@@ -277,6 +287,7 @@ impl Cmaes {
             genes,
             ranking,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            centre: Vec::new(),
             evals: 0,
             restarts: 0,
             stopped: false,
@@ -332,6 +343,9 @@ impl Cmaes {
         let n = self.genes;
         self.gen = 0;
         self.mean = vec![self.cfg.x0; n];
+        for (m, c) in self.mean.iter_mut().zip(&self.centre) {
+            *m += c;
+        }
         self.sigma = self.cfg.sigma0;
         self.ps = vec![0.0; n];
         self.pc = vec![0.0; n];

@@ -125,6 +125,8 @@ pub struct Driver {
     pub config: OptimizerConfig,
     pub genes: usize,
     pub ranking: Ranking,
+    /// Where every run starts (one value per gene; empty: 0), see [`OptimizerConfig::build`].
+    pub centre: Vec<f64>,
 }
 
 impl Driver {
@@ -135,6 +137,7 @@ impl Driver {
             config,
             genes,
             ranking,
+            centre: Vec::new(),
         })
     }
 
@@ -177,7 +180,7 @@ impl Driver {
         Ok(RunProgress::new(
             r,
             seed,
-            self.config.build(self.genes, seed, self.ranking)?,
+            self.config.build(self.genes, seed, self.ranking, &self.centre)?,
         ))
     }
 

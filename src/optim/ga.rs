@@ -144,6 +144,9 @@ pub struct Ga {
     pop: Vec<f64>,
     values: Vec<Value>,
     rng: ChaCha8Rng,
+    /// Added to the initial population's genes (empty: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    centre: Vec<f64>,
     #[serde(skip)]
     pending: Option<Pending>,
 }
@@ -159,8 +162,15 @@ impl Ga {
             pop: Vec::new(),
             values: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(seed),
+            centre: Vec::new(),
             pending: None,
         }
+    }
+
+    /// The same run with its initial population centred at `centre` (empty: 0).
+    pub fn centred(mut self, centre: &[f64]) -> Ga {
+        self.centre = centre.to_vec();
+        self
     }
 
     /// The current population, P × L (empty before generation 0 is told).
@@ -226,6 +236,9 @@ impl Optimizer for Ga {
             let mut off = vec![0.0; p * l];
             for g in off.chunks_mut(l) {
                 ops::uniform_genome(g, self.cfg.init.0, self.cfg.init.1, &mut self.rng);
+                for (x, c) in g.iter_mut().zip(&self.centre) {
+                    *x += c;
+                }
             }
             Pending {
                 off,

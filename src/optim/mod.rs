@@ -267,13 +267,28 @@ impl OptimizerConfig {
             OptimizerConfig::Cmaes(c) => c.validate(genes),
         }
     }
-    /// A fresh optimiser for one run.
-    pub fn build(&self, genes: usize, seed: u64, ranking: Ranking) -> Result<AnyOptimizer> {
+    /// A fresh optimiser for one run. `centre` (one value per gene, or empty for 0) shifts
+    /// the start: the GA's initial population is centre + uniform, CMA-ES's mean centre + x₀
+    /// (§10: the bias genes start at the robot's home pose).
+    pub fn build(
+        &self,
+        genes: usize,
+        seed: u64,
+        ranking: Ranking,
+        centre: &[f64],
+    ) -> Result<AnyOptimizer> {
         self.validate(genes)?;
+        if !centre.is_empty() && centre.len() != genes {
+            return Err(crate::Error::param(
+                "centre",
+                centre.len(),
+                format!("must have one value per gene ({genes})"),
+            ));
+        }
         Ok(match self {
-            OptimizerConfig::Ga(c) => AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking)),
+            OptimizerConfig::Ga(c) => AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking).centred(centre)),
             OptimizerConfig::Cmaes(c) => {
-                AnyOptimizer::Cmaes(Cmaes::new(c.clone(), genes, seed, ranking))
+                AnyOptimizer::Cmaes(Cmaes::new(c.clone(), genes, seed, ranking).centred(centre))
             }
         })
     }
