@@ -180,7 +180,8 @@ impl Driver {
         Ok(RunProgress::new(
             r,
             seed,
-            self.config.build(self.genes, seed, self.ranking, &self.centre)?,
+            self.config
+                .build(self.genes, seed, self.ranking, &self.centre)?,
         ))
     }
 

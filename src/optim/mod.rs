@@ -286,7 +286,9 @@ impl OptimizerConfig {
             ));
         }
         Ok(match self {
-            OptimizerConfig::Ga(c) => AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking).centred(centre)),
+            OptimizerConfig::Ga(c) => {
+                AnyOptimizer::Ga(Ga::new(c.clone(), genes, seed, ranking).centred(centre))
+            }
             OptimizerConfig::Cmaes(c) => {
                 AnyOptimizer::Cmaes(Cmaes::new(c.clone(), genes, seed, ranking).centred(centre))
             }
