@@ -514,9 +514,9 @@ pub struct ExportTrajectoryArgs {
     #[arg(long)]
     pub rate: Option<f64>,
     /// Slow the motion by K ≥ 1, or `auto`: the smallest K with no velocity or acceleration
-    /// violation.
-    #[arg(long, default_value = "1")]
-    pub time_scale: String,
+    /// violation (default: the results' recorded time scale, else 1).
+    #[arg(long)]
+    pub time_scale: Option<String>,
     /// Output file; `-` writes to standard output.
     #[arg(long)]
     pub out: PathBuf,

@@ -392,19 +392,59 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
         backend: backend_kind,
         checkpoint_every: 0,
     };
+    let options = |dir: PathBuf| OutputOptions {
+        out: dir,
+        // The demo's folders are the demo's: a second demo replaces them.
+        existing: Existing::Replace,
+        quiet,
+        silent: false,
+        playback: true,
+        report: true,
+    };
     if !quiet {
-        eprintln!("demo: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), full20, EJDM, P 300, G 50, 3 runs");
+        eprintln!(
+            "demo 1/2, the thesis mapping: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), \
+             full20, EJDM, GA P 300, G 50, 3 runs"
+        );
     }
-    optimize_spec(
-        &spec,
-        &OutputOptions {
-            out: out.to_path_buf(),
-            // The demo's folder is the demo's: a second demo replaces it.
-            existing: Existing::Replace,
-            quiet,
-            silent: false,
-            playback: true,
-            report: true,
+    optimize_spec(&spec, &options(out.to_path_buf()))?;
+    // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
+    // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules,
+    // CMA-ES with a small initial step (measured: f ≈ 139, G = 0, against the thesis GA's 193).
+    let executable = RunSpec {
+        features: FeatureOptions {
+            angle_filter: Some(0.1),
+            bias: true,
+            ..Default::default()
         },
-    )
+        feasibility: mocap_retarget::feasibility::FeasibilityParams {
+            time_scale: 2.0,
+            ..Default::default()
+        },
+        ranking: optim::Ranking::Strict,
+        optimizer: OptimizerConfig::Cmaes(optim::CmaesConfig {
+            sigma0: 0.05,
+            evals: 6000,
+            runs: 1,
+            ..Default::default()
+        }),
+        ..spec.clone()
+    };
+    let name = out
+        .file_name()
+        .map_or_else(|| "demo".into(), |n| n.to_string_lossy().into_owned());
+    let second = out.with_file_name(format!("{name}-executable"));
+    if !quiet {
+        eprintln!(
+            "\ndemo 2/2, an executable mapping: the same, with --bias --angle-filter 0.1 \
+             --time-scale 2 --feasibility strict, CMA-ES σ0 0.05, 6000 evaluations"
+        );
+    }
+    optimize_spec(&executable, &options(second.clone()))?;
+    println!(
+        "\nthesis mapping in {}, executable mapping in {} (compare their verdicts above)",
+        out.display(),
+        second.display()
+    );
+    Ok(())
 }

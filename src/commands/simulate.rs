@@ -56,7 +56,13 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         (None, Some(c)) => c.robot_definition.clone(),
         (None, None) => Robot::preset("ur5").expect("built-in preset"),
     };
-    let traj = read_trajectory(&traj_path)?;
+    let mut traj = read_trajectory(&traj_path)?;
+    // The recorded §10 settings: the arm plays frame t at t·k/fps (k = --time-scale).
+    let recorded = config
+        .as_ref()
+        .map_or_else(feasibility::FeasibilityParams::default, |c| c.feasibility);
+    let k = recorded.time_scale;
+    traj.fps /= k;
     if traj.dof != robot.dof() {
         bail!(
             "{}: {} joint columns, but robot `{}` has {} joints",
@@ -105,16 +111,21 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         csv.push('\n');
     }
     write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
-    // The §9 verdict: the commanded trajectory's §10 report as played (k = 1, the floor at the
-    // mounting plane), plus the simulation's torque saturation.
-    let feas = feasibility::feasibility(
+    // The §9 verdict: the commanded trajectory's §10 report as played (at fps/k, so k = 1 here;
+    // every kind counts, the recorded floor), plus the simulation's torque saturation.
+    let mut feas = feasibility::feasibility(
         &robot,
         &traj.angles,
         traj.fps,
-        &feasibility::FeasibilityParams::default(),
+        &feasibility::FeasibilityParams {
+            constraints: Default::default(),
+            time_scale: 1.0,
+            floor: recorded.floor,
+        },
     );
+    feas.time_scale = k;
     let mut failing = feas.failing();
-    let saturated = result.report.torque.frames_saturated;
+    let saturated = result.report.torque.frames_limited;
     if saturated > 0 {
         let at = failing
             .iter()
@@ -137,8 +148,16 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
     }
     let r = &result.report;
     println!(
-        "playback: {} frames at {} Hz, {} substeps, real-time factor {:.1}",
-        r.frames, r.fps, r.substeps, r.real_time_factor
+        "playback: {} frames at {} Hz{}, {} substeps, real-time factor {:.1}",
+        r.frames,
+        r.fps,
+        if k > 1.0 {
+            format!(" (the motion slowed by its time scale {k})")
+        } else {
+            String::new()
+        },
+        r.substeps,
+        r.real_time_factor
     );
     println!("{:>6} {:>12} {:>12}", "joint", "rms err rad", "max err rad");
     for m in 0..dof {

@@ -154,7 +154,9 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         );
     }
     let fps = traj.fps();
-    let k = match a.time_scale.trim() {
+    let recorded = config.as_ref().map_or(1.0, |c| c.feasibility.time_scale);
+    let k = match a.time_scale.as_deref().unwrap_or("").trim() {
+        "" => recorded,
         "auto" => {
             let k = export::auto_time_scale(&robot, &traj.angles, fps);
             eprintln!("time scale auto: K = {k:.6} (the slowest joint at its vmax/amax)");

@@ -176,8 +176,10 @@ pub struct TorqueUse {
     pub peak_nm: Vec<f64>,
     /// Frames in which the command at the frame instant hit ±τmax, per joint.
     pub saturated_frames: Vec<usize>,
-    /// Frames in which any joint's command hit its ±τmax.
-    pub frames_saturated: usize,
+    /// Frames during which any joint's motor was cut by its ±τmax in a physics step (sustained
+    /// saturation, the check of the §9 verdict; a command that touches the limit only at the
+    /// instant a target jumps is in `saturated_frames`).
+    pub frames_limited: usize,
     /// Physics steps in which the motor delivered ±τmax: the law, solved implicitly over the
     /// step, was cut by the limit (sustained saturation, not only the instant a target jumps).
     pub clamped_steps: Vec<usize>,
@@ -251,7 +253,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     let mut simulated_vel = Vec::with_capacity(frames * dof);
     let mut torque = Vec::with_capacity(frames * dof);
     let mut saturated_frames = vec![0usize; dof];
-    let mut frames_saturated = 0usize;
+    let mut frames_limited = 0usize;
     let mut clamped_steps = vec![0usize; dof];
 
     let start = Instant::now();
@@ -261,7 +263,6 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         let (q, qd) = model.state();
         collisions.record(&capsules, t, &capsules.penetrations(&model.link_poses())?);
         let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
-        frames_saturated += usize::from(out.iter().any(|o| o.saturated));
         for (i, o) in out.iter().enumerate() {
             torque.push(o.tau);
             saturated_frames[i] += usize::from(o.saturated);
@@ -271,6 +272,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         if t + 1 == frames {
             break;
         }
+        let mut limited = false;
         for _ in 0..opts.substeps {
             for (i, d) in model
                 .advance(robot, &gains, target, target_vel)
@@ -278,8 +280,10 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
                 .enumerate()
             {
                 clamped_steps[i] += usize::from(d.clamped);
+                limited |= d.clamped;
             }
         }
+        frames_limited += usize::from(limited);
     }
     let wall_s = start.elapsed().as_secs_f64();
     let simulated_s = (frames - 1) as f64 / fps;
@@ -329,7 +333,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         torque: TorqueUse {
             peak_nm,
             saturated_frames,
-            frames_saturated,
+            frames_limited,
             clamped_steps,
         },
         violations,
