@@ -107,7 +107,7 @@ pub fn resample(
     rate: f64,
 ) -> Result<Resampled> {
     let dof = names.len();
-    if dof == 0 || angles.len() % dof != 0 || angles.len() < 2 * dof {
+    if dof == 0 || !angles.len().is_multiple_of(dof) || angles.len() < 2 * dof {
         return Err(Error::param(
             "trajectory",
             angles.len(),

@@ -39,8 +39,8 @@ fn resampling_a_known_trajectory_at_125_and_500_hz() {
         assert_eq!(r.time_s.len(), rate as usize + 1, "{rate} Hz");
         for (k, t) in r.time_s.iter().enumerate() {
             assert!((t - k as f64 / rate).abs() < 1e-15);
-            for m in 0..6 {
-                let want = HOME[m] + (m + 1) as f64 * 0.1 * t;
+            for (m, home) in HOME.iter().enumerate() {
+                let want = home + (m + 1) as f64 * 0.1 * t;
                 assert!(
                     (r.positions_rad[k][m] - want).abs() < 1e-12,
                     "{rate} Hz k {k}"

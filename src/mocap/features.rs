@@ -388,26 +388,6 @@ pub fn marker_masses(names: &[String]) -> Vec<f64> {
         .collect()
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn angles_of_axis_vectors() {
-        let a = segment_angles([0.0, 0.0, 1.0]);
-        assert!((a[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-6);
-        assert!(a[0].abs() < 1e-12 && a[1].abs() < 1e-12);
-        let b = segment_angles([1.0, 0.0, 1.0]);
-        assert!((b[2] - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
-    }
-
-    #[test]
-    fn percentile_matches_numpy() {
-        let mut v: Vec<f64> = (1..=10).map(f64::from).collect();
-        assert!((percentile(&mut v, 95.0) - 9.55).abs() < 1e-12);
-    }
-}
-
 /// Low-passes every column of a frame-major `[t * cols + c]` array with the §5 zero-phase
 /// Butterworth filter (order 2) at cutoff `c` (fraction of Nyquist).
 fn filter_columns(x: &mut [f64], cols: usize, c: f64) -> Result<()> {
@@ -437,4 +417,24 @@ fn filter_columns(x: &mut [f64], cols: usize, c: f64) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angles_of_axis_vectors() {
+        let a = segment_angles([0.0, 0.0, 1.0]);
+        assert!((a[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-6);
+        assert!(a[0].abs() < 1e-12 && a[1].abs() < 1e-12);
+        let b = segment_angles([1.0, 0.0, 1.0]);
+        assert!((b[2] - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn percentile_matches_numpy() {
+        let mut v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert!((percentile(&mut v, 95.0) - 9.55).abs() < 1e-12);
+    }
 }
