@@ -445,3 +445,75 @@ fn marker_set_and_robot_files_resolve_against_the_manifest() {
     let csv = read(&tmp.path().join("res/results.csv"));
     assert!(csv.contains("shoulder_wrist.toml"), "{csv}");
 }
+
+/// §10 options in a manifest's `[problem]` reach every job: the ranking, the time scale, the
+/// floor, the angle filter and the bias, recorded in each job's config.toml and logbook.
+#[test]
+fn feasibility_options_in_problem_reach_every_job() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = manifest(
+        tmp.path(),
+        r#"
+[ga]
+pop = 16
+gens = 2
+runs = 1
+tournament = 2
+
+[problem]
+feasibility = "penalty:100"
+constraints = "pos,vel,coll"
+time_scale = 2
+no_floor = true
+angle_filter = 0.2
+bias = true
+
+[[grid]]
+name = "arm"
+markers = ["arm3"]
+fitness = ["euclidean"]
+"#,
+    );
+    let out = tmp.path().join("out");
+    run_ok(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let job = out.join("jobs/arm__85_02__arm3__euclidean");
+    let config = read(&job.join("config.toml"));
+    for want in [
+        "ranking = \"penalty:100\"",
+        "time_scale = 2.0",
+        "floor = \"none\"",
+        "angle_filter = 0.2",
+        "bias = true",
+    ] {
+        assert!(config.contains(want), "{want} in {config}");
+    }
+    let log = read(&job.join("logbook.csv"));
+    assert!(
+        log.starts_with("run,gen,nevals,min,max,avg,std,feasible,g_min"),
+        "{log}"
+    );
+    // A bad value is refused by name before any job runs.
+    let bad = manifest(
+        tmp.path(),
+        "[problem]\nfeasibility = \"lenient\"\n[[grid]]\nname = \"a\"\nmarkers = [\"arm3\"]\nfitness = [\"euclidean\"]\n",
+    );
+    let o2 = tmp.path().join("o2");
+    let res = bin()
+        .args([
+            "experiment",
+            bad.to_str().unwrap(),
+            "--out",
+            o2.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && !err.contains("panicked"), "{err}");
+    assert!(err.contains("problem.feasibility"), "{err}");
+}

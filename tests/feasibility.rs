@@ -3,6 +3,8 @@
 //! trajectories whose value is known by hand — position limits, velocity at time scales 1 and 2,
 //! acceleration, the floor and self-collision of the UR5's capsules.
 
+mod common;
+
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use mocap_retarget::feasibility::{
@@ -456,4 +458,91 @@ fn bad_feasibility_options_are_refused_by_name() {
             "{args:?}: {err}"
         );
     }
+}
+
+/// Contract: every backend's G (the `violations` of the Evaluator seam) agrees with
+/// `cpu-ref`'s within 1e-4 relative + 1e-6 absolute — on a fixture, for each constraint kind
+/// alone and all together, at time scales 1 and 2, with and without the floor, and for a 7-DOF
+/// arm. (`cpu` and `gpu` compute G on the host with the same f64 definition for now, so they
+/// agree exactly; the test keeps that true when kernels replace it.)
+#[test]
+fn every_backend_returns_the_reference_g() {
+    use mocap_retarget::backend::{self, BackendKind};
+    use mocap_retarget::fitness::FitnessParams;
+    use mocap_retarget::mocap::FeatureOptions;
+
+    let base = common::problem(
+        "85_02.c3d",
+        "full20",
+        FitnessParams::default(),
+        FeatureOptions::default(),
+    );
+    let mut seven = base.robot.clone();
+    seven.joints.push(mocap_retarget::robot::Joint {
+        name: "flange_joint".into(),
+        d: 0.1,
+        ..Default::default()
+    });
+    let seven =
+        mocap_retarget::fitness::Problem::new(seven, base.features.clone(), base.params).unwrap();
+    let mut settings = vec![];
+    for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
+        for k in [1.0, 2.0] {
+            for floor in [Some(0.0), None] {
+                settings.push(FeasibilityParams {
+                    constraints: Constraints::parse(kinds).unwrap(),
+                    time_scale: k,
+                    floor,
+                });
+            }
+        }
+    }
+    let mut checked = 0;
+    for (problem, label) in [(&base, "ur5"), (&seven, "7-dof")] {
+        // Small weights: some genomes are nearly feasible, most violate several kinds.
+        let genomes = common::random_genomes(6, problem.genes(), 11, -0.3, 0.3);
+        for f in &settings {
+            let p = problem.clone().with_feasibility(*f).unwrap();
+            let mut want = vec![0.0; 6];
+            backend::create(BackendKind::CpuRef, &p)
+                .unwrap()
+                .0
+                .violations(&genomes, &mut want)
+                .unwrap();
+            for kind in [BackendKind::Cpu, BackendKind::Gpu] {
+                let mut got = vec![0.0; 6];
+                let (mut eval, _) = backend::create(kind, &p).unwrap();
+                eval.violations(&genomes, &mut got).unwrap();
+                common::assert_close(
+                    &got,
+                    &want,
+                    common::Tolerance {
+                        rel: 1e-4,
+                        abs: 1e-6,
+                    },
+                    &format!(
+                        "{label} {kind:?} {:?} k {} floor {:?}",
+                        f.constraints.names(),
+                        f.time_scale,
+                        f.floor
+                    ),
+                );
+                checked += 1;
+            }
+        }
+        assert!(
+            {
+                let p = problem.clone();
+                let mut g = vec![0.0; 6];
+                backend::create(BackendKind::CpuRef, &p)
+                    .unwrap()
+                    .0
+                    .violations(&genomes, &mut g)
+                    .unwrap();
+                g.iter().any(|&x| x > 0.0)
+            },
+            "{label}: the genomes violate something"
+        );
+    }
+    assert_eq!(checked, 2 * 24 * 2);
 }

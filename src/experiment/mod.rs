@@ -103,6 +103,34 @@ pub struct ProblemOptions {
     pub velocity_weight: f64,
     pub jl_gamma: f64,
     pub jl_mode: JlMode,
+    /// §10 ranking: `off`, `strict` or `penalty:ρ` (as `--feasibility`).
+    pub feasibility: String,
+    /// Kinds counted in G (as `--constraints`).
+    pub constraints: String,
+    /// k of §10 (as `--time-scale`).
+    pub time_scale: f64,
+    /// Mounting-plane height, m (as `--floor`); ignored with `no_floor`.
+    pub floor: f64,
+    /// No floor check (as `--no-floor`).
+    pub no_floor: bool,
+    /// θ low-pass cutoff (as `--angle-filter`); absent: off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angle_filter: Option<f64>,
+    /// θ̂ = Wθ + b (as `--bias`).
+    pub bias: bool,
+}
+
+impl ProblemOptions {
+    /// The §10 settings of every job.
+    pub fn feasibility_params(&self) -> Result<crate::feasibility::FeasibilityParams> {
+        let p = crate::feasibility::FeasibilityParams {
+            constraints: crate::feasibility::Constraints::parse(&self.constraints)?,
+            time_scale: self.time_scale,
+            floor: (!self.no_floor).then_some(self.floor),
+        };
+        p.validate()?;
+        Ok(p)
+    }
 }
 
 impl Default for ProblemOptions {
@@ -116,6 +144,13 @@ impl Default for ProblemOptions {
             velocity_weight: 1.0,
             jl_gamma: 0.5,
             jl_mode: JlMode::Scale,
+            feasibility: "off".into(),
+            constraints: "all".into(),
+            time_scale: 1.0,
+            floor: 0.0,
+            no_floor: false,
+            angle_filter: None,
+            bias: false,
         }
     }
 }
@@ -245,6 +280,16 @@ impl Manifest {
             .scale
             .parse::<Scale>()
             .map_err(|e| Error::Experiment(format!("manifest: problem.scale: {e}")))?;
+        crate::optim::Ranking::parse(&self.problem.feasibility)
+            .map_err(|e| Error::Experiment(format!("manifest: problem.feasibility: {e}")))?;
+        self.problem
+            .feasibility_params()
+            .map_err(|e| Error::Experiment(format!("manifest: problem: {e}")))?;
+        if let Some(c) = self.problem.angle_filter {
+            if !(c.is_finite() && c > 0.0 && c < 1.0) {
+                bail!("manifest: problem.angle_filter = {c}: must be between 0 and 1");
+            }
+        }
         for (gi, g) in self.grids.iter().enumerate() {
             let here = format!("manifest: grid[{gi}] `{}`", g.name);
             if g.markers.is_empty() && g.one_to_one.is_empty() {
@@ -526,8 +571,8 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             scale: p.scale.parse().expect("validated"),
             root_mode: p.root_mode,
             smooth: p.smooth,
-            angle_filter: None,
-            bias: false,
+            angle_filter: p.angle_filter,
+            bias: p.bias,
         },
         fitness: FitnessParams {
             kind: job.fitness.unwrap_or(FitnessKind::Bcdm),
@@ -536,8 +581,8 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             jl_gamma: p.jl_gamma,
             jl_mode: p.jl_mode,
         },
-        feasibility: Default::default(),
-        ranking: Default::default(),
+        feasibility: p.feasibility_params().expect("validated"),
+        ranking: crate::optim::Ranking::parse(&p.feasibility).expect("validated"),
         optimizer: manifest.optimizer_config(job.optimizer),
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
