@@ -35,19 +35,28 @@ pub(crate) fn playback_metrics(
     Ok(json!({ "commanded": commanded, "simulated": simulated }))
 }
 
-pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
-    let (dir, traj_path) = if args.input.is_dir() {
-        (args.input.clone(), args.input.join("trajectory.csv"))
+/// What a command reading a trajectory works on: the folder, the trajectory.csv, the folder's
+/// config.toml (if any) and the robot (`--robot`, else the recorded one, else ur5).
+pub(crate) struct TrajectoryInput {
+    pub dir: PathBuf,
+    pub path: PathBuf,
+    pub config: Option<RunConfig>,
+    pub robot: Robot,
+}
+
+/// Resolves a results folder or a trajectory.csv as `playback` and `export-trajectory` take it.
+pub(crate) fn trajectory_input(input: &Path, robot: Option<&str>) -> Result<TrajectoryInput> {
+    let (dir, path) = if input.is_dir() {
+        (input.to_path_buf(), input.join(TrajectoryFile::FILE))
     } else {
-        let parent = args
-            .input
+        let parent = input
             .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default();
-        (parent, args.input.clone())
+            .filter(|p| !p.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        (parent, input.to_path_buf())
     };
     let config = RunConfig::read(&dir)?;
-    let robot = match (&args.robot, &config) {
+    let robot = match (robot, &config) {
         (Some(spec), _) => {
             let robot = Robot::load(spec)?;
             warn_robot(&robot);
@@ -56,6 +65,21 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         (None, Some(c)) => c.robot_definition.clone(),
         (None, None) => Robot::preset("ur5").expect("built-in preset"),
     };
+    Ok(TrajectoryInput {
+        dir,
+        path,
+        config,
+        robot,
+    })
+}
+
+pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
+    let TrajectoryInput {
+        dir,
+        path: traj_path,
+        config,
+        robot,
+    } = trajectory_input(&args.input, args.robot.as_deref())?;
     let mut traj = read_trajectory(&traj_path)?;
     // The recorded §10 settings: the arm plays frame t at t·k/fps (k = --time-scale).
     let recorded = config

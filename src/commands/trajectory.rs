@@ -123,26 +123,12 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
 }
 
 pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
-    let (dir, traj_path) = if a.input.is_dir() {
-        (a.input.clone(), a.input.join(TrajectoryFile::FILE))
-    } else {
-        let parent = a
-            .input
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-        (parent, a.input.clone())
-    };
-    let config = RunConfig::read(&dir)?;
-    let robot = match (&a.robot, &config) {
-        (Some(spec), _) => {
-            let robot = Robot::load(spec)?;
-            warn_robot(&robot);
-            robot
-        }
-        (None, Some(c)) => c.robot_definition.clone(),
-        (None, None) => Robot::preset("ur5").expect("built-in preset"),
-    };
+    let TrajectoryInput {
+        path: traj_path,
+        config,
+        robot,
+        ..
+    } = trajectory_input(&a.input, a.robot.as_deref())?;
     let traj = TrajectoryFile::read(&traj_path)?;
     if traj.dof != robot.dof() {
         bail!(

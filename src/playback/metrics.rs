@@ -4,26 +4,10 @@
 use serde::Serialize;
 
 /// Time derivative like `numpy.gradient`: central differences inside, one-sided at the ends,
-/// times `fps`. A single frame has derivative zero. Units: input unit per second.
+/// times `fps` (§10's [`crate::feasibility::gradient`] at spacing 1/fps). A single frame has
+/// derivative zero. Units: input unit per second.
 pub fn gradient(x: &[f64], dof: usize, fps: f64) -> Vec<f64> {
-    let frames = x.len() / dof.max(1);
-    let mut out = vec![0.0; x.len()];
-    if frames < 2 {
-        return out;
-    }
-    for t in 0..frames {
-        let (a, b, span) = if t == 0 {
-            (0, 1, 1.0)
-        } else if t + 1 == frames {
-            (t - 1, t, 1.0)
-        } else {
-            (t - 1, t + 1, 2.0)
-        };
-        for i in 0..dof {
-            out[t * dof + i] = (x[b * dof + i] - x[a * dof + i]) * fps / span;
-        }
-    }
-    out
+    crate::feasibility::gradient(x, dof, 1.0 / fps)
 }
 
 /// Second time derivative: (x_{t+1} − 2x_t + x_{t−1})·fps² inside, the neighbouring value at
