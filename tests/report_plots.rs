@@ -170,7 +170,7 @@ fn every_figure_is_valid_svg_with_its_series() {
             "joint 6",
             "commanded",
             "simulated",
-            "joint limits",
+            "physical limits (lo, hi)",
             "time (s)",
             "angle (rad)",
         ],
@@ -180,6 +180,27 @@ fn every_figure_is_valid_svg_with_its_series() {
         svg.lines >= 2 * DOF,
         "joint_angles.svg: {} lines",
         svg.lines
+    );
+    // `demo`'s comparison: the same figure with the two mappings' own labels.
+    let p = dir.join("compare.svg");
+    plots::joint_angles_compare_svg(
+        &p,
+        "executable vs thesis",
+        FPS,
+        DOF,
+        ("executable mapping", &commanded),
+        Some(("thesis mapping", &simulated)),
+        &limits,
+    )
+    .unwrap();
+    assert_has_text(
+        &parse(&p),
+        &[
+            "executable mapping",
+            "thesis mapping",
+            "physical limits (lo, hi)",
+        ],
+        "compare.svg",
     );
 
     let finals = vec![

@@ -84,6 +84,7 @@ fn synthetic(frames: usize) -> ViewerData {
         robot_joints: dof,
         robot,
         robot_simulated: Some(simulated),
+        second_label: None,
     }
 }
 

@@ -441,10 +441,16 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
         );
     }
     optimize_spec(&executable, &options(second.clone()))?;
+    let compare = compare_with_thesis(&second, out)?;
     println!(
         "\nthesis mapping in {}, executable mapping in {} (compare their verdicts above)",
         out.display(),
         second.display()
+    );
+    println!(
+        "both arms: {}; both joint-angle sets against the limits: {}",
+        compare.display(),
+        second.join("compare_thesis.svg").display()
     );
     Ok(())
 }

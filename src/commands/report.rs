@@ -83,7 +83,56 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
             robot_joints: dof,
             robot: problem.positions(&commanded),
             robot_simulated: simulated.as_ref().map(|s| problem.positions(s)),
+            second_label: None,
         },
     )?;
     Ok(viewer_path)
+}
+
+/// `demo`'s comparison of an executable mapping (folder `exe`) with the thesis mapping (folder
+/// `thesis`) on the same motion: joint angles of both against the physical limits
+/// (`compare_thesis.svg`) and a viewer with both arms (`compare_thesis.html`), written into `exe`.
+pub(crate) fn compare_with_thesis(exe: &Path, thesis: &Path) -> Result<PathBuf> {
+    use mocap_retarget::report::{plots, viewer};
+    let load = |dir: &Path| -> Result<(Problem, Vec<f64>)> {
+        let c = RunConfig::read(dir)?
+            .with_context(|| format!("{}: not a results folder", dir.display()))?;
+        let (_, problem) = c.problem(None)?;
+        let w = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+        let angles = problem.joint_angles(&w);
+        Ok((problem, angles))
+    };
+    let (p, exe_angles) = load(exe)?;
+    let (q, thesis_angles) = load(thesis)?;
+    if p.frames() != q.frames() || p.dof() != q.dof() {
+        bail!("the two folders are not the same motion and robot");
+    }
+    let limits: Vec<(f64, f64)> = p.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
+    let fps = p.features.fps;
+    plots::joint_angles_compare_svg(
+        &exe.join("compare_thesis.svg"),
+        "Joint angles: executable mapping vs the thesis mapping",
+        fps,
+        p.dof(),
+        ("executable mapping", &exe_angles),
+        Some(("thesis mapping", &thesis_angles)),
+        &limits,
+    )?;
+    let path = exe.join("compare_thesis.html");
+    viewer::write_viewer(
+        &path,
+        &viewer::ViewerData {
+            title: "executable mapping (blue) and the thesis mapping (green)".into(),
+            fps,
+            frames: p.frames(),
+            marker_names: p.features.names.clone(),
+            marker_parents: p.features.parents.clone(),
+            markers: p.features.q.clone(),
+            robot_joints: p.dof(),
+            robot: p.positions(&exe_angles),
+            robot_simulated: Some(q.positions(&thesis_angles)),
+            second_label: Some("robot (thesis mapping)".into()),
+        },
+    )?;
+    Ok(path)
 }

@@ -210,6 +210,29 @@ pub fn joint_angles_svg(
     simulated: Option<&[f64]>,
     limits: &[(f64, f64)],
 ) -> Result<()> {
+    joint_angles_compare_svg(
+        path,
+        title,
+        fps,
+        dof,
+        ("commanded", commanded),
+        simulated.map(|s| ("simulated", s)),
+        limits,
+    )
+}
+
+/// As [`joint_angles_svg`] with the two series' legend labels given: e.g. an executable
+/// mapping against the thesis mapping on the same motion (`demo`).
+pub fn joint_angles_compare_svg(
+    path: &Path,
+    title: &str,
+    fps: f64,
+    dof: usize,
+    (first, commanded): (&str, &[f64]),
+    second: Option<(&str, &[f64])>,
+    limits: &[(f64, f64)],
+) -> Result<()> {
+    let simulated = second.map(|(_, s)| s);
     check_fps(fps)?;
     if dof == 0 {
         return Err(Error::param("dof", dof, "a robot has at least one joint"));
@@ -241,12 +264,15 @@ pub fn joint_angles_svg(
     render(path, size, |root| {
         let body = root.titled(title, (FONT, TITLE_SIZE))?;
         let (key, body) = body.split_vertically(34);
-        let mut items = vec![LegendItem::solid("commanded", colour(0).stroke_width(2))];
-        if simulated.is_some() {
-            items.push(LegendItem::dashed("simulated", colour(1).stroke_width(2)));
+        let mut items = vec![LegendItem::solid(first, colour(0).stroke_width(2))];
+        if let Some((label, _)) = second {
+            items.push(LegendItem::dashed(label, colour(1).stroke_width(2)));
         }
         if !limits.is_empty() {
-            items.push(LegendItem::dashed("joint limits", LIMIT.stroke_width(1)));
+            items.push(LegendItem::dashed(
+                "physical limits (lo, hi)",
+                LIMIT.stroke_width(1),
+            ));
         }
         legend_row(&key, &items)?;
         let panels = body.split_evenly((rows, cols));

@@ -36,6 +36,9 @@ pub struct ViewerData {
     pub robot: Vec<[f64; 3]>,
     /// Joint positions of the played-back (simulated) robot, same layout, when available.
     pub robot_simulated: Option<Vec<[f64; 3]>>,
+    /// The legend label of that second arm (default "robot (simulated)"); `demo` shows the
+    /// thesis mapping there beside an executable one.
+    pub second_label: Option<String>,
 }
 
 /// Writes the viewer for `data` to `path` (an `.html` file).
@@ -52,6 +55,7 @@ pub fn write_viewer(path: &Path, data: &ViewerData) -> Result<()> {
         "names": data.marker_names,
         "parents": data.marker_parents,
         "simulated": data.robot_simulated.is_some(),
+        "second_label": data.second_label.as_deref().unwrap_or("robot (simulated)"),
     });
     // `<` only occurs inside JSON strings, where \u003c is the same character; this keeps a
     // marker name like "</script>" from ending the script element.
@@ -209,8 +213,8 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
 <div id="head"><h1>{{TITLE}}</h1>
   <div id="legend"><span class="key" style="background: rgb(230, 80, 20); margin-left: 0"></span>human
   (virtual markers)<span class="key" style="background: rgb(30, 110, 220)"></span>robot
-  (commanded)<span id="simkey"><span class="key" style="background: rgb(40, 170, 80)"></span>robot
-  (simulated)</span></div></div>
+  (commanded)<span id="simkey"><span class="key" style="background: rgb(40, 170, 80)"></span><span
+  id="simlabel">robot (simulated)</span></span></div></div>
 <div id="help">drag: orbit · wheel: zoom · double-click: reset view<br>space: play/pause · ←/→: step</div>
 <div id="bar">
   <button id="play" type="button">Pause</button>
@@ -244,6 +248,7 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
     var Q = decode("data-markers"), R = decode("data-robot");
     var S = meta.simulated ? decode("data-simulated") : null;
     if (!S) { document.getElementById("simkey").style.display = "none"; }
+    document.getElementById("simlabel").textContent = meta.second_label;
 
     var HUMAN = "rgb(230, 80, 20)", ROBOT = "rgb(30, 110, 220)", SIM = "rgb(40, 170, 80)";
     var ROBOT_DARK = "rgb(15, 60, 140)", SIM_DARK = "rgb(20, 100, 45)";
