@@ -491,6 +491,15 @@ pub struct RetargetArgs {
     /// Override the recorded time scale k of the §10 report.
     #[arg(long)]
     pub time_scale: Option<f64>,
+    /// Override the recorded kinds counted in G (pos, vel, acc, floor, coll, or all).
+    #[arg(long)]
+    pub constraints: Option<String>,
+    /// Override the recorded mounting-plane height, m.
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "no_floor")]
+    pub floor: Option<f64>,
+    /// No floor check.
+    #[arg(long)]
+    pub no_floor: bool,
     /// Skip the plots and viewer.html.
     #[arg(long)]
     pub no_report: bool,

@@ -252,6 +252,10 @@ fn ok(args: &[&str]) -> String {
     stdout
 }
 
+fn read_config(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("config.toml")).unwrap()
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -423,6 +427,29 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
         serde_json::from_str(&std::fs::read_to_string(b.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["kind"], "retarget");
     assert_eq!(summary["feasibility"]["time_scale"], 2.0);
+    // The §10 options override the recorded ones: no floor, only pos counted in G.
+    let c = dir.path().join("c");
+    let doc: serde_json::Value = serde_json::from_str(&ok(&[
+        "retarget",
+        s(&fixture("85_02.c3d")),
+        "--weights",
+        s(&a),
+        "--out",
+        s(&c),
+        "--no-floor",
+        "--constraints",
+        "pos",
+        "--no-report",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(doc["feasibility"]["floor"]["frames"], 0);
+    let pos = doc["feasibility"]["pos"]["mean"].as_f64().unwrap();
+    assert!(
+        (doc["feasibility"]["G"].as_f64().unwrap() - pos).abs() < 1e-12,
+        "{doc}"
+    );
+    assert!(read_config(&c).contains("floor = \"none\""));
     assert_eq!(summary["frames"], 3990);
     ok(&["playback", s(&b), "--json"]);
     ok(&[

@@ -42,6 +42,14 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     if let Some(k) = a.time_scale {
         config.feasibility.time_scale = k;
     }
+    if let Some(c) = &a.constraints {
+        config.feasibility.constraints = mocap_retarget::feasibility::Constraints::parse(c)?;
+    }
+    if a.no_floor {
+        config.feasibility.floor = None;
+    } else if let Some(z) = a.floor {
+        config.feasibility.floor = Some(z);
+    }
     // The new take, read with its own options; everything else as recorded.
     config.load = a.motion.load_options()?;
     config.motion = std::fs::canonicalize(&a.motion.file)
