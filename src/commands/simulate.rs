@@ -2,16 +2,6 @@
 
 use super::*;
 
-/// Reads a trajectory.csv as the playback's commanded trajectory.
-pub(crate) fn read_trajectory(path: &Path) -> Result<playback::Trajectory> {
-    let t = TrajectoryFile::read(path)?;
-    Ok(playback::Trajectory {
-        fps: t.fps(),
-        dof: t.dof,
-        angles: t.angles,
-    })
-}
-
 /// §6 metrics of the commanded and the simulated angles of a results folder's best W.
 pub(crate) fn playback_metrics(
     c: &RunConfig,
@@ -35,11 +25,13 @@ pub(crate) fn playback_metrics(
     Ok(json!({ "commanded": commanded, "simulated": simulated }))
 }
 
-/// What a command reading a trajectory works on: the folder, the trajectory.csv, the folder's
-/// config.toml (if any) and the robot (`--robot`, else the recorded one, else ur5).
+/// What a command reading a trajectory works on: the folder, the trajectory.csv (read, with
+/// as many joints as the robot), the folder's config.toml (if any) and the robot (`--robot`,
+/// else the recorded one, else ur5).
 pub(crate) struct TrajectoryInput {
     pub dir: PathBuf,
     pub path: PathBuf,
+    pub traj: TrajectoryFile,
     pub config: Option<RunConfig>,
     pub robot: Robot,
 }
@@ -65,9 +57,20 @@ pub(crate) fn trajectory_input(input: &Path, robot: Option<&str>) -> Result<Traj
         (None, Some(c)) => c.robot_definition.clone(),
         (None, None) => Robot::preset("ur5").expect("built-in preset"),
     };
+    let traj = TrajectoryFile::read(&path)?;
+    if traj.dof != robot.dof() {
+        bail!(
+            "{}: {} joint columns, but robot `{}` has {} joints",
+            path.display(),
+            traj.dof,
+            robot.name,
+            robot.dof()
+        );
+    }
     Ok(TrajectoryInput {
         dir,
         path,
+        traj,
         config,
         robot,
     })
@@ -76,26 +79,22 @@ pub(crate) fn trajectory_input(input: &Path, robot: Option<&str>) -> Result<Traj
 pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
     let TrajectoryInput {
         dir,
-        path: traj_path,
+        traj: file,
         config,
         robot,
+        ..
     } = trajectory_input(&args.input, args.robot.as_deref())?;
-    let mut traj = read_trajectory(&traj_path)?;
     // The recorded §10 settings: the arm plays frame t at t·k/fps (k = --time-scale).
     let recorded = config
         .as_ref()
         .map_or_else(feasibility::FeasibilityParams::default, |c| c.feasibility);
     let k = recorded.time_scale;
-    traj.fps /= k;
-    if traj.dof != robot.dof() {
-        bail!(
-            "{}: {} joint columns, but robot `{}` has {} joints",
-            traj_path.display(),
-            traj.dof,
-            robot.name,
-            robot.dof()
-        );
-    }
+    let motion_fps = file.fps();
+    let traj = playback::Trajectory {
+        fps: motion_fps / k,
+        dof: file.dof,
+        angles: file.angles,
+    };
     let opts = playback::PlaybackOptions {
         substeps: args.substeps,
         gravity_comp: !args.no_gravity_comp,
@@ -135,19 +134,17 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         csv.push('\n');
     }
     write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
-    // The §9 verdict: the commanded trajectory's §10 report as played (at fps/k, so k = 1 here;
-    // every kind counts, the recorded floor), plus the simulation's torque saturation.
-    let mut feas = feasibility::feasibility(
+    // The §9 verdict: the commanded trajectory's §10 report as played at time scale k (every
+    // kind counts, the recorded floor), plus the simulation's sustained torque saturation.
+    let feas = feasibility::feasibility(
         &robot,
         &traj.angles,
-        traj.fps,
+        motion_fps,
         &feasibility::FeasibilityParams {
             constraints: Default::default(),
-            time_scale: 1.0,
-            floor: recorded.floor,
+            ..recorded
         },
     );
-    feas.time_scale = k;
     let mut failing = feas.failing();
     let saturated = result.report.torque.frames_limited;
     if saturated > 0 {

@@ -133,20 +133,11 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
 pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
     let TrajectoryInput {
         path: traj_path,
+        traj,
         config,
         robot,
         ..
     } = trajectory_input(&a.input, a.robot.as_deref())?;
-    let traj = TrajectoryFile::read(&traj_path)?;
-    if traj.dof != robot.dof() {
-        bail!(
-            "{}: {} joint columns, but robot `{}` has {} joints",
-            traj_path.display(),
-            traj.dof,
-            robot.name,
-            robot.dof()
-        );
-    }
     let fps = traj.fps();
     let recorded = config.as_ref().map_or(1.0, |c| c.feasibility.time_scale);
     let k = match a.time_scale.as_deref().unwrap_or("").trim() {
