@@ -186,7 +186,7 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
     }
     write_atomic(&a.out, text.as_bytes())?;
     eprintln!(
-        "wrote {} ({}, {} samples at {rate} Hz, time scale {k}, {:.2} s)",
+        "wrote {} ({}, {} samples at {rate} Hz, time scale {k:.4}, {:.2} s)",
         a.out.display(),
         a.format.name(),
         out.time_s.len(),
