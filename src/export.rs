@@ -67,17 +67,10 @@ pub fn auto_time_scale(robot: &Robot, angles: &[f64], fps: f64) -> f64 {
 /// The §10 checks that make a trajectory unsafe to send: position, floor and self-collision
 /// always, velocity and acceleration at the chosen K. Empty when it may be exported.
 pub fn refusals(f: &Feasibility) -> Vec<String> {
-    let frames = |what: &str, n: usize| (n > 0).then(|| format!("{what} in {n} frames"));
-    [
-        frames("position limits", f.pos.frames),
-        frames("velocity", f.vel.frames),
-        frames("acceleration", f.acc.frames),
-        frames("floor", f.floor.frames),
-        frames("self-collision", f.coll.frames),
-    ]
-    .into_iter()
-    .flatten()
-    .collect()
+    f.failing()
+        .iter()
+        .map(|(what, n)| format!("{what} in {n} frames"))
+        .collect()
 }
 
 /// A trajectory resampled at a controller's rate.

@@ -2,15 +2,21 @@
 
 use super::*;
 
-/// Writes every plot and viewer.html into a results folder; returns the viewer's path.
-pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
-    use mocap_retarget::report::{plots, viewer};
+/// A results folder's config, rebuilt motion and problem, and best W.
+fn load_result(dir: &Path) -> Result<(RunConfig, Prepared, Problem, Vec<f64>)> {
     let c = RunConfig::read(dir)?
         .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
     let (prepared, problem) = c.problem(None)?;
+    let w = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+    Ok((c, prepared, problem, w))
+}
+
+/// Writes every plot and viewer.html into a results folder; returns the viewer's path.
+pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
+    use mocap_retarget::report::{plots, viewer};
+    let (c, prepared, problem, w) = load_result(dir)?;
     let set = &c.marker_set;
     let (dof, fps) = (problem.dof(), problem.features.fps);
-    let w = read_weights(&dir.join("best.json"), dof, problem.columns())?;
     let label = format!("{} {}", set.name, c.fitness.kind.name());
     let title = format!("{} — {}", prepared.motion.name(), label);
     // Convergence plots for an optimisation; a retargeted take has no logbook.
@@ -94,16 +100,9 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
 /// (`compare_thesis.svg`) and a viewer with both arms (`compare_thesis.html`), written into `exe`.
 pub(crate) fn compare_with_thesis(exe: &Path, thesis: &Path) -> Result<PathBuf> {
     use mocap_retarget::report::{plots, viewer};
-    let load = |dir: &Path| -> Result<(Problem, Vec<f64>)> {
-        let c = RunConfig::read(dir)?
-            .with_context(|| format!("{}: not a results folder", dir.display()))?;
-        let (_, problem) = c.problem(None)?;
-        let w = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
-        let angles = problem.joint_angles(&w);
-        Ok((problem, angles))
-    };
-    let (p, exe_angles) = load(exe)?;
-    let (q, thesis_angles) = load(thesis)?;
+    let (_, _, p, w) = load_result(exe)?;
+    let (_, _, q, v) = load_result(thesis)?;
+    let (exe_angles, thesis_angles) = (p.joint_angles(&w), q.joint_angles(&v));
     if p.frames() != q.frames() || p.dof() != q.dof() {
         bail!("the two folders are not the same motion and robot");
     }
