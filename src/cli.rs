@@ -13,7 +13,7 @@ use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{CmaesConfig, GaConfig, OptimizerConfig, Ranking};
+use mocap_retarget::optim::{CmaesConfig, GaConfig, LbfgsConfig, OptimizerConfig, Ranking};
 use mocap_retarget::run::RunSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
@@ -331,12 +331,14 @@ pub enum OptimizerArg {
     Ga,
     /// (μ/μ_w, λ)-CMA-ES, diagonal (sep) by default, IPOP restarts.
     Cmaes,
+    /// L-BFGS on the exact gradient, from several starts.
+    Lbfgs,
 }
 
 /// Optimiser options: shared ones, the GA's (§7) and CMA-ES's (§13).
 #[derive(Debug, Clone, Args)]
 pub struct GaArgs {
-    /// Optimiser: `ga` (the thesis' method) or `cmaes`.
+    /// Optimiser: `ga` (the thesis' method), `cmaes` or `lbfgs` (§13).
     #[arg(long, value_enum, default_value = "ga")]
     pub optimizer: OptimizerArg,
     /// Population: the GA's P (default 300) or CMA-ES's λ (default 64).
@@ -378,9 +380,17 @@ pub struct GaArgs {
     /// CMA-ES with the full covariance matrix (default: sep-CMA-ES, diagonal).
     #[arg(long)]
     pub cma_full: bool,
-    /// CMA-ES budget of fitness evaluations per run (default 8,192: what the thesis GA spends).
+    /// CMA-ES and L-BFGS budget per run, in fitness evaluations (L-BFGS: nevals + c·ngrads);
+    /// default 8,192: what the thesis GA spends.
     #[arg(long, default_value_t = 8192)]
     pub evals: usize,
+    /// L-BFGS starts per run: x₀ = 0 (bias at the home pose) and uniform [−2, 2] around it.
+    #[arg(long, default_value_t = LbfgsConfig::default().starts)]
+    pub starts: usize,
+    /// L-BFGS: the cost c of one gradient in evaluations (default: measured on the backend at
+    /// start-up, and recorded; give it to make the budget, and so the result, reproducible).
+    #[arg(long)]
+    pub grad_cost: Option<f64>,
 }
 
 impl GaArgs {
@@ -397,6 +407,14 @@ impl GaArgs {
                 runs: self.runs,
                 seed: self.seed,
                 ..CmaesConfig::default()
+            }),
+            OptimizerArg::Lbfgs => OptimizerConfig::Lbfgs(LbfgsConfig {
+                starts: self.starts,
+                evals: self.evals,
+                grad_cost: self.grad_cost,
+                runs: self.runs,
+                seed: self.seed,
+                ..LbfgsConfig::default()
             }),
         })
     }

@@ -84,7 +84,8 @@ impl Constraints {
             .collect()
     }
 
-    fn mask(&self) -> [bool; 5] {
+    /// Which of [`KINDS`] count, in that order.
+    pub fn mask(&self) -> [bool; 5] {
         [self.pos, self.vel, self.acc, self.floor, self.coll]
     }
 }
@@ -233,6 +234,9 @@ pub struct Segment {
     pub link: usize,
     pub a: [f64; 3],
     pub b: [f64; 3],
+    /// How many joints (the first ones of the chain) move `a` and `b`: the exact gradient
+    /// (§13) differentiates an endpoint by those joints only.
+    pub moved: [usize; 2],
 }
 
 /// The link capsules of a robot (§10): which link pairs are checked for self-collision.
@@ -285,9 +289,15 @@ pub fn segments(robot: &Robot, theta: &[f64], out: &mut Vec<Segment>) {
             origin[2] + j.d * z[2],
         ];
         let end = [f[0][3], f[1][3], f[2][3]];
-        for (a, b) in [(origin, corner), (corner, end)] {
+        // Joint i turns about z_{i-1} through o_{i-1}, so the corner moves with joints < i.
+        for (a, b, moved) in [(origin, corner, [i, i]), (corner, end, [i, i + 1])] {
             if dist(a, b) >= MIN_LEG_M {
-                out.push(Segment { link: i, a, b });
+                out.push(Segment {
+                    link: i,
+                    a,
+                    b,
+                    moved,
+                });
             }
         }
         origin = end;
@@ -299,6 +309,18 @@ pub fn segments(robot: &Robot, theta: &[f64], out: &mut Vec<Segment>) {
 /// closest-points computation (Ericson, Real-Time Collision Detection §5.1.9), robust for
 /// parallel and zero-length segments.
 pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) -> f64 {
+    let (_, _, cp, cq) = closest_points(p0, p1, q0, q1);
+    dist(cp, cq)
+}
+
+/// The closest points of segments p0–p1 and q0–q1: (s, t, p0 + s·(p1 − p0), q0 + t·(q1 − q0)),
+/// s, t ∈ [0, 1] (Ericson §5.1.9; for parallel segments s = 0 where the overlap allows).
+pub fn closest_points(
+    p0: [f64; 3],
+    p1: [f64; 3],
+    q0: [f64; 3],
+    q1: [f64; 3],
+) -> (f64, f64, [f64; 3], [f64; 3]) {
     const EPS: f64 = 1e-18;
     let d1 = sub(p1, p0);
     let d2 = sub(q1, q0);
@@ -308,7 +330,7 @@ pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) 
     let f = dot(d2, r);
     let (s, t);
     if a <= EPS && e <= EPS {
-        return dist(p0, q0);
+        return (0.0, 0.0, p0, q0);
     }
     if a <= EPS {
         s = 0.0;
@@ -339,9 +361,7 @@ pub fn segment_distance(p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]) 
             t = t0;
         }
     }
-    let cp = add(p0, scale(d1, s));
-    let cq = add(q0, scale(d2, t));
-    dist(cp, cq)
+    (s, t, add(p0, scale(d1, s)), add(q0, scale(d2, t)))
 }
 
 /// numpy.gradient along frames (central differences, one-sided first-order at the ends,

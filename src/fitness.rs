@@ -439,6 +439,19 @@ pub fn limit(v: f64, lo: f64, hi: f64, gamma: f64, mode: JlMode) -> f64 {
     }
 }
 
+/// d[`limit`]/dv: 1 inside the range, γ (scale) or 0 (clamp) outside; at the thresholds the
+/// one-sided value of the branch [`limit`] takes (§13).
+pub fn limit_slope(v: f64, lo: f64, hi: f64, gamma: f64, mode: JlMode) -> f64 {
+    if v >= hi || v < lo {
+        match mode {
+            JlMode::Scale => gamma,
+            JlMode::Clamp => 0.0,
+        }
+    } else {
+        1.0
+    }
+}
+
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }

@@ -17,6 +17,7 @@ pub mod robot;
 pub use error::{Error, Result};
 pub mod backend;
 pub mod fitness;
+pub mod gradient;
 pub mod io;
 pub mod optim;
 pub mod playback;

@@ -171,6 +171,9 @@ pub fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
 #[derive(Serialize, Deserialize)]
 struct CheckpointFile {
     fingerprint: String,
+    /// L-BFGS: the gradient cost c measured when the run started (a resume keeps it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    grad_cost: Option<f64>,
     checkpoint: Checkpoint,
 }
 
@@ -178,6 +181,7 @@ struct CheckpointFile {
 struct FileSink<'a> {
     path: PathBuf,
     fingerprint: &'a str,
+    grad_cost: Option<f64>,
     every: usize,
 }
 
@@ -188,6 +192,7 @@ impl CheckpointSink for FileSink<'_> {
     fn save(&mut self, checkpoint: &Checkpoint) -> Result<()> {
         let file = CheckpointFile {
             fingerprint: self.fingerprint.to_string(),
+            grad_cost: self.grad_cost,
             checkpoint: checkpoint.clone(),
         };
         let text = serde_json::to_string(&file).map_err(|e| Error::Data {
@@ -249,16 +254,34 @@ pub fn optimize(
                         .into(),
                 });
             }
-            Some(ck.checkpoint)
+            Some(ck)
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => return Err(Error::io(&ckpt_path, e)),
     };
-    let mut driver = Driver::new(spec.optimizer.clone(), genes, spec.ranking)?;
+    // L-BFGS budgets in evaluation-equivalents: c measured now, or kept from the checkpoint.
+    let mut optimizer = spec.optimizer.clone();
+    if let OptimizerConfig::Lbfgs(c) = &mut optimizer {
+        if c.grad_cost.is_none() {
+            let kept = resume.as_ref().and_then(|ck| ck.grad_cost);
+            let with_g = spec.ranking != Ranking::Fitness;
+            c.grad_cost = Some(match kept {
+                Some(k) => k,
+                None => gradient_cost(eval, &s.problem, with_g)?,
+            });
+        }
+    }
+    let grad_cost = match &optimizer {
+        OptimizerConfig::Lbfgs(c) => c.grad_cost,
+        _ => None,
+    };
+    let resume = resume.map(|ck| ck.checkpoint);
+    let mut driver = Driver::new(optimizer.clone(), genes, spec.ranking)?;
     driver.centre = start_centre(&s.problem);
     let mut sink = FileSink {
         path: ckpt_path,
         fingerprint: &fingerprint,
+        grad_cost,
         every: spec.checkpoint_every,
     };
     let results = driver.run(eval, obs, &mut sink, resume)?;
@@ -281,6 +304,7 @@ pub fn optimize(
     write_results(
         dir.work(),
         spec,
+        &optimizer,
         s,
         backend_desc,
         &results,
@@ -294,10 +318,46 @@ pub fn optimize(
     })
 }
 
+/// c of §13: the wall time of one gradient (f, ∇f and, with `with_g`, G and ∇G) over that of
+/// one evaluation (f, and G with `with_g`) on `eval`, each the fastest of three batches of 16
+/// genomes around the start.
+pub fn gradient_cost(eval: &mut dyn Evaluator, p: &Problem, with_g: bool) -> Result<f64> {
+    let (count, genes) = (16, p.genes());
+    let centre = start_centre(p);
+    let genomes: Vec<f64> = (0..count * genes)
+        .map(|i| {
+            let spread = ((i * 7919 % 1000) as f64 / 1000.0 - 0.5) * 0.2;
+            centre.get(i % genes).copied().unwrap_or(0.0) + spread
+        })
+        .collect();
+    let fastest = |run: &mut dyn FnMut() -> Result<()>| -> Result<f64> {
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t = Instant::now();
+            run()?;
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    };
+    let mut f = vec![0.0; count];
+    let mut g = vec![0.0; count];
+    let t_eval = fastest(&mut || {
+        eval.evaluate(&genomes, &mut f)?;
+        if with_g {
+            eval.violations(&genomes, &mut g)?;
+        }
+        Ok(())
+    })?;
+    let mut out = crate::backend::Gradients::new(count, genes);
+    let t_grad = fastest(&mut || eval.gradients(&genomes, with_g, &mut out))?;
+    Ok((t_grad / t_eval.max(1e-9)).clamp(0.01, 1e6))
+}
+
 /// Writes the result files of finished runs into `out`.
 fn write_results(
     out: &Path,
     spec: &RunSpec,
+    opt: &OptimizerConfig,
     s: &Setup,
     backend_desc: &str,
     results: &[RunResult],
@@ -306,7 +366,6 @@ fn write_results(
 ) -> Result<()> {
     let p = &s.problem;
     let cols = p.columns();
-    let opt = &spec.optimizer;
     let sha = sha256_file(&spec.motion)?;
     RunConfig {
         program: env!("CARGO_PKG_NAME").into(),
@@ -390,6 +449,7 @@ fn write_results(
         pop: match opt {
             OptimizerConfig::Ga(c) => c.pop,
             OptimizerConfig::Cmaes(c) => c.pop,
+            OptimizerConfig::Lbfgs(c) => c.starts,
         },
         gens: generations.saturating_sub(1),
         seed: opt.seed(),

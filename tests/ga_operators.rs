@@ -1006,6 +1006,7 @@ fn summarize_averages_final_generations() {
         max,
         avg,
         std,
+        ngrads: None,
         feasible: None,
         g_min: None,
     };

@@ -90,6 +90,8 @@ fn logbook(scale: f64) -> Vec<GenRecord> {
                     min * 1.8
                 },
                 std: min * 0.4,
+                ngrads: None,
+                ngrads: None,
                 feasible: None,
                 g_min: None,
             });

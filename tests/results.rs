@@ -113,6 +113,7 @@ fn typed_files_round_trip() {
         max: f64::INFINITY,
         avg: 2.0 / 3.0,
         std: 0.1,
+        ngrads: None,
         feasible: None,
         g_min: None,
     };

@@ -133,6 +133,15 @@ impl Evaluator for Cpu {
         super::host_violations(&self.problem, genomes, out, self.threads)
     }
 
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        with_g: bool,
+        out: &mut super::Gradients,
+    ) -> Result<()> {
+        super::host_gradients(&self.problem, genomes, with_g, out, self.threads)
+    }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         let d = &self.data;
         let genes = d.dof * d.cols;

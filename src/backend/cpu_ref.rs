@@ -34,4 +34,13 @@ impl Evaluator for CpuRef {
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         super::host_violations(&self.problem, genomes, out, 1)
     }
+
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        with_g: bool,
+        out: &mut super::Gradients,
+    ) -> Result<()> {
+        super::host_gradients(&self.problem, genomes, with_g, out, 1)
+    }
 }

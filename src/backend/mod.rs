@@ -27,6 +27,82 @@ pub trait Evaluator {
             "this evaluator does not compute the §10 violation G",
         ))
     }
+    /// f, G and the exact gradients ∇f, ∇G of each genome (§13), into `out` (sized by
+    /// [`Gradients::new`] for P genomes). With `with_g` false, G and ∇G are left 0.
+    fn gradients(&mut self, genomes: &[f64], with_g: bool, out: &mut Gradients) -> Result<()> {
+        let _ = (genomes, with_g, out);
+        Err(crate::Error::param(
+            "optimizer",
+            self.describe(),
+            "this evaluator does not compute gradients",
+        ))
+    }
+}
+
+/// The results of [`Evaluator::gradients`] for P genomes: f and G (P values each), ∇f and ∇G
+/// (P × L, row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gradients {
+    pub f: Vec<f64>,
+    pub g: Vec<f64>,
+    pub df: Vec<f64>,
+    pub dg: Vec<f64>,
+}
+
+impl Gradients {
+    /// Zeroed room for `count` genomes of `genes` genes.
+    pub fn new(count: usize, genes: usize) -> Gradients {
+        Gradients {
+            f: vec![0.0; count],
+            g: vec![0.0; count],
+            df: vec![0.0; count * genes],
+            dg: vec![0.0; count * genes],
+        }
+    }
+}
+
+/// f, G, ∇f, ∇G of each genome by the f64 definition ([`Problem::gradient`]) on up to
+/// `threads` host threads. `cpu-ref` uses one thread; `cpu` and `gpu` use it too for now (a
+/// SIMD/WGSL gradient kernel is future work), so their gradients equal the reference exactly.
+pub(crate) fn host_gradients(
+    problem: &Problem,
+    genomes: &[f64],
+    with_g: bool,
+    out: &mut Gradients,
+    threads: usize,
+) -> Result<()> {
+    let genes = problem.genes();
+    check_shapes(genes, genomes, &out.f)?;
+    if out.g.len() != out.f.len() || out.df.len() != genomes.len() || out.dg.len() != genomes.len()
+    {
+        return Err(crate::Error::param(
+            "gradients",
+            out.df.len(),
+            "output buffers do not match the genomes",
+        ));
+    }
+    let count = out.f.len();
+    let per = count.div_ceil(threads.max(1)).max(1);
+    let Gradients { f, g, df, dg } = out;
+    std::thread::scope(|scope| {
+        let chunks = genomes
+            .chunks(per * genes)
+            .zip(f.chunks_mut(per))
+            .zip(g.chunks_mut(per))
+            .zip(df.chunks_mut(per * genes).zip(dg.chunks_mut(per * genes)));
+        for (((w, f), g), (df, dg)) in chunks {
+            scope.spawn(move || {
+                for (i, w) in w.chunks(genes).enumerate() {
+                    let r = problem.gradient(w, with_g);
+                    f[i] = r.f;
+                    g[i] = r.g;
+                    df[i * genes..(i + 1) * genes].copy_from_slice(&r.df);
+                    dg[i * genes..(i + 1) * genes].copy_from_slice(&r.dg);
+                }
+            });
+        }
+    });
+    Ok(())
 }
 
 /// G of each genome by the f64 definition ([`Problem::feasibility_of`]) on up to `threads`

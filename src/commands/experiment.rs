@@ -67,6 +67,7 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
     if let Some(r) = args.runs {
         manifest.ga.runs = r;
         manifest.cmaes.runs = r;
+        manifest.lbfgs.runs = r;
     }
     let shard = match &args.shard {
         Some(s) => experiment::parse_shard(s)?,

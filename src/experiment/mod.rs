@@ -14,7 +14,9 @@ use crate::error::{Error, Result};
 use crate::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
 use crate::io::{num, write_atomic, write_json};
 use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
-use crate::optim::{CmaesConfig, GaConfig, GenRecord, Observer, OptimizerConfig, OptimizerKind};
+use crate::optim::{
+    CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, OptimizerKind,
+};
 use crate::results::{Existing, Lock, OneToOneSummary, ResultsDir, Summary};
 use crate::robot::Robot;
 use crate::run::{self, RunSpec};
@@ -70,6 +72,9 @@ pub struct Manifest {
     /// CMA-ES parameters, for grids with `optimizer = ["cmaes", …]`.
     #[serde(default)]
     pub cmaes: CmaesConfig,
+    /// L-BFGS parameters, for grids with `optimizer = ["lbfgs", …]`.
+    #[serde(default)]
+    pub lbfgs: LbfgsConfig,
     #[serde(default)]
     pub problem: ProblemOptions,
     #[serde(rename = "grid")]
@@ -194,6 +199,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
         checkpoint_every: default_checkpoint(),
         ga: GaConfig::default(),
         cmaes: CmaesConfig::default(),
+        lbfgs: LbfgsConfig::default(),
         problem: ProblemOptions::default(),
         base: None,
         grids: vec![
@@ -268,6 +274,7 @@ impl Manifest {
         let robot = Robot::load(&self.resolve(&self.robot)).context("manifest: robot")?;
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
+        self.lbfgs.validate(1).context("manifest: [lbfgs]")?;
         for (name, v) in [
             ("velocity_weight", self.problem.velocity_weight),
             ("jl_gamma", self.problem.jl_gamma),
@@ -364,6 +371,7 @@ impl Manifest {
         match kind {
             OptimizerKind::Ga => OptimizerConfig::Ga(self.ga.clone()),
             OptimizerKind::Cmaes => OptimizerConfig::Cmaes(self.cmaes.clone()),
+            OptimizerKind::Lbfgs => OptimizerConfig::Lbfgs(self.lbfgs.clone()),
         }
     }
 
@@ -625,7 +633,7 @@ struct Row {
     markers: String,
     n: usize,
     method: String,
-    /// `ga`, `cmaes`; empty for one-to-one.
+    /// `ga`, `cmaes`, `lbfgs`; empty for one-to-one.
     optimizer: String,
     runs: usize,
     avg_min: Option<f64>,

@@ -563,7 +563,11 @@ impl Optimizer for Cmaes {
         })
     }
 
-    fn tell(&mut self, values: &[Value], _: Option<&[f64]>) -> Result<Option<Generation>> {
+    fn tell(
+        &mut self,
+        values: &[Value],
+        _: Option<&crate::backend::Gradients>,
+    ) -> Result<Option<Generation>> {
         let lambda = self.lambda();
         let pending = self.pending.take().ok_or_else(|| {
             Error::param(

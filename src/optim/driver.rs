@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, Value, FEASIBLE};
-use crate::backend::Evaluator;
+use crate::backend::{Evaluator, Gradients};
 use crate::error::{Error, Result};
 
 /// One logbook row (§7, §13): per run and generation (or iteration), the evaluations it cost
@@ -17,6 +17,9 @@ pub struct GenRecord {
     pub run: usize,
     pub gen: usize,
     pub nevals: usize,
+    /// Gradient evaluations (§13; gradient-based optimisers only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ngrads: Option<usize>,
     #[serde(with = "crate::io::json_f64")]
     pub min: f64,
     #[serde(with = "crate::io::json_f64")]
@@ -225,20 +228,22 @@ impl Driver {
                 format!("not a whole number of {l}-gene genomes"),
             ));
         }
-        if request.gradients {
-            return Err(Error::param(
-                "gradients",
-                "requested",
-                "no evaluator computes gradients yet",
-            ));
-        }
         let count = request.genomes.len() / l;
-        let mut f = vec![0.0; count];
         // G only when the ranking uses it (§10 `off` ranks by f alone).
-        let mut g = vec![0.0; count];
-        if count > 0 {
+        let with_g = self.ranking != Ranking::Fitness;
+        let mut grads = None;
+        let (mut f, mut g) = (vec![0.0; count], vec![0.0; count]);
+        if request.gradients {
+            let mut out = Gradients::new(count, l);
+            if count > 0 {
+                eval.gradients(&request.genomes, with_g, &mut out)?;
+            }
+            f.clone_from(&out.f);
+            g.clone_from(&out.g);
+            grads = Some(out);
+        } else if count > 0 {
             eval.evaluate(&request.genomes, &mut f)?;
-            if self.ranking != Ranking::Fitness {
+            if with_g {
                 eval.violations(&request.genomes, &mut g)?;
             }
         }
@@ -250,11 +255,14 @@ impl Driver {
                 progress.best = g.to_vec();
             }
         }
-        let Some(generation) = opt.tell(&values, None)? else {
+        let Some(generation) = opt.tell(&values, grads.as_ref())? else {
             return Ok(false);
         };
         let f: Vec<f64> = generation.values.iter().map(|v| v.f).collect();
         let mut record = stats(progress.run, progress.logbook.len(), generation.nevals, &f);
+        if request.gradients {
+            record.ngrads = Some(generation.ngrads);
+        }
         if self.ranking != Ranking::Fitness {
             let vs = &generation.values;
             record.feasible = Some(vs.iter().filter(|v| v.g <= FEASIBLE).count());
@@ -264,7 +272,7 @@ impl Driver {
         obs.generation(
             &record,
             progress.best_value.f,
-            generation.nevals as f64 / secs,
+            (generation.nevals + generation.ngrads) as f64 / secs,
         );
         progress.logbook.push(record);
         Ok(true)
@@ -284,6 +292,7 @@ pub fn stats(run: usize, gen: usize, nevals: usize, f: &[f64]) -> GenRecord {
         max: f.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         avg,
         std: var.sqrt(),
+        ngrads: None,
         feasible: None,
         g_min: None,
     }

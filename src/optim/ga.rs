@@ -259,7 +259,11 @@ impl Optimizer for Ga {
         })
     }
 
-    fn tell(&mut self, values: &[Value], _: Option<&[f64]>) -> Result<Option<Generation>> {
+    fn tell(
+        &mut self,
+        values: &[Value],
+        _: Option<&crate::backend::Gradients>,
+    ) -> Result<Option<Generation>> {
         let Pending {
             mut off,
             values: mut off_values,

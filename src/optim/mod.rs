@@ -15,12 +15,14 @@
 pub mod cmaes;
 pub mod driver;
 pub mod ga;
+pub mod lbfgs;
 pub mod ops;
 
 use std::cmp::Ordering;
 
 use serde::{Deserialize, Serialize};
 
+use crate::backend::Gradients;
 use crate::error::Result;
 
 pub use cmaes::{Cmaes, CmaesConfig, CmaesParams};
@@ -29,6 +31,7 @@ pub use driver::{
     RunProgress, RunResult, Silent, Summary,
 };
 pub use ga::{Ga, GaConfig};
+pub use lbfgs::{Lbfgs, LbfgsConfig};
 
 /// What an optimiser learns about one genome: the fitness f (§6, minimised) and the total
 /// violation G (§10; 0 when feasibility is not computed). Non-finite values are stored as +∞,
@@ -141,7 +144,7 @@ impl Ranking {
 }
 
 /// A batch an optimiser wants evaluated: `genomes` is count × L, row-major; `gradients` asks for
-/// ∇f of each as well. An empty batch is valid (a GA generation that changed nobody).
+/// ∇f (and, when the ranking uses G, ∇G) of each as well. An empty batch is valid (a GA generation that changed nobody).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Request {
     pub genomes: Vec<f64>,
@@ -164,9 +167,13 @@ pub trait Optimizer {
     fn genes(&self) -> usize;
     /// The next batch to evaluate.
     fn ask(&mut self) -> Result<Request>;
-    /// The values (and, when asked, the gradients, count × L) of the last ask, in order.
+    /// The values (and, when asked, the gradients) of the last ask, in order.
     /// Returns the generation's record when this tell completed one.
-    fn tell(&mut self, values: &[Value], gradients: Option<&[f64]>) -> Result<Option<Generation>>;
+    fn tell(
+        &mut self,
+        values: &[Value],
+        gradients: Option<&Gradients>,
+    ) -> Result<Option<Generation>>;
     /// Whether the optimiser has finished (budget spent or converged).
     fn done(&self) -> bool;
 }
@@ -177,6 +184,7 @@ pub trait Optimizer {
 pub enum AnyOptimizer {
     Ga(Ga),
     Cmaes(Cmaes),
+    Lbfgs(Lbfgs),
 }
 
 impl Optimizer for AnyOptimizer {
@@ -184,24 +192,32 @@ impl Optimizer for AnyOptimizer {
         match self {
             AnyOptimizer::Ga(o) => o.genes(),
             AnyOptimizer::Cmaes(o) => o.genes(),
+            AnyOptimizer::Lbfgs(o) => o.genes(),
         }
     }
     fn ask(&mut self) -> Result<Request> {
         match self {
             AnyOptimizer::Ga(o) => o.ask(),
             AnyOptimizer::Cmaes(o) => o.ask(),
+            AnyOptimizer::Lbfgs(o) => o.ask(),
         }
     }
-    fn tell(&mut self, values: &[Value], gradients: Option<&[f64]>) -> Result<Option<Generation>> {
+    fn tell(
+        &mut self,
+        values: &[Value],
+        gradients: Option<&Gradients>,
+    ) -> Result<Option<Generation>> {
         match self {
             AnyOptimizer::Ga(o) => o.tell(values, gradients),
             AnyOptimizer::Cmaes(o) => o.tell(values, gradients),
+            AnyOptimizer::Lbfgs(o) => o.tell(values, gradients),
         }
     }
     fn done(&self) -> bool {
         match self {
             AnyOptimizer::Ga(o) => o.done(),
             AnyOptimizer::Cmaes(o) => o.done(),
+            AnyOptimizer::Lbfgs(o) => o.done(),
         }
     }
 }
@@ -215,11 +231,14 @@ pub enum OptimizerKind {
     Ga,
     /// §13.
     Cmaes,
+    /// §13, on the exact gradient.
+    Lbfgs,
 }
 
 crate::choice::choice!(OptimizerKind {
     Ga => "ga",
     Cmaes => "cmaes",
+    Lbfgs => "lbfgs",
 });
 
 /// The configuration of one optimiser, from which the driver builds one per run.
@@ -228,6 +247,7 @@ crate::choice::choice!(OptimizerKind {
 pub enum OptimizerConfig {
     Ga(GaConfig),
     Cmaes(CmaesConfig),
+    Lbfgs(LbfgsConfig),
 }
 
 impl OptimizerConfig {
@@ -236,6 +256,7 @@ impl OptimizerConfig {
         match self {
             OptimizerConfig::Ga(_) => "ga",
             OptimizerConfig::Cmaes(_) => "cmaes",
+            OptimizerConfig::Lbfgs(_) => "lbfgs",
         }
     }
     /// Independent runs (run r uses seed + r).
@@ -243,6 +264,7 @@ impl OptimizerConfig {
         match self {
             OptimizerConfig::Ga(c) => c.runs,
             OptimizerConfig::Cmaes(c) => c.runs,
+            OptimizerConfig::Lbfgs(c) => c.runs,
         }
     }
     /// Seed of run 0.
@@ -250,6 +272,7 @@ impl OptimizerConfig {
         match self {
             OptimizerConfig::Ga(c) => c.seed,
             OptimizerConfig::Cmaes(c) => c.seed,
+            OptimizerConfig::Lbfgs(c) => c.seed,
         }
     }
     /// Generations (or iterations) a run records, for progress bars; `None` when unknown.
@@ -257,7 +280,7 @@ impl OptimizerConfig {
         match self {
             OptimizerConfig::Ga(c) => Some(c.gens + 1),
             // IPOP restarts change λ, so the count is not known in advance.
-            OptimizerConfig::Cmaes(_) => None,
+            OptimizerConfig::Cmaes(_) | OptimizerConfig::Lbfgs(_) => None,
         }
     }
     /// Checks every parameter against the genome length.
@@ -265,6 +288,7 @@ impl OptimizerConfig {
         match self {
             OptimizerConfig::Ga(c) => c.validate(genes),
             OptimizerConfig::Cmaes(c) => c.validate(genes),
+            OptimizerConfig::Lbfgs(c) => c.validate(genes),
         }
     }
     /// A fresh optimiser for one run. `centre` (one value per gene, or empty for 0) shifts
@@ -291,6 +315,9 @@ impl OptimizerConfig {
             }
             OptimizerConfig::Cmaes(c) => {
                 AnyOptimizer::Cmaes(Cmaes::new(c.clone(), genes, seed, ranking).centred(centre))
+            }
+            OptimizerConfig::Lbfgs(c) => {
+                AnyOptimizer::Lbfgs(Lbfgs::new(c.clone(), genes, seed, ranking, centre))
             }
         })
     }

@@ -131,18 +131,19 @@ pub const LOGBOOK: &str = "logbook.csv";
 /// Writes every run's logbook rows to `dir/logbook.csv` (`run,gen,nevals,min,max,avg,std`;
 /// non-finite values spelled `inf`/`nan`).
 pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
-    // Constrained ranking (§10) adds the columns `feasible` and `g_min`.
-    let constrained = results
-        .iter()
-        .flat_map(|r| &r.logbook)
-        .any(|g| g.feasible.is_some());
+    let rows: Vec<&GenRecord> = results.iter().flat_map(|r| &r.logbook).collect();
+    // Constrained ranking (§10) adds `feasible` and `g_min`; gradient optimisers `ngrads`.
+    let constrained = rows.iter().any(|g| g.feasible.is_some());
+    let gradients = rows.iter().any(|g| g.ngrads.is_some());
     let mut log = String::from("run,gen,nevals,min,max,avg,std");
-    log.push_str(if constrained {
-        ",feasible,g_min\n"
-    } else {
-        "\n"
-    });
-    for g in results.iter().flat_map(|r| &r.logbook) {
+    if constrained {
+        log.push_str(",feasible,g_min");
+    }
+    if gradients {
+        log.push_str(",ngrads");
+    }
+    log.push('\n');
+    for g in rows {
         log.push_str(&format!(
             "{},{},{},{},{},{},{}",
             g.run,
@@ -160,22 +161,46 @@ pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
                 num(g.g_min.unwrap_or(f64::INFINITY))
             ));
         }
+        if gradients {
+            log.push_str(&format!(",{}", g.ngrads.unwrap_or(0)));
+        }
         log.push('\n');
     }
     write_atomic(&dir.join(LOGBOOK), log.as_bytes())
 }
 
-/// Reads a logbook.csv written by [`write_logbook`], naming the line of any bad value.
+/// The columns a logbook.csv may have: the seven of §7, then optional ones.
+const LOGBOOK_COLUMNS: [&str; 7] = ["run", "gen", "nevals", "min", "max", "avg", "std"];
+const LOGBOOK_OPTIONAL: [&str; 3] = ["feasible", "g_min", "ngrads"];
+
+/// Reads a logbook.csv written by [`write_logbook`] (columns named by its header), naming the
+/// line of any bad value.
 pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
     let text = read_text(path)?;
     let bad = |ln: usize, what: String| at_line(path, ln + 1, what);
+    let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
+    if header.len() < 7
+        || header[..7] != LOGBOOK_COLUMNS
+        || header[7..].iter().any(|c| !LOGBOOK_OPTIONAL.contains(c))
+    {
+        return Err(bad(
+            0,
+            format!(
+                "header must be {} followed by any of {}",
+                LOGBOOK_COLUMNS.join(","),
+                LOGBOOK_OPTIONAL.join(", ")
+            ),
+        ));
+    }
+    let column = |name: &str| header.iter().position(|c| *c == name);
+    let (feasible, g_min, ngrads) = (column("feasible"), column("g_min"), column("ngrads"));
     let mut out = Vec::new();
     for (ln, line) in text.lines().enumerate().skip(1) {
         let v: Vec<&str> = line.split(',').collect();
-        if v.len() != 7 && v.len() != 9 {
+        if v.len() != header.len() {
             return Err(bad(
                 ln,
-                "expected 7 columns (9 with feasible, g_min)".into(),
+                format!("expected {} columns as in the header", header.len()),
             ));
         }
         let f = |s: &str| -> Result<f64> {
@@ -200,8 +225,9 @@ pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
             max: f(v[4])?,
             avg: f(v[5])?,
             std: f(v[6])?,
-            feasible: v.get(7).map(|s| u(s)).transpose()?,
-            g_min: v.get(8).map(|s| f(s)).transpose()?,
+            feasible: feasible.map(|i| u(v[i])).transpose()?,
+            g_min: g_min.map(|i| f(v[i])).transpose()?,
+            ngrads: ngrads.map(|i| u(v[i])).transpose()?,
         });
     }
     Ok(out)

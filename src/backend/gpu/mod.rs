@@ -550,6 +550,16 @@ impl Evaluator for Gpu {
         super::host_violations(&self.problem, genomes, out, threads)
     }
 
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        with_g: bool,
+        out: &mut super::Gradients,
+    ) -> Result<()> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        super::host_gradients(&self.problem, genomes, with_g, out, threads)
+    }
+
     /// One evaluation in three steps: per batch, [`Gpu::upload_batch`] (genomes as f32) and
     /// [`Gpu::encode_batch`] (the frames and reduction dispatches, the copy to staging), one
     /// submit each; then [`Gpu::read_back`] maps the whole population's sums once.

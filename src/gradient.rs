@@ -1,0 +1,412 @@
+//! The exact gradient of §13 in plain f64: f, G and their gradients ∇f, ∇G with respect to the
+//! genome (W row-major, the bias column included), by reverse-mode (adjoint) differentiation
+//! through the definitions of [`crate::fitness`] (§6) and [`crate::feasibility`] (§10).
+//!
+//! Contract: `f` equals [`Problem::fitness`] and `g` equals [`Problem::feasibility_of`]'s G
+//! within 1e-12 relative; ∇f and ∇G agree with central finite differences of those functions
+//! (relative 1e-5 in norm away from thresholds, `tests/gradient.rs`). `cpu-ref` is this
+//! function; `cpu` and `gpu` call it on host threads ([`crate::backend::host_gradients`]).
+//!
+//! How: every term is a function of joint positions (D, E, kinematic V, floor, self-collision),
+//! of joint angles (position, velocity and acceleration limits) or of W directly (weighted V).
+//! A point x moved by the first n joints contributes, for its adjoint gₓ = ∂F/∂x, the amount
+//! gₓ · (z_j × (x − o_j)) to ∂F/∂θ̂_j for every j < n (z_j, o_j: joint j's axis and origin in
+//! the base frame). Summing per n the forces Σgₓ and moments Σx × gₓ, then taking suffix sums
+//! over n, gives every ∂F/∂θ̂_j of a frame in O(M): ∂F/∂θ̂_j = z_j · (Σ x × gₓ − o_j × Σ gₓ).
+//! Then θ̂ = limit(Wθ) (§6, slope 1, γ or 0) and ∂θ̂_j/∂W_jk = θ_k. numpy.gradient is linear,
+//! so the velocity terms pass their adjoint back through its transpose. A zero norm and a
+//! threshold contribute the one-sided value (0 at a zero norm).
+
+use crate::feasibility::{self, Capsules, Segment};
+use crate::fitness::{limit, limit_slope, Problem, TermWeights, VelocityMode};
+use crate::mocap::features::AngleMode;
+
+/// f, G and their gradients for one genome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gradient {
+    /// The fitness f (§6); +∞ when not finite.
+    pub f: f64,
+    /// The total violation G (§10) of the kinds that count; 0 when not asked for.
+    pub g: f64,
+    /// ∇f, one entry per gene.
+    pub df: Vec<f64>,
+    /// ∇G, one entry per gene (zeros when not asked for).
+    pub dg: Vec<f64>,
+}
+
+/// Adjoints of one scalar (f or G): per frame and per "moved by the first n joints" the summed
+/// forces and moments on points, direct adjoints of θ̂ (after limits), and of W itself.
+struct Adjoint {
+    stride: usize,
+    force: Vec<[f64; 3]>,
+    moment: Vec<[f64; 3]>,
+    angle: Vec<f64>,
+    w: Vec<f64>,
+}
+
+impl Adjoint {
+    fn new(frames: usize, dof: usize, genes: usize) -> Adjoint {
+        let stride = dof + 1;
+        Adjoint {
+            stride,
+            force: vec![[0.0; 3]; frames * stride],
+            moment: vec![[0.0; 3]; frames * stride],
+            angle: vec![0.0; frames * dof],
+            w: vec![0.0; genes],
+        }
+    }
+
+    /// Point `x` of frame `t`, moved by the first `moved` joints, has adjoint `g`.
+    fn point(&mut self, t: usize, moved: usize, x: [f64; 3], g: [f64; 3]) {
+        if moved == 0 {
+            return;
+        }
+        let k = t * self.stride + moved;
+        add_to(&mut self.force[k], g);
+        add_to(&mut self.moment[k], cross(x, g));
+    }
+}
+
+/// Joint axes and origins z_j, o_j (base frame) of one frame, j = 0..M, and joint positions.
+struct Kinematics {
+    axis: Vec<[f64; 3]>,
+    origin: Vec<[f64; 3]>,
+    p: Vec<[f64; 3]>,
+}
+
+impl Problem {
+    /// f, G and ∇f, ∇G of genome `w` (§13). With `with_g` false, G is not computed (0, zero
+    /// gradient). f is +∞ (and the gradient meaningless) when the fitness is not finite.
+    pub fn gradient(&self, w: &[f64], with_g: bool) -> Gradient {
+        let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
+        let genes = self.genes();
+        let feat = &self.features;
+        let params = &self.params;
+
+        // Forward: θ̂ (after limits) and the slope of the limit, then the kinematics.
+        let mut angles = vec![0.0; t_count * m_count];
+        let mut slope = vec![1.0; t_count * m_count];
+        for t in 0..t_count {
+            let theta = &feat.theta[t * cols..(t + 1) * cols];
+            for (m, joint) in self.robot.joints.iter().enumerate() {
+                let raw: f64 = w[m * cols..(m + 1) * cols]
+                    .iter()
+                    .zip(theta)
+                    .map(|(a, b)| a * b)
+                    .sum();
+                let k = t * m_count + m;
+                angles[k] = raw;
+                if params.kind.limited() {
+                    let (lo, hi) = joint.jl_range();
+                    angles[k] = limit(raw, lo, hi, params.jl_gamma, params.jl_mode);
+                    slope[k] = limit_slope(raw, lo, hi, params.jl_gamma, params.jl_mode);
+                }
+            }
+        }
+        let kin: Vec<Kinematics> = angles.chunks(m_count).map(|a| self.kinematics(a)).collect();
+
+        let mut af = Adjoint::new(t_count, m_count, genes);
+        let f = self.fitness_adjoint(w, &kin, &mut af);
+        let mut ag = Adjoint::new(t_count, m_count, genes);
+        let g = if with_g {
+            self.violation_adjoint(&angles, &mut ag)
+        } else {
+            0.0
+        };
+
+        let df = self.backward(af, &kin, &slope);
+        let dg = if with_g {
+            self.backward(ag, &kin, &slope)
+        } else {
+            vec![0.0; genes]
+        };
+        Gradient { f, g, df, dg }
+    }
+
+    fn kinematics(&self, angles: &[f64]) -> Kinematics {
+        let frames = self.robot.frames(angles);
+        let mut axis = vec![[0.0, 0.0, 1.0]];
+        let mut origin = vec![[0.0; 3]];
+        let mut p = Vec::with_capacity(frames.len());
+        for f in &frames {
+            axis.push([f[0][2], f[1][2], f[2][2]]);
+            origin.push([f[0][3], f[1][3], f[2][3]]);
+            p.push([f[0][3], f[1][3], f[2][3]]);
+        }
+        Kinematics { axis, origin, p }
+    }
+
+    /// f (§6) and its adjoints.
+    fn fitness_adjoint(&self, w: &[f64], kin: &[Kinematics], adj: &mut Adjoint) -> f64 {
+        let (t_count, m_count, n, cols) =
+            (self.frames(), self.dof(), self.markers(), self.columns());
+        let feat = &self.features;
+        let TermWeights {
+            d: wd,
+            v: wv,
+            e: we,
+        } = self.params.kind.weights();
+        let lambda = self.params.velocity_weight;
+        let inv_t = 1.0 / t_count as f64;
+        let (cd, cv, ce) = (wd * inv_t, wv * lambda * inv_t, we * inv_t);
+        let vw = self.velocity_weights(w);
+        let mut dvw = vec![0.0; m_count * n];
+        let (mut sum_d, mut sum_v, mut sum_e) = (0.0, 0.0, 0.0);
+        for t in 0..t_count {
+            let q = &feat.q[t * n..(t + 1) * n];
+            let qd = &feat.qd[t * n..(t + 1) * n];
+            let p = &kin[t].p;
+            if wd != 0.0 {
+                for (m, &pm) in p.iter().enumerate() {
+                    for &qj in q {
+                        let (len, unit) = norm_unit(sub(pm, qj));
+                        sum_d += len;
+                        adj.point(t, m + 1, pm, scale(unit, cd));
+                    }
+                }
+            }
+            if we != 0.0 {
+                for &(m, j) in &feat.pairs {
+                    let (len, unit) = norm_unit(sub(p[m], q[j]));
+                    sum_e += len;
+                    adj.point(t, m + 1, p[m], scale(unit, ce));
+                }
+            }
+            if wv == 0.0 {
+                continue;
+            }
+            for m in 0..m_count {
+                match self.params.velocity {
+                    VelocityMode::Weighted => {
+                        let mut u = [0.0; 3];
+                        for (j, &qdj) in qd.iter().enumerate() {
+                            add_to(&mut u, scale(qdj, vw[m * n + j]));
+                        }
+                        let mut r = [0.0; 3];
+                        for &qdj in qd {
+                            let (len, unit) = norm_unit(sub(u, qdj));
+                            sum_v += len;
+                            add_to(&mut r, unit);
+                        }
+                        for (k, &qdk) in qd.iter().enumerate() {
+                            dvw[m * n + k] += cv * dot(r, qdk);
+                        }
+                    }
+                    VelocityMode::Kinematic => {
+                        let (a, b, h) = if t == 0 {
+                            (0, 1, 1.0)
+                        } else if t + 1 == t_count {
+                            (t - 1, t, 1.0)
+                        } else {
+                            (t - 1, t + 1, 2.0)
+                        };
+                        let c = feat.fps / h;
+                        let vel = scale(sub(kin[b].p[m], kin[a].p[m]), c);
+                        for &qdj in qd {
+                            let (len, unit) = norm_unit(sub(vel, qdj));
+                            sum_v += len;
+                            adj.point(b, m + 1, kin[b].p[m], scale(unit, cv * c));
+                            adj.point(a, m + 1, kin[a].p[m], scale(unit, -cv * c));
+                        }
+                    }
+                }
+            }
+        }
+        // W'_mj is W_mj, or with xyz angles the sum of marker j's three columns.
+        for m in 0..m_count {
+            for j in 0..n {
+                match self.features.angle_mode {
+                    AngleMode::Z => adj.w[m * cols + j] += dvw[m * n + j],
+                    AngleMode::Xyz => {
+                        for c in 0..3 {
+                            adj.w[m * cols + 3 * j + c] += dvw[m * n + j];
+                        }
+                    }
+                }
+            }
+        }
+        let f = (wd * sum_d + wv * lambda * sum_v + we * sum_e) * inv_t;
+        if f.is_finite() {
+            f
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// G (§10, the kinds that count) and its adjoints.
+    fn violation_adjoint(&self, angles: &[f64], adj: &mut Adjoint) -> f64 {
+        let (t_count, m_count) = (self.frames(), self.dof());
+        let fp = &self.feasibility;
+        let [pos, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
+        let inv_t = 1.0 / t_count as f64;
+        let delta = fp.time_scale / self.features.fps;
+        let vel = feasibility::gradient(angles, m_count, delta);
+        let acc = feasibility::gradient(&vel, m_count, delta);
+        let mut dvel = vec![0.0; angles.len()];
+        let mut dacc = vec![0.0; angles.len()];
+        let mut total = 0.0;
+        for t in 0..t_count {
+            for (i, j) in self.robot.joints.iter().enumerate() {
+                let k = t * m_count + i;
+                let a = angles[k];
+                if pos {
+                    total += (a - j.hi).max(0.0) + (j.lo - a).max(0.0);
+                    if a > j.hi {
+                        adj.angle[k] += inv_t;
+                    } else if a < j.lo {
+                        adj.angle[k] -= inv_t;
+                    }
+                }
+                let excess = vel[k].abs() - j.vmax;
+                if vel_on && excess > 0.0 {
+                    total += excess / j.vmax;
+                    dvel[k] += vel[k].signum() / j.vmax * inv_t;
+                }
+                if let Some(amax) = j.amax.filter(|_| acc_on) {
+                    let excess = acc[k].abs() - amax;
+                    if excess > 0.0 {
+                        total += excess / amax;
+                        dacc[k] += acc[k].signum() / amax * inv_t;
+                    }
+                }
+            }
+        }
+        gradient_transpose(&dacc, m_count, delta, &mut dvel);
+        gradient_transpose(&dvel, m_count, delta, &mut adj.angle);
+
+        if floor_on || coll_on {
+            let capsules = Capsules::new(&self.robot);
+            let mut segs: Vec<Segment> = Vec::new();
+            for t in 0..t_count {
+                feasibility::segments(
+                    &self.robot,
+                    &angles[t * m_count..(t + 1) * m_count],
+                    &mut segs,
+                );
+                if let Some(z) = fp.floor.filter(|_| floor_on) {
+                    for s in segs.iter().filter(|s| s.link >= 1) {
+                        let low = s.a[2].min(s.b[2]);
+                        let excess = z + capsules.radius[s.link] - low;
+                        if excess > 0.0 {
+                            total += excess;
+                            let (x, moved) = if s.a[2] <= s.b[2] {
+                                (s.a, s.moved[0])
+                            } else {
+                                (s.b, s.moved[1])
+                            };
+                            adj.point(t, moved, x, [0.0, 0.0, -inv_t]);
+                        }
+                    }
+                }
+                if coll_on {
+                    for &(j, k) in &capsules.pairs {
+                        let reach = capsules.radius[j] + capsules.radius[k];
+                        for sj in segs.iter().filter(|s| s.link == j) {
+                            for sk in segs.iter().filter(|s| s.link == k) {
+                                let (s, u, cp, cq) =
+                                    feasibility::closest_points(sj.a, sj.b, sk.a, sk.b);
+                                let (d, nrm) = norm_unit(sub(cp, cq));
+                                if reach - d <= 0.0 {
+                                    continue;
+                                }
+                                total += reach - d;
+                                // ∂(reach − d)/∂cp = −n; the closest points move with the ends.
+                                let n = scale(nrm, -inv_t);
+                                adj.point(t, sj.moved[0], sj.a, scale(n, 1.0 - s));
+                                adj.point(t, sj.moved[1], sj.b, scale(n, s));
+                                adj.point(t, sk.moved[0], sk.a, scale(n, u - 1.0));
+                                adj.point(t, sk.moved[1], sk.b, scale(n, -u));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let g = total * inv_t;
+        if g.is_finite() {
+            g
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Turns the adjoints of one scalar into its gradient with respect to the genome.
+    fn backward(&self, adj: Adjoint, kin: &[Kinematics], slope: &[f64]) -> Vec<f64> {
+        let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
+        let theta = &self.features.theta;
+        let mut grad = adj.w;
+        for (t, k) in kin.iter().enumerate() {
+            let (mut force, mut moment) = ([0.0; 3], [0.0; 3]);
+            for j in (0..m_count).rev() {
+                let at = t * adj.stride + j + 1;
+                add_to(&mut force, adj.force[at]);
+                add_to(&mut moment, adj.moment[at]);
+                let lever = sub(moment, cross(k.origin[j], force));
+                let d_angle = dot(k.axis[j], lever) + adj.angle[t * m_count + j];
+                let d_raw = d_angle * slope[t * m_count + j];
+                if d_raw != 0.0 {
+                    let row = &mut grad[j * cols..(j + 1) * cols];
+                    for (g, th) in row.iter_mut().zip(&theta[t * cols..(t + 1) * cols]) {
+                        *g += d_raw * th;
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(t_count, kin.len());
+        grad
+    }
+}
+
+/// Adds the transpose of numpy.gradient (`feasibility::gradient`) applied to `d` into `out`.
+fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f64]) {
+    let frames = d.len() / dof.max(1);
+    if frames < 2 {
+        return;
+    }
+    for t in 0..frames {
+        let (a, b, span) = if t == 0 {
+            (0, 1, delta)
+        } else if t + 1 == frames {
+            (t - 1, t, delta)
+        } else {
+            (t - 1, t + 1, 2.0 * delta)
+        };
+        for i in 0..dof {
+            let v = d[t * dof + i] / span;
+            out[b * dof + i] += v;
+            out[a * dof + i] -= v;
+        }
+    }
+}
+
+/// |v| and v/|v| (zero for a zero vector: a zero norm contributes 0, §13).
+fn norm_unit(v: [f64; 3]) -> (f64, [f64; 3]) {
+    let len = dot(v, v).sqrt();
+    if len > 0.0 {
+        (len, scale(v, 1.0 / len))
+    } else {
+        (0.0, [0.0; 3])
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn add_to(a: &mut [f64; 3], b: [f64; 3]) {
+    a[0] += b[0];
+    a[1] += b[1];
+    a[2] += b[2];
+}

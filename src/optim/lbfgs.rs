@@ -1,0 +1,602 @@
+//! L-BFGS (§13) as an ask/tell optimiser on the exact gradient: limited-memory BFGS (two-loop
+//! recursion, memory m = 10, H₀ = (sᵀy / yᵀy) I) with the strong-Wolfe line search of Nocedal &
+//! Wright, *Numerical Optimization* (2006), Algorithms 3.5 (bracketing) and 3.6 (zoom, cubic
+//! interpolation safeguarded to the inner 80 % of the bracket, bisection when it fails);
+//! c₁ = 1e-4, c₂ = 0.9. Independent of mocap.
+//!
+//! Why not argmin's `LBFGS`: argmin's solvers pull the cost and the gradient synchronously from
+//! inside `next_iter`, while here the [`super::Driver`] evaluates whole batches on the backend
+//! (one line-search trial per start per batch, so a GPU sees them together) and checkpoints the
+//! optimiser between any two batches, bit for bit. Both need the line search as a state machine
+//! the caller steps, which argmin does not expose.
+//!
+//! Starts: start 0 at the centre (x₀ = 0, the bias genes at the home pose, §10), the others at
+//! centre + uniform [−`spread`, `spread`] per gene; all run in lockstep, one trial point each
+//! per batch. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
+//! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
+//! the converged point is infeasible (ρ ≤ 1e12). The hall of fame (driver) keeps the best
+//! genome by the §10 order.
+//!
+//! Stopping: a start converges when φ decreased by less than `tol` (relative) over the last 10
+//! iterations, when ∇φ = 0, or when two line searches in a row fail (20 trials without a
+//! strong-Wolfe point; the first failure restarts from steepest descent). A run ends when every
+//! start has finished or `evals` evaluation-equivalents are spent: nevals + c·ngrads with c the
+//! cost of one gradient in evaluations on the backend (`grad_cost`, measured at start-up when
+//! not given). A batch that does not fit in what is left is not asked for.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::{Generation, Optimizer, Ranking, Request, Value, FEASIBLE};
+use crate::backend::Gradients;
+use crate::error::{Error, Result};
+
+/// L-BFGS parameters (defaults: §13). Missing fields in a TOML table take these defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LbfgsConfig {
+    /// Starts per run (start 0 at the centre, the others uniform around it).
+    pub starts: usize,
+    /// Half-width of the uniform spread of starts 1.., per gene.
+    pub spread: f64,
+    /// Pairs (s, y) kept.
+    pub memory: usize,
+    /// Evaluation-equivalents a run may spend (nevals + c·ngrads).
+    pub evals: usize,
+    /// c: the cost of one gradient in evaluations; measured on the backend when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grad_cost: Option<f64>,
+    /// Relative decrease of φ over 10 iterations below which a start has converged.
+    pub tol: f64,
+    /// Independent runs.
+    pub runs: usize,
+    /// Run r uses seed + r.
+    pub seed: u64,
+}
+
+impl Default for LbfgsConfig {
+    fn default() -> Self {
+        LbfgsConfig {
+            starts: 4,
+            spread: 2.0,
+            memory: 10,
+            evals: 8192,
+            grad_cost: None,
+            tol: 1e-9,
+            runs: 3,
+            seed: 0,
+        }
+    }
+}
+
+impl LbfgsConfig {
+    /// Checks every parameter against the genome length `genes`.
+    pub fn validate(&self, genes: usize) -> Result<()> {
+        crate::io::check_range("starts", self.starts, 1, 10_000)?;
+        crate::io::check_range("memory", self.memory, 1, 1_000)?;
+        crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
+        crate::io::check_range("evals", self.evals, 1, super::MAX_EVALS)?;
+        if !(self.spread.is_finite() && self.spread >= 0.0) {
+            return Err(Error::param(
+                "spread",
+                self.spread,
+                "must be finite and ≥ 0",
+            ));
+        }
+        if !(self.tol.is_finite() && self.tol >= 0.0) {
+            return Err(Error::param("tol", self.tol, "must be finite and ≥ 0"));
+        }
+        if let Some(c) = self.grad_cost {
+            if !(c.is_finite() && c > 0.0 && c <= 1e6) {
+                return Err(Error::param("grad-cost", c, "must be in (0, 1e6]"));
+            }
+        }
+        if genes == 0 {
+            return Err(Error::param("genes", genes, "the genome is empty"));
+        }
+        let l = genes as u128;
+        crate::io::check_memory(
+            &format!("L-BFGS on {genes} genes with {} starts", self.starts),
+            8 * l * self.starts as u128 * (2 * self.memory as u128 + 8),
+        )
+    }
+
+    /// c, the gradient's cost in evaluations (1 until measured).
+    pub fn cost(&self) -> f64 {
+        self.grad_cost.unwrap_or(1.0)
+    }
+}
+
+const C1: f64 = 1e-4;
+const C2: f64 = 0.9;
+const MAX_TRIALS: usize = 20;
+const RHO_START: f64 = 1.0;
+const RHO_MAX: f64 = 1e12;
+const WINDOW: usize = 10;
+
+/// A point with its values and gradients (∇f, ∇G kept apart so φ can change with ρ).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Point {
+    x: Vec<f64>,
+    value: Value,
+    #[serde(with = "crate::io::json_f64::vec")]
+    df: Vec<f64>,
+    #[serde(with = "crate::io::json_f64::vec")]
+    dg: Vec<f64>,
+}
+
+impl Point {
+    fn phi(&self, rho: f64) -> f64 {
+        if rho == 0.0 {
+            self.value.f
+        } else {
+            self.value.f + rho * self.value.g
+        }
+    }
+    fn grad(&self, rho: f64) -> Vec<f64> {
+        self.df
+            .iter()
+            .zip(&self.dg)
+            .map(|(f, g)| if rho == 0.0 { *f } else { f + rho * g })
+            .collect()
+    }
+}
+
+/// A trial step α along d with φ(α) and φ'(α).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct Step {
+    #[serde(with = "crate::io::json_f64")]
+    alpha: f64,
+    #[serde(with = "crate::io::json_f64")]
+    phi: f64,
+    #[serde(with = "crate::io::json_f64")]
+    dphi: f64,
+}
+
+/// The strong-Wolfe line search of one iteration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Search {
+    #[serde(with = "crate::io::json_f64::vec")]
+    d: Vec<f64>,
+    /// α = 0: φ(x) and φ'(0) = ∇φ · d < 0.
+    start: Step,
+    /// The last trial of the bracketing phase (α = 0 before the first).
+    prev: Step,
+    /// Zoom phase: the bracket ends (lo has the lower φ and satisfies Armijo).
+    lo: Option<(Step, Point)>,
+    hi: Option<Step>,
+    /// The step being evaluated now.
+    #[serde(with = "crate::io::json_f64")]
+    alpha: f64,
+    trials: usize,
+}
+
+/// One start's state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Start {
+    /// The accepted iterate (None until the start point is evaluated).
+    at: Option<Point>,
+    #[serde(with = "crate::io::json_f64")]
+    rho: f64,
+    /// (s, y) pairs, oldest first.
+    mem: Vec<(Vec<f64>, Vec<f64>)>,
+    /// φ of the last iterations since the last (re)start, for the convergence test.
+    #[serde(with = "crate::io::json_f64::vec")]
+    history: Vec<f64>,
+    search: Option<Search>,
+    /// The genome to evaluate next (None when finished).
+    trial: Option<Vec<f64>>,
+    failed: usize,
+    iterations: usize,
+}
+
+/// One L-BFGS run: everything needed to continue it exactly (all state is serialisable and a
+/// batch is fully determined by it, so a checkpoint may fall between any two batches).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Lbfgs {
+    cfg: LbfgsConfig,
+    genes: usize,
+    ranking: Ranking,
+    starts: Vec<Start>,
+    nevals: usize,
+    ngrads: usize,
+    /// Starts with a pending trial, in order, as asked.
+    #[serde(default)]
+    asked: Vec<usize>,
+}
+
+impl Lbfgs {
+    /// A fresh run with seed `seed` (starts drawn from it) around `centre` (empty: 0).
+    pub fn new(
+        cfg: LbfgsConfig,
+        genes: usize,
+        seed: u64,
+        ranking: Ranking,
+        centre: &[f64],
+    ) -> Lbfgs {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let base = |i: usize| centre.get(i).copied().unwrap_or(0.0);
+        let rho = match ranking {
+            Ranking::Fitness => 0.0,
+            Ranking::Strict => RHO_START,
+            Ranking::Penalty { rho } => rho,
+        };
+        let starts = (0..cfg.starts)
+            .map(|k| {
+                let x: Vec<f64> = (0..genes)
+                    .map(|i| {
+                        if k == 0 || cfg.spread == 0.0 {
+                            base(i)
+                        } else {
+                            base(i) + rng.random_range(-cfg.spread..=cfg.spread)
+                        }
+                    })
+                    .collect();
+                Start {
+                    at: None,
+                    rho,
+                    mem: Vec::new(),
+                    history: Vec::new(),
+                    search: None,
+                    trial: Some(x),
+                    failed: 0,
+                    iterations: 0,
+                }
+            })
+            .collect();
+        Lbfgs {
+            cfg,
+            genes,
+            ranking,
+            starts,
+            nevals: 0,
+            ngrads: 0,
+            asked: Vec::new(),
+        }
+    }
+
+    /// Evaluation-equivalents spent: nevals + c·ngrads.
+    pub fn spent(&self) -> f64 {
+        self.nevals as f64 + self.cfg.cost() * self.ngrads as f64
+    }
+
+    /// Gradients told so far.
+    pub fn gradients(&self) -> usize {
+        self.ngrads
+    }
+
+    /// Accepted iterations per start.
+    pub fn iterations(&self) -> Vec<usize> {
+        self.starts.iter().map(|s| s.iterations).collect()
+    }
+
+    fn pending(&self) -> Vec<usize> {
+        (0..self.starts.len())
+            .filter(|&k| self.starts[k].trial.is_some())
+            .collect()
+    }
+
+    fn fits(&self, count: usize) -> bool {
+        self.spent() + self.cfg.cost() * count as f64 <= self.cfg.evals as f64 + 1e-9
+    }
+}
+
+impl Optimizer for Lbfgs {
+    fn genes(&self) -> usize {
+        self.genes
+    }
+
+    fn ask(&mut self) -> Result<Request> {
+        let pending = self.pending();
+        let mut genomes = Vec::with_capacity(pending.len() * self.genes);
+        for &k in &pending {
+            genomes.extend_from_slice(self.starts[k].trial.as_ref().expect("pending"));
+        }
+        self.asked = pending;
+        Ok(Request {
+            genomes,
+            gradients: true,
+        })
+    }
+
+    fn tell(
+        &mut self,
+        values: &[Value],
+        gradients: Option<&Gradients>,
+    ) -> Result<Option<Generation>> {
+        let asked = std::mem::take(&mut self.asked);
+        let l = self.genes;
+        let grads = gradients.ok_or_else(|| {
+            Error::param(
+                "gradients",
+                "missing",
+                "L-BFGS needs ∇f and ∇G of every trial",
+            )
+        })?;
+        if values.len() != asked.len() || grads.df.len() != asked.len() * l {
+            return Err(Error::param(
+                "tell",
+                values.len(),
+                format!(
+                    "expected the values and gradients of {} genomes",
+                    asked.len()
+                ),
+            ));
+        }
+        for (i, &k) in asked.iter().enumerate() {
+            let start = &mut self.starts[k];
+            let point = Point {
+                x: start.trial.take().expect("asked"),
+                value: values[i],
+                df: grads.df[i * l..(i + 1) * l].to_vec(),
+                dg: grads.dg[i * l..(i + 1) * l].to_vec(),
+            };
+            start.advance(point, &self.cfg, self.ranking);
+        }
+        self.ngrads += asked.len();
+        if !self.fits(self.pending().len()) {
+            for s in &mut self.starts {
+                s.trial = None;
+            }
+        }
+        Ok(Some(Generation {
+            nevals: 0,
+            ngrads: asked.len(),
+            values: values.to_vec(),
+        }))
+    }
+
+    fn done(&self) -> bool {
+        self.starts.iter().all(|s| s.trial.is_none())
+    }
+}
+
+impl Start {
+    /// Takes the evaluated trial `p` and sets the next trial (or finishes the start).
+    fn advance(&mut self, p: Point, cfg: &LbfgsConfig, ranking: Ranking) {
+        let Some(search) = self.search.take() else {
+            // The start point, or a restart after a ρ increase.
+            self.accept(p, cfg, ranking);
+            return;
+        };
+        self.line_search(search, p, cfg, ranking);
+    }
+
+    /// One step of Algorithms 3.5/3.6 with the trial `p` at `search.alpha`.
+    fn line_search(&mut self, mut s: Search, p: Point, cfg: &LbfgsConfig, ranking: Ranking) {
+        let phi = p.phi(self.rho);
+        let dphi = dot(&p.grad(self.rho), &s.d);
+        let step = Step {
+            alpha: s.alpha,
+            phi: if phi.is_finite() { phi } else { f64::INFINITY },
+            dphi: if dphi.is_finite() { dphi } else { 0.0 },
+        };
+        s.trials += 1;
+        let armijo = step.phi <= s.start.phi + C1 * step.alpha * s.start.dphi;
+        let curvature = step.dphi.abs() <= -C2 * s.start.dphi;
+        match s.hi {
+            None => {
+                // Bracketing.
+                if !armijo || (s.trials > 1 && step.phi >= s.prev.phi) {
+                    s.hi = Some(step);
+                    // lo = the previous trial (α = 0 before the first: the current point).
+                    if s.lo.is_none() {
+                        s.lo = Some((s.prev, self.at.clone().expect("an iterate")));
+                    }
+                } else if curvature {
+                    return self.accept(p, cfg, ranking);
+                } else if step.dphi >= 0.0 {
+                    s.hi = Some(s.prev);
+                    s.lo = Some((step, p));
+                } else {
+                    s.prev = step;
+                    s.lo = Some((step, p));
+                    s.alpha = step.alpha * 2.0;
+                    return self.retry(s, cfg, ranking);
+                }
+            }
+            Some(hi) => {
+                // Zoom.
+                let (lo, _) = s.lo.as_ref().expect("a bracket");
+                let lo = *lo;
+                if !armijo || step.phi >= lo.phi {
+                    s.hi = Some(step);
+                } else {
+                    if curvature {
+                        return self.accept(p, cfg, ranking);
+                    }
+                    if step.dphi * (hi.alpha - lo.alpha) >= 0.0 {
+                        s.hi = Some(lo);
+                    }
+                    s.lo = Some((step, p));
+                }
+            }
+        }
+        let (lo, _) = s.lo.as_ref().expect("a bracket");
+        s.alpha = interpolate(*lo, s.hi.expect("a bracket"));
+        self.retry(s, cfg, ranking)
+    }
+
+    /// Evaluates `s.alpha` next, unless the search has used its trials.
+    fn retry(&mut self, s: Search, cfg: &LbfgsConfig, ranking: Ranking) {
+        if s.trials < MAX_TRIALS && s.alpha.is_finite() && s.alpha > 0.0 {
+            return self.try_step(s);
+        }
+        // Failed: take the bracket's best point when it decreased φ, restart from steepest
+        // descent once; a second failure in a row ends the start.
+        self.failed += 1;
+        self.mem.clear();
+        if let Some((_, p)) =
+            s.lo.filter(|(lo, _)| lo.alpha > 0.0 && lo.phi < s.start.phi)
+        {
+            return self.accept(p, cfg, ranking);
+        }
+        if self.failed >= 2 {
+            self.converged(ranking);
+        } else {
+            self.next_search();
+        }
+    }
+
+    /// Accepts `p` as the new iterate (updating the memory) and starts the next iteration.
+    fn accept(&mut self, p: Point, cfg: &LbfgsConfig, ranking: Ranking) {
+        if let Some(old) = &self.at {
+            let s: Vec<f64> = p.x.iter().zip(&old.x).map(|(a, b)| a - b).collect();
+            let y: Vec<f64> = p
+                .grad(self.rho)
+                .iter()
+                .zip(old.grad(self.rho))
+                .map(|(a, b)| a - b)
+                .collect();
+            let sy = dot(&s, &y);
+            let finite = y.iter().all(|v| v.is_finite());
+            if finite && sy.is_finite() && sy > 1e-12 * norm(&s) * norm(&y) {
+                self.mem.push((s, y));
+                if self.mem.len() > cfg.memory {
+                    self.mem.remove(0);
+                }
+            }
+            self.iterations += 1;
+            self.failed = 0;
+        }
+        let phi = p.phi(self.rho);
+        self.at = Some(p);
+        self.history.push(phi);
+        let n = self.history.len();
+        let stalled = n > WINDOW && {
+            let old = self.history[n - 1 - WINDOW];
+            (old - phi) <= cfg.tol * phi.abs().max(1e-300)
+        };
+        if n > WINDOW + 1 {
+            self.history.remove(0);
+        }
+        if stalled || !phi.is_finite() {
+            return self.converged(ranking);
+        }
+        self.next_search();
+    }
+
+    /// A start has converged: with `strict`, raise ρ while infeasible; otherwise finish.
+    fn converged(&mut self, ranking: Ranking) {
+        let at = self.at.as_ref().expect("an iterate");
+        if ranking == Ranking::Strict && at.value.g > FEASIBLE && self.rho * 10.0 <= RHO_MAX {
+            self.rho *= 10.0;
+            self.mem.clear();
+            self.history = vec![at.phi(self.rho)];
+            self.failed = 0;
+            return self.next_search();
+        }
+        self.finish();
+    }
+
+    fn finish(&mut self) {
+        self.trial = None;
+        self.search = None;
+    }
+
+    /// Evaluates x + α d next.
+    fn try_step(&mut self, s: Search) {
+        let x = &self.at.as_ref().expect("an iterate").x;
+        self.trial = Some(x.iter().zip(&s.d).map(|(x, d)| x + s.alpha * d).collect());
+        self.search = Some(s);
+    }
+
+    /// Sets up the line search along the L-BFGS direction from the current iterate.
+    fn next_search(&mut self) {
+        let at = self.at.as_ref().expect("an iterate");
+        let g = at.grad(self.rho);
+        let gnorm = norm(&g);
+        if gnorm == 0.0 || !gnorm.is_finite() {
+            return self.finish();
+        }
+        let mut d = two_loop(&g, &self.mem);
+        let mut dphi = dot(&g, &d);
+        if !(dphi < 0.0 && dphi.is_finite()) {
+            self.mem.clear();
+            d = g.iter().map(|v| -v).collect();
+            dphi = -gnorm * gnorm;
+        }
+        // Without curvature information the first step moves x by at most 1 per the norm.
+        let alpha = if self.mem.is_empty() {
+            (1.0 / gnorm).min(1.0)
+        } else {
+            1.0
+        };
+        let phi = at.phi(self.rho);
+        let start = Step {
+            alpha: 0.0,
+            phi,
+            dphi,
+        };
+        let search = Search {
+            d,
+            start,
+            prev: start,
+            lo: None,
+            hi: None,
+            alpha,
+            trials: 0,
+        };
+        self.try_step(search);
+    }
+}
+
+/// d = −H ∇ by the two-loop recursion with H₀ = (sᵀy / yᵀy) I (Nocedal & Wright Alg. 7.4).
+fn two_loop(g: &[f64], mem: &[(Vec<f64>, Vec<f64>)]) -> Vec<f64> {
+    let mut q = g.to_vec();
+    let mut alphas = Vec::with_capacity(mem.len());
+    for (s, y) in mem.iter().rev() {
+        let rho = 1.0 / dot(y, s);
+        let a = rho * dot(s, &q);
+        for (qi, yi) in q.iter_mut().zip(y) {
+            *qi -= a * yi;
+        }
+        alphas.push((a, rho));
+    }
+    if let Some((s, y)) = mem.last() {
+        let gamma = dot(s, y) / dot(y, y);
+        for qi in &mut q {
+            *qi *= gamma;
+        }
+    }
+    for ((s, y), (a, rho)) in mem.iter().zip(alphas.into_iter().rev()) {
+        let b = rho * dot(y, &q);
+        for (qi, si) in q.iter_mut().zip(s) {
+            *qi += (a - b) * si;
+        }
+    }
+    q.iter().map(|v| -v).collect()
+}
+
+/// The minimiser of the cubic through the bracket ends (φ and φ'), kept in the inner 80 % of
+/// the bracket; the midpoint when the cubic has none or an end is not finite.
+fn interpolate(lo: Step, hi: Step) -> f64 {
+    let (a, b) = (lo.alpha, hi.alpha);
+    let mid = 0.5 * (a + b);
+    if !(lo.phi.is_finite() && hi.phi.is_finite()) {
+        return mid;
+    }
+    let d1 = lo.dphi + hi.dphi - 3.0 * (lo.phi - hi.phi) / (a - b);
+    let disc = d1 * d1 - lo.dphi * hi.dphi;
+    if !(disc >= 0.0) {
+        return mid;
+    }
+    let d2 = (b - a).signum() * disc.sqrt();
+    let t = b - (b - a) * (hi.dphi + d2 - d1) / (hi.dphi - lo.dphi + 2.0 * d2);
+    let (left, right) = (a.min(b), a.max(b));
+    let margin = 0.1 * (right - left);
+    if t.is_finite() && t >= left + margin && t <= right - margin {
+        t
+    } else {
+        mid
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}

@@ -1,0 +1,250 @@
+//! Contract: the exact gradient of §13 (`Problem::gradient`, f64) returns the reference f and G
+//! (within 1e-12 relative) and gradients that agree with central finite differences of
+//! `Problem::fitness` and of the §10 G within 1e-5 relative in the 2-norm, on real fixtures:
+//! every fitness, both velocity variants, z and xyz angles, the bias, both JL modes, every
+//! §10 kind alone and together at time scales 1 and 2 with and without the floor, and a 7-DOF
+//! arm. Every backend's gradient agrees with `cpu-ref` within 1e-3 relative in norm.
+
+mod common;
+
+use mocap_retarget::backend::{self, BackendKind};
+use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
+use mocap_retarget::mocap::features::AngleMode;
+use mocap_retarget::mocap::FeatureOptions;
+use mocap_retarget::robot::Joint;
+
+/// The first `frames` frames of `p` (keeps finite differences quick).
+fn first_frames(mut p: Problem, frames: usize) -> Problem {
+    let f = &mut p.features;
+    let (n, cols) = (f.markers(), f.angle_columns());
+    f.frames = frames;
+    f.q.truncate(frames * n);
+    f.qd.truncate(frames * n);
+    f.theta.truncate(frames * cols);
+    p
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Central differences of `value` at `w`, step h.
+fn central(w: &[f64], h: f64, value: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    let mut x = w.to_vec();
+    (0..w.len())
+        .map(|i| {
+            x[i] = w[i] + h;
+            let up = value(&x);
+            x[i] = w[i] - h;
+            let down = value(&x);
+            x[i] = w[i];
+            (up - down) / (2.0 * h)
+        })
+        .collect()
+}
+
+fn assert_gradient(exact: &[f64], fd: &[f64], what: &str) {
+    let diff: Vec<f64> = exact.iter().zip(fd).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / norm(fd).max(1e-12);
+    assert!(
+        rel <= 1e-5,
+        "{what}: |exact − fd| / |fd| = {rel:e} (|fd| {:e}, |exact| {:e})",
+        norm(fd),
+        norm(exact)
+    );
+}
+
+/// Checks f, G against the reference and both gradients against finite differences.
+fn check(p: &Problem, w: &[f64], what: &str) {
+    let grad = p.gradient(w, true);
+    let f = p.fitness(w);
+    let g = p.feasibility_of(w).g;
+    assert!(
+        (grad.f - f).abs() <= 1e-12 * f.abs(),
+        "{what}: f {} vs {f}",
+        grad.f
+    );
+    assert!(
+        (grad.g - g).abs() <= 1e-12 * g.abs().max(1e-300),
+        "{what}: G {} vs {g}",
+        grad.g
+    );
+    assert_gradient(&grad.df, &central(w, 1e-6, |x| p.fitness(x)), what);
+    if g > 0.0 {
+        let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
+        assert_gradient(&grad.dg, &fd, &format!("{what} ∇G"));
+    }
+}
+
+fn problem(set: &str, params: FitnessParams, opts: FeatureOptions, frames: usize) -> Problem {
+    first_frames(common::problem("85_02.c3d", set, params, opts), frames)
+}
+
+#[test]
+fn every_fitness_and_velocity_variant_matches_finite_differences() {
+    let kinds = [
+        (FitnessKind::Ejdm, "full20"),
+        (FitnessKind::EjdmJl, "full20"),
+        (FitnessKind::Bcdm, "full7"),
+        (FitnessKind::Euclidean, "arm4"),
+        (FitnessKind::BcdmEuclidean, "arm4"),
+    ];
+    for (kind, set) in kinds {
+        for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
+            let params = FitnessParams {
+                kind,
+                velocity,
+                ..FitnessParams::default()
+            };
+            let p = problem(set, params, FeatureOptions::default(), 120);
+            let w = common::random_genomes(1, p.genes(), 3, -0.8, 0.8);
+            check(&p, &w, &format!("{kind:?} {velocity:?} {set}"));
+        }
+    }
+}
+
+#[test]
+fn limits_angles_xyz_and_the_bias_match_finite_differences() {
+    for mode in [JlMode::Scale, JlMode::Clamp] {
+        let params = FitnessParams {
+            kind: FitnessKind::EjdmJl,
+            jl_mode: mode,
+            velocity: VelocityMode::Kinematic,
+            ..FitnessParams::default()
+        };
+        let p = problem("full7", params, FeatureOptions::default(), 150);
+        // Large weights: many frames beyond the JL range, where the slope is γ or 0.
+        let w = common::random_genomes(1, p.genes(), 5, -2.0, 2.0);
+        let grad = p.gradient(&w, false);
+        assert!(grad.dg.iter().all(|&x| x == 0.0));
+        check(&p, &w, &format!("ejdm-jl {mode:?}"));
+    }
+    let opts = FeatureOptions {
+        angles: AngleMode::Xyz,
+        bias: true,
+        ..FeatureOptions::default()
+    };
+    let p = problem("arm4", FitnessParams::default(), opts, 120);
+    assert_eq!(p.genes(), 6 * (3 * 4 + 1));
+    let w = common::random_genomes(1, p.genes(), 9, -0.5, 0.5);
+    check(&p, &w, "xyz angles + bias");
+}
+
+#[test]
+fn every_feasibility_kind_matches_finite_differences() {
+    let opts = FeatureOptions {
+        bias: true,
+        angle_filter: Some(0.1),
+        ..FeatureOptions::default()
+    };
+    let base = problem("full7", FitnessParams::default(), opts, 200);
+    let mut checked = 0;
+    for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
+        for k in [1.0, 2.0] {
+            for floor in [Some(0.0), Some(0.3), None] {
+                if floor != Some(0.0) && !matches!(kinds, "floor" | "all") {
+                    continue;
+                }
+                let f = FeasibilityParams {
+                    constraints: Constraints::parse(kinds).unwrap(),
+                    time_scale: k,
+                    floor,
+                };
+                let p = base.clone().with_feasibility(f).unwrap();
+                let w = common::random_genomes(1, p.genes(), 21, -4.0, 4.0);
+                let what = format!("{kinds} k {k} floor {floor:?}");
+                check(&p, &w, &what);
+                if floor.is_some() || kinds != "floor" {
+                    assert!(p.feasibility_of(&w).g > 0.0, "{what}: nothing violated");
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 2 * (4 + 2 * 3));
+}
+
+#[test]
+fn a_seven_dof_arm_matches_finite_differences() {
+    let base = problem(
+        "full20",
+        FitnessParams {
+            velocity: VelocityMode::Kinematic,
+            ..FitnessParams::default()
+        },
+        FeatureOptions::default(),
+        100,
+    );
+    let mut robot = base.robot.clone();
+    robot.joints.push(Joint {
+        name: "flange_joint".into(),
+        d: 0.1,
+        a: 0.05,
+        alpha: 0.3,
+        amax: Some(10.0),
+        ..Default::default()
+    });
+    let p = Problem::new(robot, base.features.clone(), base.params).unwrap();
+    assert_eq!(p.dof(), 7);
+    let w = common::random_genomes(1, p.genes(), 13, -0.8, 0.8);
+    check(&p, &w, "7-dof");
+}
+
+/// W = 0 with the bias at the home pose is feasible on the UR5: no violation, so ∇G = 0.
+#[test]
+fn a_feasible_genome_has_a_zero_violation_gradient() {
+    let opts = FeatureOptions {
+        bias: true,
+        ..FeatureOptions::default()
+    };
+    let p = problem("full20", FitnessParams::default(), opts, 100);
+    let centre = mocap_retarget::run::start_centre(&p);
+    let grad = p.gradient(&centre, true);
+    assert_eq!(grad.g, 0.0);
+    assert!(grad.dg.iter().all(|&x| x == 0.0));
+    assert!(norm(&grad.df) > 0.0);
+}
+
+/// Contract: every backend's `gradients` agree with `cpu-ref` within 1e-3 relative in norm, f
+/// within 1e-4 relative and G within 1e-4 relative + 1e-6 absolute.
+#[test]
+fn every_backend_returns_the_reference_gradient() {
+    let base = problem(
+        "full20",
+        FitnessParams::default(),
+        FeatureOptions::default(),
+        300,
+    );
+    let p = base.with_feasibility(FeasibilityParams::default()).unwrap();
+    let count = 5;
+    let genomes = common::random_genomes(count, p.genes(), 17, -0.5, 0.5);
+    let mut want = backend::Gradients::new(count, p.genes());
+    backend::create(BackendKind::CpuRef, &p)
+        .unwrap()
+        .0
+        .gradients(&genomes, true, &mut want)
+        .unwrap();
+    for kind in [BackendKind::Cpu, BackendKind::Gpu] {
+        let (mut eval, _) = backend::create(kind, &p).unwrap();
+        let mut got = backend::Gradients::new(count, p.genes());
+        eval.gradients(&genomes, true, &mut got).unwrap();
+        let tol = common::Tolerance {
+            rel: 1e-4,
+            abs: 1e-6,
+        };
+        common::assert_close(&got.f, &want.f, tol, &format!("{kind:?} f"));
+        common::assert_close(&got.g, &want.g, tol, &format!("{kind:?} G"));
+        let l = p.genes();
+        for i in 0..count {
+            for (a, b, what) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
+                let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
+                let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+                assert!(
+                    norm(&diff) <= 1e-3 * norm(b).max(1e-12),
+                    "{kind:?} {what} of genome {i}"
+                );
+            }
+        }
+    }
+}
