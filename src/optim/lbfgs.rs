@@ -14,8 +14,13 @@
 //! centre + uniform [−`spread`, `spread`] per gene; all run in lockstep, one trial point each
 //! per batch. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
 //! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
-//! the converged point is infeasible (ρ ≤ 1e12). The hall of fame (driver) keeps the best
-//! genome by the §10 order.
+//! the point it converged to is infeasible (ρ ≤ 1e12; before the last ρ "converged" uses
+//! `penalty_tol`, 1e-6). An exterior penalty approaches the feasible set from outside, so under
+//! `strict` each start also restores feasibility whenever it converges infeasible, and once
+//! more when what is left of the budget only pays for that: 12 bisection steps on the segment
+//! from the best feasible point it has seen (start 0 begins at the home pose, which usually
+//! is one) to the infeasible point, keeping the feasible side. The hall of fame (driver) keeps
+//! the best genome by the §10 order.
 //!
 //! Stopping: a start converges when φ decreased by less than `tol` (relative) over the last 10
 //! iterations, when ∇φ = 0, or when two line searches in a row fail (20 trials without a
@@ -49,6 +54,8 @@ pub struct LbfgsConfig {
     pub grad_cost: Option<f64>,
     /// Relative decrease of φ over 10 iterations below which a start has converged.
     pub tol: f64,
+    /// `strict`: the relative decrease below which ρ is raised (the last ρ uses `tol`).
+    pub penalty_tol: f64,
     /// Independent runs.
     pub runs: usize,
     /// Run r uses seed + r.
@@ -64,6 +71,7 @@ impl Default for LbfgsConfig {
             evals: 8192,
             grad_cost: None,
             tol: 1e-9,
+            penalty_tol: 1e-6,
             runs: 3,
             seed: 0,
         }
@@ -84,8 +92,10 @@ impl LbfgsConfig {
                 "must be finite and ≥ 0",
             ));
         }
-        if !(self.tol.is_finite() && self.tol >= 0.0) {
-            return Err(Error::param("tol", self.tol, "must be finite and ≥ 0"));
+        for (name, v) in [("tol", self.tol), ("penalty_tol", self.penalty_tol)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::param(name, v, "must be finite and ≥ 0"));
+            }
         }
         if let Some(c) = self.grad_cost {
             if !(c.is_finite() && c > 0.0 && c <= 1e6) {
@@ -114,6 +124,13 @@ const MAX_TRIALS: usize = 20;
 const RHO_START: f64 = 1.0;
 const RHO_MAX: f64 = 1e12;
 const WINDOW: usize = 10;
+/// Polyak steps of a feasibility restoration, and their overshoot β.
+const POLYAK_STEPS: usize = 8;
+const POLYAK_OVERSHOOT: f64 = 1.5;
+/// Bisection steps of a feasibility restoration (the segment to 2⁻¹² of its length).
+const BISECTION_STEPS: usize = 12;
+/// The most trials one restoration takes.
+const RESTORE_STEPS: usize = POLYAK_STEPS + BISECTION_STEPS;
 
 /// A point with its values and gradients (∇f, ∇G kept apart so φ can change with ρ).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -189,6 +206,31 @@ struct Start {
     trial: Option<Vec<f64>>,
     failed: usize,
     iterations: usize,
+    /// `strict`: the feasible point of lowest f this start has seen (x, f).
+    #[serde(default)]
+    feasible: Option<(Vec<f64>, Value)>,
+    /// `strict`: a feasibility restoration in progress.
+    #[serde(default)]
+    restore: Option<Restore>,
+}
+
+/// Feasibility restoration (`strict`): first up to [`POLYAK_STEPS`] Polyak steps on G alone,
+/// x ← x − β·G/|∇G|²·∇G (β = [`POLYAK_OVERSHOOT`]: the projection onto the linearised
+/// boundary, pushed slightly inside because the hinge violations are zero only there); if that
+/// does not reach G ≤ 1e-9, bisection on t along anchor + t·(target − anchor) between the best
+/// feasible point seen (t = 0) and the last infeasible one (t = 1), keeping the largest feasible
+/// t. Every trial goes to the hall of fame, which keeps the best feasible one.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Restore {
+    /// Polyak steps taken; bisection starts once they are used up.
+    polyak: usize,
+    anchor: Option<Vec<f64>>,
+    target: Vec<f64>,
+    lo: f64,
+    hi: f64,
+    steps: usize,
+    /// Finish the start afterwards (the last ρ, or the budget is nearly spent).
+    then_finish: bool,
 }
 
 /// One L-BFGS run: everything needed to continue it exactly (all state is serialisable and a
@@ -242,6 +284,8 @@ impl Lbfgs {
                     trial: Some(x),
                     failed: 0,
                     iterations: 0,
+                    feasible: None,
+                    restore: None,
                 }
             })
             .collect();
@@ -335,6 +379,18 @@ impl Optimizer for Lbfgs {
             start.advance(point, &self.cfg, self.ranking);
         }
         self.ngrads += asked.len();
+        // `strict`: when what is left only pays for the restorations, restore and finish.
+        if self.ranking == Ranking::Strict {
+            let active = self.pending().len();
+            let left = self.cfg.evals as f64 - self.spent();
+            if left < self.cfg.cost() * (RESTORE_STEPS * active) as f64 {
+                for s in &mut self.starts {
+                    if s.trial.is_some() && s.restore.is_none() {
+                        s.begin_restore(true);
+                    }
+                }
+            }
+        }
         if !self.fits(self.pending().len()) {
             for s in &mut self.starts {
                 s.trial = None;
@@ -355,6 +411,15 @@ impl Optimizer for Lbfgs {
 impl Start {
     /// Takes the evaluated trial `p` and sets the next trial (or finishes the start).
     fn advance(&mut self, p: Point, cfg: &LbfgsConfig, ranking: Ranking) {
+        if ranking == Ranking::Strict
+            && p.value.g <= FEASIBLE
+            && self.feasible.as_ref().is_none_or(|(_, v)| p.value.f < v.f)
+        {
+            self.feasible = Some((p.x.clone(), p.value));
+        }
+        if let Some(r) = self.restore.take() {
+            return self.restore_step(r, &p);
+        }
         let Some(search) = self.search.take() else {
             // The start point, or a restart after a ρ increase.
             self.accept(p, cfg, ranking);
@@ -464,9 +529,14 @@ impl Start {
         self.at = Some(p);
         self.history.push(phi);
         let n = self.history.len();
+        let tol = if ranking == Ranking::Strict && self.rho * 10.0 <= RHO_MAX {
+            cfg.penalty_tol
+        } else {
+            cfg.tol
+        };
         let stalled = n > WINDOW && {
             let old = self.history[n - 1 - WINDOW];
-            (old - phi) <= cfg.tol * phi.abs().max(1e-300)
+            (old - phi) <= tol * phi.abs().max(1e-300)
         };
         if n > WINDOW + 1 {
             self.history.remove(0);
@@ -478,21 +548,97 @@ impl Start {
     }
 
     /// A start has converged: with `strict`, raise ρ while infeasible; otherwise finish.
+    /// A start has converged: with `strict` and an infeasible point, restore feasibility
+    /// towards the best feasible point seen, then raise ρ (×10, up to 1e12); otherwise finish.
     fn converged(&mut self, ranking: Ranking) {
         let at = self.at.as_ref().expect("an iterate");
-        if ranking == Ranking::Strict && at.value.g > FEASIBLE && self.rho * 10.0 <= RHO_MAX {
-            self.rho *= 10.0;
-            self.mem.clear();
-            self.history = vec![at.phi(self.rho)];
-            self.failed = 0;
-            return self.next_search();
+        if ranking == Ranking::Strict && at.value.g > FEASIBLE {
+            let last = self.rho * 10.0 > RHO_MAX;
+            if self.begin_restore(last) {
+                return;
+            }
+            if !last {
+                return self.raise_rho();
+            }
         }
         self.finish();
+    }
+
+    fn raise_rho(&mut self) {
+        let at = self.at.as_ref().expect("an iterate");
+        self.rho *= 10.0;
+        self.mem.clear();
+        self.history = vec![at.phi(self.rho)];
+        self.failed = 0;
+        self.next_search();
+    }
+
+    /// Starts a restoration from the current iterate if it is infeasible; returns whether it
+    /// started.
+    fn begin_restore(&mut self, then_finish: bool) -> bool {
+        let Some(at) = &self.at else {
+            return false;
+        };
+        if at.value.g <= FEASIBLE {
+            return false;
+        }
+        let mut r = Restore {
+            polyak: 0,
+            anchor: self.feasible.as_ref().map(|(x, _)| x.clone()),
+            target: at.x.clone(),
+            lo: 0.0,
+            hi: 1.0,
+            steps: 0,
+            then_finish,
+        };
+        let at = at.clone();
+        self.search = None;
+        self.trial = r.next(&at);
+        if self.trial.is_none() {
+            return false;
+        }
+        self.restore = Some(r);
+        true
+    }
+
+    /// One restoration step with its evaluated trial `p`.
+    fn restore_step(&mut self, mut r: Restore, p: &Point) {
+        if r.polyak < POLYAK_STEPS {
+            r.polyak += 1;
+            if p.value.g <= FEASIBLE {
+                return self.end_restore(r);
+            }
+            r.target = p.x.clone();
+        } else {
+            let t = 0.5 * (r.lo + r.hi);
+            if p.value.g <= FEASIBLE {
+                r.lo = t;
+            } else {
+                r.hi = t;
+            }
+            r.steps += 1;
+        }
+        match r.next(p) {
+            Some(x) => {
+                self.trial = Some(x);
+                self.restore = Some(r);
+            }
+            None => self.end_restore(r),
+        }
+    }
+
+    fn end_restore(&mut self, r: Restore) {
+        if r.then_finish || self.rho * 10.0 > RHO_MAX {
+            self.finish();
+        } else {
+            self.raise_rho();
+        }
     }
 
     fn finish(&mut self) {
         self.trial = None;
         self.search = None;
+        self.restore = None;
     }
 
     /// Evaluates x + α d next.
@@ -539,6 +685,33 @@ impl Start {
             trials: 0,
         };
         self.try_step(search);
+    }
+}
+
+impl Restore {
+    /// The next trial after the infeasible point `p`: a Polyak step from it, or the bisection
+    /// midpoint; None when the restoration is over.
+    fn next(&mut self, p: &Point) -> Option<Vec<f64>> {
+        if self.polyak < POLYAK_STEPS {
+            let gg = dot(&p.dg, &p.dg);
+            if gg > 0.0 && gg.is_finite() && p.value.g.is_finite() {
+                let step = POLYAK_OVERSHOOT * p.value.g / gg;
+                return Some(p.x.iter().zip(&p.dg).map(|(x, d)| x - step * d).collect());
+            }
+            self.polyak = POLYAK_STEPS;
+        }
+        let anchor = self.anchor.as_ref()?;
+        if self.steps >= BISECTION_STEPS {
+            return None;
+        }
+        let t = 0.5 * (self.lo + self.hi);
+        Some(
+            anchor
+                .iter()
+                .zip(&self.target)
+                .map(|(a, b)| a + t * (b - a))
+                .collect(),
+        )
     }
 }
 
