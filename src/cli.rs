@@ -119,6 +119,9 @@ pub enum Command {
     },
     /// Time population evaluations on each backend.
     Bench(BenchArgs),
+    /// Run GA, CMA-ES (sep and full) and L-BFGS on one problem over the same seeds and write
+    /// a table at equal wall time and equal nevals + c·ngrads, with a fitness-vs-time plot (§13).
+    Compare(CompareArgs),
     /// Play an optimised trajectory back in a rapier3d simulation of the arm (§9).
     Playback(PlaybackArgs),
     /// Apply a W found earlier to another take (§11): trajectory, §6 metrics, §10 report and the
@@ -486,6 +489,33 @@ pub struct OptimizeArgs {
     /// Replace an existing results folder (without it, an existing --out is refused).
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    #[command(flatten)]
+    pub features: FeatureArgs,
+    #[command(flatten)]
+    pub fitness: FitnessArgs,
+    /// Seeds per optimiser (0..runs).
+    #[arg(long, default_value_t = 3)]
+    pub runs: usize,
+    /// Budget of CMA-ES and L-BFGS in evaluation-equivalents (the GA's thesis spend).
+    #[arg(long, default_value_t = 8192)]
+    pub evals: usize,
+    #[arg(long, value_parser = choice::<BackendKind>(), default_value = "cpu")]
+    pub backend: BackendKind,
+    /// Output folder (compare.md, compare.json, fitness_time.svg).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// No per-run lines.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Clone, Args)]

@@ -28,6 +28,7 @@ use crate::cli::{
 };
 
 mod bench;
+mod compare;
 mod experiment;
 mod motion;
 mod optimize;
@@ -36,6 +37,7 @@ mod simulate;
 mod trajectory;
 
 use bench::*;
+use compare::*;
 use experiment::*;
 use motion::*;
 use optimize::*;
@@ -111,6 +113,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => synth(frames, markers, fps, seed, &out),
         Command::Bench(args) => bench(&args),
+        Command::Compare(args) => compare(&args),
         Command::Retarget(args) => retarget(&args),
         Command::ExportTrajectory(args) => export_trajectory(&args),
         Command::Playback(args) => {

@@ -410,7 +410,9 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
     optimize_spec(&spec, &options(out.to_path_buf()))?;
     // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
     // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules,
-    // CMA-ES with a small initial step (measured: f ≈ 139, G = 0, against the thesis GA's 193).
+    // L-BFGS on the exact gradient from 4 starts (measured: f ≈ 131, G = 0, against the thesis
+    // GA's 193 and CMA-ES's 139). c is fixed at 5 (about what `cpu` measures) so that the demo
+    // spends the same 1,638 gradients, and finds the same W, on every machine.
     let executable = RunSpec {
         features: FeatureOptions {
             angle_filter: Some(0.1),
@@ -422,9 +424,8 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
             ..Default::default()
         },
         ranking: optim::Ranking::Strict,
-        optimizer: OptimizerConfig::Cmaes(optim::CmaesConfig {
-            sigma0: 0.05,
-            evals: 6000,
+        optimizer: OptimizerConfig::Lbfgs(optim::LbfgsConfig {
+            grad_cost: Some(5.0),
             runs: 1,
             ..Default::default()
         }),
@@ -437,7 +438,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
     if !quiet {
         eprintln!(
             "\ndemo 2/2, an executable mapping: the same, with --bias --angle-filter 0.1 \
-             --time-scale 2 --feasibility strict, CMA-ES σ0 0.05, 6000 evaluations"
+             --time-scale 2 --feasibility strict, L-BFGS, 4 starts, 8192 evaluation-equivalents"
         );
     }
     optimize_spec(&executable, &options(second.clone()))?;

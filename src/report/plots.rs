@@ -113,6 +113,86 @@ pub fn convergence_svg(
     })
 }
 
+/// Best fitness so far against wall time, one line per optimiser (`compare`, §13): each series
+/// is (seconds, best f) points, drawn as steps; a dotted vertical line marks `mark_s` (the GA's
+/// wall time) when given. Log y axis under the same rule as [`convergence_svg`].
+pub fn fitness_time_svg(
+    path: &Path,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+    mark_s: Option<f64>,
+) -> Result<()> {
+    if series.iter().all(|(_, pts)| pts.is_empty()) {
+        return Err(empty(path, "no timed records"));
+    }
+    let t_max = series
+        .iter()
+        .flat_map(|(_, pts)| pts.iter().map(|p| p.0))
+        .chain(mark_s)
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let (lo, hi) = finite_bounds(series.iter().flat_map(|(_, pts)| pts.iter().map(|p| p.1)));
+    let steps: Vec<(String, Vec<f64>, Vec<f64>)> = series
+        .iter()
+        .map(|(label, pts)| {
+            let mut xs = Vec::new();
+            let mut ys = Vec::new();
+            for (i, &(t, f)) in pts.iter().enumerate() {
+                if i > 0 {
+                    xs.push(t);
+                    ys.push(pts[i - 1].1);
+                }
+                xs.push(t);
+                ys.push(f);
+            }
+            (label.clone(), xs, ys)
+        })
+        .collect();
+    let x = 0.0..(t_max * 1.02).max(1e-3);
+    render(path, (960, 600), |root| {
+        if lo > 0.0 && hi / lo > 30.0 {
+            let (y_lo, y_hi) = (lo / 1.3, hi * 1.3);
+            let mut chart = cartesian(root, title, TITLE_SIZE, x, (y_lo..y_hi).log_scale(), 60)?;
+            let desc = "best fitness (log scale, lower is better)";
+            fitness_time_body(&mut chart, &steps, mark_s, desc, (y_lo, y_hi))
+        } else {
+            let y = padded(lo, hi);
+            let (y_lo, y_hi) = (y.start, y.end);
+            let mut chart = cartesian(root, title, TITLE_SIZE, x, y, 60)?;
+            let desc = "best fitness (lower is better)";
+            fitness_time_body(&mut chart, &steps, mark_s, desc, (y_lo, y_hi))
+        }
+    })
+}
+
+type Steps = [(String, Vec<f64>, Vec<f64>)];
+
+fn fitness_time_body<'a, Y>(
+    chart: &mut Chart<'a, Y>,
+    steps: &Steps,
+    mark_s: Option<f64>,
+    y_desc: &str,
+    (y_lo, y_hi): (f64, f64),
+) -> DrawResult
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    mesh(chart, "wall time (s)", y_desc)?;
+    if let Some(t) = mark_s {
+        chart.draw_series(DashedLineSeries::new(
+            vec![(t, y_lo), (t, y_hi)],
+            4,
+            4,
+            LIMIT.stroke_width(1),
+        ))?;
+    }
+    for (i, (label, xs, ys)) in steps.iter().enumerate() {
+        let style = colour(i).stroke_width(3);
+        draw_line(chart, xs, ys, style, Stroke::Solid, Some(label))?;
+    }
+    legend(chart, SeriesLabelPosition::UpperRight)
+}
+
 /// Per-generation statistics of one configuration, averaged over its runs.
 struct Convergence {
     label: String,
