@@ -301,10 +301,14 @@ pub fn optimize(
         });
     }
     let wall_s = started.elapsed().as_secs_f64();
+    // The files record the optimiser as run (L-BFGS: with the c it used).
+    let resolved = RunSpec {
+        optimizer,
+        ..spec.clone()
+    };
     write_results(
         dir.work(),
-        spec,
-        &optimizer,
+        &resolved,
         s,
         backend_desc,
         &results,
@@ -357,7 +361,6 @@ pub fn gradient_cost(eval: &mut dyn Evaluator, p: &Problem, with_g: bool) -> Res
 fn write_results(
     out: &Path,
     spec: &RunSpec,
-    opt: &OptimizerConfig,
     s: &Setup,
     backend_desc: &str,
     results: &[RunResult],
@@ -366,6 +369,7 @@ fn write_results(
 ) -> Result<()> {
     let p = &s.problem;
     let cols = p.columns();
+    let opt = &spec.optimizer;
     let sha = sha256_file(&spec.motion)?;
     RunConfig {
         program: env!("CARGO_PKG_NAME").into(),

@@ -91,7 +91,6 @@ fn logbook(scale: f64) -> Vec<GenRecord> {
                 },
                 std: min * 0.4,
                 ngrads: None,
-                ngrads: None,
                 feasible: None,
                 g_min: None,
             });

@@ -81,6 +81,23 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         times.sort_by(f64::total_cmp);
         let median = times[times.len() / 2];
         medians.push((chosen.name().to_string(), median));
+        // §10 G of the same genomes (feasibility on costs evaluate + violations), and §13's c:
+        // one gradient (f, ∇f) and one with G (f, G, ∇f, ∇G) per genome over one evaluation,
+        // each on a subset (gradients are slower) and scaled per genome.
+        let per_eval = median / pop as f64;
+        let gsub = sub.min(256);
+        let mut gv = vec![0.0; gsub];
+        let t0 = Instant::now();
+        eval.violations(&g[..gsub * genes], &mut gv)?;
+        let g_cost = t0.elapsed().as_secs_f64() / gsub as f64 / per_eval;
+        let dsub = sub.min(32);
+        let mut grads = backend::Gradients::new(dsub, genes);
+        let mut grad_cost = [0.0; 2];
+        for (c, with_g) in grad_cost.iter_mut().zip([false, true]) {
+            let t0 = Instant::now();
+            eval.gradients(&g[..dsub * genes], with_g, &mut grads)?;
+            *c = t0.elapsed().as_secs_f64() / dsub as f64 / per_eval;
+        }
         rows.push(json!({
             "backend": chosen.name(),
             "adapter": eval.describe(),
@@ -92,6 +109,10 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
             "median_s": median,
             "individual_frames_per_s": (pop * frames) as f64 / median,
             "timed_individuals": sub,
+            "feasibility_cost": g_cost,
+            "throughput_feasibility_on_vs_off": 1.0 / (1.0 + g_cost),
+            "grad_cost": grad_cost[0],
+            "grad_cost_with_g": grad_cost[1],
         }));
     }
     let base = |b: &str| medians.iter().find(|(n, _)| n == b).map(|(_, t)| *t);
@@ -118,21 +139,28 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         args.reps
     );
     println!(
-        "{:<8} {:>12} {:>16} {:>10} {:>10}  device",
-        "backend", "median s", "ind-frames/s", "vs ref", "vs cpu"
+        "{:<8} {:>12} {:>16} {:>10} {:>10} {:>8} {:>8} {:>8}  device",
+        "backend", "median s", "ind-frames/s", "vs ref", "vs cpu", "G cost", "c", "c with G"
     );
     for r in &rows {
         let f = |k: &str| r.get(k).and_then(Value::as_f64);
         println!(
-            "{:<8} {:>12.6} {:>16.4e} {:>10} {:>10}  {}",
+            "{:<8} {:>12.6} {:>16.4e} {:>10} {:>10} {:>8.2} {:>8.2} {:>8.2}  {}",
             r["backend"].as_str().unwrap_or(""),
             f("median_s").unwrap_or(f64::NAN),
             f("individual_frames_per_s").unwrap_or(f64::NAN),
             f("speedup_vs_cpu_ref").map_or("-".into(), |v| format!("{v:.1}x")),
             f("speedup_vs_cpu").map_or("-".into(), |v| format!("{v:.2}x")),
+            f("feasibility_cost").unwrap_or(f64::NAN),
+            f("grad_cost").unwrap_or(f64::NAN),
+            f("grad_cost_with_g").unwrap_or(f64::NAN),
             r["adapter"].as_str().unwrap_or("")
         );
     }
+    println!(
+        "G cost: computing the §10 violation G as well, in evaluations (feasibility on runs at \
+         1/(1 + G cost) of the throughput); c: one exact gradient (§13) in evaluations"
+    );
     Ok(())
 }
 

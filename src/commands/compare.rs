@@ -217,7 +217,11 @@ pub(crate) fn compare(args: &CompareArgs) -> Result<()> {
         .collect();
     mocap_retarget::report::plots::fitness_time_svg(
         &work.join("fitness_time.svg"),
-        &format!("best fitness vs wall time, {} {}", s.set.name, p.params.kind.name()),
+        &format!(
+            "best fitness vs wall time, {} {}",
+            s.set.name,
+            p.params.kind.name()
+        ),
         &series,
         Some(t_ga),
     )?;

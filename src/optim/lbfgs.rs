@@ -752,7 +752,7 @@ fn interpolate(lo: Step, hi: Step) -> f64 {
     }
     let d1 = lo.dphi + hi.dphi - 3.0 * (lo.phi - hi.phi) / (a - b);
     let disc = d1 * d1 - lo.dphi * hi.dphi;
-    if !(disc >= 0.0) {
+    if disc.is_nan() || disc < 0.0 {
         return mid;
     }
     let d2 = (b - a).signum() * disc.sqrt();
