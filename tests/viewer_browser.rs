@@ -227,11 +227,26 @@ fn out_dir() -> (Option<tempfile::TempDir>, PathBuf) {
 /// script ran without console output or error and shows frame `start` or a later one.
 fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
     let started = Instant::now();
-    let out = run_chromium(
-        page,
-        &format!("#frame={start}"),
-        &["--virtual-time-budget=3000".into(), "--dump-dom".into()],
-    );
+    // Headless Chromium may not run two animation frames within the virtual-time budget when
+    // the machine is loaded (the page then still says `loading`, with no error): try again,
+    // with a longer budget, up to three times. Errors and other statuses fail at once.
+    let mut attempt = 0;
+    let out = loop {
+        let budget = 3000 * (attempt + 1);
+        let out = run_chromium(
+            page,
+            &format!("#frame={start}"),
+            &[
+                format!("--virtual-time-budget={budget}"),
+                "--dump-dom".into(),
+            ],
+        );
+        let loading = attribute(&out.stdout, "data-viewer-status") == Some("loading");
+        if !(loading && console_lines(&out.stderr).is_empty() && attempt < 2) {
+            break out;
+        }
+        attempt += 1;
+    };
     let console = console_lines(&out.stderr);
     assert!(
         console.is_empty(),
