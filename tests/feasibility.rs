@@ -463,8 +463,8 @@ fn bad_feasibility_options_are_refused_by_name() {
 /// Contract: every backend's G (the `violations` of the Evaluator seam) agrees with
 /// `cpu-ref`'s within 1e-4 relative + 1e-6 absolute — on a fixture, for each constraint kind
 /// alone and all together, at time scales 1 and 2, with and without the floor, and for a 7-DOF
-/// arm. (`cpu` and `gpu` compute G on the host with the same f64 definition for now, so they
-/// agree exactly; the test keeps that true when kernels replace it.)
+/// arm. (`cpu` computes G with its own kernel: f64 limits, f32 capsules in SIMD lanes; `gpu`
+/// on the host with the f64 definition for now.)
 #[test]
 fn every_backend_returns_the_reference_g() {
     use mocap_retarget::backend::{self, BackendKind};
@@ -499,18 +499,21 @@ fn every_backend_returns_the_reference_g() {
     }
     let mut checked = 0;
     for (problem, label) in [(&base, "ur5"), (&seven, "7-dof")] {
-        // Small weights: some genomes are nearly feasible, most violate several kinds.
-        let genomes = common::random_genomes(6, problem.genes(), 11, -0.3, 0.3);
+        // Small weights: some genomes are nearly feasible, most violate several kinds; large
+        // ones: the links cross each other and the floor in many frames.
+        let mut genomes = common::random_genomes(6, problem.genes(), 11, -0.3, 0.3);
+        genomes.extend(common::random_genomes(6, problem.genes(), 12, -1.5, 1.5));
+        let count = genomes.len() / problem.genes();
         for f in &settings {
             let p = problem.clone().with_feasibility(*f).unwrap();
-            let mut want = vec![0.0; 6];
+            let mut want = vec![0.0; count];
             backend::create(BackendKind::CpuRef, &p)
                 .unwrap()
                 .0
                 .violations(&genomes, &mut want)
                 .unwrap();
             for kind in [BackendKind::Cpu, BackendKind::Gpu] {
-                let mut got = vec![0.0; 6];
+                let mut got = vec![0.0; count];
                 let (mut eval, _) = backend::create(kind, &p).unwrap();
                 eval.violations(&genomes, &mut got).unwrap();
                 common::assert_close(
@@ -533,7 +536,7 @@ fn every_backend_returns_the_reference_g() {
         assert!(
             {
                 let p = problem.clone();
-                let mut g = vec![0.0; 6];
+                let mut g = vec![0.0; count];
                 backend::create(BackendKind::CpuRef, &p)
                     .unwrap()
                     .0

@@ -5,6 +5,12 @@
 //!
 //! Precision (§8): per-frame sums are accumulated in f32 (at most 2·M·n terms each), the
 //! block's frames are summed in f32 pairwise, and blocks are summed in f64.
+//!
+//! G (§10, [`genome_violation`]): θ̂ and the position, velocity and acceleration terms in f64
+//! (differences over Δ = k/fps amplify f32 rounding of θ̂ past the 1e-4 parity), the floor and
+//! self-collision terms in f32 lanes with the same forward kinematics as the fitness
+//! ([`block_fk`]), a branch-free closest-points computation, and pairs whose bounding spheres
+//! are apart in a whole block skipped (exactly: they cannot touch).
 
 // The kernels index several fixed-size lanes in lockstep (`a[f]`, `b[f]`, `c[f]`); that is the
 // form LLVM vectorises and the clearest way to read them.
@@ -45,13 +51,14 @@ struct Data {
     jl_mode: JlMode,
     fps: f32,
     angle_mode: AngleMode,
+    feas: Feas,
 }
 
 /// The fast CPU evaluator.
 pub struct Cpu {
     data: Data,
     threads: usize,
-    /// The problem itself, for G (§10) by the f64 definition.
+    /// The problem itself, for the exact gradient (§13, f64 on the host threads for now).
     problem: Problem,
 }
 
@@ -116,6 +123,7 @@ impl Cpu {
                 jl_mode: p.jl_mode,
                 fps: f.fps as f32,
                 angle_mode: f.angle_mode,
+                feas: Feas::new(problem),
             },
             threads: rayon::current_num_threads(),
             problem: problem.clone(),
@@ -128,9 +136,18 @@ impl Evaluator for Cpu {
         format!("cpu (f32, {} threads, {})", self.threads, simd_level())
     }
 
-    /// G by the f64 definition on the host threads (no SIMD kernel for §10 yet).
+    /// G by the kernel of [`genome_violation`], one genome per task.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        super::host_violations(&self.problem, genomes, out, self.threads)
+        let d = &self.data;
+        let genes = d.dof * d.cols;
+        check_shapes(genes, genomes, out)?;
+        out.par_iter_mut()
+            .zip(genomes.par_chunks(genes))
+            .for_each_init(Vec::new, |scratch, (o, w)| {
+                let g = genome_violation(d, &d.feas, w, scratch);
+                *o = if g.is_finite() { g } else { f64::INFINITY };
+            });
+        Ok(())
     }
 
     fn gradients(
@@ -190,6 +207,8 @@ struct Scratch {
     /// Joint positions of the block, `pos[(m * 3 + c)]`; for kinematic velocity the whole
     /// motion, `full[(m * 3 + c) * padded + t]`.
     pos: Vec<Lane>,
+    /// θ̂ of the block, one lane per joint.
+    ang: Vec<Lane>,
     full: Vec<f32>,
 }
 
@@ -205,6 +224,7 @@ impl Scratch {
             wv: vec![0.0; GROUP * d.dof * d.n],
             totals: [0.0; GROUP],
             pos: vec![[0.0; BLOCK]; d.dof * 3],
+            ang: vec![[0.0; BLOCK]; d.dof],
             full,
         }
     }
@@ -369,6 +389,7 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
         wv,
         totals,
         pos,
+        ang,
         full,
     } = s;
     if kinematic {
@@ -377,7 +398,7 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
             "kinematic velocity evaluates one individual at a time"
         );
         for b in (0..d.padded).step_by(BLOCK) {
-            block_positions(d, &w[..genes], b, pos);
+            block_positions(d, &w[..genes], b, ang, pos);
             for (mc, lane) in pos.iter().enumerate() {
                 full[mc * d.padded + b..mc * d.padded + b + BLOCK].copy_from_slice(lane);
             }
@@ -398,7 +419,7 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
                     kinematic_velocity(d, full, m, b, v);
                 }
             } else {
-                block_positions(d, &w[i * genes..(i + 1) * genes], b, pos);
+                block_positions(d, &w[i * genes..(i + 1) * genes], b, ang, pos);
             }
             // 16 frames at a time, so the accumulator, the joint position and the velocity
             // vector stay in registers over the whole marker loop.
@@ -499,48 +520,57 @@ fn pairwise(v: &[f32]) -> f32 {
 }
 
 /// θ̂, joint limits and forward kinematics for the frames [b, b + BLOCK), writing the joint
-/// positions into `pos[m * 3 + c]`. Each step is its own loop over the block's frames so that
-/// every one of them vectorises.
+/// positions into `pos[m * 3 + c]` (`ang`: room for θ̂, one lane per joint). Each step is its
+/// own loop over the block's frames so that every one of them vectorises.
 #[inline(always)]
-fn block_positions(d: &Data, w: &[f32], b: usize, pos: &mut [Lane]) {
+fn block_positions(d: &Data, w: &[f32], b: usize, ang: &mut [Lane], pos: &mut [Lane]) {
+    let limited = d.kind.limited();
+    for (m, am) in ang.iter_mut().enumerate() {
+        am.fill(0.0);
+        for c in 0..d.cols {
+            let wmc = w[m * d.cols + c];
+            let th = lane(&d.theta, c * d.padded + b);
+            for f in 0..BLOCK {
+                am[f] += wmc * th[f];
+            }
+        }
+        let [_, _, _, _, _, lo, hi] = d.dh[m];
+        if limited {
+            match d.jl_mode {
+                JlMode::Scale => {
+                    let g = d.gamma;
+                    for x in am.iter_mut() {
+                        let v = *x;
+                        *x = if v >= hi || v < lo { g * v } else { v };
+                    }
+                }
+                JlMode::Clamp => {
+                    for x in am.iter_mut() {
+                        *x = x.clamp(lo, hi);
+                    }
+                }
+            }
+        }
+    }
+    block_fk(d, ang, pos, None);
+}
+
+/// Forward kinematics of a block: joint angles θ̂_m (after limits) → positions p_m
+/// (`pos[m * 3 + c]`) and, when asked, the z axes of T_m (`axes[m * 3 + c]`).
+#[inline(always)]
+fn block_fk(d: &Data, ang: &[Lane], pos: &mut [Lane], mut axes: Option<&mut [Lane]>) {
     // Rotation R (3×3, row-major) and translation p of T_m, as lanes.
     let mut r: [Lane; 9] = [[0.0; BLOCK]; 9];
     for i in [0, 4, 8] {
         r[i] = [1.0; BLOCK];
     }
     let mut p: [Lane; 3] = [[0.0; BLOCK]; 3];
-    let mut ang: Lane = [0.0; BLOCK];
     let mut st: Lane = [0.0; BLOCK];
     let mut ct: Lane = [0.0; BLOCK];
-    let limited = d.kind.limited();
-    for m in 0..d.dof {
-        ang.fill(0.0);
-        for c in 0..d.cols {
-            let wmc = w[m * d.cols + c];
-            let th = lane(&d.theta, c * d.padded + b);
-            for f in 0..BLOCK {
-                ang[f] += wmc * th[f];
-            }
-        }
-        let [dd, a, sa, ca, off, lo, hi] = d.dh[m];
-        if limited {
-            match d.jl_mode {
-                JlMode::Scale => {
-                    let g = d.gamma;
-                    for x in ang.iter_mut() {
-                        let v = *x;
-                        *x = if v >= hi || v < lo { g * v } else { v };
-                    }
-                }
-                JlMode::Clamp => {
-                    for x in ang.iter_mut() {
-                        *x = x.clamp(lo, hi);
-                    }
-                }
-            }
-        }
+    for (m, am) in ang.iter().enumerate() {
+        let [dd, a, sa, ca, off, _, _] = d.dh[m];
         for f in 0..BLOCK {
-            let (s, c) = sincos(ang[f] + off);
+            let (s, c) = sincos(am[f] + off);
             st[f] = s;
             ct[f] = c;
         }
@@ -559,6 +589,300 @@ fn block_positions(d: &Data, w: &[f32], b: usize, pos: &mut [Lane]) {
         pos[m * 3] = p[0];
         pos[m * 3 + 1] = p[1];
         pos[m * 3 + 2] = p[2];
+        if let Some(z) = axes.as_deref_mut() {
+            z[m * 3] = r[2];
+            z[m * 3 + 1] = r[5];
+            z[m * 3 + 2] = r[8];
+        }
+    }
+}
+
+/// The §10 data of the G kernel: limits, capsules and θ in f64 (velocities and accelerations
+/// are differences of θ̂ over Δ = k/fps and lose too much in f32).
+struct Feas {
+    /// pos, vel, acc, floor, coll: which count in G.
+    mask: [bool; 5],
+    delta: f64,
+    floor: Option<f32>,
+    /// θ in f64, `theta[c * frames + t]`.
+    theta: Vec<f64>,
+    /// Physical limits per joint: lo, hi, vmax, amax.
+    limits: Vec<(f64, f64, f64, Option<f64>)>,
+    /// EJDM-JL range per joint (applied before anything else when the fitness limits).
+    jl: Vec<(f64, f64)>,
+    radius: Vec<f32>,
+    /// Per link: whether its d-leg and a-leg are segments (≥ 1e-6 m, §10).
+    legs: Vec<[bool; 2]>,
+    /// Checked self-collision pairs (j, k).
+    pairs: Vec<(usize, usize)>,
+}
+
+impl Feas {
+    fn new(problem: &Problem) -> Feas {
+        let f = &problem.features;
+        let (t_count, cols) = (f.frames, f.angle_columns());
+        let mut theta = vec![0.0; cols * t_count];
+        for t in 0..t_count {
+            for c in 0..cols {
+                theta[c * t_count + t] = f.theta[t * cols + c];
+            }
+        }
+        let fp = &problem.feasibility;
+        let robot = &problem.robot;
+        Feas {
+            mask: fp.constraints.mask(),
+            delta: fp.time_scale / f.fps,
+            floor: fp.floor.map(|z| z as f32),
+            theta,
+            limits: robot
+                .joints
+                .iter()
+                .map(|j| (j.lo, j.hi, j.vmax, j.amax))
+                .collect(),
+            jl: robot.joints.iter().map(|j| j.jl_range()).collect(),
+            radius: robot.joints.iter().map(|j| j.radius as f32).collect(),
+            legs: robot
+                .joints
+                .iter()
+                .map(|j| [j.d.abs() >= 1e-6, j.a.abs() >= 1e-6])
+                .collect(),
+            pairs: crate::feasibility::Capsules::new(robot).pairs,
+        }
+    }
+}
+
+/// numpy.gradient of `x` (one joint over time) with spacing `delta` into `out`.
+#[inline(always)]
+fn gradient_1d(x: &[f64], delta: f64, out: &mut [f64]) {
+    let n = x.len();
+    if n < 2 {
+        out.fill(0.0);
+        return;
+    }
+    out[0] = (x[1] - x[0]) / delta;
+    out[n - 1] = (x[n - 1] - x[n - 2]) / delta;
+    for t in 1..n - 1 {
+        out[t] = (x[t + 1] - x[t - 1]) / (2.0 * delta);
+    }
+}
+
+/// G of genome `w` (§10): position, velocity and acceleration limits in f64 over whole joint
+/// series, floor and self-collision of the capsules in f32 lanes of [`BLOCK`] frames (the
+/// forward kinematics of the fitness kernel, and a branch-free closest-points computation,
+/// with pairs skipped for a block when their bounding spheres are apart in every frame).
+fn genome_violation(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { violation_avx512(d, fz, w, scratch) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            return unsafe { violation_avx2(d, fz, w, scratch) };
+        }
+    }
+    violation_generic(d, fz, w, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn violation_avx512(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
+    violation_generic(d, fz, w, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn violation_avx2(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
+    violation_generic(d, fz, w, scratch)
+}
+
+#[inline(always)]
+fn violation_generic(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
+    let (t_count, dof, cols) = (d.frames, d.dof, d.cols);
+    scratch.resize(3 * dof * t_count, 0.0);
+    let (ang, rest) = scratch.split_at_mut(dof * t_count);
+    let (vel, acc) = rest.split_at_mut(dof * t_count);
+    ang.fill(0.0);
+    // θ̂ = Wθ by spans of frames, so each span of θ stays in cache over all joints.
+    const SPAN: usize = 512;
+    for t0 in (0..t_count).step_by(SPAN) {
+        let t1 = (t0 + SPAN).min(t_count);
+        for m in 0..dof {
+            let row = &mut ang[m * t_count + t0..m * t_count + t1];
+            for c in 0..cols {
+                let wmc = w[m * cols + c];
+                let th = &fz.theta[c * t_count + t0..c * t_count + t1];
+                for (a, th) in row.iter_mut().zip(th) {
+                    *a = wmc.mul_add(*th, *a);
+                }
+            }
+        }
+    }
+    for m in 0..dof {
+        let row = &mut ang[m * t_count..(m + 1) * t_count];
+        if d.kind.limited() {
+            let (lo, hi) = fz.jl[m];
+            let gamma = d.gamma as f64;
+            for a in row.iter_mut() {
+                *a = crate::fitness::limit(*a, lo, hi, gamma, d.jl_mode);
+            }
+        }
+    }
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fz.mask;
+    let mut total = 0.0;
+    for m in 0..dof {
+        let row = &ang[m * t_count..(m + 1) * t_count];
+        let (lo, hi, vmax, amax) = fz.limits[m];
+        if pos_on {
+            total += row
+                .iter()
+                .map(|&a| (a - hi).max(0.0) + (lo - a).max(0.0))
+                .sum::<f64>();
+        }
+        if vel_on || (acc_on && amax.is_some()) {
+            let v = &mut vel[m * t_count..(m + 1) * t_count];
+            gradient_1d(row, fz.delta, v);
+            if vel_on {
+                total += v.iter().map(|x| (x.abs() - vmax).max(0.0)).sum::<f64>() / vmax;
+            }
+            if let Some(amax) = amax.filter(|_| acc_on) {
+                let a = &mut acc[m * t_count..(m + 1) * t_count];
+                gradient_1d(v, fz.delta, a);
+                total += a.iter().map(|x| (x.abs() - amax).max(0.0)).sum::<f64>() / amax;
+            }
+        }
+    }
+    let floor = fz.floor.filter(|_| floor_on);
+    if floor.is_some() || (coll_on && !fz.pairs.is_empty()) {
+        total += capsule_violations(d, fz, ang, floor, coll_on);
+    }
+    total / t_count as f64
+}
+
+/// Σ over frames of the floor and self-collision violations, in f32 lanes.
+#[inline(always)]
+fn capsule_violations(d: &Data, fz: &Feas, ang: &[f64], floor: Option<f32>, coll: bool) -> f64 {
+    let (t_count, dof) = (d.frames, d.dof);
+    let mut lanes: Vec<Lane> = vec![[0.0; BLOCK]; dof];
+    let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+    let mut axes: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+    // Segment ends per link and leg: [link][leg] → (start, end) as 3 lanes each.
+    let mut ends: Vec<[[[Lane; 3]; 2]; 2]> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
+    let mut total = 0.0f64;
+    for b in (0..t_count).step_by(BLOCK) {
+        let valid = (t_count - b).min(BLOCK);
+        for (m, l) in lanes.iter_mut().enumerate() {
+            for f in 0..BLOCK {
+                l[f] = ang[m * t_count + (b + f).min(t_count - 1)] as f32;
+            }
+        }
+        block_fk(d, &lanes, &mut pos, Some(&mut axes));
+        for i in 0..dof {
+            let dd = d.dh[i][0];
+            for c in 0..3 {
+                let (origin, z) = if i == 0 {
+                    ([0.0; BLOCK], [if c == 2 { 1.0 } else { 0.0 }; BLOCK])
+                } else {
+                    (pos[(i - 1) * 3 + c], axes[(i - 1) * 3 + c])
+                };
+                let mut corner = [0.0; BLOCK];
+                for f in 0..BLOCK {
+                    corner[f] = origin[f] + dd * z[f];
+                }
+                ends[i][0][0][c] = origin;
+                ends[i][0][1][c] = corner;
+                ends[i][1][0][c] = corner;
+                ends[i][1][1][c] = pos[i * 3 + c];
+            }
+        }
+        let mut acc: Lane = [0.0; BLOCK];
+        if let Some(zf) = floor {
+            for i in 1..dof {
+                let r = fz.radius[i];
+                for leg in 0..2 {
+                    if !fz.legs[i][leg] {
+                        continue;
+                    }
+                    let (a, e) = (&ends[i][leg][0][2], &ends[i][leg][1][2]);
+                    for f in 0..BLOCK {
+                        acc[f] += (zf + r - a[f].min(e[f])).max(0.0);
+                    }
+                }
+            }
+        }
+        if coll {
+            for &(j, k) in &fz.pairs {
+                let reach = fz.radius[j] + fz.radius[k];
+                for lj in 0..2 {
+                    for lk in 0..2 {
+                        if fz.legs[j][lj] && fz.legs[k][lk] {
+                            segment_pair(&ends[j][lj], &ends[k][lk], reach, &mut acc);
+                        }
+                    }
+                }
+            }
+        }
+        total += acc[..valid].iter().map(|&x| x as f64).sum::<f64>();
+    }
+    total
+}
+
+/// Adds max(0, reach − dist) per frame for two segments given as (start, end) lanes, unless
+/// their bounding spheres are farther apart than `reach` in every frame of the block.
+#[inline(always)]
+fn segment_pair(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32, acc: &mut Lane) {
+    let mut near = false;
+    for f in 0..BLOCK {
+        let mut gap = 0.0f32;
+        let (mut ls, mut lu) = (0.0f32, 0.0f32);
+        for c in 0..3 {
+            let ms = 0.5 * (s[0][c][f] + s[1][c][f]);
+            let mu = 0.5 * (u[0][c][f] + u[1][c][f]);
+            gap += (ms - mu) * (ms - mu);
+            ls += (s[1][c][f] - s[0][c][f]).powi(2);
+            lu += (u[1][c][f] - u[0][c][f]).powi(2);
+        }
+        let bound = 0.5 * (ls.sqrt() + lu.sqrt()) + reach;
+        near |= gap <= bound * bound * 1.0001;
+    }
+    if !near {
+        return;
+    }
+    for f in 0..BLOCK {
+        let p0 = [s[0][0][f], s[0][1][f], s[0][2][f]];
+        let q0 = [u[0][0][f], u[0][1][f], u[0][2][f]];
+        let d1 = [s[1][0][f] - p0[0], s[1][1][f] - p0[1], s[1][2][f] - p0[2]];
+        let d2 = [u[1][0][f] - q0[0], u[1][1][f] - q0[1], u[1][2][f] - q0[2]];
+        let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
+        let dot = |x: [f32; 3], y: [f32; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+        let (a, e, b) = (dot(d1, d1), dot(d2, d2), dot(d1, d2));
+        let (c, g) = (dot(d1, r), dot(d2, r));
+        let denom = a * e - b * b;
+        // Parallel within f32 precision: s = 0 and t follows (Ericson §5.1.9).
+        let s0 = if denom > 1e-6 * a * e {
+            ((b * g - c * e) / denom).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let t0 = (b * s0 + g) / e;
+        let s_lo = (-c / a).clamp(0.0, 1.0);
+        let s_hi = ((b - c) / a).clamp(0.0, 1.0);
+        let sv = if t0 < 0.0 {
+            s_lo
+        } else if t0 > 1.0 {
+            s_hi
+        } else {
+            s0
+        };
+        let tv = t0.clamp(0.0, 1.0);
+        let v = [
+            r[0] + d1[0] * sv - d2[0] * tv,
+            r[1] + d1[1] * sv - d2[1] * tv,
+            r[2] + d1[2] * sv - d2[2] * tv,
+        ];
+        acc[f] += (reach - dot(v, v).sqrt()).max(0.0);
     }
 }
 

@@ -106,8 +106,8 @@ pub(crate) fn host_gradients(
 }
 
 /// G of each genome by the f64 definition ([`Problem::feasibility_of`]) on up to `threads`
-/// host threads. `cpu-ref` uses it with one thread; `cpu` and `gpu` use it too for now, so
-/// their G equals the reference exactly (a SIMD/WGSL kernel for G is future work).
+/// host threads. `cpu-ref` uses it with one thread, `gpu` with all of them (a WGSL kernel for
+/// G is future work); `cpu` has its own SIMD kernel.
 pub(crate) fn host_violations(
     problem: &Problem,
     genomes: &[f64],

@@ -87,9 +87,15 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         let per_eval = median / pop as f64;
         let gsub = sub.min(256);
         let mut gv = vec![0.0; gsub];
-        let t0 = Instant::now();
         eval.violations(&g[..gsub * genes], &mut gv)?;
-        let g_cost = t0.elapsed().as_secs_f64() / gsub as f64 / per_eval;
+        let mut g_times = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let t0 = Instant::now();
+            eval.violations(&g[..gsub * genes], &mut gv)?;
+            g_times.push(t0.elapsed().as_secs_f64());
+        }
+        g_times.sort_by(f64::total_cmp);
+        let g_cost = g_times[g_times.len() / 2] / gsub as f64 / per_eval;
         let dsub = sub.min(32);
         let mut grads = backend::Gradients::new(dsub, genes);
         let mut grad_cost = [0.0; 2];
