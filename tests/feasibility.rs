@@ -498,7 +498,15 @@ fn every_backend_returns_the_reference_g() {
         }
     }
     let mut checked = 0;
-    for (problem, label) in [(&base, "ur5"), (&seven, "7-dof")] {
+    // EJDM-JL with kinematic velocity: θ̂ is not linear in θ, so `cpu` takes its two-pass path.
+    let jl = {
+        let mut params = base.params;
+        params.kind = mocap_retarget::fitness::FitnessKind::EjdmJl;
+        params.velocity = mocap_retarget::fitness::VelocityMode::Kinematic;
+        mocap_retarget::fitness::Problem::new(base.robot.clone(), base.features.clone(), params)
+            .unwrap()
+    };
+    for (problem, label) in [(&base, "ur5"), (&seven, "7-dof"), (&jl, "ur5 ejdm-jl")] {
         // Small weights: some genomes are nearly feasible, most violate several kinds; large
         // ones: the links cross each other and the floor in many frames.
         let mut genomes = common::random_genomes(6, problem.genes(), 11, -0.3, 0.3);
@@ -516,6 +524,27 @@ fn every_backend_returns_the_reference_g() {
                 let mut got = vec![0.0; count];
                 let (mut eval, _) = backend::create(kind, &p).unwrap();
                 eval.violations(&genomes, &mut got).unwrap();
+                // The one-pass f and G (cpu: the fused kernel) give the same f and G.
+                let (mut f1, mut f2, mut g2) =
+                    (vec![0.0; count], vec![0.0; count], vec![0.0; count]);
+                eval.evaluate(&genomes, &mut f1).unwrap();
+                eval.evaluate_with_violations(&genomes, &mut f2, &mut g2)
+                    .unwrap();
+                assert_eq!(f1, f2, "{label} {kind:?}: f of the one-pass evaluation");
+                common::assert_close(
+                    &g2,
+                    &want,
+                    common::Tolerance {
+                        rel: 1e-4,
+                        abs: 1e-6,
+                    },
+                    &format!(
+                        "{label} {kind:?} one-pass G {:?} k {} floor {:?}",
+                        f.constraints.names(),
+                        f.time_scale,
+                        f.floor
+                    ),
+                );
                 common::assert_close(
                     &got,
                     &want,
@@ -547,5 +576,5 @@ fn every_backend_returns_the_reference_g() {
             "{label}: the genomes violate something"
         );
     }
-    assert_eq!(checked, 2 * 24 * 2);
+    assert_eq!(checked, 3 * 24 * 2);
 }

@@ -52,6 +52,10 @@ struct Data {
     fps: f32,
     angle_mode: AngleMode,
     feas: Feas,
+    /// numpy.gradient of θ over Δ = k/fps (§10) and of that again, `[c * padded + t]`: without
+    /// joint limits θ̂ is linear in θ, so θ̂' = W θ' and θ̂'' = W θ'' in the fused G.
+    dtheta: Vec<f32>,
+    ddtheta: Vec<f32>,
 }
 
 /// The fast CPU evaluator.
@@ -103,6 +107,22 @@ impl Cpu {
                 ]
             })
             .collect();
+        let delta = problem.feasibility.time_scale / f.fps;
+        let mut dtheta = vec![0.0f32; cols * padded];
+        let mut ddtheta = vec![0.0f32; cols * padded];
+        let (mut col, mut d1, mut d2) =
+            (vec![0.0; t_count], vec![0.0; t_count], vec![0.0; t_count]);
+        for c in 0..cols {
+            for (t, x) in col.iter_mut().enumerate() {
+                *x = f.theta[t * cols + c];
+            }
+            gradient_1d(&col, delta, &mut d1);
+            gradient_1d(&d1, delta, &mut d2);
+            for t in 0..padded {
+                dtheta[c * padded + t] = d1[pad(t)] as f32;
+                ddtheta[c * padded + t] = d2[pad(t)] as f32;
+            }
+        }
         let p = &problem.params;
         Ok(Cpu {
             data: Data {
@@ -124,6 +144,8 @@ impl Cpu {
                 fps: f.fps as f32,
                 angle_mode: f.angle_mode,
                 feas: Feas::new(problem),
+                dtheta,
+                ddtheta,
             },
             threads: rayon::current_num_threads(),
             problem: problem.clone(),
@@ -160,21 +182,64 @@ impl Evaluator for Cpu {
     }
 
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        self.run_kernel(genomes, out, None)
+    }
+
+    /// f and G in one pass over the motion when θ̂ is linear in θ (the fused kernel shares
+    /// the forward kinematics); otherwise the fitness kernel, then [`genome_violation`].
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> Result<()> {
+        if self.data.fused_g() {
+            check_shapes(self.data.dof * self.data.cols, genomes, g)?;
+            return self.run_kernel(genomes, f, Some(g));
+        }
+        self.evaluate(genomes, f)?;
+        self.violations(genomes, g)
+    }
+}
+
+impl Cpu {
+    /// The fitness kernel over all genomes, with the fused G into `g` when given.
+    fn run_kernel(&self, genomes: &[f64], out: &mut [f64], g: Option<&mut [f64]>) -> Result<()> {
         let d = &self.data;
         let genes = d.dof * d.cols;
         check_shapes(genes, genomes, out)?;
         let group = if d.kinematic() { 1 } else { GROUP };
-        out.par_chunks_mut(group)
-            .zip(genomes.par_chunks(group * genes))
-            .for_each_init(
-                || Scratch::new(d),
-                |scratch, (o, w)| {
-                    evaluate_group(d, w, o.len(), scratch);
-                    for (o, &f) in o.iter_mut().zip(&scratch.totals) {
-                        *o = if f.is_finite() { f } else { f64::INFINITY };
-                    }
-                },
-            );
+        let clean = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
+        match g {
+            None => out
+                .par_chunks_mut(group)
+                .zip(genomes.par_chunks(group * genes))
+                .for_each_init(
+                    || Scratch::new(d),
+                    |scratch, (o, w)| {
+                        evaluate_group(d, w, o.len(), scratch, false);
+                        for (o, &f) in o.iter_mut().zip(&scratch.totals) {
+                            *o = clean(f);
+                        }
+                    },
+                ),
+            Some(g) => out
+                .par_chunks_mut(group)
+                .zip(g.par_chunks_mut(group))
+                .zip(genomes.par_chunks(group * genes))
+                .for_each_init(
+                    || Scratch::new(d),
+                    |scratch, ((o, gv), w)| {
+                        evaluate_group(d, w, o.len(), scratch, true);
+                        for (o, &f) in o.iter_mut().zip(&scratch.totals) {
+                            *o = clean(f);
+                        }
+                        for (o, &x) in gv.iter_mut().zip(&scratch.g_totals) {
+                            *o = clean(x);
+                        }
+                    },
+                ),
+        }
         Ok(())
     }
 }
@@ -210,6 +275,10 @@ struct Scratch {
     /// θ̂ of the block, one lane per joint.
     ang: Vec<Lane>,
     full: Vec<f32>,
+    /// Fused G (§10): the z axes of T_m, the capsule segment ends, G per member.
+    axes: Vec<Lane>,
+    ends: Vec<Ends>,
+    g_totals: [f64; GROUP],
 }
 
 impl Scratch {
@@ -226,11 +295,20 @@ impl Scratch {
             pos: vec![[0.0; BLOCK]; d.dof * 3],
             ang: vec![[0.0; BLOCK]; d.dof],
             full,
+            axes: vec![[0.0; BLOCK]; d.dof * 3],
+            ends: vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; d.dof],
+            g_totals: [0.0; GROUP],
         }
     }
 }
 
 impl Data {
+    /// Whether G can be computed inside the fitness kernel: θ̂ linear in θ (no EJDM-JL limit)
+    /// and positions computed block by block (not kinematic velocity).
+    fn fused_g(&self) -> bool {
+        !self.kind.limited() && !self.kinematic()
+    }
+
     /// Whether the velocity term uses ṗ from the joint positions over time.
     fn kinematic(&self) -> bool {
         self.kind.weights().uses_velocity() && self.velocity == VelocityMode::Kinematic
@@ -238,7 +316,7 @@ impl Data {
 }
 
 /// Evaluates `k` ≤ GROUP individuals (`w` holds their genomes) into `s.totals[..k]`.
-fn evaluate_group(d: &Data, w: &[f64], k: usize, s: &mut Scratch) {
+fn evaluate_group(d: &Data, w: &[f64], k: usize, s: &mut Scratch, with_g: bool) {
     let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
     for (dst, &src) in s.w.iter_mut().zip(w) {
         *dst = src as f32;
@@ -258,27 +336,27 @@ fn evaluate_group(d: &Data, w: &[f64], k: usize, s: &mut Scratch) {
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { group_avx512(d, s, k) };
+            return unsafe { group_avx512(d, s, k, with_g) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: as above.
-            return unsafe { group_avx2(d, s, k) };
+            return unsafe { group_avx2(d, s, k, with_g) };
         }
     }
-    group_generic::<Exact>(d, s, k)
+    group_generic::<Exact>(d, s, k, with_g)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn group_avx512(d: &Data, s: &mut Scratch, k: usize) {
-    group_generic::<Rsqrt512>(d, s, k)
+unsafe fn group_avx512(d: &Data, s: &mut Scratch, k: usize, with_g: bool) {
+    group_generic::<Rsqrt512>(d, s, k, with_g)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn group_avx2(d: &Data, s: &mut Scratch, k: usize) {
-    group_generic::<Rsqrt256>(d, s, k)
+unsafe fn group_avx2(d: &Data, s: &mut Scratch, k: usize, with_g: bool) {
+    group_generic::<Rsqrt256>(d, s, k, with_g)
 }
 
 /// Adds `w · sqrt(sq[f])` to `acc[f]` for a whole lane: the square roots are the kernel's
@@ -374,7 +452,7 @@ unsafe fn rsqrt256(acc: &mut Chunk, sq: &Chunk, w: f32) {
 }
 
 #[inline(always)]
-fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
+fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_g: bool) {
     let TermWeights {
         d: wd,
         v: wv_on,
@@ -391,14 +469,22 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
         pos,
         ang,
         full,
+        axes,
+        ends,
+        g_totals,
     } = s;
+    debug_assert!(
+        !with_g || d.fused_g(),
+        "fused G needs linear θ̂ and per-block positions"
+    );
+    g_totals.fill(0.0);
     if kinematic {
         debug_assert_eq!(
             k, 1,
             "kinematic velocity evaluates one individual at a time"
         );
         for b in (0..d.padded).step_by(BLOCK) {
-            block_positions(d, &w[..genes], b, ang, pos);
+            block_positions(d, &w[..genes], b, ang, pos, None);
             for (mc, lane) in pos.iter().enumerate() {
                 full[mc * d.padded + b..mc * d.padded + b + BLOCK].copy_from_slice(lane);
             }
@@ -419,7 +505,8 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
                     kinematic_velocity(d, full, m, b, v);
                 }
             } else {
-                block_positions(d, &w[i * genes..(i + 1) * genes], b, ang, pos);
+                let axes = with_g.then_some(&mut axes[..]);
+                block_positions(d, &w[i * genes..(i + 1) * genes], b, ang, pos, axes);
             }
             // 16 frames at a time, so the accumulator, the joint position and the velocity
             // vector stay in registers over the whole marker loop.
@@ -476,11 +563,73 @@ fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize) {
             }
             let valid = (d.frames - b).min(BLOCK);
             totals[i] += pairwise(&acc_block[..valid]) as f64;
+            if with_g {
+                let wi = &w[i * genes..(i + 1) * genes];
+                let g = block_violation(d, wi, b, ang, pos, axes, ends);
+                g_totals[i] += pairwise(&g[..valid]) as f64;
+            }
         }
     }
-    for t in totals[..k].iter_mut() {
+    for t in totals[..k].iter_mut().chain(g_totals[..k].iter_mut()) {
         *t /= d.frames as f64;
     }
+}
+
+/// The §10 violations of block b for genome `w` (f32) from the block's θ̂, positions and axes:
+/// position limits on θ̂, velocity and acceleration from W θ' and W θ'', then the capsules.
+#[inline(always)]
+fn block_violation(
+    d: &Data,
+    w: &[f32],
+    b: usize,
+    ang: &[Lane],
+    pos: &[Lane],
+    axes: &[Lane],
+    ends: &mut [Ends],
+) -> Lane {
+    let fz = &d.feas;
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fz.mask;
+    let mut acc: Lane = [0.0; BLOCK];
+    for m in 0..d.dof {
+        let (lo, hi, vmax, amax) = fz.limits[m];
+        if pos_on {
+            let (lo, hi) = (lo as f32, hi as f32);
+            for f in 0..BLOCK {
+                acc[f] += (ang[m][f] - hi).max(0.0) + (lo - ang[m][f]).max(0.0);
+            }
+        }
+        let amax = amax.filter(|_| acc_on);
+        for (on, limit, series) in [
+            (vel_on, Some(vmax), &d.dtheta),
+            (amax.is_some(), amax, &d.ddtheta),
+        ] {
+            let Some(limit) = limit.filter(|_| on) else {
+                continue;
+            };
+            let mut v: Lane = [0.0; BLOCK];
+            for c in 0..d.cols {
+                let wmc = w[m * d.cols + c];
+                let x = lane(series, c * d.padded + b);
+                for f in 0..BLOCK {
+                    v[f] += wmc * x[f];
+                }
+            }
+            let (limit, inv) = (limit as f32, 1.0 / limit as f32);
+            for f in 0..BLOCK {
+                acc[f] += (v[f].abs() - limit).max(0.0) * inv;
+            }
+        }
+    }
+    block_capsules(
+        d,
+        pos,
+        axes,
+        fz.floor.filter(|_| floor_on),
+        coll_on,
+        ends,
+        &mut acc,
+    );
+    acc
 }
 
 /// Frames per register-resident chunk: one AVX-512 register, two AVX2 ones.
@@ -523,7 +672,14 @@ fn pairwise(v: &[f32]) -> f32 {
 /// positions into `pos[m * 3 + c]` (`ang`: room for θ̂, one lane per joint). Each step is its
 /// own loop over the block's frames so that every one of them vectorises.
 #[inline(always)]
-fn block_positions(d: &Data, w: &[f32], b: usize, ang: &mut [Lane], pos: &mut [Lane]) {
+fn block_positions(
+    d: &Data,
+    w: &[f32],
+    b: usize,
+    ang: &mut [Lane],
+    pos: &mut [Lane],
+    axes: Option<&mut [Lane]>,
+) {
     let limited = d.kind.limited();
     for (m, am) in ang.iter_mut().enumerate() {
         am.fill(0.0);
@@ -552,7 +708,7 @@ fn block_positions(d: &Data, w: &[f32], b: usize, ang: &mut [Lane], pos: &mut [L
             }
         }
     }
-    block_fk(d, ang, pos, None);
+    block_fk(d, ang, pos, axes);
 }
 
 /// Forward kinematics of a block: joint angles θ̂_m (after limits) → positions p_m
@@ -756,20 +912,22 @@ fn violation_generic(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> 
     }
     let floor = fz.floor.filter(|_| floor_on);
     if floor.is_some() || (coll_on && !fz.pairs.is_empty()) {
-        total += capsule_violations(d, fz, ang, floor, coll_on);
+        total += capsule_violations(d, ang, floor, coll_on);
     }
     total / t_count as f64
 }
 
+/// Segment ends of one link: [leg (d, a)][start, end] as 3 lanes.
+type Ends = [[[Lane; 3]; 2]; 2];
+
 /// Σ over frames of the floor and self-collision violations, in f32 lanes.
 #[inline(always)]
-fn capsule_violations(d: &Data, fz: &Feas, ang: &[f64], floor: Option<f32>, coll: bool) -> f64 {
+fn capsule_violations(d: &Data, ang: &[f64], floor: Option<f32>, coll: bool) -> f64 {
     let (t_count, dof) = (d.frames, d.dof);
     let mut lanes: Vec<Lane> = vec![[0.0; BLOCK]; dof];
     let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
     let mut axes: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
-    // Segment ends per link and leg: [link][leg] → (start, end) as 3 lanes each.
-    let mut ends: Vec<[[[Lane; 3]; 2]; 2]> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
+    let mut ends: Vec<Ends> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
     let mut total = 0.0f64;
     for b in (0..t_count).step_by(BLOCK) {
         let valid = (t_count - b).min(BLOCK);
@@ -779,54 +937,75 @@ fn capsule_violations(d: &Data, fz: &Feas, ang: &[f64], floor: Option<f32>, coll
             }
         }
         block_fk(d, &lanes, &mut pos, Some(&mut axes));
-        for i in 0..dof {
-            let dd = d.dh[i][0];
-            for c in 0..3 {
-                let (origin, z) = if i == 0 {
-                    ([0.0; BLOCK], [if c == 2 { 1.0 } else { 0.0 }; BLOCK])
-                } else {
-                    (pos[(i - 1) * 3 + c], axes[(i - 1) * 3 + c])
-                };
-                let mut corner = [0.0; BLOCK];
-                for f in 0..BLOCK {
-                    corner[f] = origin[f] + dd * z[f];
-                }
-                ends[i][0][0][c] = origin;
-                ends[i][0][1][c] = corner;
-                ends[i][1][0][c] = corner;
-                ends[i][1][1][c] = pos[i * 3 + c];
-            }
-        }
         let mut acc: Lane = [0.0; BLOCK];
-        if let Some(zf) = floor {
-            for i in 1..dof {
-                let r = fz.radius[i];
-                for leg in 0..2 {
-                    if !fz.legs[i][leg] {
-                        continue;
-                    }
-                    let (a, e) = (&ends[i][leg][0][2], &ends[i][leg][1][2]);
-                    for f in 0..BLOCK {
-                        acc[f] += (zf + r - a[f].min(e[f])).max(0.0);
-                    }
-                }
-            }
-        }
-        if coll {
-            for &(j, k) in &fz.pairs {
-                let reach = fz.radius[j] + fz.radius[k];
-                for lj in 0..2 {
-                    for lk in 0..2 {
-                        if fz.legs[j][lj] && fz.legs[k][lk] {
-                            segment_pair(&ends[j][lj], &ends[k][lk], reach, &mut acc);
-                        }
-                    }
-                }
-            }
-        }
+        block_capsules(d, &pos, &axes, floor, coll, &mut ends, &mut acc);
         total += acc[..valid].iter().map(|&x| x as f64).sum::<f64>();
     }
     total
+}
+
+/// Adds the floor (`floor`: the plane's height) and self-collision (`coll`) violations of one
+/// block to `acc`, from the joint positions and z axes of T_m (§10 capsules: link i's d-leg
+/// from o_{i−1} along z_{i−1}, then its a-leg to o_i).
+#[inline(always)]
+fn block_capsules(
+    d: &Data,
+    pos: &[Lane],
+    axes: &[Lane],
+    floor: Option<f32>,
+    coll: bool,
+    ends: &mut [Ends],
+    acc: &mut Lane,
+) {
+    let fz = &d.feas;
+    let collide = coll && !fz.pairs.is_empty();
+    if floor.is_none() && !collide {
+        return;
+    }
+    for i in 0..d.dof {
+        let dd = d.dh[i][0];
+        for c in 0..3 {
+            let (origin, z) = if i == 0 {
+                ([0.0; BLOCK], [if c == 2 { 1.0 } else { 0.0 }; BLOCK])
+            } else {
+                (pos[(i - 1) * 3 + c], axes[(i - 1) * 3 + c])
+            };
+            let mut corner = [0.0; BLOCK];
+            for f in 0..BLOCK {
+                corner[f] = origin[f] + dd * z[f];
+            }
+            ends[i][0][0][c] = origin;
+            ends[i][0][1][c] = corner;
+            ends[i][1][0][c] = corner;
+            ends[i][1][1][c] = pos[i * 3 + c];
+        }
+    }
+    if let Some(zf) = floor {
+        for i in 1..d.dof {
+            let r = fz.radius[i];
+            for leg in 0..2 {
+                if !fz.legs[i][leg] {
+                    continue;
+                }
+                let (a, e) = (&ends[i][leg][0][2], &ends[i][leg][1][2]);
+                for f in 0..BLOCK {
+                    acc[f] += (zf + r - a[f].min(e[f])).max(0.0);
+                }
+            }
+        }
+    }
+    if coll {
+        for &(j, k) in &fz.pairs {
+            let reach = fz.radius[j] + fz.radius[k];
+            for lj in 0..2 {
+                for lk in 0..2 {
+                    if fz.legs[j][lj] && fz.legs[k][lk] {
+                        segment_pair(&ends[j][lj], &ends[k][lk], reach, acc);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Adds max(0, reach − dist) per frame for two segments given as (start, end) lanes, unless

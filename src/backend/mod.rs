@@ -27,6 +27,18 @@ pub trait Evaluator {
             "this evaluator does not compute the §10 violation G",
         ))
     }
+    /// f and G of each genome (the values a constrained ranking needs). By default
+    /// [`Evaluator::evaluate`] then [`Evaluator::violations`]; an evaluator that can compute
+    /// both in one pass over the motion overrides it.
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> Result<()> {
+        self.evaluate(genomes, f)?;
+        self.violations(genomes, g)
+    }
     /// f, G and the exact gradients ∇f, ∇G of each genome (§13), into `out` (sized by
     /// [`Gradients::new`] for P genomes). With `with_g` false, G and ∇G are left 0.
     fn gradients(&mut self, genomes: &[f64], with_g: bool, out: &mut Gradients) -> Result<()> {

@@ -81,21 +81,21 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         times.sort_by(f64::total_cmp);
         let median = times[times.len() / 2];
         medians.push((chosen.name().to_string(), median));
-        // §10 G of the same genomes (feasibility on costs evaluate + violations), and §13's c:
+        // §10 G of the same genomes (the extra cost of f and G over f alone), and §13's c:
         // one gradient (f, ∇f) and one with G (f, G, ∇f, ∇G) per genome over one evaluation,
-        // each on a subset (gradients are slower) and scaled per genome.
+        // on a subset (gradients are slower) and scaled per genome.
         let per_eval = median / pop as f64;
-        let gsub = sub.min(256);
-        let mut gv = vec![0.0; gsub];
-        eval.violations(&g[..gsub * genes], &mut gv)?;
+        // Feasibility on: f and G together, as a constrained ranking asks for them.
+        let mut gv = vec![0.0; sub];
+        eval.evaluate_with_violations(g, &mut out, &mut gv)?;
         let mut g_times = Vec::with_capacity(reps);
         for _ in 0..reps {
             let t0 = Instant::now();
-            eval.violations(&g[..gsub * genes], &mut gv)?;
-            g_times.push(t0.elapsed().as_secs_f64());
+            eval.evaluate_with_violations(g, &mut out, &mut gv)?;
+            g_times.push(t0.elapsed().as_secs_f64() * pop as f64 / sub as f64);
         }
         g_times.sort_by(f64::total_cmp);
-        let g_cost = g_times[g_times.len() / 2] / gsub as f64 / per_eval;
+        let g_cost = g_times[g_times.len() / 2] / median - 1.0;
         let dsub = sub.min(32);
         let mut grads = backend::Gradients::new(dsub, genes);
         let mut grad_cost = [0.0; 2];
@@ -164,8 +164,8 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         );
     }
     println!(
-        "G cost: computing the §10 violation G as well, in evaluations (feasibility on runs at \
-         1/(1 + G cost) of the throughput); c: one exact gradient (§13) in evaluations"
+        "G cost: the extra time of f and G together over f alone, in evaluations (feasibility \
+         on runs at 1/(1 + G cost) of the throughput); c: one exact gradient (§13) in evaluations"
     );
     Ok(())
 }

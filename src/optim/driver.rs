@@ -242,9 +242,10 @@ impl Driver {
             g.clone_from(&out.g);
             grads = Some(out);
         } else if count > 0 {
-            eval.evaluate(&request.genomes, &mut f)?;
             if with_g {
-                eval.violations(&request.genomes, &mut g)?;
+                eval.evaluate_with_violations(&request.genomes, &mut f, &mut g)?;
+            } else {
+                eval.evaluate(&request.genomes, &mut f)?;
             }
         }
         let values: Vec<Value> = f.iter().zip(&g).map(|(&f, &g)| Value::new(f, g)).collect();
