@@ -1,12 +1,15 @@
 //! Every WGSL shader parses and validates with naga (all validation flags, no optional
 //! capabilities), without a device: `reduce.wgsl` as it is, and the `frames.wgsl` template
 //! as generated for every fitness function, velocity variant, angle mode, joint-limit mode,
-//! K, W placement and joint count. Each uniform struct's WGSL size equals its `#[repr(C)]`
+//! K, W placement and joint count, and as the §10 violations kernel for every constraint kind,
+//! with and without the floor. Each uniform struct's WGSL size equals its `#[repr(C)]`
 //! bytemuck mirror's, and every file in `shaders/` is covered here.
 
 use mocap_retarget::backend::gpu::shader::{
-    frames_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
+    frames_kernel, violations_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE,
+    REDUCE_WGSL,
 };
+use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, Features};
 use mocap_retarget::robot::{Joint, Robot};
@@ -145,6 +148,47 @@ fn generated_frames_kernels_are_valid() {
         }
     }
     assert!(count > 100);
+}
+
+#[test]
+fn generated_violations_kernels_are_valid() {
+    let mut count = 0;
+    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+        for mode in [AngleMode::Z, AngleMode::Xyz] {
+            for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
+                for floor in [Some(0.0), None] {
+                    let pr = synthetic(robot.clone(), 5, mode, FitnessParams::default())
+                        .with_feasibility(FeasibilityParams {
+                            constraints: Constraints::parse(kinds).unwrap(),
+                            time_scale: 2.0,
+                            floor,
+                        })
+                        .unwrap();
+                    for (individuals, w_in_workgroup) in [(4, true), (1, false)] {
+                        let cfg = KernelConfig {
+                            workgroup_frames: 64,
+                            individuals,
+                            w_in_workgroup,
+                        };
+                        let src = violations_kernel(&pr, &cfg);
+                        let what = format!("{} {kinds} {floor:?} {mode:?} {cfg:?}", robot.name);
+                        assert!(
+                            !src.lines().any(|l| l.trim().starts_with("//#")),
+                            "{what}: placeholder left"
+                        );
+                        let module = validate(&src, &what);
+                        assert_eq!(
+                            struct_size(&module, "Params"),
+                            std::mem::size_of::<FrameParams>(),
+                            "{what}"
+                        );
+                        count += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(count, 2 * 2 * 6 * 2 * 2);
 }
 
 #[test]

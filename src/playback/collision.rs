@@ -57,7 +57,6 @@ impl LinkCapsules {
         let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
         let to_vec = |v: rapier3d::glamx::DVec3| Vector::new(v.x as Real, v.y as Real, v.z as Real);
         let mut capsules = Vec::with_capacity(robot.dof());
-        let mut lengths = Vec::with_capacity(robot.dof());
         for j in &robot.joints {
             let start = dh_origin_of_previous(j);
             let corner = dh_corner(j);
@@ -69,21 +68,9 @@ impl LinkCapsules {
                 }
             }
             capsules.push(caps);
-            lengths.push(j.d.abs() + j.a.abs());
         }
-        let n = robot.dof();
-        let mut pairs = Vec::new();
-        for j in 0..n {
-            for k in j + 2..n {
-                let between: f64 = lengths[j + 1..k].iter().sum();
-                if between > radius[j] + radius[k]
-                    && !capsules[j].is_empty()
-                    && !capsules[k].is_empty()
-                {
-                    pairs.push((j, k));
-                }
-            }
-        }
+        // The same pairs as the §10 violation G checks.
+        let pairs = crate::feasibility::Capsules::new(robot).pairs;
         LinkCapsules {
             radius,
             capsules,

@@ -108,11 +108,24 @@ struct Dispatch {
     y: u32,
 }
 
+/// What a frames kernel computes per frame: the §6 fitness terms, or the §10 violations
+/// (`shader::violations_kernel`; the same dispatch, reduction and read-back give G).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum KernelKind {
+    Fitness,
+    Violations,
+}
+
 /// The GPU evaluator.
 pub struct Gpu {
-    /// The problem itself, for G (§10), computed on the host by the f64 definition (no WGSL
-    /// kernel for it yet).
+    /// The problem itself, for the exact gradient (§13, f64 on the host for now) and G under
+    /// EJDM-JL limits (θ̂ not linear in θ: the f64 definition on the host).
     problem: Problem,
+    /// Which kernel this evaluator runs: the fitness, or the §10 violations.
+    kind: KernelKind,
+    /// The violations kernel's evaluator, built at the first [`Evaluator::violations`].
+    violation_kernel: Option<Box<Gpu>>,
+    options: GpuOptions,
     dev: GpuDevice,
     cfg: KernelConfig,
     frames: usize,
@@ -142,6 +155,15 @@ impl Gpu {
 
     /// The evaluator on a given device (tests pass the software adapter they have).
     pub fn with_device(problem: &Problem, dev: GpuDevice, options: GpuOptions) -> Result<Gpu> {
+        Gpu::build(problem, dev, options, KernelKind::Fitness)
+    }
+
+    fn build(
+        problem: &Problem,
+        dev: GpuDevice,
+        options: GpuOptions,
+        kind: KernelKind,
+    ) -> Result<Gpu> {
         let limits = dev.limits.clone();
         let t_count = problem.frames();
         if t_count == 0 || problem.genes() == 0 {
@@ -195,7 +217,10 @@ impl Gpu {
                  the device's {max_bind}"
             )));
         }
-        let per_frame = (16 * n).max(4 * cols) as u64;
+        let per_frame = match kind {
+            KernelKind::Fitness => (16 * n).max(4 * cols),
+            KernelKind::Violations => 16 * cols,
+        } as u64;
         let stored = (max_bind / per_frame) as usize;
         let span = stored.saturating_sub(2) / wg * wg;
         if span == 0 {
@@ -207,10 +232,13 @@ impl Gpu {
 
         let scope = dev.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = dev.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let segments = upload_segments(&dev.device, problem, span, wg);
+        let segments = upload_segments(&dev.device, problem, span, wg, kind);
         let frames_layout = layout(&dev.device, "frames", &[true, false, true, true, true]);
         let reduce_layout = layout(&dev.device, "reduce", &[true, false]);
-        let source = shader::frames_kernel(problem, &cfg);
+        let source = match kind {
+            KernelKind::Fitness => shader::frames_kernel(problem, &cfg),
+            KernelKind::Violations => shader::violations_kernel(problem, &cfg),
+        };
         let frames_pipeline = pipeline(&dev.device, "frames", &source, &frames_layout);
         let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
         if let Some(e) = pollster::block_on(oom.pop()) {
@@ -241,6 +269,9 @@ impl Gpu {
             buffers: None,
             host: Vec::new(),
             problem: problem.clone(),
+            kind,
+            violation_kernel: None,
+            options,
         })
     }
 
@@ -403,7 +434,24 @@ fn upload_segments(
     problem: &Problem,
     span: usize,
     wg: usize,
+    kind: KernelKind,
 ) -> Vec<Segment> {
+    // The violations kernel reads (θ', θ'', 0, 0) per column in q's place (numpy.gradient of θ
+    // over Δ = k/fps, in f64 before rounding) and no q̇.
+    let derivatives = (kind == KernelKind::Violations).then(|| {
+        let f = &problem.features;
+        let (t_count, cols) = (f.frames, f.angle_columns());
+        let delta = problem.feasibility.time_scale / f.fps;
+        let column =
+            |c: usize| -> Vec<f64> { (0..t_count).map(|t| f.theta[t * cols + c]).collect() };
+        (0..cols)
+            .map(|c| {
+                let d1 = crate::feasibility::gradient(&column(c), 1, delta);
+                let d2 = crate::feasibility::gradient(&d1, 1, delta);
+                (d1, d2)
+            })
+            .collect::<Vec<_>>()
+    });
     let f = &problem.features;
     let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
     let mut out = Vec::new();
@@ -438,14 +486,28 @@ fn upload_segments(
                 usage: wgpu::BufferUsages::STORAGE,
             })
         };
+        let (q, qd) = match &derivatives {
+            None => (upload("q", &vec4(&f.q)), upload("qd", &vec4(&f.qd))),
+            Some(dd) => {
+                let mut v = vec![0.0f32; 4 * cols * len];
+                for (c, (d1, d2)) in dd.iter().enumerate() {
+                    for t in 0..len {
+                        let o = 4 * (c * len + t);
+                        v[o] = d1[base + t] as f32;
+                        v[o + 1] = d2[base + t] as f32;
+                    }
+                }
+                (upload("derivatives", &v), upload("unused", &[0.0f32; 4]))
+            }
+        };
         out.push(Segment {
             first_block: (s0 / wg) as u32,
             blocks: (s1 - s0).div_ceil(wg) as u32,
             base: base as u32,
             len: len as u32,
             theta: upload("theta", &theta),
-            q: upload("q", &vec4(&f.q)),
-            qd: upload("qd", &vec4(&f.qd)),
+            q,
+            qd,
         });
     }
     out
@@ -545,9 +607,29 @@ impl Evaluator for Gpu {
         )
     }
 
+    /// G by the violations kernel (built on first use); under EJDM-JL limits, where θ̂ is not
+    /// linear in θ, by the f64 definition on the host threads.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        super::host_violations(&self.problem, genomes, out, threads)
+        if self.kind == KernelKind::Violations {
+            return self.evaluate(genomes, out);
+        }
+        if self.problem.params.kind.limited() {
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            return super::host_violations(&self.problem, genomes, out, threads);
+        }
+        if self.violation_kernel.is_none() {
+            let inner = Gpu::build(
+                &self.problem,
+                self.dev.clone(),
+                self.options,
+                KernelKind::Violations,
+            )?;
+            self.violation_kernel = Some(Box::new(inner));
+        }
+        self.violation_kernel
+            .as_mut()
+            .expect("just built")
+            .evaluate(genomes, out)
     }
 
     fn gradients(

@@ -185,14 +185,17 @@ impl Sym {
 /// `fn fk(x0: f32, …) -> array<vec3<f32>, M>`: joint limits (EJDM-JL), offsets, then the
 /// standard DH chain A_i = Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(α_i),
 /// returning p_1 … p_M (§6).
-fn fk_function(problem: &Problem) -> String {
+fn fk_function(problem: &Problem, corners: bool) -> String {
     let joints = &problem.robot.joints;
     let m_count = joints.len();
     let args: Vec<String> = (0..m_count).map(|m| format!("x{m}: f32")).collect();
+    let outputs = if corners { 2 * m_count } else { m_count };
     let mut code = format!(
-        "fn fk({}) -> array<vec3<f32>, {m_count}> {{\n",
+        "fn fk({}) -> array<vec3<f32>, {outputs}> {{\n",
         args.join(", ")
     );
+    // With `corners`: also c_i = o_{i−1} + d_i z_{i−1}, the corner of link i's capsule legs (§10).
+    let mut corner_outs = Vec::new();
     let p = &problem.params;
     let mut r: [[Sym; 3]; 3] = Default::default();
     for (i, row) in r.iter_mut().enumerate() {
@@ -228,6 +231,12 @@ fn fk_function(problem: &Problem) -> String {
             [Sym::default(), Sym::constant(sa), Sym::constant(ca)],
         ];
         let tr = [Sym::var(j.a, &c), Sym::var(j.a, &s), Sym::constant(j.d)];
+        if corners {
+            let cv: Vec<String> = (0..3)
+                .map(|i| pos[i].clone().add(r[i][2].mul(&Sym::constant(j.d))).expr())
+                .collect();
+            corner_outs.push(format!("vec3<f32>({}, {}, {})", cv[0], cv[1], cv[2]));
+        }
         let mut new_pos: [Sym; 3] = Default::default();
         for (i, np) in new_pos.iter_mut().enumerate() {
             let mut acc = pos[i].clone();
@@ -260,9 +269,10 @@ fn fk_function(problem: &Problem) -> String {
             pos[2].expr()
         ));
     }
+    outs.extend(corner_outs);
     let _ = writeln!(
         code,
-        "    return array<vec3<f32>, {m_count}>(\n        {}\n    );\n}}",
+        "    return array<vec3<f32>, {outputs}>(\n        {}\n    );\n}}",
         outs.join(",\n        ")
     );
     code
@@ -279,8 +289,6 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let l_genes = problem.genes();
     let k_count = cfg.individuals as usize;
     let wg = cfg.workgroup_frames as usize;
-    let t_count = problem.frames();
-    let blocks = t_count.div_ceil(wg);
     let params = &problem.params;
     let TermWeights {
         d: wd,
@@ -296,47 +304,9 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let xyz = problem.features.angle_mode == AngleMode::Xyz;
     let wv_len = separate_wv(problem);
 
-    let constants = format!(
-        "const T: u32 = {t_count}u;\nconst N: u32 = {n}u;\nconst COLS: u32 = {cols}u;\n\
-         const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst K: u32 = {k_count}u;\n\
-         const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst FPS: f32 = {};",
-        lit(problem.features.fps)
-    );
-
-    let mut workgroup = String::new();
-    let mut load = String::new();
-    if cfg.w_in_workgroup {
-        let _ = writeln!(
-            workgroup,
-            "// W of the workgroup's K individuals, [k * L + m * COLS + c].\n\
-             var<workgroup> w: array<f32, K * L>;"
-        );
-        let _ = writeln!(
-            load,
-            "    for (var x = l; x < K * L; x += WG) {{\n        w[x] = genomes[i0 * L + x];\n    }}\n    workgroupBarrier();"
-        );
-        if wv_len > 0 {
-            let _ = writeln!(
-                workgroup,
-                "// Per-marker velocity weights W'_mj = W_m,3j + W_m,3j+1 + W_m,3j+2, [k * M * N + m * N + j].\n\
-                 var<workgroup> wv: array<f32, K * M * N>;"
-            );
-            let _ = writeln!(
-                load,
-                "    for (var x = l; x < K * M * N; x += WG) {{\n        let k = x / (M * N);\n        \
-                 let mj = x % (M * N);\n        let base = k * L + (mj / N) * COLS + 3u * (mj % N);\n        \
-                 wv[x] = w[base] + w[base + 1u] + w[base + 2u];\n    }}\n    workgroupBarrier();"
-            );
-        }
-    }
+    let (constants, workgroup, load) = preamble(problem, cfg, wv_len);
     // Expressions for W_k[idx] and W'_k[m][j] (idx and j are WGSL expressions).
-    let w_at = |k: usize, idx: &str| {
-        if cfg.w_in_workgroup {
-            format!("w[{}u + {idx}]", k * l_genes)
-        } else {
-            format!("genomes[(i0 + {k}u) * L + {idx}]")
-        }
-    };
+    let w_at = |k: usize, idx: &str| w_expr(cfg, l_genes, k, idx);
     let wv_at = |k: usize, m: usize, j: &str| {
         if !xyz {
             w_at(k, &format!("{}u + {j}", m * cols))
@@ -483,20 +453,247 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         );
     }
 
-    let mut out = String::with_capacity(FRAMES_TEMPLATE.len() + body.len() + 4096);
+    fill_template(
+        &constants,
+        &workgroup,
+        &fk_function(problem, false),
+        &load,
+        &body,
+    )
+}
+
+/// The template with its generated parts.
+fn fill_template(constants: &str, workgroup: &str, fk: &str, load: &str, body: &str) -> String {
+    let mut out = String::with_capacity(FRAMES_TEMPLATE.len() + body.len() + fk.len() + 4096);
     for line in FRAMES_TEMPLATE.lines() {
         match line.trim_end() {
-            "//#CONSTANTS" => out.push_str(&constants),
-            "//#WORKGROUP" => out.push_str(&workgroup),
-            "//#FK" => out.push_str(&fk_function(problem)),
-            "//#LOAD_W" => out.push_str(&load),
-            "//#BODY" => out.push_str(&body),
+            "//#CONSTANTS" => out.push_str(constants),
+            "//#WORKGROUP" => out.push_str(workgroup),
+            "//#FK" => out.push_str(fk),
+            "//#LOAD_W" => out.push_str(load),
+            "//#BODY" => out.push_str(body),
             _ => out.push_str(line),
         }
         out.push('\n');
     }
     out
 }
+
+/// W_k[idx] as a WGSL expression (workgroup copy or the genome buffer).
+fn w_expr(cfg: &KernelConfig, l_genes: usize, k: usize, idx: &str) -> String {
+    if cfg.w_in_workgroup {
+        format!("w[{}u + {idx}]", k * l_genes)
+    } else {
+        format!("genomes[(i0 + {k}u) * L + {idx}]")
+    }
+}
+
+/// The constants, the workgroup declarations and the W-loading code of a frames kernel
+/// (`wv_len` > 0: also the per-marker velocity weights of xyz angles).
+fn preamble(problem: &Problem, cfg: &KernelConfig, wv_len: usize) -> (String, String, String) {
+    let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
+    let l_genes = problem.genes();
+    let k_count = cfg.individuals as usize;
+    let wg = cfg.workgroup_frames as usize;
+    let t_count = problem.frames();
+    let blocks = t_count.div_ceil(wg);
+    let constants = format!(
+        "const T: u32 = {t_count}u;\nconst N: u32 = {n}u;\nconst COLS: u32 = {cols}u;\n\
+         const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst K: u32 = {k_count}u;\n\
+         const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst FPS: f32 = {};",
+        lit(problem.features.fps)
+    );
+
+    let mut workgroup = String::new();
+    let mut load = String::new();
+    if cfg.w_in_workgroup {
+        let _ = writeln!(
+            workgroup,
+            "// W of the workgroup's K individuals, [k * L + m * COLS + c].\n\
+             var<workgroup> w: array<f32, K * L>;"
+        );
+        let _ = writeln!(
+            load,
+            "    for (var x = l; x < K * L; x += WG) {{\n        w[x] = genomes[i0 * L + x];\n    }}\n    workgroupBarrier();"
+        );
+        if wv_len > 0 {
+            let _ = writeln!(
+                workgroup,
+                "// Per-marker velocity weights W'_mj = W_m,3j + W_m,3j+1 + W_m,3j+2, [k * M * N + m * N + j].\n\
+                 var<workgroup> wv: array<f32, K * M * N>;"
+            );
+            let _ = writeln!(
+                load,
+                "    for (var x = l; x < K * M * N; x += WG) {{\n        let k = x / (M * N);\n        \
+                 let mj = x % (M * N);\n        let base = k * L + (mj / N) * COLS + 3u * (mj % N);\n        \
+                 wv[x] = w[base] + w[base + 1u] + w[base + 2u];\n    }}\n    workgroupBarrier();"
+            );
+        }
+    }
+    (constants, workgroup, load)
+}
+
+/// The §10 violations kernel for `problem` (θ̂ linear in θ: no EJDM-JL limit): the same
+/// template, bindings and reduction as [`frames_kernel`], with binding 4 (`q`) holding
+/// (θ', θ'', 0, 0) per angle column, `[c * seg_len + t]` — numpy.gradient of θ over Δ = k/fps
+/// and of that again, so θ̂' = W θ' and θ̂'' = W θ'' — and binding 5 unused. Per frame and
+/// individual it writes g_pos + g_vel + g_acc + g_floor + g_coll (the kinds that count) into
+/// the reduction, so the evaluator's sum / T is G. Capsules as in §10: link i's d-leg from
+/// o_{i−1} to the corner c_i, its a-leg from c_i to o_i, legs under 1e-6 m dropped.
+pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
+    assert!(
+        !problem.params.kind.limited(),
+        "the violations kernel needs θ̂ linear in θ"
+    );
+    let (m_count, cols) = (problem.dof(), problem.columns());
+    let l_genes = problem.genes();
+    let k_count = cfg.individuals as usize;
+    let wg = cfg.workgroup_frames as usize;
+    let (constants, workgroup, load) = preamble(problem, cfg, 0);
+    let fp = &problem.feasibility;
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
+    let joints = &problem.robot.joints;
+    let capsules = crate::feasibility::Capsules::new(&problem.robot);
+    let legs: Vec<[bool; 2]> = joints
+        .iter()
+        .map(|j| [j.d.abs() >= 1e-6, j.a.abs() >= 1e-6])
+        .collect();
+    let mut b = String::new();
+    for k in 0..k_count {
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "    var a{k}_{m} = 0.0;\n    var v{k}_{m} = 0.0;\n    var c{k}_{m} = 0.0;"
+            );
+        }
+    }
+    let _ = writeln!(
+        b,
+        "    for (var c = 0u; c < COLS; c++) {{\n        let th = theta[c * sl + lt];\n        \
+         let dd = q[c * sl + lt];"
+    );
+    for k in 0..k_count {
+        for m in 0..m_count {
+            let w = w_expr(cfg, l_genes, k, &format!("{}u + c", m * cols));
+            let _ = writeln!(
+                b,
+                "        let w{k}_{m} = {w};\n        a{k}_{m} += w{k}_{m} * th;\n        \
+                 v{k}_{m} += w{k}_{m} * dd.x;\n        c{k}_{m} += w{k}_{m} * dd.y;"
+            );
+        }
+    }
+    let _ = writeln!(b, "    }}");
+    for k in 0..k_count {
+        let _ = writeln!(b, "    var g{k} = 0.0;");
+        for (m, j) in joints.iter().enumerate() {
+            if pos_on {
+                let _ = writeln!(
+                    b,
+                    "    g{k} += max(0.0, a{k}_{m} - {}) + max(0.0, {} - a{k}_{m});",
+                    lit(j.hi),
+                    lit(j.lo)
+                );
+            }
+            if vel_on {
+                let _ = writeln!(
+                    b,
+                    "    g{k} += max(0.0, abs(v{k}_{m}) - {}) * {};",
+                    lit(j.vmax),
+                    lit(1.0 / j.vmax)
+                );
+            }
+            if let Some(amax) = j.amax.filter(|_| acc_on) {
+                let _ = writeln!(
+                    b,
+                    "    g{k} += max(0.0, abs(c{k}_{m}) - {}) * {};",
+                    lit(amax),
+                    lit(1.0 / amax)
+                );
+            }
+        }
+        let floor = fp.floor.filter(|_| floor_on);
+        let collide = coll_on && !capsules.pairs.is_empty();
+        if floor.is_some() || collide {
+            let args: Vec<String> = (0..m_count).map(|m| format!("a{k}_{m}")).collect();
+            let _ = writeln!(b, "    let P{k} = fk({});", args.join(", "));
+            // Leg ends of link i: d-leg o_{i−1} → c_i, a-leg c_i → o_i.
+            let origin = |i: usize| {
+                if i == 0 {
+                    "vec3<f32>(0.0)".to_string()
+                } else {
+                    format!("P{k}[{}]", i - 1)
+                }
+            };
+            let leg = |i: usize, l: usize| -> (String, String) {
+                let corner = format!("P{k}[{}]", m_count + i);
+                if l == 0 {
+                    (origin(i), corner)
+                } else {
+                    (corner, format!("P{k}[{i}]"))
+                }
+            };
+            if let Some(zf) = floor {
+                for (i, lg) in legs.iter().enumerate().skip(1) {
+                    for l in 0..2 {
+                        if lg[l] {
+                            let (a, e) = leg(i, l);
+                            let _ = writeln!(
+                                b,
+                                "    g{k} += max(0.0, {} - min(({a}).z, ({e}).z));",
+                                lit(zf + joints[i].radius)
+                            );
+                        }
+                    }
+                }
+            }
+            if collide {
+                for &(j, kk) in &capsules.pairs {
+                    let reach = lit(joints[j].radius + joints[kk].radius);
+                    for lj in 0..2 {
+                        for lk in 0..2 {
+                            if legs[j][lj] && legs[kk][lk] {
+                                let (a0, a1) = leg(j, lj);
+                                let (b0, b1) = leg(kk, lk);
+                                let _ = writeln!(
+                                    b,
+                                    "    g{k} += max(0.0, {reach} - segment_distance({a0}, {a1}, {b0}, {b1}));"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let _ = writeln!(b, "    red[{}u + l] = select(0.0, g{k}, t < T);", k * wg);
+    }
+    let fk = format!("{}\n{SEGMENT_DISTANCE}", fk_function(problem, true));
+    fill_template(&constants, &workgroup, &fk, &load, &b)
+}
+
+/// Closest distance of segments p0–p1 and q0–q1 (Ericson §5.1.9), as the cpu kernel computes
+/// it: both segments non-degenerate (legs under 1e-6 m are dropped), near-parallel (within f32
+/// precision) ones take s = 0.
+const SEGMENT_DISTANCE: &str =
+    "fn segment_distance(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> f32 {
+    let d1 = p1 - p0;
+    let d2 = q1 - q0;
+    let r = p0 - q0;
+    let a = dot(d1, d1);
+    let e = dot(d2, d2);
+    let b = dot(d1, d2);
+    let c = dot(d1, r);
+    let f = dot(d2, r);
+    let denom = a * e - b * b;
+    let s0 = select(0.0, clamp((b * f - c * e) / denom, 0.0, 1.0), denom > 1e-6 * a * e);
+    let t0 = (b * s0 + f) / e;
+    let s_lo = clamp(-c / a, 0.0, 1.0);
+    let s_hi = clamp((b - c) / a, 0.0, 1.0);
+    let s = select(select(s0, s_hi, t0 > 1.0), s_lo, t0 < 0.0);
+    let t = clamp(t0, 0.0, 1.0);
+    let v = r + d1 * s - d2 * t;
+    return sqrt(dot(v, v));
+}
+";
 
 #[cfg(test)]
 mod tests {
