@@ -634,8 +634,8 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
             };
             if let Some(zf) = floor {
                 for (i, lg) in legs.iter().enumerate().skip(1) {
-                    for l in 0..2 {
-                        if lg[l] {
+                    for (l, &present) in lg.iter().enumerate() {
+                        if present {
                             let (a, e) = leg(i, l);
                             let _ = writeln!(
                                 b,
