@@ -140,7 +140,9 @@ fn solves_an_ill_conditioned_quadratic_and_rosenbrock() {
             assert!(r.best_fitness < target, "{name}: {}", r.best_fitness);
             let grads: usize = r.logbook.iter().map(|g| g.ngrads.unwrap()).sum();
             assert!(grads > 10 && grads < 5000, "{name}: {grads} gradients");
-            assert!(r.logbook.iter().all(|g| g.nevals == 0));
+            // Generation 0 is the screen (evaluations only), every later one gradients only.
+            assert_eq!(r.logbook[0].nevals, 1024.min(20_000 / 8));
+            assert!(r.logbook[1..].iter().all(|g| g.nevals == 0));
         }
     }
 }
@@ -157,11 +159,21 @@ fn never_spends_more_than_the_budget_and_is_reproducible() {
         let a = run(&c, &mut fun, Ranking::Fitness);
         for r in &a {
             let grads: usize = r.logbook.iter().map(|g| g.ngrads.unwrap()).sum();
+            let nevals: usize = r.logbook.iter().map(|g| g.nevals).sum();
+            // The screen takes at most an eighth of the budget (none when that is < 2 starts).
             assert!(
-                grads as f64 * 2.0 <= evals as f64,
-                "{grads} gradients × c 2 > {evals}"
+                nevals <= evals / 8,
+                "{nevals} screening evaluations of {evals}"
             );
-            assert!(grads as f64 * 2.0 > evals as f64 - 2.0 * 2.0 * 2.0 - 1e-9);
+            let spent = nevals as f64 + grads as f64 * 2.0;
+            assert!(
+                spent <= evals as f64,
+                "{nevals} + {grads} gradients × c 2 > {evals}"
+            );
+            assert!(
+                spent > evals as f64 - 2.0 * 2.0 * 2.0 - 1e-9,
+                "{spent} of {evals}"
+            );
         }
         let b = run(&c, &mut fun, Ranking::Fitness);
         for (x, y) in a.iter().zip(&b) {

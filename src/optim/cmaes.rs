@@ -606,7 +606,7 @@ impl Optimizer for Cmaes {
         }
         Ok(Some(Generation {
             nevals: lambda,
-            ngrads: 0,
+            ngrads: None,
             values,
         }))
     }

@@ -261,9 +261,7 @@ impl Driver {
         };
         let f: Vec<f64> = generation.values.iter().map(|v| v.f).collect();
         let mut record = stats(progress.run, progress.logbook.len(), generation.nevals, &f);
-        if request.gradients {
-            record.ngrads = Some(generation.ngrads);
-        }
+        record.ngrads = generation.ngrads;
         if self.ranking != Ranking::Fitness {
             let vs = &generation.values;
             record.feasible = Some(vs.iter().filter(|v| v.g <= FEASIBLE).count());
@@ -273,7 +271,7 @@ impl Driver {
         obs.generation(
             &record,
             progress.best_value.f,
-            (generation.nevals + generation.ngrads) as f64 / secs,
+            (generation.nevals + generation.ngrads.unwrap_or(0)) as f64 / secs,
         );
         progress.logbook.push(record);
         Ok(true)

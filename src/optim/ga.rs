@@ -297,7 +297,7 @@ impl Optimizer for Ga {
         self.gen += 1;
         Ok(Some(Generation {
             nevals: changed.len(),
-            ngrads: 0,
+            ngrads: None,
             values: self.values.clone(),
         }))
     }

@@ -11,8 +11,10 @@
 //! the caller steps, which argmin does not expose.
 //!
 //! Starts: start 0 at the centre (x₀ = 0, the bias genes at the home pose, §10), the others at
-//! centre + uniform [−`spread`, `spread`] per gene; all run in lockstep, one trial point each
-//! per batch. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
+//! centre + uniform [−`spread`, `spread`] per gene — by default the best `starts − 1` of
+//! `screen` (1,024) such genomes, evaluated first in one batch without gradients (on small,
+//! multimodal problems such as arm2 a random start often lies in a poor basin; the screen
+//! costs 1,024 of the 8,192 evaluations); all run in lockstep, one trial point each per batch. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
 //! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
 //! the point it converged to is infeasible (ρ ≤ 1e12; before the last ρ "converged" uses
 //! `penalty_tol`, 1e-6). An exterior penalty approaches the feasible set from outside, so under
@@ -45,6 +47,10 @@ pub struct LbfgsConfig {
     pub starts: usize,
     /// Half-width of the uniform spread of starts 1.., per gene.
     pub spread: f64,
+    /// Uniform genomes evaluated first (f, and G when ranked by it; no gradients): starts
+    /// 1.. begin at the best of them by the §10 order instead of at random ones (at most an
+    /// eighth of `evals`; 0: random starts).
+    pub screen: usize,
     /// Pairs (s, y) kept.
     pub memory: usize,
     /// Evaluation-equivalents a run may spend (nevals + c·ngrads).
@@ -67,6 +73,7 @@ impl Default for LbfgsConfig {
         LbfgsConfig {
             starts: 4,
             spread: 2.0,
+            screen: 1024,
             memory: 10,
             evals: 8192,
             grad_cost: None,
@@ -85,6 +92,8 @@ impl LbfgsConfig {
         crate::io::check_range("memory", self.memory, 1, 1_000)?;
         crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         crate::io::check_range("evals", self.evals, 1, super::MAX_EVALS)?;
+        crate::io::check_range("screen", self.screen, 0, super::MAX_POP)?;
+
         if !(self.spread.is_finite() && self.spread >= 0.0) {
             return Err(Error::param(
                 "spread",
@@ -246,6 +255,9 @@ pub struct Lbfgs {
     /// Starts with a pending trial, in order, as asked.
     #[serde(default)]
     asked: Vec<usize>,
+    /// The screening genomes, until they are told (`screen`).
+    #[serde(default)]
+    screening: Option<Vec<f64>>,
 }
 
 impl Lbfgs {
@@ -264,40 +276,77 @@ impl Lbfgs {
             Ranking::Strict => RHO_START,
             Ranking::Penalty { rho } => rho,
         };
-        let starts = (0..cfg.starts)
-            .map(|k| {
-                let x: Vec<f64> = (0..genes)
-                    .map(|i| {
-                        if k == 0 || cfg.spread == 0.0 {
-                            base(i)
-                        } else {
-                            base(i) + rng.random_range(-cfg.spread..=cfg.spread)
-                        }
-                    })
-                    .collect();
-                Start {
-                    at: None,
-                    rho,
-                    mem: Vec::new(),
-                    history: Vec::new(),
-                    search: None,
-                    trial: Some(x),
-                    failed: 0,
-                    iterations: 0,
-                    feasible: None,
-                    restore: None,
-                }
-            })
-            .collect();
+        let draw = |rng: &mut ChaCha8Rng| -> Vec<f64> {
+            (0..genes)
+                .map(|i| base(i) + rng.random_range(-cfg.spread..=cfg.spread))
+                .collect()
+        };
+        let centre_genome: Vec<f64> = (0..genes).map(base).collect();
+        let mut starts = vec![Start::new(centre_genome, rho)];
+        let mut screening = None;
+        // The screen takes at most an eighth of the budget.
+        let screen = cfg.screen.min(cfg.evals / 8);
+        if cfg.starts > 1 && cfg.spread > 0.0 && screen >= cfg.starts {
+            let mut g = Vec::with_capacity(screen * genes);
+            for _ in 0..screen {
+                g.extend(draw(&mut rng));
+            }
+            screening = Some(g);
+        } else {
+            for _ in 1..cfg.starts {
+                let x = if cfg.spread == 0.0 {
+                    starts[0].trial.clone().expect("fresh")
+                } else {
+                    draw(&mut rng)
+                };
+                starts.push(Start::new(x, rho));
+            }
+        }
         Lbfgs {
             cfg,
             genes,
             ranking,
             starts,
+            screening,
             nevals: 0,
             ngrads: 0,
             asked: Vec::new(),
         }
+    }
+
+    /// The screening batch's values: starts 1.. begin at its best genomes (§10 order).
+    fn tell_screening(
+        &mut self,
+        genomes: Vec<f64>,
+        values: &[Value],
+    ) -> Result<Option<Generation>> {
+        let l = self.genes;
+        if values.len() * l != genomes.len() {
+            return Err(Error::param(
+                "tell",
+                values.len(),
+                format!(
+                    "expected the values of {} screening genomes",
+                    genomes.len() / l
+                ),
+            ));
+        }
+        let rho = self.starts[0].rho;
+        for &i in self.ranking.ranked(values).iter().take(self.cfg.starts - 1) {
+            self.starts
+                .push(Start::new(genomes[i * l..(i + 1) * l].to_vec(), rho));
+        }
+        self.nevals += values.len();
+        if !self.fits(self.starts.len()) {
+            for s in &mut self.starts {
+                s.trial = None;
+            }
+        }
+        Ok(Some(Generation {
+            nevals: values.len(),
+            ngrads: Some(0),
+            values: values.to_vec(),
+        }))
     }
 
     /// Evaluation-equivalents spent: nevals + c·ngrads.
@@ -332,6 +381,12 @@ impl Optimizer for Lbfgs {
     }
 
     fn ask(&mut self) -> Result<Request> {
+        if let Some(g) = &self.screening {
+            return Ok(Request {
+                genomes: g.clone(),
+                gradients: false,
+            });
+        }
         let pending = self.pending();
         let mut genomes = Vec::with_capacity(pending.len() * self.genes);
         for &k in &pending {
@@ -349,6 +404,9 @@ impl Optimizer for Lbfgs {
         values: &[Value],
         gradients: Option<&Gradients>,
     ) -> Result<Option<Generation>> {
+        if let Some(g) = self.screening.take() {
+            return self.tell_screening(g, values);
+        }
         let asked = std::mem::take(&mut self.asked);
         let l = self.genes;
         let grads = gradients.ok_or_else(|| {
@@ -398,17 +456,32 @@ impl Optimizer for Lbfgs {
         }
         Ok(Some(Generation {
             nevals: 0,
-            ngrads: asked.len(),
+            ngrads: Some(asked.len()),
             values: values.to_vec(),
         }))
     }
 
     fn done(&self) -> bool {
-        self.starts.iter().all(|s| s.trial.is_none())
+        self.screening.is_none() && self.starts.iter().all(|s| s.trial.is_none())
     }
 }
 
 impl Start {
+    fn new(x: Vec<f64>, rho: f64) -> Start {
+        Start {
+            at: None,
+            rho,
+            mem: Vec::new(),
+            history: Vec::new(),
+            search: None,
+            trial: Some(x),
+            failed: 0,
+            iterations: 0,
+            feasible: None,
+            restore: None,
+        }
+    }
+
     /// Takes the evaluated trial `p` and sets the next trial (or finishes the start).
     fn advance(&mut self, p: Point, cfg: &LbfgsConfig, ranking: Ranking) {
         if ranking == Ranking::Strict

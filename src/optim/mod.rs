@@ -157,7 +157,8 @@ pub struct Request {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Generation {
     pub nevals: usize,
-    pub ngrads: usize,
+    /// Gradients (None: the optimiser never asks for any, and the logbook has no `ngrads`).
+    pub ngrads: Option<usize>,
     pub values: Vec<Value>,
 }
 
