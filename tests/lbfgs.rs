@@ -141,7 +141,7 @@ fn solves_an_ill_conditioned_quadratic_and_rosenbrock() {
             let grads: usize = r.logbook.iter().map(|g| g.ngrads.unwrap()).sum();
             assert!(grads > 10 && grads < 5000, "{name}: {grads} gradients");
             // Generation 0 is the screen (evaluations only), every later one gradients only.
-            assert_eq!(r.logbook[0].nevals, 1024.min(20_000 / 8));
+            assert_eq!(r.logbook[0].nevals, LbfgsConfig::default().screen);
             assert!(r.logbook[1..].iter().all(|g| g.nevals == 0));
         }
     }
