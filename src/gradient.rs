@@ -5,7 +5,8 @@
 //! Contract: `f` equals [`Problem::fitness`] and `g` equals [`Problem::feasibility_of`]'s G
 //! within 1e-12 relative; ∇f and ∇G agree with central finite differences of those functions
 //! (relative 1e-5 in norm away from thresholds, `tests/gradient.rs`). `cpu-ref` is this
-//! function; `cpu` and `gpu` call it on host threads ([`crate::backend::host_gradients`]).
+//! function; `gpu` calls it on host threads ([`crate::backend::host_gradients`]); `cpu` has
+//! its own f32 kernel for ∇f and takes ∇G from [`Problem::violation_gradient`].
 //!
 //! How: every term is a function of joint positions (D, E, kinematic V, floor, self-collision),
 //! of joint angles (position, velocity and acceleration limits) or of W directly (weighted V).
@@ -78,12 +79,36 @@ impl Problem {
     /// f, G and ∇f, ∇G of genome `w` (§13). With `with_g` false, G is not computed (0, zero
     /// gradient). f is +∞ (and the gradient meaningless) when the fitness is not finite.
     pub fn gradient(&self, w: &[f64], with_g: bool) -> Gradient {
-        let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let genes = self.genes();
+        let (angles, slope, kin) = self.forward(w);
+        let mut af = Adjoint::new(self.frames(), self.dof(), genes);
+        let f = self.fitness_adjoint(w, &kin, &mut af);
+        let df = self.backward(af, &kin, &slope);
+        let (g, dg) = if with_g {
+            self.violation_part(&angles, &slope, &kin)
+        } else {
+            (0.0, vec![0.0; genes])
+        };
+        Gradient { f, g, df, dg }
+    }
+
+    /// G and ∇G alone (§10, §13), e.g. beside a backend's own ∇f.
+    pub fn violation_gradient(&self, w: &[f64]) -> (f64, Vec<f64>) {
+        let (angles, slope, kin) = self.forward(w);
+        self.violation_part(&angles, &slope, &kin)
+    }
+
+    fn violation_part(&self, angles: &[f64], slope: &[f64], kin: &[Kinematics]) -> (f64, Vec<f64>) {
+        let mut ag = Adjoint::new(self.frames(), self.dof(), self.genes());
+        let g = self.violation_adjoint(angles, &mut ag);
+        (g, self.backward(ag, kin, slope))
+    }
+
+    /// θ̂ (after limits), the limits' slopes and the kinematics of every frame.
+    fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Kinematics>) {
+        let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let feat = &self.features;
         let params = &self.params;
-
-        // Forward: θ̂ (after limits) and the slope of the limit, then the kinematics.
         let mut angles = vec![0.0; t_count * m_count];
         let mut slope = vec![1.0; t_count * m_count];
         for t in 0..t_count {
@@ -103,24 +128,8 @@ impl Problem {
                 }
             }
         }
-        let kin: Vec<Kinematics> = angles.chunks(m_count).map(|a| self.kinematics(a)).collect();
-
-        let mut af = Adjoint::new(t_count, m_count, genes);
-        let f = self.fitness_adjoint(w, &kin, &mut af);
-        let mut ag = Adjoint::new(t_count, m_count, genes);
-        let g = if with_g {
-            self.violation_adjoint(&angles, &mut ag)
-        } else {
-            0.0
-        };
-
-        let df = self.backward(af, &kin, &slope);
-        let dg = if with_g {
-            self.backward(ag, &kin, &slope)
-        } else {
-            vec![0.0; genes]
-        };
-        Gradient { f, g, df, dg }
+        let kin = angles.chunks(m_count).map(|a| self.kinematics(a)).collect();
+        (angles, slope, kin)
     }
 
     fn kinematics(&self, angles: &[f64]) -> Kinematics {

@@ -210,40 +210,69 @@ fn a_feasible_genome_has_a_zero_violation_gradient() {
 /// within 1e-4 relative and G within 1e-4 relative + 1e-6 absolute.
 #[test]
 fn every_backend_returns_the_reference_gradient() {
-    let base = problem(
-        "full20",
-        FitnessParams::default(),
-        FeatureOptions::default(),
-        300,
-    );
-    let p = base.with_feasibility(FeasibilityParams::default()).unwrap();
-    let count = 5;
-    let genomes = common::random_genomes(count, p.genes(), 17, -0.5, 0.5);
-    let mut want = backend::Gradients::new(count, p.genes());
-    backend::create(BackendKind::CpuRef, &p)
-        .unwrap()
-        .0
-        .gradients(&genomes, true, &mut want)
-        .unwrap();
-    for kind in [BackendKind::Cpu, BackendKind::Gpu] {
-        let (mut eval, _) = backend::create(kind, &p).unwrap();
-        let mut got = backend::Gradients::new(count, p.genes());
-        eval.gradients(&genomes, true, &mut got).unwrap();
-        let tol = common::Tolerance {
-            rel: 1e-4,
-            abs: 1e-6,
-        };
-        common::assert_close(&got.f, &want.f, tol, &format!("{kind:?} f"));
-        common::assert_close(&got.g, &want.g, tol, &format!("{kind:?} G"));
-        let l = p.genes();
-        for i in 0..count {
-            for (a, b, what) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
-                let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
-                let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-                assert!(
-                    norm(&diff) <= 1e-3 * norm(b).max(1e-12),
-                    "{kind:?} {what} of genome {i}"
-                );
+    let xyz_bias = FeatureOptions {
+        angles: AngleMode::Xyz,
+        bias: true,
+        ..FeatureOptions::default()
+    };
+    let with = |kind, velocity| FitnessParams {
+        kind,
+        velocity,
+        ..FitnessParams::default()
+    };
+    let cases = [
+        (
+            "full20",
+            FitnessParams::default(),
+            FeatureOptions::default(),
+        ),
+        (
+            "full20",
+            with(FitnessKind::EjdmJl, VelocityMode::Weighted),
+            FeatureOptions::default(),
+        ),
+        (
+            "arm4",
+            with(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
+            xyz_bias,
+        ),
+        (
+            "full7",
+            with(FitnessKind::Ejdm, VelocityMode::Kinematic),
+            FeatureOptions::default(),
+        ),
+    ];
+    for (set, params, opts) in cases {
+        let p = problem(set, params, opts, 300)
+            .with_feasibility(FeasibilityParams::default())
+            .unwrap();
+        let what = format!("{set} {:?} {:?}", params.kind, params.velocity);
+        let count = 5;
+        let genomes = common::random_genomes(count, p.genes(), 17, -0.5, 0.5);
+        let mut want = backend::Gradients::new(count, p.genes());
+        backend::create(BackendKind::CpuRef, &p)
+            .unwrap()
+            .0
+            .gradients(&genomes, true, &mut want)
+            .unwrap();
+        for kind in [BackendKind::Cpu, BackendKind::Gpu] {
+            let (mut eval, _) = backend::create(kind, &p).unwrap();
+            let mut got = backend::Gradients::new(count, p.genes());
+            eval.gradients(&genomes, true, &mut got).unwrap();
+            let tol = common::Tolerance {
+                rel: 1e-4,
+                abs: 1e-6,
+            };
+            common::assert_close(&got.f, &want.f, tol, &format!("{what} {kind:?} f"));
+            common::assert_close(&got.g, &want.g, tol, &format!("{what} {kind:?} G"));
+            let l = p.genes();
+            for i in 0..count {
+                for (a, b, name) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
+                    let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
+                    let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+                    let rel = norm(&diff) / norm(b).max(1e-12);
+                    assert!(rel <= 1e-3, "{what} {kind:?} {name} of genome {i}: {rel:e}");
+                }
             }
         }
     }

@@ -172,13 +172,39 @@ impl Evaluator for Cpu {
         Ok(())
     }
 
+    /// ∇f by [`genome_gradient`] (weighted velocity), ∇G by the f64 definition; kinematic
+    /// velocity entirely by the f64 definition, on the host threads.
     fn gradients(
         &mut self,
         genomes: &[f64],
         with_g: bool,
         out: &mut super::Gradients,
     ) -> Result<()> {
-        super::host_gradients(&self.problem, genomes, with_g, out, self.threads)
+        let d = &self.data;
+        if d.kinematic() {
+            return super::host_gradients(&self.problem, genomes, with_g, out, self.threads);
+        }
+        let genes = d.dof * d.cols;
+        check_shapes(genes, genomes, &out.f)?;
+        let super::Gradients { f, g, df, dg } = out;
+        let problem = &self.problem;
+        f.par_iter_mut()
+            .zip(g.par_iter_mut())
+            .zip(df.par_chunks_mut(genes).zip(dg.par_chunks_mut(genes)))
+            .zip(genomes.par_chunks(genes))
+            .for_each(|(((f, g), (df, dg)), w)| {
+                let v = genome_gradient(d, w, df);
+                *f = if v.is_finite() { v } else { f64::INFINITY };
+                if with_g {
+                    let (gv, grad) = problem.violation_gradient(w);
+                    *g = gv;
+                    dg.copy_from_slice(&grad);
+                } else {
+                    *g = 0.0;
+                    dg.fill(0.0);
+                }
+            });
+        Ok(())
     }
 
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
@@ -1063,6 +1089,250 @@ fn segment_pair(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32, acc: &mut La
         ];
         acc[f] += (reach - dot(v, v).sqrt()).max(0.0);
     }
+}
+
+/// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness with weighted velocity
+/// (kinematic velocity couples frames: the host f64 gradient does it), in f32 lanes of
+/// [`BLOCK`] frames with per-block pairwise sums and f64 across blocks, as the fitness.
+/// The same adjoint as [`crate::gradient`]: each joint position's adjoint gₘ, then per frame
+/// ∂f/∂θ̂_j = z_j · (Σ_{m≥j} pₘ × gₘ − o_j × Σ_{m≥j} gₘ), times the limit's slope, then
+/// ∂f/∂W_jc = Σ_t ∂f/∂θ̂_j(t) θ_c(t); the weighted V term adds ((u − q̇ⱼ)/|u − q̇ⱼ|) · q̇ₖ.
+fn genome_gradient(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { gradient_avx512(d, w, df) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            return unsafe { gradient_avx2(d, w, df) };
+        }
+    }
+    gradient_generic(d, w, df)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn gradient_avx512(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
+    gradient_generic(d, w, df)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn gradient_avx2(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
+    gradient_generic(d, w, df)
+}
+
+#[inline(always)]
+fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
+    let (dof, n, cols) = (d.dof, d.n, d.cols);
+    let TermWeights {
+        d: wd,
+        v: wv_on,
+        e: we,
+    } = d.kind.weights();
+    let inv_t = 1.0 / d.frames as f32;
+    let (cd, cv, ce) = (
+        wd as f32 * inv_t,
+        wv_on as f32 * d.lambda * inv_t,
+        we as f32 * inv_t,
+    );
+    let use_v = wv_on != 0.0;
+    let w: Vec<f32> = w64.iter().map(|&x| x as f32).collect();
+    let wv: Vec<f32> = (0..dof * n)
+        .map(|mj| {
+            let (m, j) = (mj / n, mj % n);
+            match d.angle_mode {
+                AngleMode::Z => w[m * cols + j],
+                AngleMode::Xyz => (0..3).map(|c| w[m * cols + 3 * j + c]).sum(),
+            }
+        })
+        .collect();
+    let limited = d.kind.limited();
+    let mut ang: Vec<Lane> = vec![[0.0; BLOCK]; dof];
+    let mut slope: Vec<Lane> = vec![[1.0; BLOCK]; dof];
+    let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+    let mut axes: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+    // Adjoint of each joint position, 3 lanes per joint.
+    let mut gp: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+    let mut dw = vec![0.0f64; dof * cols];
+    let mut dvw = vec![0.0f64; dof * n];
+    let mut value = 0.0f64;
+    for b in (0..d.padded).step_by(BLOCK) {
+        let valid = (d.frames - b).min(BLOCK);
+        // Lanes past the motion's end contribute nothing.
+        let mut live: Lane = [0.0; BLOCK];
+        live[..valid].fill(1.0);
+        for m in 0..dof {
+            let am = &mut ang[m];
+            am.fill(0.0);
+            for c in 0..cols {
+                let wmc = w[m * cols + c];
+                let th = lane(&d.theta, c * d.padded + b);
+                for f in 0..BLOCK {
+                    am[f] += wmc * th[f];
+                }
+            }
+            if limited {
+                let [_, _, _, _, _, lo, hi] = d.dh[m];
+                let (g, clamp) = (d.gamma, d.jl_mode == JlMode::Clamp);
+                let sm = &mut slope[m];
+                for f in 0..BLOCK {
+                    let v = am[f];
+                    let out = v >= hi || v < lo;
+                    am[f] = if !out {
+                        v
+                    } else if clamp {
+                        v.clamp(lo, hi)
+                    } else {
+                        g * v
+                    };
+                    sm[f] = if !out {
+                        1.0
+                    } else if clamp {
+                        0.0
+                    } else {
+                        g
+                    };
+                }
+            }
+        }
+        block_fk(d, &ang, &mut pos, Some(&mut axes));
+        for g in gp.iter_mut() {
+            g.fill(0.0);
+        }
+        let mut acc: Lane = [0.0; BLOCK];
+        for m in 0..dof {
+            let (px, py, pz) = (pos[m * 3], pos[m * 3 + 1], pos[m * 3 + 2]);
+            let mut g = [[0.0f32; BLOCK]; 3];
+            let mut add_distance = |x: &[Vec<f32>; 3], o: usize, weight: f32, c_adj: f32| {
+                let (qx, qy, qz) = (lane(&x[0], o), lane(&x[1], o), lane(&x[2], o));
+                for f in 0..BLOCK {
+                    let (dx, dy, dz) = (px[f] - qx[f], py[f] - qy[f], pz[f] - qz[f]);
+                    let sq = dx * dx + dy * dy + dz * dz;
+                    let len = sq.sqrt();
+                    let inv = if len > 0.0 { c_adj / len } else { 0.0 };
+                    acc[f] += weight * len;
+                    g[0][f] += dx * inv;
+                    g[1][f] += dy * inv;
+                    g[2][f] += dz * inv;
+                }
+            };
+            if wd != 0.0 {
+                for j in 0..n {
+                    add_distance(&d.q, j * d.padded + b, wd as f32, cd);
+                }
+            }
+            if we != 0.0 {
+                for &(_, j) in d.pairs.iter().filter(|(pm, _)| *pm == m) {
+                    add_distance(&d.q, j * d.padded + b, we as f32, ce);
+                }
+            }
+            for c in 0..3 {
+                for f in 0..BLOCK {
+                    gp[m * 3 + c][f] = g[c][f] * live[f];
+                }
+            }
+            if use_v {
+                let mut u = [[0.0f32; BLOCK]; 3];
+                for j in 0..n {
+                    let wmj = wv[m * n + j];
+                    for (c, uc) in u.iter_mut().enumerate() {
+                        let qd = lane(&d.qd[c], j * d.padded + b);
+                        for f in 0..BLOCK {
+                            uc[f] += wmj * qd[f];
+                        }
+                    }
+                }
+                let mut r = [[0.0f32; BLOCK]; 3];
+                for j in 0..n {
+                    let o = j * d.padded + b;
+                    let (qx, qy, qz) = (lane(&d.qd[0], o), lane(&d.qd[1], o), lane(&d.qd[2], o));
+                    for f in 0..BLOCK {
+                        let (dx, dy, dz) = (u[0][f] - qx[f], u[1][f] - qy[f], u[2][f] - qz[f]);
+                        let len = (dx * dx + dy * dy + dz * dz).sqrt();
+                        let inv = if len > 0.0 { live[f] / len } else { 0.0 };
+                        acc[f] += wv_on as f32 * d.lambda * len;
+                        r[0][f] += dx * inv;
+                        r[1][f] += dy * inv;
+                        r[2][f] += dz * inv;
+                    }
+                }
+                for k in 0..n {
+                    let o = k * d.padded + b;
+                    let mut t: Lane = [0.0; BLOCK];
+                    for c in 0..3 {
+                        let qd = lane(&d.qd[c], o);
+                        for f in 0..BLOCK {
+                            t[f] += r[c][f] * qd[f];
+                        }
+                    }
+                    dvw[m * n + k] += (cv * pairwise(&t)) as f64;
+                }
+            }
+        }
+        value += pairwise(&acc[..valid]) as f64;
+        // Backward: suffix sums of forces and moments, then ∂f/∂θ̂_j and ∂f/∂W_jc.
+        let mut force = [[0.0f32; BLOCK]; 3];
+        let mut moment = [[0.0f32; BLOCK]; 3];
+        for j in (0..dof).rev() {
+            for f in 0..BLOCK {
+                let (gx, gy, gz) = (gp[j * 3][f], gp[j * 3 + 1][f], gp[j * 3 + 2][f]);
+                let (x, y, z) = (pos[j * 3][f], pos[j * 3 + 1][f], pos[j * 3 + 2][f]);
+                force[0][f] += gx;
+                force[1][f] += gy;
+                force[2][f] += gz;
+                moment[0][f] += y * gz - z * gy;
+                moment[1][f] += z * gx - x * gz;
+                moment[2][f] += x * gy - y * gx;
+            }
+            let mut dth: Lane = [0.0; BLOCK];
+            for f in 0..BLOCK {
+                let (ox, oy, oz, zx, zy, zz) = if j == 0 {
+                    (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+                } else {
+                    let k = (j - 1) * 3;
+                    (
+                        pos[k][f],
+                        pos[k + 1][f],
+                        pos[k + 2][f],
+                        axes[k][f],
+                        axes[k + 1][f],
+                        axes[k + 2][f],
+                    )
+                };
+                let (fx, fy, fz) = (force[0][f], force[1][f], force[2][f]);
+                let lx = moment[0][f] - (oy * fz - oz * fy);
+                let ly = moment[1][f] - (oz * fx - ox * fz);
+                let lz = moment[2][f] - (ox * fy - oy * fx);
+                dth[f] = (zx * lx + zy * ly + zz * lz) * slope[j][f];
+            }
+            for c in 0..cols {
+                let th = lane(&d.theta, c * d.padded + b);
+                let mut t: Lane = [0.0; BLOCK];
+                for f in 0..BLOCK {
+                    t[f] = dth[f] * th[f];
+                }
+                dw[j * cols + c] += pairwise(&t) as f64;
+            }
+        }
+    }
+    for m in 0..dof {
+        for j in 0..n {
+            match d.angle_mode {
+                AngleMode::Z => dw[m * cols + j] += dvw[m * n + j],
+                AngleMode::Xyz => {
+                    for c in 0..3 {
+                        dw[m * cols + 3 * j + c] += dvw[m * n + j];
+                    }
+                }
+            }
+        }
+    }
+    df.copy_from_slice(&dw);
+    value * inv_t as f64
 }
 
 /// numpy.gradient of joint m's position × fps for the frames of block b.
