@@ -330,7 +330,7 @@ fn motions_with_the_same_file_name_get_their_own_jobs() {
 /// An `optimizer` grid axis runs each markers × fitness pair with every optimiser listed, into
 /// its own job folder, and the tables compare them side by side.
 #[test]
-fn the_optimizer_axis_compares_ga_and_cmaes() {
+fn the_optimizer_axis_compares_ga_cmaes_and_lbfgs() {
     let tmp = tempfile::tempdir().unwrap();
     let m = manifest(
         tmp.path(),
@@ -345,11 +345,16 @@ pop = 16
 evals = 250
 runs = 2
 
+[lbfgs]
+evals = 300
+grad_cost = 3.0
+runs = 2
+
 [[grid]]
 name = "arm"
 markers = ["arm3"]
 fitness = ["euclidean"]
-optimizer = ["ga", "cmaes"]
+optimizer = ["ga", "cmaes", "lbfgs"]
 "#,
     );
     let out = tmp.path().join("out");
@@ -363,6 +368,7 @@ optimizer = ["ga", "cmaes"]
     for id in [
         "arm__85_02__arm3__euclidean",
         "arm__85_02__arm3__euclidean__cmaes",
+        "arm__85_02__arm3__euclidean__lbfgs",
     ] {
         assert!(
             out.join("jobs").join(id).join("summary.json").is_file(),
@@ -379,8 +385,18 @@ optimizer = ["ga", "cmaes"]
         csv.starts_with("grid,motion,markers,n,method,optimizer,"),
         "{csv}"
     );
-    // Two motions × two optimisers.
-    assert_eq!(csv.lines().count(), 1 + 4, "{csv}");
+    let lb = read(&out.join("jobs/arm__85_02__arm3__euclidean__lbfgs/config.toml"));
+    assert!(
+        lb.contains("[lbfgs]") && lb.contains("grad_cost = 3.0"),
+        "{lb}"
+    );
+    let log = read(&out.join("jobs/arm__85_02__arm3__euclidean__lbfgs/logbook.csv"));
+    assert!(
+        log.starts_with("run,gen,nevals,min,max,avg,std,ngrads\n"),
+        "{log}"
+    );
+    // Two motions × three optimisers.
+    assert_eq!(csv.lines().count(), 1 + 6, "{csv}");
     assert!(
         csv.contains(",euclidean,cmaes,") && csv.contains(",euclidean,ga,"),
         "{csv}"

@@ -14,7 +14,9 @@
 //! centre + uniform [−`spread`, `spread`] per gene — by default the best `starts − 1` of
 //! `screen` (1,024) such genomes, evaluated first in one batch without gradients (on small,
 //! multimodal problems such as arm2 a random start often lies in a poor basin; the screen
-//! costs 1,024 of the 8,192 evaluations); all run in lockstep, one trial point each per batch. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
+//! costs 1,024 of the 8,192 evaluations); all run in lockstep, one trial point each per batch.
+//! A start that has converged while budget is left begins again from the next-best screened
+//! genome (up to 64 of them), so the whole budget goes into exploring more basins. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
 //! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
 //! the point it converged to is infeasible (ρ ≤ 1e12; before the last ρ "converged" uses
 //! `penalty_tol`, 1e-6). An exterior penalty approaches the feasible set from outside, so under
@@ -140,6 +142,8 @@ const POLYAK_OVERSHOOT: f64 = 1.5;
 const BISECTION_STEPS: usize = 12;
 /// The most trials one restoration takes.
 const RESTORE_STEPS: usize = POLYAK_STEPS + BISECTION_STEPS;
+/// Screened genomes kept for restarts.
+const RESERVE: usize = 64;
 
 /// A point with its values and gradients (∇f, ∇G kept apart so φ can change with ρ).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -258,6 +262,10 @@ pub struct Lbfgs {
     /// The screening genomes, until they are told (`screen`).
     #[serde(default)]
     screening: Option<Vec<f64>>,
+    /// The next-best screened genomes, best first: a start that has finished while budget is
+    /// left begins again from the next one (at most [`RESERVE`]).
+    #[serde(default)]
+    reserve: Vec<Vec<f64>>,
 }
 
 impl Lbfgs {
@@ -271,11 +279,7 @@ impl Lbfgs {
     ) -> Lbfgs {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let base = |i: usize| centre.get(i).copied().unwrap_or(0.0);
-        let rho = match ranking {
-            Ranking::Fitness => 0.0,
-            Ranking::Strict => RHO_START,
-            Ranking::Penalty { rho } => rho,
-        };
+        let rho = initial_rho(ranking);
         let draw = |rng: &mut ChaCha8Rng| -> Vec<f64> {
             (0..genes)
                 .map(|i| base(i) + rng.random_range(-cfg.spread..=cfg.spread))
@@ -308,6 +312,7 @@ impl Lbfgs {
             ranking,
             starts,
             screening,
+            reserve: Vec::new(),
             nevals: 0,
             ngrads: 0,
             asked: Vec::new(),
@@ -332,10 +337,17 @@ impl Lbfgs {
             ));
         }
         let rho = self.starts[0].rho;
-        for &i in self.ranking.ranked(values).iter().take(self.cfg.starts - 1) {
+        let ranked = self.ranking.ranked(values);
+        let (first, rest) = ranked.split_at((self.cfg.starts - 1).min(ranked.len()));
+        for &i in first {
             self.starts
                 .push(Start::new(genomes[i * l..(i + 1) * l].to_vec(), rho));
         }
+        self.reserve = rest
+            .iter()
+            .take(RESERVE)
+            .map(|&i| genomes[i * l..(i + 1) * l].to_vec())
+            .collect();
         self.nevals += values.len();
         if !self.fits(self.starts.len()) {
             for s in &mut self.starts {
@@ -437,6 +449,14 @@ impl Optimizer for Lbfgs {
             start.advance(point, &self.cfg, self.ranking);
         }
         self.ngrads += asked.len();
+        // A finished start begins again from the next screened genome while budget is left.
+        let rho = initial_rho(self.ranking);
+        for k in 0..self.starts.len() {
+            if self.starts[k].trial.is_none() && !self.reserve.is_empty() && self.fits(1) {
+                let x = self.reserve.remove(0);
+                self.starts[k] = Start::new(x, rho);
+            }
+        }
         // `strict`: when what is left only pays for the restorations, restore and finish.
         if self.ranking == Ranking::Strict {
             let active = self.pending().len();
@@ -785,6 +805,15 @@ impl Restore {
                 .map(|(a, b)| a + t * (b - a))
                 .collect(),
         )
+    }
+}
+
+/// ρ of a fresh start: 0 (f alone), the penalty's ρ, or 1 for `strict`.
+fn initial_rho(ranking: Ranking) -> f64 {
+    match ranking {
+        Ranking::Fitness => 0.0,
+        Ranking::Strict => RHO_START,
+        Ranking::Penalty { rho } => rho,
     }
 }
 
