@@ -142,7 +142,10 @@ fn solves_an_ill_conditioned_quadratic_and_rosenbrock() {
             // Converged starts begin again from screened genomes until the budget is spent.
             let nevals: usize = r.logbook.iter().map(|g| g.nevals).sum();
             assert!(grads > 10, "{name}: {grads} gradients");
-            assert!(nevals as f64 + 2.0 * grads as f64 <= 20_000.0, "{name}: over budget");
+            assert!(
+                nevals as f64 + 2.0 * grads as f64 <= 20_000.0,
+                "{name}: over budget"
+            );
             // Generation 0 is the screen (evaluations only), every later one gradients only.
             assert_eq!(r.logbook[0].nevals, LbfgsConfig::default().screen);
             assert!(r.logbook[1..].iter().all(|g| g.nevals == 0));

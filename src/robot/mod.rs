@@ -9,6 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+pub mod urdf;
+
 /// One revolute joint in standard Denavit–Hartenberg form, plus its physical limits, its
 /// EJDM-JL range, its collision capsule and the inertia of the link it moves (§6). Lengths in
 /// metres, angles in radians.

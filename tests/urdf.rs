@@ -1,0 +1,288 @@
+//! URDF loading (§12) on the makers' files bundled in data/robots: every file parses, its chain
+//! has the maker's joints in order, and the UR5 URDF's flange equals the DH `ur5` preset's p_6
+//! within 1e-6 m over 1,000 random configurations once the fixed rotation between their base
+//! frames (URDF `base_link` = DH base turned by Rz(π)) is applied. Malformed files give errors
+//! naming the joint, element or link: floating and planar joints, a zero axis, a revolute joint
+//! without limits, cycles, two parents, branched chains without --tip, unknown links; nested
+//! `<joint>` elements (ros2_control, transmission) and gazebo tags are ignored.
+
+use std::path::PathBuf;
+
+use mocap_retarget::robot::urdf::{JointType, Urdf};
+use mocap_retarget::robot::Robot;
+
+fn robot_file(rel: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/data/robots")).join(rel)
+}
+
+#[test]
+fn every_bundled_urdf_gives_the_makers_chain() {
+    let ur = [
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    ];
+    let cases: [(&str, usize, &str); 6] = [
+        ("ur5/ur5.urdf", 6, "tool0"),
+        ("ur10/ur10.urdf", 6, "tool0"),
+        ("ur3/ur3.urdf", 6, "tool0"),
+        ("panda/panda.urdf", 7, ""),
+        ("iiwa14/iiwa14_no_collision.urdf", 7, ""),
+        ("kr6/kr6r900sixx.urdf", 6, ""),
+    ];
+    for (file, dof, tip) in cases {
+        let urdf = Urdf::load(&robot_file(file)).unwrap();
+        let chain = urdf
+            .chain(None, None)
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(chain.dof(), dof, "{file}: {:?}", chain.joints);
+        if !tip.is_empty() {
+            assert_eq!(chain.tip, tip, "{file}");
+        }
+        if file.starts_with("ur") {
+            let names: Vec<&str> = chain.joints.iter().map(|j| j.name.as_str()).collect();
+            assert_eq!(names, ur, "{file}");
+        }
+        for j in &chain.joints {
+            let n = (j.axis[0].powi(2) + j.axis[1].powi(2) + j.axis[2].powi(2)).sqrt();
+            assert!(
+                (n - 1.0).abs() < 1e-12,
+                "{file} {}: axis {:?}",
+                j.name,
+                j.axis
+            );
+            let l = j.limit.expect("movable joints have limits");
+            assert!(l.velocity > 0.0, "{file} {}", j.name);
+            // KUKA's KR 6 file gives effort="0" (not stated); the others give the maker's.
+            assert!(
+                l.effort > 0.0 || file.starts_with("kr6"),
+                "{file} {}",
+                j.name
+            );
+        }
+        // Every moved link has an inertial block (playback needs masses), except in KUKA's
+        // KR 6 file, which has none: §12 makes that an error for playback only.
+        for j in &chain.joints {
+            let link = urdf.links.iter().find(|(n, _)| *n == j.child).unwrap();
+            let kr6 = file.starts_with("kr6");
+            assert_eq!(
+                link.1.is_some(),
+                !kr6,
+                "{file}: link {} <inertial>",
+                j.child
+            );
+            if let Some(i) = &link.1 {
+                assert!(i.mass > 0.0 && i.inertia[0][0] > 0.0, "{file}: {}", j.child);
+            }
+        }
+    }
+    // UR3's wrist_3 is continuous: no position limit.
+    let ur3 = Urdf::load(&robot_file("ur3/ur3.urdf"))
+        .unwrap()
+        .chain(None, None)
+        .unwrap();
+    let w3 = &ur3.joints[5];
+    assert_eq!(w3.kind, JointType::Continuous);
+    assert!(w3.limit.unwrap().upper.is_infinite());
+}
+
+#[test]
+fn the_ur5_urdf_flange_equals_the_dh_preset_within_a_micrometre() {
+    let chain = Urdf::load(&robot_file("ur5/ur5.urdf"))
+        .unwrap()
+        .chain(Some("base_link"), Some("tool0"))
+        .unwrap();
+    let dh = Robot::preset("ur5").unwrap();
+    let mut s: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut worst = 0.0f64;
+    for _ in 0..1000 {
+        let q: Vec<f64> = (0..6)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 4.0 * std::f64::consts::PI
+            })
+            .collect();
+        let urdf = chain.joint_positions(&q)[5];
+        let mut p = [[0.0; 3]; 6];
+        dh.joint_positions(&q, &mut p);
+        // DH base = URDF base_link turned by Rz(π): (x, y, z) → (−x, −y, z).
+        let turned = [-urdf[0], -urdf[1], urdf[2]];
+        let d = ((turned[0] - p[5][0]).powi(2)
+            + (turned[1] - p[5][1]).powi(2)
+            + (turned[2] - p[5][2]).powi(2))
+        .sqrt();
+        worst = worst.max(d);
+    }
+    assert!(worst < 1e-6, "largest flange difference {worst:e} m");
+}
+
+/// A file with `joints` and the links they name (plus `world` and `a`).
+fn chain_of(joints: &str) -> Result<usize, String> {
+    let mut names = vec!["world".to_string()];
+    for part in joints.split("link=\"").skip(1) {
+        let name = part.split('"').next().unwrap().to_string();
+        if !names.contains(&name) && name != "nowhere" {
+            names.push(name);
+        }
+    }
+    let links: String = names
+        .iter()
+        .filter(|n| n.as_str() != "a")
+        .map(|n| format!("<link name=\"{n}\"/>"))
+        .collect();
+    let text = format!(
+        r#"<?xml version="1.0"?>
+<robot name="t">
+  {links}
+  <link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1"/></inertial></link>
+  <gazebo reference="a"><joint name="not_a_joint" type="floating"/></gazebo>
+  <ros2_control name="hw" type="system"><joint name="j1"><command_interface name="position"/></joint></ros2_control>
+  <transmission name="t1"><joint name="j1"/></transmission>
+  {joints}
+</robot>"#
+    );
+    let urdf = Urdf::parse(&text)?;
+    urdf.chain(None, None).map(|c| c.dof())
+}
+
+const FIXED: &str =
+    r#"<joint name="fix" type="fixed"><parent link="world"/><child link="a"/></joint>"#;
+
+fn revolute(name: &str, parent: &str, child: &str, extra: &str) -> String {
+    format!(
+        r#"<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>
+        <origin xyz="0 0 0.1" rpy="3.1416 2.7e-18 -4.9e-36"/><axis xyz="0 0 1"/>
+        <limit lower="-1e16" upper="1e16" velocity="1" effort="1"/>{extra}</joint>"#
+    )
+}
+
+#[test]
+fn a_world_root_pseudo_infinite_limits_and_tiny_rpy_read_as_expected() {
+    let joints = format!(
+        "{FIXED}{}{}{}",
+        revolute("j1", "a", "b", ""),
+        revolute("j2", "b", "c", ""),
+        revolute("j3", "c", "d", "")
+    );
+    assert_eq!(chain_of(&joints), Ok(3));
+}
+
+#[test]
+fn malformed_chains_are_refused_by_name() {
+    let cases: Vec<(String, &str)> = vec![
+        (
+            format!(
+                "{FIXED}<joint name=\"free\" type=\"floating\"><parent link=\"a\"/><child link=\"b\"/></joint>"
+            ),
+            "joint `free` is Floating",
+        ),
+        (
+            format!(
+                "{FIXED}<joint name=\"flat\" type=\"planar\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"0 0 1\"/></joint>"
+            ),
+            "joint `flat` is Planar",
+        ),
+        (
+            format!(
+                "{FIXED}<joint name=\"z\" type=\"revolute\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"0 0 0\"/><limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/></joint>"
+            ),
+            "joint name=\"z\">: the axis is zero",
+        ),
+        (
+            format!(
+                "{FIXED}<joint name=\"nolim\" type=\"revolute\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"0 0 1\"/></joint>"
+            ),
+            "joint `nolim` is Revolute but has no <limit>",
+        ),
+        (
+            format!(
+                "{FIXED}{}{}",
+                revolute("j1", "a", "b", ""),
+                revolute("j2", "a", "c", "")
+            ),
+            "the chain branches below `world`: leaves b, c; choose one with --tip",
+        ),
+        (
+            format!(
+                "{FIXED}{}{}",
+                revolute("j1", "a", "b", ""),
+                revolute("j2", "c", "b", "")
+            ),
+            "link `b` is the child of two joints",
+        ),
+        (
+            format!(
+                "{}{}{}",
+                revolute("j1", "a", "b", ""),
+                revolute("j2", "b", "a", ""),
+                "<joint name=\"w\" type=\"fixed\"><parent link=\"world\"/><child link=\"c\"/></joint><joint name=\"w2\" type=\"fixed\"><parent link=\"c\"/><child link=\"d\"/></joint>"
+            ),
+            "the joints form a cycle through link",
+        ),
+        (
+            format!("{FIXED}{}", revolute("j1", "a", "nowhere", "")),
+            "joint `j1` refers to link `nowhere`, which does not exist",
+        ),
+        (
+            format!(
+                "{FIXED}<joint name=\"bad\" type=\"revolute\"><parent link=\"a\"/><child link=\"b\"/><origin xyz=\"0 0\"/><axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/></joint>"
+            ),
+            "`xyz` = `0 0` is not three finite numbers",
+        ),
+    ];
+    for (joints, want) in cases {
+        let got = chain_of(&joints);
+        let err = got.expect_err(want);
+        assert!(err.contains(want), "want `{want}`, got `{err}`");
+    }
+    // The cycle case above has two roots too; a file whose links all have parents is a cycle.
+    let urdf = Urdf::parse(
+        r#"<robot name="c"><link name="a"/><link name="b"/>
+        <joint name="x" type="fixed"><parent link="a"/><child link="b"/></joint>
+        <joint name="y" type="fixed"><parent link="b"/><child link="a"/></joint></robot>"#,
+    )
+    .unwrap();
+    assert!(urdf.root().unwrap_err().contains("cycle"));
+    // --tip and --base must name links; not XML and not <robot> are errors too.
+    let ok = format!("{FIXED}{}", revolute("j1", "a", "b", ""));
+    let text = format!(
+        "<robot name=\"t\"><link name=\"world\"/><link name=\"a\"/><link name=\"b\"/>{ok}</robot>"
+    );
+    let urdf = Urdf::parse(&text).unwrap();
+    assert!(urdf
+        .chain(None, Some("hand"))
+        .unwrap_err()
+        .contains("--tip `hand`"));
+    assert!(urdf
+        .chain(Some("base"), None)
+        .unwrap_err()
+        .contains("--base `base`"));
+    assert!(Urdf::parse("<robot").unwrap_err().contains("not XML"));
+    assert!(Urdf::parse("<sdf/>").unwrap_err().contains("not <robot>"));
+}
+
+/// A prismatic joint moves the points after it along its axis by q metres.
+#[test]
+fn a_prismatic_joint_translates_along_its_axis() {
+    let text = r#"<robot name="p"><link name="a"/><link name="b"/><link name="c"/>
+      <joint name="slide" type="prismatic"><parent link="a"/><child link="b"/>
+        <axis xyz="1 0 0"/><limit lower="0" upper="0.5" velocity="0.2" effort="100"/></joint>
+      <joint name="turn" type="revolute"><parent link="b"/><child link="c"/>
+        <origin xyz="0 0 0.3"/><axis xyz="0 0 2"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint>
+    </robot>"#;
+    let chain = Urdf::parse(text).unwrap().chain(None, None).unwrap();
+    assert_eq!(chain.joints[0].kind, JointType::Prismatic);
+    assert_eq!(chain.joints[1].axis, [0.0, 0.0, 1.0]);
+    let p = chain.joint_positions(&[0.25, 1.0]);
+    // p_1: where joint 2 sits after sliding 0.25 along x; p_2: the tip (link c's origin).
+    for (got, want) in [(p[0], [0.25, 0.0, 0.3]), (p[1], [0.25, 0.0, 0.3])] {
+        for k in 0..3 {
+            assert!((got[k] - want[k]).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+    }
+}
