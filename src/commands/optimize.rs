@@ -409,10 +409,10 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
     }
     optimize_spec(&spec, &options(out.to_path_buf()))?;
     // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
-    // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules,
-    // L-BFGS on the exact gradient from 4 starts (measured: f ≈ 131, G = 0, against the thesis
-    // GA's 193 and CMA-ES's 139). c is fixed at 5 (about what `cpu` measures) so that the demo
-    // spends the same 1,638 gradients, and finds the same W, on every machine.
+    // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules, CMA-ES
+    // with a small initial step. Measured on the bundled walk (cpu): f 139.0 with G = 0 in about
+    // 2 s, against L-BFGS's 146 (penalty schedule and restoration, 7 s) and the thesis GA's
+    // unconstrained 193 — CMA-ES ranks by Deb's rules directly, which suits the hard limits.
     let executable = RunSpec {
         features: FeatureOptions {
             angle_filter: Some(0.1),
@@ -424,8 +424,9 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
             ..Default::default()
         },
         ranking: optim::Ranking::Strict,
-        optimizer: OptimizerConfig::Lbfgs(optim::LbfgsConfig {
-            grad_cost: Some(5.0),
+        optimizer: OptimizerConfig::Cmaes(optim::CmaesConfig {
+            sigma0: 0.05,
+            evals: 6000,
             runs: 1,
             ..Default::default()
         }),
@@ -438,7 +439,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
     if !quiet {
         eprintln!(
             "\ndemo 2/2, an executable mapping: the same, with --bias --angle-filter 0.1 \
-             --time-scale 2 --feasibility strict, L-BFGS, 4 starts, 8192 evaluation-equivalents"
+             --time-scale 2 --feasibility strict, CMA-ES σ0 0.05, 6000 evaluations"
         );
     }
     optimize_spec(&executable, &options(second.clone()))?;
