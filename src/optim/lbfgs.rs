@@ -16,15 +16,17 @@
 //! multimodal problems such as arm2 a random start often lies in a poor basin; the screen
 //! costs 1,024 of the 8,192 evaluations); all run in lockstep, one trial point each per batch.
 //! A start that has converged while budget is left begins again from the next-best screened
-//! genome (up to 64 of them), so the whole budget goes into exploring more basins. Each minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
+//! genome (up to 64 of them), so the whole budget goes into exploring more basins.
+//!
+//! Each start minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
 //! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
 //! the point it converged to is infeasible (ρ ≤ 1e12; before the last ρ "converged" uses
 //! `penalty_tol`, 1e-6). An exterior penalty approaches the feasible set from outside, so under
 //! `strict` each start also restores feasibility whenever it converges infeasible, and once
-//! more when what is left of the budget only pays for that: 12 bisection steps on the segment
-//! from the best feasible point it has seen (start 0 begins at the home pose, which usually
-//! is one) to the infeasible point, keeping the feasible side. The hall of fame (driver) keeps
-//! the best genome by the §10 order.
+//! more when what is left of the budget only pays for that (`Restore`: Polyak steps on G,
+//! then bisection on the segment from the best feasible point it has seen — start 0 begins at
+//! the home pose, which usually is one — to the infeasible point). The hall of fame (driver)
+//! keeps the best genome by the §10 order.
 //!
 //! Stopping: a start converges when φ decreased by less than `tol` (relative) over the last 10
 //! iterations, when ∇φ = 0, or when two line searches in a row fail (20 trials without a
