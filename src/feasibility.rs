@@ -367,24 +367,35 @@ pub fn closest_points(
 /// numpy.gradient along frames (central differences, one-sided first-order at the ends,
 /// `edge_order=1`) with spacing `delta`, per joint. Frame-major `[t * dof + i]`.
 pub fn gradient(x: &[f64], dof: usize, delta: f64) -> Vec<f64> {
-    let frames = x.len() / dof.max(1);
     let mut out = vec![0.0; x.len()];
+    gradient_into(x, dof, delta, &mut out);
+    out
+}
+
+/// [`gradient`] into `out` (same length as `x`).
+pub fn gradient_into(x: &[f64], dof: usize, delta: f64, out: &mut [f64]) {
+    let frames = x.len() / dof.max(1);
     if frames < 2 {
-        return out;
+        out.fill(0.0);
+        return;
     }
     for t in 0..frames {
-        let (a, b, span) = if t == 0 {
-            (0, 1, delta)
-        } else if t + 1 == frames {
-            (t - 1, t, delta)
-        } else {
-            (t - 1, t + 1, 2.0 * delta)
-        };
+        let (a, b, span) = stencil(t, frames, delta);
         for i in 0..dof {
             out[t * dof + i] = (x[b * dof + i] - x[a * dof + i]) / span;
         }
     }
-    out
+}
+
+/// numpy.gradient's stencil at frame t of `frames` (≥ 2): the value is (x_b − x_a) / span.
+pub fn stencil(t: usize, frames: usize, delta: f64) -> (usize, usize, f64) {
+    if t == 0 {
+        (0, 1, delta)
+    } else if t + 1 == frames {
+        (t - 1, t, delta)
+    } else {
+        (t - 1, t + 1, 2.0 * delta)
+    }
 }
 
 /// Per-frame violations of the five kinds, `[t][kind]` in [`KINDS`] order.

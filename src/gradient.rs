@@ -373,13 +373,7 @@ fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f64]) {
         return;
     }
     for t in 0..frames {
-        let (a, b, span) = if t == 0 {
-            (0, 1, delta)
-        } else if t + 1 == frames {
-            (t - 1, t, delta)
-        } else {
-            (t - 1, t + 1, 2.0 * delta)
-        };
+        let (a, b, span) = feasibility::stencil(t, frames, delta);
         for i in 0..dof {
             let v = d[t * dof + i] / span;
             out[b * dof + i] += v;

@@ -834,18 +834,8 @@ impl Feas {
 }
 
 /// numpy.gradient of `x` (one joint over time) with spacing `delta` into `out`.
-#[inline(always)]
 fn gradient_1d(x: &[f64], delta: f64, out: &mut [f64]) {
-    let n = x.len();
-    if n < 2 {
-        out.fill(0.0);
-        return;
-    }
-    out[0] = (x[1] - x[0]) / delta;
-    out[n - 1] = (x[n - 1] - x[n - 2]) / delta;
-    for t in 1..n - 1 {
-        out[t] = (x[t + 1] - x[t - 1]) / (2.0 * delta);
-    }
+    crate::feasibility::gradient_into(x, 1, delta, out)
 }
 
 /// G of genome `w` (§10): position, velocity and acceleration limits in f64 over whole joint
