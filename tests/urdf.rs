@@ -286,3 +286,24 @@ fn a_prismatic_joint_translates_along_its_axis() {
         }
     }
 }
+
+/// `--robot FILE.urdf` reads and checks the file, then says plainly that the rest of the tool
+/// takes DH robots only so far (issue 10), naming the chain it found.
+#[test]
+fn a_urdf_robot_is_read_and_refused_with_what_is_missing() {
+    let path = robot_file("panda/panda.urdf");
+    let err = Robot::load(path.to_str().unwrap()).unwrap_err().to_string();
+    assert!(
+        err.contains("7 joints from `world` to `panda_link8`")
+            && err.contains("DH robots only so far"),
+        "{err}"
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bad.urdf");
+    std::fs::write(&bad, "<robot name=\"x\"><link name=\"a\"/></robot>").unwrap();
+    let err = Robot::load(bad.to_str().unwrap()).unwrap_err().to_string();
+    assert!(
+        err.contains("bad.urdf") && err.contains("no movable joint"),
+        "{err}"
+    );
+}

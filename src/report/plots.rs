@@ -114,8 +114,8 @@ pub fn convergence_svg(
 }
 
 /// Best fitness so far against wall time, one line per optimiser (`compare`, §13): each series
-/// is (seconds, best f) points, drawn as steps; a dotted vertical line marks `mark_s` (the GA's
-/// wall time) when given. Log y axis under the same rule as [`convergence_svg`].
+/// is (seconds, best f) points, drawn as steps; a dashed vertical line marks `mark_s` (the GA's
+/// mean wall time, in the legend) when given. Log y axis under the same rule as [`convergence_svg`].
 pub fn fitness_time_svg(
     path: &Path,
     title: &str,
@@ -179,12 +179,20 @@ where
 {
     mesh(chart, "wall time (s)", y_desc)?;
     if let Some(t) = mark_s {
-        chart.draw_series(DashedLineSeries::new(
-            vec![(t, y_lo), (t, y_hi)],
-            4,
-            4,
-            LIMIT.stroke_width(1),
-        ))?;
+        let style = LIMIT.stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(t, y_lo), (t, y_hi)],
+                4,
+                4,
+                style,
+            ))?
+            .label("GA's mean wall time")
+            .legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (9, 0)], style)
+                    + PathElement::new(vec![(15, 0), (24, 0)], style)
+            });
     }
     for (i, (label, xs, ys)) in steps.iter().enumerate() {
         let style = colour(i).stroke_width(3);

@@ -235,6 +235,33 @@ impl Robot {
                 ),
             ));
         }
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+        {
+            // Read it (a malformed file gets its own error), then say what is missing.
+            let chain = urdf::Urdf::load(path)?
+                .chain(None, None)
+                .map_err(|what| Error::Parse {
+                    path: path.to_path_buf(),
+                    what,
+                })?;
+            let names: Vec<&str> = chain.joints.iter().map(|j| j.name.as_str()).collect();
+            return Err(Error::param(
+                "robot",
+                spec,
+                format!(
+                    "is a URDF file ({} joints from `{}` to `{}`: {}); URDF robots are read and \
+                     checked, but the optimiser, backends and playback take DH robots only so \
+                     far: use {} or a DH TOML file",
+                    chain.dof(),
+                    chain.base,
+                    chain.tip,
+                    names.join(", "),
+                    PRESETS.join(", ")
+                ),
+            ));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let parse_error = |e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
