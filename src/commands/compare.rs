@@ -211,9 +211,26 @@ pub(crate) fn compare(args: &CompareArgs) -> Result<()> {
             "optimizers": json_rows,
         }),
     )?;
+    // The mean over seeds of the best so far, at every time any seed recorded (from the time
+    // every seed has a value).
     let series: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .map(|r| (format!("{} (run 0)", r.name), r.traces[0].clone()))
+        .map(|r| {
+            let mut times: Vec<f64> = r.traces.iter().flatten().map(|p| p.0).collect();
+            times.sort_by(f64::total_cmp);
+            let pts = times
+                .into_iter()
+                .map(|t| {
+                    let at: Vec<f64> = r.traces.iter().map(|tr| at_time(tr, t)).collect();
+                    (t, mean(&at))
+                })
+                .filter(|p| p.1.is_finite())
+                .collect();
+            (
+                format!("{} (mean of {} seeds)", r.name, r.traces.len()),
+                pts,
+            )
+        })
         .collect();
     mocap_retarget::report::plots::fitness_time_svg(
         &work.join("fitness_time.svg"),
