@@ -120,7 +120,12 @@ struct Output {
 
 /// Runs headless Chromium on `page` (plus `fragment`, e.g. `#frame=3`) with `extra`
 /// arguments; kills it after 120 s.
+/// One Chromium at a time: the tests of this file run in parallel, and three browsers on a
+/// 2-core machine starve each other's animation frames under virtual time.
+static CHROMIUM: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_chromium(page: &Path, fragment: &str, extra: &[String]) -> Output {
+    let _one = CHROMIUM.lock().unwrap_or_else(|e| e.into_inner());
     let profile = tempfile::tempdir().unwrap();
     let mut args: Vec<String> = [
         "--headless",
@@ -229,7 +234,7 @@ fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
     let started = Instant::now();
     // Headless Chromium may not run two animation frames within the virtual-time budget when
     // the machine is loaded (the page then still says `loading`, with no error): try again,
-    // with a longer budget, up to three times. Errors and other statuses fail at once.
+    // with a longer budget, up to four times. Errors and other statuses fail at once.
     let mut attempt = 0;
     let out = loop {
         let budget = 3000 * (attempt + 1);
@@ -242,7 +247,7 @@ fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
             ],
         );
         let loading = attribute(&out.stdout, "data-viewer-status") == Some("loading");
-        if !(loading && console_lines(&out.stderr).is_empty() && attempt < 2) {
+        if !(loading && console_lines(&out.stderr).is_empty() && attempt < 3) {
             break out;
         }
         attempt += 1;
