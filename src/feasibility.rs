@@ -246,6 +246,8 @@ pub struct Capsules {
     pub radius: Vec<f64>,
     /// Checked pairs (j, k), 0-based, j < k.
     pub pairs: Vec<(usize, usize)>,
+    /// Per link: whether its d-leg and its a-leg are segments (at least 1e-6 m long).
+    pub legs: Vec<[bool; 2]>,
 }
 
 impl Capsules {
@@ -256,10 +258,12 @@ impl Capsules {
     pub fn new(robot: &Robot) -> Capsules {
         let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
         let length: Vec<f64> = robot.joints.iter().map(|j| j.d.abs() + j.a.abs()).collect();
-        let has = |i: usize| {
-            let j = &robot.joints[i];
-            j.d.abs() >= MIN_LEG_M || j.a.abs() >= MIN_LEG_M
-        };
+        let legs: Vec<[bool; 2]> = robot
+            .joints
+            .iter()
+            .map(|j| [j.d.abs() >= MIN_LEG_M, j.a.abs() >= MIN_LEG_M])
+            .collect();
+        let has = |i: usize| legs[i][0] || legs[i][1];
         let n = robot.dof();
         let mut pairs = Vec::new();
         for j in 0..n {
@@ -270,7 +274,11 @@ impl Capsules {
                 }
             }
         }
-        Capsules { radius, pairs }
+        Capsules {
+            radius,
+            pairs,
+            legs,
+        }
     }
 }
 

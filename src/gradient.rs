@@ -68,11 +68,21 @@ impl Adjoint {
     }
 }
 
-/// Joint axes and origins z_j, o_j (base frame) of one frame, j = 0..M, and joint positions.
+/// Joint axes z_j (base frame) of one frame, j = 0..M, and joint positions p_m; joint j's
+/// origin o_j is p_{j−1} (the base origin for j = 0).
 struct Kinematics {
     axis: Vec<[f64; 3]>,
-    origin: Vec<[f64; 3]>,
     p: Vec<[f64; 3]>,
+}
+
+impl Kinematics {
+    fn origin(&self, j: usize) -> [f64; 3] {
+        if j == 0 {
+            [0.0; 3]
+        } else {
+            self.p[j - 1]
+        }
+    }
 }
 
 impl Problem {
@@ -135,14 +145,12 @@ impl Problem {
     fn kinematics(&self, angles: &[f64]) -> Kinematics {
         let frames = self.robot.frames(angles);
         let mut axis = vec![[0.0, 0.0, 1.0]];
-        let mut origin = vec![[0.0; 3]];
         let mut p = Vec::with_capacity(frames.len());
         for f in &frames {
             axis.push([f[0][2], f[1][2], f[2][2]]);
-            origin.push([f[0][3], f[1][3], f[2][3]]);
             p.push([f[0][3], f[1][3], f[2][3]]);
         }
-        Kinematics { axis, origin, p }
+        Kinematics { axis, p }
     }
 
     /// f (§6) and its adjoints.
@@ -350,7 +358,7 @@ impl Problem {
                 let at = t * adj.stride + j + 1;
                 add_to(&mut force, adj.force[at]);
                 add_to(&mut moment, adj.moment[at]);
-                let lever = sub(moment, cross(k.origin[j], force));
+                let lever = sub(moment, cross(k.origin(j), force));
                 let d_angle = dot(k.axis[j], lever) + adj.angle[t * m_count + j];
                 let d_raw = d_angle * slope[t * m_count + j];
                 if d_raw != 0.0 {

@@ -236,36 +236,29 @@ impl Cpu {
         check_shapes(genes, genomes, out)?;
         let group = if d.kinematic() { 1 } else { GROUP };
         let clean = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
-        match g {
-            None => out
-                .par_chunks_mut(group)
-                .zip(genomes.par_chunks(group * genes))
-                .for_each_init(
-                    || Scratch::new(d),
-                    |scratch, (o, w)| {
-                        evaluate_group(d, w, o.len(), scratch, false);
-                        for (o, &f) in o.iter_mut().zip(&scratch.totals) {
-                            *o = clean(f);
-                        }
-                    },
-                ),
-            Some(g) => out
-                .par_chunks_mut(group)
-                .zip(g.par_chunks_mut(group))
-                .zip(genomes.par_chunks(group * genes))
-                .for_each_init(
-                    || Scratch::new(d),
-                    |scratch, ((o, gv), w)| {
-                        evaluate_group(d, w, o.len(), scratch, true);
-                        for (o, &f) in o.iter_mut().zip(&scratch.totals) {
-                            *o = clean(f);
-                        }
+        let with_g = g.is_some();
+        let mut unused = Vec::new();
+        let g = g.unwrap_or_else(|| {
+            unused.resize(out.len(), 0.0);
+            &mut unused[..]
+        });
+        out.par_chunks_mut(group)
+            .zip(g.par_chunks_mut(group))
+            .zip(genomes.par_chunks(group * genes))
+            .for_each_init(
+                || Scratch::new(d),
+                |scratch, ((o, gv), w)| {
+                    evaluate_group(d, w, o.len(), scratch, with_g);
+                    for (o, &f) in o.iter_mut().zip(&scratch.totals) {
+                        *o = clean(f);
+                    }
+                    if with_g {
                         for (o, &x) in gv.iter_mut().zip(&scratch.g_totals) {
                             *o = clean(x);
                         }
-                    },
-                ),
-        }
+                    }
+                },
+            );
         Ok(())
     }
 }
@@ -811,6 +804,7 @@ impl Feas {
         }
         let fp = &problem.feasibility;
         let robot = &problem.robot;
+        let capsules = crate::feasibility::Capsules::new(robot);
         Feas {
             mask: fp.constraints.mask(),
             delta: fp.time_scale / f.fps,
@@ -823,12 +817,8 @@ impl Feas {
                 .collect(),
             jl: robot.joints.iter().map(|j| j.jl_range()).collect(),
             radius: robot.joints.iter().map(|j| j.radius as f32).collect(),
-            legs: robot
-                .joints
-                .iter()
-                .map(|j| [j.d.abs() >= 1e-6, j.a.abs() >= 1e-6])
-                .collect(),
-            pairs: crate::feasibility::Capsules::new(robot).pairs,
+            legs: capsules.legs,
+            pairs: capsules.pairs,
         }
     }
 }

@@ -554,10 +554,7 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
     let joints = &problem.robot.joints;
     let capsules = crate::feasibility::Capsules::new(&problem.robot);
-    let legs: Vec<[bool; 2]> = joints
-        .iter()
-        .map(|j| [j.d.abs() >= 1e-6, j.a.abs() >= 1e-6])
-        .collect();
+    let legs = &capsules.legs;
     let mut b = String::new();
     for k in 0..k_count {
         for m in 0..m_count {
