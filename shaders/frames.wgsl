@@ -14,7 +14,7 @@
 // Bindings (group 0):
 //   0  uniform, dynamic offset  Params                    (Rust mirror: gpu::shader::FrameParams)
 //   1  storage, read            genomes:  array<f32>      [individual * L + m * COLS + c], f32 W
-//   2  storage, read_write      partials: array<f32>      [individual * BLOCKS + block]
+//   2  storage, read_write      partials: array<f32>      [(individual * R + row) * BLOCKS + block]
 //   3  storage, read            theta:    array<f32>      [c * seg_len + (t - seg_base)], rad
 //   4  storage, read            q:        array<vec4<f32>> [j * seg_len + (t - seg_base)], m (w unused)
 //   5  storage, read            qd:       array<vec4<f32>> [j * seg_len + (t - seg_base)], m/s
@@ -28,7 +28,9 @@
 // of motion data in cache.
 //
 // Generated constants: T (frames), N (markers), COLS (angle columns), M (joints),
-// L (genes = M * COLS), K, WG, BLOCKS (blocks per individual = ceil(T / WG)), FPS.
+// L (genes = M * COLS), K, WG, BLOCKS (blocks per individual = ceil(T / WG)), FPS, and
+// R (partial rows per individual: 1 for the fitness and violations kernels, whose row is the
+// tree's sum; 1 + L for the gradient kernel, whose body writes the L rows of ∂f/∂W itself).
 
 struct Params {
     ind_base: u32,
@@ -103,6 +105,6 @@ fn main(
         workgroupBarrier();
     }
     if l < K {
-        partials[(i0 + l) * BLOCKS + blk] = red[l * WG];
+        partials[(i0 + l) * R * BLOCKS + blk] = red[l * WG];
     }
 }

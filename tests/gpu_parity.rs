@@ -14,7 +14,7 @@ use std::sync::OnceLock;
 use common::{problem, random_genomes, Tolerance};
 use mocap_retarget::backend::cpu_ref::CpuRef;
 use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
-use mocap_retarget::backend::Evaluator;
+use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, Features};
 use mocap_retarget::robot::{Joint, Robot};
@@ -323,4 +323,76 @@ fn gpu_reports_non_finite_fitness_as_infinity() {
     }
     let mut wrong = vec![0.0; p + 1];
     assert!(gpu.evaluate(&genomes, &mut wrong).is_err());
+}
+
+/// Contract (§13): the gradient kernel's f and ∇f equal `cpu-ref`'s f64 gradient within 1e-4
+/// relative (f) and 1e-3 relative in the 2-norm (∇f) per genome, on full-length fixture
+/// motions: z and xyz angles, EJDM-JL in both modes, the E term, a 7-joint robot, and split
+/// into several motion segments, population batches and dispatches.
+#[test]
+fn gpu_gradient_matches_reference() {
+    let clamp = FitnessParams {
+        jl_mode: JlMode::Clamp,
+        ..params(FitnessKind::EjdmJl, VelocityMode::Weighted)
+    };
+    let split = GpuOptions {
+        workgroup_frames: 32,
+        max_workgroups_per_dimension: Some(3),
+        max_binding_bytes: Some(16 * 1024),
+        ..Default::default()
+    };
+    let ur5 = || Robot::preset("ur5").unwrap();
+    let cases = [
+        (
+            "full20",
+            params(FitnessKind::Ejdm, VelocityMode::Weighted),
+            AngleMode::Z,
+            ur5(),
+            GpuOptions::default(),
+        ),
+        (
+            "full7",
+            params(FitnessKind::EjdmJl, VelocityMode::Weighted),
+            AngleMode::Xyz,
+            seven_dof(),
+            GpuOptions::default(),
+        ),
+        ("full28", clamp, AngleMode::Z, ur5(), GpuOptions::default()),
+        (
+            "arm8",
+            params(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
+            AngleMode::Xyz,
+            ur5(),
+            GpuOptions::default(),
+        ),
+        (
+            "full7",
+            params(FitnessKind::Ejdm, VelocityMode::Weighted),
+            AngleMode::Z,
+            ur5(),
+            split,
+        ),
+    ];
+    for (set, fp, mode, robot, options) in cases {
+        let base = problem(CMU, set, fp, angles(mode));
+        let pr = Problem::new(robot, base.features, fp).unwrap();
+        let what = format!("{set} {:?} {mode:?} {} dof", fp.kind, pr.dof());
+        let (count, l) = (23, pr.genes());
+        let genomes = random_genomes(count, l, 11, -0.5, 0.5);
+        let mut want = Gradients::new(count, l);
+        CpuRef::new(pr.clone())
+            .gradients(&genomes, false, &mut want)
+            .unwrap();
+        let mut gpu = Gpu::with_device(&pr, device(), options).unwrap();
+        let mut got = Gradients::new(count, l);
+        gpu.gradients(&genomes, false, &mut got).unwrap();
+        common::assert_close(&got.f, &want.f, Tolerance::rel(1e-4), &what);
+        for i in 0..count {
+            let (a, b) = (&got.df[i * l..(i + 1) * l], &want.df[i * l..(i + 1) * l]);
+            let diff: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+            let scale: f64 = b.iter().map(|y| y * y).sum();
+            let rel = (diff / scale.max(1e-24)).sqrt();
+            assert!(rel <= 1e-3, "{what}: ∇f of genome {i} off by {rel:e}");
+        }
+    }
 }

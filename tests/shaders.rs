@@ -6,8 +6,8 @@
 //! bytemuck mirror's, and every file in `shaders/` is covered here.
 
 use mocap_retarget::backend::gpu::shader::{
-    frames_kernel, violations_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE,
-    REDUCE_WGSL,
+    frames_kernel, gradient_kernel, gradient_kernel_supports, gradient_workgroup_bytes,
+    violations_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -189,6 +189,66 @@ fn generated_violations_kernels_are_valid() {
         }
     }
     assert_eq!(count, 2 * 2 * 6 * 2 * 2);
+}
+
+/// The §13 gradient kernel for every fitness with weighted velocity (the kinematic one is the
+/// host's), both JL modes, z/xyz angles, 6 and 7 joints and both W placements.
+#[test]
+fn generated_gradient_kernels_are_valid() {
+    let kinds = [
+        FitnessKind::Ejdm,
+        FitnessKind::EjdmJl,
+        FitnessKind::Bcdm,
+        FitnessKind::Euclidean,
+        FitnessKind::BcdmEuclidean,
+    ];
+    let mut count = 0;
+    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+        for kind in kinds {
+            for jl_mode in [JlMode::Scale, JlMode::Clamp] {
+                if jl_mode == JlMode::Clamp && !kind.limited() {
+                    continue;
+                }
+                for mode in [AngleMode::Z, AngleMode::Xyz] {
+                    let fp = FitnessParams {
+                        kind,
+                        jl_mode,
+                        ..Default::default()
+                    };
+                    let pr = synthetic(robot.clone(), 5, mode, fp);
+                    assert!(gradient_kernel_supports(&pr));
+                    for w_in_workgroup in [true, false] {
+                        let cfg = KernelConfig {
+                            workgroup_frames: 64,
+                            individuals: 1,
+                            w_in_workgroup,
+                        };
+                        let src = gradient_kernel(&pr, &cfg);
+                        let what = format!("{} {fp:?} {mode:?} {cfg:?}", robot.name);
+                        assert!(
+                            !src.lines().any(|l| l.trim().starts_with("//#")),
+                            "{what}: placeholder left"
+                        );
+                        let module = validate(&src, &what);
+                        assert_eq!(
+                            struct_size(&module, "Params"),
+                            std::mem::size_of::<FrameParams>(),
+                            "{what}"
+                        );
+                        assert!(gradient_workgroup_bytes(&pr, &cfg) <= 16 * 1024, "{what}");
+                        count += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(count, 2 * 6 * 2 * 2);
+    let kinematic = FitnessParams {
+        velocity: VelocityMode::Kinematic,
+        ..Default::default()
+    };
+    let pr = synthetic(Robot::preset("ur5").unwrap(), 5, AngleMode::Z, kinematic);
+    assert!(!gradient_kernel_supports(&pr));
 }
 
 #[test]

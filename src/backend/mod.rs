@@ -74,8 +74,8 @@ impl Gradients {
 }
 
 /// f, G, ∇f, ∇G of each genome by the f64 definition ([`Problem::gradient`]) on up to
-/// `threads` host threads. `cpu-ref` uses one thread; `cpu` and `gpu` use it too for now (a
-/// SIMD/WGSL gradient kernel is future work), so their gradients equal the reference exactly.
+/// `threads` host threads. `cpu-ref` uses one thread; `cpu` and `gpu` use it for the kinematic
+/// velocity, which their kernels do not differentiate.
 pub(crate) fn host_gradients(
     problem: &Problem,
     genomes: &[f64],
@@ -84,15 +84,7 @@ pub(crate) fn host_gradients(
     threads: usize,
 ) -> Result<()> {
     let genes = problem.genes();
-    check_shapes(genes, genomes, &out.f)?;
-    if out.g.len() != out.f.len() || out.df.len() != genomes.len() || out.dg.len() != genomes.len()
-    {
-        return Err(crate::Error::param(
-            "gradients",
-            out.df.len(),
-            "output buffers do not match the genomes",
-        ));
-    }
+    check_gradient_shapes(genes, genomes, out)?;
     let count = out.f.len();
     let per = count.div_ceil(threads.max(1)).max(1);
     let Gradients { f, g, df, dg } = out;
@@ -184,6 +176,48 @@ pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator
 }
 
 /// Checks the shapes of an `evaluate` call.
+/// Checks that `out` has room for the gradients of `genomes`.
+pub(crate) fn check_gradient_shapes(genes: usize, genomes: &[f64], out: &Gradients) -> Result<()> {
+    check_shapes(genes, genomes, &out.f)?;
+    if out.g.len() != out.f.len() || out.df.len() != genomes.len() || out.dg.len() != genomes.len()
+    {
+        return Err(crate::Error::param(
+            "gradients",
+            out.df.len(),
+            "output buffers do not match the genomes",
+        ));
+    }
+    Ok(())
+}
+
+/// G and ∇G of each genome by the f64 definition ([`Problem::violation_gradient`]) into
+/// `out.g`, `out.dg`, on up to `threads` host threads (shapes checked by the caller).
+pub(crate) fn host_violation_gradients(
+    problem: &Problem,
+    genomes: &[f64],
+    out: &mut Gradients,
+    threads: usize,
+) {
+    let genes = problem.genes();
+    let count = out.g.len();
+    let per = count.div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|scope| {
+        let chunks = genomes
+            .chunks(per * genes)
+            .zip(out.g.chunks_mut(per))
+            .zip(out.dg.chunks_mut(per * genes));
+        for ((w, g), dg) in chunks {
+            scope.spawn(move || {
+                for (i, w) in w.chunks(genes).enumerate() {
+                    let (gv, grad) = problem.violation_gradient(w);
+                    g[i] = gv;
+                    dg[i * genes..(i + 1) * genes].copy_from_slice(&grad);
+                }
+            });
+        }
+    });
+}
+
 pub(crate) fn check_shapes(genes: usize, genomes: &[f64], out: &[f64]) -> Result<()> {
     if genes == 0 || genomes.len() != out.len() * genes {
         return Err(crate::Error::param(

@@ -99,6 +99,8 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         let dsub = sub.min(32);
         let mut grads = backend::Gradients::new(dsub, genes);
         let mut grad_cost = [0.0; 2];
+        // Warm-up: a backend may build its gradient kernel on the first call.
+        eval.gradients(&g[..genes], true, &mut backend::Gradients::new(1, genes))?;
         for (c, with_g) in grad_cost.iter_mut().zip([false, true]) {
             let t0 = Instant::now();
             eval.gradients(&g[..dsub * genes], with_g, &mut grads)?;

@@ -5,7 +5,9 @@
 //! the joint limits, unrolled forward kinematics and the D, V, E sums over the markers for its
 //! frame, and each workgroup of WG consecutive frames reduces its per-frame sums pairwise in
 //! workgroup memory into one partial per (individual, block). The reduction kernel
-//! (`shaders/reduce.wgsl`) sums each individual's partials; the host divides by T in f64. No
+//! (`shaders/reduce.wgsl`) sums each individual's partials; the host divides by T in f64. The
+//! gradient kernel (§13, `shader::gradient_kernel`) has the same shape with 1 + L partial rows
+//! per individual (f, then ∂f/∂W), which the same reduction sums row by row. No
 //! invocation loops over frames (Mesa llvmpipe silently stops a loop after 65,535
 //! iterations), and f32 sums are only ever pairwise or short (§8).
 //!
@@ -114,17 +116,23 @@ struct Dispatch {
 enum KernelKind {
     Fitness,
     Violations,
+    /// f and ∇f (`shader::gradient_kernel`): 1 + L partial rows per individual.
+    Gradient,
 }
 
 /// The GPU evaluator.
 pub struct Gpu {
-    /// The problem itself, for the exact gradient (§13, f64 on the host for now) and G under
+    /// The problem itself, for the f64 host fallbacks: ∇G and the kinematic-velocity gradient (§13), and G under
     /// EJDM-JL limits (θ̂ not linear in θ: the f64 definition on the host).
     problem: Problem,
     /// Which kernel this evaluator runs: the fitness, or the §10 violations.
     kind: KernelKind,
     /// The violations kernel's evaluator, built at the first [`Evaluator::violations`].
     violation_kernel: Option<Box<Gpu>>,
+    /// The gradient kernel's evaluator, built at the first [`Evaluator::gradients`].
+    gradient_kernel: Option<Box<Gpu>>,
+    /// Partial rows per individual R: 1, or 1 + L for the gradient kernel.
+    rows: usize,
     options: GpuOptions,
     dev: GpuDevice,
     cfg: KernelConfig,
@@ -176,19 +184,44 @@ impl Gpu {
         {
             wg /= 2;
         }
+        let gradient = kind == KernelKind::Gradient;
+        if gradient {
+            // One individual per invocation and its per-frame adjoints in workgroup memory.
+            wg = wg.min(64);
+        }
         let mut cfg = KernelConfig {
             workgroup_frames: wg,
-            individuals: options.individuals_per_invocation.max(1),
+            individuals: if gradient {
+                1
+            } else {
+                options.individuals_per_invocation.max(1)
+            },
             w_in_workgroup: true,
         };
         let wg_limit = limits.max_compute_workgroup_storage_size as u64;
-        while cfg.workgroup_bytes(problem) > wg_limit {
+        let bytes = |cfg: &KernelConfig| {
+            if gradient {
+                shader::gradient_workgroup_bytes(problem, cfg)
+            } else {
+                cfg.workgroup_bytes(problem)
+            }
+        };
+        while bytes(&cfg) > wg_limit {
             if cfg.individuals > 1 {
                 cfg.individuals -= 1;
-            } else {
+            } else if cfg.w_in_workgroup {
                 cfg.w_in_workgroup = false;
+            } else if cfg.workgroup_frames > 2 {
+                cfg.workgroup_frames /= 2;
+            } else {
+                return Err(Error::Gpu(format!(
+                    "the kernel needs {} bytes of workgroup memory, more than the device's {wg_limit}",
+                    bytes(&cfg)
+                )));
             }
         }
+        let wg = cfg.workgroup_frames;
+        let rows = if gradient { 1 + problem.genes() } else { 1 };
         let k = cfg.individuals as usize;
         let wg = wg as usize;
         let blocks = t_count.div_ceil(wg);
@@ -209,7 +242,7 @@ impl Gpu {
             .min(options.max_binding_bytes.unwrap_or(u64::MAX))
             .min(u32::MAX as u64 - 255);
         let (n, cols, genes) = (problem.markers(), problem.columns(), problem.genes());
-        let per_group = (k * genes.max(blocks) * 4) as u64;
+        let per_group = (k * genes.max(blocks * rows) * 4) as u64;
         let batch_groups = (max_bind / per_group) as usize;
         if batch_groups == 0 {
             return Err(Error::Gpu(format!(
@@ -218,7 +251,7 @@ impl Gpu {
             )));
         }
         let per_frame = match kind {
-            KernelKind::Fitness => (16 * n).max(4 * cols),
+            KernelKind::Fitness | KernelKind::Gradient => (16 * n).max(4 * cols),
             KernelKind::Violations => 16 * cols,
         } as u64;
         let stored = (max_bind / per_frame) as usize;
@@ -238,6 +271,7 @@ impl Gpu {
         let source = match kind {
             KernelKind::Fitness => shader::frames_kernel(problem, &cfg),
             KernelKind::Violations => shader::violations_kernel(problem, &cfg),
+            KernelKind::Gradient => shader::gradient_kernel(problem, &cfg),
         };
         let frames_pipeline = pipeline(&dev.device, "frames", &source, &frames_layout);
         let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
@@ -271,6 +305,8 @@ impl Gpu {
             problem: problem.clone(),
             kind,
             violation_kernel: None,
+            gradient_kernel: None,
+            rows,
             options,
         })
     }
@@ -322,9 +358,10 @@ impl Gpu {
         };
         use wgpu::BufferUsages as U;
         let genomes = buffer("genomes", groups * k * self.genes, U::STORAGE | U::COPY_DST);
-        let partials = buffer("partials", groups * k * self.blocks, U::STORAGE);
-        let sums = buffer("sums", groups * k, U::STORAGE | U::COPY_SRC);
-        let staging = buffer("staging", staging_groups * k, U::MAP_READ | U::COPY_DST);
+        let r = self.rows;
+        let partials = buffer("partials", groups * k * r * self.blocks, U::STORAGE);
+        let sums = buffer("sums", groups * k * r, U::STORAGE | U::COPY_SRC);
+        let staging = buffer("staging", staging_groups * k * r, U::MAP_READ | U::COPY_DST);
         let params = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("params"),
             size: entries.max(1) as u64 * self.param_stride,
@@ -407,7 +444,8 @@ impl Gpu {
                 }
             }
         }
-        let individuals = groups * self.cfg.individuals as usize;
+        // The reduction sums every partial row: R per individual.
+        let individuals = groups * self.cfg.individuals as usize * self.rows;
         for i0 in (0..individuals).step_by(dim) {
             let p = ReduceParams {
                 ind_base: i0 as u32,
@@ -632,6 +670,8 @@ impl Evaluator for Gpu {
             .evaluate(genomes, out)
     }
 
+    /// f and ∇f by the gradient kernel (built on first use), ∇G by the f64 definition on the
+    /// host threads; with kinematic velocity everything by the f64 definition.
     fn gradients(
         &mut self,
         genomes: &[f64],
@@ -639,7 +679,34 @@ impl Evaluator for Gpu {
         out: &mut super::Gradients,
     ) -> Result<()> {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        super::host_gradients(&self.problem, genomes, with_g, out, threads)
+        if !shader::gradient_kernel_supports(&self.problem) {
+            return super::host_gradients(&self.problem, genomes, with_g, out, threads);
+        }
+        super::check_gradient_shapes(self.genes, genomes, out)?;
+        if self.gradient_kernel.is_none() {
+            let inner = Gpu::build(
+                &self.problem,
+                self.dev.clone(),
+                self.options,
+                KernelKind::Gradient,
+            )?;
+            self.gradient_kernel = Some(Box::new(inner));
+        }
+        let inner = self.gradient_kernel.as_mut().expect("just built");
+        let (l, r) = (self.genes, inner.rows);
+        let mut raw = vec![0.0; out.f.len() * r];
+        inner.run(genomes, out.f.len(), &mut raw)?;
+        for (i, row) in raw.chunks(r).enumerate() {
+            out.f[i] = row[0];
+            out.df[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
+        }
+        if with_g {
+            super::host_violation_gradients(&self.problem, genomes, out, threads);
+        } else {
+            out.g.fill(0.0);
+            out.dg.fill(0.0);
+        }
+        Ok(())
     }
 
     /// One evaluation in three steps: per batch, [`Gpu::upload_batch`] (genomes as f32) and
@@ -647,7 +714,13 @@ impl Evaluator for Gpu {
     /// submit each; then [`Gpu::read_back`] maps the whole population's sums once.
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         check_shapes(self.genes, genomes, out)?;
-        let p = out.len();
+        self.run(genomes, out.len(), out)
+    }
+}
+
+impl Gpu {
+    /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T).
+    fn run(&mut self, genomes: &[f64], p: usize, out: &mut [f64]) -> Result<()> {
         if p == 0 {
             return Ok(());
         }
@@ -770,18 +843,20 @@ impl Gpu {
                 pass.dispatch_workgroups(d.x, d.y, 1);
             }
         }
+        let r = self.rows;
         enc.copy_buffer_to_buffer(
             &b.sums,
             0,
             &b.staging,
-            (first * 4) as u64,
-            (count * 4) as u64,
+            (first * r * 4) as u64,
+            (count * r * 4) as u64,
         );
         enc.finish()
     }
 
-    /// Maps the population's sums (after the last submit finished) once and writes f = sum / T
-    /// in f64, +∞ for non-finite values. The staging buffer is left unmapped, also on error.
+    /// Maps the population's sums (after the last submit finished) once and writes sum / T in
+    /// f64 per row, +∞ for a non-finite f (row 0). The staging buffer is left unmapped, also
+    /// on error.
     fn read_back(&self, b: &Buffers, out: &mut [f64]) -> Result<()> {
         let read = (out.len() * 4) as u64;
         let (tx, rx) = std::sync::mpsc::channel();
@@ -806,9 +881,13 @@ impl Gpu {
         let copied = b.staging.slice(..read).get_mapped_range().map(|view| {
             let sums: &[f32] = bytemuck::cast_slice(&view);
             let t_count = self.frames as f64;
-            for (o, &s) in out.iter_mut().zip(sums) {
+            for (i, (o, &s)) in out.iter_mut().zip(sums).enumerate() {
                 let f = s as f64 / t_count;
-                *o = if f.is_finite() { f } else { f64::INFINITY };
+                *o = if f.is_finite() || i % self.rows != 0 {
+                    f
+                } else {
+                    f64::INFINITY
+                };
             }
         });
         b.staging.unmap();

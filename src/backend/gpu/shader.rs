@@ -182,20 +182,37 @@ impl Sym {
     }
 }
 
-/// `fn fk(x0: f32, …) -> array<vec3<f32>, M>`: joint limits (EJDM-JL), offsets, then the
+/// What [`fk_function`] returns after p_1 … p_M.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FkExtra {
+    /// Nothing more.
+    None,
+    /// c_1 … c_M, the corners of the capsule legs (§10).
+    Corners,
+    /// z_1 … z_{M−1}, the axes of joints 2 … M in the base frame (§13's adjoint).
+    Axes,
+}
+
+/// `fn fk(x0: f32, …) -> array<vec3<f32>, …>`: joint limits (EJDM-JL), offsets, then the
 /// standard DH chain A_i = Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(α_i),
-/// returning p_1 … p_M (§6).
-fn fk_function(problem: &Problem, corners: bool) -> String {
+/// returning p_1 … p_M (§6), then what `extra` asks for.
+fn fk_function(problem: &Problem, extra: FkExtra) -> String {
     let joints = &problem.robot.joints;
     let m_count = joints.len();
     let args: Vec<String> = (0..m_count).map(|m| format!("x{m}: f32")).collect();
-    let outputs = if corners { 2 * m_count } else { m_count };
+    let corners = extra == FkExtra::Corners;
+    let outputs = match extra {
+        FkExtra::None => m_count,
+        FkExtra::Corners => 2 * m_count,
+        FkExtra::Axes => 2 * m_count - 1,
+    };
     let mut code = format!(
         "fn fk({}) -> array<vec3<f32>, {outputs}> {{\n",
         args.join(", ")
     );
     // With `corners`: also c_i = o_{i−1} + d_i z_{i−1}, the corner of link i's capsule legs (§10).
     let mut corner_outs = Vec::new();
+    let mut axis_outs = Vec::new();
     let p = &problem.params;
     let mut r: [[Sym; 3]; 3] = Default::default();
     for (i, row) in r.iter_mut().enumerate() {
@@ -262,6 +279,14 @@ fn fk_function(problem: &Problem, corners: bool) -> String {
         }
         r = new_r;
         pos = new_pos;
+        if extra == FkExtra::Axes && m + 1 < m_count {
+            axis_outs.push(format!(
+                "vec3<f32>({}, {}, {})",
+                r[0][2].expr(),
+                r[1][2].expr(),
+                r[2][2].expr()
+            ));
+        }
         outs.push(format!(
             "vec3<f32>({}, {}, {})",
             pos[0].expr(),
@@ -270,6 +295,7 @@ fn fk_function(problem: &Problem, corners: bool) -> String {
         ));
     }
     outs.extend(corner_outs);
+    outs.extend(axis_outs);
     let _ = writeln!(
         code,
         "    return array<vec3<f32>, {outputs}>(\n        {}\n    );\n}}",
@@ -285,7 +311,7 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         "workgroup_frames must be a power of two ≥ 2"
     );
     assert!(cfg.individuals >= 1, "individuals must be ≥ 1");
-    let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
+    let (m_count, cols) = (problem.dof(), problem.columns());
     let l_genes = problem.genes();
     let k_count = cfg.individuals as usize;
     let wg = cfg.workgroup_frames as usize;
@@ -301,27 +327,12 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let use_e = we != 0.0 && !problem.features.pairs.is_empty();
     let kinematic = use_v && params.velocity == VelocityMode::Kinematic;
     let weighted = use_v && !kinematic;
-    let xyz = problem.features.angle_mode == AngleMode::Xyz;
     let wv_len = separate_wv(problem);
 
     let (constants, workgroup, load) = preamble(problem, cfg, wv_len);
     // Expressions for W_k[idx] and W'_k[m][j] (idx and j are WGSL expressions).
     let w_at = |k: usize, idx: &str| w_expr(cfg, l_genes, k, idx);
-    let wv_at = |k: usize, m: usize, j: &str| {
-        if !xyz {
-            w_at(k, &format!("{}u + {j}", m * cols))
-        } else if cfg.w_in_workgroup {
-            format!("wv[{}u + {j}]", k * m_count * n + m * n)
-        } else {
-            let b = format!("{}u + 3u * {j}", m * cols);
-            format!(
-                "({} + {} + {})",
-                w_at(k, &b),
-                w_at(k, &format!("{b} + 1u")),
-                w_at(k, &format!("{b} + 2u"))
-            )
-        }
-    };
+    let wv_at = |k: usize, m: usize, j: &str| wv_expr(problem, cfg, k, m, j);
 
     let mut body = String::new();
     let b = &mut body;
@@ -456,7 +467,7 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     fill_template(
         &constants,
         &workgroup,
-        &fk_function(problem, false),
+        &fk_function(problem, FkExtra::None),
         &load,
         &body,
     )
@@ -479,6 +490,30 @@ fn fill_template(constants: &str, workgroup: &str, fk: &str, load: &str, body: &
     out
 }
 
+/// W'_k[m][j] as a WGSL expression (`j` a WGSL expression): W_k[m][j] for z angles, the sum of
+/// the marker's three columns for xyz angles.
+fn wv_expr(problem: &Problem, cfg: &KernelConfig, k: usize, m: usize, j: &str) -> String {
+    let (m_count, n, cols, l_genes) = (
+        problem.dof(),
+        problem.markers(),
+        problem.columns(),
+        problem.genes(),
+    );
+    if problem.features.angle_mode != AngleMode::Xyz {
+        w_expr(cfg, l_genes, k, &format!("{}u + {j}", m * cols))
+    } else if cfg.w_in_workgroup {
+        format!("wv[{}u + {j}]", k * m_count * n + m * n)
+    } else {
+        let b = format!("{}u + 3u * {j}", m * cols);
+        format!(
+            "({} + {} + {})",
+            w_expr(cfg, l_genes, k, &b),
+            w_expr(cfg, l_genes, k, &format!("{b} + 1u")),
+            w_expr(cfg, l_genes, k, &format!("{b} + 2u"))
+        )
+    }
+}
+
 /// W_k[idx] as a WGSL expression (workgroup copy or the genome buffer).
 fn w_expr(cfg: &KernelConfig, l_genes: usize, k: usize, idx: &str) -> String {
     if cfg.w_in_workgroup {
@@ -491,6 +526,16 @@ fn w_expr(cfg: &KernelConfig, l_genes: usize, k: usize, idx: &str) -> String {
 /// The constants, the workgroup declarations and the W-loading code of a frames kernel
 /// (`wv_len` > 0: also the per-marker velocity weights of xyz angles).
 fn preamble(problem: &Problem, cfg: &KernelConfig, wv_len: usize) -> (String, String, String) {
+    preamble_rows(problem, cfg, wv_len, 1)
+}
+
+/// [`preamble`] with R partial rows per individual (1, or 1 + L for the gradient kernel).
+fn preamble_rows(
+    problem: &Problem,
+    cfg: &KernelConfig,
+    wv_len: usize,
+    rows: usize,
+) -> (String, String, String) {
     let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
     let l_genes = problem.genes();
     let k_count = cfg.individuals as usize;
@@ -500,7 +545,8 @@ fn preamble(problem: &Problem, cfg: &KernelConfig, wv_len: usize) -> (String, St
     let constants = format!(
         "const T: u32 = {t_count}u;\nconst N: u32 = {n}u;\nconst COLS: u32 = {cols}u;\n\
          const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst K: u32 = {k_count}u;\n\
-         const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst FPS: f32 = {};",
+         const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst R: u32 = {rows}u;\n\
+         const FPS: f32 = {};",
         lit(problem.features.fps)
     );
 
@@ -663,7 +709,263 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
         let _ = writeln!(b, "    red[{}u + l] = select(0.0, g{k}, t < T);", k * wg);
     }
-    let fk = format!("{}\n{SEGMENT_DISTANCE}", fk_function(problem, true));
+    let fk = format!(
+        "{}\n{SEGMENT_DISTANCE}",
+        fk_function(problem, FkExtra::Corners)
+    );
+    fill_template(&constants, &workgroup, &fk, &load, &b)
+}
+
+/// Bytes of workgroup memory the gradient kernel declares: the fitness tree, ∂f/∂θ̂ (M per
+/// frame), with weighted V the velocity directions (M vec3 per frame, 16-byte stride), and W.
+pub fn gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
+    let wg = cfg.workgroup_frames as u64;
+    let m = problem.dof() as u64;
+    let res = if weighted_v(problem) { 4 * m } else { 0 };
+    let w = if cfg.w_in_workgroup {
+        (problem.genes() + separate_wv(problem)) as u64
+    } else {
+        0
+    };
+    4 * (wg * (1 + m + res) + w)
+}
+
+/// Whether [`gradient_kernel`] handles `problem`: everything but the kinematic velocity
+/// (which couples neighbouring frames; the host's f64 gradient does it).
+pub fn gradient_kernel_supports(problem: &Problem) -> bool {
+    !(problem.params.kind.weights().uses_velocity()
+        && problem.params.velocity == VelocityMode::Kinematic)
+}
+
+/// The §13 gradient kernel for `problem` (K = 1; see [`gradient_kernel_supports`]): the same
+/// template, bindings, dispatch and reduction as [`frames_kernel`], with R = 1 + L partial
+/// rows per individual: row 0 the fitness sum, row 1 + m·COLS + c the sum of ∂f/∂W_mc.
+///
+/// Per frame the adjoint of [`crate::gradient`]: each joint position's adjoint gₘ (the D and E
+/// terms' unit vectors times their weights), forces and moments summed from the tip, then
+/// ∂f/∂θ̂_j = z_{j−1} · (Σ_{m≥j} pₘ × gₘ − o_{j−1} × Σ_{m≥j} gₘ) times the limit's slope,
+/// into workgroup memory with the weighted V term's directions rₘ = λ Σ_j (uₘ − q̇ⱼ)/|uₘ − q̇ⱼ|.
+/// After a barrier each invocation sums, for its genes x = l, l + WG, …, the workgroup's WG
+/// frames of ∂f/∂θ̂_m θ_c (+ rₘ · q̇ₖ for the velocity column k of c) in order: a short f32
+/// sum per block, then the pairwise reduction over blocks and f64 on the host, as for f.
+pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
+    assert!(cfg.individuals == 1, "the gradient kernel takes K = 1");
+    assert!(
+        gradient_kernel_supports(problem),
+        "the gradient kernel has no kinematic velocity"
+    );
+    let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
+    let l_genes = problem.genes();
+    let params = &problem.params;
+    let TermWeights {
+        d: wd,
+        v: wv_on,
+        e: we,
+    } = params.kind.weights();
+    let wvl = wv_on * params.velocity_weight;
+    let use_d = wd != 0.0;
+    let weighted = weighted_v(problem);
+    let use_e = we != 0.0 && !problem.features.pairs.is_empty();
+    let xyz = problem.features.angle_mode == AngleMode::Xyz;
+    let (constants, mut workgroup, load) =
+        preamble_rows(problem, cfg, separate_wv(problem), 1 + l_genes);
+    workgroup.push_str(
+        "// ∂f/∂θ̂_j of the workgroup's frames, [j * WG + l].
+var<workgroup> adj: array<f32, M * WG>;
+",
+    );
+    if weighted {
+        workgroup.push_str(
+            "// λ Σ_j (u_m − q̇_j) / |u_m − q̇_j| of the workgroup's frames, [m * WG + l].
+var<workgroup> res: array<vec3<f32>, M * WG>;
+",
+        );
+    }
+    let w_at = |idx: &str| w_expr(cfg, l_genes, 0, idx);
+    let mut b = String::new();
+    for m in 0..m_count {
+        let _ = writeln!(b, "    var a{m} = 0.0;");
+    }
+    let _ = writeln!(
+        b,
+        "    for (var c = 0u; c < COLS; c++) {{
+        let th = theta[c * sl + lt];"
+    );
+    for m in 0..m_count {
+        let _ = writeln!(
+            b,
+            "        a{m} += {} * th;",
+            w_at(&format!("{}u + c", m * cols))
+        );
+    }
+    let _ = writeln!(b, "    }}");
+    // The limit's slope: 1 inside the JL range, γ (scale) or 0 (clamp) outside.
+    for (m, j) in problem.robot.joints.iter().enumerate() {
+        if params.kind.limited() {
+            let (lo, hi) = (lit(j.jl_range().0), lit(j.jl_range().1));
+            let out = match params.jl_mode {
+                JlMode::Scale => lit(params.jl_gamma),
+                JlMode::Clamp => "0.0".into(),
+            };
+            let _ = writeln!(
+                b,
+                "    let s{m} = select(1.0, {out}, a{m} >= {hi} || a{m} < {lo});"
+            );
+        }
+    }
+    let args: Vec<String> = (0..m_count).map(|m| format!("a{m}")).collect();
+    let _ = writeln!(
+        b,
+        "    let P = fk({});
+    var fv = 0.0;",
+        args.join(", ")
+    );
+    for m in 0..m_count {
+        let _ = writeln!(b, "    var g{m} = vec3<f32>(0.0);");
+    }
+    if use_d {
+        let _ = writeln!(
+            b,
+            "    for (var j = 0u; j < N; j++) {{
+        let x = q[j * sl + lt].xyz;"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "        let dp{m} = P[{m}] - x;
+        let ld{m} = sqrt(dot(dp{m}, dp{m}));
+                         fv += {wd} * ld{m};
+        g{m} += select(vec3<f32>(0.0), dp{m} * ({wd} / ld{m}), ld{m} > 0.0);",
+                wd = lit(wd)
+            );
+        }
+        let _ = writeln!(b, "    }}");
+    }
+    if use_e {
+        for (i, &(m, j)) in problem.features.pairs.iter().enumerate() {
+            let _ = writeln!(
+                b,
+                "    let de{i} = P[{m}] - q[{j}u * sl + lt].xyz;
+    let le{i} = sqrt(dot(de{i}, de{i}));
+                     fv += {we} * le{i};
+    g{m} += select(vec3<f32>(0.0), de{i} * ({we} / le{i}), le{i} > 0.0);",
+                we = lit(we)
+            );
+        }
+    }
+    if weighted {
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "    var u{m} = vec3<f32>(0.0);
+    var r{m} = vec3<f32>(0.0);"
+            );
+        }
+        let _ = writeln!(
+            b,
+            "    for (var j = 0u; j < N; j++) {{
+        let y = qd[j * sl + lt].xyz;"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "        u{m} += {} * y;",
+                wv_expr(problem, cfg, 0, m, "j")
+            );
+        }
+        let _ = writeln!(b, "    }}");
+        let _ = writeln!(
+            b,
+            "    for (var j = 0u; j < N; j++) {{
+        let y = qd[j * sl + lt].xyz;"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "        let dv{m} = u{m} - y;
+        let lv{m} = sqrt(dot(dv{m}, dv{m}));
+                         fv += {wvl} * lv{m};
+        r{m} += select(vec3<f32>(0.0), dv{m} * ({wvl} / lv{m}), lv{m} > 0.0);",
+                wvl = lit(wvl)
+            );
+        }
+        let _ = writeln!(b, "    }}");
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "    res[{m}u * WG + l] = select(vec3<f32>(0.0), r{m}, t < T);"
+            );
+        }
+    }
+    // Backward from the tip: force F = Σ_{m≥j} gₘ, moment Σ_{m≥j} pₘ × gₘ.
+    let _ = writeln!(
+        b,
+        "    var force = vec3<f32>(0.0);
+    var moment = vec3<f32>(0.0);"
+    );
+    for j in (0..m_count).rev() {
+        let _ = writeln!(
+            b,
+            "    force += g{j};
+    moment += cross(P[{j}], g{j});"
+        );
+        let lever = if j == 0 {
+            "moment".to_string()
+        } else {
+            format!("moment - cross(P[{}], force)", j - 1)
+        };
+        let axis = if j == 0 {
+            "vec3<f32>(0.0, 0.0, 1.0)".to_string()
+        } else {
+            format!("P[{}]", m_count + j - 1)
+        };
+        let slope = if params.kind.limited() {
+            format!(" * s{j}")
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            b,
+            "    adj[{j}u * WG + l] = select(0.0, dot({axis}, {lever}){slope}, t < T);"
+        );
+    }
+    let _ = writeln!(
+        b,
+        "    red[l] = select(0.0, fv, t < T);
+    workgroupBarrier();"
+    );
+    let _ = writeln!(
+        b,
+        "    for (var x = l; x < L; x += WG) {{
+        let m = x / COLS;
+        let c = x % COLS;
+                 var s = 0.0;
+        for (var f = 0u; f < WG; f++) {{
+                     let lf = min(blk * WG + f, T - 1u) - params.seg_base;
+                     s += adj[m * WG + f] * theta[c * sl + lf];
+        }}"
+    );
+    if weighted {
+        // Columns of marker k: c = k (z angles) or 3k, 3k + 1, 3k + 2 (xyz); the bias column
+        // has no velocity.
+        let (vcols, k) = if xyz { (3 * n, "c / 3u") } else { (n, "c") };
+        let _ = writeln!(
+            b,
+            "        if c < {vcols}u {{
+            let k = {k};
+                         for (var f = 0u; f < WG; f++) {{
+                             let lf = min(blk * WG + f, T - 1u) - params.seg_base;
+                             s += dot(res[m * WG + f], qd[k * sl + lf].xyz);
+            }}
+        }}"
+        );
+    }
+    let _ = writeln!(
+        b,
+        "        partials[(i0 * R + 1u + x) * BLOCKS + blk] = s;
+    }}"
+    );
+    let fk = fk_function(problem, FkExtra::Axes);
     fill_template(&constants, &workgroup, &fk, &load, &b)
 }
 
