@@ -1,8 +1,16 @@
 //! L-BFGS (§13) as an ask/tell optimiser on the exact gradient: limited-memory BFGS (two-loop
-//! recursion, memory m = 10, H₀ = (sᵀy / yᵀy) I) with the strong-Wolfe line search of Nocedal &
-//! Wright, *Numerical Optimization* (2006), Algorithms 3.5 (bracketing) and 3.6 (zoom, cubic
+//! recursion, memory m = 10, H₀ = (sᵀy / yᵀy) I) with the line search of Nocedal & Wright,
+//! *Numerical Optimization* (2006), Algorithms 3.5 (bracketing) and 3.6 (zoom, cubic
 //! interpolation safeguarded to the inner 80 % of the bracket, bisection when it fails);
-//! c₁ = 1e-4, c₂ = 0.9. Independent of mocap.
+//! c₁ = 1e-4, c₂ = 0.9. It accepts the first trial that satisfies the *weak* Wolfe conditions
+//! (Armijo and φ'(α) ≥ c₂ φ'(0), which keep sᵀy > 0), as Lewis & Overton ("Nonsmooth
+//! optimization via quasi-Newton methods", Math. Programming 141, 2013) advise for functions
+//! with kinks: f is a sum of norms, and a marker that never moves relative to the root (the
+//! shoulder of `arm2`, whose q̇ is 0) makes the weighted V term |Σ_k W_mk q̇_k| an exact L1 kink
+//! at W_m· = 0, where φ' jumps from negative to positive and no strong-Wolfe point exists.
+//! Measured on arm2 EJDM (3 seeds): strong Wolfe 12.69 / 12.69 / 12.74 with 123 of ~370 line
+//! searches failing; weak Wolfe 12.24 / 11.85 / 12.66; unchanged on full28, full7, arm4,
+//! arm8. Independent of mocap.
 //!
 //! Why not argmin's `LBFGS`: argmin's solvers pull the cost and the gradient synchronously from
 //! inside `next_iter`, while here the [`super::Driver`] evaluates whole batches on the backend
@@ -30,7 +38,7 @@
 //!
 //! Stopping: a start converges when φ decreased by less than `tol` (relative) over the last 10
 //! iterations, when ∇φ = 0, or when two line searches in a row fail (20 trials without a
-//! strong-Wolfe point; the first failure restarts from steepest descent). A run ends when every
+//! Wolfe point; the first failure restarts from steepest descent). A run ends when every
 //! start has finished or `evals` evaluation-equivalents are spent: nevals + c·ngrads with c the
 //! cost of one gradient in evaluations on the backend (`grad_cost`, measured at start-up when
 //! not given). A batch that does not fit in what is left is not asked for.
@@ -186,7 +194,7 @@ struct Step {
     dphi: f64,
 }
 
-/// The strong-Wolfe line search of one iteration.
+/// The Wolfe line search of one iteration.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Search {
     #[serde(with = "crate::io::json_f64::vec")]
@@ -534,7 +542,9 @@ impl Start {
         };
         s.trials += 1;
         let armijo = step.phi <= s.start.phi + C1 * step.alpha * s.start.dphi;
-        let curvature = step.dphi.abs() <= -C2 * s.start.dphi;
+        // Weak Wolfe: φ'(α) ≥ c₂ φ'(0). The strong condition |φ'(α)| ≤ −c₂ φ'(0) cannot hold
+        // next to a kink, where φ' jumps from negative to positive (Lewis & Overton 2013).
+        let curvature = step.dphi >= C2 * s.start.dphi;
         match s.hi {
             None => {
                 // Bracketing.
