@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::robot::Robot;
+use crate::robot::{Kinematics, Robot};
 
 /// A solution is feasible when G ≤ this (§10).
 pub const FEASIBLE: f64 = 1e-9;
@@ -257,11 +257,20 @@ impl Capsules {
     /// longer than 1e-6 m has no capsule and is never checked.
     pub fn new(robot: &Robot) -> Capsules {
         let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
-        let length: Vec<f64> = robot.joints.iter().map(|j| j.d.abs() + j.a.abs()).collect();
-        let legs: Vec<[bool; 2]> = robot
-            .joints
+        // Leg lengths are constant: the first along the joint axis, the second from the
+        // corner to the next joint, both fixed in the link (DH: |d_i| and |a_i|).
+        let kin = robot.kinematics();
+        let pose = kin.pose(&vec![0.0; robot.dof()]);
+        let leg_lengths: Vec<[f64; 2]> = (1..=robot.dof())
+            .map(|i| {
+                let c = pose.corner(&kin, i);
+                [kin.links[i - 1].leg.abs(), dist(c, pose.points[i])]
+            })
+            .collect();
+        let length: Vec<f64> = leg_lengths.iter().map(|l| l[0] + l[1]).collect();
+        let legs: Vec<[bool; 2]> = leg_lengths
             .iter()
-            .map(|j| [j.d.abs() >= MIN_LEG_M, j.a.abs() >= MIN_LEG_M])
+            .map(|l| [l[0] >= MIN_LEG_M, l[1] >= MIN_LEG_M])
             .collect();
         let has = |i: usize| legs[i][0] || legs[i][1];
         let n = robot.dof();
@@ -282,22 +291,19 @@ impl Capsules {
     }
 }
 
-/// The capsule segments of every link for joint angles `theta`: link i's d-leg from o_{i−1}
-/// along z_{i−1} by d_i to the corner c_i, and its a-leg from c_i to o_i (§10); legs shorter
-/// than 1e-6 m are dropped. Appends to `out` in link order.
-pub fn segments(robot: &Robot, theta: &[f64], out: &mut Vec<Segment>) {
+/// The capsule segments of every link for joint coordinates `theta`: link i's first leg from
+/// joint i's origin along its axis to the corner c_i (DH: the d-leg, by d_i along z_{i−1}),
+/// and its second leg from c_i to p_i (DH: the a-leg; a URDF link is this one segment
+/// p_{i−1} → p_i) (§10, §12); legs shorter than 1e-6 m are dropped. Appends to `out` in link
+/// order.
+pub fn segments(kin: &Kinematics, theta: &[f64], out: &mut Vec<Segment>) {
     out.clear();
-    let frames = robot.frames(theta);
-    let mut origin = [0.0; 3];
-    let mut z = [0.0, 0.0, 1.0];
-    for (i, (j, f)) in robot.joints.iter().zip(&frames).enumerate() {
-        let corner = [
-            origin[0] + j.d * z[0],
-            origin[1] + j.d * z[1],
-            origin[2] + j.d * z[2],
-        ];
-        let end = [f[0][3], f[1][3], f[2][3]];
-        // Joint i turns about z_{i-1} through o_{i-1}, so the corner moves with joints < i.
+    let pose = kin.pose(theta);
+    for i in 0..kin.dof() {
+        let origin = pose.points[i];
+        let corner = pose.corner(kin, i + 1);
+        let end = pose.points[i + 1];
+        // The corner lies on joint i+1's axis (0-based i), so only joints ≤ i move it.
         for (a, b, moved) in [(origin, corner, [i, i]), (corner, end, [i, i + 1])] {
             if dist(a, b) >= MIN_LEG_M {
                 out.push(Segment {
@@ -308,8 +314,6 @@ pub fn segments(robot: &Robot, theta: &[f64], out: &mut Vec<Segment>) {
                 });
             }
         }
-        origin = end;
-        z = [f[0][2], f[1][2], f[2][2]];
     }
 }
 
@@ -419,6 +423,7 @@ pub fn frame_violations(
     let vel = gradient(angles, dof, delta);
     let acc = gradient(&vel, dof, delta);
     let capsules = Capsules::new(robot);
+    let kin = robot.kinematics();
     let mut segs = Vec::new();
     let mut out = Vec::with_capacity(frames);
     for t in 0..frames {
@@ -432,7 +437,7 @@ pub fn frame_violations(
                 g[2] += (acc[t * dof + i].abs() - amax).max(0.0) / amax;
             }
         }
-        segments(robot, th, &mut segs);
+        segments(&kin, th, &mut segs);
         if let Some(z) = params.floor {
             for s in segs.iter().filter(|s| s.link >= 1) {
                 let r = capsules.radius[s.link];

@@ -7,7 +7,7 @@ use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
 use crate::feasibility::{self, Feasibility, FeasibilityParams};
 use crate::mocap::features::{AngleMode, Features};
-use crate::robot::Robot;
+use crate::robot::{Kinematics, Robot};
 
 /// Fitness functions of §6 (all minimised).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -132,6 +132,8 @@ impl Default for FitnessParams {
 #[derive(Debug, Clone)]
 pub struct Problem {
     pub robot: Robot,
+    /// The robot's kinematic model, derived from `robot` at construction.
+    pub kinematics: Kinematics,
     pub features: Features,
     pub params: FitnessParams,
     /// The §10 settings every report of this problem uses (and constrained ranking ranks by).
@@ -183,6 +185,7 @@ impl Problem {
             });
         }
         Ok(Problem {
+            kinematics: robot.kinematics(),
             robot,
             features,
             params,
@@ -325,7 +328,7 @@ impl Problem {
         let m_count = self.dof();
         let mut p = vec![[0.0; 3]; angles.len()];
         for (a, out) in angles.chunks(m_count).zip(p.chunks_mut(m_count)) {
-            self.robot.joint_positions(a, out);
+            self.kinematics.joint_positions(a, out);
         }
         p
     }

@@ -68,17 +68,18 @@ impl Adjoint {
     }
 }
 
-/// Joint axes z_j (base frame) of one frame, j = 0..M, and joint positions p_m; joint j's
-/// origin o_j is p_{j−1} (the base origin for j = 0).
+/// Joint axes (base frame) of one frame, `axis[j]` for joint j + 1, and the joint positions
+/// p_1 … p_M in `p`; joint j + 1's origin is p_j (`origin(j)`, p_0 where joint 1 sits).
 struct Kinematics {
     axis: Vec<[f64; 3]>,
+    p0: [f64; 3],
     p: Vec<[f64; 3]>,
 }
 
 impl Kinematics {
     fn origin(&self, j: usize) -> [f64; 3] {
         if j == 0 {
-            [0.0; 3]
+            self.p0
         } else {
             self.p[j - 1]
         }
@@ -143,14 +144,12 @@ impl Problem {
     }
 
     fn kinematics(&self, angles: &[f64]) -> Kinematics {
-        let frames = self.robot.frames(angles);
-        let mut axis = vec![[0.0, 0.0, 1.0]];
-        let mut p = Vec::with_capacity(frames.len());
-        for f in &frames {
-            axis.push([f[0][2], f[1][2], f[2][2]]);
-            p.push([f[0][3], f[1][3], f[2][3]]);
+        let pose = self.kinematics.pose(angles);
+        Kinematics {
+            axis: pose.axes,
+            p0: pose.points[0],
+            p: pose.points[1..].to_vec(),
         }
-        Kinematics { axis, p }
     }
 
     /// f (§6) and its adjoints.
@@ -296,7 +295,7 @@ impl Problem {
             let mut segs: Vec<Segment> = Vec::new();
             for t in 0..t_count {
                 feasibility::segments(
-                    &self.robot,
+                    &self.kinematics,
                     &angles[t * m_count..(t + 1) * m_count],
                     &mut segs,
                 );
@@ -358,7 +357,12 @@ impl Problem {
                 let at = t * adj.stride + j + 1;
                 add_to(&mut force, adj.force[at]);
                 add_to(&mut moment, adj.moment[at]);
-                let lever = sub(moment, cross(k.origin(j), force));
+                // ∂p/∂q_j: z_j × (p − o_j) for a revolute joint, z_j for a prismatic one.
+                let lever = if self.kinematics.links[j].prismatic {
+                    force
+                } else {
+                    sub(moment, cross(k.origin(j), force))
+                };
                 let d_angle = dot(k.axis[j], lever) + adj.angle[t * m_count + j];
                 let d_raw = d_angle * slope[t * m_count + j];
                 if d_raw != 0.0 {

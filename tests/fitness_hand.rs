@@ -119,6 +119,7 @@ fn planar(limits: [(f64, f64); 2]) -> Robot {
         velocity_limit: None,
         acceleration_limit: None,
         joints: limits.iter().map(|&(lo, hi)| joint(lo, hi)).collect(),
+        tip: None,
         assumed: vec![],
     }
 }

@@ -36,8 +36,15 @@ struct Data {
     dof: usize,
     n: usize,
     cols: usize,
-    /// DH constants per joint: d, a, sin α, cos α, offset, lo, hi.
-    dh: Vec<[f32; 7]>,
+    /// The kinematic model (`robot::kinematics`) in f32: C_1 (joint 1's frame), then per
+    /// joint m the transform C_{m+1} after it (the tool frame C_{M+1} for the last), row-major
+    /// 3×4; which joints are prismatic; the capsules' first legs.
+    first: [f32; 12],
+    links: Vec<[f32; 12]>,
+    prismatic: Vec<bool>,
+    leg: Vec<f32>,
+    /// EJDM-JL range per joint: lo, hi.
+    jl: Vec<[f32; 2]>,
     /// θ, `theta[c * padded + t]`.
     theta: Vec<f32>,
     /// q and q̇ by coordinate, `q[c][j * padded + t]`.
@@ -91,21 +98,25 @@ impl Cpu {
             }
             out
         };
-        let dh = problem
+        let kin = &problem.kinematics;
+        let flat = |t: &crate::robot::urdf::Transform| -> [f32; 12] {
+            let mut o = [0.0f32; 12];
+            for r in 0..3 {
+                for c in 0..4 {
+                    o[r * 4 + c] = t[r][c] as f32;
+                }
+            }
+            o
+        };
+        let first = flat(&kin.links[0].origin);
+        let links = (0..kin.dof())
+            .map(|m| flat(kin.links.get(m + 1).map_or(&kin.tip, |l| &l.origin)))
+            .collect();
+        let jl = problem
             .robot
             .joints
             .iter()
-            .map(|j| {
-                [
-                    j.d as f32,
-                    j.a as f32,
-                    j.alpha.sin() as f32,
-                    j.alpha.cos() as f32,
-                    j.offset as f32,
-                    j.jl_range().0 as f32,
-                    j.jl_range().1 as f32,
-                ]
-            })
+            .map(|j| [j.jl_range().0 as f32, j.jl_range().1 as f32])
             .collect();
         let delta = problem.feasibility.time_scale / f.fps;
         let mut dtheta = vec![0.0f32; cols * padded];
@@ -131,7 +142,11 @@ impl Cpu {
                 dof: problem.dof(),
                 n,
                 cols,
-                dh,
+                first,
+                links,
+                prismatic: kin.links.iter().map(|l| l.prismatic).collect(),
+                leg: kin.links.iter().map(|l| l.leg as f32).collect(),
+                jl,
                 theta,
                 q: soa(&f.q),
                 qd: soa(&f.qd),
@@ -709,7 +724,7 @@ fn block_positions(
                 am[f] += wmc * th[f];
             }
         }
-        let [_, _, _, _, _, lo, hi] = d.dh[m];
+        let [lo, hi] = d.jl[m];
         if limited {
             match d.jl_mode {
                 JlMode::Scale => {
@@ -730,35 +745,60 @@ fn block_positions(
     block_fk(d, ang, pos, axes);
 }
 
-/// Forward kinematics of a block: joint angles θ̂_m (after limits) → positions p_m
-/// (`pos[m * 3 + c]`) and, when asked, the z axes of T_m (`axes[m * 3 + c]`).
+/// Forward kinematics of a block in the z form of `robot::kinematics`: joint coordinates θ̂_m
+/// (after limits) → positions p_{m+1} (`pos[m * 3 + c]`) and, when asked, the axis of joint
+/// m + 2 (`axes[m * 3 + c]`, the z of T_{m+1} · C_{m+2}; joint 1's axis is `Data::first`'s).
+/// T starts at C_1; per joint T ← T · Motion_z(θ̂_m) · C_{m+1}.
 #[inline(always)]
 fn block_fk(d: &Data, ang: &[Lane], pos: &mut [Lane], mut axes: Option<&mut [Lane]>) {
-    // Rotation R (3×3, row-major) and translation p of T_m, as lanes.
+    // Rotation R (3×3, row-major) and translation p of T, as lanes.
     let mut r: [Lane; 9] = [[0.0; BLOCK]; 9];
-    for i in [0, 4, 8] {
-        r[i] = [1.0; BLOCK];
-    }
     let mut p: [Lane; 3] = [[0.0; BLOCK]; 3];
+    for row in 0..3 {
+        for k in 0..3 {
+            r[row * 3 + k] = [d.first[row * 4 + k]; BLOCK];
+        }
+        p[row] = [d.first[row * 4 + 3]; BLOCK];
+    }
     let mut st: Lane = [0.0; BLOCK];
     let mut ct: Lane = [0.0; BLOCK];
+    let last = ang.len().saturating_sub(1);
     for (m, am) in ang.iter().enumerate() {
-        let [dd, a, sa, ca, off, _, _] = d.dh[m];
-        for f in 0..BLOCK {
-            let (s, c) = sincos(am[f] + off);
-            st[f] = s;
-            ct[f] = c;
+        if d.prismatic[m] {
+            // T ← T · Tz(q): p += q · R e_z.
+            for row in 0..3 {
+                for f in 0..BLOCK {
+                    p[row][f] += am[f] * r[row * 3 + 2][f];
+                }
+            }
+        } else {
+            for f in 0..BLOCK {
+                let (s, c) = sincos(am[f]);
+                st[f] = s;
+                ct[f] = c;
+            }
+            // T ← T · Rz(q): columns 0, 1 turn.
+            for row in 0..3 {
+                let (r0, r1) = (row * 3, row * 3 + 1);
+                for f in 0..BLOCK {
+                    let (x0, x1) = (r[r0][f], r[r1][f]);
+                    r[r0][f] = x0 * ct[f] + x1 * st[f];
+                    r[r1][f] = x1 * ct[f] - x0 * st[f];
+                }
+            }
         }
-        // T ← T · A with A = [[ct, −st·ca, st·sa, a·ct], [st, ct·ca, −ct·sa, a·st], [0, sa, ca, d]].
+        // T ← T · C (the rotation only where a later joint needs it).
+        let c = &d.links[m];
         for row in 0..3 {
             let (r0, r1, r2) = (row * 3, row * 3 + 1, row * 3 + 2);
             for f in 0..BLOCK {
                 let (x0, x1, x2) = (r[r0][f], r[r1][f], r[r2][f]);
-                let (s, c) = (st[f], ct[f]);
-                p[row][f] += a * (x0 * c + x1 * s) + dd * x2;
-                r[r0][f] = x0 * c + x1 * s;
-                r[r1][f] = ca * (x1 * c - x0 * s) + sa * x2;
-                r[r2][f] = sa * (x0 * s - x1 * c) + ca * x2;
+                p[row][f] += x0 * c[3] + x1 * c[7] + x2 * c[11];
+                if m < last {
+                    r[r0][f] = x0 * c[0] + x1 * c[4] + x2 * c[8];
+                    r[r1][f] = x0 * c[1] + x1 * c[5] + x2 * c[9];
+                    r[r2][f] = x0 * c[2] + x1 * c[6] + x2 * c[10];
+                }
             }
         }
         pos[m * 3] = p[0];
@@ -969,16 +1009,16 @@ fn block_capsules(
         return;
     }
     for i in 0..d.dof {
-        let dd = d.dh[i][0];
+        let leg = d.leg[i];
         for c in 0..3 {
             let (origin, z) = if i == 0 {
-                ([0.0; BLOCK], [if c == 2 { 1.0 } else { 0.0 }; BLOCK])
+                ([d.first[c * 4 + 3]; BLOCK], [d.first[c * 4 + 2]; BLOCK])
             } else {
                 (pos[(i - 1) * 3 + c], axes[(i - 1) * 3 + c])
             };
             let mut corner = [0.0; BLOCK];
             for f in 0..BLOCK {
-                corner[f] = origin[f] + dd * z[f];
+                corner[f] = origin[f] + leg * z[f];
             }
             ends[i][0][0][c] = origin;
             ends[i][0][1][c] = corner;
@@ -1156,7 +1196,7 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                 }
             }
             if limited {
-                let [_, _, _, _, _, lo, hi] = d.dh[m];
+                let [lo, hi] = d.jl[m];
                 let (g, clamp) = (d.gamma, d.jl_mode == JlMode::Clamp);
                 let sm = &mut slope[m];
                 for f in 0..BLOCK {
@@ -1269,9 +1309,11 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                 moment[2][f] += x * gy - y * gx;
             }
             let mut dth: Lane = [0.0; BLOCK];
+            let first = &d.first;
+            let prismatic = d.prismatic[j];
             for f in 0..BLOCK {
                 let (ox, oy, oz, zx, zy, zz) = if j == 0 {
-                    (0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+                    (first[3], first[7], first[11], first[2], first[6], first[10])
                 } else {
                     let k = (j - 1) * 3;
                     (
@@ -1284,9 +1326,16 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                     )
                 };
                 let (fx, fy, fz) = (force[0][f], force[1][f], force[2][f]);
-                let lx = moment[0][f] - (oy * fz - oz * fy);
-                let ly = moment[1][f] - (oz * fx - ox * fz);
-                let lz = moment[2][f] - (ox * fy - oy * fx);
+                // ∂p/∂q_j: z_j × (p − o_j) (revolute) or z_j (prismatic).
+                let (lx, ly, lz) = if prismatic {
+                    (fx, fy, fz)
+                } else {
+                    (
+                        moment[0][f] - (oy * fz - oz * fy),
+                        moment[1][f] - (oz * fx - ox * fz),
+                        moment[2][f] - (ox * fy - oy * fx),
+                    )
+                };
                 dth[f] = (zx * lx + zy * ly + zz * lz) * slope[j][f];
             }
             for c in 0..cols {

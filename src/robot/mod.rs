@@ -1,6 +1,7 @@
-//! Robot description (standard DH rows, joint limits, link inertia) and forward kinematics (§6).
+//! Robot description (standard DH rows or URDF joint frames, joint limits, link inertia, §6,
+//! §12) and its one kinematic model ([`kinematics`]).
 //!
-//! A robot is any serial chain of revolute joints; nothing here assumes six of them.
+//! A robot is any serial chain of revolute and prismatic joints; nothing here assumes six.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;
@@ -9,11 +10,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+pub mod kinematics;
 pub mod urdf;
 
-/// One revolute joint in standard Denavit–Hartenberg form, plus its physical limits, its
-/// EJDM-JL range, its collision capsule and the inertia of the link it moves (§6). Lengths in
-/// metres, angles in radians.
+pub use kinematics::{Kinematics, Pose};
+
+/// One joint — a standard Denavit–Hartenberg row (revolute), or in the general form of §12 a
+/// frame `origin` in the previous joint's moved frame with a unit `axis` (revolute or
+/// `prismatic`) — plus its physical limits, its EJDM-JL range, its collision capsule and the
+/// inertia of the link it moves (§6). Lengths in metres, angles in radians (a prismatic joint's
+/// limits, velocity and acceleration in m, m/s, m/s², its effort in N).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Joint {
@@ -21,12 +27,25 @@ pub struct Joint {
     /// file gives none. Trajectory columns and exports use it.
     #[serde(default)]
     pub name: String,
-    /// Offset along the previous z axis, m.
+    /// DH: offset along the previous z axis, m.
+    #[serde(default)]
     pub d: f64,
-    /// Length along the new x axis, m.
+    /// DH: length along the new x axis, m.
+    #[serde(default)]
     pub a: f64,
-    /// Twist about the new x axis, rad.
+    /// DH: twist about the new x axis, rad.
+    #[serde(default)]
     pub alpha: f64,
+    /// General form (§12): the joint's frame in the previous joint's moved frame (URDF
+    /// `<origin>`, with the fixed joints before it folded in); absent for a DH row.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<Origin>,
+    /// General form: the unit axis in the joint's frame (URDF `<axis>`; default z).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axis: Option<[f64; 3]>,
+    /// General form: a prismatic joint (its coordinate is a displacement in m).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub prismatic: bool,
     /// Constant added to the joint variable, rad.
     #[serde(default)]
     pub offset: f64,
@@ -58,11 +77,46 @@ pub struct Joint {
     /// Mass of the link this joint drives, kg (playback).
     #[serde(default = "default_mass")]
     pub mass: f64,
-    /// Centre of mass of that link in its own DH frame, m (playback).
+    /// Centre of mass of that link in its own frame (DH frame, or URDF link frame), m.
     #[serde(default)]
     pub com: [f64; 3],
+    /// The link's inertia tensor about its centre of mass in that frame, kg·m² (ixx, ixy,
+    /// ixz, iyy, iyz, izz; URDF `<inertial>`); absent: a solid sphere of the capsule radius.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 6]>,
 }
 
+/// A fixed frame: Trans(xyz) · Rz(yaw) · Ry(pitch) · Rx(roll) (URDF's `<origin>`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Origin {
+    #[serde(default)]
+    pub xyz: [f64; 3],
+    #[serde(default)]
+    pub rpy: [f64; 3],
+}
+
+impl Origin {
+    /// The transform.
+    pub fn transform(&self) -> urdf::Transform {
+        urdf::origin(self.xyz, self.rpy)
+    }
+
+    /// The xyz and fixed-axis rpy of a rigid transform (pitch in [−π/2, π/2]; at ±π/2 the
+    /// roll is taken 0).
+    pub fn of(t: &urdf::Transform) -> Origin {
+        let pitch = (-t[2][0]).clamp(-1.0, 1.0).asin();
+        let (roll, yaw) = if t[2][0].abs() < 1.0 - 1e-12 {
+            (t[2][1].atan2(t[2][2]), t[1][0].atan2(t[0][0]))
+        } else {
+            (0.0, (-t[0][1]).atan2(t[1][1]))
+        };
+        Origin {
+            xyz: [t[0][3], t[1][3], t[2][3]],
+            rpy: [roll, pitch, yaw],
+        }
+    }
+}
 impl Joint {
     /// The EJDM-JL range (jl_lo, jl_hi), which defaults to the physical limits.
     pub fn jl_range(&self) -> (f64, f64) {
@@ -90,6 +144,10 @@ impl Default for Joint {
             home: 0.0,
             mass: default_mass(),
             com: [0.0; 3],
+            origin: None,
+            axis: None,
+            prismatic: false,
+            inertia: None,
         }
     }
 }
@@ -129,6 +187,10 @@ pub struct Robot {
     /// The joints from base to tool.
     #[serde(rename = "joint")]
     pub joints: Vec<Joint>,
+    /// General form: the tool frame in the last joint's moved frame (URDF: the tip link's
+    /// frame, fixed joints folded in); absent: the last joint's moved frame itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip: Option<Origin>,
     /// What loading assumed for fields the file did not give (a warning per line).
     #[serde(skip)]
     pub assumed: Vec<String>,
@@ -207,6 +269,7 @@ impl Robot {
                     home: UR5_HOME[i],
                     mass: UR5_INERTIA[i].0,
                     com: UR5_INERTIA[i].1,
+                    ..Joint::default()
                 }
             })
             .collect();
@@ -215,6 +278,7 @@ impl Robot {
             velocity_limit: None,
             acceleration_limit: None,
             joints,
+            tip: None,
             assumed: vec![],
         })
     }
@@ -269,6 +333,24 @@ impl Robot {
         };
         let table: toml::Table = toml::from_str(&text).map_err(parse_error)?;
         let mut robot: Robot = toml::from_str(&text).map_err(parse_error)?;
+        // A DH row needs its geometry; only general joints (with `origin`) may omit it.
+        let rows = table.get("joint").and_then(|j| j.as_array());
+        for (i, row) in rows.into_iter().flatten().enumerate() {
+            let row = row.as_table();
+            let has = |k: &str| row.is_some_and(|t| t.contains_key(k));
+            if !has("origin") {
+                if let Some(k) = ["d", "a", "alpha"].into_iter().find(|k| !has(k)) {
+                    return Err(Error::Robot {
+                        robot: robot.name.clone(),
+                        what: format!(
+                            "joint {} has no `{k}` (a DH row needs d, a and alpha; a general \
+                             joint gives `origin` and `axis` instead)",
+                            i + 1
+                        ),
+                    });
+                }
+            }
+        }
         robot.fill_missing(&table);
         robot.validate()?;
         Ok(robot)
@@ -371,9 +453,49 @@ impl Robot {
         if self.joints.is_empty() {
             return Err(err("has no joints".into()));
         }
+        let general = self.joints[0].origin.is_some();
+        if self.joints.iter().any(|j| j.origin.is_some() != general) {
+            return Err(err(
+                "mixes DH rows and general joints (with `origin`); use one form".into(),
+            ));
+        }
+        if !general
+            && (self.tip.is_some() || self.joints.iter().any(|j| j.prismatic || j.axis.is_some()))
+        {
+            return Err(err(
+                "`tip`, `axis` and `prismatic` belong to general joints (with `origin`)".into(),
+            ));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if let Some(t) = &self.tip {
+            if !finite(&t.xyz) || !finite(&t.rpy) {
+                return Err(err("`tip` has a non-finite value".into()));
+            }
+        }
         let mut names = std::collections::HashSet::new();
         for (i, j) in self.joints.iter().enumerate() {
             let n = i + 1;
+            if let Some(o) = &j.origin {
+                if !finite(&o.xyz) || !finite(&o.rpy) {
+                    return Err(err(format!("joint {n}: `origin` has a non-finite value")));
+                }
+                if o.xyz.iter().any(|v| v.abs() > MAX_LINK_M) {
+                    return Err(err(format!(
+                        "joint {n}: `origin` is farther than {MAX_LINK_M} m"
+                    )));
+                }
+            }
+            if let Some(a) = j.axis {
+                let len = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+                if !finite(&a) || (len - 1.0).abs() > 1e-6 {
+                    return Err(err(format!("joint {n}: axis {a:?} is not a unit vector")));
+                }
+            }
+            if let Some(inertia) = &j.inertia {
+                if !finite(inertia) {
+                    return Err(err(format!("joint {n}: `inertia` has a non-finite value")));
+                }
+            }
             let (jl_lo, jl_hi) = j.jl_range();
             let vals = [
                 j.d, j.a, j.alpha, j.offset, j.lo, j.hi, jl_lo, jl_hi, j.vmax, j.effort, j.radius,
@@ -458,8 +580,25 @@ impl Robot {
         self.joints.len()
     }
 
-    /// Reach used by `--scale auto` (§3): Σ |a_i| + |d_i| over joints, excluding d_1.
+    /// Whether the joints are in the general form of §12 (else DH rows).
+    pub fn is_general(&self) -> bool {
+        self.joints.first().is_some_and(|j| j.origin.is_some())
+    }
+
+    /// Reach used by `--scale auto` (§3): for DH rows Σ |a_i| + |d_i| over joints, excluding
+    /// d_1; for general joints Σ |p_m − p_{m−1}| at q = 0 over m = 2..M (the links after the
+    /// first joint, as DH excludes the base column d_1).
     pub fn reach(&self) -> f64 {
+        if self.is_general() {
+            let pose = self.kinematics().pose(&vec![0.0; self.dof()]);
+            return pose.points[1..]
+                .windows(2)
+                .map(|w| {
+                    let d: Vec<f64> = (0..3).map(|c| w[1][c] - w[0][c]).collect();
+                    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+                })
+                .sum();
+        }
         self.joints
             .iter()
             .enumerate()
@@ -467,39 +606,36 @@ impl Robot {
             .sum()
     }
 
-    /// Forward kinematics: the DH frames T_1..T_M for joint angles `theta` (rad).
-    /// Each frame is a row-major 3×4 matrix [R | p].
+    /// The kinematic model every consumer uses (see [`kinematics`]).
+    pub fn kinematics(&self) -> Kinematics {
+        if !self.is_general() {
+            return Kinematics::from_dh(&self.joints);
+        }
+        let joints: Vec<(urdf::Transform, [f64; 3], bool)> = self
+            .joints
+            .iter()
+            .map(|j| {
+                (
+                    j.origin.expect("validated: general joints").transform(),
+                    j.axis.unwrap_or([0.0, 0.0, 1.0]),
+                    j.prismatic,
+                )
+            })
+            .collect();
+        let tip = self.tip.map_or(urdf::IDENTITY, |t| t.transform());
+        Kinematics::from_local(&joints, &tip)
+    }
+
+    /// Forward kinematics: the frames T_m · C_{m+1} for joint coordinates `theta` (where joint
+    /// m + 1 sits; the tool frame for m = M; the DH frames for DH rows), row-major 3×4 [R | p].
     pub fn frames(&self, theta: &[f64]) -> Vec<[[f64; 4]; 3]> {
-        let mut t = [
-            [1.0, 0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0],
-        ];
-        let mut out = Vec::with_capacity(self.dof());
-        for (j, &q) in self.joints.iter().zip(theta) {
-            t = compose(&t, &dh_matrix(j, q));
-            out.push(t);
-        }
-        out
+        self.kinematics().pose(theta).frames
     }
 
-    /// Forward kinematics: joint positions p_1..p_M (translation of T_m), metres, base frame.
+    /// Forward kinematics: joint positions p_1..p_M (§6, §12), metres, base frame.
     pub fn joint_positions(&self, theta: &[f64], out: &mut [[f64; 3]]) {
-        for (o, f) in out.iter_mut().zip(self.frames(theta)) {
-            *o = [f[0][3], f[1][3], f[2][3]];
-        }
+        self.kinematics().joint_positions(theta, out)
     }
-}
-
-/// A_i = Rot_z(θ + offset) · Trans_z(d) · Trans_x(a) · Rot_x(α), as a 3×4 matrix.
-pub fn dh_matrix(j: &Joint, q: f64) -> [[f64; 4]; 3] {
-    let (st, ct) = (q + j.offset).sin_cos();
-    let (sa, ca) = j.alpha.sin_cos();
-    [
-        [ct, -st * ca, st * sa, j.a * ct],
-        [st, ct * ca, -ct * sa, j.a * st],
-        [0.0, sa, ca, j.d],
-    ]
 }
 
 /// Product of two rigid transforms stored as 3×4 matrices.
