@@ -210,6 +210,7 @@ fn normalize(v: [f64; 3]) -> [f64; 3] {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // matrices read better by index
 mod tests {
     use super::*;
     use crate::robot::Robot;

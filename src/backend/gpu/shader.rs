@@ -2,7 +2,7 @@
 //! generated from the `shaders/frames.wgsl` template, and the `#[repr(C)]` mirrors of their
 //! uniform structs.
 //!
-//! The generator bakes the robot's DH constants into unrolled forward kinematics (terms that
+//! The generator bakes the robot's kinematic model (`robot::kinematics`, z form) into unrolled forward kinematics (terms that
 //! are zero or ±1 are folded away here, since a shader compiler may not fold `0.0 * x`),
 //! and the fitness weights, pairs and sizes into constants, so the kernel has no loop over
 //! joints or individuals, only over angle columns and markers. It works for any joint count.
@@ -193,14 +193,15 @@ enum FkExtra {
     Axes,
 }
 
-/// `fn fk(x0: f32, …) -> array<vec3<f32>, …>`: joint limits (EJDM-JL), offsets, then the
-/// standard DH chain A_i = Rot_z(θ_i + offset_i) · Trans_z(d_i) · Trans_x(a_i) · Rot_x(α_i),
-/// returning p_1 … p_M (§6), then what `extra` asks for.
+/// `fn fk(x0: f32, …) -> array<vec3<f32>, …>`: joint limits (EJDM-JL), then the chain in the
+/// z form of `robot::kinematics` — T = C_1, then per joint T ← T · Motion_z(x_m) · C_{m+1}
+/// (a rotation about z, or a translation along z for a prismatic joint) — returning p_1 … p_M
+/// (§6, §12), then what `extra` asks for.
 fn fk_function(problem: &Problem, extra: FkExtra) -> String {
     let joints = &problem.robot.joints;
+    let kin = &problem.kinematics;
     let m_count = joints.len();
     let args: Vec<String> = (0..m_count).map(|m| format!("x{m}: f32")).collect();
-    let corners = extra == FkExtra::Corners;
     let outputs = match extra {
         FkExtra::None => m_count,
         FkExtra::Corners => 2 * m_count,
@@ -210,18 +211,30 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
         "fn fk({}) -> array<vec3<f32>, {outputs}> {{\n",
         args.join(", ")
     );
-    // With `corners`: also c_i = o_{i−1} + d_i z_{i−1}, the corner of link i's capsule legs (§10).
+    // With `Corners`: also c_i = o_i + leg_i z_i, the corner of link i's capsule legs (§10).
     let mut corner_outs = Vec::new();
     let mut axis_outs = Vec::new();
     let p = &problem.params;
+    let first = &kin.links[0].origin;
     let mut r: [[Sym; 3]; 3] = Default::default();
-    for (i, row) in r.iter_mut().enumerate() {
-        row[i] = Sym::constant(1.0);
-    }
     let mut pos: [Sym; 3] = Default::default();
+    for i in 0..3 {
+        for k in 0..3 {
+            r[i][k] = Sym::constant(snap(first[i][k]));
+        }
+        pos[i] = Sym::constant(snap(first[i][3]));
+    }
     let mut outs = Vec::new();
-    for (m, j) in joints.iter().enumerate() {
-        let mut angle = format!("x{m}");
+    let vec3 = |v: &[Sym; 3]| {
+        format!(
+            "vec3<f32>({}, {}, {})",
+            v[0].expr(),
+            v[1].expr(),
+            v[2].expr()
+        )
+    };
+    for (m, (j, link)) in joints.iter().zip(&kin.links).enumerate() {
+        let mut coordinate = format!("x{m}");
         if p.kind.limited() {
             let (lo, hi) = (lit(j.jl_range().0), lit(j.jl_range().1));
             let limited = match p.jl_mode {
@@ -232,67 +245,66 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
                 code,
                 "    let y{m} = select(x{m}, {limited}, x{m} >= {hi} || x{m} < {lo});"
             );
-            angle = format!("y{m}");
+            coordinate = format!("y{m}");
         }
-        if j.offset != 0.0 {
-            angle = format!("{angle} + {}", lit(j.offset));
+        if extra == FkExtra::Corners {
+            let leg = Sym::constant(snap(link.leg));
+            let c: [Sym; 3] = std::array::from_fn(|i| pos[i].clone().add(r[i][2].mul(&leg)));
+            corner_outs.push(vec3(&c));
         }
-        let _ = writeln!(code, "    let cs{m} = sincos({angle});");
-        let _ = writeln!(code, "    let s{m} = cs{m}.x;\n    let c{m} = cs{m}.y;");
-        let (sa, ca) = (snap(j.alpha.sin()), snap(j.alpha.cos()));
-        let (s, c) = (format!("s{m}"), format!("c{m}"));
-        // A's rotation and translation, symbolically.
-        let a = [
-            [Sym::var(1.0, &c), Sym::var(-ca, &s), Sym::var(sa, &s)],
-            [Sym::var(1.0, &s), Sym::var(ca, &c), Sym::var(-sa, &c)],
-            [Sym::default(), Sym::constant(sa), Sym::constant(ca)],
-        ];
-        let tr = [Sym::var(j.a, &c), Sym::var(j.a, &s), Sym::constant(j.d)];
-        if corners {
-            let cv: Vec<String> = (0..3)
-                .map(|i| pos[i].clone().add(r[i][2].mul(&Sym::constant(j.d))).expr())
-                .collect();
-            corner_outs.push(format!("vec3<f32>({}, {}, {})", cv[0], cv[1], cv[2]));
+        if link.prismatic {
+            // T ← T · Tz(q): p += q · R e_z.
+            let q = Sym::var(1.0, &coordinate);
+            for (i, pi) in pos.iter_mut().enumerate() {
+                *pi = pi
+                    .clone()
+                    .add(r[i][2].mul(&q))
+                    .materialise(&format!("t{m}_{i}"), &mut code);
+            }
+        } else {
+            let _ = writeln!(code, "    let cs{m} = sincos({coordinate});");
+            let _ = writeln!(code, "    let s{m} = cs{m}.x;\n    let c{m} = cs{m}.y;");
+            let (s, c) = (
+                Sym::var(1.0, &format!("s{m}")),
+                Sym::var(1.0, &format!("c{m}")),
+            );
+            let neg_s = Sym::var(-1.0, &format!("s{m}"));
+            // T ← T · Rz(q): columns 0 and 1 turn.
+            for (i, row) in r.iter_mut().enumerate() {
+                let c0 = row[0].mul(&c).add(row[1].mul(&s));
+                let c1 = row[1].mul(&c).add(row[0].mul(&neg_s));
+                row[0] = c0.materialise(&format!("q{m}_{i}0"), &mut code);
+                row[1] = c1.materialise(&format!("q{m}_{i}1"), &mut code);
+            }
         }
+        // T ← T · C_{m+1} (the tool frame after the last joint, whose rotation is unused).
+        let cm = kin.links.get(m + 1).map_or(&kin.tip, |l| &l.origin);
         let mut new_pos: [Sym; 3] = Default::default();
         for (i, np) in new_pos.iter_mut().enumerate() {
             let mut acc = pos[i].clone();
-            for (k, t) in tr.iter().enumerate() {
-                acc = acc.add(r[i][k].mul(t));
+            for k in 0..3 {
+                acc = acc.add(r[i][k].mul(&Sym::constant(snap(cm[k][3]))));
             }
             *np = acc.materialise(&format!("p{m}_{i}"), &mut code);
         }
         let mut new_r: [[Sym; 3]; 3] = Default::default();
-        for (i, row) in new_r.iter_mut().enumerate() {
-            for (col, e) in row.iter_mut().enumerate() {
-                let mut acc = Sym::default();
-                for (k, ak) in a.iter().enumerate() {
-                    acc = acc.add(r[i][k].mul(&ak[col]));
+        if m + 1 < m_count {
+            for (i, row) in new_r.iter_mut().enumerate() {
+                for (col, e) in row.iter_mut().enumerate() {
+                    let mut acc = Sym::default();
+                    for k in 0..3 {
+                        acc = acc.add(r[i][k].mul(&Sym::constant(snap(cm[k][col]))));
+                    }
+                    *e = acc.materialise(&format!("r{m}_{i}{col}"), &mut code);
                 }
-                // The last joint's rotation is never used.
-                *e = if m + 1 < m_count {
-                    acc.materialise(&format!("r{m}_{i}{col}"), &mut code)
-                } else {
-                    Sym::default()
-                };
             }
         }
         r = new_r;
         pos = new_pos;
         if extra == FkExtra::Axes && m + 1 < m_count {
-            axis_outs.push(format!(
-                "vec3<f32>({}, {}, {})",
-                r[0][2].expr(),
-                r[1][2].expr(),
-                r[2][2].expr()
-            ));
+            axis_outs.push(vec3(&[r[0][2].clone(), r[1][2].clone(), r[2][2].clone()]));
         }
-        outs.push(format!(
-            "vec3<f32>({}, {}, {})",
-            pos[0].expr(),
-            pos[1].expr(),
-            pos[2].expr()
-        ));
+        outs.push(vec3(&pos));
     }
     outs.extend(corner_outs);
     outs.extend(axis_outs);
@@ -660,9 +672,15 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
             let args: Vec<String> = (0..m_count).map(|m| format!("a{k}_{m}")).collect();
             let _ = writeln!(b, "    let P{k} = fk({});", args.join(", "));
             // Leg ends of link i: d-leg o_{i−1} → c_i, a-leg c_i → o_i.
+            let first = &problem.kinematics.links[0].origin;
             let origin = |i: usize| {
                 if i == 0 {
-                    "vec3<f32>(0.0)".to_string()
+                    format!(
+                        "vec3<f32>({}, {}, {})",
+                        lit(first[0][3]),
+                        lit(first[1][3]),
+                        lit(first[2][3])
+                    )
                 } else {
                     format!("P{k}[{}]", i - 1)
                 }
@@ -909,13 +927,30 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
             "    force += g{j};
     moment += cross(P[{j}], g{j});"
         );
-        let lever = if j == 0 {
-            "moment".to_string()
+        // Joint j's origin and axis: p_{j−1} and z_j, fixed for the first joint.
+        let first = &problem.kinematics.links[0].origin;
+        let origin = if j == 0 {
+            format!(
+                "vec3<f32>({}, {}, {})",
+                lit(first[0][3]),
+                lit(first[1][3]),
+                lit(first[2][3])
+            )
         } else {
-            format!("moment - cross(P[{}], force)", j - 1)
+            format!("P[{}]", j - 1)
+        };
+        let lever = if problem.kinematics.links[j].prismatic {
+            "force".to_string()
+        } else {
+            format!("moment - cross({origin}, force)")
         };
         let axis = if j == 0 {
-            "vec3<f32>(0.0, 0.0, 1.0)".to_string()
+            format!(
+                "vec3<f32>({}, {}, {})",
+                lit(snap(first[0][2])),
+                lit(snap(first[1][2])),
+                lit(snap(first[2][2]))
+            )
         } else {
             format!("P[{}]", m_count + j - 1)
         };
