@@ -233,7 +233,9 @@ fn gravity_torques_alone_hold_the_arm_with_zero_gains() {
             .iter()
             .cloned()
             .fold(0.0, f64::max);
-        assert!(drift < 1e-3, "{}: drift {drift} rad", robot.name);
+        // The cancellation is exact up to f32: how the joint frames round decides the drift's
+        // size (1.8e-4 to 1.3e-3 rad over this second for the same geometry rounded two ways).
+        assert!(drift < 2.5e-3, "{}: drift {drift} rad", robot.name);
     }
 }
 

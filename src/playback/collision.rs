@@ -1,17 +1,18 @@
-//! Self-collision detection between non-adjacent links: capsules along each link's DH
-//! geometry, tested for real penetration with parry's narrow phase (report only; the capsules
-//! are not colliders and never push links apart).
+//! Self-collision detection between non-adjacent links: capsules along each link's geometry,
+//! tested for real penetration with parry's narrow phase (report only; the capsules are not
+//! colliders and never push links apart).
 //!
-//! Link i (1-based) is the part of the arm joint i moves. In DH terms it runs from o_{i−1}
-//! along z_{i−1} by d_i, then along x_i by a_i to o_i; both legs are rigid in frame i, so the
-//! link is up to two capsules (legs shorter than 1 µm are dropped) fixed in the link body.
+//! Link i (1-based) is the part of the arm joint i moves. It runs from joint i's origin along
+//! its axis by the first leg (DH: d_i along z_{i−1}) to a corner, then to where joint i + 1
+//! sits (DH: a_i along x_i; a URDF link is this one segment); both legs are rigid in the link
+//! (`Kinematics::link_points`), so the link is up to two capsules (legs shorter than 1 µm are
+//! dropped) fixed in the link body.
 
 use rapier3d::parry::query;
 use rapier3d::parry::shape::Capsule;
 use rapier3d::prelude::{Pose, Real, Vector};
 use serde::Serialize;
 
-use super::model::{dh_corner, dh_origin_of_previous};
 use crate::error::{Error, Result};
 use crate::robot::Robot;
 
@@ -55,15 +56,15 @@ impl LinkCapsules {
     /// touch at their shared joints by construction, which is not a collision.
     pub fn new(robot: &Robot) -> Self {
         let radius: Vec<f64> = robot.joints.iter().map(|j| j.radius).collect();
-        let to_vec = |v: rapier3d::glamx::DVec3| Vector::new(v.x as Real, v.y as Real, v.z as Real);
+        let to_vec = |v: [f64; 3]| Vector::new(v[0] as Real, v[1] as Real, v[2] as Real);
+        let kin = robot.kinematics();
         let mut capsules = Vec::with_capacity(robot.dof());
-        for j in &robot.joints {
-            let start = dh_origin_of_previous(j);
-            let corner = dh_corner(j);
-            let end = rapier3d::glamx::DVec3::ZERO;
+        for (i, j) in robot.joints.iter().enumerate() {
+            let [start, corner, end] = kin.link_points(i);
             let mut caps = Vec::new();
             for (a, b) in [(start, corner), (corner, end)] {
-                if (b - a).length() > 1e-6 {
+                let len = (0..3).map(|c| (b[c] - a[c]).powi(2)).sum::<f64>().sqrt();
+                if len > 1e-6 {
                     caps.push(Capsule::new(to_vec(a), to_vec(b), j.radius as Real));
                 }
             }

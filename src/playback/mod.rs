@@ -353,21 +353,11 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     })
 }
 
-/// World positions (m) of the multibody's link frames 1..=M after setting the joint angles
-/// `angles` (rad) directly (no simulation); reproduces [`Robot::joint_positions`]. Missing
+/// World joint positions p_1..p_M (m) of the multibody after setting the joint coordinates
+/// `angles` directly (no simulation); reproduces [`Robot::joint_positions`]. Missing
 /// angles count as zero, extra ones are ignored.
 pub fn multibody_link_positions(robot: &Robot, angles: &[f64]) -> Vec<[f64; 3]> {
     let mut model = ArmModel::new(robot, 1.0 / 480.0);
     model.set_state(angles);
-    model
-        .link_poses()
-        .iter()
-        .map(|p| {
-            [
-                p.translation.x as f64,
-                p.translation.y as f64,
-                p.translation.z as f64,
-            ]
-        })
-        .collect()
+    model.joint_positions()
 }

@@ -1,10 +1,13 @@
-//! The robot as a rapier3d multibody: one revolute joint per DH row, link bodies whose frames
-//! are the DH frames, mass properties, the motor law and gravity compensation (§9).
+//! The robot as a rapier3d multibody built from the kinematic model (`robot::kinematics`):
+//! one revolute or prismatic joint per robot joint, link bodies whose frames are the links'
+//! own frames, mass properties, the motor law and gravity compensation (§9, §12).
 //!
-//! Frames: link body `i` (1-based) carries DH frame i, T_i = A_1⋯A_i with
-//! A_i = Rot_z(θ_i + offset_i)·Trans_z(d_i)·Trans_x(a_i)·Rot_x(α_i); the fixed base body is
-//! frame 0 at the origin, z up. rapier works in `f32`; everything this module hands out is
-//! `f64` (metres, radians, seconds, N·m).
+//! Frames: link body `i` (1-based) carries the link frame T_i · L_i of the z form (the DH frame
+//! A_1⋯A_i of a DH robot, the URDF link frame of a URDF one); the fixed base body is the base
+//! frame at the origin, z up. rapier's revolute joints turn about, and its prismatic joints
+//! slide along, the x axis of their joint frames; the joint frames put that x on the model's z.
+//! A prismatic joint's coordinate is in m, its PD law in N/m and N·s/m, its effort in N.
+//! rapier works in `f32`; everything this module hands out is `f64`.
 
 use rapier3d::prelude::{
     GenericJointBuilder, JointAxesMask, MassProperties, Multibody, MultibodyJointHandle,
@@ -13,14 +16,18 @@ use rapier3d::prelude::{
 
 use rapier3d::glamx::DVec3;
 
-use crate::robot::{Joint, Robot};
+use crate::robot::kinematics::{self, Kinematics};
+use crate::robot::urdf::Transform;
+use crate::robot::{compose, Joint, Robot};
 
 /// Standard gravity, m/s², acting along −z (the robot frames are z-up).
 pub const GRAVITY: f64 = 9.81;
 
-/// Index of the revolute joint's free coordinate in rapier's spatial layout (`AngX`): a
+/// Index of a revolute joint's free coordinate in rapier's spatial layout (`AngX`): a
 /// multibody revolute joint rotates about the x axis of its joint frames.
 const REVOLUTE_COORD: usize = 3;
+/// Index of a prismatic joint's free coordinate (`LinX`): it slides along that x axis.
+const PRISMATIC_COORD: usize = 0;
 
 /// Gains and limit of the joint motor law τ = clamp(kp·(q* − q) + kd·(q̇* − q̇) + τ_g, ±τmax).
 #[derive(Debug, Clone)]
@@ -81,41 +88,77 @@ pub(crate) struct ArmModel {
     links: Vec<RigidBodyHandle>,
     /// Multibody joint i (index i−1), between link i−1 (or the base) and link i.
     joints: Vec<MultibodyJointHandle>,
+    /// Per joint: rapier's coordinate index (revolute or prismatic).
+    coords: Vec<usize>,
+    /// Per joint: its axis in the parent body's frame (the base frame for joint 1), and its
+    /// origin there (where a prismatic joint's force pair acts).
+    axes: Vec<(Vector, Vector)>,
+    /// Per link: p_i (where the next joint or the tool sits) in the link's frame.
+    ends: Vec<Vector>,
 }
 
-/// Rotation taking rapier's revolute axis (x) onto the DH joint axis (z).
-fn x_to_z() -> Rotation {
-    Rotation::from_rotation_y(-std::f32::consts::FRAC_PI_2)
+/// Rotation taking rapier's joint axis (x) onto the model's joint axis (z): Ry(−π/2).
+const X_TO_Z: Transform = [
+    [0.0, 0.0, -1.0, 0.0],
+    [0.0, 1.0, 0.0, 0.0],
+    [1.0, 0.0, 0.0, 0.0],
+];
+
+fn to_vec(v: [f64; 3]) -> Vector {
+    Vector::new(v[0] as Real, v[1] as Real, v[2] as Real)
 }
 
-/// B_i = Trans_z(d)·Trans_x(a)·Rot_x(α): DH frame i seen from frame i−1 after the joint
-/// rotation Rot_z(θ + offset).
-fn dh_fixed_part(j: &Joint) -> Pose {
+/// A rigid transform as a rapier pose.
+fn to_pose(t: &Transform) -> Pose {
+    let m = rapier3d::glamx::Mat3::from_cols(
+        Vector::new(t[0][0] as Real, t[1][0] as Real, t[2][0] as Real),
+        Vector::new(t[0][1] as Real, t[1][1] as Real, t[2][1] as Real),
+        Vector::new(t[0][2] as Real, t[1][2] as Real, t[2][2] as Real),
+    );
+    // The quaternion with w ≥ 0 (the same rotation either way).
+    let r = Rotation::from_mat3(&m).normalize();
+    let r = if r.w < 0.0 { -r } else { r };
     Pose::from_parts(
-        Vector::new(j.a as Real, 0.0, j.d as Real),
-        Rotation::from_rotation_x(j.alpha as Real),
+        Vector::new(t[0][3] as Real, t[1][3] as Real, t[2][3] as Real),
+        r,
     )
 }
 
-/// Joint frame on the parent (frame i−1): origin on the axis, rapier's x along DH z, and the
-/// constant offset folded in, so that coordinate q gives Rot_z(q + offset).
-fn parent_joint_frame(j: &Joint) -> Pose {
-    Pose::from_rotation(Rotation::from_rotation_z(j.offset as Real) * x_to_z())
+/// Joint i's frames on its parent and child bodies (0-based i), so that
+/// parent · F1 · Motion_x(q) · F2⁻¹ = parent · L_{i−1}⁻¹ · C_i · Motion_z(q) · L_i, the z form
+/// between the two link frames (L_0 = I for the base): F1 = L_{i−1}⁻¹ C_i X, F2 = L_i⁻¹ X with
+/// X taking x onto z (X Motion_x X⁻¹ = Motion_z).
+fn joint_frames(kin: &Kinematics, i: usize) -> (Transform, Transform) {
+    let parent_inv = if i == 0 {
+        crate::robot::urdf::IDENTITY
+    } else {
+        kinematics::inverse(&kin.links[i - 1].frame)
+    };
+    let link = &kin.links[i];
+    let f1 = compose(&compose(&parent_inv, &link.origin), &X_TO_Z);
+    let f2 = compose(&kinematics::inverse(&link.frame), &X_TO_Z);
+    (f1, f2)
 }
 
-/// Joint frame on the child (frame i): chosen so that
-/// parent · F1 · Rot_x(q) · F2⁻¹ = parent · Rot_z(q + offset) · B_i.
-fn child_joint_frame(j: &Joint) -> Pose {
-    dh_fixed_part(j).inverse() * Pose::from_rotation(x_to_z())
-}
-
-/// Mass properties of a link in its DH frame: the robot's mass and centre of mass, and the
-/// inertia of a solid cylinder of radius `radius` and length max(L, 2·radius) about that centre,
-/// its axis along the chord from the previous joint's frame origin to this frame's origin
-/// (L = |chord|). The robot description carries no inertia tensors, so this is the documented
-/// stand-in: right order of magnitude for a UR5 tube, never singular.
-fn link_mass_properties(j: &Joint, radius: f64) -> MassProperties {
-    let chord = -dh_origin_of_previous(j);
+/// Mass properties of link i (0-based) in its own frame: the robot's mass and centre of mass
+/// and, when the description has one (URDF `<inertial>`), its inertia tensor; otherwise the
+/// inertia of a solid cylinder of the capsule radius and length max(L, 2·radius) about that
+/// centre, its axis along the chord from joint i's origin to where the next joint sits
+/// (L = |chord|) — the documented stand-in of DH robots, which carry no tensors: right order of
+/// magnitude for a UR5 tube, never singular.
+fn link_mass_properties(j: &Joint, kin: &Kinematics, i: usize) -> MassProperties {
+    let com = to_vec(j.com);
+    if let Some([ixx, ixy, ixz, iyy, iyz, izz]) = j.inertia {
+        let m = rapier3d::glamx::Mat3::from_cols(
+            Vector::new(ixx as Real, ixy as Real, ixz as Real),
+            Vector::new(ixy as Real, iyy as Real, iyz as Real),
+            Vector::new(ixz as Real, iyz as Real, izz as Real),
+        );
+        return MassProperties::with_inertia_matrix(com, j.mass as Real, m);
+    }
+    let radius = j.radius;
+    let [start, _, end] = kin.link_points(i);
+    let chord = DVec3::new(end[0] - start[0], end[1] - start[1], end[2] - start[2]);
     let len = chord.length().max(2.0 * radius);
     let m = j.mass;
     let axial = 0.5 * m * radius * radius;
@@ -126,27 +169,11 @@ fn link_mass_properties(j: &Joint, radius: f64) -> MassProperties {
         Vector::Z
     };
     MassProperties::with_principal_inertia_frame(
-        Vector::new(j.com[0] as Real, j.com[1] as Real, j.com[2] as Real),
+        com,
         m as Real,
         Vector::new(axial as Real, transverse as Real, transverse as Real),
         Rotation::from_rotation_arc(Vector::X, dir),
     )
-}
-
-/// Origin of frame i−1 expressed in frame i: B_i⁻¹ · 0 = Rot_x(−α)·(−a, 0, −d).
-pub(crate) fn dh_origin_of_previous(j: &Joint) -> DVec3 {
-    rot_x_inv(j.alpha, DVec3::new(-j.a, 0.0, -j.d))
-}
-
-/// The point o_{i−1} + d·z_{i−1} (where the d offset ends and the a offset starts) in frame i:
-/// Rot_x(−α)·(−a, 0, 0).
-pub(crate) fn dh_corner(j: &Joint) -> DVec3 {
-    rot_x_inv(j.alpha, DVec3::new(-j.a, 0.0, 0.0))
-}
-
-fn rot_x_inv(alpha: f64, v: DVec3) -> DVec3 {
-    let (s, c) = alpha.sin_cos();
-    DVec3::new(v.x, c * v.y + s * v.z, -s * v.y + c * v.z)
 }
 
 /// Joint torques that hold configuration `q` (rad) still against gravity, N·m:
@@ -154,7 +181,9 @@ fn rot_x_inv(alpha: f64, v: DVec3) -> DVec3 {
 /// world centre of mass of link k and z_{i−1}, o_{i−1} the axis and origin of frame i−1.
 /// This is −J_comᵀ·(m g) summed over links, from the robot description alone.
 pub fn gravity_torques(robot: &Robot, q: &[f64]) -> Vec<f64> {
-    let frames = robot.frames(q);
+    let kin = robot.kinematics();
+    let pose = kin.pose(q);
+    let frames = &pose.frames;
     let n = frames.len();
     let g = [0.0, 0.0, -GRAVITY];
     // World centre of mass and weight of every link.
@@ -171,21 +200,21 @@ pub fn gravity_torques(robot: &Robot, q: &[f64]) -> Vec<f64> {
         .collect();
     (0..n)
         .map(|i| {
-            let (z, o) = if i == 0 {
-                ([0.0, 0.0, 1.0], [0.0; 3])
-            } else {
-                let f = &frames[i - 1];
-                ([f[0][2], f[1][2], f[2][2]], [f[0][3], f[1][3], f[2][3]])
-            };
+            let (z, o) = (pose.axes[i], pose.points[i]);
             let mut tau = 0.0;
             for (c, j) in coms.iter().zip(&robot.joints).skip(i) {
-                let r = [c[0] - o[0], c[1] - o[1], c[2] - o[2]];
-                let zxr = [
-                    z[1] * r[2] - z[2] * r[1],
-                    z[2] * r[0] - z[0] * r[2],
-                    z[0] * r[1] - z[1] * r[0],
-                ];
-                tau -= j.mass * (zxr[0] * g[0] + zxr[1] * g[1] + zxr[2] * g[2]);
+                // ∂c/∂q_i: z × (c − o), or z for a prismatic joint.
+                let dc = if kin.links[i].prismatic {
+                    z
+                } else {
+                    let r = [c[0] - o[0], c[1] - o[1], c[2] - o[2]];
+                    [
+                        z[1] * r[2] - z[2] * r[1],
+                        z[2] * r[0] - z[0] * r[2],
+                        z[0] * r[1] - z[1] * r[0],
+                    ]
+                };
+                tau -= j.mass * (dc[0] * g[0] + dc[1] * g[1] + dc[2] * g[2]);
             }
             tau
         })
@@ -220,7 +249,8 @@ pub(crate) fn motor_law(
 
 impl ArmModel {
     /// Builds the multibody for `robot` with physics step `dt` (s). Each joint's capsule
-    /// radius sizes its link's inertia stand-in (see [`link_mass_properties`]).
+    /// radius sizes its link's inertia stand-in where the robot has no tensor (see
+    /// [`link_mass_properties`]).
     pub fn new(robot: &Robot, dt: f64) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY as Real);
@@ -229,19 +259,39 @@ impl ArmModel {
         // into internal substeps; one iteration makes `dt` the real integration step.
         world.integration_parameters.num_solver_iterations = 1;
 
+        let kin = robot.kinematics();
         let base = world.bodies.insert(RigidBodyBuilder::fixed());
         let mut parent = base;
         let mut links = Vec::with_capacity(robot.dof());
         let mut joints = Vec::with_capacity(robot.dof());
-        for j in &robot.joints {
+        let mut coords = Vec::with_capacity(robot.dof());
+        let mut axes = Vec::with_capacity(robot.dof());
+        let mut ends = Vec::with_capacity(robot.dof());
+        for (i, j) in robot.joints.iter().enumerate() {
             let body = world.bodies.insert(
                 RigidBodyBuilder::dynamic()
                     .can_sleep(false)
-                    .additional_mass_properties(link_mass_properties(j, j.radius)),
+                    .additional_mass_properties(link_mass_properties(j, &kin, i)),
             );
-            let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
-                .local_frame1(parent_joint_frame(j))
-                .local_frame2(child_joint_frame(j))
+            let prismatic = kin.links[i].prismatic;
+            let (mask, coord) = if prismatic {
+                (JointAxesMask::LOCKED_PRISMATIC_AXES, PRISMATIC_COORD)
+            } else {
+                (JointAxesMask::LOCKED_REVOLUTE_AXES, REVOLUTE_COORD)
+            };
+            let (f1, f2) = joint_frames(&kin, i);
+            // The joint's axis and origin in the parent body: F1's x axis (the model's z) and
+            // origin, in f64 before rounding.
+            axes.push((
+                to_vec([f1[0][0], f1[1][0], f1[2][0]]),
+                to_vec([f1[0][3], f1[1][3], f1[2][3]]),
+            ));
+            let (f1, f2) = (to_pose(&f1), to_pose(&f2));
+            ends.push(to_vec(kin.link_points(i)[2]));
+            coords.push(coord);
+            let data = GenericJointBuilder::new(mask)
+                .local_frame1(f1)
+                .local_frame2(f2)
                 .contacts_enabled(false)
                 .build();
             let handle = world
@@ -263,6 +313,9 @@ impl ArmModel {
             dt,
             links,
             joints,
+            coords,
+            axes,
+            ends,
         };
         model.set_state(&vec![0.0; robot.dof()]);
         model
@@ -285,7 +338,7 @@ impl ArmModel {
         for (i, &id) in ids.iter().enumerate() {
             let link = mb.link(id).expect("link exists");
             let target = q.get(i).copied().unwrap_or(0.0) as Real;
-            disp[link.assembly_id()] = target - link.joint().coords()[REVOLUTE_COORD];
+            disp[link.assembly_id()] = target - link.joint().coords()[self.coords[i]];
         }
         mb.apply_displacements(&disp);
         mb.generalized_velocity_mut().fill(0.0);
@@ -297,20 +350,32 @@ impl ArmModel {
     pub fn state(&self) -> (Vec<f64>, Vec<f64>) {
         let mut q = Vec::with_capacity(self.joints.len());
         let mut qd = Vec::with_capacity(self.joints.len());
-        for h in &self.joints {
+        for (h, &coord) in self.joints.iter().zip(&self.coords) {
             let (mb, id) = self.world.multibody_joints.get(*h).expect("joint exists");
             let link = mb.link(id).expect("link exists");
-            q.push(link.joint().coords()[REVOLUTE_COORD] as f64);
+            q.push(link.joint().coords()[coord] as f64);
             qd.push(mb.generalized_velocity()[link.assembly_id()] as f64);
         }
         (q, qd)
     }
 
-    /// World poses of the link bodies (DH frames 1..=M).
+    /// World poses of the link bodies (the link frames 1..=M).
     pub fn link_poses(&self) -> Vec<Pose> {
         self.links
             .iter()
             .map(|h| *self.world.bodies[*h].position())
+            .collect()
+    }
+
+    /// World joint positions p_1..p_M (§6, §12) from the link bodies' poses.
+    pub fn joint_positions(&self) -> Vec<[f64; 3]> {
+        self.links
+            .iter()
+            .zip(&self.ends)
+            .map(|(h, e)| {
+                let p = *self.world.bodies[*h].position() * *e;
+                [p.x as f64, p.y as f64, p.z as f64]
+            })
             .collect()
     }
 
@@ -464,6 +529,7 @@ impl ArmModel {
             .map(|h| self.world.multibody_joints.get(*h).expect("joint exists").1)
             .collect();
         let mut explicit = vec![0.0f64; clamp.len()];
+        let coords = self.coords.clone();
         {
             let mb = self.multibody_mut();
             for (i, &id) in ids.iter().enumerate() {
@@ -480,7 +546,7 @@ impl ArmModel {
                 };
                 mb.damping_mut()[assembly] = d as Real;
                 mb.link_mut(id).expect("link exists").joint.set_spring(
-                    REVOLUTE_COORD,
+                    coords[i],
                     k as Real,
                     rest as Real,
                 );
@@ -488,18 +554,32 @@ impl ArmModel {
         }
         for h in &self.links {
             self.world.bodies[*h].reset_torques(true);
+            self.world.bodies[*h].reset_forces(true);
         }
         for (i, tau) in explicit.iter().enumerate() {
             let child = self.links[i];
-            let axis = if i == 0 {
-                Vector::Z
+            let parent = if i == 0 {
+                Pose::IDENTITY
             } else {
-                *self.world.bodies[self.links[i - 1]].rotation() * Vector::Z
+                *self.world.bodies[self.links[i - 1]].position()
             };
-            let torque = axis * (*tau as Real);
-            self.world.bodies[child].add_torque(torque, true);
-            if i > 0 {
-                self.world.bodies[self.links[i - 1]].add_torque(-torque, true);
+            let (local_axis, local_origin) = self.axes[i];
+            let axis = parent.rotation * local_axis;
+            if self.coords[i] == PRISMATIC_COORD {
+                // A force pair along the axis at one point: the generalised force of this
+                // joint and nothing on the others.
+                let force = axis * (*tau as Real);
+                let at = parent * local_origin;
+                self.world.bodies[child].add_force_at_point(force, at, true);
+                if i > 0 {
+                    self.world.bodies[self.links[i - 1]].add_force_at_point(-force, at, true);
+                }
+            } else {
+                let torque = axis * (*tau as Real);
+                self.world.bodies[child].add_torque(torque, true);
+                if i > 0 {
+                    self.world.bodies[self.links[i - 1]].add_torque(-torque, true);
+                }
             }
         }
     }

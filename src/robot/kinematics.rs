@@ -34,6 +34,9 @@ pub struct Link {
     pub prismatic: bool,
     /// The capsule's first leg along the joint axis, m (DH d_i; 0 for URDF joints).
     pub leg: f64,
+    /// L_i: link i's own frame (in which `Joint::com` and `Joint::inertia` are given) in T_i:
+    /// the DH frame A_1 ⋯ A_i (L_i = C_{i+1}), or the URDF link frame (L_i = Q_iᵀ).
+    pub frame: Transform,
 }
 
 /// The kinematic model: the joints in z form and the tool frame C_{M+1}.
@@ -50,8 +53,7 @@ pub struct Pose {
     pub points: Vec<[f64; 3]>,
     /// z_1 … z_M: the joints' axes (unit vectors).
     pub axes: Vec<[f64; 3]>,
-    /// T_m · C_{m+1}, m = 1..M: the frame where joint m + 1 sits (the tool frame for m = M);
-    /// for a DH robot the DH frames T_m.
+    /// T_m · L_m, m = 1..M: the links' own frames (DH frames A_1 ⋯ A_m; URDF link frames).
     pub frames: Vec<Transform>,
 }
 
@@ -83,12 +85,14 @@ impl Kinematics {
         let mut links = Vec::with_capacity(joints.len());
         let mut origin = IDENTITY;
         for j in joints {
+            let next = k(j);
             links.push(Link {
                 origin,
                 prismatic: false,
                 leg: j.d,
+                frame: next,
             });
-            origin = k(j);
+            origin = next;
         }
         Kinematics { links, tip: origin }
     }
@@ -102,12 +106,13 @@ impl Kinematics {
         for &(o, axis, prismatic) in joints {
             let q = z_to(axis);
             let c = compose(&compose(&prev_t, &o), &q);
+            prev_t = transpose(&q);
             links.push(Link {
                 origin: c,
                 prismatic,
                 leg: 0.0,
+                frame: prev_t,
             });
-            prev_t = transpose(&q);
         }
         Kinematics {
             links,
@@ -136,7 +141,7 @@ impl Kinematics {
             let next = self.links.get(i + 1).map_or(&self.tip, |l| &l.origin);
             let f = compose(&t, next);
             points.push([f[0][3], f[1][3], f[2][3]]);
-            frames.push(f);
+            frames.push(compose(&t, &link.frame));
         }
         Pose {
             points,
@@ -151,6 +156,35 @@ impl Kinematics {
         for (o, p) in out.iter_mut().zip(&pose.points[1..]) {
             *o = *p;
         }
+    }
+}
+
+/// The inverse of a rigid transform: [Rᵀ | −Rᵀ t].
+pub fn inverse(t: &Transform) -> Transform {
+    let mut o = transpose(t);
+    for i in 0..3 {
+        o[i][3] = -(o[i][0] * t[0][3] + o[i][1] * t[1][3] + o[i][2] * t[2][3]);
+    }
+    o
+}
+
+impl Kinematics {
+    /// Link i's capsule points (0-based i) in its own frame L_i: joint i's origin, the corner
+    /// after the first leg along the joint axis, and where joint i + 1 (or the tool) sits.
+    pub fn link_points(&self, i: usize) -> [[f64; 3]; 3] {
+        let link = &self.links[i];
+        let inv = inverse(&link.frame);
+        let at = |p: [f64; 3]| -> [f64; 3] {
+            std::array::from_fn(|r| {
+                inv[r][0] * p[0] + inv[r][1] * p[1] + inv[r][2] * p[2] + inv[r][3]
+            })
+        };
+        let next = self.links.get(i + 1).map_or(&self.tip, |l| &l.origin);
+        [
+            at([0.0; 3]),
+            at([0.0, 0.0, link.leg]),
+            at([next[0][3], next[1][3], next[2][3]]),
+        ]
     }
 }
 
@@ -186,7 +220,7 @@ fn z_to(a: [f64; 3]) -> Transform {
 }
 
 /// The inverse of a pure rotation.
-fn transpose(r: &Transform) -> Transform {
+pub fn transpose(r: &Transform) -> Transform {
     let mut t = IDENTITY;
     for (i, row) in t.iter_mut().enumerate() {
         for (k, v) in row.iter_mut().take(3).enumerate() {
