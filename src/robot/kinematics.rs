@@ -162,8 +162,8 @@ impl Kinematics {
 /// The inverse of a rigid transform: [Rᵀ | −Rᵀ t].
 pub fn inverse(t: &Transform) -> Transform {
     let mut o = transpose(t);
-    for i in 0..3 {
-        o[i][3] = -(o[i][0] * t[0][3] + o[i][1] * t[1][3] + o[i][2] * t[2][3]);
+    for row in o.iter_mut() {
+        row[3] = -(row[0] * t[0][3] + row[1] * t[1][3] + row[2] * t[2][3]);
     }
     o
 }
