@@ -6,6 +6,8 @@
 //! without limits, cycles, two parents, branched chains without --tip, unknown links; nested
 //! `<joint>` elements (ros2_control, transmission) and gazebo tags are ignored.
 
+mod common;
+
 use std::path::PathBuf;
 
 use mocap_retarget::robot::urdf::{JointType, Urdf};
@@ -287,23 +289,215 @@ fn a_prismatic_joint_translates_along_its_axis() {
     }
 }
 
-/// `--robot FILE.urdf` reads and checks the file, then says plainly that the rest of the tool
-/// takes DH robots only so far (issue 10), naming the chain it found.
+/// A test arm with every joint type: revolute about a skew axis, a fixed joint in between,
+/// prismatic, continuous, revolute about −y, with inertias; 4 movable joints.
+const MIXED: &str = r#"<robot name="mixed">
+  <link name="base"/>
+  <link name="l1"><inertial><origin xyz="0 0 0.1"/><mass value="2"/><inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/></inertial></link>
+  <link name="l1b"/>
+  <link name="l2"><inertial><origin xyz="0.1 0 0" rpy="0 0.3 0"/><mass value="1.5"/><inertia ixx="0.01" ixy="0.001" ixz="0" iyy="0.012" iyz="0" izz="0.009"/></inertial></link>
+  <link name="l3"><inertial><mass value="1"/><inertia ixx="0.005" ixy="0" ixz="0" iyy="0.005" iyz="0" izz="0.004"/></inertial></link>
+  <link name="l4"><inertial><origin xyz="0 0 0.05"/><mass value="0.5"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial></link>
+  <link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0.4"/><axis xyz="0 0.6 0.8"/><limit lower="-2" upper="2" velocity="2" effort="80"/></joint>
+  <joint name="fixed" type="fixed"><parent link="l1"/><child link="l1b"/><origin xyz="0 0 0.3" rpy="0.2 0 0"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1b"/><child link="l2"/>
+    <origin xyz="0.05 0 0"/><axis xyz="1 0 0"/><limit lower="-0.2" upper="0.3" velocity="0.5" effort="200"/></joint>
+  <joint name="j3" type="continuous"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.25 0 0" rpy="0 1.5707963 0"/><axis xyz="0 0 1"/><limit velocity="3" effort="20"/></joint>
+  <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/>
+    <origin xyz="0 0.2 0.1"/><axis xyz="0 -1 0"/><limit lower="-1.5" upper="1.5" velocity="3" effort="10"/></joint>
+  <joint name="flange" type="fixed"><parent link="l4"/><child link="tool"/><origin xyz="0 0 0.12"/></joint>
+</robot>"#;
+
+fn mixed() -> Robot {
+    let path = std::env::temp_dir().join(format!("mixed-{}.urdf", std::process::id()));
+    std::fs::write(&path, MIXED).unwrap();
+    let r = Robot::load(path.to_str().unwrap()).unwrap();
+    std::fs::remove_file(&path).ok();
+    r
+}
+
+/// A URDF becomes a robot in the general form: names, limits (continuous at ±1e4), the §12
+/// joint positions of the URDF chain, inertias; the bundled presets load by name; options that
+/// only URDF takes are refused for DH robots.
 #[test]
-fn a_urdf_robot_is_read_and_refused_with_what_is_missing() {
-    let path = robot_file("panda/panda.urdf");
-    let err = Robot::load(path.to_str().unwrap()).unwrap_err().to_string();
-    assert!(
-        err.contains("7 joints from `world` to `panda_link8`")
-            && err.contains("DH robots only so far"),
-        "{err}"
+fn urdf_files_and_presets_load_as_robots() {
+    let r = mixed();
+    assert_eq!(r.joint_names(), ["j1", "j2", "j3", "j4"]);
+    assert!(r.is_general() && r.joints[1].prismatic);
+    assert_eq!((r.joints[2].lo, r.joints[2].hi), (-1e4, 1e4));
+    assert_eq!(r.joints[0].effort, 80.0);
+    assert!(r.joints.iter().all(|j| j.inertia.is_some()));
+    let chain = Urdf::parse(MIXED).unwrap().chain(None, None).unwrap();
+    let q = [0.7, 0.15, -2.0, 0.9];
+    let want = chain.joint_positions(&q);
+    let mut got = vec![[0.0; 3]; 4];
+    r.joint_positions(&q, &mut got);
+    for (g, w) in got.iter().zip(&want) {
+        for k in 0..3 {
+            assert!((g[k] - w[k]).abs() < 1e-12, "{got:?} vs {want:?}");
+        }
+    }
+    for (name, dof) in [
+        ("panda", 7),
+        ("iiwa14", 7),
+        ("ur5-urdf", 6),
+        ("ur3", 6),
+        ("ur10", 6),
+        ("kr6", 6),
+    ] {
+        let r = Robot::load(name).unwrap();
+        assert_eq!(r.dof(), dof, "{name}");
+        assert_eq!(r.name, name);
+    }
+    let opts = mocap_retarget::robot::RobotOptions {
+        tip: Some("tool0".into()),
+        ..Default::default()
+    };
+    assert!(Robot::load_with("ur5", &opts)
+        .unwrap_err()
+        .to_string()
+        .contains("URDF robots only"));
+    // A chain cut short by --tip.
+    let short = mocap_retarget::robot::RobotOptions {
+        tip: Some("l3".into()),
+        ..Default::default()
+    };
+    let path = std::env::temp_dir().join(format!("mixed-tip-{}.urdf", std::process::id()));
+    std::fs::write(&path, MIXED).unwrap();
+    assert_eq!(
+        Robot::load_with(path.to_str().unwrap(), &short)
+            .unwrap()
+            .dof(),
+        3
     );
-    let tmp = tempfile::tempdir().unwrap();
-    let bad = tmp.path().join("bad.urdf");
-    std::fs::write(&bad, "<robot name=\"x\"><link name=\"a\"/></robot>").unwrap();
-    let err = Robot::load(bad.to_str().unwrap()).unwrap_err().to_string();
-    assert!(
-        err.contains("bad.urdf") && err.contains("no movable joint"),
-        "{err}"
+    std::fs::remove_file(&path).ok();
+}
+
+/// The same robot serialised (best.json, robot TOML) and read back is the same robot.
+#[test]
+fn a_general_robot_round_trips_through_toml() {
+    let r = Robot::load("panda").unwrap();
+    let text = toml::to_string(&r).unwrap();
+    let back: Robot = toml::from_str(&text).unwrap();
+    back.validate().unwrap();
+    let q = [0.3, -0.5, 0.2, -1.8, 0.4, 1.2, -0.7];
+    let (mut a, mut b) = (vec![[0.0; 3]; 7], vec![[0.0; 3]; 7]);
+    r.joint_positions(&q, &mut a);
+    back.joint_positions(&q, &mut b);
+    for (x, y) in a.iter().zip(&b) {
+        for k in 0..3 {
+            assert!((x[k] - y[k]).abs() < 1e-12);
+        }
+    }
+}
+
+/// Contract (§12): on URDF robots — the mixed arm (revolute, fixed, prismatic, continuous) and
+/// the 7-DOF Panda — `cpu` and `gpu` return `cpu-ref`'s f within 1e-4 relative and G within
+/// 1e-4 relative + 1e-6, their gradients agree within 1e-3 in norm, the f64 gradient matches
+/// central finite differences (prismatic ∂p/∂q = z), and the playback multibody puts the
+/// joints where the kinematic model does within 1e-6 m.
+#[test]
+fn urdf_robots_agree_across_backends_and_playback() {
+    use mocap_retarget::backend::{self, BackendKind, Gradients};
+    use mocap_retarget::feasibility::FeasibilityParams;
+    use mocap_retarget::fitness::{FitnessParams, Problem};
+    use mocap_retarget::mocap::FeatureOptions;
+    let base = common::problem(
+        "85_02.c3d",
+        "full20",
+        FitnessParams::default(),
+        FeatureOptions::default(),
     );
+    for robot in [mixed(), Robot::load("panda").unwrap()] {
+        let what = robot.name.clone();
+        let p = Problem::new(
+            robot.clone(),
+            base.features.clone(),
+            FitnessParams::default(),
+        )
+        .unwrap()
+        .with_feasibility(FeasibilityParams {
+            floor: Some(0.0),
+            ..FeasibilityParams::default()
+        })
+        .unwrap();
+        let l = p.genes();
+        let count = 9;
+        let genomes = common::random_genomes(count, l, 5, -0.4, 0.4);
+        let (mut f0, mut g0) = (vec![0.0; count], vec![0.0; count]);
+        let mut want = Gradients::new(count, l);
+        let (mut reference, _) = backend::create(BackendKind::CpuRef, &p).unwrap();
+        reference
+            .evaluate_with_violations(&genomes, &mut f0, &mut g0)
+            .unwrap();
+        reference.gradients(&genomes, true, &mut want).unwrap();
+        assert!(g0.iter().any(|&g| g > 0.0), "{what}: some genome violates");
+        for kind in [BackendKind::Cpu, BackendKind::Gpu] {
+            let (mut eval, _) = backend::create(kind, &p).unwrap();
+            let (mut f, mut g) = (vec![0.0; count], vec![0.0; count]);
+            eval.evaluate_with_violations(&genomes, &mut f, &mut g)
+                .unwrap();
+            let tol = common::Tolerance {
+                rel: 1e-4,
+                abs: 1e-6,
+            };
+            common::assert_close(&f, &f0, tol, &format!("{what} {kind:?} f"));
+            common::assert_close(&g, &g0, tol, &format!("{what} {kind:?} G"));
+            let mut got = Gradients::new(count, l);
+            eval.gradients(&genomes, true, &mut got).unwrap();
+            for i in 0..count {
+                for (a, b, name) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
+                    let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
+                    let d: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
+                    let n: f64 = b.iter().map(|y| y * y).sum();
+                    let rel = (d / n.max(1e-24)).sqrt();
+                    assert!(rel <= 1e-3, "{what} {kind:?} {name} genome {i}: {rel:e}");
+                }
+            }
+        }
+        // Finite differences of the f64 fitness on a shorter motion.
+        let mut short = p.clone();
+        let (n, cols) = (short.markers(), short.columns());
+        short.features.frames = 150;
+        short.features.q.truncate(150 * n);
+        short.features.qd.truncate(150 * n);
+        short.features.theta.truncate(150 * cols);
+        let w = &genomes[..l];
+        let exact = short.gradient(w, false).df;
+        let mut x = w.to_vec();
+        let fd: Vec<f64> = (0..l)
+            .map(|i| {
+                let h = 1e-6;
+                x[i] = w[i] + h;
+                let up = short.fitness(&x);
+                x[i] = w[i] - h;
+                let down = short.fitness(&x);
+                x[i] = w[i];
+                (up - down) / (2.0 * h)
+            })
+            .collect();
+        let d: f64 = exact.iter().zip(&fd).map(|(a, b)| (a - b).powi(2)).sum();
+        let nf: f64 = fd.iter().map(|b| b * b).sum();
+        assert!((d / nf).sqrt() < 1e-5, "{what}: ∇f vs finite differences");
+        // Playback's multibody against the model.
+        for k in 0..20 {
+            let q: Vec<f64> = (0..robot.dof())
+                .map(|i| ((k * 7 + i * 3) as f64 * 0.61).sin() * 0.3)
+                .collect();
+            let mb = mocap_retarget::playback::multibody_link_positions(&robot, &q);
+            let mut want = vec![[0.0; 3]; robot.dof()];
+            robot.joint_positions(&q, &mut want);
+            for (a, b) in mb.iter().zip(&want) {
+                for c in 0..3 {
+                    assert!(
+                        (a[c] - b[c]).abs() < 1e-6,
+                        "{what}: multibody {mb:?} vs {want:?}"
+                    );
+                }
+            }
+        }
+    }
 }

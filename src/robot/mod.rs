@@ -105,8 +105,10 @@ impl Origin {
     /// The xyz and fixed-axis rpy of a rigid transform (pitch in [−π/2, π/2]; at ±π/2 the
     /// roll is taken 0).
     pub fn of(t: &urdf::Transform) -> Origin {
-        let pitch = (-t[2][0]).clamp(-1.0, 1.0).asin();
-        let (roll, yaw) = if t[2][0].abs() < 1.0 - 1e-12 {
+        // atan2 keeps full precision near pitch = ±π/2, where asin does not.
+        let cp = t[0][0].hypot(t[1][0]);
+        let pitch = (-t[2][0]).atan2(cp);
+        let (roll, yaw) = if cp > 1e-12 {
             (t[2][1].atan2(t[2][2]), t[1][0].atan2(t[0][0]))
         } else {
             (0.0, (-t[0][1]).atan2(t[1][1]))
@@ -230,8 +232,71 @@ const UR5_HOME: [f64; 6] = [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0];
 /// The longest link length (|d|, |a|) a robot may have, m.
 pub const MAX_LINK_M: f64 = 100.0;
 
-/// Names of the built-in robots.
-pub const PRESETS: &[&str] = &["ur5", "ur5-thesis"];
+/// Names of the built-in robots: the DH tables, then the makers' URDFs (`data/robots/`, each
+/// beside its licence; compiled into the binary).
+pub const PRESETS: &[&str] = &[
+    "ur5",
+    "ur5-thesis",
+    "ur5-urdf",
+    "ur3",
+    "ur10",
+    "panda",
+    "iiwa14",
+    "kr6",
+];
+
+/// The bundled URDF files: preset name, file (for messages), text.
+const URDF_PRESETS: &[(&str, &str, &str)] = &[
+    (
+        "ur5-urdf",
+        "data/robots/ur5/ur5.urdf",
+        include_str!("../../data/robots/ur5/ur5.urdf"),
+    ),
+    (
+        "ur3",
+        "data/robots/ur3/ur3.urdf",
+        include_str!("../../data/robots/ur3/ur3.urdf"),
+    ),
+    (
+        "ur10",
+        "data/robots/ur10/ur10.urdf",
+        include_str!("../../data/robots/ur10/ur10.urdf"),
+    ),
+    (
+        "panda",
+        "data/robots/panda/panda.urdf",
+        include_str!("../../data/robots/panda/panda.urdf"),
+    ),
+    (
+        "iiwa14",
+        "data/robots/iiwa14/iiwa14_no_collision.urdf",
+        include_str!("../../data/robots/iiwa14/iiwa14_no_collision.urdf"),
+    ),
+    (
+        "kr6",
+        "data/robots/kr6/kr6r900sixx.urdf",
+        include_str!("../../data/robots/kr6/kr6r900sixx.urdf"),
+    ),
+];
+
+/// |limit| beyond which a URDF position limit means "none" (continuous joints, pseudo-infinite
+/// limits such as ±1e16): it is kept at ±1e4 (rad or m), far outside any motion.
+pub const NO_LIMIT: f64 = 1e4;
+
+/// Where a URDF chain starts and ends, and the TOML overlay of what URDF does not carry (§12).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RobotOptions {
+    /// `--base LINK` (default: the URDF's root).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<String>,
+    /// `--tip LINK` (default: the only leaf reached through movable joints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip: Option<String>,
+    /// `--robot-extra FILE.toml`: per joint (by URDF name) amax, radius, name, home, jl_lo,
+    /// jl_hi, vmax, effort.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extra: Option<std::path::PathBuf>,
+}
 
 impl Robot {
     /// A built-in robot by name (`ur5`, `ur5-thesis`).
@@ -283,8 +348,32 @@ impl Robot {
         })
     }
 
-    /// A preset name or a path to a TOML robot file.
+    /// A preset name, a path to a TOML robot file or a path to a URDF file.
     pub fn load(spec: &str) -> Result<Robot> {
+        Robot::load_with(spec, &RobotOptions::default())
+    }
+
+    /// [`Robot::load`] with a URDF chain's base and tip and the TOML overlay.
+    pub fn load_with(spec: &str, opts: &RobotOptions) -> Result<Robot> {
+        let urdf_preset = URDF_PRESETS.iter().find(|(n, _, _)| *n == spec);
+        let is_urdf = urdf_preset.is_some()
+            || Path::new(spec)
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("urdf"));
+        if !is_urdf && (opts.base.is_some() || opts.tip.is_some() || opts.extra.is_some()) {
+            return Err(Error::param(
+                "robot",
+                spec,
+                "--base, --tip and --robot-extra apply to URDF robots only",
+            ));
+        }
+        if let Some((name, file, text)) = urdf_preset {
+            let urdf = urdf::Urdf::parse(text).map_err(|what| Error::Parse {
+                path: file.into(),
+                what,
+            })?;
+            return Robot::from_urdf(&urdf, name, Path::new(file), opts);
+        }
         if let Some(r) = Robot::preset(spec) {
             return Ok(r);
         }
@@ -299,32 +388,12 @@ impl Robot {
                 ),
             ));
         }
-        if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
-        {
-            // Read it (a malformed file gets its own error), then say what is missing.
-            let chain = urdf::Urdf::load(path)?
-                .chain(None, None)
-                .map_err(|what| Error::Parse {
-                    path: path.to_path_buf(),
-                    what,
-                })?;
-            let names: Vec<&str> = chain.joints.iter().map(|j| j.name.as_str()).collect();
-            return Err(Error::param(
-                "robot",
-                spec,
-                format!(
-                    "is a URDF file ({} joints from `{}` to `{}`: {}); URDF robots are read and \
-                     checked, but the optimiser, backends and playback take DH robots only so \
-                     far: use {} or a DH TOML file",
-                    chain.dof(),
-                    chain.base,
-                    chain.tip,
-                    names.join(", "),
-                    PRESETS.join(", ")
-                ),
-            ));
+        if is_urdf {
+            let urdf = urdf::Urdf::load(path)?;
+            let name = path
+                .file_stem()
+                .map_or("robot".into(), |n| n.to_string_lossy().into_owned());
+            return Robot::from_urdf(&urdf, &name, path, opts);
         }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let parse_error = |e: toml::de::Error| Error::Parse {
@@ -354,6 +423,175 @@ impl Robot {
         robot.fill_missing(&table);
         robot.validate()?;
         Ok(robot)
+    }
+
+    /// The chain of a parsed URDF (`file` for messages) as a robot in the general form (§12):
+    /// joint frames with the fixed joints folded in, axes, prismatic joints, limits (continuous
+    /// and pseudo-infinite ones at ±[`NO_LIMIT`]), masses and inertia tensors of the links the
+    /// joints move (`<inertial>`, rotated into the link frame; links hanging off by fixed
+    /// joints are not added), names from the URDF, then the overlay. What the file does not
+    /// give is assumed and noted in `assumed`: vmax π rad/s (or m/s), effort 150, no amax,
+    /// radius 0.04 m, home 0 (the middle of the limits when 0 is outside them).
+    pub fn from_urdf(
+        urdf: &urdf::Urdf,
+        name: &str,
+        file: &Path,
+        opts: &RobotOptions,
+    ) -> Result<Robot> {
+        let chain = urdf
+            .chain(opts.base.as_deref(), opts.tip.as_deref())
+            .map_err(|what| Error::Parse {
+                path: file.to_path_buf(),
+                what,
+            })?;
+        let mut assumed = Vec::new();
+        let mut joints = Vec::with_capacity(chain.dof());
+        for cj in &chain.joints {
+            let limit = cj
+                .limit
+                .expect("the chain gives every movable joint its limits");
+            let lo = limit.lower.max(-NO_LIMIT);
+            let hi = limit.upper.min(NO_LIMIT);
+            let mut note =
+                |what: String| assumed.push(format!("robot `{name}`: joint `{}` {what}", cj.name));
+            let vmax = if limit.velocity > 0.0 {
+                limit.velocity
+            } else {
+                note(format!(
+                    "gives no velocity limit; assuming {}",
+                    default_vmax()
+                ));
+                default_vmax()
+            };
+            let effort = if limit.effort > 0.0 {
+                limit.effort
+            } else {
+                note(format!(
+                    "gives no effort limit; assuming {}",
+                    default_effort()
+                ));
+                default_effort()
+            };
+            let home = if (lo..=hi).contains(&0.0) {
+                0.0
+            } else {
+                0.5 * (lo + hi)
+            };
+            let inertial = urdf
+                .links
+                .iter()
+                .find(|(l, _)| *l == cj.child)
+                .and_then(|(_, i)| i.clone());
+            let (mass, com, inertia) = match inertial {
+                Some(i) => {
+                    let t = i.inertia;
+                    (
+                        i.mass.max(1e-6),
+                        i.com,
+                        Some([t[0][0], t[0][1], t[0][2], t[1][1], t[1][2], t[2][2]]),
+                    )
+                }
+                None => {
+                    note(format!(
+                        "moves link `{}`, which has no <inertial> (playback needs one)",
+                        cj.child
+                    ));
+                    (default_mass(), [0.0; 3], None)
+                }
+            };
+            joints.push(Joint {
+                name: cj.name.clone(),
+                origin: Some(Origin::of(&cj.origin)),
+                axis: Some(cj.axis),
+                prismatic: cj.kind == urdf::JointType::Prismatic,
+                lo,
+                hi,
+                vmax,
+                effort,
+                home,
+                mass,
+                com,
+                inertia,
+                ..Joint::default()
+            });
+        }
+        let mut robot = Robot {
+            name: name.to_string(),
+            velocity_limit: None,
+            acceleration_limit: None,
+            joints,
+            tip: Some(Origin::of(&chain.tip_transform)),
+            assumed,
+        };
+        if let Some(extra) = &opts.extra {
+            robot.apply_extra(extra)?;
+        }
+        robot.validate()?;
+        Ok(robot)
+    }
+
+    /// The `--robot-extra` overlay: `[joint.<URDF name>]` tables with any of name, amax,
+    /// radius, home, jl_lo, jl_hi, vmax, effort; unknown joints or keys are errors.
+    fn apply_extra(&mut self, path: &Path) -> Result<()> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Extra {
+            #[serde(default)]
+            joint: std::collections::BTreeMap<String, JointExtra>,
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct JointExtra {
+            name: Option<String>,
+            amax: Option<f64>,
+            radius: Option<f64>,
+            home: Option<f64>,
+            jl_lo: Option<f64>,
+            jl_hi: Option<f64>,
+            vmax: Option<f64>,
+            effort: Option<f64>,
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let extra: Extra = toml::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            what: e.to_string(),
+        })?;
+        for (key, x) in extra.joint {
+            let Some(j) = self.joints.iter_mut().find(|j| j.name == key) else {
+                return Err(Error::Parse {
+                    path: path.to_path_buf(),
+                    what: format!(
+                        "[joint.{key}]: the chain has no joint `{key}` (its joints: {})",
+                        self.joint_names().join(", ")
+                    ),
+                });
+            };
+            if let Some(v) = x.amax {
+                j.amax = Some(v);
+            }
+            if let Some(v) = x.radius {
+                j.radius = v;
+            }
+            if let Some(v) = x.home {
+                j.home = v;
+            }
+            if let Some(v) = x.jl_lo {
+                j.jl_lo = Some(v);
+            }
+            if let Some(v) = x.jl_hi {
+                j.jl_hi = Some(v);
+            }
+            if let Some(v) = x.vmax {
+                j.vmax = v;
+            }
+            if let Some(v) = x.effort {
+                j.effort = v;
+            }
+            if let Some(v) = x.name {
+                j.name = v;
+            }
+        }
+        Ok(())
     }
 
     /// Fills the per-joint fields an older robot file lacks and records in `assumed` what was
