@@ -100,6 +100,9 @@ pub enum Command {
         out: PathBuf,
         #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
         backend: BackendKind,
+        /// The robot (a preset, a DH TOML or a URDF file, as for optimize).
+        #[arg(long, default_value = "ur5")]
+        robot: String,
         #[arg(long)]
         quiet: bool,
     },
@@ -251,9 +254,21 @@ impl FeatureArgs {
 /// Robot and fitness options (§6).
 #[derive(Debug, Clone, Args)]
 pub struct FitnessArgs {
-    /// Robot: a preset (ur5, ur5-thesis) or a TOML file.
+    /// Robot: a preset (DH: ur5, ur5-thesis; the makers' URDFs: ur5-urdf, ur3, ur10, panda,
+    /// iiwa14, kr6), a DH TOML file or a URDF file (§12).
     #[arg(long, default_value = "ur5")]
     pub robot: String,
+    /// URDF robots: the chain's base link (default: the file's root).
+    #[arg(long)]
+    pub base: Option<String>,
+    /// URDF robots: the chain's tip link (default: the only leaf reached through movable
+    /// joints).
+    #[arg(long)]
+    pub tip: Option<String>,
+    /// URDF robots: a TOML overlay of what URDF does not carry, `[joint.<name>]` tables with
+    /// amax, radius, name, home, jl_lo, jl_hi, vmax, effort.
+    #[arg(long)]
+    pub robot_extra: Option<PathBuf>,
     /// Fitness function (default ejdm; `evaluate --weights best.json` defaults to the one the W
     /// was optimised for).
     #[arg(long, value_parser = choice::<FitnessKind>())]
@@ -316,6 +331,15 @@ impl FeasibilityArgs {
 }
 
 impl FitnessArgs {
+    /// The URDF options as given.
+    pub fn robot_options(&self) -> mocap_retarget::robot::RobotOptions {
+        mocap_retarget::robot::RobotOptions {
+            base: self.base.clone(),
+            tip: self.tip.clone(),
+            extra: self.robot_extra.clone(),
+        }
+    }
+
     pub fn params(&self) -> FitnessParams {
         FitnessParams {
             kind: self.fitness.unwrap_or(FitnessKind::Ejdm),
@@ -722,6 +746,7 @@ pub fn run_spec(
         load: m.load_options()?,
         markers: f.markers.clone(),
         robot: fit.robot.clone(),
+        robot_options: fit.robot_options(),
         features: f.options(),
         fitness: fit.params(),
         feasibility: fit.feasibility.params()?,

@@ -25,7 +25,7 @@ use crate::results::{
     self, Best, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
     TrajectoryFile,
 };
-use crate::robot::Robot;
+use crate::robot::{Robot, RobotOptions};
 
 /// Everything that defines an optimisation run, validated before any work starts.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,6 +38,8 @@ pub struct RunSpec {
     pub markers: String,
     /// Robot: a preset name or a file path, as given.
     pub robot: String,
+    /// A URDF robot's `--base`, `--tip` and `--robot-extra`.
+    pub robot_options: RobotOptions,
     pub features: FeatureOptions,
     pub fitness: FitnessParams,
     /// §10 settings: the kinds counted in G, the time scale, the floor.
@@ -77,8 +79,8 @@ pub struct Setup {
 /// Loads the robot, the marker set and the motion and builds the problem of `spec`.
 pub fn setup(spec: &RunSpec) -> Result<Setup> {
     spec.validate()?;
-    let robot = Robot::load(&spec.robot)?;
-    let set = MarkerSet::load(&spec.markers)?;
+    let robot = Robot::load_with(&spec.robot, &spec.robot_options)?;
+    let set = MarkerSet::load(&spec.markers)?.paired_for(robot.dof());
     if spec.fitness.kind.needs_pairs() && !set.has_pairs() && set.name != "raw" {
         return Err(Error::param(
             "fitness",

@@ -103,8 +103,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo {
             out,
             backend,
+            robot,
             quiet,
-        } => demo(&out, backend, quiet),
+        } => demo(&out, backend, &robot, quiet),
         Command::Synth {
             frames,
             markers,
@@ -179,7 +180,7 @@ pub(crate) fn features_of(
     f: &FeatureArgs,
     robot: &Robot,
 ) -> Result<(Prepared, Features)> {
-    let set = MarkerSet::load(&f.markers)?;
+    let set = MarkerSet::load(&f.markers)?.paired_for(robot.dof());
     let prepared = load_prepared(m)?;
     let features = prepared
         .features(&set, &f.options(), robot.reach())
@@ -214,15 +215,12 @@ pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
     if let Some(got) = doc.get("robot") {
         let recorded: Robot = serde_json::from_value(got.clone())
             .with_context(|| format!("{}: `robot` is not a robot description", path.display()))?;
-        let chain = |r: &Robot| -> Vec<[f64; 4]> {
-            r.joints
-                .iter()
-                .map(|j| [j.d, j.a, j.alpha, j.offset])
-                .collect()
-        };
-        if chain(&recorded) != chain(&p.robot) {
+        recorded
+            .validate()
+            .with_context(|| format!("{}: `robot`", path.display()))?;
+        if recorded.kinematics() != p.robot.kinematics() {
             bail!(
-                "{}: W was optimised for robot `{}` ({} joints), whose kinematic chain (DH rows) \
+                "{}: W was optimised for robot `{}` ({} joints), whose kinematic chain \
                  differs from this evaluation's robot `{}` ({} joints)",
                 path.display(),
                 recorded.name,

@@ -375,12 +375,13 @@ fn recorded_fitness(path: &Path) -> Result<Option<FitnessParams>> {
     }
 }
 
-pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result<()> {
+pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bool) -> Result<()> {
     let spec = RunSpec {
         motion: demo_motion(out)?,
         load: LoadOptions::default(),
         markers: "full20".into(),
-        robot: "ur5".into(),
+        robot: robot.into(),
+        robot_options: Default::default(),
         features: FeatureOptions::default(),
         fitness: FitnessParams {
             kind: FitnessKind::Ejdm,
@@ -404,7 +405,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, quiet: bool) -> Result
     if !quiet {
         eprintln!(
             "demo 1/2, the thesis mapping: HDM05 actor mm (CC BY-SA 3.0, see data/README.md), \
-             full20, EJDM, GA P 300, G 50, 3 runs"
+             full20, EJDM, GA P 300, G 50, 3 runs, robot {robot}"
         );
     }
     optimize_spec(&spec, &options(out.to_path_buf()))?;

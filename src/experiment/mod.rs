@@ -574,6 +574,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
         load: Default::default(),
         markers: manifest.resolve(&job.markers),
         robot: manifest.resolve(&manifest.robot),
+        robot_options: Default::default(),
         features: FeatureOptions {
             angles: p.angles,
             scale: p.scale.parse().expect("validated"),

@@ -427,6 +427,24 @@ impl MarkerSet {
     /// A preset name or a path to a TOML file (`raw` is resolved against a motion later). The
     /// file is either a marker set itself or a file with a `[marker_set]` table, such as a
     /// results folder's `config.toml`, whose set is then used.
+    /// The preset's pairing for an arm of `dof` joints (§12). The presets pair members with
+    /// the joints of a 6-joint arm (UR5: shoulder 1, elbow 2, wrist 3, hand 6); on an arm with
+    /// M ≠ 6 joints, joint k becomes round(1 + (k − 1)(M − 1)/5), so the first and last joints
+    /// keep their roles and the others spread evenly — for 7 joints (Panda, iiwa) 1, 2, 3, 5,
+    /// 6, 7. A marker-set TOML names its own joints and is never remapped.
+    pub fn paired_for(mut self, dof: usize) -> MarkerSet {
+        if dof == 6 || dof == 0 || !PRESETS.contains(&self.name.as_str()) {
+            return self;
+        }
+        for m in &mut self.markers {
+            if let Some(k) = m.joint {
+                let mapped = 1.0 + (k as f64 - 1.0) * (dof as f64 - 1.0) / 5.0;
+                m.joint = Some((mapped.round() as usize).clamp(1, dof));
+            }
+        }
+        self
+    }
+
     pub fn load(spec: &str) -> Result<MarkerSet> {
         if spec == "raw" {
             return Ok(MarkerSet {

@@ -221,6 +221,19 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     robot.validate()?;
     traj.validate()?;
     opts.validate()?;
+    // §12: a URDF link without <inertial> cannot be simulated (DH robots use the stand-in).
+    if robot.is_general() {
+        if let Some(j) = robot.joints.iter().find(|j| j.inertia.is_none()) {
+            return Err(Error::Robot {
+                robot: robot.name.clone(),
+                what: format!(
+                    "the link joint `{}` moves has no mass and inertia (URDF <inertial>); \
+                     playback needs them for every link (the optimisation does not)",
+                    j.name
+                ),
+            });
+        }
+    }
     let dof = robot.dof();
     if traj.dof != dof {
         return Err(Error::Data {
