@@ -646,6 +646,10 @@ pub struct BenchArgs {
     /// Comma-separated backends to time.
     #[arg(long, default_value = "cpu-ref,cpu,gpu")]
     pub backends: String,
+    /// Robots to time, comma-separated (presets or files); with several, a table of each
+    /// one's throughput relative to the first.
+    #[arg(long, default_value = "ur5")]
+    pub robots: String,
     #[arg(long, default_value_t = 300)]
     pub pop: usize,
     /// Frames of the synthetic motion (ignored with --motion).

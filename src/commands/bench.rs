@@ -9,7 +9,6 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     if args.motion.is_none() {
         check_range("frames", args.frames, 8, MAX_SYNTH_FRAMES)?;
     }
-    let robot = Robot::preset("ur5").expect("preset");
     let set = MarkerSet::load(&args.markers)?;
     let (prepared, source) = match &args.motion {
         Some(path) => (
@@ -25,7 +24,70 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
             )
         }
     };
-    let features = prepared.features(&set, &FeatureOptions::default(), robot.reach())?;
+    let robots: Vec<&str> = args
+        .robots
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    anyhow::ensure!(!robots.is_empty(), "--robots is empty (e.g. ur5,panda)");
+    let mut all = Vec::new();
+    // (robot, DOF, backend, individual-frames/s) for the comparison across robots.
+    let mut summary: Vec<(String, usize, String, f64)> = Vec::new();
+    for spec in robots {
+        let robot = Robot::load(spec)?;
+        let set = set.clone().paired_for(robot.dof());
+        let rows = bench_robot(args, robot, &set, &prepared, &source)?;
+        for r in &rows {
+            summary.push((
+                spec.to_string(),
+                r["dof"].as_u64().unwrap_or(0) as usize,
+                r["backend"].as_str().unwrap_or("").to_string(),
+                r["individual_frames_per_s"].as_f64().unwrap_or(f64::NAN),
+            ));
+        }
+        all.push(json!({ "robot": spec, "results": rows }));
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "motion": source, "robots": all }))?
+        );
+        return Ok(());
+    }
+    if summary
+        .iter()
+        .map(|s| &s.0)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+        > 1
+    {
+        let first = summary[0].0.clone();
+        println!("\nthroughput relative to {first} (same run, same motion and marker set):");
+        println!(
+            "{:<10} {:>4} {:<8} {:>16} {:>10}",
+            "robot", "DOF", "backend", "ind-frames/s", "vs first"
+        );
+        for (r, dof, b, v) in &summary {
+            let base = summary
+                .iter()
+                .find(|s| s.0 == first && &s.2 == b)
+                .map_or(f64::NAN, |s| s.3);
+            println!("{r:<10} {dof:>4} {b:<8} {v:>16.4e} {:>9.2}x", v / base);
+        }
+    }
+    Ok(())
+}
+
+/// One robot's bench rows (printed unless `--json`).
+fn bench_robot(
+    args: &BenchArgs,
+    robot: Robot,
+    set: &MarkerSet,
+    prepared: &Prepared,
+    source: &str,
+) -> Result<Vec<Value>> {
+    let features = prepared.features(set, &FeatureOptions::default(), robot.reach())?;
     let params = FitnessParams {
         kind: args.fitness,
         velocity: args.velocity,
@@ -108,6 +170,8 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         }
         rows.push(json!({
             "backend": chosen.name(),
+            "robot": problem.robot.name,
+            "dof": problem.dof(),
             "adapter": eval.describe(),
             "pop": pop,
             "frames": frames,
@@ -133,14 +197,12 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         }
     }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json!({ "motion": source, "results": rows }))?
-        );
-        return Ok(());
+        return Ok(rows);
     }
     println!(
-        "bench: {source}, P {pop}, {} markers, {} ({:?} velocity), median of {} reps (cpu-ref: at most 3, on a subset)",
+        "bench: {source}, robot {} ({} joints), P {pop}, {} markers, {} ({:?} velocity), median of {} reps (cpu-ref: at most 3, on a subset)",
+        problem.robot.name,
+        problem.dof(),
         problem.markers(),
         problem.params.kind.name(),
         problem.params.velocity,
@@ -169,7 +231,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
         "G cost: the extra time of f and G together over f alone, in evaluations (feasibility \
          on runs at 1/(1 + G cost) of the throughput); c: one exact gradient (§13) in evaluations"
     );
-    Ok(())
+    Ok(rows)
 }
 
 pub(crate) fn devices(as_json: bool) -> Result<()> {
