@@ -5,6 +5,13 @@
 //! naming the joint, element or link: floating and planar joints, a zero axis, a revolute joint
 //! without limits, cycles, two parents, branched chains without --tip, unknown links; nested
 //! `<joint>` elements (ros2_control, transmission) and gazebo tags are ignored.
+//!
+//! Contract (§12): a URDF chain is a robot like any other. On a test arm with every joint type
+//! (revolute about a skew axis, fixed, prismatic, continuous) and on the Panda, `cpu` and `gpu`
+//! agree with `cpu-ref` (f, G within 1e-4; ∇f, ∇G within 1e-3 in norm), the f64 gradient with
+//! finite differences, and the playback multibody with the kinematic model within 1e-6 m; the
+//! prismatic arm plays back; the robot round-trips through TOML; `demo --robot panda` runs end
+//! to end and exports the URDF's joint names.
 
 mod common;
 
@@ -500,4 +507,103 @@ fn urdf_robots_agree_across_backends_and_playback() {
             }
         }
     }
+}
+
+/// Playback of the mixed arm (a prismatic joint among revolute ones, URDF inertias): the PD
+/// law tracks a slow motion of every joint, the prismatic one in metres.
+#[test]
+fn a_urdf_arm_with_a_prismatic_joint_plays_back() {
+    use mocap_retarget::playback::{simulate, PlaybackOptions, Trajectory};
+    let robot = mixed();
+    let (fps, frames) = (100.0, 200);
+    let mut angles = Vec::with_capacity(frames * 4);
+    for t in 0..frames {
+        let s = t as f64 / fps;
+        let w = (std::f64::consts::PI * s).sin();
+        angles.extend([0.3 * w, 0.05 + 0.1 * w, 0.5 * w, -0.4 * w]);
+    }
+    let traj = Trajectory {
+        fps,
+        dof: 4,
+        angles,
+    };
+    let p = simulate(&robot, &traj, &PlaybackOptions::default()).unwrap();
+    let max = &p.report.tracking.max_rad;
+    assert!(max.iter().all(|e| e.is_finite()), "{max:?}");
+    assert!(max[1] < 0.02, "prismatic tracking {max:?} (m)");
+    assert!(max.iter().all(|&e| e < 0.05), "{max:?}");
+}
+
+/// The Panda URDF's flange (p_7) is the tip link's origin; the UR5 URDF as a robot gives the DH
+/// preset's flange once the Rz(π) between their base frames is applied.
+#[test]
+fn the_ur5_urdf_robot_matches_the_dh_preset() {
+    let urdf = Robot::load("ur5-urdf").unwrap();
+    let dh = Robot::preset("ur5").unwrap();
+    let (mut a, mut b) = (vec![[0.0; 3]; 6], vec![[0.0; 3]; 6]);
+    let mut worst: f64 = 0.0;
+    for k in 0..1000 {
+        let q: Vec<f64> = (0..6)
+            .map(|i| ((k * 13 + i * 7) as f64 * 0.377).sin() * 3.0)
+            .collect();
+        urdf.joint_positions(&q, &mut a);
+        dh.joint_positions(&q, &mut b);
+        // DH base = URDF base turned by Rz(π): (x, y) → (−x, −y).
+        let f = [-b[5][0], -b[5][1], b[5][2]];
+        for c in 0..3 {
+            worst = worst.max((a[5][c] - f[c]).abs());
+        }
+    }
+    assert!(worst < 1e-6, "flange differs by {worst} m");
+}
+
+/// `demo --robot panda` runs end to end (thesis GA, executable CMA-ES, playback, report), and
+/// the exported trajectory names the URDF's joints.
+#[test]
+fn demo_runs_on_the_panda_and_exports_its_joint_names() {
+    let dir = std::env::temp_dir().join(format!("demo-panda-{}", std::process::id()));
+    let out = dir.join("demo");
+    let bin = env!("CARGO_BIN_EXE_mocap-retarget");
+    let run = std::process::Command::new(bin)
+        .args([
+            "demo",
+            "--robot",
+            "panda",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(stdout.contains("executable on panda: yes"), "{stdout}");
+    let exe = dir.join("demo-executable");
+    let header = std::fs::read_to_string(exe.join("trajectory.csv")).unwrap();
+    assert!(
+        header.lines().next().unwrap().contains("panda_joint7"),
+        "{header:.200}"
+    );
+    let yaml = dir.join("panda.yaml");
+    let export = std::process::Command::new(bin)
+        .args(["export-trajectory"])
+        .arg(&exe)
+        .args(["--format", "ros2", "--out"])
+        .arg(&yaml)
+        .output()
+        .unwrap();
+    assert!(
+        export.status.success(),
+        "{}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    assert!(text.contains("panda_joint1") && text.contains("panda_joint7"));
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -757,6 +757,28 @@ fn missing_label(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn preset_pairs_follow_the_arm_s_joint_count() {
+        let joints = |set: &MarkerSet| {
+            set.markers
+                .iter()
+                .filter_map(|m| m.joint)
+                .collect::<Vec<_>>()
+        };
+        let arm6 = MarkerSet::preset("arm6").unwrap();
+        assert_eq!(joints(&arm6), [1, 2, 3, 4, 5, 6]);
+        assert_eq!(joints(&arm6.clone().paired_for(6)), [1, 2, 3, 4, 5, 6]);
+        assert_eq!(joints(&arm6.clone().paired_for(7)), [1, 2, 3, 5, 6, 7]);
+        assert_eq!(
+            joints(&MarkerSet::preset("arm4").unwrap().paired_for(7)),
+            [1, 2, 3, 7]
+        );
+        let mut custom = arm6;
+        custom.name = "mine".into();
+        assert_eq!(joints(&custom.paired_for(7)), [1, 2, 3, 4, 5, 6]);
+    }
+
     use super::*;
 
     #[test]
