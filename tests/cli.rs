@@ -649,6 +649,9 @@ fn a_used_marker_without_any_valid_sample_is_an_error_and_an_unused_one_is_not()
 
 /// The GA behind the ask/tell seam gives the logbooks and best W the pre-seam engine wrote
 /// (tests/data/golden, produced by commit 67591ec's binary with the same arguments, cpu-ref).
+/// `euclid/logbook.csv` was rewritten when the forward kinematics moved to the z-form model
+/// (`robot::kinematics`): its avg and std changed in the last digit (2.8e-16 relative); every
+/// generation's nevals and min, and the best W, are the pre-seam engine's.
 #[test]
 fn ga_logbooks_and_best_weights_equal_the_pre_seam_engine() {
     let tmp = tempfile::tempdir().unwrap();

@@ -533,3 +533,67 @@ fitness = ["euclidean"]
     assert!(!res.status.success() && !err.contains("panicked"), "{err}");
     assert!(err.contains("problem.feasibility"), "{err}");
 }
+
+/// A manifest's `robot` may be a bundled URDF robot (`panda`) or a URDF file beside it; the
+/// jobs run on its chain (7 joints).
+#[test]
+fn a_manifest_runs_on_a_urdf_robot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let panda = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/data/robots/panda/panda.urdf"
+    ))
+    .unwrap();
+    std::fs::write(tmp.path().join("arm.urdf"), panda).unwrap();
+    for robot in ["panda", "arm.urdf"] {
+        let m = tmp.path().join("m.toml");
+        std::fs::write(
+            &m,
+            format!(
+                "motions = [\"{}\"]\nrobot = \"{robot}\"\nbackend = \"cpu\"\n[ga]\npop = 10\ngens = 1\nruns = 1\ntournament = 2\n[[grid]]\nname = \"g\"\nmarkers = [\"arm4\"]\nfitness = [\"euclidean\"]\n",
+                fixture("85_02.c3d").display()
+            ),
+        )
+        .unwrap();
+        let res = tmp.path().join(format!("res-{}", robot.replace('.', "_")));
+        let out = bin()
+            .args(["experiment"])
+            .arg(&m)
+            .arg("--out")
+            .arg(&res)
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{robot}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let csv = read(&res.join("results.csv"));
+        assert!(csv.lines().count() >= 2, "{csv}");
+        let job = std::fs::read_dir(&res)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .find(|p| p.join("best.json").exists())
+            .or_else(|| {
+                walk(&res).into_iter().find(|p| p.ends_with("best.json")).map(|p| p.parent().unwrap().to_path_buf())
+            })
+            .expect("a job folder");
+        let best = read(&job.join("best.json"));
+        assert!(best.contains("panda_joint7"), "{robot}");
+    }
+}
+
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
