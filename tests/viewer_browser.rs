@@ -234,10 +234,10 @@ fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
     let started = Instant::now();
     // Headless Chromium may not run two animation frames within the virtual-time budget when
     // the machine is loaded (the page then still says `loading`, with no error): try again,
-    // with a longer budget, up to four times. Errors and other statuses fail at once.
+    // with a longer budget, up to six times. Errors and other statuses fail at once.
     let mut attempt = 0;
     let out = loop {
-        let budget = 3000 * (attempt + 1);
+        let budget = 4000 * (attempt + 1);
         let out = run_chromium(
             page,
             &format!("#frame={start}"),
@@ -247,7 +247,7 @@ fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
             ],
         );
         let loading = attribute(&out.stdout, "data-viewer-status") == Some("loading");
-        if !(loading && console_lines(&out.stderr).is_empty() && attempt < 3) {
+        if !(loading && console_lines(&out.stderr).is_empty() && attempt < 5) {
             break out;
         }
         attempt += 1;
