@@ -577,7 +577,10 @@ fn a_manifest_runs_on_a_urdf_robot() {
             .map(|e| e.path())
             .find(|p| p.join("best.json").exists())
             .or_else(|| {
-                walk(&res).into_iter().find(|p| p.ends_with("best.json")).map(|p| p.parent().unwrap().to_path_buf())
+                walk(&res)
+                    .into_iter()
+                    .find(|p| p.ends_with("best.json"))
+                    .map(|p| p.parent().unwrap().to_path_buf())
             })
             .expect("a job folder");
         let best = read(&job.join("best.json"));

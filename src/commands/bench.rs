@@ -24,12 +24,7 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
             )
         }
     };
-    let robots: Vec<&str> = args
-        .robots
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .collect();
+    let robots = comma_list(&args.robots);
     anyhow::ensure!(!robots.is_empty(), "--robots is empty (e.g. ur5,panda)");
     let mut all = Vec::new();
     // (robot, DOF, backend, individual-frames/s) for the comparison across robots.
@@ -105,12 +100,7 @@ fn bench_robot(
     for g in genomes.chunks_mut(genes) {
         optim::ops::uniform_genome(g, -2.0, 2.0, &mut rng);
     }
-    let names: Vec<&str> = args
-        .backends
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .collect();
+    let names = comma_list(&args.backends);
     anyhow::ensure!(
         !names.is_empty(),
         "--backends is empty (e.g. cpu-ref,cpu,gpu)"
@@ -232,6 +222,14 @@ fn bench_robot(
          on runs at 1/(1 + G cost) of the throughput); c: one exact gradient (§13) in evaluations"
     );
     Ok(rows)
+}
+
+/// The non-empty, trimmed items of a comma-separated option.
+fn comma_list(s: &str) -> Vec<&str> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect()
 }
 
 pub(crate) fn devices(as_json: bool) -> Result<()> {

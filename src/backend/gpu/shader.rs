@@ -73,6 +73,29 @@ impl KernelConfig {
     }
 }
 
+/// The fitness terms a kernel sums (§6): the weights of D, λ·V and E, and which are used (E
+/// only with pairs).
+struct Terms {
+    wd: f64,
+    wvl: f64,
+    we: f64,
+    use_d: bool,
+    use_v: bool,
+    use_e: bool,
+}
+
+fn terms(problem: &Problem) -> Terms {
+    let TermWeights { d, v, e } = problem.params.kind.weights();
+    Terms {
+        wd: d,
+        wvl: v * problem.params.velocity_weight,
+        we: e,
+        use_d: d != 0.0,
+        use_v: v != 0.0,
+        use_e: e != 0.0 && !problem.features.pairs.is_empty(),
+    }
+}
+
 /// Whether V is the weighted variant and is used at all.
 fn weighted_v(problem: &Problem) -> bool {
     problem.params.kind.weights().uses_velocity()
@@ -328,15 +351,14 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let k_count = cfg.individuals as usize;
     let wg = cfg.workgroup_frames as usize;
     let params = &problem.params;
-    let TermWeights {
-        d: wd,
-        v: wv_on,
-        e: we,
-    } = params.kind.weights();
-    let wvl = wv_on * params.velocity_weight;
-    let use_d = wd != 0.0;
-    let use_v = wv_on != 0.0;
-    let use_e = we != 0.0 && !problem.features.pairs.is_empty();
+    let Terms {
+        wd,
+        wvl,
+        we,
+        use_d,
+        use_v,
+        use_e,
+    } = terms(problem);
     let kinematic = use_v && params.velocity == VelocityMode::Kinematic;
     let weighted = use_v && !kinematic;
     let wv_len = separate_wv(problem);
@@ -775,15 +797,15 @@ pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
     let l_genes = problem.genes();
     let params = &problem.params;
-    let TermWeights {
-        d: wd,
-        v: wv_on,
-        e: we,
-    } = params.kind.weights();
-    let wvl = wv_on * params.velocity_weight;
-    let use_d = wd != 0.0;
+    let Terms {
+        wd,
+        wvl,
+        we,
+        use_d,
+        use_e,
+        ..
+    } = terms(problem);
     let weighted = weighted_v(problem);
-    let use_e = we != 0.0 && !problem.features.pairs.is_empty();
     let xyz = problem.features.angle_mode == AngleMode::Xyz;
     let (constants, mut workgroup, load) =
         preamble_rows(problem, cfg, separate_wv(problem), 1 + l_genes);
