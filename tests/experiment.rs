@@ -534,8 +534,8 @@ fitness = ["euclidean"]
     assert!(err.contains("problem.feasibility"), "{err}");
 }
 
-/// A manifest's `robot` may be a bundled URDF robot (`panda`) or a URDF file beside it; the
-/// jobs run on its chain (7 joints).
+/// A manifest's `robot` may be a bundled URDF robot (`panda`) or a URDF file beside it, and
+/// `[robot_options]` picks the chain's tip; the jobs run on that chain.
 #[test]
 fn a_manifest_runs_on_a_urdf_robot() {
     let tmp = tempfile::tempdir().unwrap();
@@ -545,17 +545,27 @@ fn a_manifest_runs_on_a_urdf_robot() {
     ))
     .unwrap();
     std::fs::write(tmp.path().join("arm.urdf"), panda).unwrap();
-    for robot in ["panda", "arm.urdf"] {
+    for (robot, options, last) in [
+        ("panda", "", "panda_joint7"),
+        ("arm.urdf", "", "panda_joint7"),
+        (
+            "panda",
+            "[robot_options]\ntip = \"panda_link5\"\n",
+            "panda_joint5",
+        ),
+    ] {
         let m = tmp.path().join("m.toml");
         std::fs::write(
             &m,
             format!(
-                "motions = [\"{}\"]\nrobot = \"{robot}\"\nbackend = \"cpu\"\n[ga]\npop = 10\ngens = 1\nruns = 1\ntournament = 2\n[[grid]]\nname = \"g\"\nmarkers = [\"arm4\"]\nfitness = [\"euclidean\"]\n",
+                "motions = [\"{}\"]\nrobot = \"{robot}\"\nbackend = \"cpu\"\n{options}[ga]\npop = 10\ngens = 1\nruns = 1\ntournament = 2\n[[grid]]\nname = \"g\"\nmarkers = [\"arm4\"]\nfitness = [\"euclidean\"]\n",
                 fixture("85_02.c3d").display()
             ),
         )
         .unwrap();
-        let res = tmp.path().join(format!("res-{}", robot.replace('.', "_")));
+        let res = tmp
+            .path()
+            .join(format!("res-{}-{last}", robot.replace('.', "_")));
         let out = bin()
             .args(["experiment"])
             .arg(&m)
@@ -584,7 +594,13 @@ fn a_manifest_runs_on_a_urdf_robot() {
             })
             .expect("a job folder");
         let best = read(&job.join("best.json"));
-        assert!(best.contains("panda_joint7"), "{robot}");
+        assert!(best.contains(last), "{robot} {options}");
+        if last == "panda_joint5" {
+            assert!(
+                !best.contains("panda_joint6"),
+                "--tip panda_link5 ends the chain"
+            );
+        }
     }
 }
 

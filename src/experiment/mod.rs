@@ -18,7 +18,7 @@ use crate::optim::{
     CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, OptimizerKind,
 };
 use crate::results::{Existing, Lock, OneToOneSummary, ResultsDir, Summary};
-use crate::robot::Robot;
+use crate::robot::{Robot, RobotOptions};
 use crate::run::{self, RunSpec};
 
 /// Returns an experiment error from a format string.
@@ -62,6 +62,10 @@ pub struct Manifest {
     pub motions: Vec<PathBuf>,
     #[serde(default = "default_robot")]
     pub robot: String,
+    /// A URDF robot's chain and overlay: `[robot_options]` with `base`, `tip`, `extra` (a
+    /// TOML path relative to the manifest).
+    #[serde(default, skip_serializing_if = "is_default_robot_options")]
+    pub robot_options: RobotOptions,
     #[serde(default = "default_backend")]
     pub backend: BackendKind,
     /// Checkpoint every N generations (0: only finished runs are kept).
@@ -83,6 +87,10 @@ pub struct Manifest {
     /// found there (motions are made absolute on load).
     #[serde(skip)]
     pub base: Option<PathBuf>,
+}
+
+fn is_default_robot_options(o: &RobotOptions) -> bool {
+    *o == RobotOptions::default()
 }
 
 fn default_robot() -> String {
@@ -195,6 +203,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
     Manifest {
         motions,
         robot: default_robot(),
+        robot_options: RobotOptions::default(),
         backend: BackendKind::Auto,
         checkpoint_every: default_checkpoint(),
         ga: GaConfig::default(),
@@ -226,6 +235,18 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
 }
 
 impl Manifest {
+    /// `[robot_options]` with the overlay's path resolved against the manifest.
+    pub fn robot_options(&self) -> RobotOptions {
+        RobotOptions {
+            extra: self
+                .robot_options
+                .extra
+                .as_ref()
+                .map(|p| PathBuf::from(self.resolve(&p.display().to_string()))),
+            ..self.robot_options.clone()
+        }
+    }
+
     /// Reads a manifest; motion paths become relative to its folder.
     pub fn load(path: &Path) -> Result<Manifest> {
         let text =
@@ -271,7 +292,8 @@ impl Manifest {
         if self.grids.is_empty() {
             bail!("manifest: no [[grid]] entries");
         }
-        let robot = Robot::load(&self.resolve(&self.robot)).context("manifest: robot")?;
+        let robot = Robot::load_with(&self.resolve(&self.robot), &self.robot_options())
+            .context("manifest: robot")?;
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
         self.lbfgs.validate(1).context("manifest: [lbfgs]")?;
@@ -574,7 +596,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
         load: Default::default(),
         markers: manifest.resolve(&job.markers),
         robot: manifest.resolve(&manifest.robot),
-        robot_options: Default::default(),
+        robot_options: manifest.robot_options(),
         features: FeatureOptions {
             angles: p.angles,
             scale: p.scale.parse().expect("validated"),

@@ -285,6 +285,7 @@ pub const NO_LIMIT: f64 = 1e4;
 
 /// Where a URDF chain starts and ends, and the TOML overlay of what URDF does not carry (§12).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RobotOptions {
     /// `--base LINK` (default: the URDF's root).
     #[serde(default, skip_serializing_if = "Option::is_none")]
