@@ -605,5 +605,16 @@ fn demo_runs_on_the_panda_and_exports_its_joint_names() {
     );
     let text = std::fs::read_to_string(&yaml).unwrap();
     assert!(text.contains("panda_joint1") && text.contains("panda_joint7"));
+    // URScript is Universal Robots' language: refused for a 7-joint arm, nothing written.
+    let script = dir.join("panda.script");
+    let refused = std::process::Command::new(bin)
+        .args(["export-trajectory"])
+        .arg(&exe)
+        .args(["--format", "urscript", "--out"])
+        .arg(&script)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success() && !script.exists());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("six revolute joints"));
     std::fs::remove_dir_all(&dir).ok();
 }

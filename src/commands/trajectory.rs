@@ -179,6 +179,17 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         );
     }
     let rate = a.rate.unwrap_or(fps);
+    if a.format == export::ExportFormat::Urscript
+        && (robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic))
+    {
+        // URScript's servoj takes six revolute joints (Universal Robots' controllers).
+        bail!(
+            "--format urscript is for Universal Robots' six revolute joints; robot `{}` has {} \
+             (use --format ros2, csv or json)",
+            robot.name,
+            robot.dof()
+        );
+    }
     let out = export::resample(&robot.joint_names(), &traj.angles, fps, k, rate)?;
     let text = out.render(a.format)?;
     if a.out == Path::new("-") {
