@@ -173,7 +173,7 @@ fn default_radius() -> f64 {
     DEFAULT_RADIUS
 }
 
-/// A serial revolute arm.
+/// A serial arm of revolute and prismatic joints: DH rows or the general form of §12.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Robot {
