@@ -534,6 +534,36 @@ fn a_urdf_arm_with_a_prismatic_joint_plays_back() {
     assert!(max.iter().all(|&e| e < 0.05), "{max:?}");
 }
 
+/// A movable link with a zero mass (a placeholder `<inertial>`) is refused by playback, by name,
+/// while the optimisation still runs on the robot.
+#[test]
+fn playback_refuses_a_massless_link_by_name() {
+    use mocap_retarget::playback::{simulate, PlaybackOptions, Trajectory};
+    let text = MIXED.replace(
+        r#"<mass value="1"/><inertia ixx="0.005""#,
+        r#"<mass value="0"/><inertia ixx="0.005""#,
+    );
+    assert_ne!(text, MIXED);
+    let path = std::env::temp_dir().join(format!("massless-{}.urdf", std::process::id()));
+    std::fs::write(&path, &text).unwrap();
+    let robot = Robot::load(path.to_str().unwrap()).unwrap();
+    std::fs::remove_file(&path).ok();
+    assert!(
+        robot.assumed.iter().any(|a| a.contains("`l3`")),
+        "{:?}",
+        robot.assumed
+    );
+    let traj = Trajectory {
+        fps: 100.0,
+        dof: 4,
+        angles: vec![0.0; 40],
+    };
+    let err = simulate(&robot, &traj, &PlaybackOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`j3`") && err.contains("inertia"), "{err}");
+}
+
 /// The Panda URDF's flange (p_7) is the tip link's origin; the UR5 URDF as a robot gives the DH
 /// preset's flange once the Rz(π) between their base frames is applied.
 #[test]

@@ -483,18 +483,24 @@ impl Robot {
                 .iter()
                 .find(|(l, _)| *l == cj.child)
                 .and_then(|(_, i)| i.clone());
+            // A zero mass or a zero tensor (placeholder links) cannot be simulated either.
+            let inertial = inertial.filter(|i| {
+                let t = i.inertia;
+                i.mass > 0.0 && t[0][0] + t[1][1] + t[2][2] > 0.0
+            });
             let (mass, com, inertia) = match inertial {
                 Some(i) => {
                     let t = i.inertia;
                     (
-                        i.mass.max(1e-6),
+                        i.mass,
                         i.com,
                         Some([t[0][0], t[0][1], t[0][2], t[1][1], t[1][2], t[2][2]]),
                     )
                 }
                 None => {
                     note(format!(
-                        "moves link `{}`, which has no <inertial> (playback needs one)",
+                        "moves link `{}`, which has no <inertial> with a positive mass and \
+                         tensor (playback needs one)",
                         cj.child
                     ));
                     (default_mass(), [0.0; 3], None)
