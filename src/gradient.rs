@@ -21,6 +21,7 @@
 use crate::feasibility::{self, Capsules, Segment};
 use crate::fitness::{limit, limit_slope, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
+use crate::robot::Pose;
 
 /// f, G and their gradients for one genome.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,24 +69,6 @@ impl Adjoint {
     }
 }
 
-/// Joint axes (base frame) of one frame, `axis[j]` for joint j + 1, and the joint positions
-/// p_1 … p_M in `p`; joint j + 1's origin is p_j (`origin(j)`, p_0 where joint 1 sits).
-struct Kinematics {
-    axis: Vec<[f64; 3]>,
-    p0: [f64; 3],
-    p: Vec<[f64; 3]>,
-}
-
-impl Kinematics {
-    fn origin(&self, j: usize) -> [f64; 3] {
-        if j == 0 {
-            self.p0
-        } else {
-            self.p[j - 1]
-        }
-    }
-}
-
 impl Problem {
     /// f, G and ∇f, ∇G of genome `w` (§13). With `with_g` false, G is not computed (0, zero
     /// gradient). f is +∞ (and the gradient meaningless) when the fitness is not finite.
@@ -109,14 +92,14 @@ impl Problem {
         self.violation_part(&angles, &slope, &kin)
     }
 
-    fn violation_part(&self, angles: &[f64], slope: &[f64], kin: &[Kinematics]) -> (f64, Vec<f64>) {
+    fn violation_part(&self, angles: &[f64], slope: &[f64], kin: &[Pose]) -> (f64, Vec<f64>) {
         let mut ag = Adjoint::new(self.frames(), self.dof(), self.genes());
         let g = self.violation_adjoint(angles, &mut ag);
         (g, self.backward(ag, kin, slope))
     }
 
     /// θ̂ (after limits), the limits' slopes and the kinematics of every frame.
-    fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Kinematics>) {
+    fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Pose>) {
         let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let feat = &self.features;
         let params = &self.params;
@@ -139,21 +122,15 @@ impl Problem {
                 }
             }
         }
-        let kin = angles.chunks(m_count).map(|a| self.kinematics(a)).collect();
+        let kin = angles
+            .chunks(m_count)
+            .map(|a| self.kinematics.pose(a))
+            .collect();
         (angles, slope, kin)
     }
 
-    fn kinematics(&self, angles: &[f64]) -> Kinematics {
-        let pose = self.kinematics.pose(angles);
-        Kinematics {
-            axis: pose.axes,
-            p0: pose.points[0],
-            p: pose.points[1..].to_vec(),
-        }
-    }
-
     /// f (§6) and its adjoints.
-    fn fitness_adjoint(&self, w: &[f64], kin: &[Kinematics], adj: &mut Adjoint) -> f64 {
+    fn fitness_adjoint(&self, w: &[f64], kin: &[Pose], adj: &mut Adjoint) -> f64 {
         let (t_count, m_count, n, cols) =
             (self.frames(), self.dof(), self.markers(), self.columns());
         let feat = &self.features;
@@ -171,7 +148,7 @@ impl Problem {
         for t in 0..t_count {
             let q = &feat.q[t * n..(t + 1) * n];
             let qd = &feat.qd[t * n..(t + 1) * n];
-            let p = &kin[t].p;
+            let p = &kin[t].points[1..];
             if wd != 0.0 {
                 for (m, &pm) in p.iter().enumerate() {
                     for &qj in q {
@@ -217,12 +194,12 @@ impl Problem {
                             (t - 1, t + 1, 2.0)
                         };
                         let c = feat.fps / h;
-                        let vel = scale(sub(kin[b].p[m], kin[a].p[m]), c);
+                        let vel = scale(sub(kin[b].points[m + 1], kin[a].points[m + 1]), c);
                         for &qdj in qd {
                             let (len, unit) = norm_unit(sub(vel, qdj));
                             sum_v += len;
-                            adj.point(b, m + 1, kin[b].p[m], scale(unit, cv * c));
-                            adj.point(a, m + 1, kin[a].p[m], scale(unit, -cv * c));
+                            adj.point(b, m + 1, kin[b].points[m + 1], scale(unit, cv * c));
+                            adj.point(a, m + 1, kin[a].points[m + 1], scale(unit, -cv * c));
                         }
                     }
                 }
@@ -347,7 +324,7 @@ impl Problem {
     }
 
     /// Turns the adjoints of one scalar into its gradient with respect to the genome.
-    fn backward(&self, adj: Adjoint, kin: &[Kinematics], slope: &[f64]) -> Vec<f64> {
+    fn backward(&self, adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
         let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let theta = &self.features.theta;
         let mut grad = adj.w;
@@ -361,9 +338,9 @@ impl Problem {
                 let lever = if self.kinematics.links[j].prismatic {
                     force
                 } else {
-                    sub(moment, cross(k.origin(j), force))
+                    sub(moment, cross(k.points[j], force))
                 };
-                let d_angle = dot(k.axis[j], lever) + adj.angle[t * m_count + j];
+                let d_angle = dot(k.axes[j], lever) + adj.angle[t * m_count + j];
                 let d_raw = d_angle * slope[t * m_count + j];
                 if d_raw != 0.0 {
                     let row = &mut grad[j * cols..(j + 1) * cols];

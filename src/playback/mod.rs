@@ -275,7 +275,15 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
         let target_vel = &commanded_vel[t * dof..(t + 1) * dof];
         let (q, qd) = model.state();
         collisions.record(&capsules, t, &capsules.penetrations(&model.link_poses())?);
-        let out = motor_law(robot, &gains, &q, &qd, target, target_vel);
+        let out = motor_law(
+            robot,
+            model.kinematics(),
+            &gains,
+            &q,
+            &qd,
+            target,
+            target_vel,
+        );
         for (i, o) in out.iter().enumerate() {
             torque.push(o.tau);
             saturated_frames[i] += usize::from(o.saturated);

@@ -95,6 +95,8 @@ pub(crate) struct ArmModel {
     axes: Vec<(Vector, Vector)>,
     /// Per link: p_i (where the next joint or the tool sits) in the link's frame.
     ends: Vec<Vector>,
+    /// The robot's kinematic model (gravity torques every step).
+    kin: Kinematics,
 }
 
 /// Rotation taking rapier's joint axis (x) onto the model's joint axis (z): Ry(−π/2).
@@ -181,9 +183,12 @@ fn link_mass_properties(j: &Joint, kin: &Kinematics, i: usize) -> MassProperties
 /// world centre of mass of link k and z_{i−1}, o_{i−1} the axis and origin of frame i−1.
 /// This is −J_comᵀ·(m g) summed over links, from the robot description alone.
 pub fn gravity_torques(robot: &Robot, q: &[f64]) -> Vec<f64> {
-    let kin = robot.kinematics();
-    let pose = kin.pose(q);
-    let frames = &pose.frames;
+    gravity_with(robot, &robot.kinematics(), q)
+}
+
+/// [`gravity_torques`] with the robot's kinematic model already built (the playback's steps).
+fn gravity_with(robot: &Robot, kin: &Kinematics, q: &[f64]) -> Vec<f64> {
+    let (pose, frames) = kin.pose_and_frames(q);
     let n = frames.len();
     let g = [0.0, 0.0, -GRAVITY];
     // World centre of mass and weight of every link.
@@ -224,6 +229,7 @@ pub fn gravity_torques(robot: &Robot, q: &[f64]) -> Vec<f64> {
 /// The motor law at one state, without applying it.
 pub(crate) fn motor_law(
     robot: &Robot,
+    kin: &Kinematics,
     gains: &MotorGains,
     q: &[f64],
     qd: &[f64],
@@ -231,7 +237,7 @@ pub(crate) fn motor_law(
     qd_target: &[f64],
 ) -> Vec<MotorOutput> {
     let gravity = if gains.gravity_comp {
-        gravity_torques(robot, q)
+        gravity_with(robot, kin, q)
     } else {
         vec![0.0; q.len()]
     };
@@ -316,6 +322,7 @@ impl ArmModel {
             coords,
             axes,
             ends,
+            kin,
         };
         model.set_state(&vec![0.0; robot.dof()]);
         model
@@ -357,6 +364,11 @@ impl ArmModel {
             qd.push(mb.generalized_velocity()[link.assembly_id()] as f64);
         }
         (q, qd)
+    }
+
+    /// The robot's kinematic model.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
     }
 
     /// World poses of the link bodies (the link frames 1..=M).
@@ -413,7 +425,7 @@ impl ArmModel {
     ) -> Vec<Delivered> {
         let (q, _) = self.state();
         let gravity = if gains.gravity_comp {
-            gravity_torques(robot, &q)
+            gravity_with(robot, &self.kin, &q)
         } else {
             vec![0.0; q.len()]
         };

@@ -53,15 +53,9 @@ pub struct Pose {
     pub points: Vec<[f64; 3]>,
     /// z_1 … z_M: the joints' axes (unit vectors).
     pub axes: Vec<[f64; 3]>,
-    /// T_m · L_m, m = 1..M: the links' own frames (DH frames A_1 ⋯ A_m; URDF link frames).
-    pub frames: Vec<Transform>,
 }
 
 impl Pose {
-    /// Joint i's origin o_i = p_{i−1} (i = 1..M, 1-based).
-    pub fn origin(&self, i: usize) -> [f64; 3] {
-        self.points[i - 1]
-    }
     /// The corner c_i of link i's capsule: o_i + leg_i z_i (i = 1..M).
     pub fn corner(&self, kin: &Kinematics, i: usize) -> [f64; 3] {
         let (o, z, l) = (self.points[i - 1], self.axes[i - 1], kin.links[i - 1].leg);
@@ -127,10 +121,22 @@ impl Kinematics {
 
     /// The geometry at joint coordinates `q` (rad, or m for prismatic joints).
     pub fn pose(&self, q: &[f64]) -> Pose {
+        self.walk(q, None)
+    }
+
+    /// The geometry and T_m · L_m, m = 1..M: the links' own frames (DH frames A_1 ⋯ A_m;
+    /// URDF link frames).
+    pub fn pose_and_frames(&self, q: &[f64]) -> (Pose, Vec<Transform>) {
+        let mut frames = Vec::with_capacity(self.dof());
+        let pose = self.walk(q, Some(&mut frames));
+        (pose, frames)
+    }
+
+    /// The forward kinematics, with the link frames into `frames` when asked.
+    fn walk(&self, q: &[f64], mut frames: Option<&mut Vec<Transform>>) -> Pose {
         let m_count = self.dof();
         let mut points = Vec::with_capacity(m_count + 1);
         let mut axes = Vec::with_capacity(m_count);
-        let mut frames = Vec::with_capacity(m_count);
         let first = &self.links.first().map_or(self.tip, |l| l.origin);
         points.push([first[0][3], first[1][3], first[2][3]]);
         let mut t = IDENTITY;
@@ -141,13 +147,11 @@ impl Kinematics {
             let next = self.links.get(i + 1).map_or(&self.tip, |l| &l.origin);
             let f = compose(&t, next);
             points.push([f[0][3], f[1][3], f[2][3]]);
-            frames.push(compose(&t, &link.frame));
+            if let Some(frames) = frames.as_deref_mut() {
+                frames.push(compose(&t, &link.frame));
+            }
         }
-        Pose {
-            points,
-            axes,
-            frames,
-        }
+        Pose { points, axes }
     }
 
     /// The §6 joint positions p_1 … p_M into `out`.
@@ -220,7 +224,7 @@ fn z_to(a: [f64; 3]) -> Transform {
 }
 
 /// The inverse of a pure rotation.
-pub fn transpose(r: &Transform) -> Transform {
+fn transpose(r: &Transform) -> Transform {
     let mut t = IDENTITY;
     for (i, row) in t.iter_mut().enumerate() {
         for (k, v) in row.iter_mut().take(3).enumerate() {
@@ -280,13 +284,13 @@ mod tests {
                 let q: Vec<f64> = (0..6)
                     .map(|i| ((k * 7 + i * 3) as f64 * 0.731).sin() * 3.0)
                     .collect();
-                let pose = kin.pose(&q);
+                let (pose, frames) = kin.pose_and_frames(&q);
                 let want = dh_frames(&robot, &q);
                 assert_eq!(pose.points[0], [0.0; 3]);
                 for m in 0..6 {
                     for r in 0..3 {
                         for c in 0..4 {
-                            assert!((pose.frames[m][r][c] - want[m][r][c]).abs() < 1e-12);
+                            assert!((frames[m][r][c] - want[m][r][c]).abs() < 1e-12);
                         }
                     }
                     // Joint m+1's axis is the DH frame m's z (the base z for m = 0).

@@ -874,7 +874,7 @@ impl Robot {
     /// Forward kinematics: the frames T_m · C_{m+1} for joint coordinates `theta` (where joint
     /// m + 1 sits; the tool frame for m = M; the DH frames for DH rows), row-major 3×4 [R | p].
     pub fn frames(&self, theta: &[f64]) -> Vec<[[f64; 4]; 3]> {
-        self.kinematics().pose(theta).frames
+        self.kinematics().pose_and_frames(theta).1
     }
 
     /// Forward kinematics: joint positions p_1..p_M (§6, §12), metres, base frame.

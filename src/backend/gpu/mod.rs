@@ -131,8 +131,6 @@ pub struct Gpu {
     violation_kernel: Option<Box<Gpu>>,
     /// The gradient kernel's evaluator, built at the first [`Evaluator::gradients`].
     gradient_kernel: Option<Box<Gpu>>,
-    /// Partial rows per individual R: 1, or 1 + L for the gradient kernel.
-    rows: usize,
     options: GpuOptions,
     dev: GpuDevice,
     cfg: KernelConfig,
@@ -149,6 +147,11 @@ pub struct Gpu {
     segments: Vec<Segment>,
     buffers: Option<Buffers>,
     host: Vec<f32>,
+}
+
+/// Threads for the f64 host fallbacks.
+fn host_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 fn gpu_err(what: &str, e: impl std::fmt::Display) -> Error {
@@ -306,9 +309,31 @@ impl Gpu {
             kind,
             violation_kernel: None,
             gradient_kernel: None,
-            rows,
             options,
         })
+    }
+
+    /// Partial rows per individual R: 1, or 1 + L for the gradient kernel.
+    fn rows(&self) -> usize {
+        match self.kind {
+            KernelKind::Gradient => 1 + self.genes,
+            KernelKind::Fitness | KernelKind::Violations => 1,
+        }
+    }
+
+    /// The evaluator of the violations or gradient kernel beside this fitness one, built on
+    /// first use.
+    fn inner(&mut self, kind: KernelKind) -> Result<&mut Gpu> {
+        let slot = match kind {
+            KernelKind::Violations => &mut self.violation_kernel,
+            KernelKind::Gradient => &mut self.gradient_kernel,
+            KernelKind::Fitness => unreachable!("the fitness kernel is this evaluator"),
+        };
+        if slot.is_none() {
+            let built = Gpu::build(&self.problem, self.dev.clone(), self.options, kind)?;
+            *slot = Some(Box::new(built));
+        }
+        Ok(slot.as_mut().expect("just built"))
     }
 
     /// The kernel shape chosen for this device (K, WG, where W lives).
@@ -358,7 +383,7 @@ impl Gpu {
         };
         use wgpu::BufferUsages as U;
         let genomes = buffer("genomes", groups * k * self.genes, U::STORAGE | U::COPY_DST);
-        let r = self.rows;
+        let r = self.rows();
         let partials = buffer("partials", groups * k * r * self.blocks, U::STORAGE);
         let sums = buffer("sums", groups * k * r, U::STORAGE | U::COPY_SRC);
         let staging = buffer("staging", staging_groups * k * r, U::MAP_READ | U::COPY_DST);
@@ -445,7 +470,7 @@ impl Gpu {
             }
         }
         // The reduction sums every partial row: R per individual.
-        let individuals = groups * self.cfg.individuals as usize * self.rows;
+        let individuals = groups * self.cfg.individuals as usize * self.rows();
         for i0 in (0..individuals).step_by(dim) {
             let p = ReduceParams {
                 ind_base: i0 as u32,
@@ -652,22 +677,9 @@ impl Evaluator for Gpu {
             return self.evaluate(genomes, out);
         }
         if self.problem.params.kind.limited() {
-            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-            return super::host_violations(&self.problem, genomes, out, threads);
+            return super::host_violations(&self.problem, genomes, out, host_threads());
         }
-        if self.violation_kernel.is_none() {
-            let inner = Gpu::build(
-                &self.problem,
-                self.dev.clone(),
-                self.options,
-                KernelKind::Violations,
-            )?;
-            self.violation_kernel = Some(Box::new(inner));
-        }
-        self.violation_kernel
-            .as_mut()
-            .expect("just built")
-            .evaluate(genomes, out)
+        self.inner(KernelKind::Violations)?.evaluate(genomes, out)
     }
 
     /// f and ∇f by the gradient kernel (built on first use), ∇G by the f64 definition on the
@@ -678,22 +690,14 @@ impl Evaluator for Gpu {
         with_g: bool,
         out: &mut super::Gradients,
     ) -> Result<()> {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = host_threads();
         if !shader::gradient_kernel_supports(&self.problem) {
             return super::host_gradients(&self.problem, genomes, with_g, out, threads);
         }
         super::check_gradient_shapes(self.genes, genomes, out)?;
-        if self.gradient_kernel.is_none() {
-            let inner = Gpu::build(
-                &self.problem,
-                self.dev.clone(),
-                self.options,
-                KernelKind::Gradient,
-            )?;
-            self.gradient_kernel = Some(Box::new(inner));
-        }
-        let inner = self.gradient_kernel.as_mut().expect("just built");
-        let (l, r) = (self.genes, inner.rows);
+        let l = self.genes;
+        let inner = self.inner(KernelKind::Gradient)?;
+        let r = inner.rows();
         let mut raw = vec![0.0; out.f.len() * r];
         inner.run(genomes, out.f.len(), &mut raw)?;
         for (i, row) in raw.chunks(r).enumerate() {
@@ -843,7 +847,7 @@ impl Gpu {
                 pass.dispatch_workgroups(d.x, d.y, 1);
             }
         }
-        let r = self.rows;
+        let r = self.rows();
         enc.copy_buffer_to_buffer(
             &b.sums,
             0,
@@ -883,7 +887,7 @@ impl Gpu {
             let t_count = self.frames as f64;
             for (i, (o, &s)) in out.iter_mut().zip(sums).enumerate() {
                 let f = s as f64 / t_count;
-                *o = if f.is_finite() || i % self.rows != 0 {
+                *o = if f.is_finite() || i % self.rows() != 0 {
                     f
                 } else {
                     f64::INFINITY

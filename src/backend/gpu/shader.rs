@@ -111,6 +111,20 @@ fn separate_wv(problem: &Problem) -> usize {
     }
 }
 
+/// Joint 1's origin p_0 and axis z_1 as WGSL constants (fixed: C_1 of the kinematic model).
+fn first_joint(problem: &Problem) -> (String, String) {
+    let c = &problem.kinematics.links[0].origin;
+    let v = |col: usize| {
+        format!(
+            "vec3<f32>({}, {}, {})",
+            lit(snap(c[0][col])),
+            lit(snap(c[1][col])),
+            lit(snap(c[2][col]))
+        )
+    };
+    (v(3), v(2))
+}
+
 /// A WGSL f32 literal.
 fn lit(x: f64) -> String {
     let v = x as f32;
@@ -694,15 +708,9 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
             let args: Vec<String> = (0..m_count).map(|m| format!("a{k}_{m}")).collect();
             let _ = writeln!(b, "    let P{k} = fk({});", args.join(", "));
             // Leg ends of link i: d-leg o_{i−1} → c_i, a-leg c_i → o_i.
-            let first = &problem.kinematics.links[0].origin;
             let origin = |i: usize| {
                 if i == 0 {
-                    format!(
-                        "vec3<f32>({}, {}, {})",
-                        lit(first[0][3]),
-                        lit(first[1][3]),
-                        lit(first[2][3])
-                    )
+                    first_joint(problem).0
                 } else {
                     format!("P{k}[{}]", i - 1)
                 }
@@ -950,14 +958,8 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
     moment += cross(P[{j}], g{j});"
         );
         // Joint j's origin and axis: p_{j−1} and z_j, fixed for the first joint.
-        let first = &problem.kinematics.links[0].origin;
         let origin = if j == 0 {
-            format!(
-                "vec3<f32>({}, {}, {})",
-                lit(first[0][3]),
-                lit(first[1][3]),
-                lit(first[2][3])
-            )
+            first_joint(problem).0
         } else {
             format!("P[{}]", j - 1)
         };
@@ -967,12 +969,7 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
             format!("moment - cross({origin}, force)")
         };
         let axis = if j == 0 {
-            format!(
-                "vec3<f32>({}, {}, {})",
-                lit(snap(first[0][2])),
-                lit(snap(first[1][2])),
-                lit(snap(first[2][2]))
-            )
+            first_joint(problem).1
         } else {
             format!("P[{}]", m_count + j - 1)
         };
