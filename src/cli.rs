@@ -411,7 +411,8 @@ pub struct GaArgs {
     /// default 8,192: what the thesis GA spends.
     #[arg(long, default_value_t = 8192)]
     pub evals: usize,
-    /// L-BFGS starts per run: x₀ = 0 (bias at the home pose) and uniform [−2, 2] around it.
+    /// L-BFGS starts per run: x₀ = 0 (bias at the home pose), then alternately uniform [−2, 2]
+    /// and [−50, 50] around it (§13; the wide ones reach the basins of the small problems).
     #[arg(long, default_value_t = LbfgsConfig::default().starts)]
     pub starts: usize,
     /// L-BFGS: the cost c of one gradient in evaluations (default: measured on the backend at

@@ -139,17 +139,61 @@ fn solves_an_ill_conditioned_quadratic_and_rosenbrock() {
         for r in &results {
             assert!(r.best_fitness < target, "{name}: {}", r.best_fitness);
             let grads: usize = r.logbook.iter().map(|g| g.ngrads.unwrap()).sum();
-            // Converged starts begin again from screened genomes until the budget is spent.
+            // Converged starts begin again from reserved genomes until the budget is spent.
             let nevals: usize = r.logbook.iter().map(|g| g.nevals).sum();
             assert!(grads > 10, "{name}: {grads} gradients");
             assert!(
                 nevals as f64 + 2.0 * grads as f64 <= 20_000.0,
                 "{name}: over budget"
             );
-            // Generation 0 is the screen (evaluations only), every later one gradients only.
-            assert_eq!(r.logbook[0].nevals, LbfgsConfig::default().screen);
-            assert!(r.logbook[1..].iter().all(|g| g.nevals == 0));
+            // No screen by default: every generation is gradients only.
+            assert!(r.logbook.iter().all(|g| g.nevals == 0));
         }
+    }
+}
+
+/// Start 0 sits at the centre, starts 1, 3, … within ±`spread` of it and starts 2, 4, … within
+/// ±`wide` (and reach beyond ±`spread`): the wide ones find the basins at large |W| of the
+/// small problems (§13, module docs).
+#[test]
+fn starts_alternate_narrow_and_wide() {
+    use mocap_retarget::optim::{Lbfgs, Optimizer};
+    let genes = 12;
+    let centre: Vec<f64> = (0..genes).map(|i| i as f64 * 0.1).collect();
+    let cfg = LbfgsConfig {
+        starts: 5,
+        ..LbfgsConfig::default()
+    };
+    let mut opt = Lbfgs::new(cfg.clone(), genes, 7, Ranking::Fitness, &centre);
+    let req = opt.ask().unwrap();
+    assert!(req.gradients);
+    assert_eq!(req.genomes.len(), 5 * genes);
+    let radius = |k: usize| -> f64 {
+        req.genomes[k * genes..(k + 1) * genes]
+            .iter()
+            .zip(&centre)
+            .map(|(x, c)| (x - c).abs())
+            .fold(0.0, f64::max)
+    };
+    assert_eq!(radius(0), 0.0);
+    for k in [1, 3] {
+        assert!(radius(k) <= cfg.spread, "start {k}: {}", radius(k));
+    }
+    for k in [2, 4] {
+        let r = radius(k);
+        assert!(r > cfg.spread && r <= cfg.wide, "start {k}: {r}");
+    }
+    // wide = 0: every start narrow.
+    let narrow = LbfgsConfig { wide: 0.0, ..cfg };
+    let mut opt = Lbfgs::new(narrow.clone(), genes, 7, Ranking::Fitness, &centre);
+    let req = opt.ask().unwrap();
+    for k in 1..5 {
+        let r = req.genomes[k * genes..(k + 1) * genes]
+            .iter()
+            .zip(&centre)
+            .map(|(x, c)| (x - c).abs())
+            .fold(0.0, f64::max);
+        assert!(r <= narrow.spread, "start {k}: {r}");
     }
 }
 
@@ -161,7 +205,10 @@ fn never_spends_more_than_the_budget_and_is_reproducible() {
         constrained: false,
     };
     for evals in [7, 60, 301] {
-        let c = cfg(evals);
+        let c = LbfgsConfig {
+            screen: 1024,
+            ..cfg(evals)
+        };
         let a = run(&c, &mut fun, Ranking::Fitness);
         for r in &a {
             let grads: usize = r.logbook.iter().map(|g| g.ngrads.unwrap()).sum();

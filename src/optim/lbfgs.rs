@@ -18,13 +18,20 @@
 //! optimiser between any two batches, bit for bit. Both need the line search as a state machine
 //! the caller steps, which argmin does not expose.
 //!
-//! Starts: start 0 at the centre (x₀ = 0, the bias genes at the home pose, §10), the others at
-//! centre + uniform [−`spread`, `spread`] per gene — by default the best `starts − 1` of
-//! `screen` (1,024) such genomes, evaluated first in one batch without gradients (on small,
-//! multimodal problems such as arm2 a random start often lies in a poor basin; the screen
-//! costs 1,024 of the 8,192 evaluations); all run in lockstep, one trial point each per batch.
-//! A start that has converged while budget is left begins again from the next-best screened
-//! genome (up to 64 of them), so the whole budget goes into exploring more basins.
+//! Starts: start 0 at the centre (x₀ = 0, the bias genes at the home pose, §10); starts 1, 3,
+//! … at centre + uniform [−`spread`, `spread`] per gene (2, §13), and starts 2, 4, … *wide*,
+//! at centre + uniform [−`wide`, `wide`] (50). All run in lockstep, one trial point each per
+//! batch. A start that has converged while budget is left begins again from the next genome of
+//! the same alternation (64 of each kind drawn up front), so the whole budget goes into
+//! exploring more basins. Why wide starts: on the small multimodal problems (arm2, arm3 with
+//! EJDM and EJDM-JL) the best basins lie at |W| of tens to hundreds (CMA-ES finds W up to
+//! 309 there), where no start within ±2 leads; measured on the bundled walk (3 seeds each, sweep
+//! of 27 problems) narrow starts alone lost to the GA on arm2 EJDM-JL (12.77 vs 12.61) and arm3
+//! EJDM-JL (16.72 vs 16.60), alternating narrow and wide starts beat it on all 27 (12.40,
+//! 16.35), while on the large problems start 0 wins either way (full28 168.5). Optionally
+//! (`screen` > 0) the narrow genomes are the best of a screen of that many uniform ones,
+//! evaluated first in one batch without gradients (at most an eighth of the budget; it cost
+//! more than it found in the same sweep, hence off by default).
 //!
 //! Each start minimises φ = f + ρ·G: ρ = 0 with `--feasibility off`, the given ρ with
 //! `penalty:ρ`, and with `strict` ρ = 1 at first, ×10 at every restart (memory cleared) while
@@ -57,11 +64,15 @@ use crate::error::{Error, Result};
 pub struct LbfgsConfig {
     /// Starts per run (start 0 at the centre, the others uniform around it).
     pub starts: usize,
-    /// Half-width of the uniform spread of starts 1.., per gene.
+    /// Half-width of the uniform spread of the narrow starts (1, 3, …), per gene.
     pub spread: f64,
-    /// Uniform genomes evaluated first (f, and G when ranked by it; no gradients): starts
-    /// 1.. begin at the best of them by the §10 order instead of at random ones (at most an
-    /// eighth of `evals`; 0: random starts).
+    /// Half-width of the wide starts: starts 2, 4, … and every other restart are uniform in
+    /// ±`wide` around the centre instead (0: every start narrow). On arm2/arm3 EJDM the best
+    /// basins lie at |W| of tens to hundreds, which no start within ±`spread` reaches.
+    pub wide: f64,
+    /// Uniform genomes (±`spread`) evaluated first (f, and G when ranked by it; no
+    /// gradients): the narrow starts begin at the best of them by the §10 order instead of at
+    /// random ones (at most an eighth of `evals`; 0, the default: random narrow starts).
     pub screen: usize,
     /// Pairs (s, y) kept.
     pub memory: usize,
@@ -85,7 +96,8 @@ impl Default for LbfgsConfig {
         LbfgsConfig {
             starts: 4,
             spread: 2.0,
-            screen: 1024,
+            wide: 50.0,
+            screen: 0,
             memory: 10,
             evals: 8192,
             grad_cost: None,
@@ -106,12 +118,10 @@ impl LbfgsConfig {
         crate::io::check_range("evals", self.evals, 1, super::MAX_EVALS)?;
         crate::io::check_range("screen", self.screen, 0, super::MAX_POP)?;
 
-        if !(self.spread.is_finite() && self.spread >= 0.0) {
-            return Err(Error::param(
-                "spread",
-                self.spread,
-                "must be finite and ≥ 0",
-            ));
+        for (name, v) in [("spread", self.spread), ("wide", self.wide)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::param(name, v, "must be finite and ≥ 0"));
+            }
         }
         for (name, v) in [("tol", self.tol), ("penalty_tol", self.penalty_tol)] {
             if !(v.is_finite() && v >= 0.0) {
@@ -152,7 +162,7 @@ const POLYAK_OVERSHOOT: f64 = 1.5;
 const BISECTION_STEPS: usize = 12;
 /// The most trials one restoration takes.
 const RESTORE_STEPS: usize = POLYAK_STEPS + BISECTION_STEPS;
-/// Screened genomes kept for restarts.
+/// Narrow (screened or random) and wide genomes kept, each, for starts 1.. and restarts.
 const RESERVE: usize = 64;
 
 /// A point with its values and gradients (∇f, ∇G kept apart so φ can change with ρ).
@@ -256,6 +266,19 @@ struct Restore {
     then_finish: bool,
 }
 
+/// a₀, b₀, a₁, b₁, … and then what is left of the longer list: the order in which starts 1..
+/// and the restarts take the narrow (screened or random) and the wide genomes.
+fn interleave(a: Vec<Vec<f64>>, b: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
+    let mut out = Vec::with_capacity(a.len() + b.len());
+    let (mut a, mut b) = (a.into_iter(), b.into_iter());
+    loop {
+        match (a.next(), b.next()) {
+            (None, None) => return out,
+            (x, y) => out.extend(x.into_iter().chain(y)),
+        }
+    }
+}
+
 /// One L-BFGS run: everything needed to continue it exactly (all state is serialisable and a
 /// batch is fully determined by it, so a checkpoint may fall between any two batches).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -272,8 +295,9 @@ pub struct Lbfgs {
     /// The screening genomes, until they are told (`screen`).
     #[serde(default)]
     screening: Option<Vec<f64>>,
-    /// The next-best screened genomes, best first: a start that has finished while budget is
-    /// left begins again from the next one (at most [`RESERVE`]).
+    /// The genomes the next restarts begin at, in order (narrow and wide alternating, the
+    /// narrow ones best first when screened): a start that has finished while budget is left
+    /// begins again from the next one (at most [`RESERVE`] of each kind).
     #[serde(default)]
     reserve: Vec<Vec<f64>>,
 }
@@ -290,9 +314,9 @@ impl Lbfgs {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let base = |i: usize| centre.get(i).copied().unwrap_or(0.0);
         let rho = initial_rho(ranking);
-        let draw = |rng: &mut ChaCha8Rng| -> Vec<f64> {
+        let draw = |rng: &mut ChaCha8Rng, spread: f64| -> Vec<f64> {
             (0..genes)
-                .map(|i| base(i) + rng.random_range(-cfg.spread..=cfg.spread))
+                .map(|i| base(i) + rng.random_range(-spread..=spread))
                 .collect()
         };
         let centre_genome: Vec<f64> = (0..genes).map(base).collect();
@@ -303,18 +327,31 @@ impl Lbfgs {
         if cfg.starts > 1 && cfg.spread > 0.0 && screen >= cfg.starts {
             let mut g = Vec::with_capacity(screen * genes);
             for _ in 0..screen {
-                g.extend(draw(&mut rng));
+                g.extend(draw(&mut rng, cfg.spread));
             }
             screening = Some(g);
+        }
+        // The wide genomes, interleaved with the screened (or random) ones when those are known.
+        let wide: Vec<Vec<f64>> = if cfg.wide > 0.0 && cfg.starts > 1 {
+            (0..RESERVE).map(|_| draw(&mut rng, cfg.wide)).collect()
         } else {
-            for _ in 1..cfg.starts {
-                let x = if cfg.spread == 0.0 {
-                    starts[0].trial.clone().expect("fresh")
-                } else {
-                    draw(&mut rng)
-                };
-                starts.push(Start::new(x, rho));
-            }
+            Vec::new()
+        };
+        let mut reserve = wide;
+        if screening.is_none() && cfg.starts > 1 {
+            let narrow: Vec<Vec<f64>> = (0..RESERVE)
+                .map(|_| {
+                    if cfg.spread == 0.0 {
+                        starts[0].trial.clone().expect("fresh")
+                    } else {
+                        draw(&mut rng, cfg.spread)
+                    }
+                })
+                .collect();
+            let mut next = interleave(narrow, reserve);
+            let rest = next.split_off((cfg.starts - 1).min(next.len()));
+            starts.extend(next.into_iter().map(|x| Start::new(x, rho)));
+            reserve = rest;
         }
         Lbfgs {
             cfg,
@@ -322,14 +359,14 @@ impl Lbfgs {
             ranking,
             starts,
             screening,
-            reserve: Vec::new(),
+            reserve,
             nevals: 0,
             ngrads: 0,
             asked: Vec::new(),
         }
     }
 
-    /// The screening batch's values: starts 1.. begin at its best genomes (§10 order).
+    /// The screening batch's values: the narrow starts begin at its best genomes (§10 order).
     fn tell_screening(
         &mut self,
         genomes: Vec<f64>,
@@ -348,16 +385,16 @@ impl Lbfgs {
         }
         let rho = self.starts[0].rho;
         let ranked = self.ranking.ranked(values);
-        let (first, rest) = ranked.split_at((self.cfg.starts - 1).min(ranked.len()));
-        for &i in first {
-            self.starts
-                .push(Start::new(genomes[i * l..(i + 1) * l].to_vec(), rho));
-        }
-        self.reserve = rest
+        let screened = ranked
             .iter()
             .take(RESERVE)
             .map(|&i| genomes[i * l..(i + 1) * l].to_vec())
             .collect();
+        let mut next = interleave(screened, std::mem::take(&mut self.reserve));
+        let rest = next.split_off((self.cfg.starts - 1).min(next.len()));
+        self.starts
+            .extend(next.into_iter().map(|x| Start::new(x, rho)));
+        self.reserve = rest;
         self.nevals += values.len();
         if !self.fits(self.starts.len()) {
             for s in &mut self.starts {
@@ -459,7 +496,7 @@ impl Optimizer for Lbfgs {
             start.advance(point, &self.cfg, self.ranking);
         }
         self.ngrads += asked.len();
-        // A finished start begins again from the next screened genome while budget is left.
+        // A finished start begins again from the next reserved genome while budget is left.
         let rho = initial_rho(self.ranking);
         for k in 0..self.starts.len() {
             if self.starts[k].trial.is_none() && !self.reserve.is_empty() && self.fits(1) {
