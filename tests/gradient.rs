@@ -241,6 +241,11 @@ fn every_backend_returns_the_reference_gradient() {
             with(FitnessKind::Ejdm, VelocityMode::Kinematic),
             FeatureOptions::default(),
         ),
+        (
+            "arm4",
+            with(FitnessKind::EjdmJl, VelocityMode::Kinematic),
+            xyz_bias,
+        ),
     ];
     for (set, params, opts) in cases {
         let p = problem(set, params, opts, 300)

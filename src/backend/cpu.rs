@@ -187,8 +187,7 @@ impl Evaluator for Cpu {
         Ok(())
     }
 
-    /// ∇f by [`genome_gradient`] (weighted velocity), ∇G by the f64 definition; kinematic
-    /// velocity entirely by the f64 definition, on the host threads.
+    /// ∇f by [`genome_gradient`] (both velocity variants), ∇G by the f64 definition.
     fn gradients(
         &mut self,
         genomes: &[f64],
@@ -196,9 +195,6 @@ impl Evaluator for Cpu {
         out: &mut super::Gradients,
     ) -> Result<()> {
         let d = &self.data;
-        if d.kinematic() {
-            return super::host_gradients(&self.problem, genomes, with_g, out, self.threads);
-        }
         let genes = d.dof * d.cols;
         check_shapes(genes, genomes, &out.f)?;
         let super::Gradients { f, g, df, dg } = out;
@@ -1111,12 +1107,14 @@ fn segment_pair(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32, acc: &mut La
     }
 }
 
-/// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness with weighted velocity
-/// (kinematic velocity couples frames: the host f64 gradient does it), in f32 lanes of
-/// [`BLOCK`] frames with per-block pairwise sums and f64 across blocks, as the fitness.
+/// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness and both velocity
+/// variants, in f32 lanes of [`BLOCK`] frames with per-block pairwise sums and f64 across
+/// blocks, as the fitness.
 /// The same adjoint as [`crate::gradient`]: each joint position's adjoint gₘ, then per frame
 /// ∂f/∂θ̂_j = z_j · (Σ_{m≥j} pₘ × gₘ − o_j × Σ_{m≥j} gₘ), times the limit's slope, then
-/// ∂f/∂W_jc = Σ_t ∂f/∂θ̂_j(t) θ_c(t); the weighted V term adds ((u − q̇ⱼ)/|u − q̇ⱼ|) · q̇ₖ.
+/// ∂f/∂W_jc = Σ_t ∂f/∂θ̂_j(t) θ_c(t); the weighted V term adds ((u − q̇ⱼ)/|u − q̇ⱼ|) · q̇ₖ,
+/// the kinematic one adds numpy.gradient's transpose of its directions to the positions'
+/// adjoints (two passes over the motion, as the kinematic fitness).
 fn genome_gradient(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     {
@@ -1159,7 +1157,9 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         wv_on as f32 * d.lambda * inv_t,
         we as f32 * inv_t,
     );
-    let use_v = wv_on != 0.0;
+    let kinematic = d.kinematic();
+    // The weighted V term, block by block (the kinematic one: the first pass below).
+    let use_v = wv_on != 0.0 && !kinematic;
     let w: Vec<f32> = w64.iter().map(|&x| x as f32).collect();
     let wv: Vec<f32> = (0..dof * n)
         .map(|mj| {
@@ -1170,7 +1170,6 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
             }
         })
         .collect();
-    let limited = d.kind.limited();
     let mut ang: Vec<Lane> = vec![[0.0; BLOCK]; dof];
     let mut slope: Vec<Lane> = vec![[1.0; BLOCK]; dof];
     let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
@@ -1180,46 +1179,82 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
     let mut dw = vec![0.0f64; dof * cols];
     let mut dvw = vec![0.0f64; dof * n];
     let mut value = 0.0f64;
+    // Kinematic V (§6): ṗ_m = numpy.gradient(p_m) · fps couples neighbouring frames, so a first
+    // pass keeps the positions, axes and slopes of every frame, then sums V per frame with its
+    // directions r_m(t) = Σ_j (ṗ_m − q̇_j)/|ṗ_m − q̇_j| and spreads them back onto the positions
+    // through numpy.gradient's transpose: `gv`, which the backward sweep adds to each
+    // position's adjoint.
+    let store = if kinematic { dof * 3 * d.padded } else { 0 };
+    let mut all_pos = vec![0.0f32; store];
+    let mut all_axes = vec![0.0f32; store];
+    let mut all_slope = vec![1.0f32; if kinematic { dof * d.padded } else { 0 }];
+    let mut gv = vec![0.0f32; store];
+    if kinematic {
+        for b in (0..d.padded).step_by(BLOCK) {
+            gradient_forward(d, &w, b, &mut ang, &mut slope, &mut pos, &mut axes);
+            for mc in 0..dof * 3 {
+                let o = mc * d.padded + b;
+                all_pos[o..o + BLOCK].copy_from_slice(&pos[mc]);
+                all_axes[o..o + BLOCK].copy_from_slice(&axes[mc]);
+            }
+            for (m, sm) in slope.iter().enumerate() {
+                all_slope[m * d.padded + b..m * d.padded + b + BLOCK].copy_from_slice(sm);
+            }
+        }
+        let last = d.frames - 1;
+        let wvl = wv_on as f32 * d.lambda;
+        let mut vel = [[0.0f32; BLOCK]; 3];
+        for b in (0..d.padded).step_by(BLOCK) {
+            let valid = (d.frames - b).min(BLOCK);
+            let mut acc: Lane = [0.0; BLOCK];
+            for m in 0..dof {
+                kinematic_velocity(d, &all_pos, m, b, &mut vel);
+                let mut r = [[0.0f32; BLOCK]; 3];
+                for j in 0..n {
+                    let o = j * d.padded + b;
+                    let (qx, qy, qz) = (lane(&d.qd[0], o), lane(&d.qd[1], o), lane(&d.qd[2], o));
+                    for f in 0..BLOCK {
+                        let (dx, dy, dz) =
+                            (vel[0][f] - qx[f], vel[1][f] - qy[f], vel[2][f] - qz[f]);
+                        let len = (dx * dx + dy * dy + dz * dz).sqrt();
+                        let inv = if len > 0.0 { 1.0 / len } else { 0.0 };
+                        acc[f] += wvl * len;
+                        r[0][f] += dx * inv;
+                        r[1][f] += dy * inv;
+                        r[2][f] += dz * inv;
+                    }
+                }
+                for f in 0..valid {
+                    let (lo, hi, h) = kinematic_stencil(b + f, last);
+                    for (c, rc) in r.iter().enumerate() {
+                        let x = rc[f] * cv * d.fps / h;
+                        let row = (m * 3 + c) * d.padded;
+                        gv[row + hi] += x;
+                        gv[row + lo] -= x;
+                    }
+                }
+            }
+            value += pairwise(&acc[..valid]) as f64;
+        }
+    }
     for b in (0..d.padded).step_by(BLOCK) {
         let valid = (d.frames - b).min(BLOCK);
         // Lanes past the motion's end contribute nothing.
         let mut live: Lane = [0.0; BLOCK];
         live[..valid].fill(1.0);
-        for m in 0..dof {
-            let am = &mut ang[m];
-            am.fill(0.0);
-            for c in 0..cols {
-                let wmc = w[m * cols + c];
-                let th = lane(&d.theta, c * d.padded + b);
-                for f in 0..BLOCK {
-                    am[f] += wmc * th[f];
-                }
+        if kinematic {
+            // Stored by the first pass.
+            for mc in 0..dof * 3 {
+                let o = mc * d.padded + b;
+                pos[mc].copy_from_slice(lane(&all_pos, o));
+                axes[mc].copy_from_slice(lane(&all_axes, o));
             }
-            if limited {
-                let [lo, hi] = d.jl[m];
-                let (g, clamp) = (d.gamma, d.jl_mode == JlMode::Clamp);
-                let sm = &mut slope[m];
-                for f in 0..BLOCK {
-                    let v = am[f];
-                    let out = v >= hi || v < lo;
-                    am[f] = if !out {
-                        v
-                    } else if clamp {
-                        v.clamp(lo, hi)
-                    } else {
-                        g * v
-                    };
-                    sm[f] = if !out {
-                        1.0
-                    } else if clamp {
-                        0.0
-                    } else {
-                        g
-                    };
-                }
+            for (m, sm) in slope.iter_mut().enumerate() {
+                sm.copy_from_slice(lane(&all_slope, m * d.padded + b));
             }
+        } else {
+            gradient_forward(d, &w, b, &mut ang, &mut slope, &mut pos, &mut axes);
         }
-        block_fk(d, &ang, &mut pos, Some(&mut axes));
         for g in gp.iter_mut() {
             g.fill(0.0);
         }
@@ -1253,6 +1288,12 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
             for c in 0..3 {
                 for f in 0..BLOCK {
                     gp[m * 3 + c][f] = g[c][f] * live[f];
+                }
+                if kinematic {
+                    let v = lane(&gv, (m * 3 + c) * d.padded + b);
+                    for f in 0..BLOCK {
+                        gp[m * 3 + c][f] += v[f];
+                    }
                 }
             }
             if use_v {
@@ -1364,6 +1405,57 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
     value * inv_t as f64
 }
 
+/// θ̂ (after the limit), its slope ∂θ̂/∂(Wθ) (1, γ or 0), the joint positions and the axes of
+/// block b, for [`gradient_generic`].
+#[inline(always)]
+fn gradient_forward(
+    d: &Data,
+    w: &[f32],
+    b: usize,
+    ang: &mut [Lane],
+    slope: &mut [Lane],
+    pos: &mut [Lane],
+    axes: &mut [Lane],
+) {
+    let (dof, cols) = (d.dof, d.cols);
+    let limited = d.kind.limited();
+    for m in 0..dof {
+        let am = &mut ang[m];
+        am.fill(0.0);
+        for c in 0..cols {
+            let wmc = w[m * cols + c];
+            let th = lane(&d.theta, c * d.padded + b);
+            for f in 0..BLOCK {
+                am[f] += wmc * th[f];
+            }
+        }
+        if limited {
+            let [lo, hi] = d.jl[m];
+            let (g, clamp) = (d.gamma, d.jl_mode == JlMode::Clamp);
+            let sm = &mut slope[m];
+            for f in 0..BLOCK {
+                let v = am[f];
+                let out = v >= hi || v < lo;
+                am[f] = if !out {
+                    v
+                } else if clamp {
+                    v.clamp(lo, hi)
+                } else {
+                    g * v
+                };
+                sm[f] = if !out {
+                    1.0
+                } else if clamp {
+                    0.0
+                } else {
+                    g
+                };
+            }
+        }
+    }
+    block_fk(d, ang, pos, Some(axes));
+}
+
 /// numpy.gradient of joint m's position × fps for the frames of block b.
 #[inline(always)]
 fn kinematic_velocity(d: &Data, full: &[f32], m: usize, b: usize, vel: &mut [Lane; 3]) {
@@ -1371,16 +1463,22 @@ fn kinematic_velocity(d: &Data, full: &[f32], m: usize, b: usize, vel: &mut [Lan
     for (c, out) in vel.iter_mut().enumerate() {
         let row = &full[(m * 3 + c) * d.padded..(m * 3 + c + 1) * d.padded];
         for f in 0..BLOCK {
-            let t = (b + f).min(last);
-            let (lo, hi, h) = if t == 0 {
-                (0, 1.min(last), 1.0)
-            } else if t == last {
-                (t - 1, t, 1.0)
-            } else {
-                (t - 1, t + 1, 2.0)
-            };
+            let (lo, hi, h) = kinematic_stencil((b + f).min(last), last);
             out[f] = (row[hi] - row[lo]) / h * d.fps;
         }
+    }
+}
+
+/// numpy.gradient's stencil at frame t of 0..=last: ṗ(t) = (p(hi) − p(lo)) / h (central,
+/// one-sided at the ends; 0 for a single frame).
+#[inline(always)]
+fn kinematic_stencil(t: usize, last: usize) -> (usize, usize, f32) {
+    if t == 0 {
+        (0, 1.min(last), 1.0)
+    } else if t == last {
+        (t - 1, t, 1.0)
+    } else {
+        (t - 1, t + 1, 2.0)
     }
 }
 
