@@ -327,8 +327,8 @@ fn gpu_reports_non_finite_fitness_as_infinity() {
 
 /// Contract (§13): the gradient kernel's f and ∇f equal `cpu-ref`'s f64 gradient within 1e-4
 /// relative (f) and 1e-3 relative in the 2-norm (∇f) per genome, on full-length fixture
-/// motions: z and xyz angles, EJDM-JL in both modes, the E term, a 7-joint robot, and split
-/// into several motion segments, population batches and dispatches.
+/// motions: z and xyz angles, both velocity variants, EJDM-JL in both modes, the E term, a
+/// 7-joint robot, and split into several motion segments, population batches and dispatches.
 #[test]
 fn gpu_gradient_matches_reference() {
     let clamp = FitnessParams {
@@ -371,6 +371,21 @@ fn gpu_gradient_matches_reference() {
             AngleMode::Z,
             ur5(),
             split,
+        ),
+        // Kinematic V: ṗ couples frames t − 2 … t + 2, also across segment ends.
+        (
+            "full7",
+            params(FitnessKind::Ejdm, VelocityMode::Kinematic),
+            AngleMode::Z,
+            ur5(),
+            split,
+        ),
+        (
+            "arm4",
+            params(FitnessKind::EjdmJl, VelocityMode::Kinematic),
+            AngleMode::Xyz,
+            seven_dof(),
+            GpuOptions::default(),
         ),
     ];
     for (set, fp, mode, robot, options) in cases {

@@ -6,8 +6,8 @@
 //! bytemuck mirror's, and every file in `shaders/` is covered here.
 
 use mocap_retarget::backend::gpu::shader::{
-    frames_kernel, gradient_kernel, gradient_kernel_supports, gradient_workgroup_bytes,
-    violations_kernel, FrameParams, KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
+    frames_kernel, gradient_kernel, gradient_workgroup_bytes, violations_kernel, FrameParams,
+    KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -191,8 +191,8 @@ fn generated_violations_kernels_are_valid() {
     assert_eq!(count, 2 * 2 * 6 * 2 * 2);
 }
 
-/// The §13 gradient kernel for every fitness with weighted velocity (the kinematic one is the
-/// host's), both JL modes, z/xyz angles, 6 and 7 joints and both W placements.
+/// The §13 gradient kernel for every fitness, both velocity variants, both JL modes, z/xyz
+/// angles, 6 and 7 joints and both W placements.
 #[test]
 fn generated_gradient_kernels_are_valid() {
     let kinds = [
@@ -209,14 +209,22 @@ fn generated_gradient_kernels_are_valid() {
                 if jl_mode == JlMode::Clamp && !kind.limited() {
                     continue;
                 }
-                for mode in [AngleMode::Z, AngleMode::Xyz] {
+                for (mode, velocity) in [
+                    (AngleMode::Z, VelocityMode::Weighted),
+                    (AngleMode::Xyz, VelocityMode::Weighted),
+                    (AngleMode::Z, VelocityMode::Kinematic),
+                    (AngleMode::Xyz, VelocityMode::Kinematic),
+                ] {
+                    if velocity == VelocityMode::Kinematic && !kind.weights().uses_velocity() {
+                        continue;
+                    }
                     let fp = FitnessParams {
                         kind,
                         jl_mode,
+                        velocity,
                         ..Default::default()
                     };
                     let pr = synthetic(robot.clone(), 5, mode, fp);
-                    assert!(gradient_kernel_supports(&pr));
                     for w_in_workgroup in [true, false] {
                         let cfg = KernelConfig {
                             workgroup_frames: 64,
@@ -242,13 +250,8 @@ fn generated_gradient_kernels_are_valid() {
             }
         }
     }
-    assert_eq!(count, 2 * 6 * 2 * 2);
-    let kinematic = FitnessParams {
-        velocity: VelocityMode::Kinematic,
-        ..Default::default()
-    };
-    let pr = synthetic(Robot::preset("ur5").unwrap(), 5, AngleMode::Z, kinematic);
-    assert!(!gradient_kernel_supports(&pr));
+    // Robots × (6 fitness/JL variants × 2 angle modes + 3 with velocity × 2 kinematic) × W.
+    assert_eq!(count, 2 * (6 * 2 + 3 * 2) * 2);
 }
 
 #[test]

@@ -18,8 +18,8 @@
 //! and buffers are built once and grown only when P grows.
 //!
 //! Splitting, so that no size fails or is truncated: the motion is cut into segments whose
-//! buffers fit the device's storage-binding limit (each with a one-frame halo for the
-//! kinematic velocity); the population into batches whose genome and partial buffers fit it;
+//! buffers fit the device's storage-binding limit (each with a two-frame halo for the
+//! kinematic velocity and its gradient); the population into batches whose genome and partial buffers fit it;
 //! and every dispatch into pieces of at most `max_compute_workgroups_per_dimension`
 //! workgroups per dimension, each piece reading its offsets from a uniform at a dynamic
 //! offset.
@@ -73,8 +73,12 @@ impl Default for GpuOptions {
 /// llvmpipe's 65,535-iteration cut-off.
 const MAX_REDUCE_LOOP: usize = 16_384;
 
+/// Frames stored beyond each end of a segment: kinematic V reads ṗ at t ± 1 (the fitness) and
+/// p at t ± 2 (its gradient, whose ṗ(t ± 1) spans t ± 2).
+const HALO: usize = 2;
+
 /// A piece of the motion with its own buffers: frames [first_block · WG, …) evaluated, frames
-/// [base, base + len) stored (the evaluated range plus a one-frame halo each side).
+/// [base, base + len) stored (the evaluated range plus a [`HALO`] each side).
 struct Segment {
     first_block: u32,
     blocks: u32,
@@ -122,7 +126,7 @@ enum KernelKind {
 
 /// The GPU evaluator.
 pub struct Gpu {
-    /// The problem itself, for the f64 host fallbacks: ∇G and the kinematic-velocity gradient (§13), and G under
+    /// The problem itself, for the f64 host fallbacks: ∇G (§13), and G under
     /// EJDM-JL limits (θ̂ not linear in θ: the f64 definition on the host).
     problem: Problem,
     /// Which kernel this evaluator runs: the fitness, or the §10 violations.
@@ -258,7 +262,7 @@ impl Gpu {
             KernelKind::Violations => 16 * cols,
         } as u64;
         let stored = (max_bind / per_frame) as usize;
-        let span = stored.saturating_sub(2) / wg * wg;
+        let span = stored.saturating_sub(2 * HALO) / wg * wg;
         if span == 0 {
             return Err(Error::Gpu(format!(
                 "{wg} frames of motion data need more than the device's {max_bind}-byte \
@@ -520,8 +524,8 @@ fn upload_segments(
     let mut out = Vec::new();
     for s0 in (0..t_count).step_by(span) {
         let s1 = (s0 + span).min(t_count);
-        let base = s0.saturating_sub(1);
-        let end = (s1 + 1).min(t_count);
+        let base = s0.saturating_sub(HALO);
+        let end = (s1 + HALO).min(t_count);
         let len = end - base;
         let mut theta = vec![0.0f32; cols * len];
         for c in 0..cols {
@@ -682,8 +686,8 @@ impl Evaluator for Gpu {
         self.inner(KernelKind::Violations)?.evaluate(genomes, out)
     }
 
-    /// f and ∇f by the gradient kernel (built on first use), ∇G by the f64 definition on the
-    /// host threads; with kinematic velocity everything by the f64 definition.
+    /// f and ∇f by the gradient kernel (built on first use, both velocity variants), ∇G by
+    /// the f64 definition on the host threads.
     fn gradients(
         &mut self,
         genomes: &[f64],
@@ -691,9 +695,6 @@ impl Evaluator for Gpu {
         out: &mut super::Gradients,
     ) -> Result<()> {
         let threads = host_threads();
-        if !shader::gradient_kernel_supports(&self.problem) {
-            return super::host_gradients(&self.problem, genomes, with_g, out, threads);
-        }
         super::check_gradient_shapes(self.genes, genomes, out)?;
         let l = self.genes;
         let inner = self.inner(KernelKind::Gradient)?;

@@ -778,14 +778,7 @@ pub fn gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
     4 * (wg * (1 + m + res) + w)
 }
 
-/// Whether [`gradient_kernel`] handles `problem`: everything but the kinematic velocity
-/// (which couples neighbouring frames; the host's f64 gradient does it).
-pub fn gradient_kernel_supports(problem: &Problem) -> bool {
-    !(problem.params.kind.weights().uses_velocity()
-        && problem.params.velocity == VelocityMode::Kinematic)
-}
-
-/// The §13 gradient kernel for `problem` (K = 1; see [`gradient_kernel_supports`]): the same
+/// The §13 gradient kernel for `problem` (K = 1): the same
 /// template, bindings, dispatch and reduction as [`frames_kernel`], with R = 1 + L partial
 /// rows per individual: row 0 the fitness sum, row 1 + m·COLS + c the sum of ∂f/∂W_mc.
 ///
@@ -796,12 +789,14 @@ pub fn gradient_kernel_supports(problem: &Problem) -> bool {
 /// After a barrier each invocation sums, for its genes x = l, l + WG, …, the workgroup's WG
 /// frames of ∂f/∂θ̂_m θ_c (+ rₘ · q̇ₖ for the velocity column k of c) in order: a short f32
 /// sum per block, then the pairwise reduction over blocks and f64 on the host, as for f.
+///
+/// Kinematic V couples neighbouring frames (ṗ = numpy.gradient(p) · FPS): p_m(t) enters ṗ_m(τ)
+/// for τ = t − 1, t, t + 1, so per τ the invocation recomputes ṗ(τ) from the forward
+/// kinematics at its stencil's ends (frames t − 2 … t + 2, hence the segments' two-frame
+/// halo), its directions rₘ(τ) = λ Σ_j (ṗₘ − q̇ⱼ)/|ṗₘ − q̇ⱼ|, and adds rₘ(τ) · ∂ṗₘ(τ)/∂pₘ(t)
+/// (±FPS / span, 0 for a τ outside the motion) to gₘ; V(t) itself (τ = t) enters f.
 pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     assert!(cfg.individuals == 1, "the gradient kernel takes K = 1");
-    assert!(
-        gradient_kernel_supports(problem),
-        "the gradient kernel has no kinematic velocity"
-    );
     let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
     let l_genes = problem.genes();
     let params = &problem.params;
@@ -810,10 +805,11 @@ pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         wvl,
         we,
         use_d,
+        use_v,
         use_e,
-        ..
     } = terms(problem);
     let weighted = weighted_v(problem);
+    let kinematic = use_v && !weighted;
     let xyz = problem.features.angle_mode == AngleMode::Xyz;
     let (constants, mut workgroup, load) =
         preamble_rows(problem, cfg, separate_wv(problem), 1 + l_genes);
@@ -900,6 +896,9 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
                 we = lit(we)
             );
         }
+    }
+    if kinematic {
+        kinematic_adjoint(&mut b, problem, cfg, wvl);
     }
     if weighted {
         for m in 0..m_count {
@@ -1021,6 +1020,92 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
     );
     let fk = fk_function(problem, FkExtra::Axes);
     fill_template(&constants, &workgroup, &fk, &load, &b)
+}
+
+/// The kinematic V term of [`gradient_kernel`] at frame tc: its value into `fv` and its
+/// adjoint into g0 … g{M−1}, from τ = tc − 1, tc, tc + 1. The forward kinematics runs once per
+/// neighbour frame tc + d (d = ±1, ±2, clamped to the motion; P is frame tc's); each stencil
+/// end then picks its frame's positions by offset.
+fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelConfig, wvl: f64) {
+    let (m_count, cols, l_genes) = (problem.dof(), problem.columns(), problem.genes());
+    let wvl = lit(wvl);
+    let near = [(-2, "m2"), (-1, "m1"), (1, "p1"), (2, "p2")];
+    for (d, name) in near {
+        let _ = writeln!(
+            b,
+            "    let x{name} = u32(clamp(i32(tc) + ({d}), 0, i32(T) - 1)) - params.seg_base;"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(b, "    var a{name}_{m} = 0.0;");
+        }
+    }
+    let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
+    for (_, name) in near {
+        let _ = writeln!(b, "        let th{name} = theta[c * sl + x{name}];");
+    }
+    for m in 0..m_count {
+        let w = w_expr(cfg, l_genes, 0, &format!("{}u + c", m * cols));
+        let _ = writeln!(b, "        let wk{m} = {w};");
+        for (_, name) in near {
+            let _ = writeln!(b, "        a{name}_{m} += wk{m} * th{name};");
+        }
+    }
+    let _ = writeln!(b, "    }}");
+    for (_, name) in near {
+        let a: Vec<String> = (0..m_count).map(|m| format!("a{name}_{m}")).collect();
+        let _ = writeln!(b, "    let P{name} = fk({});", a.join(", "));
+    }
+    // Joint m's position at offset o ∈ −2 … 2 from tc.
+    let at = |o: &str, m: usize| {
+        format!(
+            "select(select(select(select(Pm2[{m}], Pm1[{m}], {o} == -1), P[{m}], {o} == 0), \
+             Pp1[{m}], {o} == 1), Pp2[{m}], {o} == 2)"
+        )
+    };
+    for (e, name) in [(-1, "m"), (0, "z"), (1, "p")] {
+        let _ = writeln!(
+            b,
+            "    // τ = tc {e:+}: ṗ(τ) = (p(hi) − p(lo)) · hs; ∂ṗ(τ)/∂p(tc) = cf.
+    let te{name} = i32(tc) + ({e});
+    let tau{name} = u32(clamp(te{name}, 0, i32(T) - 1));
+    let lo{name} = select(tau{name} - 1u, 0u, tau{name} == 0u);
+    let hi{name} = select(tau{name} + 1u, T - 1u, tau{name} == T - 1u);
+    let ol{name} = i32(lo{name}) - i32(tc);
+    let oh{name} = i32(hi{name}) - i32(tc);
+    let hs{name} = FPS / f32(hi{name} - lo{name});
+    let cf{name} = select(0.0, hs{name}, te{name} >= 0 && te{name} < i32(T))
+        * (select(0.0, 1.0, oh{name} == 0) - select(0.0, 1.0, ol{name} == 0));"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "    let u{name}{m} = ({} - {}) * hs{name};
+    var r{name}{m} = vec3<f32>(0.0);",
+                at(&format!("oh{name}"), m),
+                at(&format!("ol{name}"), m)
+            );
+        }
+        let _ = writeln!(
+            b,
+            "    for (var j = 0u; j < N; j++) {{
+        let y = qd[j * sl + tau{name} - params.seg_base].xyz;"
+        );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "        let dv{name}{m} = u{name}{m} - y;
+        let lv{name}{m} = sqrt(dot(dv{name}{m}, dv{name}{m}));
+        r{name}{m} += select(vec3<f32>(0.0), dv{name}{m} * ({wvl} / lv{name}{m}), lv{name}{m} > 0.0);"
+            );
+            if e == 0 {
+                let _ = writeln!(b, "        fv += {wvl} * lv{name}{m};");
+            }
+        }
+        let _ = writeln!(b, "    }}");
+        for m in 0..m_count {
+            let _ = writeln!(b, "    g{m} += r{name}{m} * cf{name};");
+        }
+    }
 }
 
 /// Closest distance of segments p0–p1 and q0–q1 (Ericson §5.1.9), as the cpu kernel computes
