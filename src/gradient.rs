@@ -5,8 +5,9 @@
 //! Contract: `f` equals [`Problem::fitness`] and `g` equals [`Problem::feasibility_of`]'s G
 //! within 1e-12 relative; ∇f and ∇G agree with central finite differences of those functions
 //! (relative 1e-5 in norm away from thresholds, `tests/gradient.rs`). `cpu-ref` is this
-//! function; `gpu` calls it on host threads ([`crate::backend::host_gradients`]); `cpu` has
-//! its own f32 kernel for ∇f and takes ∇G from [`Problem::violation_gradient`].
+//! function ([`crate::backend::host_gradients`]); `cpu` has its own f32 kernels for ∇f and
+//! ∇G, and `gpu` a WGSL kernel for ∇f, taking ∇G from [`Problem::violation_gradient`] on host
+//! threads.
 //!
 //! How: every term is a function of joint positions (D, E, kinematic V, floor, self-collision),
 //! of joint angles (position, velocity and acceleration limits) or of W directly (weighted V).
@@ -22,6 +23,10 @@ use crate::feasibility::{self, Capsules, Segment};
 use crate::fitness::{limit, limit_slope, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 use crate::robot::Pose;
+
+/// Closest distances below this (m) count as zero for the self-collision gradient: their
+/// normal is rounding noise.
+const MIN_NORMAL_M: f64 = 1e-9;
 
 /// f, G and their gradients for one genome.
 #[derive(Debug, Clone, PartialEq)]
@@ -303,6 +308,13 @@ impl Problem {
                                     continue;
                                 }
                                 total += reach - d;
+                                // Legs that intersect (d at rounding level; e.g. the UR5's
+                                // forearm crossing the base axis, both in one vertical plane
+                                // through it, so d stays 0 as they move): a zero norm
+                                // contributes 0 (§13) instead of a normal made of rounding.
+                                if d < MIN_NORMAL_M {
+                                    continue;
+                                }
                                 // ∂(reach − d)/∂cp = −n; the closest points move with the ends.
                                 let n = scale(nrm, -inv_t);
                                 adj.point(t, sj.moved[0], sj.a, scale(n, 1.0 - s));
@@ -356,7 +368,7 @@ impl Problem {
 }
 
 /// Adds the transpose of numpy.gradient (`feasibility::gradient`) applied to `d` into `out`.
-fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f64]) {
+pub(crate) fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f64]) {
     let frames = d.len() / dof.max(1);
     if frames < 2 {
         return;

@@ -165,6 +165,88 @@ fn every_feasibility_kind_matches_finite_differences() {
     assert_eq!(checked, 2 * (4 + 2 * 3));
 }
 
+/// Contract: `cpu`'s own ∇G kernel equals `cpu-ref`'s for every §10 kind alone and together,
+/// at k = 1 and 2, with and without the floor, under EJDM and EJDM-JL (the limit's slope),
+/// on genomes that violate each kind (G within 1e-4 relative, ∇G within 1e-3 in norm where G is
+/// smooth).
+#[test]
+fn the_cpu_violation_gradient_matches_the_reference_for_every_kind() {
+    let opts = FeatureOptions {
+        bias: true,
+        angle_filter: Some(0.1),
+        ..FeatureOptions::default()
+    };
+    let mut checked = 0;
+    for kind in [FitnessKind::Ejdm, FitnessKind::EjdmJl] {
+        let params = FitnessParams {
+            kind,
+            ..FitnessParams::default()
+        };
+        let base = problem("full7", params, opts, 300);
+        for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
+            for k in [1.0, 2.0] {
+                for floor in [Some(0.0), Some(0.3), None] {
+                    if floor != Some(0.0) && !matches!(kinds, "floor" | "all") {
+                        continue;
+                    }
+                    let f = FeasibilityParams {
+                        constraints: Constraints::parse(kinds).unwrap(),
+                        time_scale: k,
+                        floor,
+                    };
+                    let p = base.clone().with_feasibility(f).unwrap();
+                    let count = 8;
+                    let genomes = common::random_genomes(count, p.genes(), 21, -4.0, 4.0);
+                    let what = format!("{kind:?} {kinds} k {k} floor {floor:?}");
+                    let mut want = backend::Gradients::new(count, p.genes());
+                    let mut got = backend::Gradients::new(count, p.genes());
+                    for (backend, out) in [
+                        (BackendKind::CpuRef, &mut want),
+                        (BackendKind::Cpu, &mut got),
+                    ] {
+                        backend::create(backend, &p)
+                            .unwrap()
+                            .0
+                            .gradients(&genomes, true, out)
+                            .unwrap();
+                    }
+                    let tol = common::Tolerance {
+                        rel: 1e-4,
+                        abs: 1e-6,
+                    };
+                    common::assert_close(&got.g, &want.g, tol, &format!("{what} G"));
+                    let l = p.genes();
+                    let mut compared = 0;
+                    for i in 0..count {
+                        let (a, b) = (&got.dg[i * l..(i + 1) * l], &want.dg[i * l..(i + 1) * l]);
+                        // Only where G is smooth: a capsule pair whose closest points switch
+                        // features (or lie on parallel legs) in some frame is a kink, where
+                        // f32 and f64 may take different one-sided values (§13); there the
+                        // reference itself disagrees with central differences.
+                        if want.g[i] > 0.0 {
+                            let w = &genomes[i * l..(i + 1) * l];
+                            let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
+                            let e: Vec<f64> = b.iter().zip(&fd).map(|(x, y)| x - y).collect();
+                            if norm(&e) > 1e-4 * norm(&fd) {
+                                continue;
+                            }
+                            compared += 1;
+                        }
+                        let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+                        let rel = norm(&diff) / norm(b).max(1e-12);
+                        assert!(rel <= 1e-3, "{what}: ∇G of genome {i} off by {rel:e}");
+                    }
+                    if floor.is_some() || kinds != "floor" {
+                        assert!(compared > 0, "{what}: no smooth violated genome");
+                    }
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(checked, 2 * 2 * (4 + 2 * 3));
+}
+
 #[test]
 fn a_seven_dof_arm_matches_finite_differences() {
     let base = problem(
@@ -281,4 +363,31 @@ fn every_backend_returns_the_reference_gradient() {
             }
         }
     }
+}
+
+/// The UR5's upper arm and forearm lie in a vertical plane through the base axis, so when the
+/// forearm crosses that axis the capsule legs intersect (closest distance 0 to rounding) and
+/// stay so as the arm moves: a zero norm contributes 0 to ∇G (§13), and the reference equals
+/// central differences there (here in frames 287 and 296 of genome 11; before the rule the
+/// rounding-noise normal put ∇G off by 51 %).
+#[test]
+fn intersecting_capsule_legs_contribute_no_normal() {
+    let opts = FeatureOptions {
+        bias: true,
+        angle_filter: Some(0.1),
+        ..FeatureOptions::default()
+    };
+    let f = FeasibilityParams {
+        constraints: Constraints::parse("coll").unwrap(),
+        time_scale: 1.0,
+        floor: Some(0.0),
+    };
+    let p = problem("full7", FitnessParams::default(), opts, 300)
+        .with_feasibility(f)
+        .unwrap();
+    let l = p.genes();
+    let genomes = common::random_genomes(24, l, 21, -4.0, 4.0);
+    let w = &genomes[11 * l..12 * l];
+    assert!(p.feasibility_of(w).g > 0.0);
+    check(&p, w, "intersecting legs");
 }

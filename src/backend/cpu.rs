@@ -11,6 +11,9 @@
 //! self-collision terms in f32 lanes with the same forward kinematics as the fitness
 //! ([`block_fk`]), a branch-free closest-points computation, and pairs whose bounding spheres
 //! are apart in a whole block skipped (exactly: they cannot touch).
+//!
+//! The exact gradient (§13): ∇f by [`genome_gradient`] (both velocity variants), ∇G by
+//! [`genome_violation_gradient`], the adjoints of [`crate::gradient`] in the same layout.
 
 // The kernels index several fixed-size lanes in lockstep (`a[f]`, `b[f]`, `c[f]`); that is the
 // form LLVM vectorises and the clearest way to read them.
@@ -69,8 +72,6 @@ struct Data {
 pub struct Cpu {
     data: Data,
     threads: usize,
-    /// The problem itself, for the exact gradient (§13, f64 on the host threads for now).
-    problem: Problem,
 }
 
 impl Cpu {
@@ -163,7 +164,6 @@ impl Cpu {
                 ddtheta,
             },
             threads: rayon::current_num_threads(),
-            problem: problem.clone(),
         })
     }
 }
@@ -187,7 +187,8 @@ impl Evaluator for Cpu {
         Ok(())
     }
 
-    /// ∇f by [`genome_gradient`] (both velocity variants), ∇G by the f64 definition.
+    /// ∇f by [`genome_gradient`] (both velocity variants), ∇G by
+    /// [`genome_violation_gradient`].
     fn gradients(
         &mut self,
         genomes: &[f64],
@@ -198,7 +199,6 @@ impl Evaluator for Cpu {
         let genes = d.dof * d.cols;
         check_shapes(genes, genomes, &out.f)?;
         let super::Gradients { f, g, df, dg } = out;
-        let problem = &self.problem;
         f.par_iter_mut()
             .zip(g.par_iter_mut())
             .zip(df.par_chunks_mut(genes).zip(dg.par_chunks_mut(genes)))
@@ -207,9 +207,7 @@ impl Evaluator for Cpu {
                 let v = genome_gradient(d, w, df);
                 *f = if v.is_finite() { v } else { f64::INFINITY };
                 if with_g {
-                    let (gv, grad) = problem.violation_gradient(w);
-                    *g = gv;
-                    dg.copy_from_slice(&grad);
+                    *g = genome_violation_gradient(d, w, dg);
                 } else {
                     *g = 0.0;
                     dg.fill(0.0);
@@ -898,36 +896,11 @@ unsafe fn violation_avx2(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>)
 
 #[inline(always)]
 fn violation_generic(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
-    let (t_count, dof, cols) = (d.frames, d.dof, d.cols);
+    let (t_count, dof) = (d.frames, d.dof);
     scratch.resize(3 * dof * t_count, 0.0);
     let (ang, rest) = scratch.split_at_mut(dof * t_count);
     let (vel, acc) = rest.split_at_mut(dof * t_count);
-    ang.fill(0.0);
-    // θ̂ = Wθ by spans of frames, so each span of θ stays in cache over all joints.
-    const SPAN: usize = 512;
-    for t0 in (0..t_count).step_by(SPAN) {
-        let t1 = (t0 + SPAN).min(t_count);
-        for m in 0..dof {
-            let row = &mut ang[m * t_count + t0..m * t_count + t1];
-            for c in 0..cols {
-                let wmc = w[m * cols + c];
-                let th = &fz.theta[c * t_count + t0..c * t_count + t1];
-                for (a, th) in row.iter_mut().zip(th) {
-                    *a = wmc.mul_add(*th, *a);
-                }
-            }
-        }
-    }
-    for m in 0..dof {
-        let row = &mut ang[m * t_count..(m + 1) * t_count];
-        if d.kind.limited() {
-            let (lo, hi) = fz.jl[m];
-            let gamma = d.gamma as f64;
-            for a in row.iter_mut() {
-                *a = crate::fitness::limit(*a, lo, hi, gamma, d.jl_mode);
-            }
-        }
-    }
+    joint_angles(d, fz, w, ang, None);
     let [pos_on, vel_on, acc_on, floor_on, coll_on] = fz.mask;
     let mut total = 0.0;
     for m in 0..dof {
@@ -957,6 +930,309 @@ fn violation_generic(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> 
         total += capsule_violations(d, ang, floor, coll_on);
     }
     total / t_count as f64
+}
+
+/// θ̂ = limit(Wθ) of every frame in f64, `ang[m * frames + t]`, and with `slope` the limit's
+/// slope (1, γ or 0).
+fn joint_angles(d: &Data, fz: &Feas, w: &[f64], ang: &mut [f64], slope: Option<&mut [f64]>) {
+    let (t_count, dof, cols) = (d.frames, d.dof, d.cols);
+    ang.fill(0.0);
+    // θ̂ = Wθ by spans of frames, so each span of θ stays in cache over all joints.
+    const SPAN: usize = 512;
+    for t0 in (0..t_count).step_by(SPAN) {
+        let t1 = (t0 + SPAN).min(t_count);
+        for m in 0..dof {
+            let row = &mut ang[m * t_count + t0..m * t_count + t1];
+            for c in 0..cols {
+                let wmc = w[m * cols + c];
+                let th = &fz.theta[c * t_count + t0..c * t_count + t1];
+                for (a, th) in row.iter_mut().zip(th) {
+                    *a = wmc.mul_add(*th, *a);
+                }
+            }
+        }
+    }
+    let mut slope = slope;
+    if let Some(s) = slope.as_deref_mut() {
+        s.fill(1.0);
+    }
+    if d.kind.limited() {
+        let gamma = d.gamma as f64;
+        for m in 0..dof {
+            let (lo, hi) = fz.jl[m];
+            let row = &mut ang[m * t_count..(m + 1) * t_count];
+            if let Some(s) = slope.as_deref_mut() {
+                for (a, s) in row.iter().zip(&mut s[m * t_count..(m + 1) * t_count]) {
+                    *s = crate::fitness::limit_slope(*a, lo, hi, gamma, d.jl_mode);
+                }
+            }
+            for a in row.iter_mut() {
+                *a = crate::fitness::limit(*a, lo, hi, gamma, d.jl_mode);
+            }
+        }
+    }
+}
+
+/// G and ∇G of genome `w` (§10, §13) into `dg`: the position, velocity and acceleration terms
+/// in f64 over whole joint series (their adjoints through numpy.gradient's transpose), the
+/// floor and self-collision terms in f32 lanes of [`BLOCK`] frames with the kernel's forward
+/// kinematics and closest points, their adjoints on the capsule ends summed as forces and
+/// moments from the tip (as [`crate::gradient`]), then ∂G/∂W_jc = Σ_t ∂G/∂θ̂_j(t) slope θ_c(t).
+fn genome_violation_gradient(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { violation_gradient_avx512(d, w, dg) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: as above.
+            return unsafe { violation_gradient_avx2(d, w, dg) };
+        }
+    }
+    violation_gradient_generic(d, w, dg)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn violation_gradient_avx512(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
+    violation_gradient_generic(d, w, dg)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn violation_gradient_avx2(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
+    violation_gradient_generic(d, w, dg)
+}
+
+#[inline(always)]
+fn violation_gradient_generic(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
+    let fz = &d.feas;
+    let (t_count, dof, cols) = (d.frames, d.dof, d.cols);
+    let inv_t = 1.0 / t_count as f64;
+    let mut ang = vec![0.0; dof * t_count];
+    let mut slope = vec![1.0; dof * t_count];
+    joint_angles(d, fz, w, &mut ang, Some(&mut slope));
+    // ∂G/∂θ̂ per joint and frame from the joint-space terms.
+    let mut adj = vec![0.0; dof * t_count];
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fz.mask;
+    let mut total = 0.0;
+    let mut vel = vec![0.0; t_count];
+    let mut acc = vec![0.0; t_count];
+    let mut dvel = vec![0.0; t_count];
+    let mut dacc = vec![0.0; t_count];
+    for m in 0..dof {
+        let row = &ang[m * t_count..(m + 1) * t_count];
+        let a_row = &mut adj[m * t_count..(m + 1) * t_count];
+        let (lo, hi, vmax, amax) = fz.limits[m];
+        if pos_on {
+            for (&a, g) in row.iter().zip(a_row.iter_mut()) {
+                total += (a - hi).max(0.0) + (lo - a).max(0.0);
+                if a > hi {
+                    *g += inv_t;
+                } else if a < lo {
+                    *g -= inv_t;
+                }
+            }
+        }
+        let amax = amax.filter(|_| acc_on);
+        if vel_on || amax.is_some() {
+            gradient_1d(row, fz.delta, &mut vel);
+            dvel.fill(0.0);
+            if vel_on {
+                for (&v, g) in vel.iter().zip(dvel.iter_mut()) {
+                    let excess = v.abs() - vmax;
+                    if excess > 0.0 {
+                        total += excess / vmax;
+                        *g = v.signum() / vmax * inv_t;
+                    }
+                }
+            }
+            if let Some(amax) = amax {
+                gradient_1d(&vel, fz.delta, &mut acc);
+                dacc.fill(0.0);
+                for (&a, g) in acc.iter().zip(dacc.iter_mut()) {
+                    let excess = a.abs() - amax;
+                    if excess > 0.0 {
+                        total += excess / amax;
+                        *g = a.signum() / amax * inv_t;
+                    }
+                }
+                crate::gradient::gradient_transpose(&dacc, 1, fz.delta, &mut dvel);
+            }
+            crate::gradient::gradient_transpose(&dvel, 1, fz.delta, a_row);
+        }
+    }
+    let floor = fz.floor.filter(|_| floor_on);
+    let collide = coll_on && !fz.pairs.is_empty();
+    let mut capsules = 0.0f64;
+    if floor.is_some() || collide {
+        // Per block: the capsule ends' adjoints, then forces and moments from the tip.
+        let mut lanes: Vec<Lane> = vec![[0.0; BLOCK]; dof];
+        let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+        let mut axes: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
+        let mut ends: Vec<Ends> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
+        let mut gends: Vec<Ends> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
+        let adj_t = inv_t as f32;
+        for b in (0..t_count).step_by(BLOCK) {
+            let valid = (t_count - b).min(BLOCK);
+            let mut live: Lane = [0.0; BLOCK];
+            live[..valid].fill(adj_t);
+            for (m, l) in lanes.iter_mut().enumerate() {
+                for f in 0..BLOCK {
+                    l[f] = ang[m * t_count + (b + f).min(t_count - 1)] as f32;
+                }
+            }
+            block_fk(d, &lanes, &mut pos, Some(&mut axes));
+            let mut value: Lane = [0.0; BLOCK];
+            block_capsules(d, &pos, &axes, floor, collide, &mut ends, &mut value);
+            capsules += value[..valid].iter().map(|&x| x as f64).sum::<f64>();
+            for g in gends.iter_mut() {
+                *g = [[[[0.0; BLOCK]; 3]; 2]; 2];
+            }
+            capsule_adjoints(d, &ends, floor, collide, &live, &mut gends);
+            // Link i's origin and corner move with joints < i, its end with joints ≤ i:
+            // forces and moments at "moved by the first k joints", k = i (start) and i + 1.
+            let mut force = [[0.0f32; BLOCK]; 3];
+            let mut moment = [[0.0f32; BLOCK]; 3];
+            let add =
+                |force: &mut [Lane; 3], moment: &mut [Lane; 3], x: &[Lane; 3], g: &[Lane; 3]| {
+                    for f in 0..BLOCK {
+                        let (gx, gy, gz) = (g[0][f], g[1][f], g[2][f]);
+                        let (px, py, pz) = (x[0][f], x[1][f], x[2][f]);
+                        force[0][f] += gx;
+                        force[1][f] += gy;
+                        force[2][f] += gz;
+                        moment[0][f] += py * gz - pz * gy;
+                        moment[1][f] += pz * gx - px * gz;
+                        moment[2][f] += px * gy - py * gx;
+                    }
+                };
+            for j in (0..dof).rev() {
+                // Points moved by the first j + 1 joints: link j's end, link j + 1's start
+                // and corner.
+                add(&mut force, &mut moment, &ends[j][1][1], &gends[j][1][1]);
+                if j + 1 < dof {
+                    for (leg, end) in [(0, 0), (0, 1), (1, 0)] {
+                        add(
+                            &mut force,
+                            &mut moment,
+                            &ends[j + 1][leg][end],
+                            &gends[j + 1][leg][end],
+                        );
+                    }
+                }
+                let first = &d.first;
+                let prismatic = d.prismatic[j];
+                for f in 0..valid {
+                    let (ox, oy, oz, zx, zy, zz) = if j == 0 {
+                        (first[3], first[7], first[11], first[2], first[6], first[10])
+                    } else {
+                        let k = (j - 1) * 3;
+                        (
+                            pos[k][f],
+                            pos[k + 1][f],
+                            pos[k + 2][f],
+                            axes[k][f],
+                            axes[k + 1][f],
+                            axes[k + 2][f],
+                        )
+                    };
+                    let (fx, fy, fz_) = (force[0][f], force[1][f], force[2][f]);
+                    let (lx, ly, lz) = if prismatic {
+                        (fx, fy, fz_)
+                    } else {
+                        (
+                            moment[0][f] - (oy * fz_ - oz * fy),
+                            moment[1][f] - (oz * fx - ox * fz_),
+                            moment[2][f] - (ox * fy - oy * fx),
+                        )
+                    };
+                    adj[j * t_count + b + f] += (zx * lx + zy * ly + zz * lz) as f64;
+                }
+            }
+        }
+    }
+    // ∂G/∂W_jc = Σ_t ∂G/∂θ̂_j(t) · slope · θ_c(t).
+    dg.fill(0.0);
+    for j in 0..dof {
+        let a = &adj[j * t_count..(j + 1) * t_count];
+        let s = &slope[j * t_count..(j + 1) * t_count];
+        for c in 0..cols {
+            let th = &fz.theta[c * t_count..(c + 1) * t_count];
+            dg[j * cols + c] = a.iter().zip(s).zip(th).map(|((a, s), th)| a * s * th).sum();
+        }
+    }
+    let g = (total + capsules) * inv_t;
+    if g.is_finite() {
+        g
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The adjoints of the floor and self-collision terms (each × `live`: 1/T, 0 past the motion)
+/// on the capsule ends `ends` into `gends`: the floor's lowest end of a leg gets −z, a pair's
+/// closest points −n (1 − s), −n s on one segment and n (1 − t), n t on the other (n the unit
+/// vector between them), as [`crate::gradient`].
+#[inline(always)]
+fn capsule_adjoints(
+    d: &Data,
+    ends: &[Ends],
+    floor: Option<f32>,
+    collide: bool,
+    live: &Lane,
+    gends: &mut [Ends],
+) {
+    let fz = &d.feas;
+    if let Some(zf) = floor {
+        for i in 1..d.dof {
+            let r = fz.radius[i];
+            for leg in 0..2 {
+                if !fz.legs[i][leg] {
+                    continue;
+                }
+                for f in 0..BLOCK {
+                    let (a, e) = (ends[i][leg][0][2][f], ends[i][leg][1][2][f]);
+                    if zf + r - a.min(e) > 0.0 {
+                        let end = if a <= e { 0 } else { 1 };
+                        gends[i][leg][end][2][f] -= live[f];
+                    }
+                }
+            }
+        }
+    }
+    if collide {
+        for &(j, k) in &fz.pairs {
+            let reach = fz.radius[j] + fz.radius[k];
+            for lj in 0..2 {
+                for lk in 0..2 {
+                    if !(fz.legs[j][lj] && fz.legs[k][lk])
+                        || !near(&ends[j][lj], &ends[k][lk], reach)
+                    {
+                        continue;
+                    }
+                    for f in 0..BLOCK {
+                        let (sv, tv, v, dist) = closest_of(&ends[j][lj], &ends[k][lk], f);
+                        // Intersecting legs: a zero norm contributes 0 (f32 rounding
+                        // makes distances below 10 µm noise; `gradient.rs` uses 1e-9 m).
+                        if reach - dist <= 0.0 || dist < 1e-5 {
+                            continue;
+                        }
+                        let scale = -live[f] / dist;
+                        for c in 0..3 {
+                            let n = v[c] * scale;
+                            gends[j][lj][0][c][f] += n * (1.0 - sv);
+                            gends[j][lj][1][c][f] += n * sv;
+                            gends[k][lk][0][c][f] -= n * (1.0 - tv);
+                            gends[k][lk][1][c][f] -= n * tv;
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Segment ends of one link: [leg (d, a)][start, end] as 3 lanes.
@@ -1054,6 +1330,19 @@ fn block_capsules(
 /// their bounding spheres are farther apart than `reach` in every frame of the block.
 #[inline(always)]
 fn segment_pair(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32, acc: &mut Lane) {
+    if !near(s, u, reach) {
+        return;
+    }
+    for f in 0..BLOCK {
+        let (_, _, v, _) = closest_of(s, u, f);
+        acc[f] += (reach - (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).max(0.0);
+    }
+}
+
+/// Whether segments s and u may come within `reach` in some frame of the block: their
+/// bounding spheres are not apart by more than it in every frame.
+#[inline(always)]
+fn near(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32) -> bool {
     let mut near = false;
     for f in 0..BLOCK {
         let mut gap = 0.0f32;
@@ -1068,43 +1357,45 @@ fn segment_pair(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], reach: f32, acc: &mut La
         let bound = 0.5 * (ls.sqrt() + lu.sqrt()) + reach;
         near |= gap <= bound * bound * 1.0001;
     }
-    if !near {
-        return;
-    }
-    for f in 0..BLOCK {
-        let p0 = [s[0][0][f], s[0][1][f], s[0][2][f]];
-        let q0 = [u[0][0][f], u[0][1][f], u[0][2][f]];
-        let d1 = [s[1][0][f] - p0[0], s[1][1][f] - p0[1], s[1][2][f] - p0[2]];
-        let d2 = [u[1][0][f] - q0[0], u[1][1][f] - q0[1], u[1][2][f] - q0[2]];
-        let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
-        let dot = |x: [f32; 3], y: [f32; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
-        let (a, e, b) = (dot(d1, d1), dot(d2, d2), dot(d1, d2));
-        let (c, g) = (dot(d1, r), dot(d2, r));
-        let denom = a * e - b * b;
-        // Parallel within f32 precision: s = 0 and t follows (Ericson §5.1.9).
-        let s0 = if denom > 1e-6 * a * e {
-            ((b * g - c * e) / denom).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let t0 = (b * s0 + g) / e;
-        let s_lo = (-c / a).clamp(0.0, 1.0);
-        let s_hi = ((b - c) / a).clamp(0.0, 1.0);
-        let sv = if t0 < 0.0 {
-            s_lo
-        } else if t0 > 1.0 {
-            s_hi
-        } else {
-            s0
-        };
-        let tv = t0.clamp(0.0, 1.0);
-        let v = [
-            r[0] + d1[0] * sv - d2[0] * tv,
-            r[1] + d1[1] * sv - d2[1] * tv,
-            r[2] + d1[2] * sv - d2[2] * tv,
-        ];
-        acc[f] += (reach - dot(v, v).sqrt()).max(0.0);
-    }
+    near
+}
+
+/// Frame f's closest points of segments s and u (Ericson §5.1.9, branch-free): (s, t,
+/// v = (s₀ + s d₁) − (u₀ + t d₂), |v|).
+#[inline(always)]
+fn closest_of(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], f: usize) -> (f32, f32, [f32; 3], f32) {
+    let p0 = [s[0][0][f], s[0][1][f], s[0][2][f]];
+    let q0 = [u[0][0][f], u[0][1][f], u[0][2][f]];
+    let d1 = [s[1][0][f] - p0[0], s[1][1][f] - p0[1], s[1][2][f] - p0[2]];
+    let d2 = [u[1][0][f] - q0[0], u[1][1][f] - q0[1], u[1][2][f] - q0[2]];
+    let r = [p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]];
+    let dot = |x: [f32; 3], y: [f32; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    let (a, e, b) = (dot(d1, d1), dot(d2, d2), dot(d1, d2));
+    let (c, g) = (dot(d1, r), dot(d2, r));
+    let denom = a * e - b * b;
+    // Parallel within f32 precision: s = 0 and t follows (Ericson §5.1.9).
+    let s0 = if denom > 1e-6 * a * e {
+        ((b * g - c * e) / denom).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let t0 = (b * s0 + g) / e;
+    let s_lo = (-c / a).clamp(0.0, 1.0);
+    let s_hi = ((b - c) / a).clamp(0.0, 1.0);
+    let sv = if t0 < 0.0 {
+        s_lo
+    } else if t0 > 1.0 {
+        s_hi
+    } else {
+        s0
+    };
+    let tv = t0.clamp(0.0, 1.0);
+    let v = [
+        r[0] + d1[0] * sv - d2[0] * tv,
+        r[1] + d1[1] * sv - d2[1] * tv,
+        r[2] + d1[2] * sv - d2[2] * tv,
+    ];
+    (sv, tv, v, dot(v, v).sqrt())
 }
 
 /// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness and both velocity
