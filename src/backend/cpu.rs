@@ -1208,8 +1208,9 @@ fn capsule_adjoints(
             let reach = fz.radius[j] + fz.radius[k];
             for lj in 0..2 {
                 for lk in 0..2 {
-                    if !(fz.legs[j][lj] && fz.legs[k][lk])
-                        || !near(&ends[j][lj], &ends[k][lk], reach)
+                    if !(fz.legs[j][lj]
+                        && fz.legs[k][lk]
+                        && near(&ends[j][lj], &ends[k][lk], reach))
                     {
                         continue;
                     }
