@@ -183,17 +183,22 @@ fn starts_alternate_narrow_and_wide() {
         let r = radius(k);
         assert!(r > cfg.spread && r <= cfg.wide, "start {k}: {r}");
     }
-    // wide = 0: every start narrow.
-    let narrow = LbfgsConfig { wide: 0.0, ..cfg };
-    let mut opt = Lbfgs::new(narrow.clone(), genes, 7, Ranking::Fitness, &centre);
-    let req = opt.ask().unwrap();
-    for k in 1..5 {
-        let r = req.genomes[k * genes..(k + 1) * genes]
-            .iter()
-            .zip(&centre)
-            .map(|(x, c)| (x - c).abs())
-            .fold(0.0, f64::max);
-        assert!(r <= narrow.spread, "start {k}: {r}");
+    // wide = 0, or ranked by feasibility: every start narrow.
+    let narrow = LbfgsConfig {
+        wide: 0.0,
+        ..cfg.clone()
+    };
+    for (c, ranking) in [(narrow, Ranking::Fitness), (cfg, Ranking::Strict)] {
+        let mut opt = Lbfgs::new(c.clone(), genes, 7, ranking, &centre);
+        let req = opt.ask().unwrap();
+        for k in 1..5 {
+            let r = req.genomes[k * genes..(k + 1) * genes]
+                .iter()
+                .zip(&centre)
+                .map(|(x, c)| (x - c).abs())
+                .fold(0.0, f64::max);
+            assert!(r <= c.spread, "{ranking:?} start {k}: {r}");
+        }
     }
 }
 

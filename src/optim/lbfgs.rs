@@ -20,7 +20,9 @@
 //!
 //! Starts: start 0 at the centre (x₀ = 0, the bias genes at the home pose, §10); starts 1, 3,
 //! … at centre + uniform [−`spread`, `spread`] per gene (2, §13), and starts 2, 4, … *wide*,
-//! at centre + uniform [−`wide`, `wide`] (50). All run in lockstep, one trial point each per
+//! at centre + uniform [−`wide`, `wide`] (50; with `--feasibility off` only: under `strict`
+//! or a penalty such genomes violate every limit and only cost budget, so every start is
+//! narrow there). All run in lockstep, one trial point each per
 //! batch. A start that has converged while budget is left begins again from the next genome of
 //! the same alternation (64 of each kind drawn up front), so the whole budget goes into
 //! exploring more basins. Why wide starts: on the small multimodal problems (arm2, arm3 with
@@ -67,8 +69,9 @@ pub struct LbfgsConfig {
     /// Half-width of the uniform spread of the narrow starts (1, 3, …), per gene.
     pub spread: f64,
     /// Half-width of the wide starts: starts 2, 4, … and every other restart are uniform in
-    /// ±`wide` around the centre instead (0: every start narrow). On arm2/arm3 EJDM the best
-    /// basins lie at |W| of tens to hundreds, which no start within ±`spread` reaches.
+    /// ±`wide` around the centre instead (0: every start narrow), when ranked by f alone
+    /// (`--feasibility off`). On arm2/arm3 EJDM the best basins lie at |W| of tens to hundreds,
+    /// which no start within ±`spread` reaches.
     pub wide: f64,
     /// Uniform genomes (±`spread`) evaluated first (f, and G when ranked by it; no
     /// gradients): the narrow starts begin at the best of them by the §10 order instead of at
@@ -332,7 +335,10 @@ impl Lbfgs {
             screening = Some(g);
         }
         // The wide genomes, interleaved with the screened (or random) ones when those are known.
-        let wide: Vec<Vec<f64>> = if cfg.wide > 0.0 && cfg.starts > 1 {
+        // Wide starts only when ranked by f alone: |W| of tens violates every limit, so under
+        // `strict` or a penalty they only cost budget (and wall time: their capsules all touch).
+        let wide_on = cfg.wide > 0.0 && ranking == Ranking::Fitness;
+        let wide: Vec<Vec<f64>> = if wide_on && cfg.starts > 1 {
             (0..RESERVE).map(|_| draw(&mut rng, cfg.wide)).collect()
         } else {
             Vec::new()
