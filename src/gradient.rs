@@ -6,8 +6,8 @@
 //! within 1e-12 relative; ∇f and ∇G agree with central finite differences of those functions
 //! (relative 1e-5 in norm away from thresholds, `tests/gradient.rs`). `cpu-ref` is this
 //! function ([`crate::backend::host_gradients`]); `cpu` has its own f32 kernels for ∇f and
-//! ∇G, and `gpu` a WGSL kernel for ∇f, taking ∇G from [`Problem::violation_gradient`] on host
-//! threads.
+//! ∇G and `gpu` generated WGSL ones; `gpu` takes ∇G from [`Problem::violation_gradient`] on
+//! host threads under EJDM-JL limits (θ̂ not linear in θ), as it does G.
 //!
 //! How: every term is a function of joint positions (D, E, kinematic V, floor, self-collision),
 //! of joint angles (position, velocity and acceleration limits) or of W directly (weighted V).

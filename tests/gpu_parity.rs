@@ -411,3 +411,50 @@ fn gpu_gradient_matches_reference() {
         }
     }
 }
+
+/// The violations' gradient kernel (§13) gives the same G and ∇G when the motion is split into
+/// segments, the population into batches and the dispatch into pieces as in one piece (the
+/// same f32 per-frame work, summed in another order), with every §10 kind counting.
+#[test]
+fn gpu_violation_gradient_is_the_same_when_split() {
+    use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
+    let base = problem(
+        CMU,
+        "full7",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    let pr = base
+        .with_feasibility(FeasibilityParams {
+            constraints: Constraints::parse("all").unwrap(),
+            time_scale: 1.0,
+            floor: Some(0.0),
+        })
+        .unwrap();
+    let (count, l) = (9, pr.genes());
+    let genomes = random_genomes(count, l, 5, -3.0, 3.0);
+    let split = GpuOptions {
+        workgroup_frames: 32,
+        max_workgroups_per_dimension: Some(3),
+        max_binding_bytes: Some(16 * 1024),
+        ..Default::default()
+    };
+    let mut one = Gradients::new(count, l);
+    Gpu::with_device(&pr, device(), GpuOptions::default())
+        .unwrap()
+        .gradients(&genomes, true, &mut one)
+        .unwrap();
+    let mut parts = Gradients::new(count, l);
+    let mut gpu = Gpu::with_device(&pr, device(), split).unwrap();
+    assert!(gpu.segments() > 1);
+    gpu.gradients(&genomes, true, &mut parts).unwrap();
+    assert!(one.g.iter().all(|&g| g > 0.0), "{:?}", one.g);
+    common::assert_close(&parts.g, &one.g, Tolerance::rel(1e-5), "G");
+    for i in 0..count {
+        let (a, b) = (&parts.dg[i * l..(i + 1) * l], &one.dg[i * l..(i + 1) * l]);
+        let diff: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+        let scale: f64 = b.iter().map(|y| y * y).sum();
+        let rel = (diff / scale.max(1e-24)).sqrt();
+        assert!(rel <= 1e-4, "∇G of genome {i} off by {rel:e}");
+    }
+}

@@ -165,12 +165,13 @@ fn every_feasibility_kind_matches_finite_differences() {
     assert_eq!(checked, 2 * (4 + 2 * 3));
 }
 
-/// Contract: `cpu`'s own ∇G kernel equals `cpu-ref`'s for every §10 kind alone and together,
+/// Contract: `cpu`'s and `gpu`'s own ∇G kernels equal `cpu-ref`'s for every §10 kind alone and
+/// together (`gpu` under EJDM-JL: the f64 definition),
 /// at k = 1 and 2, with and without the floor, under EJDM and EJDM-JL (the limit's slope),
 /// on genomes that violate each kind (G within 1e-4 relative, ∇G within 1e-3 in norm where G is
 /// smooth).
 #[test]
-fn the_cpu_violation_gradient_matches_the_reference_for_every_kind() {
+fn the_violation_gradient_kernels_match_the_reference_for_every_kind() {
     let opts = FeatureOptions {
         bias: true,
         angle_filter: Some(0.1),
@@ -199,45 +200,52 @@ fn the_cpu_violation_gradient_matches_the_reference_for_every_kind() {
                     let genomes = common::random_genomes(count, p.genes(), 21, -4.0, 4.0);
                     let what = format!("{kind:?} {kinds} k {k} floor {floor:?}");
                     let mut want = backend::Gradients::new(count, p.genes());
-                    let mut got = backend::Gradients::new(count, p.genes());
-                    for (backend, out) in [
-                        (BackendKind::CpuRef, &mut want),
-                        (BackendKind::Cpu, &mut got),
-                    ] {
+                    backend::create(BackendKind::CpuRef, &p)
+                        .unwrap()
+                        .0
+                        .gradients(&genomes, true, &mut want)
+                        .unwrap();
+                    let l = p.genes();
+                    // Only where G is smooth: a capsule pair whose closest points switch
+                    // features (or lie on parallel legs) in some frame is a kink, where f32 and
+                    // f64 may take different one-sided values (§13); there the reference itself
+                    // disagrees with central differences.
+                    let smooth: Vec<bool> = (0..count)
+                        .map(|i| {
+                            if want.g[i] == 0.0 {
+                                return true;
+                            }
+                            let w = &genomes[i * l..(i + 1) * l];
+                            let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
+                            let b = &want.dg[i * l..(i + 1) * l];
+                            let e: Vec<f64> = b.iter().zip(&fd).map(|(x, y)| x - y).collect();
+                            norm(&e) <= 1e-4 * norm(&fd)
+                        })
+                        .collect();
+                    if floor.is_some() || kinds != "floor" {
+                        let compared = (0..count).filter(|&i| smooth[i] && want.g[i] > 0.0);
+                        assert!(compared.count() > 0, "{what}: no smooth violated genome");
+                    }
+                    for backend in [BackendKind::Cpu, BackendKind::Gpu] {
+                        let mut got = backend::Gradients::new(count, p.genes());
                         backend::create(backend, &p)
                             .unwrap()
                             .0
-                            .gradients(&genomes, true, out)
+                            .gradients(&genomes, true, &mut got)
                             .unwrap();
-                    }
-                    let tol = common::Tolerance {
-                        rel: 1e-4,
-                        abs: 1e-6,
-                    };
-                    common::assert_close(&got.g, &want.g, tol, &format!("{what} G"));
-                    let l = p.genes();
-                    let mut compared = 0;
-                    for i in 0..count {
-                        let (a, b) = (&got.dg[i * l..(i + 1) * l], &want.dg[i * l..(i + 1) * l]);
-                        // Only where G is smooth: a capsule pair whose closest points switch
-                        // features (or lie on parallel legs) in some frame is a kink, where
-                        // f32 and f64 may take different one-sided values (§13); there the
-                        // reference itself disagrees with central differences.
-                        if want.g[i] > 0.0 {
-                            let w = &genomes[i * l..(i + 1) * l];
-                            let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
-                            let e: Vec<f64> = b.iter().zip(&fd).map(|(x, y)| x - y).collect();
-                            if norm(&e) > 1e-4 * norm(&fd) {
-                                continue;
-                            }
-                            compared += 1;
+                        let what = format!("{what} {backend:?}");
+                        let tol = common::Tolerance {
+                            rel: 1e-4,
+                            abs: 1e-6,
+                        };
+                        common::assert_close(&got.g, &want.g, tol, &format!("{what} G"));
+                        for i in (0..count).filter(|&i| smooth[i]) {
+                            let (a, b) =
+                                (&got.dg[i * l..(i + 1) * l], &want.dg[i * l..(i + 1) * l]);
+                            let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+                            let rel = norm(&diff) / norm(b).max(1e-12);
+                            assert!(rel <= 1e-3, "{what}: ∇G of genome {i} off by {rel:e}");
                         }
-                        let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-                        let rel = norm(&diff) / norm(b).max(1e-12);
-                        assert!(rel <= 1e-3, "{what}: ∇G of genome {i} off by {rel:e}");
-                    }
-                    if floor.is_some() || kinds != "floor" {
-                        assert!(compared > 0, "{what}: no smooth violated genome");
                     }
                     checked += 1;
                 }

@@ -1,13 +1,14 @@
 //! Every WGSL shader parses and validates with naga (all validation flags, no optional
 //! capabilities), without a device: `reduce.wgsl` as it is, and the `frames.wgsl` template
 //! as generated for every fitness function, velocity variant, angle mode, joint-limit mode,
-//! K, W placement and joint count, and as the §10 violations kernel for every constraint kind,
-//! with and without the floor. Each uniform struct's WGSL size equals its `#[repr(C)]`
+//! K, W placement and joint count, as the §13 gradient kernel, and as the §10 violations
+//! kernel and its gradient for every constraint kind, with and without the floor. Each uniform struct's WGSL size equals its `#[repr(C)]`
 //! bytemuck mirror's, and every file in `shaders/` is covered here.
 
 use mocap_retarget::backend::gpu::shader::{
-    frames_kernel, gradient_kernel, gradient_workgroup_bytes, violations_kernel, FrameParams,
-    KernelConfig, ReduceParams, FRAMES_TEMPLATE, REDUCE_WGSL,
+    frames_kernel, gradient_kernel, gradient_workgroup_bytes, violation_gradient_kernel,
+    violation_gradient_workgroup_bytes, violations_kernel, FrameParams, KernelConfig, ReduceParams,
+    FRAMES_TEMPLATE, REDUCE_WGSL,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -184,11 +185,36 @@ fn generated_violations_kernels_are_valid() {
                         );
                         count += 1;
                     }
+                    // Its gradient (§13): K = 1, W in workgroup memory or not.
+                    for w_in_workgroup in [true, false] {
+                        let cfg = KernelConfig {
+                            workgroup_frames: 64,
+                            individuals: 1,
+                            w_in_workgroup,
+                        };
+                        let src = violation_gradient_kernel(&pr, &cfg);
+                        let what = format!("∇G {} {kinds} {floor:?} {mode:?} {cfg:?}", robot.name);
+                        assert!(
+                            !src.lines().any(|l| l.trim().starts_with("//#")),
+                            "{what}: placeholder left"
+                        );
+                        let module = validate(&src, &what);
+                        assert_eq!(
+                            struct_size(&module, "Params"),
+                            std::mem::size_of::<FrameParams>(),
+                            "{what}"
+                        );
+                        assert!(
+                            violation_gradient_workgroup_bytes(&pr, &cfg) <= 16 * 1024,
+                            "{what}"
+                        );
+                        count += 1;
+                    }
                 }
             }
         }
     }
-    assert_eq!(count, 2 * 2 * 6 * 2 * 2);
+    assert_eq!(count, 2 * 2 * 6 * 2 * (2 + 2));
 }
 
 /// The §13 gradient kernel for every fitness, both velocity variants, both JL modes, z/xyz

@@ -122,6 +122,8 @@ enum KernelKind {
     Violations,
     /// f and ∇f (`shader::gradient_kernel`): 1 + L partial rows per individual.
     Gradient,
+    /// G and ∇G (`shader::violation_gradient_kernel`): 1 + L rows, θ̂ linear in θ.
+    ViolationGradient,
 }
 
 /// The GPU evaluator.
@@ -135,6 +137,8 @@ pub struct Gpu {
     violation_kernel: Option<Box<Gpu>>,
     /// The gradient kernel's evaluator, built at the first [`Evaluator::gradients`].
     gradient_kernel: Option<Box<Gpu>>,
+    /// The violations' gradient kernel's evaluator, built at the first gradient with G.
+    violation_gradient_kernel: Option<Box<Gpu>>,
     options: GpuOptions,
     dev: GpuDevice,
     cfg: KernelConfig,
@@ -191,7 +195,7 @@ impl Gpu {
         {
             wg /= 2;
         }
-        let gradient = kind == KernelKind::Gradient;
+        let gradient = matches!(kind, KernelKind::Gradient | KernelKind::ViolationGradient);
         if gradient {
             // One individual per invocation and its per-frame adjoints in workgroup memory.
             wg = wg.min(64);
@@ -207,7 +211,9 @@ impl Gpu {
         };
         let wg_limit = limits.max_compute_workgroup_storage_size as u64;
         let bytes = |cfg: &KernelConfig| {
-            if gradient {
+            if kind == KernelKind::ViolationGradient {
+                shader::violation_gradient_workgroup_bytes(problem, cfg)
+            } else if gradient {
                 shader::gradient_workgroup_bytes(problem, cfg)
             } else {
                 cfg.workgroup_bytes(problem)
@@ -259,7 +265,7 @@ impl Gpu {
         }
         let per_frame = match kind {
             KernelKind::Fitness | KernelKind::Gradient => (16 * n).max(4 * cols),
-            KernelKind::Violations => 16 * cols,
+            KernelKind::Violations | KernelKind::ViolationGradient => 16 * cols,
         } as u64;
         let stored = (max_bind / per_frame) as usize;
         let span = stored.saturating_sub(2 * HALO) / wg * wg;
@@ -279,6 +285,7 @@ impl Gpu {
             KernelKind::Fitness => shader::frames_kernel(problem, &cfg),
             KernelKind::Violations => shader::violations_kernel(problem, &cfg),
             KernelKind::Gradient => shader::gradient_kernel(problem, &cfg),
+            KernelKind::ViolationGradient => shader::violation_gradient_kernel(problem, &cfg),
         };
         let frames_pipeline = pipeline(&dev.device, "frames", &source, &frames_layout);
         let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
@@ -313,6 +320,7 @@ impl Gpu {
             kind,
             violation_kernel: None,
             gradient_kernel: None,
+            violation_gradient_kernel: None,
             options,
         })
     }
@@ -320,7 +328,7 @@ impl Gpu {
     /// Partial rows per individual R: 1, or 1 + L for the gradient kernel.
     fn rows(&self) -> usize {
         match self.kind {
-            KernelKind::Gradient => 1 + self.genes,
+            KernelKind::Gradient | KernelKind::ViolationGradient => 1 + self.genes,
             KernelKind::Fitness | KernelKind::Violations => 1,
         }
     }
@@ -331,6 +339,7 @@ impl Gpu {
         let slot = match kind {
             KernelKind::Violations => &mut self.violation_kernel,
             KernelKind::Gradient => &mut self.gradient_kernel,
+            KernelKind::ViolationGradient => &mut self.violation_gradient_kernel,
             KernelKind::Fitness => unreachable!("the fitness kernel is this evaluator"),
         };
         if slot.is_none() {
@@ -505,20 +514,21 @@ fn upload_segments(
 ) -> Vec<Segment> {
     // The violations kernel reads (θ', θ'', 0, 0) per column in q's place (numpy.gradient of θ
     // over Δ = k/fps, in f64 before rounding) and no q̇.
-    let derivatives = (kind == KernelKind::Violations).then(|| {
-        let f = &problem.features;
-        let (t_count, cols) = (f.frames, f.angle_columns());
-        let delta = problem.feasibility.time_scale / f.fps;
-        let column =
-            |c: usize| -> Vec<f64> { (0..t_count).map(|t| f.theta[t * cols + c]).collect() };
-        (0..cols)
-            .map(|c| {
-                let d1 = crate::feasibility::gradient(&column(c), 1, delta);
-                let d2 = crate::feasibility::gradient(&d1, 1, delta);
-                (d1, d2)
-            })
-            .collect::<Vec<_>>()
-    });
+    let derivatives =
+        matches!(kind, KernelKind::Violations | KernelKind::ViolationGradient).then(|| {
+            let f = &problem.features;
+            let (t_count, cols) = (f.frames, f.angle_columns());
+            let delta = problem.feasibility.time_scale / f.fps;
+            let column =
+                |c: usize| -> Vec<f64> { (0..t_count).map(|t| f.theta[t * cols + c]).collect() };
+            (0..cols)
+                .map(|c| {
+                    let d1 = crate::feasibility::gradient(&column(c), 1, delta);
+                    let d2 = crate::feasibility::gradient(&d1, 1, delta);
+                    (d1, d2)
+                })
+                .collect::<Vec<_>>()
+        });
     let f = &problem.features;
     let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
     let mut out = Vec::new();
@@ -686,7 +696,8 @@ impl Evaluator for Gpu {
         self.inner(KernelKind::Violations)?.evaluate(genomes, out)
     }
 
-    /// f and ∇f by the gradient kernel (built on first use, both velocity variants), ∇G by
+    /// f and ∇f by the gradient kernel (built on first use, both velocity variants), G and ∇G
+    /// by the violations' gradient kernel; under EJDM-JL limits (θ̂ not linear in θ) G and ∇G by
     /// the f64 definition on the host threads.
     fn gradients(
         &mut self,
@@ -705,7 +716,19 @@ impl Evaluator for Gpu {
             out.f[i] = row[0];
             out.df[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
         }
-        if with_g {
+        if with_g && !self.problem.params.kind.limited() {
+            let inner = self.inner(KernelKind::ViolationGradient)?;
+            let mut raw = vec![0.0; out.g.len() * r];
+            inner.run(genomes, out.g.len(), &mut raw)?;
+            for (i, row) in raw.chunks(r).enumerate() {
+                out.g[i] = if row[0].is_finite() {
+                    row[0]
+                } else {
+                    f64::INFINITY
+                };
+                out.dg[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
+            }
+        } else if with_g {
             super::host_violation_gradients(&self.problem, genomes, out, threads);
         } else {
             out.g.fill(0.0);

@@ -228,6 +228,8 @@ enum FkExtra {
     Corners,
     /// z_1 … z_{M−1}, the axes of joints 2 … M in the base frame (§13's adjoint).
     Axes,
+    /// Both: c_1 … c_M, then z_1 … z_{M−1} (the violations' gradient).
+    CornersAxes,
 }
 
 /// `fn fk(x0: f32, …) -> array<vec3<f32>, …>`: joint limits (EJDM-JL), then the chain in the
@@ -243,6 +245,7 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
         FkExtra::None => m_count,
         FkExtra::Corners => 2 * m_count,
         FkExtra::Axes => 2 * m_count - 1,
+        FkExtra::CornersAxes => 3 * m_count - 1,
     };
     let mut code = format!(
         "fn fk({}) -> array<vec3<f32>, {outputs}> {{\n",
@@ -284,7 +287,7 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
             );
             coordinate = format!("y{m}");
         }
-        if extra == FkExtra::Corners {
+        if matches!(extra, FkExtra::Corners | FkExtra::CornersAxes) {
             let leg = Sym::constant(snap(link.leg));
             let c: [Sym; 3] = std::array::from_fn(|i| pos[i].clone().add(r[i][2].mul(&leg)));
             corner_outs.push(vec3(&c));
@@ -338,7 +341,7 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
         }
         r = new_r;
         pos = new_pos;
-        if extra == FkExtra::Axes && m + 1 < m_count {
+        if matches!(extra, FkExtra::Axes | FkExtra::CornersAxes) && m + 1 < m_count {
             axis_outs.push(vec3(&[r[0][2].clone(), r[1][2].clone(), r[2][2].clone()]));
         }
         outs.push(vec3(&pos));
@@ -764,6 +767,247 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     fill_template(&constants, &workgroup, &fk, &load, &b)
 }
 
+/// The §13 gradient of G (θ̂ linear in θ, K = 1): the bindings of [`violations_kernel`] (θ', θ''
+/// in binding 4) and the rows of [`gradient_kernel`], row 0 the G sum, row 1 + m·COLS + c the
+/// sum of ∂G/∂W_mc. Per frame: the position, velocity and acceleration terms' slopes on θ̂, θ̂'
+/// and θ̂'' (linear in W, so numpy.gradient's transpose is implicit in θ' and θ''), the floor's
+/// −z on the lowest end of each leg under it and a colliding pair's −n (1 − s), −n s, n (1 − t),
+/// n t on its legs' ends (n the unit vector between the closest points; intersecting legs,
+/// under 10 µm, none: their normal is rounding), forces and moments of those ends summed from
+/// the tip into ∂G/∂θ̂_j; the three adjoints go to workgroup memory and each invocation sums its
+/// genes' Σ_f (∂G/∂θ̂ θ_c + ∂G/∂θ̂' θ'_c + ∂G/∂θ̂'' θ''_c) over the workgroup's frames.
+pub fn violation_gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
+    assert!(
+        !problem.params.kind.limited(),
+        "the violations' gradient kernel needs θ̂ linear in θ"
+    );
+    assert!(cfg.individuals == 1, "the gradient kernels take K = 1");
+    let (m_count, cols) = (problem.dof(), problem.columns());
+    let l_genes = problem.genes();
+    let (constants, mut workgroup, load) = preamble_rows(problem, cfg, 0, 1 + l_genes);
+    workgroup.push_str(
+        "// ∂G/∂θ̂_j, ∂G/∂θ̂'_j and ∂G/∂θ̂''_j of the workgroup's frames, [j * WG + l].
+var<workgroup> adj: array<f32, M * WG>;
+var<workgroup> adj_v: array<f32, M * WG>;
+var<workgroup> adj_c: array<f32, M * WG>;
+",
+    );
+    let fp = &problem.feasibility;
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
+    let joints = &problem.robot.joints;
+    let capsules = crate::feasibility::Capsules::new(&problem.robot);
+    let legs = &capsules.legs;
+    let w_at = |idx: &str| w_expr(cfg, l_genes, 0, idx);
+    let mut b = String::new();
+    for m in 0..m_count {
+        let _ = writeln!(
+            b,
+            "    var a{m} = 0.0;\n    var v{m} = 0.0;\n    var c{m} = 0.0;"
+        );
+    }
+    let _ = writeln!(
+        b,
+        "    for (var c = 0u; c < COLS; c++) {{\n        let th = theta[c * sl + lt];\n        \
+         let dd = q[c * sl + lt];"
+    );
+    for m in 0..m_count {
+        let w = w_at(&format!("{}u + c", m * cols));
+        let _ = writeln!(
+            b,
+            "        let w{m} = {w};\n        a{m} += w{m} * th;\n        v{m} += w{m} * dd.x;\n        \
+             c{m} += w{m} * dd.y;"
+        );
+    }
+    let _ = writeln!(b, "    }}\n    var gv = 0.0;");
+    for (m, j) in joints.iter().enumerate() {
+        let _ = writeln!(
+            b,
+            "    var da{m} = 0.0;\n    var dv{m} = 0.0;\n    var dc{m} = 0.0;"
+        );
+        if pos_on {
+            let (hi, lo) = (lit(j.hi), lit(j.lo));
+            let _ = writeln!(
+                b,
+                "    gv += max(0.0, a{m} - {hi}) + max(0.0, {lo} - a{m});
+    da{m} = select(0.0, 1.0, a{m} > {hi}) - select(0.0, 1.0, a{m} < {lo});"
+            );
+        }
+        if vel_on {
+            let (vmax, inv) = (lit(j.vmax), lit(1.0 / j.vmax));
+            let _ = writeln!(
+                b,
+                "    gv += max(0.0, abs(v{m}) - {vmax}) * {inv};
+    dv{m} = select(0.0, sign(v{m}) * {inv}, abs(v{m}) > {vmax});"
+            );
+        }
+        if let Some(amax) = j.amax.filter(|_| acc_on) {
+            let (amax, inv) = (lit(amax), lit(1.0 / amax));
+            let _ = writeln!(
+                b,
+                "    gv += max(0.0, abs(c{m}) - {amax}) * {inv};
+    dc{m} = select(0.0, sign(c{m}) * {inv}, abs(c{m}) > {amax});"
+            );
+        }
+    }
+    let floor = fp.floor.filter(|_| floor_on);
+    let collide = coll_on && !capsules.pairs.is_empty();
+    if floor.is_some() || collide {
+        let args: Vec<String> = (0..m_count).map(|m| format!("a{m}")).collect();
+        let _ = writeln!(b, "    let P = fk({});", args.join(", "));
+        // Leg ends of link i: d-leg o_{i−1} → c_i, a-leg c_i → o_i; their adjoints ge{i}_{leg}_{end}.
+        let origin = |i: usize| {
+            if i == 0 {
+                first_joint(problem).0
+            } else {
+                format!("P[{}]", i - 1)
+            }
+        };
+        let corner = |i: usize| format!("P[{}]", m_count + i);
+        let end_at = |i: usize, l: usize, e: usize| match (l, e) {
+            (0, 0) => origin(i),
+            (1, 1) => format!("P[{i}]"),
+            _ => corner(i),
+        };
+        for (i, lg) in legs.iter().enumerate() {
+            for (l, &present) in lg.iter().enumerate() {
+                if present {
+                    let _ = writeln!(
+                        b,
+                        "    var ge{i}_{l}_0 = vec3<f32>(0.0);\n    var ge{i}_{l}_1 = vec3<f32>(0.0);"
+                    );
+                }
+            }
+        }
+        if let Some(zf) = floor {
+            for (i, lg) in legs.iter().enumerate().skip(1) {
+                for (l, &present) in lg.iter().enumerate() {
+                    if present {
+                        let (a, e) = (end_at(i, l, 0), end_at(i, l, 1));
+                        let _ = writeln!(
+                            b,
+                            "    let fl{i}_{l} = {} - min(({a}).z, ({e}).z);
+    gv += max(0.0, fl{i}_{l});
+    ge{i}_{l}_0.z -= select(0.0, 1.0, fl{i}_{l} > 0.0 && ({a}).z <= ({e}).z);
+    ge{i}_{l}_1.z -= select(0.0, 1.0, fl{i}_{l} > 0.0 && ({a}).z > ({e}).z);",
+                            lit(zf + joints[i].radius)
+                        );
+                    }
+                }
+            }
+        }
+        if collide {
+            for &(j, kk) in &capsules.pairs {
+                let reach = lit(joints[j].radius + joints[kk].radius);
+                for lj in 0..2 {
+                    for lk in 0..2 {
+                        if legs[j][lj] && legs[kk][lk] {
+                            let (a0, a1) = (end_at(j, lj, 0), end_at(j, lj, 1));
+                            let (b0, b1) = (end_at(kk, lk, 0), end_at(kk, lk, 1));
+                            let id = format!("{j}_{lj}_{kk}_{lk}");
+                            let _ = writeln!(
+                                b,
+                                "    let st{id} = closest_st({a0}, {a1}, {b0}, {b1});
+    let cv{id} = ({a0} + ({a1} - {a0}) * st{id}.x) - ({b0} + ({b1} - {b0}) * st{id}.y);
+    let cd{id} = sqrt(dot(cv{id}, cv{id}));
+    gv += max(0.0, {reach} - cd{id});
+    let n{id} = select(vec3<f32>(0.0), cv{id} * (-1.0 / cd{id}), {reach} - cd{id} > 0.0 && cd{id} >= 1e-5);
+    ge{j}_{lj}_0 += n{id} * (1.0 - st{id}.x);
+    ge{j}_{lj}_1 += n{id} * st{id}.x;
+    ge{kk}_{lk}_0 -= n{id} * (1.0 - st{id}.y);
+    ge{kk}_{lk}_1 -= n{id} * st{id}.y;"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // Backward from the tip: link j's end and link j + 1's origin and corner move with
+        // joints ≤ j.
+        let _ = writeln!(
+            b,
+            "    var force = vec3<f32>(0.0);\n    var moment = vec3<f32>(0.0);"
+        );
+        for j in (0..m_count).rev() {
+            let mut ends = Vec::new();
+            if legs[j][1] {
+                ends.push((format!("ge{j}_1_1"), end_at(j, 1, 1)));
+            }
+            if j + 1 < m_count {
+                let i = j + 1;
+                if legs[i][0] {
+                    ends.push((format!("ge{i}_0_0"), end_at(i, 0, 0)));
+                    ends.push((format!("ge{i}_0_1"), end_at(i, 0, 1)));
+                }
+                if legs[i][1] {
+                    ends.push((format!("ge{i}_1_0"), end_at(i, 1, 0)));
+                }
+            }
+            for (g, x) in &ends {
+                let _ = writeln!(b, "    force += {g};\n    moment += cross({x}, {g});");
+            }
+            let o = if j == 0 {
+                first_joint(problem).0
+            } else {
+                format!("P[{}]", j - 1)
+            };
+            let axis = if j == 0 {
+                first_joint(problem).1
+            } else {
+                format!("P[{}]", 2 * m_count + j - 1)
+            };
+            let lever = if problem.kinematics.links[j].prismatic {
+                "force".to_string()
+            } else {
+                format!("moment - cross({o}, force)")
+            };
+            let _ = writeln!(b, "    da{j} += dot({axis}, {lever});");
+        }
+    }
+    for m in 0..m_count {
+        let _ = writeln!(
+            b,
+            "    adj[{m}u * WG + l] = select(0.0, da{m}, t < T);
+    adj_v[{m}u * WG + l] = select(0.0, dv{m}, t < T);
+    adj_c[{m}u * WG + l] = select(0.0, dc{m}, t < T);"
+        );
+    }
+    let _ = writeln!(
+        b,
+        "    red[l] = select(0.0, gv, t < T);
+    workgroupBarrier();
+    for (var x = l; x < L; x += WG) {{
+        let m = x / COLS;
+        let c = x % COLS;
+        var s = 0.0;
+        for (var f = 0u; f < WG; f++) {{
+            let lf = min(blk * WG + f, T - 1u) - params.seg_base;
+            let dd = q[c * sl + lf];
+            s += adj[m * WG + f] * theta[c * sl + lf] + adj_v[m * WG + f] * dd.x
+                + adj_c[m * WG + f] * dd.y;
+        }}
+        partials[(i0 * R + 1u + x) * BLOCKS + blk] = s;
+    }}"
+    );
+    let fk = format!(
+        "{}\n{SEGMENT_DISTANCE}",
+        fk_function(problem, FkExtra::CornersAxes)
+    );
+    fill_template(&constants, &workgroup, &fk, &load, &b)
+}
+
+/// Bytes of workgroup memory the violations' gradient kernel declares: the tree, three adjoints
+/// per joint and frame, and W.
+pub fn violation_gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
+    let wg = cfg.workgroup_frames as u64;
+    let m = problem.dof() as u64;
+    let w = if cfg.w_in_workgroup {
+        problem.genes() as u64
+    } else {
+        0
+    };
+    4 * (wg * (1 + 3 * m) + w)
+}
+
 /// Bytes of workgroup memory the gradient kernel declares: the fitness tree, ∂f/∂θ̂ (M per
 /// frame), with weighted V the velocity directions (M vec3 per frame, 16-byte stride), and W.
 pub fn gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
@@ -1108,11 +1352,11 @@ fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelConfig, wvl:
     }
 }
 
-/// Closest distance of segments p0–p1 and q0–q1 (Ericson §5.1.9), as the cpu kernel computes
-/// it: both segments non-degenerate (legs under 1e-6 m are dropped), near-parallel (within f32
-/// precision) ones take s = 0.
+/// The closest points of segments p0–p1 and q0–q1 as (s, t) along them (Ericson §5.1.9), as
+/// the cpu kernel computes them: both segments non-degenerate (legs under 1e-6 m are dropped),
+/// near-parallel (within f32 precision) ones take s = 0; and their distance.
 const SEGMENT_DISTANCE: &str =
-    "fn segment_distance(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> f32 {
+    "fn closest_st(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> vec2<f32> {
     let d1 = p1 - p0;
     let d2 = q1 - q0;
     let r = p0 - q0;
@@ -1127,8 +1371,12 @@ const SEGMENT_DISTANCE: &str =
     let s_lo = clamp(-c / a, 0.0, 1.0);
     let s_hi = clamp((b - c) / a, 0.0, 1.0);
     let s = select(select(s0, s_hi, t0 > 1.0), s_lo, t0 < 0.0);
-    let t = clamp(t0, 0.0, 1.0);
-    let v = r + d1 * s - d2 * t;
+    return vec2<f32>(s, clamp(t0, 0.0, 1.0));
+}
+
+fn segment_distance(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> f32 {
+    let st = closest_st(p0, p1, q0, q1);
+    let v = (p0 + (p1 - p0) * st.x) - (q0 + (q1 - q0) * st.y);
     return sqrt(dot(v, v));
 }
 ";
