@@ -26,6 +26,39 @@ use crate::error::Result;
 use crate::fitness::{FitnessKind, JlMode, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
+/// `fn NAME(ARGS) -> RET` that runs `GENERIC` compiled for AVX-512 or AVX2 + FMA when the CPU
+/// has them (detected at run time), else as compiled: the kernels are written once, as plain
+/// fixed-length loops, and LLVM vectorises each copy for its features.
+macro_rules! simd_dispatch {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),*) -> $ret:ty => $generic:ident($($call:ident),*)) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+                unsafe fn avx512($($arg: $ty),*) -> $ret {
+                    $generic($($call),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) -> $ret {
+                    $generic($($call),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports the features the function is compiled for.
+                    return unsafe { avx512($($call),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: as above.
+                    return unsafe { avx2($($call),*) };
+                }
+            }
+            $generic($($call),*)
+        }
+    };
+}
+
 /// Frames per block: 64 f32 lanes fill four AVX-512 registers per quantity.
 pub const BLOCK: usize = 64;
 
@@ -862,36 +895,12 @@ fn gradient_1d(x: &[f64], delta: f64, out: &mut [f64]) {
     crate::feasibility::gradient_into(x, 1, delta, out)
 }
 
-/// G of genome `w` (§10): position, velocity and acceleration limits in f64 over whole joint
-/// series, floor and self-collision of the capsules in f32 lanes of [`BLOCK`] frames (the
-/// forward kinematics of the fitness kernel, and a branch-free closest-points computation,
-/// with pairs skipped for a block when their bounding spheres are apart in every frame).
-fn genome_violation(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { violation_avx512(d, fz, w, scratch) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            return unsafe { violation_avx2(d, fz, w, scratch) };
-        }
-    }
-    violation_generic(d, fz, w, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn violation_avx512(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
-    violation_generic(d, fz, w, scratch)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn violation_avx2(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 {
-    violation_generic(d, fz, w, scratch)
+simd_dispatch! {
+    /// G of genome `w` (§10): position, velocity and acceleration limits in f64 over whole joint
+    /// series, floor and self-collision of the capsules in f32 lanes of [`BLOCK`] frames (the
+    /// forward kinematics of the fitness kernel, and a branch-free closest-points computation,
+    /// with pairs skipped for a block when their bounding spheres are apart in every frame).
+    fn genome_violation(d: &Data, fz: &Feas, w: &[f64], scratch: &mut Vec<f64>) -> f64 => violation_generic(d, fz, w, scratch)
 }
 
 #[inline(always)]
@@ -973,37 +982,13 @@ fn joint_angles(d: &Data, fz: &Feas, w: &[f64], ang: &mut [f64], slope: Option<&
     }
 }
 
-/// G and ∇G of genome `w` (§10, §13) into `dg`: the position, velocity and acceleration terms
-/// in f64 over whole joint series (their adjoints through numpy.gradient's transpose), the
-/// floor and self-collision terms in f32 lanes of [`BLOCK`] frames with the kernel's forward
-/// kinematics and closest points, their adjoints on the capsule ends summed as forces and
-/// moments from the tip (as [`crate::gradient`]), then ∂G/∂W_jc = Σ_t ∂G/∂θ̂_j(t) slope θ_c(t).
-fn genome_violation_gradient(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { violation_gradient_avx512(d, w, dg) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            return unsafe { violation_gradient_avx2(d, w, dg) };
-        }
-    }
-    violation_gradient_generic(d, w, dg)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn violation_gradient_avx512(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
-    violation_gradient_generic(d, w, dg)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn violation_gradient_avx2(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
-    violation_gradient_generic(d, w, dg)
+simd_dispatch! {
+    /// G and ∇G of genome `w` (§10, §13) into `dg`: the position, velocity and acceleration terms
+    /// in f64 over whole joint series (their adjoints through numpy.gradient's transpose), the
+    /// floor and self-collision terms in f32 lanes of [`BLOCK`] frames with the kernel's forward
+    /// kinematics and closest points, their adjoints on the capsule ends summed as forces and
+    /// moments from the tip (as [`crate::gradient`]), then ∂G/∂W_jc = Σ_t ∂G/∂θ̂_j(t) slope θ_c(t).
+    fn genome_violation_gradient(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 => violation_gradient_generic(d, w, dg)
 }
 
 #[inline(always)]
@@ -1399,40 +1384,16 @@ fn closest_of(s: &[[Lane; 3]; 2], u: &[[Lane; 3]; 2], f: usize) -> (f32, f32, [f
     (sv, tv, v, dot(v, v).sqrt())
 }
 
-/// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness and both velocity
-/// variants, in f32 lanes of [`BLOCK`] frames with per-block pairwise sums and f64 across
-/// blocks, as the fitness.
-/// The same adjoint as [`crate::gradient`]: each joint position's adjoint gₘ, then per frame
-/// ∂f/∂θ̂_j = z_j · (Σ_{m≥j} pₘ × gₘ − o_j × Σ_{m≥j} gₘ), times the limit's slope, then
-/// ∂f/∂W_jc = Σ_t ∂f/∂θ̂_j(t) θ_c(t); the weighted V term adds ((u − q̇ⱼ)/|u − q̇ⱼ|) · q̇ₖ,
-/// the kinematic one adds numpy.gradient's transpose of its directions to the positions'
-/// adjoints (two passes over the motion, as the kinematic fitness).
-fn genome_gradient(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { gradient_avx512(d, w, df) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: as above.
-            return unsafe { gradient_avx2(d, w, df) };
-        }
-    }
-    gradient_generic(d, w, df)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn gradient_avx512(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
-    gradient_generic(d, w, df)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn gradient_avx2(d: &Data, w: &[f64], df: &mut [f64]) -> f64 {
-    gradient_generic(d, w, df)
+simd_dispatch! {
+    /// f and ∇f of genome `w` (§13) into `df` (L values), for every fitness and both velocity
+    /// variants, in f32 lanes of [`BLOCK`] frames with per-block pairwise sums and f64 across
+    /// blocks, as the fitness.
+    /// The same adjoint as [`crate::gradient`]: each joint position's adjoint gₘ, then per frame
+    /// ∂f/∂θ̂_j = z_j · (Σ_{m≥j} pₘ × gₘ − o_j × Σ_{m≥j} gₘ), times the limit's slope, then
+    /// ∂f/∂W_jc = Σ_t ∂f/∂θ̂_j(t) θ_c(t); the weighted V term adds ((u − q̇ⱼ)/|u − q̇ⱼ|) · q̇ₖ,
+    /// the kinematic one adds numpy.gradient's transpose of its directions to the positions'
+    /// adjoints (two passes over the motion, as the kinematic fitness).
+    fn genome_gradient(d: &Data, w: &[f64], df: &mut [f64]) -> f64 => gradient_generic(d, w, df)
 }
 
 #[inline(always)]

@@ -630,29 +630,10 @@ fn preamble_rows(
     (constants, workgroup, load)
 }
 
-/// The §10 violations kernel for `problem` (θ̂ linear in θ: no EJDM-JL limit): the same
-/// template, bindings and reduction as [`frames_kernel`], with binding 4 (`q`) holding
-/// (θ', θ'', 0, 0) per angle column, `[c * seg_len + t]` — numpy.gradient of θ over Δ = k/fps
-/// and of that again, so θ̂' = W θ' and θ̂'' = W θ'' — and binding 5 unused. Per frame and
-/// individual it writes g_pos + g_vel + g_acc + g_floor + g_coll (the kinds that count) into
-/// the reduction, so the evaluator's sum / T is G. Capsules as in §10: link i's d-leg from
-/// o_{i−1} to the corner c_i, its a-leg from c_i to o_i, legs under 1e-6 m dropped.
-pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
-    assert!(
-        !problem.params.kind.limited(),
-        "the violations kernel needs θ̂ linear in θ"
-    );
-    let (m_count, cols) = (problem.dof(), problem.columns());
-    let l_genes = problem.genes();
-    let k_count = cfg.individuals as usize;
-    let wg = cfg.workgroup_frames as usize;
-    let (constants, workgroup, load) = preamble(problem, cfg, 0);
-    let fp = &problem.feasibility;
-    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
-    let joints = &problem.robot.joints;
-    let capsules = crate::feasibility::Capsules::new(&problem.robot);
-    let legs = &capsules.legs;
-    let mut b = String::new();
+/// θ̂ = Wθ, θ̂' = Wθ' and θ̂'' = Wθ'' of frame lt for individuals 0..K as a{k}_{m}, v{k}_{m},
+/// c{k}_{m} (binding 4 holds (θ', θ'') per column, as for the violations).
+fn angle_series(b: &mut String, problem: &Problem, cfg: &KernelConfig, k_count: usize) {
+    let (m_count, cols, l_genes) = (problem.dof(), problem.columns(), problem.genes());
     for k in 0..k_count {
         for m in 0..m_count {
             let _ = writeln!(
@@ -677,6 +658,31 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
     }
     let _ = writeln!(b, "    }}");
+}
+
+/// The §10 violations kernel for `problem` (θ̂ linear in θ: no EJDM-JL limit): the same
+/// template, bindings and reduction as [`frames_kernel`], with binding 4 (`q`) holding
+/// (θ', θ'', 0, 0) per angle column, `[c * seg_len + t]` — numpy.gradient of θ over Δ = k/fps
+/// and of that again, so θ̂' = W θ' and θ̂'' = W θ'' — and binding 5 unused. Per frame and
+/// individual it writes g_pos + g_vel + g_acc + g_floor + g_coll (the kinds that count) into
+/// the reduction, so the evaluator's sum / T is G. Capsules as in §10: link i's d-leg from
+/// o_{i−1} to the corner c_i, its a-leg from c_i to o_i, legs under 1e-6 m dropped.
+pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
+    assert!(
+        !problem.params.kind.limited(),
+        "the violations kernel needs θ̂ linear in θ"
+    );
+    let m_count = problem.dof();
+    let k_count = cfg.individuals as usize;
+    let wg = cfg.workgroup_frames as usize;
+    let (constants, workgroup, load) = preamble(problem, cfg, 0);
+    let fp = &problem.feasibility;
+    let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
+    let joints = &problem.robot.joints;
+    let capsules = crate::feasibility::Capsules::new(&problem.robot);
+    let legs = &capsules.legs;
+    let mut b = String::new();
+    angle_series(&mut b, problem, cfg, k_count);
     for k in 0..k_count {
         let _ = writeln!(b, "    var g{k} = 0.0;");
         for (m, j) in joints.iter().enumerate() {
@@ -782,7 +788,7 @@ pub fn violation_gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> Strin
         "the violations' gradient kernel needs θ̂ linear in θ"
     );
     assert!(cfg.individuals == 1, "the gradient kernels take K = 1");
-    let (m_count, cols) = (problem.dof(), problem.columns());
+    let m_count = problem.dof();
     let l_genes = problem.genes();
     let (constants, mut workgroup, load) = preamble_rows(problem, cfg, 0, 1 + l_genes);
     workgroup.push_str(
@@ -797,28 +803,9 @@ var<workgroup> adj_c: array<f32, M * WG>;
     let joints = &problem.robot.joints;
     let capsules = crate::feasibility::Capsules::new(&problem.robot);
     let legs = &capsules.legs;
-    let w_at = |idx: &str| w_expr(cfg, l_genes, 0, idx);
     let mut b = String::new();
-    for m in 0..m_count {
-        let _ = writeln!(
-            b,
-            "    var a{m} = 0.0;\n    var v{m} = 0.0;\n    var c{m} = 0.0;"
-        );
-    }
-    let _ = writeln!(
-        b,
-        "    for (var c = 0u; c < COLS; c++) {{\n        let th = theta[c * sl + lt];\n        \
-         let dd = q[c * sl + lt];"
-    );
-    for m in 0..m_count {
-        let w = w_at(&format!("{}u + c", m * cols));
-        let _ = writeln!(
-            b,
-            "        let w{m} = {w};\n        a{m} += w{m} * th;\n        v{m} += w{m} * dd.x;\n        \
-             c{m} += w{m} * dd.y;"
-        );
-    }
-    let _ = writeln!(b, "    }}\n    var gv = 0.0;");
+    angle_series(&mut b, problem, cfg, 1);
+    let _ = writeln!(b, "    var gv = 0.0;");
     for (m, j) in joints.iter().enumerate() {
         let _ = writeln!(
             b,
@@ -828,31 +815,31 @@ var<workgroup> adj_c: array<f32, M * WG>;
             let (hi, lo) = (lit(j.hi), lit(j.lo));
             let _ = writeln!(
                 b,
-                "    gv += max(0.0, a{m} - {hi}) + max(0.0, {lo} - a{m});
-    da{m} = select(0.0, 1.0, a{m} > {hi}) - select(0.0, 1.0, a{m} < {lo});"
+                "    gv += max(0.0, a0_{m} - {hi}) + max(0.0, {lo} - a0_{m});
+    da{m} = select(0.0, 1.0, a0_{m} > {hi}) - select(0.0, 1.0, a0_{m} < {lo});"
             );
         }
         if vel_on {
             let (vmax, inv) = (lit(j.vmax), lit(1.0 / j.vmax));
             let _ = writeln!(
                 b,
-                "    gv += max(0.0, abs(v{m}) - {vmax}) * {inv};
-    dv{m} = select(0.0, sign(v{m}) * {inv}, abs(v{m}) > {vmax});"
+                "    gv += max(0.0, abs(v0_{m}) - {vmax}) * {inv};
+    dv{m} = select(0.0, sign(v0_{m}) * {inv}, abs(v0_{m}) > {vmax});"
             );
         }
         if let Some(amax) = j.amax.filter(|_| acc_on) {
             let (amax, inv) = (lit(amax), lit(1.0 / amax));
             let _ = writeln!(
                 b,
-                "    gv += max(0.0, abs(c{m}) - {amax}) * {inv};
-    dc{m} = select(0.0, sign(c{m}) * {inv}, abs(c{m}) > {amax});"
+                "    gv += max(0.0, abs(c0_{m}) - {amax}) * {inv};
+    dc{m} = select(0.0, sign(c0_{m}) * {inv}, abs(c0_{m}) > {amax});"
             );
         }
     }
     let floor = fp.floor.filter(|_| floor_on);
     let collide = coll_on && !capsules.pairs.is_empty();
     if floor.is_some() || collide {
-        let args: Vec<String> = (0..m_count).map(|m| format!("a{m}")).collect();
+        let args: Vec<String> = (0..m_count).map(|m| format!("a0_{m}")).collect();
         let _ = writeln!(b, "    let P = fk({});", args.join(", "));
         // Leg ends of link i: d-leg o_{i−1} → c_i, a-leg c_i → o_i; their adjoints ge{i}_{leg}_{end}.
         let origin = |i: usize| {
