@@ -1108,33 +1108,9 @@ fn violation_gradient_generic(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
                         );
                     }
                 }
-                let first = &d.first;
-                let prismatic = d.prismatic[j];
                 for f in 0..valid {
-                    let (ox, oy, oz, zx, zy, zz) = if j == 0 {
-                        (first[3], first[7], first[11], first[2], first[6], first[10])
-                    } else {
-                        let k = (j - 1) * 3;
-                        (
-                            pos[k][f],
-                            pos[k + 1][f],
-                            pos[k + 2][f],
-                            axes[k][f],
-                            axes[k + 1][f],
-                            axes[k + 2][f],
-                        )
-                    };
-                    let (fx, fy, fz_) = (force[0][f], force[1][f], force[2][f]);
-                    let (lx, ly, lz) = if prismatic {
-                        (fx, fy, fz_)
-                    } else {
-                        (
-                            moment[0][f] - (oy * fz_ - oz * fy),
-                            moment[1][f] - (oz * fx - ox * fz_),
-                            moment[2][f] - (ox * fy - oy * fx),
-                        )
-                    };
-                    adj[j * t_count + b + f] += (zx * lx + zy * ly + zz * lz) as f64;
+                    adj[j * t_count + b + f] +=
+                        joint_adjoint(d, &pos, &axes, &force, &moment, j, f) as f64;
                 }
             }
         }
@@ -1603,34 +1579,8 @@ fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                 moment[2][f] += x * gy - y * gx;
             }
             let mut dth: Lane = [0.0; BLOCK];
-            let first = &d.first;
-            let prismatic = d.prismatic[j];
             for f in 0..BLOCK {
-                let (ox, oy, oz, zx, zy, zz) = if j == 0 {
-                    (first[3], first[7], first[11], first[2], first[6], first[10])
-                } else {
-                    let k = (j - 1) * 3;
-                    (
-                        pos[k][f],
-                        pos[k + 1][f],
-                        pos[k + 2][f],
-                        axes[k][f],
-                        axes[k + 1][f],
-                        axes[k + 2][f],
-                    )
-                };
-                let (fx, fy, fz) = (force[0][f], force[1][f], force[2][f]);
-                // ∂p/∂q_j: z_j × (p − o_j) (revolute) or z_j (prismatic).
-                let (lx, ly, lz) = if prismatic {
-                    (fx, fy, fz)
-                } else {
-                    (
-                        moment[0][f] - (oy * fz - oz * fy),
-                        moment[1][f] - (oz * fx - ox * fz),
-                        moment[2][f] - (ox * fy - oy * fx),
-                    )
-                };
-                dth[f] = (zx * lx + zy * ly + zz * lz) * slope[j][f];
+                dth[f] = joint_adjoint(d, &pos, &axes, &force, &moment, j, f) * slope[j][f];
             }
             for c in 0..cols {
                 let th = lane(&d.theta, c * d.padded + b);
@@ -1707,6 +1657,46 @@ fn gradient_forward(
         }
     }
     block_fk(d, ang, pos, Some(axes));
+}
+
+/// ∂F/∂θ̂_j at lane f from the forces F and moments Σ x × g of the points joint j moves (summed
+/// from the tip): z_j · (moment − o_j × F) for a revolute joint, z_j · F for a prismatic one
+/// (∂x/∂q_j = z_j × (x − o_j) or z_j; z_j, o_j joint j's axis and origin, fixed for joint 1).
+#[inline(always)]
+fn joint_adjoint(
+    d: &Data,
+    pos: &[Lane],
+    axes: &[Lane],
+    force: &[Lane; 3],
+    moment: &[Lane; 3],
+    j: usize,
+    f: usize,
+) -> f32 {
+    let first = &d.first;
+    let (ox, oy, oz, zx, zy, zz) = if j == 0 {
+        (first[3], first[7], first[11], first[2], first[6], first[10])
+    } else {
+        let k = (j - 1) * 3;
+        (
+            pos[k][f],
+            pos[k + 1][f],
+            pos[k + 2][f],
+            axes[k][f],
+            axes[k + 1][f],
+            axes[k + 2][f],
+        )
+    };
+    let (fx, fy, fz) = (force[0][f], force[1][f], force[2][f]);
+    let (lx, ly, lz) = if d.prismatic[j] {
+        (fx, fy, fz)
+    } else {
+        (
+            moment[0][f] - (oy * fz - oz * fy),
+            moment[1][f] - (oz * fx - ox * fz),
+            moment[2][f] - (ox * fy - oy * fx),
+        )
+    };
+    zx * lx + zy * ly + zz * lz
 }
 
 /// numpy.gradient of joint m's position × fps for the frames of block b.
