@@ -1054,29 +1054,22 @@ fn violation_gradient_generic(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
     let mut capsules = 0.0f64;
     if floor.is_some() || collide {
         // Per block: the capsule ends' adjoints, then forces and moments from the tip.
-        let mut lanes: Vec<Lane> = vec![[0.0; BLOCK]; dof];
-        let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
-        let mut axes: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
-        let mut ends: Vec<Ends> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
         let mut gends: Vec<Ends> = vec![[[[[0.0; BLOCK]; 3]; 2]; 2]; dof];
         let adj_t = inv_t as f32;
-        for b in (0..t_count).step_by(BLOCK) {
-            let valid = (t_count - b).min(BLOCK);
+        capsules = capsule_blocks(d, &ang, floor, collide, |blk| {
+            let CapsuleBlock {
+                b,
+                valid,
+                pos,
+                axes,
+                ends,
+            } = blk;
             let mut live: Lane = [0.0; BLOCK];
             live[..valid].fill(adj_t);
-            for (m, l) in lanes.iter_mut().enumerate() {
-                for f in 0..BLOCK {
-                    l[f] = ang[m * t_count + (b + f).min(t_count - 1)] as f32;
-                }
-            }
-            block_fk(d, &lanes, &mut pos, Some(&mut axes));
-            let mut value: Lane = [0.0; BLOCK];
-            block_capsules(d, &pos, &axes, floor, collide, &mut ends, &mut value);
-            capsules += value[..valid].iter().map(|&x| x as f64).sum::<f64>();
             for g in gends.iter_mut() {
                 *g = [[[[0.0; BLOCK]; 3]; 2]; 2];
             }
-            capsule_adjoints(d, &ends, floor, collide, &live, &mut gends);
+            capsule_adjoints(d, ends, floor, collide, &live, &mut gends);
             // Link i's origin and corner move with joints < i, its end with joints ≤ i:
             // forces and moments at "moved by the first k joints", k = i (start) and i + 1.
             let mut force = [[0.0f32; BLOCK]; 3];
@@ -1110,10 +1103,10 @@ fn violation_gradient_generic(d: &Data, w: &[f64], dg: &mut [f64]) -> f64 {
                 }
                 for f in 0..valid {
                     adj[j * t_count + b + f] +=
-                        joint_adjoint(d, &pos, &axes, &force, &moment, j, f) as f64;
+                        joint_adjoint(d, pos, axes, &force, &moment, j, f) as f64;
                 }
             }
-        }
+        });
     }
     // ∂G/∂W_jc = Σ_t ∂G/∂θ̂_j(t) · slope · θ_c(t).
     dg.fill(0.0);
@@ -1203,6 +1196,30 @@ type Ends = [[[Lane; 3]; 2]; 2];
 /// Σ over frames of the floor and self-collision violations, in f32 lanes.
 #[inline(always)]
 fn capsule_violations(d: &Data, ang: &[f64], floor: Option<f32>, coll: bool) -> f64 {
+    capsule_blocks(d, ang, floor, coll, |_| {})
+}
+
+/// One block of [`capsule_blocks`]: where it starts, its frames, and the joint positions, axes
+/// and capsule ends of its lanes.
+struct CapsuleBlock<'a> {
+    b: usize,
+    valid: usize,
+    pos: &'a [Lane],
+    axes: &'a [Lane],
+    ends: &'a [Ends],
+}
+
+/// Σ over frames of the floor and self-collision violations of the joint angles `ang`
+/// (`[m * frames + t]`), block by block in f32 lanes (forward kinematics, capsule ends,
+/// distances), calling `each` with every block's geometry (for the adjoints of ∇G).
+#[inline(always)]
+fn capsule_blocks(
+    d: &Data,
+    ang: &[f64],
+    floor: Option<f32>,
+    coll: bool,
+    mut each: impl FnMut(CapsuleBlock<'_>),
+) -> f64 {
     let (t_count, dof) = (d.frames, d.dof);
     let mut lanes: Vec<Lane> = vec![[0.0; BLOCK]; dof];
     let mut pos: Vec<Lane> = vec![[0.0; BLOCK]; dof * 3];
@@ -1220,6 +1237,13 @@ fn capsule_violations(d: &Data, ang: &[f64], floor: Option<f32>, coll: bool) -> 
         let mut acc: Lane = [0.0; BLOCK];
         block_capsules(d, &pos, &axes, floor, coll, &mut ends, &mut acc);
         total += acc[..valid].iter().map(|&x| x as f64).sum::<f64>();
+        each(CapsuleBlock {
+            b,
+            valid,
+            pos: &pos,
+            axes: &axes,
+            ends: &ends,
+        });
     }
     total
 }

@@ -573,30 +573,20 @@ impl Robot {
                     ),
                 });
             };
-            if let Some(v) = x.amax {
-                j.amax = Some(v);
+            // What the table gives replaces the URDF's (or the default) value.
+            fn set<T>(field: &mut T, given: Option<T>) {
+                if let Some(v) = given {
+                    *field = v;
+                }
             }
-            if let Some(v) = x.radius {
-                j.radius = v;
-            }
-            if let Some(v) = x.home {
-                j.home = v;
-            }
-            if let Some(v) = x.jl_lo {
-                j.jl_lo = Some(v);
-            }
-            if let Some(v) = x.jl_hi {
-                j.jl_hi = Some(v);
-            }
-            if let Some(v) = x.vmax {
-                j.vmax = v;
-            }
-            if let Some(v) = x.effort {
-                j.effort = v;
-            }
-            if let Some(v) = x.name {
-                j.name = v;
-            }
+            set(&mut j.amax, x.amax.map(Some));
+            set(&mut j.radius, x.radius);
+            set(&mut j.home, x.home);
+            set(&mut j.jl_lo, x.jl_lo.map(Some));
+            set(&mut j.jl_hi, x.jl_hi.map(Some));
+            set(&mut j.vmax, x.vmax);
+            set(&mut j.effort, x.effort);
+            set(&mut j.name, x.name);
         }
         Ok(())
     }
