@@ -708,26 +708,22 @@ impl Evaluator for Gpu {
         let threads = host_threads();
         super::check_gradient_shapes(self.genes, genomes, out)?;
         let l = self.genes;
-        let inner = self.inner(KernelKind::Gradient)?;
-        let r = inner.rows();
-        let mut raw = vec![0.0; out.f.len() * r];
-        inner.run(genomes, out.f.len(), &mut raw)?;
-        for (i, row) in raw.chunks(r).enumerate() {
-            out.f[i] = row[0];
-            out.df[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
-        }
-        if with_g && !self.problem.params.kind.limited() {
-            let inner = self.inner(KernelKind::ViolationGradient)?;
-            let mut raw = vec![0.0; out.g.len() * r];
-            inner.run(genomes, out.g.len(), &mut raw)?;
+        let limited = self.problem.params.kind.limited();
+        // Row 0 of each genome the value (f or G), rows 1.. its gradient (`run`: sums / T).
+        let mut rows = |kind, value: &mut [f64], grad: &mut [f64]| -> Result<()> {
+            let inner = self.inner(kind)?;
+            let r = inner.rows();
+            let mut raw = vec![0.0; value.len() * r];
+            inner.run(genomes, value.len(), &mut raw)?;
             for (i, row) in raw.chunks(r).enumerate() {
-                out.g[i] = if row[0].is_finite() {
-                    row[0]
-                } else {
-                    f64::INFINITY
-                };
-                out.dg[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
+                value[i] = row[0]; // non-finite already +∞ (`read_back`)
+                grad[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
             }
+            Ok(())
+        };
+        rows(KernelKind::Gradient, &mut out.f, &mut out.df)?;
+        if with_g && !limited {
+            rows(KernelKind::ViolationGradient, &mut out.g, &mut out.dg)?;
         } else if with_g {
             super::host_violation_gradients(&self.problem, genomes, out, threads);
         } else {
