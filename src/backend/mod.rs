@@ -74,8 +74,8 @@ impl Gradients {
 }
 
 /// f, G, ∇f, ∇G of each genome by the f64 definition ([`Problem::gradient`]) on up to
-/// `threads` host threads. `cpu-ref` uses one thread; `cpu` and `gpu` use it for the kinematic
-/// velocity, which their kernels do not differentiate.
+/// `threads` host threads: `cpu-ref`'s gradient, on one thread (`cpu` and `gpu` have their own
+/// kernels).
 pub(crate) fn host_gradients(
     problem: &Problem,
     genomes: &[f64],
@@ -175,7 +175,6 @@ pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator
     })
 }
 
-/// Checks the shapes of an `evaluate` call.
 /// Checks that `out` has room for the gradients of `genomes`.
 pub(crate) fn check_gradient_shapes(genes: usize, genomes: &[f64], out: &Gradients) -> Result<()> {
     check_shapes(genes, genomes, &out.f)?;
@@ -191,7 +190,8 @@ pub(crate) fn check_gradient_shapes(genes: usize, genomes: &[f64], out: &Gradien
 }
 
 /// G and ∇G of each genome by the f64 definition ([`Problem::violation_gradient`]) into
-/// `out.g`, `out.dg`, on up to `threads` host threads (shapes checked by the caller).
+/// `out.g`, `out.dg`, on up to `threads` host threads (shapes checked by the caller): `gpu`'s
+/// under EJDM-JL limits, where θ̂ is not linear in θ.
 pub(crate) fn host_violation_gradients(
     problem: &Problem,
     genomes: &[f64],
@@ -218,6 +218,7 @@ pub(crate) fn host_violation_gradients(
     });
 }
 
+/// Checks the shapes of an `evaluate` call.
 pub(crate) fn check_shapes(genes: usize, genomes: &[f64], out: &[f64]) -> Result<()> {
     if genes == 0 || genomes.len() != out.len() * genes {
         return Err(crate::Error::param(
