@@ -573,6 +573,8 @@ pub struct RetargetArgs {
     /// No floor check.
     #[arg(long)]
     pub no_floor: bool,
+    #[command(flatten)]
+    pub retime: RetimeArgs,
     /// Skip the plots and viewer.html.
     #[arg(long)]
     pub no_report: bool,
@@ -595,20 +597,48 @@ pub struct ExportTrajectoryArgs {
     /// e-Series).
     #[arg(long)]
     pub rate: Option<f64>,
-    /// Slow the motion by K ≥ 1, or `auto`: the smallest K with no velocity or acceleration
-    /// violation (default: the results' recorded time scale, else 1).
-    #[arg(long)]
+    /// The older spelling of `--retime uniform:K|uniform:auto`.
+    #[arg(long, conflicts_with = "retime")]
     pub time_scale: Option<String>,
+    #[command(flatten)]
+    pub retime: RetimeArgs,
+    /// ROS 2: the first point's time, s (the controller moves from wherever the arm is to the
+    /// first sample meanwhile).
+    #[arg(long, default_value_t = mocap_retarget::export::DEFAULT_LEAD_IN_S)]
+    pub lead_in: f64,
     /// Output file; `-` writes to standard output.
     #[arg(long)]
     pub out: PathBuf,
     /// Robot for a bare trajectory.csv (default: the results' robot, else ur5).
     #[arg(long)]
     pub robot: Option<String>,
-    /// Export even when the §10 checks fail (position, floor, self-collision, or velocity and
-    /// acceleration at the chosen K).
+    /// Export even when the §14 checks on the samples fail (position, floor, self-collision,
+    /// velocity, acceleration), or URScript for a robot that is not a UR arm.
     #[arg(long)]
     pub force: bool,
+}
+
+/// §14: how the robot's time follows the performer's.
+#[derive(Debug, Clone, Args)]
+pub struct RetimeArgs {
+    /// `follow` (time-optimal within vmax/amax, never ahead of the performer, at rest at both
+    /// ends; the default), `uniform:K` (K ≥ 1 times slower), `uniform:auto` (the smallest
+    /// such K within the limits) or `none` (the performer's timing).
+    #[arg(long)]
+    pub retime: Option<String>,
+    /// The fraction of vmax and amax the retiming and the checks use, in (0, 1].
+    #[arg(long, default_value_t = 1.0)]
+    pub margin: f64,
+}
+
+impl RetimeArgs {
+    /// The mode (`follow` when not given).
+    pub fn mode(&self) -> anyhow::Result<mocap_retarget::export::Retime> {
+        Ok(match &self.retime {
+            Some(t) => mocap_retarget::export::Retime::parse(t)?,
+            None => mocap_retarget::export::Retime::Follow,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Args)]
@@ -624,6 +654,8 @@ pub struct PlaybackArgs {
     /// Physics steps per motion frame.
     #[arg(long, default_value_t = 4)]
     pub substeps: usize,
+    #[command(flatten)]
+    pub retime: RetimeArgs,
     /// Switch off the model-based gravity compensation.
     #[arg(long)]
     pub no_gravity_comp: bool,

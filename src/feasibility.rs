@@ -418,41 +418,98 @@ pub fn frame_violations(
     params: &FeasibilityParams,
 ) -> Vec<[f64; 5]> {
     let dof = robot.dof();
-    let frames = angles.len() / dof.max(1);
     let delta = params.time_scale / fps;
     let vel = gradient(angles, dof, delta);
     let acc = gradient(&vel, dof, delta);
+    let geometry = geometry_violations(robot, angles, params.floor);
+    geometry
+        .iter()
+        .enumerate()
+        .map(|(t, &[pos, floor, coll])| {
+            let mut g = [pos, 0.0, 0.0, floor, coll];
+            for (i, j) in robot.joints.iter().enumerate() {
+                g[1] += (vel[t * dof + i].abs() - j.vmax).max(0.0) / j.vmax;
+                if let Some(amax) = j.amax {
+                    g[2] += (acc[t * dof + i].abs() - amax).max(0.0) / amax;
+                }
+            }
+            g
+        })
+        .collect()
+}
+
+/// The violations of one pose that no timing can change — position limits, floor and
+/// self-collision — per frame (or per controller sample, §14), `[t][pos, floor, coll]`.
+pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<[f64; 3]> {
+    let dof = robot.dof();
+    let frames = angles.len() / dof.max(1);
     let capsules = Capsules::new(robot);
     let kin = robot.kinematics();
     let mut segs = Vec::new();
     let mut out = Vec::with_capacity(frames);
     for t in 0..frames {
         let th = &angles[t * dof..(t + 1) * dof];
-        let mut g = [0.0; 5];
+        let mut g = [0.0; 3];
         for (i, j) in robot.joints.iter().enumerate() {
             let a = th[i];
             g[0] += (a - j.hi).max(0.0) + (j.lo - a).max(0.0);
-            g[1] += (vel[t * dof + i].abs() - j.vmax).max(0.0) / j.vmax;
-            if let Some(amax) = j.amax {
-                g[2] += (acc[t * dof + i].abs() - amax).max(0.0) / amax;
-            }
         }
         segments(&kin, th, &mut segs);
-        if let Some(z) = params.floor {
+        if let Some(z) = floor {
             for s in segs.iter().filter(|s| s.link >= 1) {
                 let r = capsules.radius[s.link];
-                g[3] += (z + r - s.a[2].min(s.b[2])).max(0.0);
+                g[1] += (z + r - s.a[2].min(s.b[2])).max(0.0);
             }
         }
         for &(j, k) in &capsules.pairs {
             let reach = capsules.radius[j] + capsules.radius[k];
             for sj in segs.iter().filter(|s| s.link == j) {
                 for sk in segs.iter().filter(|s| s.link == k) {
-                    g[4] += (reach - segment_distance(sj.a, sj.b, sk.a, sk.b)).max(0.0);
+                    g[2] += (reach - segment_distance(sj.a, sj.b, sk.a, sk.b)).max(0.0);
                 }
             }
         }
         out.push(g);
+    }
+    out
+}
+
+/// Which links violate a limit in each frame (`[t * M + i]` is 1 when link i is beyond its
+/// joint's position limit, below the floor, or intersecting another link), for the viewer.
+pub fn link_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<u8> {
+    let dof = robot.dof();
+    let frames = angles.len() / dof.max(1);
+    let capsules = Capsules::new(robot);
+    let kin = robot.kinematics();
+    let mut segs = Vec::new();
+    let mut out = vec![0u8; frames * dof];
+    for t in 0..frames {
+        let th = &angles[t * dof..(t + 1) * dof];
+        let flags = &mut out[t * dof..(t + 1) * dof];
+        for (i, j) in robot.joints.iter().enumerate() {
+            if th[i] > j.hi || th[i] < j.lo {
+                flags[i] = 1;
+            }
+        }
+        segments(&kin, th, &mut segs);
+        if let Some(z) = floor {
+            for s in segs.iter().filter(|s| s.link >= 1) {
+                if z + capsules.radius[s.link] - s.a[2].min(s.b[2]) > 0.0 {
+                    flags[s.link] = 1;
+                }
+            }
+        }
+        for &(j, k) in &capsules.pairs {
+            let reach = capsules.radius[j] + capsules.radius[k];
+            for sj in segs.iter().filter(|s| s.link == j) {
+                for sk in segs.iter().filter(|s| s.link == k) {
+                    if reach - segment_distance(sj.a, sj.b, sk.a, sk.b) > 0.0 {
+                        flags[j] = 1;
+                        flags[k] = 1;
+                    }
+                }
+            }
+        }
     }
     out
 }

@@ -85,6 +85,10 @@ fn synthetic(frames: usize) -> ViewerData {
         robot,
         robot_simulated: Some(simulated),
         second_label: None,
+        header: None,
+        floor: None,
+        link_violations: None,
+        performer_s: None,
     }
 }
 

@@ -24,7 +24,7 @@ use mocap_retarget::run::{self, RunSpec, Setup};
 
 use crate::cli::{
     BenchArgs, Cli, Command, ExperimentArgs, ExportTrajectoryArgs, FeatureArgs, FitnessArgs,
-    MotionArgs, OptimizeArgs, OutFormat, PlaybackArgs, RetargetArgs,
+    MotionArgs, OptimizeArgs, OutFormat, PlaybackArgs, RetargetArgs, RetimeArgs,
 };
 
 mod bench;
@@ -124,7 +124,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 .clone()
                 .or_else(|| args.input.is_dir().then(|| args.input.clone()));
             let _lock = folder.map(|d| results::Lock::acquire(&d)).transpose()?;
-            playback(&args)
+            playback(&args).map(|_| ())
         }
         Command::Report { dir } => {
             let _lock = results::Lock::acquire(&dir)?;

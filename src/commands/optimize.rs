@@ -176,33 +176,50 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         &mut progress,
     )?;
     progress.finish();
-    if o.playback {
-        playback(&PlaybackArgs {
+    let played = if o.playback {
+        Some(playback(&PlaybackArgs {
             input: work.clone(),
             motion: None,
             robot: None,
             substeps: 4,
+            retime: RetimeArgs {
+                retime: None,
+                margin: 1.0,
+            },
             no_gravity_comp: false,
             json: false,
             out: None,
             published_as: Some(o.out.clone()),
             silent: o.silent,
-        })?;
-    }
+        })?)
+    } else {
+        None
+    };
     if o.report {
         report(&work)?;
     }
     let published = dir.publish()?;
     if !o.silent {
-        print_summary(&published, &s, &outcome);
+        let frames_verdict = print_summary(&published, &s, &outcome);
         if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
+        }
+        // One verdict last, the stricter: the playback's (the retimed samples and the
+        // simulation) unless the frames' own §10 verdict fails where it passes.
+        if let Some(v) = played {
+            let last = if v.contains(": yes") && !frames_verdict.contains(": yes") {
+                frames_verdict
+            } else {
+                v
+            };
+            println!("{last}");
         }
     }
     Ok(())
 }
 
-pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) {
+/// Prints the runs' table, the best's §10 line and verdict; returns that verdict.
+pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> String {
     let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
     println!(
         "{} on {} with {} ({}), {} runs in {:.1} s",
@@ -232,15 +249,15 @@ pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) {
         "best fitness {:.5} (run {})",
         summary.best, summary.best_run
     );
+    let mut verdict = String::new();
     if let Some(best) = results.iter().find(|r| r.run == summary.best_run) {
         let f = s.problem.feasibility_of(&best.best);
-        println!("{}", feasibility_line(&f));
-        println!(
-            "{}",
-            feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames())
-        );
+        println!("{}", feasibility_line(&f, &s.problem.robot));
+        verdict = feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames());
+        println!("{verdict} (the frames at k = {})", f.time_scale);
     }
     println!("results in {}", out.display());
+    verdict
 }
 
 pub(crate) fn evaluate(
@@ -333,14 +350,16 @@ pub(crate) fn evaluate(
             ev.metrics.max_abs_joint_rad
         );
         println!("{} frames, {} virtual markers", p.frames(), p.markers());
-        println!("{}", feasibility_line(&ev.feasibility));
+        println!("{}", feasibility_line(&ev.feasibility, &p.robot));
         println!("{verdict}");
     }
     Ok(())
 }
 
 /// One line of the §10 report: G, the time scale and each kind's mean and frame count.
-pub(crate) fn feasibility_line(f: &Feasibility) -> String {
+/// `feasibility at k = …: G … (feasible); pos … (n frames), …`; a robot without any amax says
+/// `acc: not checked (no amax)` instead of counting zero frames.
+pub(crate) fn feasibility_line(f: &Feasibility, robot: &Robot) -> String {
     let kinds = [
         ("pos", f.pos),
         ("vel", f.vel),
@@ -348,9 +367,24 @@ pub(crate) fn feasibility_line(f: &Feasibility) -> String {
         ("floor", f.floor),
         ("coll", f.coll),
     ];
+    let no_amax: Vec<String> = robot
+        .joints
+        .iter()
+        .filter(|j| j.amax.is_none())
+        .map(|j| j.name.clone())
+        .collect();
     let parts: Vec<String> = kinds
         .iter()
-        .map(|(name, k)| format!("{name} {:.3e} ({} frames)", k.mean, k.frames))
+        .map(|(name, k)| match *name {
+            "acc" if no_amax.len() == robot.dof() => "acc: not checked (no amax)".to_string(),
+            "acc" if !no_amax.is_empty() => format!(
+                "acc {:.3e} ({} frames; not checked for {}: no amax)",
+                k.mean,
+                k.frames,
+                no_amax.join(", ")
+            ),
+            _ => format!("{name} {:.3e} ({} frames)", k.mean, k.frames),
+        })
         .collect();
     format!(
         "feasibility at k = {}: G {:.4e} ({}); {}",

@@ -2,6 +2,21 @@
 
 use super::*;
 
+use mocap_retarget::export::{self, Ending, Retime, RetimeOptions};
+
+/// A results folder's playback.json, when there is one.
+fn read_playback_json(dir: &Path) -> Result<Option<Value>> {
+    let path = dir.join("playback.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Some(serde_json::from_str(&text).with_context(|| {
+        format!("{}: not JSON", path.display())
+    })?))
+}
+
 /// A results folder's config, rebuilt motion and problem, and best W.
 fn load_result(dir: &Path) -> Result<(RunConfig, Prepared, Problem, Vec<f64>)> {
     let c = RunConfig::read(dir)?
@@ -44,9 +59,50 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
         )?;
     }
     let commanded = problem.joint_angles(&w);
-    let simulated = match dir.join("playback.csv") {
-        p if p.is_file() => Some(read_simulated(&p, dof)?),
-        _ => None,
+    let frames = problem.frames();
+    // §14: the retiming playback recorded (else `follow`), at the motion's rate.
+    let played = read_playback_json(dir)?;
+    let mode = played
+        .as_ref()
+        .and_then(|p| p.pointer("/retime/mode"))
+        .and_then(Value::as_str)
+        .map(Retime::parse)
+        .transpose()?
+        .unwrap_or(Retime::Follow);
+    let margin = played
+        .as_ref()
+        .and_then(|p| p.pointer("/retime/margin"))
+        .and_then(Value::as_f64)
+        .unwrap_or(1.0);
+    let retimed = export::retime(
+        &problem.robot,
+        &commanded,
+        fps,
+        &RetimeOptions {
+            mode,
+            rate_hz: fps,
+            margin,
+            floor: c.feasibility.floor,
+            ending: Ending::Hold,
+        },
+    )?;
+    let samples = &retimed.samples;
+    // Playback's samples: at the performer's frames for the joint-angle plot, as they are
+    // (the same retiming) for the viewer.
+    let (sim_frames, sim_samples) = match dir.join("playback.csv") {
+        p if p.is_file() => {
+            let (perf, sim) = read_simulated(&p, dof)?;
+            match perf {
+                Some(perf) => {
+                    let at = at_performer_frames(&perf, &sim, dof, fps, frames);
+                    let same = perf.len() == samples.len();
+                    (Some(at), same.then_some(sim))
+                }
+                None if sim.len() == commanded.len() => (Some(sim), None),
+                None => (None, None),
+            }
+        }
+        _ => (None, None),
     };
     let limits: Vec<(f64, f64)> = problem.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
     plots::joint_angles_svg(
@@ -55,8 +111,17 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
         fps,
         dof,
         &commanded,
-        simulated.as_deref(),
+        sim_frames.as_deref(),
         &limits,
+    )?;
+    plots::time_warp_svg(
+        &dir.join("time_warp.svg"),
+        &format!(
+            "Time warp ({}): robot {:.2} s for the performer's {:.2} s",
+            retimed.report.mode, retimed.report.robot_s, retimed.report.performer_s
+        ),
+        &samples.time_s,
+        &samples.performer_s,
     )?;
     plots::kinetic_energy_svg(
         &dir.join("kinetic_energy.svg"),
@@ -76,20 +141,48 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
             pairs: problem.features.pairs.len(),
         },
     )?;
+    // The viewer plays the retimed samples: the arm at τ, the human at the frame nearest s(τ).
+    let n = problem.markers();
+    let q = &problem.features.q;
+    let mut markers = Vec::with_capacity(samples.len() * n);
+    for s in &samples.performer_s {
+        let t = ((s * fps).round() as usize).min(frames - 1);
+        markers.extend_from_slice(&q[t * n..(t + 1) * n]);
+    }
+    let verdict = played
+        .as_ref()
+        .and_then(|p| p.get("verdict"))
+        .and_then(Value::as_str)
+        .map_or_else(
+            || retimed.report.verdict(&problem.robot.name, &[]),
+            str::to_string,
+        );
+    let header = format!(
+        "{verdict} · retime {}: {:.2} s for the performer's {:.2} s",
+        retimed.report.mode, retimed.report.robot_s, retimed.report.performer_s
+    );
     let viewer_path = dir.join("viewer.html");
     viewer::write_viewer(
         &viewer_path,
         &viewer::ViewerData {
             title,
             fps,
-            frames: problem.frames(),
+            frames: samples.len(),
             marker_names: problem.features.names.clone(),
             marker_parents: problem.features.parents.clone(),
-            markers: problem.features.q.clone(),
+            markers,
             robot_joints: dof,
-            robot: problem.positions(&commanded),
-            robot_simulated: simulated.as_ref().map(|s| problem.positions(s)),
+            robot: problem.positions(&samples.positions),
+            robot_simulated: sim_samples.as_ref().map(|s| problem.positions(s)),
             second_label: None,
+            header: Some(header),
+            floor: c.feasibility.floor,
+            link_violations: Some(feasibility::link_violations(
+                &problem.robot,
+                &samples.positions,
+                c.feasibility.floor,
+            )),
+            performer_s: Some(samples.performer_s.clone()),
         },
     )?;
     Ok(viewer_path)
@@ -131,6 +224,10 @@ pub(crate) fn compare_with_thesis(exe: &Path, thesis: &Path) -> Result<PathBuf> 
             robot: p.positions(&exe_angles),
             robot_simulated: Some(q.positions(&thesis_angles)),
             second_label: Some("robot (thesis mapping)".into()),
+            header: None,
+            floor: None,
+            link_violations: None,
+            performer_s: None,
         },
     )?;
     Ok(path)

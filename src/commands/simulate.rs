@@ -2,26 +2,28 @@
 
 use super::*;
 
+use mocap_retarget::export::Ending;
+
 /// §6 metrics of the commanded and the simulated angles of a results folder's best W.
 pub(crate) fn playback_metrics(
     c: &RunConfig,
     motion: Option<&Path>,
     dir: &Path,
-    traj: &playback::Trajectory,
-    result: &playback::Playback,
+    commanded: &[f64],
+    simulated: &[f64],
 ) -> Result<Value> {
     let (prepared, problem) = c.problem(motion)?;
-    if problem.frames() != traj.frames() {
+    let frames = commanded.len() / problem.dof().max(1);
+    if problem.frames() != frames {
         bail!(
-            "the trajectory has {} frames, but the motion {} has {}",
-            traj.frames(),
+            "the trajectory has {frames} frames, but the motion {} has {}",
             prepared.motion.source.display(),
             problem.frames()
         );
     }
     let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
-    let commanded = problem.evaluate_angles(&best, &traj.angles);
-    let simulated = problem.evaluate_angles(&best, &result.simulated);
+    let commanded = problem.evaluate_angles(&best, commanded);
+    let simulated = problem.evaluate_angles(&best, simulated);
     Ok(json!({ "commanded": commanded, "simulated": simulated }))
 }
 
@@ -76,7 +78,40 @@ pub(crate) fn trajectory_input(input: &Path, robot: Option<&str>) -> Result<Traj
     })
 }
 
-pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
+/// Values sampled at robot times (sample-major, `dof` each, performer time `performer_s` per
+/// sample, nondecreasing) taken back to the performer's frames t/fps, t = 0 … frames−1, by
+/// linear interpolation between the samples on either side of each frame's performer time.
+pub(crate) fn at_performer_frames(
+    performer_s: &[f64],
+    values: &[f64],
+    dof: usize,
+    fps: f64,
+    frames: usize,
+) -> Vec<f64> {
+    let mut out = Vec::with_capacity(frames * dof);
+    let n = performer_s.len();
+    let mut k = 0;
+    for t in 0..frames {
+        let s = t as f64 / fps;
+        while k + 1 < n && performer_s[k + 1] < s {
+            k += 1;
+        }
+        let k1 = (k + 1).min(n - 1);
+        let (s0, s1) = (performer_s[k], performer_s[k1]);
+        let w = if s1 > s0 {
+            ((s - s0) / (s1 - s0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        for j in 0..dof {
+            let (a, b) = (values[k * dof + j], values[k1 * dof + j]);
+            out.push(a + (b - a) * w);
+        }
+    }
+    out
+}
+
+pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {
     let TrajectoryInput {
         dir,
         traj: file,
@@ -84,16 +119,27 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         robot,
         ..
     } = trajectory_input(&args.input, args.robot.as_deref())?;
-    // The recorded §10 settings: the arm plays frame t at t·k/fps (k = --time-scale).
     let recorded = config
         .as_ref()
         .map_or_else(feasibility::FeasibilityParams::default, |c| c.feasibility);
-    let k = recorded.time_scale;
     let motion_fps = file.fps();
+    let dof = file.dof;
+    // §14: the targets are the retimed samples at the motion's rate, what a controller runs.
+    let retimed = retime_for(
+        &robot,
+        &file.angles,
+        motion_fps,
+        args.retime.mode()?,
+        &args.retime,
+        motion_fps,
+        recorded.floor,
+        Ending::Hold,
+    )?;
+    let samples = &retimed.samples;
     let traj = playback::Trajectory {
-        fps: motion_fps / k,
-        dof: file.dof,
-        angles: file.angles,
+        fps: motion_fps,
+        dof,
+        angles: samples.positions.clone(),
     };
     let opts = playback::PlaybackOptions {
         substeps: args.substeps,
@@ -101,10 +147,25 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         ..Default::default()
     };
     let result = playback::simulate(&robot, &traj, &opts)?;
-    // The §6 metrics from the simulated angles, when the problem can be rebuilt; the
-    // simulation itself only needs the trajectory, so a missing motion is a warning.
+    // The §6 metrics from the simulated angles at the performer's frames, when the problem
+    // can be rebuilt; the simulation itself only needs the trajectory, so a missing motion is
+    // a warning.
+    let frames = file.angles.len() / dof;
+    let simulated_at_frames = at_performer_frames(
+        &samples.performer_s,
+        &result.simulated,
+        dof,
+        motion_fps,
+        frames,
+    );
     let metrics = match &config {
-        Some(c) => match playback_metrics(c, args.motion.as_deref(), &dir, &traj, &result) {
+        Some(c) => match playback_metrics(
+            c,
+            args.motion.as_deref(),
+            &dir,
+            &file.angles,
+            &simulated_at_frames,
+        ) {
             Ok(m) => Some(m),
             Err(e) => {
                 eprintln!("warning: no §6 metrics in playback.json: {e:#}");
@@ -114,8 +175,7 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         None => None,
     };
     let out_dir = args.out.clone().unwrap_or(dir);
-    let dof = robot.dof();
-    let mut csv = String::from("frame,time");
+    let mut csv = String::from("frame,time,performer_time");
     for kind in ["cmd", "sim", "torque"] {
         for m in 1..=dof {
             csv.push_str(&format!(",joint{m}_{kind}"));
@@ -123,7 +183,11 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
     }
     csv.push('\n');
     for t in 0..traj.frames() {
-        csv.push_str(&format!("{t},{}", num(t as f64 / traj.fps)));
+        csv.push_str(&format!(
+            "{t},{},{}",
+            num(samples.time_s[t]),
+            num(samples.performer_s[t])
+        ));
         for v in traj.angles[t * dof..(t + 1) * dof]
             .iter()
             .chain(&result.simulated[t * dof..(t + 1) * dof])
@@ -134,69 +198,70 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
         csv.push('\n');
     }
     write_atomic(&out_dir.join("playback.csv"), csv.as_bytes())?;
-    // The §9 verdict: the commanded trajectory's §10 report as played at time scale k (every
-    // kind counts, the recorded floor), plus the simulation's sustained torque saturation.
+    // The §9 verdict: the §14 checks on the samples played, plus the simulation's torque
+    // saturation. The frames' §10 report (at the recorded k) stays in playback.json.
     let feas = feasibility::feasibility(
         &robot,
-        &traj.angles,
+        &file.angles,
         motion_fps,
         &feasibility::FeasibilityParams {
             constraints: Default::default(),
             ..recorded
         },
     );
-    let mut failing = feas.failing();
     let saturated = result.report.torque.frames_limited;
-    if saturated > 0 {
-        let at = failing
-            .iter()
-            .position(|(what, _)| matches!(*what, "floor" | "self-collision"))
-            .unwrap_or(failing.len());
-        failing.insert(at, ("torque saturation", saturated));
-    }
-    let verdict = feasibility::verdict(&robot.name, &failing, traj.frames());
+    let extra: Vec<(&str, usize)> = if saturated > 0 {
+        vec![("torque saturation", saturated)]
+    } else {
+        vec![]
+    };
+    let verdict = retimed.report.verdict(&robot.name, &extra);
     let mut doc = serde_json::to_value(&result.report)?;
     doc["metrics"] = metrics.clone().unwrap_or(Value::Null);
     doc["feasibility"] = serde_json::to_value(&feas)?;
+    doc["retime"] = serde_json::to_value(&retimed.report)?;
     doc["verdict"] = json!(verdict);
     write_json(&out_dir.join("playback.json"), &doc)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
-        return Ok(());
+        return Ok(verdict);
     }
     if args.silent {
-        return Ok(());
+        return Ok(verdict);
     }
     let r = &result.report;
     println!(
-        "playback: {} frames at {} Hz{}, {} substeps, real-time factor {:.1}",
-        r.frames,
-        r.fps,
-        if k > 1.0 {
-            format!(" (the motion slowed by its time scale {k})")
-        } else {
-            String::new()
-        },
-        r.substeps,
-        r.real_time_factor
+        "playback: {} samples at {} Hz (retime {}), {} substeps, real-time factor {:.1}",
+        r.frames, r.fps, retimed.report.mode, r.substeps, r.real_time_factor
     );
-    println!("{:>6} {:>12} {:>12}", "joint", "rms err rad", "max err rad");
-    for m in 0..dof {
+    println!(
+        "{:>16} {:>11} {:>11} {:>9} {:>9} {:>10}",
+        "joint", "rms err", "max err", "peak τ", "effort", "saturated"
+    );
+    for (m, j) in robot.joints.iter().enumerate() {
         println!(
-            "{:>6} {:>12.5} {:>12.5}",
-            m + 1,
+            "{:>16} {:>11.5} {:>11.5} {:>9.2} {:>9.2} {:>10}",
+            j.name,
             r.tracking.rms_rad[m],
-            r.tracking.max_rad[m]
+            r.tracking.max_rad[m],
+            r.torque.peak_nm[m],
+            j.effort,
+            r.torque.saturated_frames[m]
         );
     }
-    let v = &r.violations;
-    let frames = |c: &playback::LimitViolations| c.frames.iter().sum::<usize>();
     println!(
-        "limit violations (joint-frames): velocity {} commanded / {} simulated, acceleration {} / {}",
-        frames(&v.velocity_commanded),
-        frames(&v.velocity_simulated),
-        frames(&v.acceleration_commanded),
-        frames(&v.acceleration_simulated)
+        "torque: the motor was cut by its effort limit in {} of {} samples (sustained \
+         saturation); the command touched it at {} joint-samples",
+        saturated,
+        r.frames,
+        r.torque.saturated_frames.iter().sum::<usize>()
+    );
+    let v = &r.violations;
+    let frames_of = |c: &playback::LimitViolations| c.frames.iter().sum::<usize>();
+    println!(
+        "simulated arm, limit violations (joint-samples): velocity {}, acceleration {}",
+        frames_of(&v.velocity_simulated),
+        frames_of(&v.acceleration_simulated)
     );
     if let Some(m) = &metrics {
         let g = |k: &str, f: &str| m[k]["metrics"][f].as_f64().unwrap_or(f64::NAN);
@@ -208,16 +273,17 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<()> {
             g("simulated", "mse_qom_rad2")
         );
     }
-    println!("self-collision frames: {}", r.self_collision.frames);
+    println!("self-collision samples: {}", r.self_collision.frames);
     let shown = args.published_as.as_ref().unwrap_or(&out_dir);
     println!("wrote {}/playback.csv and playback.json", shown.display());
-    println!("{}", feasibility_line(&feas));
-    println!("{verdict}");
-    Ok(())
+    println!("{}", feasibility_line(&feas, &robot));
+    println!("{}", retime_lines(&retimed.report, &verdict));
+    Ok(verdict)
 }
 
-/// The simulated angles of a playback.csv (`joint{m}_sim` columns), `[t * M + m]`.
-pub(crate) fn read_simulated(path: &Path, dof: usize) -> Result<Vec<f64>> {
+/// A playback.csv's simulated angles (`joint{m}_sim` columns, `[k * M + m]`) and, when it has
+/// the column, the performer time of each sample (`performer_time`, §14).
+pub(crate) fn read_simulated(path: &Path, dof: usize) -> Result<(Option<Vec<f64>>, Vec<f64>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
@@ -230,20 +296,27 @@ pub(crate) fn read_simulated(path: &Path, dof: usize) -> Result<Vec<f64>> {
                 .with_context(|| format!("{}: no column joint{m}_sim", path.display()))
         })
         .collect::<Result<_>>()?;
+    let perf_col = header.iter().position(|h| *h == "performer_time");
     let mut out = Vec::new();
+    let mut perf = Vec::new();
     for (ln, line) in lines.enumerate() {
         let v: Vec<&str> = line.split(',').collect();
-        for &c in &cols {
-            let x: f64 = v.get(c).and_then(|s| s.parse().ok()).with_context(|| {
+        let value = |c: usize| -> Result<f64> {
+            v.get(c).and_then(|s| s.parse().ok()).with_context(|| {
                 format!(
                     "{}:{}: bad value in column {}",
                     path.display(),
                     ln + 2,
                     c + 1
                 )
-            })?;
-            out.push(x);
+            })
+        };
+        for &c in &cols {
+            out.push(value(c)?);
+        }
+        if let Some(c) = perf_col {
+            perf.push(value(c)?);
         }
     }
-    Ok(out)
+    Ok((perf_col.map(|_| perf), out))
 }

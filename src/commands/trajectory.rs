@@ -3,8 +3,7 @@
 
 use super::*;
 
-use mocap_retarget::export;
-use mocap_retarget::feasibility::FeasibilityParams;
+use mocap_retarget::export::{self, Ending, Retime, RetimeOptions, RetimeReport};
 use mocap_retarget::io::sha256_file;
 
 /// The results folder and best.json a `--weights` argument names (a folder or its best.json).
@@ -125,10 +124,39 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         ev.metrics.rmse_pos_mm, ev.metrics.mse_qom_rad2, ev.metrics.max_abs_joint_rad
     );
     println!("results in {}", published.display());
-    println!("{}", feasibility_line(&ev.feasibility));
+    println!("{}", feasibility_line(&ev.feasibility, &problem.robot));
     println!("{verdict}");
     Ok(())
 }
+
+/// Retimes a trajectory of `robot` as `args` say (§14), at `rate` Hz.
+pub(crate) fn retime_for(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    mode: Retime,
+    args: &RetimeArgs,
+    rate: f64,
+    floor: Option<f64>,
+    ending: Ending,
+) -> Result<export::Retimed> {
+    let opts = RetimeOptions {
+        mode,
+        rate_hz: rate,
+        margin: args.margin,
+        floor,
+        ending,
+    };
+    Ok(export::retime(robot, angles, fps, &opts)?)
+}
+
+/// The §14 report's last lines: the time law, the sample maxima and the verdict.
+pub(crate) fn retime_lines(r: &RetimeReport, verdict: &str) -> String {
+    format!("{}\n{}\n{verdict}", r.summary_line(), r.samples_line())
+}
+
+/// The largest `--lead-in`, s.
+const MAX_LEAD_IN_S: f64 = 600.0;
 
 pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
     let TrajectoryInput {
@@ -139,37 +167,68 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         ..
     } = trajectory_input(&a.input, a.robot.as_deref())?;
     let fps = traj.fps();
-    let recorded = config.as_ref().map_or(1.0, |c| c.feasibility.time_scale);
-    let k = match a.time_scale.as_deref().unwrap_or("").trim() {
-        "" => recorded,
-        "auto" => {
-            let k = export::auto_time_scale(&robot, &traj.angles, fps);
-            eprintln!("time scale auto: K = {k:.6} (the slowest joint at its vmax/amax)");
-            k
+    let mode = match &a.time_scale {
+        Some(t) => Retime::from_time_scale(t)?,
+        None => a.retime.mode()?,
+    };
+    if !(a.lead_in.is_finite() && (0.0..=MAX_LEAD_IN_S).contains(&a.lead_in)) {
+        bail!(
+            "--lead-in {} must be a time in [0, {MAX_LEAD_IN_S}] s",
+            a.lead_in
+        );
+    }
+    if a.format == export::ExportFormat::Urscript {
+        if robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic) {
+            // URScript's servoj takes six revolute joints (Universal Robots' controllers).
+            bail!(
+                "--format urscript is for Universal Robots' six revolute joints; robot `{}` has \
+                 {} (use --format ros2, csv or json)",
+                robot.name,
+                robot.dof()
+            );
         }
-        text => text
-            .parse::<f64>()
-            .ok()
-            .with_context(|| format!("--time-scale `{text}` is neither a number nor `auto`"))?,
-    };
-    let base = config
-        .as_ref()
-        .map_or_else(FeasibilityParams::default, |c| c.feasibility);
-    let params = FeasibilityParams {
-        constraints: Default::default(),
-        time_scale: k,
-        ..base
-    };
-    params.validate()?;
-    let f = feasibility::feasibility(&robot, &traj.angles, fps, &params);
-    let refused = export::refusals(&f);
+        if !robot.is_universal_robots() {
+            if !a.force {
+                bail!(
+                    "--format urscript runs on Universal Robots' controllers, and robot `{}` is \
+                     not a UR arm (its joints are not UR's shoulder_pan … wrist_3); use --format \
+                     ros2, csv or json, or --force if it really is one",
+                    robot.name
+                );
+            }
+            eprintln!(
+                "warning: URScript for robot `{}`, which is not named as a UR arm (--force)",
+                robot.name
+            );
+        }
+    }
+    let floor = config.as_ref().map_or(Some(0.0), |c| c.feasibility.floor);
+    let rate = a.rate.unwrap_or(fps);
+    let r = retime_for(
+        &robot,
+        &traj.angles,
+        fps,
+        mode,
+        &a.retime,
+        rate,
+        floor,
+        Ending::Exact,
+    )?;
+    let refused = r.report.refusals();
     if !refused.is_empty() {
+        let hint = if r.report.checks.geometric_failure() {
+            "position limits, floor and self-collision lie in the path itself: no retiming \
+             can fix them"
+        } else {
+            "try --retime follow or uniform:auto, or a smaller --margin"
+        };
         if !a.force {
             bail!(
-                "{}: refusing to export a trajectory robot `{}` cannot execute at K = {k}: {} \
-                 (try --time-scale auto for velocity and acceleration; --force exports anyway)",
+                "{}: refusing to export samples robot `{}` cannot execute ({}): {} ({hint}; \
+                 --force exports anyway)",
                 traj_path.display(),
                 robot.name,
+                r.report.mode,
                 refused.join(", ")
             );
         }
@@ -178,30 +237,50 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
             refused.join(", ")
         );
     }
-    let rate = a.rate.unwrap_or(fps);
-    if a.format == export::ExportFormat::Urscript
-        && (robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic))
-    {
-        // URScript's servoj takes six revolute joints (Universal Robots' controllers).
+    let s = &r.samples;
+    if s.len() < 2 {
         bail!(
-            "--format urscript is for Universal Robots' six revolute joints; robot `{}` has {} \
-             (use --format ros2, csv or json)",
-            robot.name,
-            robot.dof()
+            "{}: {} sample at {rate} Hz; a controller needs at least two (raise --rate)",
+            traj_path.display(),
+            s.len()
         );
     }
-    let out = export::resample(&robot.joint_names(), &traj.angles, fps, k, rate)?;
-    let text = out.render(a.format)?;
-    if a.out == Path::new("-") {
-        return stdout(&text);
+    if let Some(k) = s
+        .positions
+        .iter()
+        .chain(&s.velocities)
+        .chain(&s.accelerations)
+        .position(|v| !v.is_finite())
+    {
+        bail!(
+            "{}: a sample value is not finite (index {k}); nothing written",
+            traj_path.display()
+        );
     }
-    write_atomic(&a.out, text.as_bytes())?;
-    eprintln!(
-        "wrote {} ({}, {} samples at {rate} Hz, time scale {k:.4}, {:.2} s)",
-        a.out.display(),
-        a.format.name(),
-        out.time_s.len(),
-        out.time_s.last().copied().unwrap_or(0.0)
-    );
+    let ctx = export::ExportContext {
+        joint_names: robot.joint_names(),
+        prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
+        lead_in_s: a.lead_in,
+    };
+    let text = export::Export {
+        ctx: &ctx,
+        samples: s,
+        report: &r.report,
+    }
+    .render(a.format)?;
+    let verdict = r.report.verdict(&robot.name, &[]);
+    if a.out == Path::new("-") {
+        stdout(&text)?;
+    } else {
+        write_atomic(&a.out, text.as_bytes())?;
+        eprintln!(
+            "wrote {} ({}, {} samples at {rate} Hz, {:.2} s)",
+            a.out.display(),
+            a.format.name(),
+            s.len(),
+            r.report.robot_s
+        );
+    }
+    eprintln!("{}", retime_lines(&r.report, &verdict));
     Ok(())
 }

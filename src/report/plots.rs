@@ -994,3 +994,45 @@ fn zero_based(lo: f64, hi: f64) -> Range<f64> {
     let below = if lo < 0.0 { span * 0.06 } else { 0.0 };
     lo - below..hi + span * 0.08
 }
+
+/// §14's time warp: performer time s against robot time τ for one retiming, with the identity
+/// line s = τ (a law on it keeps the performer's tempo; below it the robot lags).
+pub fn time_warp_svg(path: &Path, title: &str, tau: &[f64], s: &[f64]) -> Result<()> {
+    if tau.is_empty() || tau.len() != s.len() {
+        return Err(empty(path, "no time-law points"));
+    }
+    let t_end = tau.last().copied().unwrap_or(0.0).max(1e-9);
+    let s_end = s.last().copied().unwrap_or(0.0).max(1e-9);
+    render(path, (960, 560), |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
+        let style = colour(0).stroke_width(2);
+        legend_row(
+            &key,
+            &[
+                LegendItem::solid("s(τ): the performer's time the robot is at", style),
+                LegendItem::dashed("s = τ (the performer's tempo)", LIMIT.stroke_width(1)),
+            ],
+        )?;
+        let mut chart = cartesian(&body, "", CAPTION_SIZE, 0.0..t_end, 0.0..s_end * 1.02, 60)?;
+        mesh(&mut chart, "robot time τ (s)", "performer time s (s)")?;
+        let (xs, ys): (Vec<f64>, Vec<f64>) = thin(
+            &tau.iter()
+                .copied()
+                .zip(s.iter().copied())
+                .collect::<Vec<_>>(),
+        )
+        .into_iter()
+        .unzip();
+        draw_line(&mut chart, &xs, &ys, style, Stroke::Solid, None)?;
+        let id = s_end.min(t_end);
+        draw_line(
+            &mut chart,
+            &[0.0, id],
+            &[0.0, id],
+            LIMIT.stroke_width(1),
+            Stroke::Dashed,
+            None,
+        )
+    })
+}

@@ -39,6 +39,16 @@ pub struct ViewerData {
     /// The legend label of that second arm (default "robot (simulated)"); `demo` shows the
     /// thesis mapping there beside an executable one.
     pub second_label: Option<String>,
+    /// A line under the title: the robot, the verdict and the retiming.
+    pub header: Option<String>,
+    /// Height of the mounting plane, m, drawn as a plane under the arm (`None`: no floor).
+    pub floor: Option<f64>,
+    /// Per frame and link, 1 where the commanded link violates a position limit, the floor or
+    /// another link (`[t * M + i]`); the viewer tints it red.
+    pub link_violations: Option<Vec<u8>>,
+    /// Per frame, the performer's time s(τ) the frame shows (§14: the human is drawn at s(τ)
+    /// beside the arm at τ); `None` when frames are the performer's own.
+    pub performer_s: Option<Vec<f64>>,
 }
 
 /// Writes the viewer for `data` to `path` (an `.html` file).
@@ -56,6 +66,10 @@ pub fn write_viewer(path: &Path, data: &ViewerData) -> Result<()> {
         "parents": data.marker_parents,
         "simulated": data.robot_simulated.is_some(),
         "second_label": data.second_label.as_deref().unwrap_or("robot (simulated)"),
+        "header": data.header,
+        "floor": data.floor,
+        "violations": data.link_violations.as_ref().map(|v| base64(v)),
+        "performer_s": data.performer_s,
     });
     // `<` only occurs inside JSON strings, where \u003c is the same character; this keeps a
     // marker name like "</script>" from ending the script element.
@@ -137,6 +151,12 @@ fn validate(path: &Path, data: &ViewerData) -> Result<()> {
     if let Some(sim) = &data.robot_simulated {
         expect("robot_simulated", sim.len(), data.robot_joints)?;
     }
+    if let Some(v) = &data.link_violations {
+        expect("link_violations", v.len(), data.robot_joints)?;
+    }
+    if let Some(p) = &data.performer_s {
+        expect("performer_s", p.len(), 1)?;
+    }
     Ok(())
 }
 
@@ -202,6 +222,8 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
   #clock { font-variant-numeric: tabular-nums; white-space: nowrap; min-width: 190px; }
   #head { position: absolute; left: 12px; top: 8px; pointer-events: none; }
   #head h1 { font-size: 16px; margin: 0 0 4px 0; font-weight: 600; }
+  #subhead { font-size: 13px; margin: 0 0 4px 0; color: #444; }
+  #subhead.no { color: rgb(200, 30, 30); font-weight: 600; }
   .key { display: inline-block; width: 10px; height: 10px; border-radius: 5px;
     margin: 0 5px 0 16px; vertical-align: -1px; }
   #help { position: absolute; right: 12px; top: 8px; color: #666; font-size: 12px;
@@ -210,7 +232,7 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
 </head>
 <body data-viewer-status="loading" data-viewer-frame="0">
 <canvas id="view"></canvas>
-<div id="head"><h1>{{TITLE}}</h1>
+<div id="head"><h1>{{TITLE}}</h1><div id="subhead"></div>
   <div id="legend"><span class="key" style="background: rgb(230, 80, 20); margin-left: 0"></span>human
   (virtual markers)<span class="key" style="background: rgb(30, 110, 220)"></span>robot
   (commanded)<span id="simkey"><span class="key" style="background: rgb(40, 170, 80)"></span><span
@@ -249,6 +271,20 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
     var S = meta.simulated ? decode("data-simulated") : null;
     if (!S) { document.getElementById("simkey").style.display = "none"; }
     document.getElementById("simlabel").textContent = meta.second_label;
+    var sub = document.getElementById("subhead");
+    if (meta.header) {
+      sub.textContent = meta.header;
+      if (meta.header.indexOf(": NO") >= 0) { sub.className = "no"; }
+    }
+    var FLOOR = (meta.floor === null || meta.floor === undefined) ? null : meta.floor;
+    var BAD = null;
+    if (meta.violations) {
+      var raw = atob(meta.violations);
+      BAD = new Uint8Array(raw.length);
+      for (var bi = 0; bi < raw.length; bi++) { BAD[bi] = raw.charCodeAt(bi); }
+    }
+    var PERF = meta.performer_s || null;
+    var VIOLATION = "rgb(220, 30, 30)";
 
     var HUMAN = "rgb(230, 80, 20)", ROBOT = "rgb(30, 110, 220)", SIM = "rgb(40, 170, 80)";
     var ROBOT_DARK = "rgb(15, 60, 140)", SIM_DARK = "rgb(20, 100, 45)";
@@ -383,7 +419,20 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
       }
     }
 
-    function drawArm(A, t, dx, colour, dark, width) {
+    // The mounting plane under the arm: a translucent square at z = floor.
+    function drawFloor(cx, size) {
+      if (FLOOR === null) { return; }
+      var c = [[-size, -size], [size, -size], [size, size], [-size, size]].map(function (p) {
+        return project(cx + p[0], p[1], FLOOR);
+      });
+      if (!c.every(function (p) { return p; })) { return; }
+      ctx.beginPath(); ctx.moveTo(c[0][0], c[0][1]);
+      for (var i = 1; i < 4; i++) { ctx.lineTo(c[i][0], c[i][1]); }
+      ctx.closePath(); ctx.fillStyle = "rgba(120, 100, 70, 0.12)"; ctx.fill();
+      ctx.strokeStyle = "rgba(120, 100, 70, 0.35)"; ctx.lineWidth = 1; ctx.stroke();
+    }
+
+    function drawArm(A, t, dx, colour, dark, width, flags) {
       var pts = [project(dx, 0, 0)], base = 3 * t * M;
       for (var m = 0; m < M; m++) {
         var o = base + 3 * m;
@@ -398,9 +447,12 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
         for (var i = 1; i < 4; i++) { ctx.lineTo(plate[i][0], plate[i][1]); }
         ctx.closePath(); ctx.fillStyle = "rgb(90, 90, 90)"; ctx.fill();
       }
-      ctx.beginPath();
-      for (m = 0; m < M; m++) { segment(pts[m], pts[m + 1]); }
-      ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.lineCap = "round"; ctx.stroke();
+      for (m = 0; m < M; m++) {
+        var bad = flags && flags[t * M + m];
+        ctx.beginPath(); segment(pts[m], pts[m + 1]);
+        ctx.strokeStyle = bad ? VIOLATION : colour; ctx.lineWidth = width;
+        ctx.lineCap = "round"; ctx.stroke();
+      }
       for (m = 1; m <= M; m++) {
         if (!pts[m]) { continue; }
         ctx.beginPath();
@@ -415,12 +467,14 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
       camera();
       var overlay = overlayBox.checked, hx = overlay ? 0 : -sep, rx = overlay ? 0 : sep;
       drawGrid(0, overlay ? 1.3 * reach : sep + 1.3 * reach);
+      drawFloor(rx, 1.1 * reach);
       drawAxes(rx, 0.25 * reach);
       drawHuman(frame, hx);
-      if (S) { drawArm(S, frame, rx, SIM, SIM_DARK, 6); }
-      drawArm(R, frame, rx, ROBOT, ROBOT_DARK, 8);
+      if (S) { drawArm(S, frame, rx, SIM, SIM_DARK, 6, null); }
+      drawArm(R, frame, rx, ROBOT, ROBOT_DARK, 8, BAD);
       clock.textContent = "frame " + (frame + 1) + " / " + F + " · " +
-        (frame / fps).toFixed(3) + " s / " + ((F - 1) / fps).toFixed(2) + " s";
+        (frame / fps).toFixed(3) + " s / " + ((F - 1) / fps).toFixed(2) + " s" +
+        (PERF ? " · performer " + PERF[frame].toFixed(2) + " s" : "");
       if (!window.viewerReady) { window.viewerReady = true; }
     }
 

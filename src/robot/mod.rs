@@ -810,6 +810,18 @@ impl Robot {
             .collect()
     }
 
+    /// Whether this is a Universal Robots arm, the only controllers URScript runs on: six
+    /// revolute joints named as UR's controllers name them (a prefix such as `ur5_` allowed).
+    pub fn is_universal_robots(&self) -> bool {
+        self.dof() == 6
+            && self.joints.iter().all(|j| !j.prismatic)
+            && self
+                .joints
+                .iter()
+                .zip(UR5_NAMES)
+                .all(|(j, n)| j.name == n || j.name.ends_with(&format!("_{n}")))
+    }
+
     /// Degrees of freedom `M`.
     pub fn dof(&self) -> usize {
         self.joints.len()

@@ -1,0 +1,520 @@
+//! §11 and §14, trajectories out: the path spline through the frames ([`spline`]), the time
+//! law that retimes it ([`retime`]: `follow`, `uniform:K`, `uniform:auto`, `none`), the
+//! samples at a controller's rate and the checks on them ([`samples`]), and the formats a
+//! controller takes — CSV, JSON, a ROS 2 `trajectory_msgs/msg/JointTrajectory` as YAML, and
+//! a URScript program.
+//!
+//! A trajectory is θ̂ per motion frame (frame-major, rad) at the motion's fps, performer time
+//! s_t = t/fps. Everything a controller receives is sampled from θ̂(s(τ)) and checked on the
+//! samples themselves.
+
+pub mod retime;
+pub mod samples;
+pub mod spline;
+
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+
+use crate::choice::choice;
+use crate::error::{Error, Result};
+use crate::robot::Robot;
+pub use retime::{Limits, Retime, TimeLaw};
+pub use samples::{Ending, SampleChecks, Samples, MAX_SAMPLES};
+pub use spline::PathSpline;
+/// The formats `export-trajectory` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExportFormat {
+    /// `time_s,<joint>_rad…,<joint>_rad_s…`.
+    Csv,
+    /// Times, positions and velocities with units in the keys.
+    Json,
+    /// A `trajectory_msgs/msg/JointTrajectory` as YAML.
+    Ros2,
+    /// A URScript program for a UR controller.
+    Urscript,
+}
+
+choice!(ExportFormat {
+    Csv => "csv",
+    Json => "json",
+    Ros2 => "ros2",
+    Urscript => "urscript",
+});
+
+/// Largest export rate, Hz (UR e-Series controllers run at 500).
+pub const MAX_RATE_HZ: f64 = 10_000.0;
+
+/// Grid points per frame of `follow`'s TOPP-RA (§14 asks for at least one).
+pub const GRID_PER_FRAME: usize = 2;
+
+/// Default `--lead-in`, s: the time a ROS 2 controller gets to move from wherever the arm is
+/// to the first point.
+pub const DEFAULT_LEAD_IN_S: f64 = 3.0;
+
+/// How a trajectory is retimed and sampled (§14).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RetimeOptions {
+    pub mode: Retime,
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// The fraction of vmax and amax to use (`--margin`, (0, 1]).
+    pub margin: f64,
+    /// Mounting-plane height for the floor check, m (`None`: no floor).
+    pub floor: Option<f64>,
+    /// How the sample times end.
+    pub ending: Ending,
+}
+
+impl RetimeOptions {
+    /// Checks the rate and the margin.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
+            return Err(Error::param(
+                "rate",
+                self.rate_hz,
+                format!("must be in (0, {MAX_RATE_HZ}] Hz (UR: 125 for CB3, 500 for e-Series)"),
+            ));
+        }
+        if !(self.margin.is_finite() && self.margin > 0.0 && self.margin <= 1.0) {
+            return Err(Error::param(
+                "margin",
+                self.margin,
+                "must be a fraction of vmax/amax in (0, 1]",
+            ));
+        }
+        if let Retime::Uniform(k) = self.mode {
+            Retime::uniform(k)?;
+        }
+        Ok(())
+    }
+}
+
+/// The §14 report of one retimed trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RetimeReport {
+    /// `follow`, `uniform:K`, `uniform:auto` or `none`, as asked.
+    pub mode: String,
+    /// K of a uniform law (the one found, for `uniform:auto`).
+    pub time_scale: Option<f64>,
+    /// The fraction of vmax and amax used.
+    pub margin: f64,
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// The performer's duration s_{T−1}, s.
+    pub performer_s: f64,
+    /// The robot's duration τ_end, s.
+    pub robot_s: f64,
+    /// robot_s / performer_s.
+    pub ratio: f64,
+    /// τ_end − s_{T−1}, s.
+    pub lag_end_s: f64,
+    /// The largest τ − s(τ), s (with ṡ ≤ 1 it grows monotonically, so it equals the end lag
+    /// for `follow`).
+    pub lag_max_s: f64,
+    /// The fraction of performer time during which ṡ < 0.999.
+    pub slowed_fraction: f64,
+    /// `follow`: the factor the limits were tightened by so that the samples' finite
+    /// differences pass (1 when TOPP-RA's grid solution passed as it was).
+    pub limits_factor: f64,
+    /// The checks on the samples.
+    pub checks: SampleChecks,
+}
+
+impl RetimeReport {
+    /// `retime follow: 34.52 s for the performer's 33.24 s (×1.039, …)`.
+    pub fn summary_line(&self) -> String {
+        let k = match (self.mode.as_str(), self.time_scale) {
+            ("uniform:auto", Some(k)) => format!(" (K = {k:.4})"),
+            _ => String::new(),
+        };
+        format!(
+            "retime {}{k}: {:.2} s for the performer's {:.2} s (×{:.3}, lag {:.2} s at the end, \
+             {:.1} % of the performance slowed), {} samples at {} Hz",
+            self.mode,
+            self.robot_s,
+            self.performer_s,
+            self.ratio,
+            self.lag_end_s,
+            100.0 * self.slowed_fraction,
+            self.checks.samples,
+            self.rate_hz
+        )
+    }
+
+    /// `samples: max |v|/vmax 0.998, max |a|/amax 0.999, max jerk …`.
+    pub fn samples_line(&self) -> String {
+        let c = &self.checks;
+        let acc = match c.max_acc_ratio() {
+            None => "acc: not checked (no amax)".to_string(),
+            Some(r) => {
+                let missing = c.acc_unchecked();
+                if missing.is_empty() {
+                    format!("max |a|/amax {r:.3}")
+                } else {
+                    format!(
+                        "max |a|/amax {r:.3} (not checked for {}: no amax)",
+                        missing.join(", ")
+                    )
+                }
+            }
+        };
+        let jerk = c
+            .per_joint
+            .iter()
+            .max_by(|a, b| a.max_jerk.total_cmp(&b.max_jerk));
+        let jerk = jerk.map_or(String::new(), |j| {
+            format!(", max jerk {:.0}/s³ ({})", j.max_jerk, j.name)
+        });
+        let margin = if self.margin < 1.0 {
+            format!(" (limits × {})", self.margin)
+        } else {
+            String::new()
+        };
+        format!(
+            "samples: max |v|/vmax {:.3}, {acc}{jerk}{margin}",
+            c.max_vel_ratio()
+        )
+    }
+
+    /// The verdict on the samples: `executable on ROBOT: yes`, or `NO — ` with each failing
+    /// check (and `extra` checks such as playback's torque saturation) and its sample count.
+    pub fn verdict(&self, robot: &str, extra: &[(&str, usize)]) -> String {
+        let mut failing = self.checks.failing();
+        failing.extend_from_slice(extra);
+        if failing.is_empty() {
+            return format!("executable on {robot}: yes");
+        }
+        let list: Vec<String> = failing
+            .iter()
+            .map(|(what, n)| format!("{what} {n}/{} samples", self.checks.samples))
+            .collect();
+        format!("executable on {robot}: NO — {}", list.join(", "))
+    }
+
+    /// What keeps these samples from a controller, for an error message; empty when none.
+    pub fn refusals(&self) -> Vec<String> {
+        self.checks
+            .failing()
+            .iter()
+            .map(|(what, n)| format!("{what} in {n} of {} samples", self.checks.samples))
+            .collect()
+    }
+}
+
+/// A trajectory retimed and sampled, with its report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Retimed {
+    pub law: TimeLaw,
+    pub samples: Samples,
+    pub report: RetimeReport,
+}
+
+/// Retimes `angles` (frame-major θ̂ at `fps` Hz) for `robot` as `opts` says and samples it
+/// (§14). `follow` and `uniform:auto` re-run with tighter limits (a larger K) until the
+/// samples' finite differences pass, at most a few times; what still fails is in the report.
+pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> Result<Retimed> {
+    opts.validate()?;
+    let dof = robot.dof();
+    let path = PathSpline::new(angles, dof, fps)?;
+    let end = path.end();
+    let margin = opts.margin;
+    let vmax: Vec<f64> = robot.joints.iter().map(|j| j.vmax * margin).collect();
+    let amax: Vec<Option<f64>> = robot
+        .joints
+        .iter()
+        .map(|j| j.amax.map(|a| a * margin))
+        .collect();
+    let check = |law: &TimeLaw| -> Result<(Samples, SampleChecks)> {
+        let s = samples::sample(&path, law, opts.rate_hz, opts.ending)?;
+        let c = s.check(robot, margin, opts.floor);
+        Ok((s, c))
+    };
+    // The excess of the samples' velocity and acceleration over the limits (1 = at them).
+    let excess = |c: &SampleChecks| {
+        let v = c.max_vel_ratio() / margin;
+        let a = c.max_acc_ratio().unwrap_or(0.0) / margin;
+        (v, a)
+    };
+    const TRIES: usize = 8;
+    let (law, (samples, checks), time_scale, factor) = match opts.mode {
+        Retime::None => {
+            let law = TimeLaw::uniform(end, 1.0);
+            (law.clone(), check(&law)?, Some(1.0), 1.0)
+        }
+        Retime::Uniform(k) => {
+            let law = TimeLaw::uniform(end, k);
+            (law.clone(), check(&law)?, Some(k), 1.0)
+        }
+        Retime::UniformAuto => {
+            // Velocities scale by 1/K and accelerations by 1/K²: K from the spline's bounds.
+            let (dv, da) = path.derivative_bounds();
+            let mut k: f64 = 1.0;
+            for j in 0..dof {
+                k = k.max(dv[j] / vmax[j]);
+                if let Some(a) = amax[j] {
+                    k = k.max((da[j] / a).sqrt());
+                }
+            }
+            k *= 1.0 + 1e-9;
+            let mut law = TimeLaw::uniform(end, k);
+            let mut out = check(&law)?;
+            for _ in 0..TRIES {
+                let (v, a) = excess(&out.1);
+                let r = v.max(a.sqrt());
+                if out.1.counts.vel + out.1.counts.acc == 0 || r <= 1.0 {
+                    break;
+                }
+                k *= r * (1.0 + 1e-6);
+                if k > retime::MAX_TIME_SCALE {
+                    break;
+                }
+                law = TimeLaw::uniform(end, k);
+                out = check(&law)?;
+            }
+            (law, out, Some(k), 1.0)
+        }
+        Retime::Follow => {
+            let (mut cv, mut ca) = (1.0f64, 1.0f64);
+            let limits = |cv: f64, ca: f64| Limits {
+                vmax: vmax.iter().map(|v| v * cv).collect(),
+                amax: amax.iter().map(|a| a.map(|a| a * ca)).collect(),
+                sd_max: 1.0,
+            };
+            let mut law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
+            let mut out = check(&law)?;
+            for _ in 0..TRIES {
+                let (v, a) = excess(&out.1);
+                if out.1.counts.vel + out.1.counts.acc == 0 {
+                    break;
+                }
+                if v > 1.0 {
+                    cv /= v * (1.0 + 1e-4);
+                }
+                if a > 1.0 {
+                    ca /= a * (1.0 + 1e-4);
+                }
+                law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
+                out = check(&law)?;
+            }
+            (law, out, None, cv.min(ca))
+        }
+    };
+    let performer_s = end;
+    let robot_s = law.duration();
+    let report = RetimeReport {
+        mode: opts.mode.name(),
+        time_scale,
+        margin,
+        rate_hz: opts.rate_hz,
+        performer_s,
+        robot_s,
+        ratio: if performer_s > 0.0 {
+            robot_s / performer_s
+        } else {
+            1.0
+        },
+        lag_end_s: robot_s - performer_s,
+        lag_max_s: law.max_lag(),
+        slowed_fraction: law.slowed_fraction(),
+        limits_factor: factor,
+        checks,
+    };
+    Ok(Retimed {
+        law,
+        samples,
+        report,
+    })
+}
+
+/// What a controller file says besides the samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportContext {
+    /// Controller joint names.
+    pub joint_names: Vec<String>,
+    /// Whether each joint is prismatic (unit m instead of rad).
+    pub prismatic: Vec<bool>,
+    /// ROS 2: the time of the first point, s (the controller moves there from wherever the
+    /// arm is).
+    pub lead_in_s: f64,
+}
+
+/// A retimed trajectory with what its file needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Export<'a> {
+    pub ctx: &'a ExportContext,
+    pub samples: &'a Samples,
+    pub report: &'a RetimeReport,
+}
+
+/// The json format.
+#[derive(Serialize)]
+struct JsonExport<'a> {
+    joint_names: &'a [String],
+    units: [&'static str; 3],
+    rate_hz: f64,
+    retime: &'a RetimeReport,
+    time_s: &'a [f64],
+    performer_s: &'a [f64],
+    positions: Vec<&'a [f64]>,
+    velocities: Vec<&'a [f64]>,
+    accelerations: Vec<&'a [f64]>,
+}
+
+impl Export<'_> {
+    /// The file text in `format`.
+    pub fn render(&self, format: ExportFormat) -> Result<String> {
+        Ok(match format {
+            ExportFormat::Csv => self.csv(),
+            ExportFormat::Json => self.json()?,
+            ExportFormat::Ros2 => self.ros2(),
+            ExportFormat::Urscript => self.urscript(),
+        })
+    }
+
+    fn rows<'b>(&self, flat: &'b [f64]) -> Vec<&'b [f64]> {
+        flat.chunks(self.samples.dof).collect()
+    }
+
+    fn unit(&self, j: usize) -> &'static str {
+        if self.ctx.prismatic.get(j).copied().unwrap_or(false) {
+            "m"
+        } else {
+            "rad"
+        }
+    }
+
+    /// `time_s,performer_s,<joint>_rad…,<joint>_rad_s…,<joint>_rad_s2…` (`_m…` for a
+    /// prismatic joint).
+    fn csv(&self) -> String {
+        let mut s = String::from("time_s,performer_s");
+        for suffix in ["", "_s", "_s2"] {
+            for (j, n) in self.ctx.joint_names.iter().enumerate() {
+                let _ = write!(s, ",{n}_{}{suffix}", self.unit(j));
+            }
+        }
+        s.push('\n');
+        let x = self.samples;
+        for k in 0..x.len() {
+            let _ = write!(s, "{:.6},{:.6}", x.time_s[k], x.performer_s[k]);
+            for v in x
+                .row(&x.positions, k)
+                .iter()
+                .chain(x.row(&x.velocities, k))
+                .chain(x.row(&x.accelerations, k))
+            {
+                let _ = write!(s, ",{v:.9}");
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Samples and the §14 report, units in `units` (position, velocity, acceleration).
+    fn json(&self) -> Result<String> {
+        let x = self.samples;
+        let doc = JsonExport {
+            joint_names: &self.ctx.joint_names,
+            units: ["rad (m for prismatic joints)", "per s", "per s²"],
+            rate_hz: x.rate_hz,
+            retime: self.report,
+            time_s: &x.time_s,
+            performer_s: &x.performer_s,
+            positions: self.rows(&x.positions),
+            velocities: self.rows(&x.velocities),
+            accelerations: self.rows(&x.accelerations),
+        };
+        Ok(serde_json::to_string_pretty(&doc).map_err(|e| Error::Data {
+            context: "export json".into(),
+            what: e.to_string(),
+        })? + "\n")
+    }
+
+    /// YAML of a `trajectory_msgs/msg/JointTrajectory`: the `trajectory` of a
+    /// `control_msgs/action/FollowJointTrajectory` goal. The first point is at the lead-in
+    /// time; the last is at rest (velocities and accelerations 0).
+    fn ros2(&self) -> String {
+        let list = |v: &[f64]| {
+            let items: Vec<String> = v.iter().map(|x| format!("{x:.9}")).collect();
+            format!("[{}]", items.join(", "))
+        };
+        let x = self.samples;
+        let r = self.report;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "# trajectory_msgs/msg/JointTrajectory from mocap-retarget: {} points at {} Hz, \
+             retime {}, {:.3} s after a {} s lead-in",
+            x.len(),
+            x.rate_hz,
+            r.mode,
+            r.robot_s,
+            self.ctx.lead_in_s
+        );
+        s.push_str(
+            "# A goal this size is best sent from a script (rclpy ActionClient) rather than \
+             `ros2 action send_goal`.\n",
+        );
+        s.push_str("header:\n  stamp: {sec: 0, nanosec: 0}\n  frame_id: ''\n");
+        let names: Vec<String> = self
+            .ctx
+            .joint_names
+            .iter()
+            .map(|n| format!("'{}'", n.replace('\'', "''")))
+            .collect();
+        let _ = writeln!(s, "joint_names: [{}]", names.join(", "));
+        s.push_str("points:\n");
+        let rest = vec![0.0; x.dof];
+        for k in 0..x.len() {
+            let last = k + 1 == x.len();
+            let t = x.time_s[k] + self.ctx.lead_in_s;
+            let ns = (t * 1e9).round() as u64;
+            let (v, a) = if last {
+                (&rest[..], &rest[..])
+            } else {
+                (x.row(&x.velocities, k), x.row(&x.accelerations, k))
+            };
+            let _ = writeln!(s, "  - positions: {}", list(x.row(&x.positions, k)));
+            let _ = writeln!(s, "    velocities: {}", list(v));
+            let _ = writeln!(s, "    accelerations: {}", list(a));
+            let _ = writeln!(
+                s,
+                "    time_from_start: {{sec: {}, nanosec: {}}}",
+                ns / 1_000_000_000,
+                ns % 1_000_000_000
+            );
+        }
+        s
+    }
+
+    /// A URScript program: `def` first (the header is a comment inside), `movej` to the first
+    /// sample, one `servoj` per sample, `stopj`.
+    fn urscript(&self) -> String {
+        let q = |v: &[f64]| {
+            let items: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+            format!("[{}]", items.join(", "))
+        };
+        let x = self.samples;
+        let mut s = String::from("def mocap_retarget():\n");
+        let _ = writeln!(
+            s,
+            "  # mocap-retarget: {} samples at {} Hz, retime {}, {:.3} s",
+            x.len(),
+            x.rate_hz,
+            self.report.mode,
+            self.report.robot_s
+        );
+        let _ = writeln!(s, "  movej({}, a=1.4, v=1.05)", q(x.row(&x.positions, 0)));
+        let dt = 1.0 / x.rate_hz;
+        for k in 0..x.len() {
+            let _ = writeln!(
+                s,
+                "  servoj({}, 0, 0, {dt:.6}, 0.1, 300)",
+                q(x.row(&x.positions, k))
+            );
+        }
+        s.push_str("  stopj(2.0)\nend\n");
+        s
+    }
+}

@@ -1,0 +1,306 @@
+//! §14 samples: the retimed spline θ̂(s(τ)) at a controller's rate — positions, velocities
+//! θ̂'·ṡ and accelerations θ̂''·ṡ² + θ̂'·s̈ — and the checks on them that decide the export
+//! and the verdict: finite differences at the samples' own spacing against vmax and amax
+//! (relative tolerance 1e-6), §10's position limits, floor and self-collision at every
+//! sample; jerk (the third difference) reported, not limited.
+
+use serde::{Deserialize, Serialize};
+
+use super::retime::TimeLaw;
+use super::spline::PathSpline;
+use crate::error::{Error, Result};
+use crate::feasibility::geometry_violations;
+use crate::robot::Robot;
+
+/// Largest number of samples one trajectory may have.
+pub const MAX_SAMPLES: usize = 10_000_000;
+
+/// Relative tolerance of the velocity and acceleration checks (§14).
+pub const TOLERANCE: f64 = 1e-6;
+
+/// How the sample times end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// τ_k = k/HZ for k = 0 … ⌊τ_end·HZ⌋, plus τ_end itself when it falls between two
+    /// samples (§14; what the export writes).
+    Exact,
+    /// τ_k = k/HZ for k = 0 … ⌈τ_end·HZ⌉, the arm resting at the end after τ_end: a uniform
+    /// spacing, for a simulation stepping at a fixed rate (playback).
+    Hold,
+}
+
+/// A retimed trajectory at a controller's rate; arrays are sample-major (`[k * dof + j]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Samples {
+    pub dof: usize,
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// Robot time of each sample, s.
+    pub time_s: Vec<f64>,
+    /// Performer time s(τ) of each sample, s.
+    pub performer_s: Vec<f64>,
+    /// θ̂ (rad; m for a prismatic joint).
+    pub positions: Vec<f64>,
+    /// θ̂'(s)·ṡ, per second.
+    pub velocities: Vec<f64>,
+    /// θ̂''(s)·ṡ² + θ̂'(s)·s̈, per second².
+    pub accelerations: Vec<f64>,
+}
+
+/// How many samples a law of duration `end` gives at `rate` Hz (either [`Ending`]).
+pub fn sample_count(end: f64, rate: f64) -> usize {
+    let x = end * rate;
+    let whole = (x + 1e-9).floor();
+    // One more when τ_end falls between two samples: τ_end itself (Exact) or ⌈τ_end·HZ⌉ (Hold).
+    whole as usize + 1 + usize::from(x - whole > 1e-9)
+}
+
+/// Samples `path` along `law` at `rate` Hz.
+pub fn sample(path: &PathSpline, law: &TimeLaw, rate: f64, ending: Ending) -> Result<Samples> {
+    let end = law.duration();
+    let count = sample_count(end, rate);
+    if count > MAX_SAMPLES {
+        return Err(Error::param(
+            "rate",
+            rate,
+            format!(
+                "gives {count} samples for {end:.1} s, more than {MAX_SAMPLES} (lower the rate \
+                 or the slow-down)"
+            ),
+        ));
+    }
+    let dof = path.dof();
+    let mut out = Samples {
+        dof,
+        rate_hz: rate,
+        time_s: Vec::with_capacity(count),
+        performer_s: Vec::with_capacity(count),
+        positions: Vec::with_capacity(count * dof),
+        velocities: Vec::with_capacity(count * dof),
+        accelerations: Vec::with_capacity(count * dof),
+    };
+    let mut hint = 0;
+    let mut p = path.eval(0.0);
+    for k in 0..count {
+        let mut tau = k as f64 / rate;
+        if ending == Ending::Exact && k + 1 == count {
+            tau = end;
+        }
+        let l = law.at(tau, &mut hint);
+        path.eval_into(l.s, &mut p);
+        out.time_s.push(tau);
+        out.performer_s.push(l.s);
+        for j in 0..dof {
+            out.positions.push(p.q[j]);
+            out.velocities.push(p.dq[j] * l.sd);
+            out.accelerations
+                .push(p.ddq[j] * l.sd * l.sd + p.dq[j] * l.sdd);
+        }
+    }
+    Ok(out)
+}
+
+impl Samples {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.time_s.len()
+    }
+
+    /// No samples.
+    pub fn is_empty(&self) -> bool {
+        self.time_s.is_empty()
+    }
+
+    /// Sample k's values of `flat` (positions, velocities or accelerations).
+    pub fn row<'a>(&self, flat: &'a [f64], k: usize) -> &'a [f64] {
+        &flat[k * self.dof..(k + 1) * self.dof]
+    }
+
+    /// Finite differences of the positions at the samples' own spacing: velocities v_k
+    /// (forward, k = 0 … n−2), accelerations a_k (second difference, k = 1 … n−2, stored at
+    /// k − 1) and jerks (the difference of consecutive a_k over the spacing).
+    pub fn differences(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let (n, d) = (self.len(), self.dof);
+        let q = &self.positions;
+        let t = &self.time_s;
+        let mut v = Vec::with_capacity(n.saturating_sub(1) * d);
+        for k in 0..n.saturating_sub(1) {
+            let h = t[k + 1] - t[k];
+            for j in 0..d {
+                v.push((q[(k + 1) * d + j] - q[k * d + j]) / h);
+            }
+        }
+        let mut a = Vec::with_capacity(n.saturating_sub(2) * d);
+        for k in 1..n.saturating_sub(1) {
+            let span = t[k + 1] - t[k - 1];
+            for j in 0..d {
+                a.push(2.0 * (v[k * d + j] - v[(k - 1) * d + j]) / span);
+            }
+        }
+        let mut jerk = Vec::with_capacity(n.saturating_sub(3) * d);
+        for k in 1..n.saturating_sub(2) {
+            let h = t[k + 1] - t[k];
+            for j in 0..d {
+                jerk.push((a[k * d + j] - a[(k - 1) * d + j]) / h);
+            }
+        }
+        (v, a, jerk)
+    }
+
+    /// The §14 checks of these samples on `robot`, with vmax and amax multiplied by `margin`.
+    pub fn check(&self, robot: &Robot, margin: f64, floor: Option<f64>) -> SampleChecks {
+        let d = self.dof;
+        let (v, a, jerk) = self.differences();
+        let mut per_joint: Vec<JointSamples> = robot
+            .joints
+            .iter()
+            .map(|j| JointSamples {
+                name: j.name.clone(),
+                max_vel_ratio: 0.0,
+                max_acc_ratio: j.amax.map(|_| 0.0),
+                max_jerk: 0.0,
+                rms_jerk: 0.0,
+            })
+            .collect();
+        let mut counts = SampleCounts::default();
+        let over = |x: f64, limit: f64| x.abs() > limit * margin * (1.0 + TOLERANCE);
+        for row in v.chunks(d) {
+            let mut bad = false;
+            for (j, x) in row.iter().enumerate() {
+                let vmax = robot.joints[j].vmax;
+                let pj = &mut per_joint[j];
+                pj.max_vel_ratio = pj.max_vel_ratio.max(x.abs() / vmax);
+                bad |= over(*x, vmax) || !x.is_finite();
+            }
+            counts.vel += usize::from(bad);
+        }
+        for row in a.chunks(d) {
+            let mut bad = false;
+            for (j, x) in row.iter().enumerate() {
+                let Some(amax) = robot.joints[j].amax else {
+                    continue;
+                };
+                let pj = &mut per_joint[j];
+                pj.max_acc_ratio = Some(pj.max_acc_ratio.unwrap_or(0.0).max(x.abs() / amax));
+                bad |= over(*x, amax) || !x.is_finite();
+            }
+            counts.acc += usize::from(bad);
+        }
+        let rows = jerk.len() / d.max(1);
+        for (j, pj) in per_joint.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for k in 0..rows {
+                let x = jerk[k * d + j];
+                pj.max_jerk = pj.max_jerk.max(x.abs());
+                sum += x * x;
+            }
+            pj.rms_jerk = if rows > 0 {
+                (sum / rows as f64).sqrt()
+            } else {
+                0.0
+            };
+        }
+        for g in geometry_violations(robot, &self.positions, floor) {
+            counts.pos += usize::from(g[0] > 0.0);
+            counts.floor += usize::from(g[1] > 0.0);
+            counts.coll += usize::from(g[2] > 0.0);
+        }
+        counts.pos += self
+            .positions
+            .chunks(d)
+            .filter(|r| r.iter().any(|x| !x.is_finite()))
+            .count();
+        SampleChecks {
+            samples: self.len(),
+            margin,
+            counts,
+            per_joint,
+        }
+    }
+}
+
+/// How many samples fail each check.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SampleCounts {
+    pub pos: usize,
+    pub vel: usize,
+    pub acc: usize,
+    pub floor: usize,
+    pub coll: usize,
+}
+
+/// One joint's sample maxima.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointSamples {
+    /// Controller joint name.
+    pub name: String,
+    /// Largest |v_k| / vmax.
+    pub max_vel_ratio: f64,
+    /// Largest |a_k| / amax; `None` when the joint has no amax (not checked).
+    pub max_acc_ratio: Option<f64>,
+    /// Largest |jerk|, per second³.
+    pub max_jerk: f64,
+    /// RMS jerk, per second³.
+    pub rms_jerk: f64,
+}
+
+/// The §14 checks of one set of samples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleChecks {
+    /// Samples checked.
+    pub samples: usize,
+    /// The fraction of vmax and amax the checks allow.
+    pub margin: f64,
+    /// Failing samples per check.
+    pub counts: SampleCounts,
+    /// Per joint maxima.
+    pub per_joint: Vec<JointSamples>,
+}
+
+impl SampleChecks {
+    /// The largest |v|/vmax over joints and samples.
+    pub fn max_vel_ratio(&self) -> f64 {
+        self.per_joint
+            .iter()
+            .map(|j| j.max_vel_ratio)
+            .fold(0.0, f64::max)
+    }
+
+    /// The largest |a|/amax over the joints that have amax; `None` when none has.
+    pub fn max_acc_ratio(&self) -> Option<f64> {
+        self.per_joint
+            .iter()
+            .filter_map(|j| j.max_acc_ratio)
+            .reduce(f64::max)
+    }
+
+    /// Joints without amax, whose acceleration is not checked.
+    pub fn acc_unchecked(&self) -> Vec<&str> {
+        self.per_joint
+            .iter()
+            .filter(|j| j.max_acc_ratio.is_none())
+            .map(|j| j.name.as_str())
+            .collect()
+    }
+
+    /// The failing checks with their sample counts, in report order.
+    pub fn failing(&self) -> Vec<(&'static str, usize)> {
+        let c = &self.counts;
+        [
+            ("position limits", c.pos),
+            ("velocity", c.vel),
+            ("acceleration", c.acc),
+            ("floor", c.floor),
+            ("self-collision", c.coll),
+        ]
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .collect()
+    }
+
+    /// Whether a failing check is one no retiming can fix (position, floor, self-collision).
+    pub fn geometric_failure(&self) -> bool {
+        let c = &self.counts;
+        c.pos + c.floor + c.coll > 0
+    }
+}
