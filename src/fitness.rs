@@ -420,14 +420,73 @@ impl Problem {
                 c as f64 / t_count as f64
             })
             .collect();
+        let (path_ratio, speed_corr) = motion_survival(&p, m_count, &f.q, n, f.fps);
         Metrics {
             mse_pos_mm2: mse,
             rmse_pos_mm: mse.sqrt(),
             mse_qom_rad2: qom / t_count as f64,
             max_abs_joint_rad: angles.iter().fold(0.0, |a, b| a.max(b.abs())),
             outside_limits: outside,
+            motion_path_ratio: path_ratio,
+            motion_speed_corr: speed_corr,
         }
     }
+}
+
+/// How much of the performer's motion survives in the arm's (§6): the ratio of the mean path
+/// length of the joint points `p` (`m` per frame) to that of the virtual markers `q` (`n` per
+/// frame), and the Pearson correlation over frames of their mean speeds (numpy.gradient × fps
+/// of the positions as they are). A correlation without variance on either side is 0.
+pub fn motion_survival(
+    p: &[[f64; 3]],
+    m: usize,
+    q: &[[f64; 3]],
+    n: usize,
+    fps: f64,
+) -> (f64, f64) {
+    let frames = p.len() / m.max(1);
+    if frames < 2 || m == 0 || n == 0 {
+        return (0.0, 0.0);
+    }
+    let path = |x: &[[f64; 3]], k: usize| -> f64 {
+        let total: f64 = (0..k)
+            .map(|j| {
+                (0..frames - 1)
+                    .map(|t| dist(x[(t + 1) * k + j], x[t * k + j]))
+                    .sum::<f64>()
+            })
+            .sum();
+        total / k as f64
+    };
+    let human = path(q, n);
+    let ratio = if human > 0.0 { path(p, m) / human } else { 0.0 };
+    // Mean speed per frame, by numpy.gradient's stencil.
+    let speed = |x: &[[f64; 3]], k: usize| -> Vec<f64> {
+        (0..frames)
+            .map(|t| {
+                let (a, b, span) = crate::feasibility::stencil(t, frames, 1.0 / fps);
+                (0..k)
+                    .map(|j| dist(x[b * k + j], x[a * k + j]) / span)
+                    .sum::<f64>()
+                    / k as f64
+            })
+            .collect()
+    };
+    let (sa, sb) = (speed(p, m), speed(q, n));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (ma, mb) = (mean(&sa), mean(&sb));
+    let (mut cov, mut va, mut vb) = (0.0, 0.0, 0.0);
+    for (a, b) in sa.iter().zip(&sb) {
+        cov += (a - ma) * (b - mb);
+        va += (a - ma) * (a - ma);
+        vb += (b - mb) * (b - mb);
+    }
+    let corr = if va > 0.0 && vb > 0.0 {
+        cov / (va * vb).sqrt()
+    } else {
+        0.0
+    };
+    (ratio, corr)
 }
 
 /// Applies the EJDM-JL joint limit once (§6).
@@ -508,6 +567,13 @@ pub struct Metrics {
     /// Per joint: fraction of frames outside the robot's physical position limits (lo, hi;
     /// not the EJDM-JL range).
     pub outside_limits: Vec<f64>,
+    /// Mean path length of the arm's joint points over that of the virtual markers (1: the arm
+    /// travels as far as the scaled performer; 0: a statue).
+    #[serde(default)]
+    pub motion_path_ratio: f64,
+    /// Pearson correlation over frames of the arm's and the performer's mean point speeds.
+    #[serde(default)]
+    pub motion_speed_corr: f64,
 }
 
 /// A genome's fitness with its term means and metrics.

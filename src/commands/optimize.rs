@@ -200,15 +200,27 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     }
     let published = dir.publish()?;
     if !o.silent {
-        let frames_verdict = print_summary(&published, &s, &outcome);
+        let frames_failing = print_summary(&published, &s, &outcome);
+        let frames_verdict =
+            feasibility::verdict(&s.problem.robot.name, &frames_failing, s.problem.frames());
         if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
         }
-        // One verdict last, the stricter: the playback's (the retimed samples and the
-        // simulation) unless the frames' own §10 verdict fails where it passes.
+        // One verdict last, the stricter: the playback's (the retimed samples a controller
+        // runs, and the simulation), unless the frames fail a check no retiming can change
+        // (position limits, floor, self-collision) where the samples pass.
         if let Some(v) = played {
-            let last = if v.contains(": yes") && !frames_verdict.contains(": yes") {
-                frames_verdict
+            let last = if v.ends_with(": yes") && !frames_verdict.ends_with(": yes") {
+                let geometric: Vec<(&str, usize)> = frames_failing
+                    .iter()
+                    .copied()
+                    .filter(|(w, _)| matches!(*w, "position limits" | "floor" | "self-collision"))
+                    .collect();
+                if geometric.is_empty() {
+                    v
+                } else {
+                    feasibility::verdict(&s.problem.robot.name, &geometric, s.problem.frames())
+                }
             } else {
                 v
             };
@@ -218,8 +230,12 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     Ok(())
 }
 
-/// Prints the runs' table, the best's §10 line and verdict; returns that verdict.
-pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> String {
+/// Prints the runs' table, the best's §10 line and verdict; returns the failing checks.
+pub(crate) fn print_summary(
+    out: &Path,
+    s: &Setup,
+    outcome: &run::Outcome,
+) -> Vec<(&'static str, usize)> {
     let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
     println!(
         "{} on {} with {} ({}), {} runs in {:.1} s",
@@ -249,15 +265,18 @@ pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> St
         "best fitness {:.5} (run {})",
         summary.best, summary.best_run
     );
-    let mut verdict = String::new();
+    let mut failing = vec![];
     if let Some(best) = results.iter().find(|r| r.run == summary.best_run) {
+        let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
+        println!("{}", motion_line(&m));
         let f = s.problem.feasibility_of(&best.best);
         println!("{}", feasibility_line(&f, &s.problem.robot));
-        verdict = feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames());
-        println!("{verdict} (the frames at k = {})", f.time_scale);
+        failing = f.failing();
+        let verdict = feasibility::verdict(&s.problem.robot.name, &failing, s.problem.frames());
+        println!("{verdict} (the frames at k = {}, before retiming)", f.time_scale);
     }
     println!("results in {}", out.display());
-    verdict
+    failing
 }
 
 pub(crate) fn evaluate(
@@ -349,6 +368,7 @@ pub(crate) fn evaluate(
             ev.metrics.mse_qom_rad2,
             ev.metrics.max_abs_joint_rad
         );
+        println!("{}", motion_line(&ev.metrics));
         println!("{} frames, {} virtual markers", p.frames(), p.markers());
         println!("{}", feasibility_line(&ev.feasibility, &p.robot));
         println!("{verdict}");
@@ -357,6 +377,15 @@ pub(crate) fn evaluate(
 }
 
 /// One line of the §10 report: G, the time scale and each kind's mean and frame count.
+/// How much of the performer's motion survives (§6), for every summary.
+pub(crate) fn motion_line(m: &mocap_retarget::fitness::Metrics) -> String {
+    format!(
+        "motion kept: path ratio {:.2} (arm path / performer path; 0 = a statue), speed \
+         correlation {:.3}",
+        m.motion_path_ratio, m.motion_speed_corr
+    )
+}
+
 /// `feasibility at k = …: G … (feasible); pos … (n frames), …`; a robot without any amax says
 /// `acc: not checked (no amax)` instead of counting zero frames.
 pub(crate) fn feasibility_line(f: &Feasibility, robot: &Robot) -> String {
@@ -478,6 +507,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
         );
     }
     optimize_spec(&executable, &options(second.clone()))?;
+    let exported = demo_export(&second)?;
     let compare = compare_with_thesis(&second, out)?;
     println!(
         "\nthesis mapping in {}, executable mapping in {} (compare their verdicts above)",
@@ -489,5 +519,72 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
         compare.display(),
         second.join("compare_thesis.svg").display()
     );
+    println!("{exported}");
     Ok(())
+}
+
+/// `demo`'s controller file: the executable mapping retimed with `follow` as a ROS 2
+/// trajectory at 500 Hz (a UR e-Series rate) beside its results; returns the lines that say
+/// how long it lasts against the performer and a uniform slow-down, and how much motion it
+/// keeps.
+fn demo_export(dir: &Path) -> Result<String> {
+    use mocap_retarget::export::{self, Ending, Retime, RetimeOptions};
+    let _lock = results::Lock::acquire(dir)?;
+    let input = trajectory_input(dir, None)?;
+    let (robot, angles, fps) = (&input.robot, &input.traj.angles, input.traj.fps());
+    let floor = input.config.as_ref().and_then(|c| c.feasibility.floor);
+    let at = |mode| {
+        export::retime(
+            robot,
+            angles,
+            fps,
+            &RetimeOptions {
+                mode,
+                rate_hz: 500.0,
+                margin: 1.0,
+                floor,
+                ending: Ending::Exact,
+            },
+        )
+    };
+    let follow = at(Retime::Follow)?;
+    let uniform = at(Retime::UniformAuto)?;
+    let path = dir.join("trajectory_follow_500hz.ros2.yaml");
+    let ctx = export::ExportContext {
+        joint_names: robot.joint_names(),
+        prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
+        lead_in_s: export::DEFAULT_LEAD_IN_S,
+    };
+    let verdict = follow.report.verdict(&robot.name, &[]);
+    if follow.report.refusals().is_empty() {
+        let text = export::Export {
+            ctx: &ctx,
+            samples: &follow.samples,
+            report: &follow.report,
+        }
+        .render(export::ExportFormat::Ros2)?;
+        write_atomic(&path, text.as_bytes())?;
+    }
+    let (_, problem) = input
+        .config
+        .as_ref()
+        .context("the demo's results have a config.toml")?
+        .problem(None)?;
+    let m = problem.metrics(angles);
+    Ok(format!(
+        "executable mapping for a controller: performer {:.2} s; retime follow {:.2} s (×{:.3}); \
+         uniform:auto {:.2} s (K = {:.3}); {}\n{}\n{verdict}{}",
+        follow.report.performer_s,
+        follow.report.robot_s,
+        follow.report.ratio,
+        uniform.report.robot_s,
+        uniform.report.time_scale.unwrap_or(f64::NAN),
+        motion_line(&m),
+        follow.report.samples_line(),
+        if follow.report.refusals().is_empty() {
+            format!(" (ROS 2 JointTrajectory at 500 Hz: {})", path.display())
+        } else {
+            String::new()
+        }
+    ))
 }

@@ -123,6 +123,7 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         "rmse_pos {:.2} mm  mse_qom {:.5} rad²  max |θ̂| {:.3} rad",
         ev.metrics.rmse_pos_mm, ev.metrics.mse_qom_rad2, ev.metrics.max_abs_joint_rad
     );
+    println!("{}", motion_line(&ev.metrics));
     println!("results in {}", published.display());
     println!("{}", feasibility_line(&ev.feasibility, &problem.robot));
     println!("{verdict}");
