@@ -437,13 +437,7 @@ impl Problem {
 /// length of the joint points `p` (`m` per frame) to that of the virtual markers `q` (`n` per
 /// frame), and the Pearson correlation over frames of their mean speeds (numpy.gradient × fps
 /// of the positions as they are). A correlation without variance on either side is 0.
-pub fn motion_survival(
-    p: &[[f64; 3]],
-    m: usize,
-    q: &[[f64; 3]],
-    n: usize,
-    fps: f64,
-) -> (f64, f64) {
+pub fn motion_survival(p: &[[f64; 3]], m: usize, q: &[[f64; 3]], n: usize, fps: f64) -> (f64, f64) {
     let frames = p.len() / m.max(1);
     if frames < 2 || m == 0 || n == 0 {
         return (0.0, 0.0);

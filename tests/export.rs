@@ -1,8 +1,8 @@
-//! §11 trajectories out: resampling of known trajectories at 125 and 500 Hz, `--time-scale
-//! auto` leaves no velocity or acceleration violation by construction, the ROS 2 YAML parses
-//! with one point per sample and increasing time_from_start, the URScript passes a small
-//! grammar check, export refuses what the arm cannot execute (unless --force), and `retarget`
-//! applies a W to another take.
+//! §11/§14 trajectories out: sampling of known trajectories at 125 and 500 Hz along the path
+//! spline, the ROS 2 YAML parses with positions, velocities and accelerations, a lead-in and a
+//! last point at rest, the URScript starts with `def` and passes a small grammar check, export
+//! refuses (naming the check) what the arm cannot execute unless --force, URScript only for UR
+//! arms, and `retarget` applies a W to another take with the §14 report.
 
 mod common;
 
@@ -11,8 +11,9 @@ use std::path::Path;
 use std::process::Command;
 
 use common::fixture;
-use mocap_retarget::export::{auto_time_scale, resample, ExportFormat};
-use mocap_retarget::feasibility::{feasibility, FeasibilityParams};
+use mocap_retarget::export::{
+    self, Ending, Export, ExportContext, ExportFormat, Retime, RetimeOptions, Retimed,
+};
 use mocap_retarget::robot::Robot;
 use yaml_rust2::YamlLoader;
 
@@ -29,96 +30,103 @@ fn linear(fps: f64, frames: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The trajectory retimed by `mode` and sampled at `rate`, with the ur5's export context.
+fn retimed(angles: &[f64], fps: f64, mode: Retime, rate: f64) -> (Retimed, ExportContext) {
+    let ur5 = Robot::preset("ur5").unwrap();
+    let r = export::retime(
+        &ur5,
+        angles,
+        fps,
+        &RetimeOptions {
+            mode,
+            rate_hz: rate,
+            margin: 1.0,
+            floor: Some(0.0),
+            ending: Ending::Exact,
+        },
+    )
+    .unwrap();
+    let ctx = ExportContext {
+        joint_names: names(),
+        prismatic: vec![false; 6],
+        lead_in_s: 2.0,
+    };
+    (r, ctx)
+}
+
+fn render(r: &Retimed, ctx: &ExportContext, format: ExportFormat) -> String {
+    Export {
+        ctx,
+        samples: &r.samples,
+        report: &r.report,
+    }
+    .render(format)
+    .unwrap()
+}
+
 #[test]
-fn resampling_a_known_trajectory_at_125_and_500_hz() {
+fn sampling_a_known_trajectory_at_125_and_500_hz() {
     let fps = 120.0;
     let angles = linear(fps, 121);
     for rate in [125.0, 500.0] {
-        let r = resample(&names(), &angles, fps, 1.0, rate).unwrap();
-        // t_end = 1 s: samples k = 0 … ⌊1 · rate⌋.
-        assert_eq!(r.time_s.len(), rate as usize + 1, "{rate} Hz");
-        for (k, t) in r.time_s.iter().enumerate() {
+        let (r, _) = retimed(&angles, fps, Retime::None, rate);
+        let x = &r.samples;
+        // τ_end = 1 s: samples k = 0 … ⌊1 · rate⌋.
+        assert_eq!(x.len(), rate as usize + 1, "{rate} Hz");
+        for (k, t) in x.time_s.iter().enumerate() {
             assert!((t - k as f64 / rate).abs() < 1e-15);
             for (m, home) in HOME.iter().enumerate() {
+                // The spline reproduces a line, and its derivative exactly.
                 let want = home + (m + 1) as f64 * 0.1 * t;
                 assert!(
-                    (r.positions_rad[k][m] - want).abs() < 1e-12,
+                    (x.positions[k * 6 + m] - want).abs() < 1e-12,
                     "{rate} Hz k {k}"
                 );
-                // numpy.gradient of a line is exact, at the ends too.
-                let v = r.velocities_rad_s[k][m];
+                let v = x.velocities[k * 6 + m];
                 assert!(
                     (v - (m + 1) as f64 * 0.1).abs() < 1e-9,
                     "{rate} Hz k {k}: {v}"
                 );
+                assert!(x.accelerations[k * 6 + m].abs() < 1e-9);
             }
         }
     }
-    // K = 2: the same motion over 2 s at half the speed.
-    let r = resample(&names(), &angles, fps, 2.0, 125.0).unwrap();
-    assert_eq!(r.time_s.len(), 251);
-    assert!((r.positions_rad[250][0] - (HOME[0] + 0.1)).abs() < 1e-12);
-    assert!((r.velocities_rad_s[100][5] - 0.3).abs() < 1e-9);
+    // uniform:2: the same motion over 2 s at half the speed.
+    let (r, _) = retimed(&angles, fps, Retime::Uniform(2.0), 125.0);
+    let x = &r.samples;
+    assert_eq!(x.len(), 251);
+    assert!((x.positions[250 * 6] - (HOME[0] + 0.1)).abs() < 1e-12);
+    assert!((x.velocities[100 * 6 + 5] - 0.3).abs() < 1e-9);
+    assert!((x.performer_s[125] - 0.5).abs() < 1e-12);
 
-    // A non-linear trajectory is interpolated linearly between frames: frames at 10 Hz of
-    // θ = t², sampled at 25 Hz; t = 0.14 lies 40 % of the way from frame 1 (0.01) to 2 (0.04).
-    let sq: Vec<f64> = (0..11)
+    // Between frames the samples follow the cubic spline, not a chord: frames at 10 Hz of
+    // θ = t³ (which the not-a-knot spline reproduces), sampled at 25 Hz.
+    let cube: Vec<f64> = (0..11)
         .flat_map(|t| {
             let s = t as f64 / 10.0;
-            [s * s, 0.0, 0.0, 0.0, 0.0, 0.0]
-        })
-        .collect();
-    let r = resample(&names(), &sq, 10.0, 1.0, 25.0).unwrap();
-    assert_eq!(r.time_s.len(), 26);
-    let k = 3; // 0.12 s: 20 % from frame 1 to frame 2
-    assert!((r.positions_rad[k][0] - (0.01 + 0.2 * 0.03)).abs() < 1e-12);
-    assert!(
-        (r.positions_rad[25][0] - 1.0).abs() < 1e-12,
-        "ends on the last frame"
-    );
-    assert!(resample(&names(), &sq, 10.0, 1.0, 0.0).is_err());
-    assert!(resample(&names(), &sq, 10.0, 1.0, f64::NAN).is_err());
-}
-
-#[test]
-fn auto_time_scale_leaves_no_velocity_or_acceleration_violation() {
-    let ur5 = Robot::preset("ur5").unwrap();
-    let fps = 100.0;
-    // Joint 1 swings ±1 rad at 2 Hz (peak 12.6 rad/s, 158 rad/s²), far past vmax and amax.
-    let angles: Vec<f64> = (0..200)
-        .flat_map(|t| {
-            let s = t as f64 / fps;
             let mut q = HOME;
-            q[0] = (2.0 * std::f64::consts::PI * 2.0 * s).sin();
+            q[0] = s * s * s;
             q
         })
         .collect();
-    let at = |k: f64| {
-        let p = FeasibilityParams {
-            time_scale: k,
-            ..Default::default()
-        };
-        feasibility(&ur5, &angles, fps, &p)
-    };
-    let f1 = at(1.0);
-    assert!(f1.vel.frames > 0 && f1.acc.frames > 0, "{f1:?}");
-    let k = auto_time_scale(&ur5, &angles, fps);
-    assert!(k > 3.0, "K = {k}");
-    let fk = at(k);
-    assert_eq!((fk.vel.frames, fk.acc.frames), (0, 0), "K = {k}: {fk:?}");
-    assert!(fk.feasible, "{fk:?}");
-    // The smallest such K: a little faster and a limit is crossed again.
-    let faster = at(k * 0.99);
-    assert!(faster.vel.frames + faster.acc.frames > 0);
-    // A trajectory within every limit needs no slowing down.
-    assert_eq!(auto_time_scale(&ur5, &HOME.repeat(10), fps), 1.0);
+    let (r, _) = retimed(&cube, 10.0, Retime::None, 25.0);
+    let x = &r.samples;
+    assert_eq!(x.len(), 26);
+    let k = 3; // 0.12 s
+    assert!((x.positions[k * 6] - 0.12f64.powi(3)).abs() < 1e-12);
+    assert!((x.velocities[k * 6] - 3.0 * 0.12f64.powi(2)).abs() < 1e-10);
+    assert!((x.accelerations[k * 6] - 6.0 * 0.12).abs() < 1e-8);
+    assert!(
+        (x.positions[25 * 6] - 1.0).abs() < 1e-12,
+        "ends on the last frame"
+    );
 }
 
 #[test]
-fn ros2_yaml_parses_with_one_point_per_sample_and_increasing_time() {
+fn ros2_yaml_parses_with_accelerations_a_lead_in_and_a_last_point_at_rest() {
     let fps = 120.0;
-    let r = resample(&names(), &linear(fps, 121), fps, 1.0, 125.0).unwrap();
-    let text = r.render(ExportFormat::Ros2).unwrap();
+    let (r, ctx) = retimed(&linear(fps, 121), fps, Retime::None, 125.0);
+    let text = render(&r, &ctx, ExportFormat::Ros2);
     let docs = YamlLoader::load_from_str(&text).expect("valid YAML");
     let doc = &docs[0];
     let joints: Vec<&str> = doc["joint_names"]
@@ -132,18 +140,46 @@ fn ros2_yaml_parses_with_one_point_per_sample_and_increasing_time() {
     assert_eq!(points.len(), 126);
     let mut last = -1.0;
     for (k, p) in points.iter().enumerate() {
-        let positions = p["positions"].as_vec().unwrap();
-        let velocities = p["velocities"].as_vec().unwrap();
-        assert_eq!((positions.len(), velocities.len()), (6, 6));
-        let pos0 = positions[0].as_f64().unwrap();
-        assert!((pos0 - r.positions_rad[k][0]).abs() < 1e-8);
+        let field = |name: &str| -> Vec<f64> {
+            p[name]
+                .as_vec()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        };
+        let (q, v, a) = (
+            field("positions"),
+            field("velocities"),
+            field("accelerations"),
+        );
+        assert_eq!((q.len(), v.len(), a.len()), (6, 6, 6));
+        assert!((q[0] - r.samples.positions[k * 6]).abs() < 1e-8);
+        if k + 1 == points.len() {
+            assert!(
+                v.iter().chain(&a).all(|x| *x == 0.0),
+                "at rest: {v:?} {a:?}"
+            );
+        } else {
+            assert!((v[5] - 0.6).abs() < 1e-8, "{v:?}");
+        }
         let t = &p["time_from_start"];
         let time = t["sec"].as_i64().unwrap() as f64 + t["nanosec"].as_i64().unwrap() as f64 * 1e-9;
         assert!(time > last, "point {k}: {time} after {last}");
-        assert!((time - k as f64 / 125.0).abs() < 1e-9);
+        assert!(
+            (time - (2.0 + k as f64 / 125.0)).abs() < 1e-9,
+            "lead-in 2 s"
+        );
         last = time;
     }
     assert_eq!(doc["header"]["stamp"]["sec"].as_i64(), Some(0));
+    // A joint name with a quote stays one YAML string.
+    let quoted = ExportContext {
+        joint_names: (0..6).map(|i| format!("j'{i}")).collect(),
+        ..ctx
+    };
+    let doc = &YamlLoader::load_from_str(&render(&r, &quoted, ExportFormat::Ros2)).unwrap()[0];
+    assert_eq!(doc["joint_names"][0].as_str(), Some("j'0"));
 }
 
 /// A small grammar of the URScript export: `def name():`, `movej(q, a=…, v=…)`, one
@@ -213,24 +249,33 @@ fn check_urscript(text: &str, samples: usize, dt: f64) {
 }
 
 #[test]
-fn urscript_has_one_servoj_per_sample_and_passes_the_grammar() {
+fn urscript_starts_with_def_and_has_one_servoj_per_sample() {
     let fps = 120.0;
     for rate in [125.0, 500.0] {
-        let r = resample(&names(), &linear(fps, 121), fps, 1.0, rate).unwrap();
-        let text = r.render(ExportFormat::Urscript).unwrap();
-        check_urscript(&text, r.time_s.len(), 1.0 / rate);
+        let (r, ctx) = retimed(&linear(fps, 121), fps, Retime::Follow, rate);
+        let text = render(&r, &ctx, ExportFormat::Urscript);
+        assert!(
+            text.starts_with("def mocap_retarget():\n"),
+            "{}",
+            &text[..80]
+        );
+        check_urscript(&text, r.samples.len(), 1.0 / rate);
     }
-    let csv = resample(&names(), &linear(fps, 121), fps, 1.0, 125.0)
-        .unwrap()
-        .render(ExportFormat::Csv)
-        .unwrap();
-    assert!(csv.starts_with("time_s,shoulder_pan_joint_rad,"));
-    assert!(csv
-        .lines()
-        .next()
-        .unwrap()
-        .ends_with(",wrist_3_joint_rad_s"));
-    assert_eq!(csv.lines().count(), 127);
+    let (r, ctx) = retimed(&linear(fps, 121), fps, Retime::Follow, 125.0);
+    let csv = render(&r, &ctx, ExportFormat::Csv);
+    let header = csv.lines().next().unwrap();
+    assert!(header.starts_with("time_s,performer_s,shoulder_pan_joint_rad,"));
+    assert!(header.contains(",shoulder_pan_joint_rad_s,"));
+    assert!(header.ends_with(",wrist_3_joint_rad_s2"));
+    assert_eq!(csv.lines().count(), r.samples.len() + 1);
+    let json: serde_json::Value =
+        serde_json::from_str(&render(&r, &ctx, ExportFormat::Json)).unwrap();
+    assert_eq!(json["retime"]["mode"], "follow");
+    assert_eq!(
+        json["accelerations"].as_array().unwrap().len(),
+        r.samples.len()
+    );
+    assert!(json["retime"]["robot_s"].as_f64().unwrap() > 1.0);
 }
 
 fn bin() -> Command {
@@ -285,12 +330,32 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         s(&traj),
         "--format",
         "urscript",
+        "--retime",
+        "none",
         "--out",
         s(&out),
     ]);
     assert!(!good && !out.exists());
     assert!(
-        err.contains("refusing") && err.contains("velocity") && err.contains("acceleration"),
+        err.contains("refusing")
+            && err.contains("velocity in ")
+            && err.contains("acceleration in "),
+        "{err}"
+    );
+    // The default, follow, slows it down only where needed and exports it.
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "urscript",
+        "--rate",
+        "500",
+        "--out",
+        s(&out),
+    ]);
+    assert!(good, "{err}");
+    assert!(
+        err.contains("retime follow: ") && err.trim_end().ends_with("executable on ur5: yes"),
         "{err}"
     );
     assert!(!err.contains("panicked"));
@@ -307,7 +372,7 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         s(&out),
     ]);
     assert!(good, "{err}");
-    assert!(err.contains("time scale auto: K = "), "{err}");
+    assert!(err.contains("retime uniform:auto (K = "), "{err}");
     let text = std::fs::read_to_string(&out).unwrap();
     let servos = text
         .lines()
@@ -317,12 +382,14 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         servos > 200,
         "slowed down and resampled at 125 Hz: {servos}"
     );
-    // --force exports at K = 1 anyway, with a warning; `-` is stdout.
+    // --force exports at the performer's timing anyway, with a warning; `-` is stdout.
     let (good, yaml, err) = run(&[
         "export-trajectory",
         s(&traj),
         "--format",
         "ros2",
+        "--retime",
+        "none",
         "--force",
         "--out",
         "-",
@@ -346,6 +413,53 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         "-",
     ]);
     assert!(!good && err.contains("fast"), "{err}");
+    for bad in ["fast", "uniform:0.5", "uniform:nan", "uniform:"] {
+        let (good, _, err) = run(&[
+            "export-trajectory",
+            s(&traj),
+            "--format",
+            "csv",
+            "--retime",
+            bad,
+            "--out",
+            "-",
+        ]);
+        assert!(
+            !good && err.contains("retime") && !err.contains("panicked"),
+            "{bad}: {err}"
+        );
+    }
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "csv",
+        "--retime",
+        "uniform:1000",
+        "--rate",
+        "10000",
+        "--out",
+        "-",
+    ]);
+    assert!(!good && err.contains("samples"), "{err}");
+    // URScript only for UR arms: a KUKA KR 6 (six revolute joints) is refused unless --force.
+    let kr6 = dir.path().join("kr6.script");
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--robot",
+        "kr6",
+        "--format",
+        "urscript",
+        "--retime",
+        "uniform:auto",
+        "--out",
+        s(&kr6),
+    ]);
+    assert!(
+        !good && err.contains("not a UR arm") && !kr6.exists(),
+        "{err}"
+    );
 }
 
 #[test]
@@ -427,6 +541,9 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
         serde_json::from_str(&std::fs::read_to_string(b.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["kind"], "retarget");
     assert_eq!(summary["feasibility"]["time_scale"], 2.0);
+    assert_eq!(summary["retime"]["mode"], "follow");
+    assert!(summary["retime"]["robot_s"].as_f64().unwrap() >= 33.2);
+    assert!(summary["metrics"]["motion_path_ratio"].as_f64().unwrap() > 0.0);
     // The §10 options override the recorded ones: no floor, only pos counted in G.
     let c = dir.path().join("c");
     let doc: serde_json::Value = serde_json::from_str(&ok(&[

@@ -25,6 +25,8 @@ fn metrics() -> Metrics {
         mse_qom_rad2: 0.25,
         max_abs_joint_rad: 3.5,
         outside_limits: vec![0.0, 0.5],
+        motion_path_ratio: 0.39,
+        motion_speed_corr: 0.675,
     }
 }
 

@@ -273,7 +273,10 @@ pub(crate) fn print_summary(
         println!("{}", feasibility_line(&f, &s.problem.robot));
         failing = f.failing();
         let verdict = feasibility::verdict(&s.problem.robot.name, &failing, s.problem.frames());
-        println!("{verdict} (the frames at k = {}, before retiming)", f.time_scale);
+        println!(
+            "{verdict} (the frames at k = {}, before retiming)",
+            f.time_scale
+        );
     }
     println!("results in {}", out.display());
     failing

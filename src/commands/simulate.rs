@@ -209,7 +209,7 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {
             ..recorded
         },
     );
-    let saturated = result.report.torque.frames_limited;
+    let saturated = result.report.torque.frames_saturated;
     let extra: Vec<(&str, usize)> = if saturated > 0 {
         vec![("torque saturation", saturated)]
     } else {
@@ -250,10 +250,11 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {
         );
     }
     println!(
-        "torque: the motor was cut by its effort limit in {} of {} samples (sustained \
-         saturation); the command touched it at {} joint-samples",
+        "torque: at an effort limit in {} of {} samples (the motor cut in {}, the command \
+         touching it in {} joint-samples)",
         saturated,
         r.frames,
+        r.torque.frames_limited,
         r.torque.saturated_frames.iter().sum::<usize>()
     );
     let v = &r.violations;

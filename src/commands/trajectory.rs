@@ -60,11 +60,25 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     warn_reader(&prepared.motion);
     let w = read_weights(&best_path, problem.dof(), problem.columns())?;
     let ev = problem.evaluate(&w);
-    let verdict = feasibility::verdict(
+    let frames_verdict = feasibility::verdict(
         &problem.robot.name,
         &ev.feasibility.failing(),
         problem.frames(),
     );
+    // §14: the verdict is about the retimed samples (at the motion's rate) a controller runs.
+    let angles = problem.joint_angles(&w);
+    let fps = problem.features.fps;
+    let retimed = retime_for(
+        &problem.robot,
+        &angles,
+        fps,
+        a.retime.mode()?,
+        &a.retime,
+        fps,
+        config.feasibility.floor,
+        Ending::Exact,
+    )?;
+    let verdict = retimed.report.verdict(&problem.robot.name, &[]);
 
     let existing = if a.force {
         Existing::Replace
@@ -76,12 +90,8 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     config.write(&work)?;
     std::fs::copy(&best_path, work.join("best.json"))
         .with_context(|| format!("copying {}", best_path.display()))?;
-    TrajectoryFile::at_rate(
-        problem.features.fps,
-        problem.robot.joint_names(),
-        problem.joint_angles(&w),
-    )
-    .write(&work.join(TrajectoryFile::FILE))?;
+    TrajectoryFile::at_rate(fps, problem.robot.joint_names(), angles)
+        .write(&work.join(TrajectoryFile::FILE))?;
     let doc = json!({
         "kind": "retarget",
         "motion": config.motion,
@@ -95,6 +105,8 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         "mean_E": ev.mean_e,
         "metrics": ev.metrics,
         "feasibility": ev.feasibility,
+        "frames_verdict": frames_verdict,
+        "retime": retimed.report,
         "verdict": verdict,
         "frames": problem.frames(),
     });
@@ -126,7 +138,11 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     println!("{}", motion_line(&ev.metrics));
     println!("results in {}", published.display());
     println!("{}", feasibility_line(&ev.feasibility, &problem.robot));
-    println!("{verdict}");
+    println!(
+        "{frames_verdict} (the frames at k = {}, before retiming)",
+        ev.feasibility.time_scale
+    );
+    println!("{}", retime_lines(&retimed.report, &verdict));
     Ok(())
 }
 

@@ -183,6 +183,9 @@ pub struct TorqueUse {
     /// Physics steps in which the motor delivered ±τmax: the law, solved implicitly over the
     /// step, was cut by the limit (sustained saturation, not only the instant a target jumps).
     pub clamped_steps: Vec<usize>,
+    /// Frames in which any joint was at its effort limit, either way: its command at the frame
+    /// instant or its motor during one of the frame's physics steps (the verdict's count).
+    pub frames_saturated: usize,
 }
 
 /// What a playback reports (§9).
@@ -267,6 +270,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
     let mut torque = Vec::with_capacity(frames * dof);
     let mut saturated_frames = vec![0usize; dof];
     let mut frames_limited = 0usize;
+    let mut frames_saturated = 0usize;
     let mut clamped_steps = vec![0usize; dof];
 
     let start = Instant::now();
@@ -284,13 +288,16 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
             target,
             target_vel,
         );
+        let mut at_limit = false;
         for (i, o) in out.iter().enumerate() {
             torque.push(o.tau);
             saturated_frames[i] += usize::from(o.saturated);
+            at_limit |= o.saturated;
         }
         simulated.extend_from_slice(&q);
         simulated_vel.extend_from_slice(&qd);
         if t + 1 == frames {
+            frames_saturated += usize::from(at_limit);
             break;
         }
         let mut limited = false;
@@ -305,6 +312,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
             }
         }
         frames_limited += usize::from(limited);
+        frames_saturated += usize::from(limited || at_limit);
     }
     let wall_s = start.elapsed().as_secs_f64();
     let simulated_s = (frames - 1) as f64 / fps;
@@ -356,6 +364,7 @@ pub fn simulate(robot: &Robot, traj: &Trajectory, opts: &PlaybackOptions) -> Res
             saturated_frames,
             frames_limited,
             clamped_steps,
+            frames_saturated,
         },
         violations,
         self_collision: collisions.finish(&capsules),

@@ -370,21 +370,28 @@ pub fn joint_angles_compare_svg(
             let cmd = joint(commanded);
             let sim = simulated.map(joint);
             let limit = limits.get(i).copied();
-            let all = cmd
-                .iter()
-                .chain(sim.iter().flatten())
-                .copied()
-                .chain(limit.into_iter().flat_map(|(lo, hi)| [lo, hi]));
-            let (lo, hi) = finite_bounds(all);
-            let caption = format!("joint {}", i + 1);
+            // Zoomed to the data: a limit is drawn (and the axis widened to it) only when it
+            // lies within half the data's span of it; the caption always states the limits.
+            let (d_lo, d_hi) = finite_bounds(cmd.iter().chain(sim.iter().flatten()).copied());
+            let reach = 0.5 * (d_hi - d_lo).max(0.1);
+            let near = |v: f64| v.is_finite() && v >= d_lo - reach && v <= d_hi + reach;
+            let shown: Vec<f64> = limit
+                .into_iter()
+                .flat_map(|(lo, hi)| [lo, hi])
+                .filter(|v| near(*v))
+                .collect();
+            let (lo, hi) = finite_bounds([d_lo, d_hi].into_iter().chain(shown.iter().copied()));
+            let caption = match limit {
+                Some((l, h)) => format!("joint {}  (limits {}, {})", i + 1, tick(l), tick(h)),
+                None => format!("joint {}", i + 1),
+            };
             let mut chart =
                 cartesian(panel, &caption, CAPTION_SIZE, x.clone(), padded(lo, hi), 45)?;
             mesh(&mut chart, "time (s)", "angle (rad)")?;
-            if let Some((lo, hi)) = limit {
-                let style = LIMIT.stroke_width(1);
-                let ends = [x.start, x.end];
-                draw_line(&mut chart, &ends, &[lo, lo], style, Stroke::Dashed, None)?;
-                draw_line(&mut chart, &ends, &[hi, hi], style, Stroke::Dashed, None)?;
+            let style = LIMIT.stroke_width(1);
+            let ends = [x.start, x.end];
+            for v in shown {
+                draw_line(&mut chart, &ends, &[v, v], style, Stroke::Dashed, None)?;
             }
             draw_line(
                 &mut chart,

@@ -220,7 +220,7 @@ const TEMPLATE: &str = r##"<!DOCTYPE html>
   #bar button { min-width: 64px; }
   #slider { flex: 1; }
   #clock { font-variant-numeric: tabular-nums; white-space: nowrap; min-width: 190px; }
-  #head { position: absolute; left: 12px; top: 8px; pointer-events: none; }
+  #head { position: absolute; left: 12px; right: 280px; top: 8px; pointer-events: none; }
   #head h1 { font-size: 16px; margin: 0 0 4px 0; font-weight: 600; }
   #subhead { font-size: 13px; margin: 0 0 4px 0; color: #444; }
   #subhead.no { color: rgb(200, 30, 30); font-weight: 600; }

@@ -279,6 +279,13 @@ const URDF_PRESETS: &[(&str, &str, &str)] = &[
     ),
 ];
 
+/// Acceleration limits the makers publish for bundled URDF robots (URDF has no acceleration
+/// limit), rad/s², base to tip; applied where the `--robot-extra` overlay sets none. Franka
+/// Emika Panda: the joint-space limits ddq_max of Franka's "Robot and interface
+/// specifications" (Franka Control Interface documentation). Universal Robots, KUKA (iiwa14,
+/// KR 6) publish none per joint, so those robots keep acceleration unchecked.
+const PUBLISHED_AMAX: &[(&str, &[f64])] = &[("panda", &[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])];
+
 /// |limit| beyond which a URDF position limit means "none" (continuous joints, pseudo-infinite
 /// limits such as ±1e16): it is kept at ±1e4 (rad or m), far outside any motion.
 pub const NO_LIMIT: f64 = 1e4;
@@ -373,7 +380,15 @@ impl Robot {
                 path: file.into(),
                 what,
             })?;
-            return Robot::from_urdf(&urdf, name, Path::new(file), opts);
+            let mut robot = Robot::from_urdf(&urdf, name, Path::new(file), opts)?;
+            if let Some((_, amax)) = PUBLISHED_AMAX.iter().find(|(n, _)| n == name) {
+                if robot.dof() == amax.len() {
+                    for (j, a) in robot.joints.iter_mut().zip(amax.iter()) {
+                        j.amax = j.amax.or(Some(*a));
+                    }
+                }
+            }
+            return Ok(robot);
         }
         if let Some(r) = Robot::preset(spec) {
             return Ok(r);
