@@ -475,6 +475,7 @@ fn write_results(
             p.frames(),
         )),
         feasibility: Some(feasible),
+        metrics: Some(p.metrics(&p.joint_angles(&best.best))),
     })
     .write(out)
 }

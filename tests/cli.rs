@@ -457,9 +457,12 @@ fn playback_of_optimize_results_and_bad_trajectories() {
             .unwrap()
             > 0.0
     );
+    // One row per retimed sample at the motion's rate (§14), with its performer time.
     let csv = std::fs::read_to_string(out.join("playback.csv")).unwrap();
-    assert!(csv.starts_with("frame,time,joint1_cmd"));
-    assert_eq!(csv.lines().count(), 811);
+    assert!(csv.starts_with("frame,time,performer_time,joint1_cmd"));
+    let samples = report["frames"].as_u64().unwrap() as usize;
+    assert!(samples >= 810, "{samples}");
+    assert_eq!(csv.lines().count(), samples + 1);
 
     let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let bad = dir.path().join("t.csv");

@@ -397,9 +397,15 @@ fn strict_ranking_is_recorded_and_every_output_carries_the_report_and_verdict() 
     let playback: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("playback.json")).unwrap()).unwrap();
     assert_feasibility_object(&playback["feasibility"], "playback.json");
-    // Playback plays the motion at its time scale: fps / k.
+    // Playback reports the frames at the recorded k, and plays the retimed samples (§14,
+    // `follow` by default) at the motion's rate.
     assert_eq!(playback["feasibility"]["time_scale"], 2.0);
-    assert_eq!(playback["fps"], 60.0);
+    assert_eq!(playback["fps"], 120.0);
+    assert_eq!(playback["retime"]["mode"], "follow");
+    assert!(
+        playback["retime"]["robot_s"].as_f64().unwrap()
+            >= playback["retime"]["performer_s"].as_f64().unwrap()
+    );
     assert!(playback["verdict"]
         .as_str()
         .unwrap()

@@ -93,6 +93,7 @@ fn typed_files_round_trip() {
         verdict: Some(
             "executable on ur5: NO — velocity 1/2 frames, self-collision 1/2 frames".into(),
         ),
+        metrics: Some(metrics()),
     });
     opt.write(d).unwrap();
     assert_eq!(Summary::read(d).unwrap(), opt);

@@ -125,16 +125,14 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {
     let motion_fps = file.fps();
     let dof = file.dof;
     // §14: the targets are the retimed samples at the motion's rate, what a controller runs.
-    let retimed = retime_for(
-        &robot,
-        &file.angles,
-        motion_fps,
-        args.retime.mode()?,
+    let opts = retime_options(
         &args.retime,
+        args.retime.mode()?,
         motion_fps,
         recorded.floor,
         Ending::Hold,
-    )?;
+    );
+    let retimed = mocap_retarget::export::retime(&robot, &file.angles, motion_fps, &opts)?;
     let samples = &retimed.samples;
     let traj = playback::Trajectory {
         fps: motion_fps,

@@ -68,16 +68,14 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     // §14: the verdict is about the retimed samples (at the motion's rate) a controller runs.
     let angles = problem.joint_angles(&w);
     let fps = problem.features.fps;
-    let retimed = retime_for(
-        &problem.robot,
-        &angles,
-        fps,
-        a.retime.mode()?,
+    let opts = retime_options(
         &a.retime,
+        a.retime.mode()?,
         fps,
         config.feasibility.floor,
         Ending::Exact,
-    )?;
+    );
+    let retimed = export::retime(&problem.robot, &angles, fps, &opts)?;
     let verdict = retimed.report.verdict(&problem.robot.name, &[]);
 
     let existing = if a.force {
@@ -146,25 +144,21 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     Ok(())
 }
 
-/// Retimes a trajectory of `robot` as `args` say (§14), at `rate` Hz.
-pub(crate) fn retime_for(
-    robot: &Robot,
-    angles: &[f64],
-    fps: f64,
-    mode: Retime,
+/// The §14 options `args` give, for samples at `rate` Hz.
+pub(crate) fn retime_options(
     args: &RetimeArgs,
+    mode: Retime,
     rate: f64,
     floor: Option<f64>,
     ending: Ending,
-) -> Result<export::Retimed> {
-    let opts = RetimeOptions {
+) -> RetimeOptions {
+    RetimeOptions {
         mode,
         rate_hz: rate,
         margin: args.margin,
         floor,
         ending,
-    };
-    Ok(export::retime(robot, angles, fps, &opts)?)
+    }
 }
 
 /// The §14 report's last lines: the time law, the sample maxima and the verdict.
@@ -221,16 +215,8 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
     }
     let floor = config.as_ref().map_or(Some(0.0), |c| c.feasibility.floor);
     let rate = a.rate.unwrap_or(fps);
-    let r = retime_for(
-        &robot,
-        &traj.angles,
-        fps,
-        mode,
-        &a.retime,
-        rate,
-        floor,
-        Ending::Exact,
-    )?;
+    let opts = retime_options(&a.retime, mode, rate, floor, Ending::Exact);
+    let r = export::retime(&robot, &traj.angles, fps, &opts)?;
     let refused = r.report.refusals();
     if !refused.is_empty() {
         let hint = if r.report.checks.geometric_failure() {

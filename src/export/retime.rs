@@ -32,10 +32,11 @@ use super::spline::{PathPoint, PathSpline};
 use crate::error::{Error, Result};
 
 /// How the robot's time is mapped onto the performer's (`--retime`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(into = "String", try_from = "String")]
 pub enum Retime {
     /// Time-optimal under the limits with ṡ ≤ 1, at rest at both ends (the default).
+    #[default]
     Follow,
     /// s = τ/K, K ≥ 1 (what `--time-scale K` did).
     Uniform(f64),
@@ -43,12 +44,6 @@ pub enum Retime {
     UniformAuto,
     /// s = τ: the performer's own timing.
     None,
-}
-
-impl Default for Retime {
-    fn default() -> Self {
-        Retime::Follow
-    }
 }
 
 /// The largest uniform slow-down accepted.

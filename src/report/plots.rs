@@ -381,13 +381,19 @@ pub fn joint_angles_compare_svg(
                 .filter(|v| near(*v))
                 .collect();
             let (lo, hi) = finite_bounds([d_lo, d_hi].into_iter().chain(shown.iter().copied()));
-            let caption = match limit {
-                Some((l, h)) => format!("joint {}  (limits {}, {})", i + 1, tick(l), tick(h)),
-                None => format!("joint {}", i + 1),
-            };
+            let caption = format!("joint {}", i + 1);
             let mut chart =
                 cartesian(panel, &caption, CAPTION_SIZE, x.clone(), padded(lo, hi), 45)?;
             mesh(&mut chart, "time (s)", "angle (rad)")?;
+            if let Some((l, h)) = limit {
+                // The limits in words, since a far one is not drawn.
+                let y_hi = padded(lo, hi).end;
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("limits {}, {}", tick(l), tick(h)),
+                    (x.start, y_hi),
+                    (FONT, CAPTION_SIZE - 4).into_font().color(&LIMIT),
+                )))?;
+            }
             let style = LIMIT.stroke_width(1);
             let ends = [x.start, x.end];
             for v in shown {

@@ -315,6 +315,10 @@ pub struct OptimizeSummary {
     /// The §9 verdict line of the best W, e.g. `executable on ur5: yes`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub verdict: Option<String>,
+    /// The §6 metrics of the best W, `motion_path_ratio` and `motion_speed_corr` among them
+    /// (absent in folders written before they existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<crate::fitness::Metrics>,
 }
 
 fn default_ranking() -> String {
