@@ -148,6 +148,10 @@ pub enum Command {
     Report {
         /// A results folder written by `optimize`.
         dir: PathBuf,
+        /// The §14 retiming the viewer and the time-warp plot show (default: the one playback
+        /// recorded in playback.json, else `follow`).
+        #[arg(long)]
+        retime: Option<String>,
     },
     /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
     /// combines shard folders.

@@ -403,3 +403,41 @@ fn bad_modes_and_rates_are_clear_errors() {
     .to_string();
     assert!(e.contains("samples"), "{e}");
 }
+
+#[test]
+fn panda_carries_frankas_acceleration_limits_and_a_urdf_without_them_says_so() {
+    let panda = Robot::load("panda").unwrap();
+    let amax: Vec<Option<f64>> = panda.joints.iter().map(|j| j.amax).collect();
+    let want = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0].map(Some);
+    assert_eq!(amax, want);
+    // A motion whose joint 2 would accelerate at 19 rad/s² at the performer's tempo is slowed
+    // until it stays within Franka's 7.5.
+    let home: Vec<f64> = panda.joints.iter().map(|j| j.home.clamp(j.lo, j.hi)).collect();
+    let fps = 100.0;
+    let angles: Vec<f64> = (0..300)
+        .flat_map(|t| {
+            let s = t as f64 / fps;
+            let mut q = home.clone();
+            // 1.5 sin(ωs) with ω² = 19 / 1.5: peak θ'' 19 rad/s², inside joint 2's ±1.76 rad.
+            q[1] = 1.5 * ((19.0f64 / 1.5).sqrt() * s).sin();
+            q
+        })
+        .collect();
+    let auto = export::retime(&panda, &angles, fps, &opts(Retime::UniformAuto, 500.0)).unwrap();
+    let r = auto.report.checks.per_joint[1].max_acc_ratio.unwrap();
+    assert!(r <= 1.0 + 1e-6, "joint 2 at {r} × amax");
+    let c = auto.report.checks.counts;
+    assert_eq!((c.vel, c.acc), (0, 0), "{:?}", auto.report.checks);
+    assert!(auto.report.time_scale.unwrap() >= (19.0f64 / 7.5).sqrt());
+    // The UR5 from Universal Robots' URDF has no acceleration limits: not checked, and said.
+    let urdf = Robot::load("ur5-urdf").unwrap();
+    assert!(urdf.joints.iter().all(|j| j.amax.is_none()));
+    let r = export::retime(&urdf, &too_fast(120.0, 121), 120.0, &opts(Retime::Follow, 125.0))
+        .unwrap();
+    assert_eq!(r.report.checks.max_acc_ratio(), None);
+    assert!(r.report.samples_line().contains("acc: not checked (no amax)"));
+    assert!(r
+        .report
+        .verdict("ur5", &[])
+        .ends_with("yes (acc: not checked, no amax)"));
+}

@@ -126,9 +126,13 @@ pub fn run(cli: Cli) -> Result<()> {
             let _lock = folder.map(|d| results::Lock::acquire(&d)).transpose()?;
             playback(&args).map(|_| ())
         }
-        Command::Report { dir } => {
+        Command::Report { dir, retime } => {
+            let retime = retime
+                .as_deref()
+                .map(mocap_retarget::export::Retime::parse)
+                .transpose()?;
             let _lock = results::Lock::acquire(&dir)?;
-            report(&dir).map(|_| ())
+            report_with(&dir, retime).map(|_| ())
         }
         Command::Devices { json } => devices(json),
         Command::Markers {

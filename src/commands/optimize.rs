@@ -210,7 +210,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         // runs, and the simulation), unless the frames fail a check no retiming can change
         // (position limits, floor, self-collision) where the samples pass.
         if let Some(v) = played {
-            let last = if v.ends_with(": yes") && !frames_verdict.ends_with(": yes") {
+            let last = if v.contains(": yes") && !frames_verdict.contains(": yes") {
                 let geometric: Vec<(&str, usize)> = frames_failing
                     .iter()
                     .copied()

@@ -28,6 +28,11 @@ fn load_result(dir: &Path) -> Result<(RunConfig, Prepared, Problem, Vec<f64>)> {
 
 /// Writes every plot and viewer.html into a results folder; returns the viewer's path.
 pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
+    report_with(dir, None)
+}
+
+/// [`report`] with the §14 retiming given (`None`: playback's recorded one, else `follow`).
+pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
     use mocap_retarget::report::{plots, viewer};
     let (c, prepared, problem, w) = load_result(dir)?;
     let set = &c.marker_set;
@@ -62,13 +67,15 @@ pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
     let frames = problem.frames();
     // §14: the retiming playback recorded (else `follow`), at the motion's rate.
     let played = read_playback_json(dir)?;
-    let mode = played
+    let recorded = played
         .as_ref()
         .and_then(|p| p.pointer("/retime/mode"))
         .and_then(Value::as_str)
         .map(Retime::parse)
-        .transpose()?
-        .unwrap_or(Retime::Follow);
+        .transpose()?;
+    let mode = retime.or(recorded).unwrap_or(Retime::Follow);
+    // Playback's verdict speaks for the header only when it played this retiming.
+    let played = played.filter(|_| recorded.is_none_or(|r| r == mode));
     let margin = played
         .as_ref()
         .and_then(|p| p.pointer("/retime/margin"))

@@ -184,7 +184,17 @@ impl RetimeReport {
         let mut failing = self.checks.failing();
         failing.extend_from_slice(extra);
         if failing.is_empty() {
-            return format!("executable on {robot}: yes");
+            let unchecked = self.checks.acc_unchecked();
+            return if unchecked.is_empty() {
+                format!("executable on {robot}: yes")
+            } else if unchecked.len() == self.checks.per_joint.len() {
+                format!("executable on {robot}: yes (acc: not checked, no amax)")
+            } else {
+                format!(
+                    "executable on {robot}: yes (acc not checked for {}: no amax)",
+                    unchecked.join(", ")
+                )
+            };
         }
         let list: Vec<String> = failing
             .iter()
