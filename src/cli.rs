@@ -428,6 +428,14 @@ pub struct GaArgs {
 impl GaArgs {
     /// The optimiser configuration these options describe.
     pub fn config(&self) -> anyhow::Result<OptimizerConfig> {
+        // Every option is checked, also those of the optimisers not chosen.
+        self.ga()?.validate_values()?;
+        CmaesConfig {
+            sigma0: self.sigma0,
+            x0: self.x0,
+            ..CmaesConfig::default()
+        }
+        .validate_values()?;
         Ok(match self.optimizer {
             OptimizerArg::Ga => OptimizerConfig::Ga(self.ga()?),
             OptimizerArg::Cmaes => OptimizerConfig::Cmaes(CmaesConfig {

@@ -98,12 +98,42 @@ impl Error {
         }
     }
 
-    /// A parameter error.
+    /// A parameter error. A long value is shortened (a number to its exponent form).
     pub fn param(name: &str, value: impl std::fmt::Display, why: impl Into<String>) -> Self {
         Error::Parameter {
             name: name.to_string(),
-            value: value.to_string(),
+            value: cut(&value.to_string()),
             why: why.into(),
         }
+    }
+}
+
+/// The longest value a message quotes in full, characters.
+const MAX_QUOTED: usize = 80;
+
+/// `text` for a message: a number longer than 24 characters in exponent form (1e300, not 301
+/// digits), any other text longer than 80 characters cut with its length said.
+pub fn cut(text: &str) -> String {
+    let n = text.chars().count();
+    if n > 24 {
+        if let Ok(v) = text.trim().parse::<f64>() {
+            return format!("{v:e}");
+        }
+    }
+    if n <= MAX_QUOTED {
+        return text.to_string();
+    }
+    let head: String = text.chars().take(MAX_QUOTED).collect();
+    format!("{head}… ({n} characters)")
+}
+
+/// Items for a message: the first ten joined by `, `, then how many more there are.
+pub fn cut_list<S: AsRef<str>>(items: &[S]) -> String {
+    const SHOWN: usize = 10;
+    let shown: Vec<String> = items.iter().take(SHOWN).map(|s| cut(s.as_ref())).collect();
+    if items.len() > SHOWN {
+        format!("{}, … ({} more)", shown.join(", "), items.len() - SHOWN)
+    } else {
+        shown.join(", ")
     }
 }

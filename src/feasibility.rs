@@ -410,6 +410,16 @@ pub fn stencil(t: usize, frames: usize, delta: f64) -> (usize, usize, f64) {
     }
 }
 
+/// How far `value` exceeds `limit` (≥ 0); a value that is not a number exceeds every limit
+/// (∞), so NaN never passes a check (f64::max would drop it).
+fn excess(value: f64, limit: f64) -> f64 {
+    if value.is_nan() {
+        f64::INFINITY
+    } else {
+        (value - limit).max(0.0)
+    }
+}
+
 /// Per-frame violations of the five kinds, `[t][kind]` in [`KINDS`] order.
 pub fn frame_violations(
     robot: &Robot,
@@ -428,9 +438,9 @@ pub fn frame_violations(
         .map(|(t, &[pos, floor, coll])| {
             let mut g = [pos, 0.0, 0.0, floor, coll];
             for (i, j) in robot.joints.iter().enumerate() {
-                g[1] += (vel[t * dof + i].abs() - j.vmax).max(0.0) / j.vmax;
+                g[1] += excess(vel[t * dof + i].abs(), j.vmax) / j.vmax;
                 if let Some(amax) = j.amax {
-                    g[2] += (acc[t * dof + i].abs() - amax).max(0.0) / amax;
+                    g[2] += excess(acc[t * dof + i].abs(), amax) / amax;
                 }
             }
             g
@@ -449,6 +459,11 @@ pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) ->
     let mut out = Vec::with_capacity(frames);
     for t in 0..frames {
         let th = &angles[t * dof..(t + 1) * dof];
+        if th.iter().any(|a| !a.is_finite()) {
+            // Fail closed: a pose that is not a number violates everything.
+            out.push([f64::INFINITY; 3]);
+            continue;
+        }
         let mut g = [0.0; 3];
         for (i, j) in robot.joints.iter().enumerate() {
             let a = th[i];
@@ -535,7 +550,8 @@ pub fn summarize(per_frame: &[[f64; 5]], params: &FeasibilityParams) -> Feasibil
     for g in per_frame {
         for k in 0..5 {
             kinds[k].mean += g[k];
-            kinds[k].frames += usize::from(g[k] > 0.0);
+            // `!(g ≤ 0)`: a NaN violation counts as one (fail closed).
+            kinds[k].frames += usize::from(!(g[k] <= 0.0));
             if mask[k] {
                 total += g[k];
             }

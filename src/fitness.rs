@@ -116,6 +116,21 @@ pub struct FitnessParams {
     pub jl_mode: JlMode,
 }
 
+impl FitnessParams {
+    /// λ and γ finite and ≥ 0 (the one check of them, for the CLI, manifests and results).
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("velocity-weight", self.velocity_weight),
+            ("jl-gamma", self.jl_gamma),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for FitnessParams {
     fn default() -> Self {
         FitnessParams {
@@ -168,14 +183,8 @@ impl Problem {
                 ),
             ));
         }
-        for (name, v) in [
-            ("velocity-weight", params.velocity_weight),
-            ("jl-gamma", params.jl_gamma),
-        ] {
-            if !v.is_finite() || v < 0.0 {
-                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
-            }
-        }
+        robot.validate()?;
+        params.validate()?;
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         let finite3 = |v: &[[f64; 3]]| v.iter().flatten().all(|x| x.is_finite());
         if !(finite(&features.theta) && finite3(&features.q) && finite3(&features.qd)) {

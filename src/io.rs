@@ -53,13 +53,91 @@ pub fn check_range(name: &str, value: usize, lo: usize, hi: usize) -> Result<()>
     }
 }
 
-/// Memory this machine can still give (Linux `MemAvailable`), bytes; `None` elsewhere.
+/// Memory this process can still get, bytes: the smallest of the machine's `MemAvailable`, what
+/// is left under the address-space limit (`ulimit -v`, RLIMIT_AS) and what is left under the
+/// cgroup's memory limit (v2 `memory.max`, v1 `memory.limit_in_bytes`); `None` where none of
+/// them can be read (not Linux).
 pub fn available_memory() -> Option<u128> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u128 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let number = |t: Option<String>| t.and_then(|t| t.trim().parse::<u128>().ok());
+    let mut limits = Vec::new();
+    if let Some(text) = read("/proc/meminfo") {
+        let kib = text
+            .lines()
+            .find(|l| l.starts_with("MemAvailable:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u128>().ok());
+        limits.extend(kib.map(|k| k * 1024));
+    }
+    #[cfg(target_os = "linux")]
+    {
+        let mut lim = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: getrlimit writes one rlimit struct into the valid pointer it is given.
+        let ok = unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut lim) } == 0;
+        if ok && lim.rlim_cur != libc::RLIM_INFINITY {
+            // The address space already in use: /proc/self/statm's first field, in pages.
+            let pages = read("/proc/self/statm")
+                .and_then(|t| {
+                    t.split_whitespace()
+                        .next()
+                        .and_then(|v| v.parse::<u128>().ok())
+                })
+                .unwrap_or(0);
+            // SAFETY: sysconf has no preconditions.
+            let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) }.max(4096) as u128;
+            limits.push(u128::from(lim.rlim_cur).saturating_sub(pages * page));
+        }
+    }
+    for (max, current) in [
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        (
+            "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+            "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+        ),
+    ] {
+        // "max" (v2) or a huge number (v1) mean no limit; either fails the parse or is larger
+        // than the machine.
+        if let Some(m) = number(read(max)) {
+            let used = number(read(current)).unwrap_or(0);
+            limits.push(m.saturating_sub(used));
+        }
+    }
+    limits.into_iter().min()
 }
+
+/// Reads a text input file of at most `max` bytes: it must be a regular file (not a device
+/// such as /dev/zero, a pipe or a folder), no larger than `max`, and UTF-8. The read itself is
+/// bounded too, so a file that grows meanwhile cannot exhaust memory.
+pub fn read_capped(path: &Path, max: u64) -> Result<String> {
+    use std::io::Read;
+    let fail = |what: String| Error::io(path, std::io::Error::other(what));
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(fail(
+            "is not a regular file (a folder, device or pipe cannot be read as input)".into(),
+        ));
+    }
+    let too_big = |n: u64| fail(format!("is {n} bytes, more than the {max} accepted"));
+    if meta.len() > max {
+        return Err(too_big(meta.len()));
+    }
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::new();
+    file.take(max + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > max {
+        return Err(too_big(bytes.len() as u64));
+    }
+    String::from_utf8(bytes).map_err(|e| fail(format!("is not UTF-8 text: {e}")))
+}
+
+/// The largest results-folder or manifest text file read (config.toml, best.json,
+/// trajectory.csv, a manifest), bytes.
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
 
 /// Fails, saying how much is needed and how much there is, when `bytes` (an estimate of what
 /// `what` will allocate) exceed the available memory.

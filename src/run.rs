@@ -56,15 +56,8 @@ impl RunSpec {
     /// Checks the numbers that need no data: frame rates, fitness parameters.
     pub fn validate(&self) -> Result<()> {
         self.load.validate()?;
-        for (name, v) in [
-            ("velocity-weight", self.fitness.velocity_weight),
-            ("jl-gamma", self.fitness.jl_gamma),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
-            }
-        }
-        Ok(())
+        self.features.validate()?;
+        self.fitness.validate()
     }
 }
 

@@ -412,7 +412,11 @@ fn panda_carries_frankas_acceleration_limits_and_a_urdf_without_them_says_so() {
     assert_eq!(amax, want);
     // A motion whose joint 2 would accelerate at 19 rad/s² at the performer's tempo is slowed
     // until it stays within Franka's 7.5.
-    let home: Vec<f64> = panda.joints.iter().map(|j| j.home.clamp(j.lo, j.hi)).collect();
+    let home: Vec<f64> = panda
+        .joints
+        .iter()
+        .map(|j| j.home.clamp(j.lo, j.hi))
+        .collect();
     let fps = 100.0;
     let angles: Vec<f64> = (0..300)
         .flat_map(|t| {
@@ -432,10 +436,18 @@ fn panda_carries_frankas_acceleration_limits_and_a_urdf_without_them_says_so() {
     // The UR5 from Universal Robots' URDF has no acceleration limits: not checked, and said.
     let urdf = Robot::load("ur5-urdf").unwrap();
     assert!(urdf.joints.iter().all(|j| j.amax.is_none()));
-    let r = export::retime(&urdf, &too_fast(120.0, 121), 120.0, &opts(Retime::Follow, 125.0))
-        .unwrap();
+    let r = export::retime(
+        &urdf,
+        &too_fast(120.0, 121),
+        120.0,
+        &opts(Retime::Follow, 125.0),
+    )
+    .unwrap();
     assert_eq!(r.report.checks.max_acc_ratio(), None);
-    assert!(r.report.samples_line().contains("acc: not checked (no amax)"));
+    assert!(r
+        .report
+        .samples_line()
+        .contains("acc: not checked (no amax)"));
     assert!(r
         .report
         .verdict("ur5", &[])

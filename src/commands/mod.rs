@@ -195,8 +195,7 @@ pub(crate) fn features_of(
 /// A best.json records the problem its W was optimised for; refuse one made for another
 /// marker set, angle mode or robot even when the matrix shape happens to fit.
 pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
     let doc: Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let p = &s.problem;
@@ -242,8 +241,7 @@ const MAX_WEIGHT: f64 = 1e6;
 
 /// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
 pub(crate) fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
     let doc: Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let Some(mat) = doc.get("weights").and_then(Value::as_array) else {

@@ -429,8 +429,7 @@ pub(crate) fn feasibility_line(f: &Feasibility, robot: &Robot) -> String {
 
 /// The fitness parameters a best.json records (`None` for a weights file without them).
 fn recorded_fitness(path: &Path) -> Result<Option<FitnessParams>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
     let doc: Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     match doc.get("fitness") {

@@ -10,8 +10,7 @@ fn read_playback_json(dir: &Path) -> Result<Option<Value>> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let text = mocap_retarget::io::read_capped(&path, mocap_retarget::io::MAX_TEXT_BYTES)?;
     Ok(Some(serde_json::from_str(&text).with_context(|| {
         format!("{}: not JSON", path.display())
     })?))

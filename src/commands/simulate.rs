@@ -283,8 +283,7 @@ pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {
 /// A playback.csv's simulated angles (`joint{m}_sim` columns, `[k * M + m]`) and, when it has
 /// the column, the performer time of each sample (`performer_time`, §14).
 pub(crate) fn read_simulated(path: &Path, dof: usize) -> Result<(Option<Vec<f64>>, Vec<f64>)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let cols: Vec<usize> = (1..=dof)

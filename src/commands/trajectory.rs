@@ -241,6 +241,24 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         );
     }
     let s = &r.samples;
+    // Never written, even with --force: a position beyond a joint's hard limits, or a
+    // revolute angle beyond ±2π (a controller takes it literally).
+    if let Some(k) = s.positions.iter().enumerate().position(|(k, v)| {
+        let j = &robot.joints[k % s.dof];
+        *v < j.lo || *v > j.hi || (!j.prismatic && v.abs() > std::f64::consts::TAU)
+    }) {
+        let j = &robot.joints[k % s.dof];
+        bail!(
+            "{}: sample {} puts joint `{}` at {}, beyond its limits [{}, {}] (or ±2π); such a \
+             file is never written, even with --force",
+            traj_path.display(),
+            k / s.dof,
+            j.name,
+            mocap_retarget::error::cut(&s.positions[k].to_string()),
+            j.lo,
+            j.hi
+        );
+    }
     if s.len() < 2 {
         bail!(
             "{}: {} sample at {rate} Hz; a controller needs at least two (raise --rate)",

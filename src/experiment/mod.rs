@@ -249,8 +249,7 @@ impl Manifest {
 
     /// Reads a manifest; motion paths become relative to its folder.
     pub fn load(path: &Path) -> Result<Manifest> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
         let mut m: Manifest =
             toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
         let base = path.parent().unwrap_or(Path::new("."));
@@ -674,8 +673,7 @@ struct Row {
 }
 
 fn read_json(path: &Path) -> Result<Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
     serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
 }
 

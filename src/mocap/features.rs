@@ -77,6 +77,34 @@ pub struct FeatureOptions {
     pub bias: bool,
 }
 
+/// The largest fixed `--scale` accepted (metres of robot per metre of performer).
+pub const MAX_SCALE: f64 = 1000.0;
+
+impl FeatureOptions {
+    /// A fixed scale finite in (0, 1000], an angle filter's cutoff in (0, 1).
+    pub fn validate(&self) -> crate::Result<()> {
+        if let Scale::Fixed(v) = self.scale {
+            if !(v.is_finite() && v > 0.0 && v <= MAX_SCALE) {
+                return Err(crate::Error::param(
+                    "scale",
+                    v,
+                    format!("must be `auto` or a number in (0, {MAX_SCALE}]"),
+                ));
+            }
+        }
+        if let Some(c) = self.angle_filter {
+            if !(c.is_finite() && c > 0.0 && c < 1.0) {
+                return Err(crate::Error::param(
+                    "angle-filter",
+                    c,
+                    "must be a cutoff between 0 and 1 (fraction of Nyquist)",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for FeatureOptions {
     fn default() -> Self {
         FeatureOptions {

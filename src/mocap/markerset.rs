@@ -468,7 +468,7 @@ impl MarkerSet {
                 ),
             ));
         }
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
         let parse_error = |e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
             what: e.to_string(),

@@ -128,6 +128,7 @@ impl Prepared {
 
     /// Features of this motion under a marker set.
     pub fn features(&self, set: &MarkerSet, opts: &FeatureOptions, reach: f64) -> Result<Features> {
+        opts.validate()?;
         let resolved = set.resolve(&self.motion, &self.usable())?;
         Features::compute(&self.motion, &resolved, opts, reach)
     }

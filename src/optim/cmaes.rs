@@ -97,22 +97,33 @@ impl Default for CmaesConfig {
 }
 
 impl CmaesConfig {
-    /// Checks every parameter against the genome length `genes`.
-    pub fn validate(&self, genes: usize) -> Result<()> {
+    /// The checks of σ₀ and x₀, run for every command line whichever optimiser it picks.
+    pub fn validate_values(&self) -> Result<()> {
+        let big = super::MAX_GENE;
         let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+            if v.is_finite() && v > 0.0 && v <= big {
                 Ok(())
             } else {
-                Err(Error::param(name, v, "must be finite and > 0"))
+                Err(Error::param(name, v, format!("must lie in (0, {big:e}]")))
             }
         };
+        positive("sigma0", self.sigma0)?;
+        if !(self.x0.is_finite() && self.x0.abs() <= big) {
+            return Err(Error::param(
+                "x0",
+                self.x0,
+                format!("must lie in [-{big:e}, {big:e}]"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks every parameter against the genome length `genes`.
+    pub fn validate(&self, genes: usize) -> Result<()> {
         crate::io::check_range("pop", self.pop, 2, super::MAX_POP)?;
         crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         crate::io::check_range("evals", self.evals, 2, super::MAX_EVALS)?;
-        positive("sigma0", self.sigma0)?;
-        if !self.x0.is_finite() {
-            return Err(Error::param("x0", self.x0, "must be finite"));
-        }
+        self.validate_values()?;
         if self.evals < self.pop {
             return Err(Error::param(
                 "evals",

@@ -61,8 +61,10 @@ impl Default for GaConfig {
 }
 
 impl GaConfig {
-    /// Checks every parameter against the genome length `genes`.
-    pub fn validate(&self, genes: usize) -> Result<()> {
+    /// The checks of the settings that do not depend on the population or the genome
+    /// (probabilities, mu, sigma, init); run for every command line, whichever optimiser it
+    /// picks, so an unused option is not silently wrong.
+    pub fn validate_values(&self) -> Result<()> {
         let prob = |name: &str, v: f64| {
             if (0.0..=1.0).contains(&v) {
                 Ok(())
@@ -70,6 +72,45 @@ impl GaConfig {
                 Err(Error::param(name, v, "a probability must lie in [0, 1]"))
             }
         };
+        prob("cxpb", self.cxpb)?;
+        prob("mutpb", self.mutpb)?;
+        if let Some(p) = self.indpb {
+            prob("indpb", p)?;
+        }
+        // Genes beyond ±1e6 mean nothing (joint angles of millions of radians) and overflow
+        // the statistics of the logbook: |mu|, sigma and the init range are bounded alike.
+        let big = super::MAX_GENE;
+        if !(self.mu.is_finite() && self.mu.abs() <= big) {
+            return Err(Error::param(
+                "mu",
+                self.mu,
+                format!("must lie in [-{big:e}, {big:e}]"),
+            ));
+        }
+        if !(self.sigma.is_finite() && (0.0..=big).contains(&self.sigma)) {
+            return Err(Error::param(
+                "sigma",
+                self.sigma,
+                format!("must lie in [0, {big:e}]"),
+            ));
+        }
+        let (lo, hi) = self.init;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo.abs() <= big && hi.abs() <= big) {
+            return Err(Error::param(
+                "init",
+                format!(
+                    "{},{}",
+                    crate::error::cut(&lo.to_string()),
+                    crate::error::cut(&hi.to_string())
+                ),
+                format!("must be two numbers lo ≤ hi in [-{big:e}, {big:e}]"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks every parameter against the genome length `genes`.
+    pub fn validate(&self, genes: usize) -> Result<()> {
         check_range("pop", self.pop, 2, super::MAX_POP)?;
         check_range("gens", self.gens, 0, super::MAX_GENS)?;
         check_range("runs", self.runs, 1, super::MAX_RUNS)?;
@@ -80,25 +121,7 @@ impl GaConfig {
                 format!("must be between 1 and the population size {}", self.pop),
             ));
         }
-        prob("cxpb", self.cxpb)?;
-        prob("mutpb", self.mutpb)?;
-        if let Some(p) = self.indpb {
-            prob("indpb", p)?;
-        }
-        if !self.mu.is_finite() {
-            return Err(Error::param("mu", self.mu, "must be finite"));
-        }
-        if !(self.sigma.is_finite() && self.sigma >= 0.0) {
-            return Err(Error::param("sigma", self.sigma, "must be finite and ≥ 0"));
-        }
-        let (lo, hi) = self.init;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return Err(Error::param(
-                "init",
-                format!("{lo},{hi}"),
-                "must be two finite numbers lo ≤ hi",
-            ));
-        }
+        self.validate_values()?;
         if self.elite >= self.pop {
             return Err(Error::param(
                 "elite",

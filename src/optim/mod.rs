@@ -60,6 +60,9 @@ impl Value {
     }
 }
 
+/// The largest |gene| an optimiser's settings may ask for (mu, sigma, init, x0, sigma0).
+pub const MAX_GENE: f64 = 1e6;
+
 /// Largest population (GA P, CMA-ES λ) a run may ask for.
 pub const MAX_POP: usize = 1_000_000;
 /// Largest number of GA generations.

@@ -60,6 +60,9 @@ use crate::robot::Robot;
 use collision::{CollisionLog, LinkCapsules};
 use model::{motor_law, ArmModel, MotorGains};
 
+/// The most physics steps per frame (`--substeps`): 100 is already a 12 kHz step at 120 fps.
+pub const MAX_SUBSTEPS: usize = 100;
+
 /// Playback settings. Defaults are the thesis' gains (§9).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlaybackOptions {
@@ -87,11 +90,11 @@ impl Default for PlaybackOptions {
 impl PlaybackOptions {
     /// Checks that every setting is usable.
     pub fn validate(&self) -> Result<()> {
-        if self.substeps == 0 {
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
             return Err(Error::param(
                 "substeps",
                 self.substeps,
-                "must be at least 1",
+                format!("must lie in [1, {MAX_SUBSTEPS}] physics steps per frame"),
             ));
         }
         for (name, v) in [("kp", self.kp), ("kd", self.kd)] {

@@ -30,7 +30,7 @@ fn parse_err(path: &Path, e: impl std::fmt::Display) -> Error {
 }
 
 fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)
 }
 
 /// A format error at `path:line` (1-based line).
@@ -86,13 +86,32 @@ impl RunConfig {
     /// Reads `dir/config.toml`; `None` when the folder has none.
     pub fn read(dir: &Path) -> Result<Option<RunConfig>> {
         let path = dir.join(Self::FILE);
-        match std::fs::read_to_string(&path) {
-            Ok(text) => Ok(Some(
-                toml::from_str(&text).map_err(|e| parse_err(&path, e))?,
-            )),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(Error::io(&path, e)),
+        if !path.exists() {
+            return Ok(None);
         }
+        let text = read_text(&path)?;
+        let config: RunConfig = toml::from_str(&text).map_err(|e| parse_err(&path, e))?;
+        // What is read from disk is checked like what is typed (a `d = nan` robot, `lo > hi`,
+        // a zero scale), naming the file.
+        config.validate().map_err(|e| Error::Data {
+            context: path.display().to_string(),
+            what: e.to_string(),
+        })?;
+        Ok(Some(config))
+    }
+
+    /// The checks the command line applies to the same settings: the robot, the marker set,
+    /// the load, feature, fitness and §10 options, the optimiser's parameters.
+    pub fn validate(&self) -> Result<()> {
+        self.robot_definition.validate()?;
+        self.marker_set.validate()?;
+        self.load.validate()?;
+        self.features.validate()?;
+        self.fitness.validate()?;
+        self.feasibility.validate()?;
+        crate::optim::Ranking::parse(&self.ranking)?;
+        self.optimizer.validate(self.genes)?;
+        Ok(())
     }
 
     /// Writes `dir/config.toml`.
@@ -510,6 +529,31 @@ impl TrajectoryFile {
                 times[i],
                 times[i - 1]
             )));
+        }
+        // Uniform times (relative 1e-6 of the step): everything downstream takes frame t at
+        // t/fps, so an irregular row would be moved in time without a word.
+        let step = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
+        if let Some(i) = (1..times.len())
+            .find(|&i| ((times[i] - times[i - 1]) - step).abs() > 1e-6 * step.max(1e-300))
+        {
+            return Err(bad(format!(
+                "times are not uniform: data row {} is {} s after the previous one, the mean step \
+                 is {step} s (a trajectory has one row per frame at a fixed rate)",
+                i + 1,
+                times[i] - times[i - 1]
+            )));
+        }
+        let fps = 1.0 / step;
+        if !crate::mocap::FPS_RANGE.contains(&fps) {
+            return Err(bad(format!(
+                "its times imply {} Hz, outside [{}, {}] Hz",
+                crate::error::cut(&fps.to_string()),
+                crate::mocap::FPS_RANGE.start(),
+                crate::mocap::FPS_RANGE.end()
+            )));
+        }
+        for n in &names {
+            crate::robot::check_name("joint name", n, false).map_err(&bad)?;
         }
         Ok(TrajectoryFile {
             frames,

@@ -279,6 +279,42 @@ const URDF_PRESETS: &[(&str, &str, &str)] = &[
     ),
 ];
 
+/// The most joints a robot may have.
+pub const MAX_DOF: usize = 64;
+
+/// The longest joint or robot name, characters.
+pub const MAX_NAME_CHARS: usize = 64;
+
+/// Checks a name that goes into controller files, CSV headers and messages: at most
+/// [`MAX_NAME_CHARS`] printable characters, no control characters, no quotes, backslashes,
+/// commas, semicolons, `#`, brackets or braces (they would end a YAML string, a CSV field or a
+/// URScript statement), and for joints no white space either. ROS and the makers' files use
+/// letters, digits, `_`, `-`, `.`, `/` and `:`.
+pub fn check_name(what: &str, name: &str, spaces: bool) -> std::result::Result<(), String> {
+    let shown = crate::error::cut(name);
+    if name.is_empty() {
+        return Err(format!("the {what} is empty"));
+    }
+    if name.chars().count() > MAX_NAME_CHARS {
+        return Err(format!(
+            "the {what} `{shown}` is longer than {MAX_NAME_CHARS} characters"
+        ));
+    }
+    if let Some(c) = name.chars().find(|&c| {
+        c.is_control()
+            || "'\"\\,;#[]{}`".contains(c)
+            || (!spaces && c.is_whitespace())
+            || (spaces && c.is_whitespace() && c != ' ')
+    }) {
+        return Err(format!(
+            "the {what} {:?} contains {:?}, which controller files cannot carry (use letters, \
+             digits, _ - . / :)",
+            shown, c
+        ));
+    }
+    Ok(())
+}
+
 /// Acceleration limits the makers publish for bundled URDF robots (URDF has no acceleration
 /// limit), rad/s², base to tip; applied where the `--robot-extra` overlay sets none. Franka
 /// Emika Panda: the joint-space limits ddq_max of Franka's "Robot and interface
@@ -411,7 +447,7 @@ impl Robot {
                 .map_or("robot".into(), |n| n.to_string_lossy().into_owned());
             return Robot::from_urdf(&urdf, &name, path, opts);
         }
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
         let parse_error = |e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
             what: e.to_string(),
@@ -573,7 +609,7 @@ impl Robot {
             vmax: Option<f64>,
             effort: Option<f64>,
         }
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
         let extra: Extra = toml::from_str(&text).map_err(|e| Error::Parse {
             path: path.to_path_buf(),
             what: e.to_string(),
@@ -703,6 +739,16 @@ impl Robot {
         if self.joints.is_empty() {
             return Err(err("has no joints".into()));
         }
+        if self.joints.len() > MAX_DOF {
+            return Err(err(format!(
+                "has {} joints, more than {MAX_DOF} (a serial arm has 5 to 8)",
+                self.joints.len()
+            )));
+        }
+        check_name("robot name", &self.name, true).map_err(|w| Error::Robot {
+            robot: crate::error::cut(&self.name),
+            what: w,
+        })?;
         let general = self.joints[0].origin.is_some();
         if self.joints.iter().any(|j| j.origin.is_some() != general) {
             return Err(err(
@@ -720,6 +766,11 @@ impl Robot {
         if let Some(t) = &self.tip {
             if !finite(&t.xyz) || !finite(&t.rpy) {
                 return Err(err("`tip` has a non-finite value".into()));
+            }
+            if t.xyz.iter().any(|v| v.abs() > MAX_LINK_M) {
+                return Err(err(format!(
+                    "the tool frame (`tip`) is farther than {MAX_LINK_M} m from the flange"
+                )));
             }
         }
         let mut names = std::collections::HashSet::new();
@@ -801,6 +852,10 @@ impl Robot {
                     "joint {n}: radius = {} m must be in [0, 1]",
                     j.radius
                 )));
+            }
+            if !j.name.is_empty() {
+                check_name("joint name", &j.name, false)
+                    .map_err(|w| err(format!("joint {n}: {w}")))?;
             }
             if !j.name.is_empty() && !names.insert(j.name.as_str()) {
                 return Err(err(format!("joint {n}: name `{}` is used twice", j.name)));

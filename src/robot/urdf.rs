@@ -47,6 +47,61 @@ pub struct Limit {
     pub effort: f64,
 }
 
+/// The largest URDF file read, bytes (the makers' files are under 100 KB; meshes are separate).
+pub const MAX_URDF_BYTES: u64 = 32 << 20;
+
+/// The deepest element nesting accepted (URDF needs 4: robot, joint, limit/origin).
+pub const MAX_XML_DEPTH: usize = 64;
+
+/// The deepest element nesting of XML text, by a scan that skips comments, declarations,
+/// CDATA and quoted attribute values (a bound checked before parsing, not a parser).
+pub fn xml_depth(text: &str) -> usize {
+    let b = text.as_bytes();
+    let (mut i, mut depth, mut max) = (0usize, 0usize, 0usize);
+    let find = |from: usize, pat: &[u8]| -> usize {
+        b[from..]
+            .windows(pat.len())
+            .position(|w| w == pat)
+            .map_or(b.len(), |p| from + p + pat.len())
+    };
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        if b[i..].starts_with(b"<!--") {
+            i = find(i + 4, b"-->");
+        } else if b[i..].starts_with(b"<![CDATA[") {
+            i = find(i + 9, b"]]>");
+        } else if b[i..].starts_with(b"<?") || b[i..].starts_with(b"<!") {
+            i = find(i + 2, b">");
+        } else if b[i..].starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = find(i + 2, b">");
+        } else {
+            // An opening tag: to its '>' outside quotes; `/>` closes it at once.
+            let mut j = i + 1;
+            let mut quote = None;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (None, b'"' | b'\'') => quote = Some(b[j]),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            let self_closing = j > i + 1 && b.get(j - 1) == Some(&b'/');
+            if !self_closing {
+                depth += 1;
+                max = max.max(depth);
+            }
+            i = j + 1;
+        }
+    }
+    max
+}
+
 /// One `<joint>`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfJoint {
@@ -109,7 +164,7 @@ pub struct Chain {
 impl Urdf {
     /// Reads and parses `path`.
     pub fn load(path: &Path) -> Result<Urdf> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_capped(path, MAX_URDF_BYTES)?;
         Urdf::parse(&text).map_err(|what| Error::Parse {
             path: path.to_path_buf(),
             what,
@@ -118,6 +173,13 @@ impl Urdf {
 
     /// Parses URDF text; errors name the element and attribute.
     pub fn parse(text: &str) -> std::result::Result<Urdf, String> {
+        // roxmltree recurses per element: bound the nesting before it sees the text.
+        let depth = xml_depth(text);
+        if depth > MAX_XML_DEPTH {
+            return Err(format!(
+                "elements nest {depth} deep, more than {MAX_XML_DEPTH} (a URDF nests 4)"
+            ));
+        }
         let doc = roxmltree::Document::parse(text).map_err(|e| format!("not XML: {e}"))?;
         let root = doc.root_element();
         if root.tag_name().name() != "robot" {
@@ -176,7 +238,7 @@ impl Urdf {
             many => Err(format!(
                 "{} root links ({}): the file holds more than one tree",
                 many.len(),
-                many.join(", ")
+                crate::error::cut_list(many)
             )),
         }
     }
@@ -208,16 +270,29 @@ impl Urdf {
                 ));
             }
         }
+        // Cycles, in one pass: each link is walked up until a link already known to reach the
+        // root (or one on the current walk: a cycle).
+        let mut state: HashMap<&str, bool> = HashMap::with_capacity(self.links.len());
         for (l, _) in &self.links {
+            let mut walk = Vec::new();
             let mut at = l.as_str();
-            for _ in 0..=self.joints.len() {
+            loop {
+                match state.get(at) {
+                    Some(true) => break,
+                    Some(false) => {
+                        return Err(format!("the joints form a cycle through link `{at}`"))
+                    }
+                    None => {}
+                }
+                state.insert(at, false);
+                walk.push(at);
                 match parent_of.get(at) {
                     Some(j) => at = &j.parent,
                     None => break,
                 }
             }
-            if parent_of.contains_key(at) {
-                return Err(format!("the joints form a cycle through link `{l}`"));
+            for w in walk {
+                state.insert(w, true);
             }
         }
         let root = self.root()?;
@@ -225,8 +300,12 @@ impl Urdf {
         if !links.contains(base.as_str()) {
             return Err(format!("--base `{base}` is not a link of the file"));
         }
+        let mut children_of: HashMap<&str, Vec<&UrdfJoint>> = HashMap::new();
+        for j in &self.joints {
+            children_of.entry(j.parent.as_str()).or_default().push(j);
+        }
         let children =
-            |l: &str| -> Vec<&UrdfJoint> { self.joints.iter().filter(|j| j.parent == l).collect() };
+            |l: &str| -> Vec<&UrdfJoint> { children_of.get(l).cloned().unwrap_or_default() };
         let tip = match tip {
             Some(t) => {
                 if !links.contains(t) {
@@ -258,9 +337,14 @@ impl Urdf {
                     .collect::<std::result::Result<_, _>>()?;
                 // A leaf hanging off the chain by fixed joints (Panda's `*_sc` collision links)
                 // has movable joints that are a prefix of the chain's: not a branch.
+                // Identical chains first (many leaves on one chain), so the prefix test below
+                // compares distinct chains only.
+                let mut unique: Vec<&Vec<String>> = chains.iter().collect();
+                unique.sort();
+                unique.dedup();
                 let maximal: Vec<usize> = (0..chains.len())
                     .filter(|&i| {
-                        !chains.iter().any(|other| {
+                        !unique.iter().any(|other| {
                             other.len() > chains[i].len() && other.starts_with(&chains[i])
                         })
                     })
@@ -289,7 +373,7 @@ impl Urdf {
                             .collect();
                         return Err(format!(
                             "the chain branches below `{base}`: leaves {}; choose one with --tip",
-                            leaves.join(", ")
+                            crate::error::cut_list(&leaves)
                         ));
                     }
                 }
@@ -310,10 +394,18 @@ impl Urdf {
                 }
                 kind => {
                     let limit = match (kind, j.limit) {
-                        (JointType::Continuous, l) => l.map(|l| Limit {
+                        // No position limit; without <limit>, velocity and effort are "not
+                        // given" (0), which the robot loader replaces by its defaults with a
+                        // warning.
+                        (JointType::Continuous, l) => Some(Limit {
                             lower: f64::NEG_INFINITY,
                             upper: f64::INFINITY,
-                            ..l
+                            ..l.unwrap_or(Limit {
+                                lower: 0.0,
+                                upper: 0.0,
+                                velocity: 0.0,
+                                effort: 0.0,
+                            })
                         }),
                         (_, Some(l)) => Some(l),
                         (_, None) => {
