@@ -46,6 +46,10 @@ choice!(ExportFormat {
 /// Largest export rate, Hz (UR e-Series controllers run at 500).
 pub const MAX_RATE_HZ: f64 = 10_000.0;
 
+/// Smallest export rate, Hz (controllers sample at 100 Hz and more; below 1 Hz a file holds
+/// too few samples to follow any motion).
+pub const MIN_RATE_HZ: f64 = 1.0;
+
 /// Grid points per frame of `follow`'s TOPP-RA (§14 asks for at least one).
 pub const GRID_PER_FRAME: usize = 2;
 
@@ -70,11 +74,14 @@ pub struct RetimeOptions {
 impl RetimeOptions {
     /// Checks the rate and the margin.
     pub fn validate(&self) -> Result<()> {
-        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
+        if !(self.rate_hz.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.rate_hz)) {
             return Err(Error::param(
                 "rate",
                 self.rate_hz,
-                format!("must be in (0, {MAX_RATE_HZ}] Hz (UR: 125 for CB3, 500 for e-Series)"),
+                format!(
+                    "must be in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz (UR: 125 for CB3, 500 for \
+                     e-Series)"
+                ),
             ));
         }
         if !(self.margin.is_finite() && self.margin > 0.0 && self.margin <= 1.0) {

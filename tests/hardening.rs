@@ -1,0 +1,406 @@
+//! Fail closed (issue 21): what is read from disk is checked like what is typed, nothing unsafe
+//! reaches a controller file, inputs are bounded. One regression test per class the red-team
+//! found; each failed on the main before the fix.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use common::fixture;
+use mocap_retarget::feasibility::{feasibility, FeasibilityParams};
+use mocap_retarget::robot::{Origin, Robot};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
+}
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = bin().args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn fails(args: &[&str]) -> String {
+    let (good, _, err) = run(args);
+    assert!(!good, "{args:?} succeeded");
+    assert!(!err.contains("panicked"), "{args:?} panicked:\n{err}");
+    err
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A one-joint URDF with `joint` as the movable joint's XML.
+fn urdf(joint: &str) -> String {
+    format!(
+        r#"<robot name="r"><link name="base"/><link name="l1"><inertial><mass value="1"/>
+<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+{joint}</robot>"#
+    )
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn joint_names_that_would_break_a_controller_file_are_refused_naming_the_joint() {
+    let dir = tempfile::tempdir().unwrap();
+    // A newline would put its own statement line into URScript; a quote breaks YAML; a comma
+    // the CSV header.
+    for name in [
+        "a&#10;textmsg(&quot;pwned&quot;)",
+        "it&apos;s",
+        "a,b",
+        "a b",
+    ] {
+        let text = urdf(&format!(
+            r#"<joint name="{name}" type="revolute"><parent link="base"/><child link="l1"/>
+<axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="10"/></joint>"#
+        ));
+        let path = write(dir.path(), "r.urdf", &text);
+        let e = Robot::load(s(&path)).unwrap_err().to_string();
+        assert!(
+            e.contains("joint name") && e.contains("joint 1"),
+            "{name}: {e}"
+        );
+    }
+    let long = "j".repeat(65);
+    let text = urdf(&format!(
+        r#"<joint name="{long}" type="continuous"><parent link="base"/><child link="l1"/></joint>"#
+    ));
+    let e = Robot::load(s(&write(dir.path(), "r.urdf", &text)))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("longer than 64"), "{e}");
+}
+
+#[test]
+fn a_continuous_joint_without_limit_loads_with_the_default_velocity_and_effort() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = urdf(
+        r#"<joint name="spin" type="continuous"><parent link="base"/><child link="l1"/>
+<axis xyz="0 0 1"/></joint>"#,
+    );
+    let r = Robot::load(s(&write(dir.path(), "r.urdf", &text))).unwrap();
+    assert_eq!(r.dof(), 1);
+    assert!(
+        r.joints[0].hi >= 1e4 && r.joints[0].lo <= -1e4,
+        "no position limit"
+    );
+    assert!(r.joints[0].vmax > 0.0 && r.joints[0].effort > 0.0);
+    assert!(
+        r.assumed.iter().any(|w| w.contains("velocity")),
+        "{:?}",
+        r.assumed
+    );
+}
+
+#[test]
+fn deep_nesting_and_long_fixed_chains_are_handled_without_an_abort_or_quadratic_time() {
+    let dir = tempfile::tempdir().unwrap();
+    // 30,000 nested elements (210 KB) overflowed roxmltree's recursion: the process aborted.
+    let deep = format!(
+        "<robot name=\"r\">{}{}</robot>",
+        "<a>".repeat(30_000),
+        "</a>".repeat(30_000)
+    );
+    let e = Robot::load(s(&write(dir.path(), "deep.urdf", &deep)))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nest"), "{e}");
+    // 20,000 fixed joints before one revolute: linear now (it took over a minute at 30,000).
+    let n = 20_000;
+    let mut text = String::from("<robot name=\"long\">");
+    for i in 0..=n + 1 {
+        text.push_str(&format!(
+            "<link name=\"l{i}\"><inertial><mass value=\"1\"/><inertia ixx=\"0.01\" ixy=\"0\" \
+             ixz=\"0\" iyy=\"0.01\" iyz=\"0\" izz=\"0.01\"/></inertial></link>"
+        ));
+    }
+    for i in 0..n {
+        text.push_str(&format!(
+            "<joint name=\"f{i}\" type=\"fixed\"><parent link=\"l{i}\"/><child link=\"l{}\"/>\
+             </joint>",
+            i + 1
+        ));
+    }
+    text.push_str(&format!(
+        "<joint name=\"j\" type=\"revolute\"><parent link=\"l{n}\"/><child link=\"l{}\"/>\
+         <axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\" velocity=\"1\" effort=\"1\"/>\
+         </joint></robot>",
+        n + 1
+    ));
+    let path = write(dir.path(), "long.urdf", &text);
+    let start = Instant::now();
+    let r = Robot::load(s(&path)).unwrap();
+    assert_eq!(r.dof(), 1);
+    // A generous bound for a shared 2-core machine: a regression to quadratic is minutes.
+    assert!(
+        start.elapsed().as_secs_f64() < 20.0,
+        "{:?}",
+        start.elapsed()
+    );
+}
+
+#[test]
+fn endless_or_special_files_are_refused_as_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = |name: &str| {
+        let p = dir.path().join(name);
+        std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
+        p
+    };
+    for p in [link("zero.urdf"), link("zero.toml")] {
+        let e = Robot::load(s(&p)).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    let traj = link("trajectory.csv");
+    let e = fails(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "csv",
+        "--out",
+        "-",
+    ]);
+    assert!(e.contains("not a regular file"), "{e}");
+    let folder = dir.path().join("results");
+    std::fs::create_dir(&folder).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", folder.join("config.toml")).unwrap();
+    let e = fails(&["playback", s(&folder)]);
+    assert!(e.contains("not a regular file"), "{e}");
+    let manifest = link("manifest.toml");
+    let e = fails(&[
+        "experiment",
+        s(&manifest),
+        "--out",
+        s(&dir.path().join("x")),
+    ]);
+    assert!(e.contains("not a regular file"), "{e}");
+}
+
+#[test]
+fn robot_bounds_dof_and_tool_frame() {
+    let mut r = Robot::load("ur5-urdf").unwrap();
+    r.tip = Some(Origin {
+        xyz: [1e6, 0.0, 0.0],
+        rpy: [0.0; 3],
+    });
+    let e = r.validate().unwrap_err().to_string();
+    assert!(e.contains("tool frame"), "{e}");
+    let mut r = Robot::preset("ur5").unwrap();
+    let joint = r.joints[1].clone();
+    r.joints = (0..65)
+        .map(|i| {
+            let mut j = joint.clone();
+            j.name = format!("j{i}");
+            j
+        })
+        .collect();
+    let e = r.validate().unwrap_err().to_string();
+    assert!(e.contains("more than 64"), "{e}");
+}
+
+/// A small optimisation's results folder.
+fn results(dir: &Path) -> PathBuf {
+    let out = dir.join("r");
+    let (good, _, err) = run(&[
+        "optimize",
+        s(&fixture("85_02.c3d")),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "bcdm-euclidean",
+        "--pop",
+        "16",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    assert!(good, "{err}");
+    out
+}
+
+#[test]
+fn a_results_folders_config_is_checked_like_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = results(dir.path());
+    let config = std::fs::read_to_string(r.join("config.toml")).unwrap();
+    for (from, to, needle) in [
+        ("d = 0.089159", "d = nan", "non-finite"),
+        ("d = 0.089159", "d = 1e308", "longer than"),
+        ("lo = -6.283185307179586", "lo = 7.0", "not below"),
+        (
+            "[features.scale]\nfixed = 1.0",
+            "[features.scale]\nfixed = 0.0",
+            "scale",
+        ),
+    ] {
+        assert!(config.contains(from), "{from}");
+        std::fs::write(r.join("config.toml"), config.replacen(from, to, 1)).unwrap();
+        for args in [
+            vec![
+                "retarget",
+                s(&fixture("85_02.c3d")),
+                "--weights",
+                s(&r),
+                "--out",
+            ],
+            vec![
+                "export-trajectory",
+                s(&r),
+                "--format",
+                "urscript",
+                "--force",
+                "--out",
+            ],
+        ] {
+            let mut args = args.clone();
+            let out = dir.path().join("out");
+            args.push(s(&out));
+            let e = fails(&args);
+            assert!(e.contains("config.toml") && e.contains(needle), "{to}: {e}");
+            assert!(!out.exists());
+        }
+    }
+}
+
+/// A bare UR5 trajectory.csv with `rows` frames at 100 Hz, joint 1 given by `q0(t)`.
+fn trajectory(
+    dir: &Path,
+    rows: usize,
+    q0: impl Fn(usize) -> f64,
+    time: impl Fn(usize) -> f64,
+) -> PathBuf {
+    let ur5 = Robot::preset("ur5").unwrap();
+    let mut csv = String::from("frame,time_s");
+    for n in ur5.joint_names() {
+        csv.push_str(&format!(",{n}_rad"));
+    }
+    csv.push('\n');
+    for t in 0..rows {
+        csv.push_str(&format!(
+            "{t},{},{},-1.5707963,0,-1.5707963,0,0\n",
+            time(t),
+            q0(t)
+        ));
+    }
+    write(dir, "trajectory.csv", &csv)
+}
+
+#[test]
+fn exports_never_carry_what_a_controller_must_not_receive() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 309-digit target: beyond every limit, refused even with --force.
+    let huge = trajectory(
+        dir.path(),
+        50,
+        |t| if t == 20 { 1e300 } else { 0.0 },
+        |t| t as f64 / 100.0,
+    );
+    let out = dir.path().join("x.script");
+    let e = fails(&[
+        "export-trajectory",
+        s(&huge),
+        "--format",
+        "urscript",
+        "--retime",
+        "none",
+        "--force",
+        "--out",
+        s(&out),
+    ]);
+    assert!(e.contains("never written") && !out.exists(), "{e}");
+    assert!(e.len() < 2000, "a short message: {} bytes", e.len());
+    // Non-uniform times were resampled as if uniform: now refused, naming the row.
+    let bumpy = trajectory(
+        dir.path(),
+        50,
+        |_| 0.0,
+        |t| if t == 30 { 0.305 } else { t as f64 / 100.0 },
+    );
+    let e = fails(&[
+        "export-trajectory",
+        s(&bumpy),
+        "--format",
+        "csv",
+        "--out",
+        "-",
+    ]);
+    assert!(e.contains("not uniform") && e.contains("row 31"), "{e}");
+    // A rate that leaves a controller nothing to follow.
+    let fine = trajectory(dir.path(), 50, |t| 0.001 * t as f64, |t| t as f64 / 100.0);
+    let e = fails(&[
+        "export-trajectory",
+        s(&fine),
+        "--format",
+        "csv",
+        "--rate",
+        "0.001",
+        "--force",
+        "--out",
+        "-",
+    ]);
+    assert!(e.contains("rate"), "{e}");
+}
+
+#[test]
+fn a_pose_that_is_not_a_number_fails_every_check() {
+    let ur5 = Robot::preset("ur5").unwrap();
+    let mut angles = [0.0, -1.57, 0.0, -1.57, 0.0, 0.0].repeat(20);
+    angles[6 * 10 + 2] = f64::NAN;
+    let f = feasibility(&ur5, &angles, 100.0, &FeasibilityParams::default());
+    assert!(!f.feasible);
+    let failing: Vec<&str> = f.failing().iter().map(|(w, _)| *w).collect();
+    assert!(
+        failing.contains(&"position limits") && failing.contains(&"velocity"),
+        "{failing:?}"
+    );
+}
+
+#[test]
+fn numeric_options_are_bounded_and_messages_stay_short() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    for args in [
+        vec!["--mu", "1e300"],
+        vec!["--sigma", "1e300"],
+        vec!["--optimizer", "cmaes", "--mu", "1e300"],
+        vec!["--optimizer", "lbfgs", "--sigma0", "-1"],
+    ] {
+        let mut all = vec![
+            "optimize",
+            s(&motion),
+            "--markers",
+            "arm4",
+            "--fitness",
+            "euclidean",
+            "--gens",
+            "1",
+            "--out",
+        ];
+        let out = dir.path().join("o");
+        all.push(s(&out));
+        all.extend_from_slice(&args);
+        let e = fails(&all);
+        assert!(e.len() < 400 && !e.contains("0000000000"), "{args:?}: {e}");
+        assert!(!out.exists());
+    }
+    let r = results(dir.path());
+    let e = fails(&["playback", s(&r), "--substeps", "100000"]);
+    assert!(e.contains("substeps"), "{e}");
+}
