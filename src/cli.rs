@@ -516,8 +516,9 @@ pub struct OptimizeArgs {
     /// Skip the plots and viewer.html at the end.
     #[arg(long)]
     pub no_report: bool,
-    /// Write DIR/checkpoint.json every N generations (0: never).
-    #[arg(long, default_value_t = 0)]
+    /// Write a checkpoint every N generations (0: never), so that an interrupted run continues
+    /// with --resume (as experiments do, every 5 by default).
+    #[arg(long, default_value_t = 5)]
     pub checkpoint_every: usize,
     /// Continue from the checkpoint of an interrupted run into this folder, if there is one
     /// (same results as an uninterrupted run); an existing folder is replaced at the end.

@@ -420,6 +420,11 @@ fn excess(value: f64, limit: f64) -> f64 {
     }
 }
 
+/// Whether a violation value counts: positive, or NaN (fail closed: not a number never passes).
+pub fn violates(g: f64) -> bool {
+    g > 0.0 || g.is_nan()
+}
+
 /// Per-frame violations of the five kinds, `[t][kind]` in [`KINDS`] order.
 pub fn frame_violations(
     robot: &Robot,
@@ -550,8 +555,7 @@ pub fn summarize(per_frame: &[[f64; 5]], params: &FeasibilityParams) -> Feasibil
     for g in per_frame {
         for k in 0..5 {
             kinds[k].mean += g[k];
-            // `!(g ≤ 0)`: a NaN violation counts as one (fail closed).
-            kinds[k].frames += usize::from(!(g[k] <= 0.0));
+            kinds[k].frames += usize::from(violates(g[k]));
             if mask[k] {
                 total += g[k];
             }

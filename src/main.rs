@@ -19,11 +19,40 @@ fn main() -> std::process::ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = cli::Cli::parse();
+    if matches!(
+        cli.command,
+        cli::Command::Optimize(_) | cli::Command::Experiment(_) | cli::Command::Compare(_)
+    ) {
+        on_interrupt_say_resume();
+    }
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", printable(&format!("{e:#}")));
             std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Ctrl-C during a run: say how to continue, then end as an interrupted process does (status
+/// 130). Every file is written atomically and results are published in one rename, so ending
+/// at any instant leaves the last checkpoint and no half-written folder.
+fn on_interrupt_say_resume() {
+    #[cfg(unix)]
+    {
+        extern "C" fn handler(_: libc::c_int) {
+            const MSG: &[u8] = b"\ninterrupted: rerun the same command with --resume to continue \
+from the last checkpoint\n";
+            // SAFETY: write(2) and _exit(2) are async-signal-safe; MSG is a static buffer.
+            unsafe {
+                libc::write(2, MSG.as_ptr().cast(), MSG.len());
+                libc::_exit(130);
+            }
+        }
+        // SAFETY: installs a handler that only calls async-signal-safe functions, before any
+        // thread starts.
+        unsafe {
+            libc::signal(libc::SIGINT, handler as *const () as libc::sighandler_t);
         }
     }
 }

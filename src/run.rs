@@ -242,14 +242,12 @@ pub fn optimize(
                 what: format!("not a checkpoint: {e}"),
             })?;
             if ck.fingerprint != fingerprint {
-                return Err(Error::Data {
-                    context: ckpt_path.display().to_string(),
-                    what: "the checkpoint was written for a different configuration; remove it \
-                           or use another --out"
-                        .into(),
-                });
+                // Another configuration's: its staging folder must not be mixed with this run.
+                dir.reset_work()?;
+                None
+            } else {
+                Some(ck)
             }
-            Some(ck)
         }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
         Err(e) => return Err(Error::io(&ckpt_path, e)),

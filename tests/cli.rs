@@ -962,7 +962,8 @@ fn absurd_inputs_are_refused_and_dash_is_stdout() {
     assert!(!Path::new("-").exists());
 }
 
-/// A run in which no genome gets a finite fitness fails, says so, and publishes nothing.
+/// Genes of ±1e300 (whose fitness no genome could make finite) are refused before the run,
+/// naming the option and its range, and nothing is published.
 #[test]
 fn a_run_without_any_finite_fitness_fails() {
     let dir = tempfile::tempdir().unwrap();
@@ -991,7 +992,10 @@ fn a_run_without_any_finite_fitness_fails() {
         "--out",
         s(&out),
     ]);
-    assert!(err.contains("no genome has a finite fitness"), "{err}");
+    assert!(
+        err.contains("`init` = -1e300,1e300") && err.contains("[-1e6, 1e6]"),
+        "{err}"
+    );
     assert!(!out.exists(), "nothing published");
 }
 
@@ -1167,10 +1171,7 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
         "/tmp/never",
     ]);
     assert!(err.len() < 1000, "{} characters", err.len());
-    assert!(
-        err.contains("… (5001 characters)"),
-        "the token and its colon: {err}"
-    );
+    assert!(err.contains("… (5000 characters)"), "the value cut: {err}");
 }
 
 /// Huge run sizes are refused before any allocation, naming the option, the value and the

@@ -368,6 +368,7 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         "auto",
         "--rate",
         "125",
+        "--force",
         "--out",
         s(&out),
     ]);

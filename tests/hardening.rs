@@ -404,3 +404,235 @@ fn numeric_options_are_bounded_and_messages_stay_short() {
     let e = fails(&["playback", s(&r), "--substeps", "100000"]);
     assert!(e.contains("substeps"), "{e}");
 }
+
+fn optimize_args<'a>(out: &'a Path, extra: &[&'a str], motion: &'a Path) -> Vec<&'a str> {
+    let mut v = vec![
+        "optimize",
+        s(motion),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "bcdm-euclidean",
+        "--pop",
+        "16",
+        "--gens",
+        "2",
+        "--runs",
+        "1",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(out),
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn force_and_resume_act_only_on_results_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    // A folder of the user's own files is never replaced.
+    let mine = dir.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("thesis.tex"), "precious").unwrap();
+    for flag in ["--force", "--resume"] {
+        let e = fails(&optimize_args(&mine, &[flag], &motion));
+        assert!(e.contains("not a results folder"), "{flag}: {e}");
+        assert_eq!(
+            std::fs::read_to_string(mine.join("thesis.tex")).unwrap(),
+            "precious"
+        );
+    }
+    // A file as --out is refused before anything moves.
+    let file = dir.path().join("notes.txt");
+    std::fs::write(&file, "keep").unwrap();
+    let e = fails(&optimize_args(&file, &["--force"], &motion));
+    assert!(e.contains("is a file"), "{e}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
+    // An empty folder and a results folder are fine.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let (good, _, err) = run(&optimize_args(&empty, &["--force"], &motion));
+    assert!(good, "{err}");
+    let (good, _, err) = run(&optimize_args(&empty, &["--force"], &motion));
+    assert!(good, "{err}");
+}
+
+#[test]
+fn resume_after_a_crash_while_publishing_never_mixes_two_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    let out = dir.path().join("r");
+    let (good, _, err) = run(&optimize_args(&out, &[], &motion));
+    assert!(good, "{err}");
+    // kill -9 between the exchange and the removal of the old folder: the staging folder
+    // holds a complete older result (here with a viewer the new run does not write) and no
+    // checkpoint.
+    let work = dir.path().join(".r.work");
+    std::fs::create_dir(&work).unwrap();
+    for f in std::fs::read_dir(&out).unwrap().flatten() {
+        std::fs::copy(f.path(), work.join(f.file_name())).unwrap();
+    }
+    std::fs::write(work.join("viewer.html"), "old run").unwrap();
+    let (good, _, err) = run(&optimize_args(&out, &["--resume"], &motion));
+    assert!(good, "{err}");
+    assert!(
+        err.contains("no checkpoint"),
+        "--resume says it starts afresh: {err}"
+    );
+    assert!(
+        !out.join("viewer.html").exists(),
+        "the old run's file was published"
+    );
+}
+
+#[test]
+fn ctrl_c_says_how_to_resume_and_keeps_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    let out = dir.path().join("r");
+    let args = optimize_args(&out, &[], &motion);
+    let mut long: Vec<&str> = args.clone();
+    // Many generations, a checkpoint every one.
+    let gens = long.iter().position(|a| *a == "--gens").unwrap();
+    long[gens + 1] = "100000";
+    long.extend_from_slice(&["--checkpoint-every", "1"]);
+    let mut child = bin()
+        .args(&long)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let work = dir.path().join(".r.work");
+    let start = Instant::now();
+    while !work.join("checkpoint.json").is_file() && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // SAFETY: signalling our own child process.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("interrupted: rerun the same command with --resume"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing published");
+    assert!(work.join("checkpoint.json").is_file());
+}
+
+#[test]
+fn export_refuses_to_overwrite_a_file_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let traj = trajectory(dir.path(), 50, |t| 0.001 * t as f64, |t| t as f64 / 100.0);
+    let out = write(dir.path(), "walk.yaml", "mine");
+    let e = fails(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--out",
+        s(&out),
+    ]);
+    assert!(e.contains("exists") && e.contains("--force"), "{e}");
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), "mine");
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--force",
+        "--out",
+        s(&out),
+    ]);
+    assert!(good, "{err}");
+}
+
+fn manifest(dir: &Path, name: &str, pop: usize) -> PathBuf {
+    write(
+        dir,
+        name,
+        &format!(
+            "motions = [\"{}\"]\nbackend = \"cpu\"\n[ga]\npop = {pop}\ntournament = 3\ngens = 1\n\
+             runs = 1\n[[grid]]\nname = \"g\"\nmarkers = [\"arm3\", \"arm4\"]\nfitness = [\"bcdm\"]\n",
+            fixture("85_02.c3d").display()
+        ),
+    )
+}
+
+#[test]
+fn merge_takes_shards_of_one_manifest_and_finished_jobs_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let (m10, m12) = (
+        manifest(dir.path(), "a.toml", 10),
+        manifest(dir.path(), "b.toml", 12),
+    );
+    let shard = |m: &Path, i: &str, name: &str| {
+        let out = dir.path().join(name);
+        let (good, _, err) = run(&[
+            "experiment",
+            s(m),
+            "--out",
+            s(&out),
+            "--shard",
+            i,
+            "--quiet",
+        ]);
+        assert!(good, "{err}");
+        out
+    };
+    let a1 = shard(&m10, "1/2", "a1");
+    let a2 = shard(&m10, "2/2", "a2");
+    let b2 = shard(&m12, "2/2", "b2");
+    let e = fails(&[
+        "experiment",
+        "merge",
+        s(&a1),
+        s(&b2),
+        "--out",
+        s(&dir.path().join("m")),
+    ]);
+    assert!(e.contains("different experiments"), "{e}");
+    // Into a folder of another experiment: refused.
+    let e = fails(&["experiment", "merge", s(&a1), s(&a2), "--out", s(&b2)]);
+    assert!(e.contains("holds something else"), "{e}");
+    // A job folder with only summary.json is not finished.
+    let jobs: Vec<PathBuf> = std::fs::read_dir(a2.join("jobs"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| !p.file_name().unwrap().to_string_lossy().starts_with('.'))
+        .collect();
+    for f in ["best.json", "trajectory.csv"] {
+        std::fs::remove_file(jobs[0].join(f)).unwrap();
+    }
+    let e = fails(&[
+        "experiment",
+        "merge",
+        s(&a1),
+        s(&a2),
+        "--out",
+        s(&dir.path().join("m")),
+    ]);
+    assert!(e.contains("no finished result"), "{e}");
+}
+
+#[test]
+fn a_data_folder_without_takes_is_an_error_not_the_bundled_motion() {
+    let dir = tempfile::tempdir().unwrap();
+    for data in [dir.path().join("typo"), dir.path().to_path_buf()] {
+        let e = fails(&[
+            "experiment",
+            "--preset",
+            "thesis",
+            "--data",
+            s(&data),
+            "--out",
+            s(&dir.path().join("x")),
+        ]);
+        assert!(e.contains("--data"), "{e}");
+    }
+}

@@ -37,19 +37,28 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
     let mut manifest = match (&args.manifest, &args.preset) {
         (Some(path), None) => Manifest::load(path)?,
         (None, Some(p)) if p == "thesis" => {
-            let mut motions = match &args.data {
-                Some(dir) => experiment::hdm05_motions(dir)?,
-                None => Vec::new(),
+            let motions = match &args.data {
+                // A folder given must hold the takes: a typo never falls back silently.
+                Some(dir) => {
+                    let found = experiment::hdm05_motions(dir)?;
+                    if found.is_empty() {
+                        bail!(
+                            "--data {}: no HDM05 C3D files (HDM*.c3d) in it; leave --data out to \
+                             run on the bundled motion",
+                            dir.display()
+                        );
+                    }
+                    found
+                }
+                None => {
+                    let bundled = demo_motion(out)?;
+                    eprintln!(
+                        "experiment: no --data given; running on the bundled motion {}",
+                        bundled.display()
+                    );
+                    vec![bundled]
+                }
             };
-            if motions.is_empty() {
-                let bundled = demo_motion(out)?;
-                eprintln!(
-                    "experiment: no HDM05 C3D files (HDM*.c3d) in {}; running on the bundled motion {}",
-                    args.data.as_ref().map_or("(no --data given)".into(), |d| d.display().to_string()),
-                    bundled.display()
-                );
-                motions.push(bundled);
-            }
             experiment::thesis_manifest(motions)
         }
         (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis)"),

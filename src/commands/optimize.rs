@@ -163,6 +163,20 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     // folder appears complete or not at all.
     let dir = ResultsDir::create(&o.out, o.existing)?;
     let work = dir.work().to_path_buf();
+    if o.existing == Existing::Resume && !o.silent {
+        if dir.checkpoint().is_file() {
+            eprintln!(
+                "--resume: continuing from the checkpoint {}",
+                dir.checkpoint().display()
+            );
+        } else {
+            eprintln!(
+                "--resume: no checkpoint for {} (nothing interrupted, or it was written \
+                 with --checkpoint-every 0): starting afresh",
+                o.out.display()
+            );
+        }
+    }
     let opt = &spec.optimizer;
     let total = opt.generations().map_or(0, |g| opt.runs() * g);
     let mut progress = Progress::new(!o.quiet, total as u64);

@@ -177,6 +177,12 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         robot,
         ..
     } = trajectory_input(&a.input, a.robot.as_deref())?;
+    if a.out != Path::new("-") && a.out.exists() && !a.force {
+        bail!(
+            "{} exists; pass --force to replace it (nothing was written)",
+            a.out.display()
+        );
+    }
     let fps = traj.fps();
     let mode = match &a.time_scale {
         Some(t) => Retime::from_time_scale(t)?,

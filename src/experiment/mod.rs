@@ -548,7 +548,7 @@ pub fn run(manifest: &Manifest, out: &Path, opts: RunOptions, hooks: &mut dyn Ho
                 }
             }
         }
-        if dir.join("summary.json").is_file() {
+        if job_finished(&dir) {
             hooks.kept(k, mine.len(), job);
             continue;
         }
@@ -567,6 +567,34 @@ pub fn run(manifest: &Manifest, out: &Path, opts: RunOptions, hooks: &mut dyn Ho
         run_job(manifest, job, &dir, obs.as_mut())?;
     }
     aggregate(std::slice::from_ref(&out.to_path_buf()), out)
+}
+
+/// The files an optimisation job's folder holds when it finished (a one-to-one job writes
+/// summary.json only); job.json is written first, so it is there too.
+const JOB_FILES: [&str; 5] = [
+    "job.json",
+    "config.toml",
+    "best.json",
+    "logbook.csv",
+    "trajectory.csv",
+];
+
+/// Whether a job folder holds a finished result: summary.json, job.json and, for an
+/// optimisation, every one of [`JOB_FILES`].
+fn job_finished(dir: &Path) -> bool {
+    let summary = dir.join("summary.json");
+    if !summary.is_file() || !dir.join("job.json").is_file() {
+        return false;
+    }
+    let one_to_one = read_json(&summary)
+        .ok()
+        .and_then(|v| {
+            v.get("kind")
+                .and_then(Value::as_str)
+                .map(|k| k == "one-to-one")
+        })
+        .unwrap_or(false);
+    one_to_one || JOB_FILES.iter().all(|f| dir.join(f).is_file())
 }
 
 /// The HDM05 C3D files (`HDM*.c3d`) in `dir`, sorted, for the thesis preset.
@@ -768,7 +796,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
             let p = e.path();
             // Hidden entries are locks and staging folders of unfinished jobs.
             let hidden = e.file_name().to_string_lossy().starts_with('.');
-            if !hidden && p.join("summary.json").is_file() && p.join("job.json").is_file() {
+            if !hidden && job_finished(&p) {
                 let id = e.file_name().to_string_lossy().into_owned();
                 if !order.contains(&id) {
                     order.push(id.clone());
@@ -938,27 +966,79 @@ pub fn merge(dirs: &[PathBuf], out: &Path, allow_partial: bool) -> Result<MergeR
     if dirs.is_empty() {
         bail!("experiment merge: give at least one shard folder");
     }
-    let mut manifest_text = None;
+    let mut manifest: Option<(PathBuf, toml::Value, String)> = None;
     let mut expected: Vec<String> = Vec::new();
     let mut found: BTreeMap<String, PathBuf> = BTreeMap::new();
+    let mut fingerprints: BTreeMap<String, (String, PathBuf)> = BTreeMap::new();
     for d in dirs {
         let entries = std::fs::read_dir(d.join("jobs"))
             .with_context(|| format!("{}: not an experiment folder", d.display()))?;
-        if let Ok(text) = std::fs::read_to_string(d.join("manifest.toml")) {
-            let m: Manifest = toml::from_str(&text)
-                .with_context(|| format!("{}", d.join("manifest.toml").display()))?;
-            for j in m.jobs() {
-                if !expected.contains(&j.id) {
-                    expected.push(j.id);
-                }
+        let path = d.join("manifest.toml");
+        let text = crate::io::read_capped(&path, crate::io::MAX_TEXT_BYTES).with_context(|| {
+            format!(
+                "{}: not an experiment folder (no manifest.toml)",
+                d.display()
+            )
+        })?;
+        let value: toml::Value =
+            toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        // Shards of one experiment share its manifest exactly (same grid, same settings).
+        match &manifest {
+            Some((first, v, _)) if *v != value => bail!(
+                "experiment merge: {} and {} are different experiments (their manifest.toml \
+                 differ); merge shards of one manifest only",
+                first.display(),
+                path.display()
+            ),
+            Some(_) => {}
+            None => manifest = Some((path.clone(), value, text.clone())),
+        }
+        let m: Manifest = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        for j in m.jobs() {
+            if !expected.contains(&j.id) {
+                expected.push(j.id);
             }
-            manifest_text.get_or_insert(text);
         }
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            if !name.starts_with('.') && e.path().join("summary.json").is_file() {
-                found.entry(name).or_insert_with(|| e.path());
+            if name.starts_with('.') || !job_finished(&e.path()) {
+                continue;
             }
+            let fp = read_json(&e.path().join("job.json"))?
+                .get("fingerprint")
+                .and_then(Value::as_str)
+                .unwrap_or_default()
+                .to_string();
+            if let Some((other, at)) = fingerprints.get(&name) {
+                if *other != fp {
+                    bail!(
+                        "experiment merge: job {name} was computed with different settings in \
+                         {} and {}",
+                        at.display(),
+                        e.path().display()
+                    );
+                }
+            }
+            fingerprints.insert(name.clone(), (fp, e.path()));
+            found.entry(name).or_insert_with(|| e.path());
+        }
+    }
+    let manifest_text = manifest.as_ref().map(|(_, _, t)| t.clone());
+    // The output: new, empty, one of the inputs, or an earlier merge of the same experiment.
+    if out.exists() {
+        let own = out.join("manifest.toml");
+        let same = own.is_file()
+            && crate::io::read_capped(&own, crate::io::MAX_TEXT_BYTES)
+                .ok()
+                .and_then(|t| toml::from_str::<toml::Value>(&t).ok())
+                == manifest.as_ref().map(|(_, v, _)| v.clone());
+        let empty = std::fs::read_dir(out).is_ok_and(|mut d| d.next().is_none());
+        if !same && !empty {
+            bail!(
+                "experiment merge: --out {} holds something else (another experiment's results \
+                 or other files); merge into a new or empty folder",
+                out.display()
+            );
         }
     }
     let missing: Vec<String> = expected

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::retime::TimeLaw;
 use super::spline::PathSpline;
 use crate::error::{Error, Result};
-use crate::feasibility::geometry_violations;
+use crate::feasibility::{geometry_violations, violates};
 use crate::robot::Robot;
 
 /// Largest number of samples one trajectory may have.
@@ -201,15 +201,11 @@ impl Samples {
             };
         }
         for g in geometry_violations(robot, &self.positions, floor) {
-            counts.pos += usize::from(g[0] > 0.0);
-            counts.floor += usize::from(g[1] > 0.0);
-            counts.coll += usize::from(g[2] > 0.0);
+            // A pose that is not a number fails every check (fail closed).
+            counts.pos += usize::from(violates(g[0]));
+            counts.floor += usize::from(violates(g[1]));
+            counts.coll += usize::from(violates(g[2]));
         }
-        counts.pos += self
-            .positions
-            .chunks(d)
-            .filter(|r| r.iter().any(|x| !x.is_finite()))
-            .count();
         SampleChecks {
             samples: self.len(),
             margin,

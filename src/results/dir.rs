@@ -114,6 +114,27 @@ fn remove_stale_temps(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The checkpoint file's name in a staging folder.
+pub const CHECKPOINT: &str = "checkpoint.json";
+
+/// Files of which one marks a folder as written by this program (a run, a retarget, a
+/// compare, an experiment or a job).
+pub const RESULT_MARKERS: [&str; 4] = [
+    "config.toml",
+    "summary.json",
+    "compare.json",
+    "manifest.toml",
+];
+
+/// Whether `dir` holds one of [`RESULT_MARKERS`].
+pub fn is_results_folder(dir: &Path) -> bool {
+    RESULT_MARKERS.iter().any(|m| dir.join(m).is_file())
+}
+
+fn is_empty(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_none())
+}
+
 /// A results folder being written: locked, staged, published at the end.
 #[derive(Debug)]
 pub struct ResultsDir {
@@ -128,12 +149,35 @@ impl ResultsDir {
     /// before any work starts when the folder cannot be written.
     pub fn create(target: &Path, existing: Existing) -> Result<ResultsDir> {
         let target = resolve(target);
+        if target.exists() && !target.is_dir() {
+            return Err(Error::param(
+                "out",
+                target.display(),
+                "is a file, not a results folder; nothing was moved",
+            ));
+        }
         let lock = Lock::acquire(&target)?;
         let work = sibling(&target, "work")?;
         if existing == Existing::Refuse && target.exists() {
             return Err(Error::Exists { path: target });
         }
-        if work.exists() && existing != Existing::Resume {
+        // --force and --resume replace a results folder, never a folder of the user's files.
+        if target.is_dir() && !is_results_folder(&target) && !is_empty(&target) {
+            return Err(Error::param(
+                "out",
+                target.display(),
+                format!(
+                    "is a folder with other files in it, not a results folder (none of {}); \
+                     refusing to replace it — choose a new or empty folder",
+                    RESULT_MARKERS.join(", ")
+                ),
+            ));
+        }
+        // A staging folder is resumed only when it holds a checkpoint: after a crash during
+        // publishing it may hold a complete older result instead, which must not be mixed
+        // with the new one.
+        let resumable = existing == Existing::Resume && work.join(CHECKPOINT).is_file();
+        if work.exists() && !resumable {
             std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
         }
         std::fs::create_dir_all(&work).map_err(|e| Error::io(&work, e))?;
@@ -161,7 +205,13 @@ impl ResultsDir {
 
     /// The checkpoint file (in the staging folder).
     pub fn checkpoint(&self) -> PathBuf {
-        self.work.join("checkpoint.json")
+        self.work.join(CHECKPOINT)
+    }
+
+    /// Empties the staging folder (a checkpoint of another configuration: start afresh).
+    pub fn reset_work(&self) -> Result<()> {
+        std::fs::remove_dir_all(&self.work).map_err(|e| Error::io(&self.work, e))?;
+        std::fs::create_dir_all(&self.work).map_err(|e| Error::io(&self.work, e))
     }
 
     /// Publishes the staging folder as the target in one rename (an atomic exchange with an
