@@ -10,16 +10,14 @@ use mocap_retarget::mocap::asf::{find_asf_for, read_asf_amc};
 use mocap_retarget::mocap::bvh::read_bvh;
 use mocap_retarget::mocap::motion::{Format, Motion, UpAxis};
 
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap/");
+mod common;
+
+use common::fixture;
 const ASF: &str = "HDM_mm.asf";
 const AMC: &str = "HDM_mm_throwBasketball_011_120.amc";
 const BVH: &str = "dataset-2_wave-right-hand_normal_001.bvh";
 /// Metres per ASF unit for `:units length 0.45`.
 const ASF_UNIT: f64 = 0.0254 / 0.45;
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(FIXTURES).join(name)
-}
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);

@@ -307,7 +307,7 @@ fn run_ok(args: &[&str]) -> String {
 }
 
 fn motion() -> String {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/mocap/85_02.c3d");
+    let p = common::fixture("85_02.c3d");
     p.display().to_string()
 }
 

@@ -636,3 +636,109 @@ fn a_data_folder_without_takes_is_an_error_not_the_bundled_motion() {
         assert!(e.contains("--data"), "{e}");
     }
 }
+
+#[test]
+fn first_use_messages_name_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    let e = fails(&[
+        "evaluate",
+        s(&motion),
+        "--markers",
+        "arm4",
+        "--one-to-one",
+        "--robot",
+        "missing.urdf",
+    ]);
+    assert!(
+        e.contains("missing.urdf") && e.contains("file not found"),
+        "{e}"
+    );
+    let typo = dir.path().join("results").join("typo");
+    let e = fails(&[
+        "retarget",
+        s(&motion),
+        "--weights",
+        s(&typo),
+        "--out",
+        s(&dir.path().join("o")),
+    ]);
+    assert!(e.contains(s(&typo)) && e.contains("not found"), "{e}");
+    // A URDF inertia that is not a number is named, not taken for a missing <inertial>.
+    let text = urdf(
+        r#"<joint name="j" type="revolute"><parent link="base"/><child link="l1"/>
+<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>"#,
+    )
+    .replace("ixx=\"0.01\"", "ixx=\"inf\"");
+    let e = Robot::load(s(&write(dir.path(), "r.urdf", &text)))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ixx = inf"), "{e}");
+}
+
+#[test]
+fn evaluate_takes_the_options_of_the_results_it_is_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let motion = fixture("85_02.c3d");
+    let out = dir.path().join("affine");
+    let (good, _, err) = run(&optimize_args(
+        &out,
+        &["--bias", "--angle-filter", "0.2", "--time-scale", "2"],
+        &motion,
+    ));
+    assert!(good, "{err}");
+    // Without --bias this was "L mismatch".
+    let (good, text, err) = run(&[
+        "evaluate",
+        s(&motion),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "bcdm-euclidean",
+        "--weights",
+        s(&out.join("best.json")),
+        "--json",
+    ]);
+    assert!(good, "{err}");
+    let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    let want = summary["overall"]["fitness_ref"].as_f64().unwrap();
+    let got = doc["fitness"].as_f64().unwrap();
+    assert!((got - want).abs() <= 1e-9 * want, "{got} vs {want}");
+    assert_eq!(doc["feasibility"]["time_scale"], 2.0);
+}
+
+#[test]
+fn reports_show_the_ranked_best_and_tables_the_feasibility() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = manifest(dir.path(), "m.toml", 10);
+    let out = dir.path().join("e");
+    let (good, _, err) = run(&["experiment", s(&m), "--out", s(&out), "--quiet"]);
+    assert!(good, "{err}");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert!(
+        csv.lines().next().unwrap().ends_with(",G,feasible,failing"),
+        "{csv}"
+    );
+    let row = csv.lines().nth(1).unwrap();
+    assert!(row.contains(",false,") && row.contains(" frames"), "{row}");
+    let md = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    assert!(md.contains("| G | feasible | failing checks |"), "{md}");
+    // final_best.svg: the run's ranked best (best.json), under strict ranking a feasible
+    // genome, not the logbook's lower infeasible minimum.
+    let motion = fixture("85_02.c3d");
+    let r = dir.path().join("strict");
+    let mut args = optimize_args(&r, &["--feasibility", "strict", "--bias"], &motion);
+    args.retain(|a| *a != "--no-report");
+    let (good, _, err) = run(&args);
+    assert!(good, "{err}");
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.join("best.json")).unwrap()).unwrap();
+    let fitness = best["runs"][0]["fitness"].as_f64().unwrap();
+    let svg = std::fs::read_to_string(r.join("final_best.svg")).unwrap();
+    assert!(
+        svg.contains(&format!("best {fitness:.4}")),
+        "final_best.svg shows {fitness}"
+    );
+}

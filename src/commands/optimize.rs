@@ -313,6 +313,25 @@ pub(crate) fn evaluate(
         backend_kind,
         0,
     )?;
+    // A results folder's W comes with the options it was optimised with (config.toml beside
+    // best.json): the affine bias, the angle filter and the time scale apply unless the
+    // command line sets them.
+    if let Some(c) = weights
+        .and_then(|w| w.parent())
+        .map(RunConfig::read)
+        .transpose()?
+        .flatten()
+    {
+        if !f.bias {
+            spec.features.bias = c.features.bias;
+        }
+        if f.angle_filter.is_none() {
+            spec.features.angle_filter = c.features.angle_filter;
+        }
+        if fit.feasibility.time_scale == 1.0 {
+            spec.feasibility.time_scale = c.feasibility.time_scale;
+        }
+    }
     // A W is judged by the fitness it was optimised for unless --fitness says otherwise (then
     // the output says so).
     let mut note = None;

@@ -47,18 +47,24 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
             &format!("Convergence: {title}"),
             &[(label.clone(), logbook.clone())],
         )?;
-        let finals: Vec<f64> = (0..c.optimizer.runs())
-            .filter_map(|r| {
-                logbook
-                    .iter()
-                    .filter(|g| g.run == r)
-                    .map(|g| g.min)
-                    .reduce(f64::min)
-            })
-            .collect();
+        // Each run's best as the run ranked it (best.json; under --feasibility strict a
+        // feasible genome before a lower but infeasible fitness), not the logbook's minimum f.
+        let finals: Vec<f64> = match results::Best::read(dir) {
+            Ok(best) => best.runs.iter().map(|r| r.fitness).collect(),
+            Err(_) => (0..c.optimizer.runs())
+                .filter_map(|r| {
+                    logbook
+                        .iter()
+                        .filter(|g| g.run == r)
+                        .map(|g| g.min)
+                        .reduce(f64::min)
+                })
+                .collect(),
+        };
+        let best = finals.iter().copied().fold(f64::INFINITY, f64::min);
         plots::box_svg(
             &dir.join("final_best.svg"),
-            &format!("Best fitness per run: {title}"),
+            &format!("Best fitness per run (as ranked): {title}, best {best:.4}"),
             &[(label, finals)],
         )?;
     }

@@ -7,8 +7,14 @@ use mocap_retarget::export::{self, Ending, Retime, RetimeOptions, RetimeReport};
 use mocap_retarget::io::sha256_file;
 
 /// The results folder and best.json a `--weights` argument names (a folder or its best.json).
-fn weights_source(path: &Path) -> (PathBuf, PathBuf) {
-    if path.is_dir() {
+fn weights_source(path: &Path) -> Result<(PathBuf, PathBuf)> {
+    if !path.exists() {
+        bail!(
+            "--weights {}: not found (give a results folder or its best.json)",
+            path.display()
+        );
+    }
+    Ok(if path.is_dir() {
         (path.to_path_buf(), path.join("best.json"))
     } else {
         let dir = path
@@ -16,11 +22,11 @@ fn weights_source(path: &Path) -> (PathBuf, PathBuf) {
             .filter(|p| !p.as_os_str().is_empty())
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
         (dir, path.to_path_buf())
-    }
+    })
 }
 
 pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
-    let (src, best_path) = weights_source(&a.weights);
+    let (src, best_path) = weights_source(&a.weights)?;
     let mut config = RunConfig::read(&src)?.with_context(|| {
         format!(
             "{}: retarget needs the results folder's config.toml beside best.json (it records \

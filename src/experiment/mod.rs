@@ -694,6 +694,13 @@ struct Row {
     mse_pos_mm2: f64,
     rmse_pos_mm: f64,
     mse_qom_rad2: f64,
+    /// The best mapping's §10 violation G (frames at the recorded k).
+    g: Option<f64>,
+    /// G ≤ 1e-9.
+    feasible: Option<bool>,
+    /// The verdict's failing checks (`velocity 10/810 frames; floor 3/810 frames`), empty
+    /// when it is `yes`.
+    failing: String,
     #[serde(skip)]
     logbook: Vec<GenRecord>,
     #[serde(skip)]
@@ -718,6 +725,13 @@ fn row_of(dir: &Path) -> Result<Row> {
         .map(|s| s.markers.len())
         .unwrap_or(0);
     let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
+    let g = f(&summary["feasibility"], "G");
+    let feasible = summary["feasibility"]["feasible"].as_bool();
+    let failing = summary["verdict"]
+        .as_str()
+        .and_then(|v| v.split_once(" — "))
+        .map(|(_, list)| list.replace(", ", "; "))
+        .unwrap_or_default();
     if job.fitness.is_none() {
         let m = &summary["metrics"];
         return Ok(Row {
@@ -736,6 +750,9 @@ fn row_of(dir: &Path) -> Result<Row> {
             mse_pos_mm2: f(m, "mse_pos_mm2").unwrap_or(f64::NAN),
             rmse_pos_mm: f(m, "rmse_pos_mm").unwrap_or(f64::NAN),
             mse_qom_rad2: f(m, "mse_qom_rad2").unwrap_or(f64::NAN),
+            g,
+            feasible,
+            failing,
             logbook: vec![],
             final_best: vec![],
         });
@@ -766,6 +783,9 @@ fn row_of(dir: &Path) -> Result<Row> {
         mse_pos_mm2: f(metrics, "mse_pos_mm2").unwrap_or(f64::NAN),
         rmse_pos_mm: f(metrics, "rmse_pos_mm").unwrap_or(f64::NAN),
         mse_qom_rad2: f(metrics, "mse_qom_rad2").unwrap_or(f64::NAN),
+        g,
+        feasible,
+        failing,
         logbook,
         final_best,
     })
@@ -807,12 +827,12 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
     }
     let rows: Vec<&Row> = order.iter().filter_map(|id| rows.get(id)).collect();
     let mut csv = String::from(
-        "grid,motion,markers,n,method,optimizer,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2\n",
+        "grid,motion,markers,n,method,optimizer,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2,G,feasible,failing\n",
     );
     let o = |v: Option<f64>| v.map(num).unwrap_or_default();
     for r in &rows {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.grid,
             r.motion,
             r.markers,
@@ -827,7 +847,10 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
             o(r.best),
             num(r.mse_pos_mm2),
             num(r.rmse_pos_mm),
-            num(r.mse_qom_rad2)
+            num(r.mse_qom_rad2),
+            o(r.g),
+            r.feasible.map(|b| b.to_string()).unwrap_or_default(),
+            r.failing
         ));
     }
     write_atomic(&out.join("results.csv"), csv.as_bytes())?;
@@ -885,15 +908,15 @@ fn tables(rows: &[&Row]) -> String {
         }
         md.push_str(&format!(
             "## {grid} — {motion}: error of the best mapping\n\n\
-             | method | optimizer | markers | n | mse_pos (mm²) | rmse_pos (mm) | mse_qom (rad²) |\n\
-             |---|---|---|---:|---:|---:|---:|\n"
+             | method | optimizer | markers | n | mse_pos (mm²) | rmse_pos (mm) | mse_qom (rad²) | G | feasible | failing checks |\n\
+             |---|---|---|---:|---:|---:|---:|---:|---|---|\n"
         ));
         let mut by_method: Vec<&&Row> = sel.clone();
         by_method
             .sort_by(|a, b| (&a.method, &a.optimizer, a.n).cmp(&(&b.method, &b.optimizer, b.n)));
         for r in by_method {
             md.push_str(&format!(
-                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.4} |\n",
+                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.4} | {} | {} | {} |\n",
                 r.method,
                 if r.optimizer.is_empty() {
                     "-"
@@ -904,7 +927,14 @@ fn tables(rows: &[&Row]) -> String {
                 r.n,
                 r.mse_pos_mm2,
                 r.rmse_pos_mm,
-                r.mse_qom_rad2
+                r.mse_qom_rad2,
+                r.g.map_or("-".into(), |g| format!("{g:.3e}")),
+                r.feasible.map_or("-", |b| if b { "yes" } else { "no" }),
+                if r.failing.is_empty() {
+                    "-"
+                } else {
+                    &r.failing
+                }
             ));
         }
         md.push('\n');

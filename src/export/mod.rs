@@ -365,6 +365,21 @@ pub struct Export<'a> {
     pub report: &'a RetimeReport,
 }
 
+/// A CSV field: quoted (RFC 4180, inner quotes doubled) when it holds a comma, quote or line
+/// break. Names are validated at load; this keeps the file well-formed whatever reaches it.
+pub fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// A YAML single-quoted scalar (inner quotes doubled).
+fn yaml_quoted(text: &str) -> String {
+    format!("'{}'", text.replace('\'', "''"))
+}
+
 /// The json format.
 #[derive(Serialize)]
 struct JsonExport<'a> {
@@ -408,7 +423,11 @@ impl Export<'_> {
         let mut s = String::from("time_s,performer_s");
         for suffix in ["", "_s", "_s2"] {
             for (j, n) in self.ctx.joint_names.iter().enumerate() {
-                let _ = write!(s, ",{n}_{}{suffix}", self.unit(j));
+                let _ = write!(
+                    s,
+                    ",{}",
+                    csv_field(&format!("{n}_{}{suffix}", self.unit(j)))
+                );
             }
         }
         s.push('\n');
@@ -478,7 +497,7 @@ impl Export<'_> {
             .ctx
             .joint_names
             .iter()
-            .map(|n| format!("'{}'", n.replace('\'', "''")))
+            .map(|n| yaml_quoted(n))
             .collect();
         let _ = writeln!(s, "joint_names: [{}]", names.join(", "));
         s.push_str("points:\n");

@@ -173,10 +173,11 @@ impl ResultsDir {
                 ),
             ));
         }
-        // A staging folder is resumed only when it holds a checkpoint: after a crash during
-        // publishing it may hold a complete older result instead, which must not be mixed
-        // with the new one.
-        let resumable = existing == Existing::Resume && work.join(CHECKPOINT).is_file();
+        // A staging folder is resumed only when it holds a checkpoint, or nothing of a result
+        // yet (an experiment's job.json): after a crash during publishing it may hold a
+        // complete older result instead, which must not be mixed with the new one.
+        let resumable = existing == Existing::Resume
+            && (work.join(CHECKPOINT).is_file() || !is_results_folder(&work));
         if work.exists() && !resumable {
             std::fs::remove_dir_all(&work).map_err(|e| Error::io(&work, e))?;
         }

@@ -421,7 +421,10 @@ impl TrajectoryFile {
     pub fn to_csv(&self) -> String {
         let mut s = String::from("frame,time_s");
         for n in &self.names {
-            s.push_str(&format!(",{n}_rad"));
+            s.push_str(&format!(
+                ",{}",
+                crate::export::csv_field(&format!("{n}_rad"))
+            ));
         }
         s.push('\n');
         for (row, (f, t)) in self.frames.iter().zip(&self.times).enumerate() {

@@ -431,14 +431,15 @@ impl Robot {
         }
         let path = Path::new(spec);
         if !path.exists() {
-            return Err(Error::param(
-                "robot",
-                spec,
+            let why = if is_urdf || spec.ends_with(".toml") || spec.contains('/') {
+                format!("file not found (presets: {})", PRESETS.join(", "))
+            } else {
                 format!(
-                    "neither a preset ({}) nor an existing TOML file",
+                    "neither a preset ({}) nor an existing TOML or URDF file",
                     PRESETS.join(", ")
-                ),
-            ));
+                )
+            };
+            return Err(Error::param("robot", spec, why));
         }
         if is_urdf {
             let urdf = urdf::Urdf::load(path)?;

@@ -707,7 +707,14 @@ fn inertial(node: &roxmltree::Node, link: &str) -> std::result::Result<Inertial,
     }
     let i = child(node, "inertia").ok_or_else(|| format!("<{what}> has no <inertia>"))?;
     let get = |a: &str| -> std::result::Result<f64, String> {
-        number(&i, &what, a).map(|v| v.unwrap_or(0.0))
+        let v = number(&i, &what, a)?.unwrap_or(0.0);
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(format!(
+                "<{what}> <inertia>: {a} = {v} is not a finite number"
+            ))
+        }
     };
     let (ixx, ixy, ixz, iyy, iyz, izz) = (
         get("ixx")?,

@@ -3,9 +3,17 @@
 
 use std::path::PathBuf;
 
-/// Path of a file in ../shared/data/mocap.
+/// Path of a file in ../shared/data/mocap. Without that folder the test stops with one clear
+/// message instead of a raw NotFound somewhere inside it.
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap")).join(name)
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap"));
+    assert!(
+        dir.is_dir(),
+        "these tests read the real recordings in {}: the project's shared/ folder must lie \
+         beside this repository (as CI lays it out); see the README's first lines",
+        dir.display()
+    );
+    dir.join(name)
 }
 
 /// The C3D fixtures that have a `.ref.json` beside them.
