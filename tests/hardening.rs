@@ -742,3 +742,33 @@ fn reports_show_the_ranked_best_and_tables_the_feasibility() {
         "final_best.svg shows {fitness}"
     );
 }
+
+#[test]
+fn the_memory_check_honours_an_address_space_limit() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let mut cmd = bin();
+    cmd.args([
+        "synth",
+        "--frames",
+        "10000000",
+        "--out",
+        s(&dir.path().join("big.c3d")),
+    ]);
+    // SAFETY: setrlimit is async-signal-safe and only touches the child before exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            let lim = libc::rlimit {
+                rlim_cur: 4 << 30,
+                rlim_max: 4 << 30,
+            };
+            libc::setrlimit(libc::RLIMIT_AS, &lim);
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // Before: an abort (memory allocation failed), signal 6.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("GiB are available"), "{err}");
+}

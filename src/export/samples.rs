@@ -70,14 +70,26 @@ pub fn sample(path: &PathSpline, law: &TimeLaw, rate: f64, ending: Ending) -> Re
         ));
     }
     let dof = path.dof();
+    // Positions, velocities and accelerations, two times per sample, and the geometry check's
+    // copy: checked against what this process may still allocate, then reserved fallibly.
+    let bytes = (count as u128) * (3 * dof as u128 + 2) * 8 * 2;
+    crate::io::check_memory(&format!("{count} samples at {rate} Hz"), bytes)?;
+    let reserve = |n: usize| -> Result<Vec<f64>> {
+        let mut v = Vec::new();
+        v.try_reserve_exact(n).map_err(|_| Error::Data {
+            context: format!("{count} samples at {rate} Hz"),
+            what: "not enough memory".into(),
+        })?;
+        Ok(v)
+    };
     let mut out = Samples {
         dof,
         rate_hz: rate,
-        time_s: Vec::with_capacity(count),
-        performer_s: Vec::with_capacity(count),
-        positions: Vec::with_capacity(count * dof),
-        velocities: Vec::with_capacity(count * dof),
-        accelerations: Vec::with_capacity(count * dof),
+        time_s: reserve(count)?,
+        performer_s: reserve(count)?,
+        positions: reserve(count * dof)?,
+        velocities: reserve(count * dof)?,
+        accelerations: reserve(count * dof)?,
     };
     let mut hint = 0;
     let mut p = path.eval(0.0);
