@@ -215,6 +215,21 @@ impl Feasibility {
     }
 }
 
+/// The failing checks of a solution with fitness `fitness`: `f.failing()`, preceded by
+/// `fitness not finite` when it is NaN or infinite (fail closed: such a mapping is never
+/// called executable).
+pub fn failing_with_fitness(
+    f: &Feasibility,
+    fitness: f64,
+    frames: usize,
+) -> Vec<(&'static str, usize)> {
+    let mut out = f.failing();
+    if !fitness.is_finite() {
+        out.insert(0, ("fitness not finite", frames));
+    }
+    out
+}
+
 /// The §9 verdict line: `executable on ROBOT: yes`, or `NO — ` with each failing check and
 /// its frame count (and `extra` checks such as playback's torque saturation).
 pub fn verdict(robot: &str, failing: &[(&str, usize)], frames: usize) -> String {

@@ -178,6 +178,14 @@ fn endless_or_special_files_are_refused_as_inputs() {
     std::os::unix::fs::symlink("/dev/zero", folder.join("config.toml")).unwrap();
     let e = fails(&["playback", s(&folder)]);
     assert!(e.contains("not a regular file"), "{e}");
+    // A 40 MB URDF (sparse: no disk used) is refused by its size before it is read.
+    let big = dir.path().join("big.urdf");
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(40 << 20)
+        .unwrap();
+    let e = Robot::load(s(&big)).unwrap_err().to_string();
+    assert!(e.contains("more than the"), "{e}");
     let manifest = link("manifest.toml");
     let e = fails(&[
         "experiment",

@@ -367,7 +367,11 @@ pub(crate) fn evaluate(
     let mut out = [0.0];
     eval.evaluate(&w, &mut out)?;
     let ev = p.evaluate(&w);
-    let verdict = feasibility::verdict(&p.robot.name, &ev.feasibility.failing(), p.frames());
+    let verdict = feasibility::verdict(
+        &p.robot.name,
+        &feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, p.frames()),
+        p.frames(),
+    );
     if let Some(n) = &note {
         eprintln!("note: {n}");
     }

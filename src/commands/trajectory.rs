@@ -66,11 +66,10 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
     warn_reader(&prepared.motion);
     let w = read_weights(&best_path, problem.dof(), problem.columns())?;
     let ev = problem.evaluate(&w);
-    let frames_verdict = feasibility::verdict(
-        &problem.robot.name,
-        &ev.feasibility.failing(),
-        problem.frames(),
-    );
+    let frames_failing =
+        feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, problem.frames());
+    let frames_verdict =
+        feasibility::verdict(&problem.robot.name, &frames_failing, problem.frames());
     // §14: the verdict is about the retimed samples (at the motion's rate) a controller runs.
     let angles = problem.joint_angles(&w);
     let fps = problem.features.fps;
@@ -82,7 +81,12 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         Ending::Exact,
     );
     let retimed = export::retime(&problem.robot, &angles, fps, &opts)?;
-    let verdict = retimed.report.verdict(&problem.robot.name, &[]);
+    let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
+        vec![]
+    } else {
+        vec![("fitness not finite", problem.frames())]
+    };
+    let verdict = retimed.report.verdict(&problem.robot.name, &extra);
 
     let existing = if a.force {
         Existing::Replace
