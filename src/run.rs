@@ -162,6 +162,59 @@ pub fn weights_matrix(w: &[f64], cols: usize) -> Vec<Vec<f64>> {
     w.chunks(cols).map(|r| r.to_vec()).collect()
 }
 
+/// What a staging folder's checkpoint is to a run of `spec` (what `--resume` will do).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckpointState {
+    /// No checkpoint: the run starts afresh.
+    Absent,
+    /// A checkpoint of this configuration: the run continues from it.
+    Resumable,
+    /// A checkpoint of another configuration: the staging folder is emptied and the run
+    /// starts afresh.
+    OtherConfiguration,
+}
+
+/// The identity of a run's configuration, as checkpoints record it.
+fn fingerprint(spec: &RunSpec, s: &Setup, chosen: BackendKind) -> Result<String> {
+    serde_json::to_string(&serde_json::json!({
+        "motion_sha256": sha256_file(&spec.motion)?,
+        "load": spec.load,
+        "backend": chosen.name(),
+        "markers": spec.markers,
+        "robot": s.problem.robot,
+        "features": spec.features,
+        "fitness": s.problem.params,
+        "optimizer": spec.optimizer,
+    }))
+    .map_err(|e| Error::Data {
+        context: "fingerprint".into(),
+        what: e.to_string(),
+    })
+}
+
+/// Whether the checkpoint in `dir`'s staging folder belongs to this run.
+pub fn checkpoint_state(
+    spec: &RunSpec,
+    s: &Setup,
+    chosen: BackendKind,
+    dir: &ResultsDir,
+) -> Result<CheckpointState> {
+    let path = dir.checkpoint();
+    if !path.is_file() {
+        return Ok(CheckpointState::Absent);
+    }
+    let text = crate::io::read_capped(&path, crate::io::MAX_TEXT_BYTES)?;
+    let ck: CheckpointFile = serde_json::from_str(&text).map_err(|e| Error::Parse {
+        path: path.clone(),
+        what: format!("not a checkpoint: {e}"),
+    })?;
+    Ok(if ck.fingerprint == fingerprint(spec, s, chosen)? {
+        CheckpointState::Resumable
+    } else {
+        CheckpointState::OtherConfiguration
+    })
+}
+
 /// checkpoint.json: the driver's checkpoint and the configuration it belongs to.
 #[derive(Serialize, Deserialize)]
 struct CheckpointFile {
@@ -220,20 +273,7 @@ pub fn optimize(
 ) -> Result<Outcome> {
     let started = Instant::now();
     let genes = s.problem.genes();
-    let fingerprint = serde_json::to_string(&serde_json::json!({
-        "motion_sha256": sha256_file(&spec.motion)?,
-        "load": spec.load,
-        "backend": chosen.name(),
-        "markers": spec.markers,
-        "robot": s.problem.robot,
-        "features": spec.features,
-        "fitness": s.problem.params,
-        "optimizer": spec.optimizer,
-    }))
-    .map_err(|e| Error::Data {
-        context: "fingerprint".into(),
-        what: e.to_string(),
-    })?;
+    let fingerprint = fingerprint(spec, s, chosen)?;
     let ckpt_path = dir.checkpoint();
     let resume = match std::fs::read_to_string(&ckpt_path) {
         Ok(text) => {

@@ -570,7 +570,8 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
     assert!(read_config(&c).contains("floor = \"none\""));
     assert_eq!(summary["frames"], 3990);
     ok(&["playback", s(&b), "--json"]);
-    ok(&[
+    // This W drives wrist 3 beyond ±2π on the other take: even --force never writes that.
+    let (good, _, err) = run(&[
         "export-trajectory",
         s(&b),
         "--format",
@@ -579,6 +580,8 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
         "--out",
         s(&dir.path().join("t.json")),
     ]);
+    assert!(!good && err.contains("never written"), "{err}");
+    assert!(!dir.path().join("t.json").exists());
     // An existing folder is refused; --force replaces it.
     let (good, _, err) = run(&[
         "retarget",

@@ -496,7 +496,7 @@ fn resume_after_a_crash_while_publishing_never_mixes_two_results() {
 }
 
 #[test]
-fn ctrl_c_says_how_to_resume_and_keeps_the_checkpoint() {
+fn ctrl_c_says_how_to_resume_keeps_the_checkpoint_and_other_options_start_afresh() {
     let dir = tempfile::tempdir().unwrap();
     let motion = fixture("85_02.c3d");
     let out = dir.path().join("r");
@@ -530,6 +530,12 @@ fn ctrl_c_says_how_to_resume_and_keeps_the_checkpoint() {
     );
     assert!(!out.exists(), "nothing published");
     assert!(work.join("checkpoint.json").is_file());
+    // Resumed with other options (2 generations instead of 100,000): that checkpoint is not
+    // this run's, the staging folder is emptied and the run says it starts afresh.
+    let (good, _, err) = run(&optimize_args(&out, &["--resume"], &motion));
+    assert!(good, "{err}");
+    assert!(err.contains("written for other options"), "{err}");
+    assert!(out.join("summary.json").is_file());
 }
 
 #[test]

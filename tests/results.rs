@@ -178,6 +178,8 @@ fn publishing_is_one_step_and_existing_folders_need_a_flag() {
     let target = dir.path().join("out");
     let run = ResultsDir::create(&target, Existing::Refuse).unwrap();
     std::fs::write(run.work().join("a.txt"), "first").unwrap();
+    // A results folder (what --force may replace) has one of its marker files.
+    std::fs::write(run.work().join("summary.json"), "{}").unwrap();
     std::fs::write(run.checkpoint(), "{}").unwrap();
     assert!(!target.exists(), "nothing is visible before publishing");
     assert_eq!(run.publish().unwrap(), target);

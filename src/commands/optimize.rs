@@ -164,17 +164,21 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     let dir = ResultsDir::create(&o.out, o.existing)?;
     let work = dir.work().to_path_buf();
     if o.existing == Existing::Resume && !o.silent {
-        if dir.checkpoint().is_file() {
-            eprintln!(
+        match run::checkpoint_state(spec, &s, chosen, &dir)? {
+            run::CheckpointState::Resumable => eprintln!(
                 "--resume: continuing from the checkpoint {}",
                 dir.checkpoint().display()
-            );
-        } else {
-            eprintln!(
+            ),
+            run::CheckpointState::Absent => eprintln!(
                 "--resume: no checkpoint for {} (nothing interrupted, or it was written \
                  with --checkpoint-every 0): starting afresh",
                 o.out.display()
-            );
+            ),
+            run::CheckpointState::OtherConfiguration => eprintln!(
+                "--resume: the checkpoint for {} was written for other options: starting \
+                 afresh",
+                o.out.display()
+            ),
         }
     }
     let opt = &spec.optimizer;

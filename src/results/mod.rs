@@ -104,7 +104,11 @@ impl RunConfig {
     /// the load, feature, fitness and §10 options, the optimiser's parameters.
     pub fn validate(&self) -> Result<()> {
         self.robot_definition.validate()?;
-        self.marker_set.validate()?;
+        // `raw` is expanded from the motion itself (every label a marker), so it is recorded
+        // without members.
+        if !(self.marker_set.name == "raw" && self.marker_set.markers.is_empty()) {
+            self.marker_set.validate()?;
+        }
         self.load.validate()?;
         self.features.validate()?;
         self.fitness.validate()?;
