@@ -2,7 +2,7 @@
 // over each workgroup's WG consecutive frames by a pairwise tree in workgroup memory.
 //
 // This file is a template: src/backend/gpu/shader.rs replaces every line that is exactly
-// `//#NAME` with code generated for one problem (the robot's DH constants baked into unrolled
+// `//#NAME` with code generated for one problem (the robot's joint transforms baked into unrolled
 // forward kinematics, the fitness weights, the marker pairs, the sizes). The result is
 // validated by tests/shaders.rs for many configurations.
 //

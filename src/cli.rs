@@ -27,7 +27,9 @@ fn choice<T: Choice + Send + Sync + Clone>() -> impl TypedValueParser<Value = T>
 #[command(
     name = "mocap-retarget",
     version,
-    about = "Map human motion capture onto a robot arm with a GPU genetic algorithm"
+    about = "Map human motion capture onto a robot arm: a weight matrix optimised by a GA, \
+             CMA-ES or L-BFGS, evaluated on the GPU or SIMD CPU, retimed and checked for a \
+             controller"
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -72,7 +74,7 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Optimise W with the genetic algorithm and write a results folder.
+    /// Optimise W (GA, CMA-ES or L-BFGS) and write a results folder.
     Optimize(OptimizeArgs),
     /// Evaluate a given weight matrix (or the one-to-one mapping) on a motion.
     Evaluate {

@@ -35,15 +35,26 @@ fn truncated_and_corrupted_fixtures_never_panic() {
         let mut cuts: Vec<usize> = (0..40).map(|i| i * data_start.max(512) / 40).collect();
         cuts.extend((1..24).map(|i| bytes.len() * i / 24));
         cuts.push(bytes.len() - 1);
+        let mut errors = 0;
         for cut in cuts {
             let r = parse_c3d(path, &bytes[..cut]);
+            // Short of the data block (header or parameters cut) a file cannot be read: that
+            // must be an error, naming the file. Later cuts may end inside trailing padding.
+            if cut < data_start {
+                assert!(
+                    r.is_err(),
+                    "{name} cut at {cut} < {data_start} was accepted"
+                );
+            }
             if let Err(e) = &r {
+                errors += 1;
                 assert!(
                     e.to_string().contains(name),
                     "error must name the file: {e}"
                 );
             }
         }
+        assert!(errors > 0, "{name}: no truncation was refused");
         // Corruptions of the header and parameter section (where counts and offsets live).
         for _ in 0..120 {
             let mut b = bytes.clone();

@@ -55,8 +55,9 @@ fn assert_gradient(exact: &[f64], fd: &[f64], what: &str) {
     );
 }
 
-/// Checks f, G against the reference and both gradients against finite differences.
-fn check(p: &Problem, w: &[f64], what: &str) {
+/// Checks f, G against the reference and both gradients against finite differences; returns
+/// whether ∇G was compared (it is only where G > 0), so callers can require that it was.
+fn check(p: &Problem, w: &[f64], what: &str) -> bool {
     let grad = p.gradient(w, true);
     let f = p.fitness(w);
     let g = p.feasibility_of(w).g;
@@ -75,6 +76,7 @@ fn check(p: &Problem, w: &[f64], what: &str) {
         let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
         assert_gradient(&grad.dg, &fd, &format!("{what} ∇G"));
     }
+    g > 0.0
 }
 
 fn problem(set: &str, params: FitnessParams, opts: FeatureOptions, frames: usize) -> Problem {
@@ -90,6 +92,7 @@ fn every_fitness_and_velocity_variant_matches_finite_differences() {
         (FitnessKind::Euclidean, "arm4"),
         (FitnessKind::BcdmEuclidean, "arm4"),
     ];
+    let mut compared = 0;
     for (kind, set) in kinds {
         for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
             let params = FitnessParams {
@@ -99,9 +102,11 @@ fn every_fitness_and_velocity_variant_matches_finite_differences() {
             };
             let p = problem(set, params, FeatureOptions::default(), 120);
             let w = common::random_genomes(1, p.genes(), 3, -0.8, 0.8);
-            check(&p, &w, &format!("{kind:?} {velocity:?} {set}"));
+            compared += usize::from(check(&p, &w, &format!("{kind:?} {velocity:?} {set}")));
         }
     }
+    // Random weights violate the limits: ∇G was checked, not skipped, in every case.
+    assert_eq!(compared, kinds.len() * 2, "∇G compared in {compared} cases");
 }
 
 #[test]
@@ -118,7 +123,7 @@ fn limits_angles_xyz_and_the_bias_match_finite_differences() {
         let w = common::random_genomes(1, p.genes(), 5, -2.0, 2.0);
         let grad = p.gradient(&w, false);
         assert!(grad.dg.iter().all(|&x| x == 0.0));
-        check(&p, &w, &format!("ejdm-jl {mode:?}"));
+        assert!(check(&p, &w, &format!("ejdm-jl {mode:?}")), "G > 0");
     }
     let opts = FeatureOptions {
         angles: AngleMode::Xyz,
@@ -128,7 +133,7 @@ fn limits_angles_xyz_and_the_bias_match_finite_differences() {
     let p = problem("arm4", FitnessParams::default(), opts, 120);
     assert_eq!(p.genes(), 6 * (3 * 4 + 1));
     let w = common::random_genomes(1, p.genes(), 9, -0.5, 0.5);
-    check(&p, &w, "xyz angles + bias");
+    assert!(check(&p, &w, "xyz angles + bias"), "G > 0");
 }
 
 #[test]
@@ -278,7 +283,7 @@ fn a_seven_dof_arm_matches_finite_differences() {
     let p = Problem::new(robot, base.features.clone(), base.params).unwrap();
     assert_eq!(p.dof(), 7);
     let w = common::random_genomes(1, p.genes(), 13, -0.8, 0.8);
-    check(&p, &w, "7-dof");
+    assert!(check(&p, &w, "7-dof"), "G > 0");
 }
 
 /// W = 0 with the bias at the home pose is feasible on the UR5: no violation, so ∇G = 0.
@@ -397,5 +402,5 @@ fn intersecting_capsule_legs_contribute_no_normal() {
     let genomes = common::random_genomes(24, l, 21, -4.0, 4.0);
     let w = &genomes[11 * l..12 * l];
     assert!(p.feasibility_of(w).g > 0.0);
-    check(&p, w, "intersecting legs");
+    assert!(check(&p, w, "intersecting legs"), "G > 0");
 }

@@ -445,7 +445,7 @@ struct Rsqrt512;
 impl Roots for Rsqrt512 {
     #[inline(always)]
     fn acc(acc: &mut Chunk, sq: &Chunk, w: f32) {
-        // SAFETY: Rsqrt512 is only instantiated inside `individual_avx512`, which runs after
+        // SAFETY: Rsqrt512 is only instantiated inside `group_avx512`, which runs after
         // avx512f was detected.
         unsafe { rsqrt512(acc, sq, w) }
     }

@@ -7,7 +7,9 @@
 //! and the hall of fame. Every optimiser sees the same problem: genomes of L real genes
 //! (W row-major), values ranked by the §10 order ([`Ranking`]).
 //!
-//! Optimisers: [`Ga`] (§7, the default) and [`Cmaes`] (sep- or full CMA-ES with IPOP restarts).
+//! Optimisers: [`Ga`] (§7, the default), [`Cmaes`] (sep- or full CMA-ES with IPOP restarts) and
+//! [`Lbfgs`] (limited-memory BFGS on the exact gradient, several starts, exterior penalty for
+//! the §10 rankings).
 //!
 //! Adding an optimiser: implement [`Optimizer`] in a new file with a serde-serialisable state,
 //! add a variant to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`].

@@ -7,10 +7,10 @@
 //! joint only its own `<origin>`, `<axis>`, `<limit>`, `<parent>`, `<child>` (never the
 //! origins inside visuals or inertials). Meshes are never needed.
 //!
-//! Status: the loader and the chain are complete and tested against the bundled makers' files
-//! (the UR5 URDF against the DH `ur5` preset); the program's robot model is still DH-only, so
-//! `--robot FILE.urdf` is not accepted yet (issue 10: the general kinematic model every
-//! backend derives from is the next step).
+//! The chain fills the general joint form of the one kinematic model (`robot::Kinematics`) that
+//! every backend, playback and the WGSL generator derive from; `--robot FILE.urdf` and the
+//! bundled makers' files load through it (tests/urdf.rs checks the UR5 file against the DH
+//! `ur5` preset). Inputs are bounded before parsing: file size, element nesting, names.
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
