@@ -365,6 +365,16 @@ pub struct Export<'a> {
     pub report: &'a RetimeReport,
 }
 
+/// `x` with `digits` decimals, a value that rounds to zero written without a sign (`-0.000`
+/// reads as a typo in a controller file).
+fn fixed(x: f64, digits: usize) -> String {
+    let s = format!("{x:.digits$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.bytes().all(|b| b == b'0' || b == b'.') => rest.to_string(),
+        _ => s,
+    }
+}
+
 /// A CSV field: quoted (RFC 4180, inner quotes doubled) when it holds a comma, quote or line
 /// break. Names are validated at load; this keeps the file well-formed whatever reaches it.
 pub fn csv_field(text: &str) -> String {
@@ -440,7 +450,7 @@ impl Export<'_> {
                 .chain(x.row(&x.velocities, k))
                 .chain(x.row(&x.accelerations, k))
             {
-                let _ = write!(s, ",{v:.9}");
+                let _ = write!(s, ",{}", fixed(*v, 9));
             }
             s.push('\n');
         }
@@ -472,7 +482,7 @@ impl Export<'_> {
     /// time; the last is at rest (velocities and accelerations 0).
     fn ros2(&self) -> String {
         let list = |v: &[f64]| {
-            let items: Vec<String> = v.iter().map(|x| format!("{x:.9}")).collect();
+            let items: Vec<String> = v.iter().map(|x| fixed(*x, 9)).collect();
             format!("[{}]", items.join(", "))
         };
         let x = self.samples;
@@ -528,7 +538,7 @@ impl Export<'_> {
     /// sample, one `servoj` per sample, `stopj`.
     fn urscript(&self) -> String {
         let q = |v: &[f64]| {
-            let items: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+            let items: Vec<String> = v.iter().map(|x| fixed(*x, 6)).collect();
             format!("[{}]", items.join(", "))
         };
         let x = self.samples;
