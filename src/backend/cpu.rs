@@ -133,7 +133,7 @@ impl Cpu {
             out
         };
         let kin = &problem.kinematics;
-        let flat = |t: &crate::robot::urdf::Transform| -> [f32; 12] {
+        let flat = |t: &crate::robot::Transform| -> [f32; 12] {
             let mut o = [0.0f32; 12];
             for r in 0..3 {
                 for c in 0..4 {

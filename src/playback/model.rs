@@ -17,7 +17,7 @@ use rapier3d::prelude::{
 use rapier3d::glamx::DVec3;
 
 use crate::robot::kinematics::{self, Kinematics};
-use crate::robot::urdf::Transform;
+use crate::robot::Transform;
 use crate::robot::{compose, Joint, Robot};
 
 /// Standard gravity, m/s², acting along −z (the robot frames are z-up).
@@ -132,7 +132,7 @@ fn to_pose(t: &Transform) -> Pose {
 /// X taking x onto z (X Motion_x X⁻¹ = Motion_z).
 fn joint_frames(kin: &Kinematics, i: usize) -> (Transform, Transform) {
     let parent_inv = if i == 0 {
-        crate::robot::urdf::IDENTITY
+        crate::robot::transform::IDENTITY
     } else {
         kinematics::inverse(&kin.links[i - 1].frame)
     };

@@ -22,7 +22,7 @@
 //! Capsules (§10): link i runs from o_i along z_i by `leg_i` (DH: d_i) to the corner c_i, then
 //! from c_i to p_i. A URDF joint has leg 0, so its link is the one segment p_{i−1} → p_i.
 
-use super::urdf::{Transform, IDENTITY};
+use super::transform::{Transform, IDENTITY};
 use super::{compose, Joint};
 
 /// One joint of the z form.

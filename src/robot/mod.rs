@@ -11,9 +11,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 
 pub mod kinematics;
+pub mod transform;
 pub mod urdf;
 
 pub use kinematics::{Kinematics, Pose};
+pub use transform::{compose, Transform};
 
 /// One joint — a standard Denavit–Hartenberg row (revolute), or in the general form of §12 a
 /// frame `origin` in the previous joint's moved frame with a unit `axis` (revolute or
@@ -98,13 +100,13 @@ pub struct Origin {
 
 impl Origin {
     /// The transform.
-    pub fn transform(&self) -> urdf::Transform {
-        urdf::origin(self.xyz, self.rpy)
+    pub fn transform(&self) -> Transform {
+        transform::origin(self.xyz, self.rpy)
     }
 
     /// The xyz and fixed-axis rpy of a rigid transform (pitch in [−π/2, π/2]; at ±π/2 the
     /// roll is taken 0).
-    pub fn of(t: &urdf::Transform) -> Origin {
+    pub fn of(t: &Transform) -> Origin {
         // atan2 keeps full precision near pitch = ±π/2, where asin does not.
         let cp = t[0][0].hypot(t[1][0]);
         let pitch = (-t[2][0]).atan2(cp);
@@ -929,7 +931,7 @@ impl Robot {
         if !self.is_general() {
             return Kinematics::from_dh(&self.joints);
         }
-        let joints: Vec<(urdf::Transform, [f64; 3], bool)> = self
+        let joints: Vec<(Transform, [f64; 3], bool)> = self
             .joints
             .iter()
             .map(|j| {
@@ -940,7 +942,7 @@ impl Robot {
                 )
             })
             .collect();
-        let tip = self.tip.map_or(urdf::IDENTITY, |t| t.transform());
+        let tip = self.tip.map_or(transform::IDENTITY, |t| t.transform());
         Kinematics::from_local(&joints, &tip)
     }
 
@@ -954,19 +956,4 @@ impl Robot {
     pub fn joint_positions(&self, theta: &[f64], out: &mut [[f64; 3]]) {
         self.kinematics().joint_positions(theta, out)
     }
-}
-
-/// Product of two rigid transforms stored as 3×4 matrices.
-pub fn compose(a: &[[f64; 4]; 3], b: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
-    let mut r = [[0.0; 4]; 3];
-    for i in 0..3 {
-        for k in 0..4 {
-            let mut s = if k == 3 { a[i][3] } else { 0.0 };
-            for m in 0..3 {
-                s += a[i][m] * b[m][k];
-            }
-            r[i][k] = s;
-        }
-    }
-    r
 }
