@@ -221,24 +221,8 @@ fn robot_bounds_dof_and_tool_frame() {
 /// A small optimisation's results folder.
 fn results(dir: &Path) -> PathBuf {
     let out = dir.join("r");
-    let (good, _, err) = run(&[
-        "optimize",
-        s(&fixture("85_02.c3d")),
-        "--markers",
-        "arm4",
-        "--fitness",
-        "bcdm-euclidean",
-        "--pop",
-        "16",
-        "--gens",
-        "2",
-        "--runs",
-        "1",
-        "--quiet",
-        "--no-report",
-        "--out",
-        s(&out),
-    ]);
+    let motion = fixture("85_02.c3d");
+    let (good, _, err) = run(&optimize_args(&out, &[], &motion));
     assert!(good, "{err}");
     out
 }

@@ -284,13 +284,10 @@ pub fn topp_ra(path: &PathSpline, limits: &Limits, per_frame: usize) -> Result<T
         })
         .collect();
     let mut cons = Vec::with_capacity(4 * path.dof() + 8);
-    // Backward pass: controllable sets.
-    let mut lo = vec![0.0; n];
-    let mut hi = vec![0.0; n];
-    for i in (0..stages).rev() {
+    let stage = |i: usize, cons: &mut Vec<Lin>| {
         let delta = s[i + 1] - s[i];
         stage_constraints(
-            &mut cons,
+            cons,
             &pts[i],
             &pts[i + 1],
             limits,
@@ -298,6 +295,13 @@ pub fn topp_ra(path: &PathSpline, limits: &Limits, per_frame: usize) -> Result<T
             xmax[i + 1],
             delta,
         );
+        delta
+    };
+    // Backward pass: controllable sets.
+    let mut lo = vec![0.0; n];
+    let mut hi = vec![0.0; n];
+    for i in (0..stages).rev() {
+        let delta = stage(i, &mut cons);
         cons.push(Lin {
             a: 2.0 * delta,
             b: 1.0,
@@ -317,16 +321,7 @@ pub fn topp_ra(path: &PathSpline, limits: &Limits, per_frame: usize) -> Result<T
     let mut x = vec![0.0; n];
     let mut sdd = vec![0.0; stages];
     for i in 0..stages {
-        let delta = s[i + 1] - s[i];
-        stage_constraints(
-            &mut cons,
-            &pts[i],
-            &pts[i + 1],
-            limits,
-            xmax[i],
-            xmax[i + 1],
-            delta,
-        );
+        let delta = stage(i, &mut cons);
         let (mut u_lo, mut u_hi) = (f64::NEG_INFINITY, (hi[i + 1] - x[i]) / (2.0 * delta));
         u_lo = u_lo.max((lo[i + 1] - x[i]) / (2.0 * delta));
         for c in &cons {
