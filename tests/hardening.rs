@@ -73,6 +73,16 @@ fn joint_names_that_would_break_a_controller_file_are_refused_naming_the_joint()
             "{name}: {e}"
         );
     }
+    // A link name with a control character (it reaches messages and --tip).
+    let text = urdf(
+        r#"<joint name="j" type="continuous"><parent link="base"/><child link="l1"/></joint>"#,
+    )
+    .replace("<link name=\"l1\">", "<link name=\"l1&#27;[31m\">")
+    .replace("<child link=\"l1\"/>", "<child link=\"l1&#27;[31m\"/>");
+    let e = Robot::load(s(&write(dir.path(), "r.urdf", &text)))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("link name"), "{e}");
     let long = "j".repeat(65);
     let text = urdf(&format!(
         r#"<joint name="{long}" type="continuous"><parent link="base"/><child link="l1"/></joint>"#

@@ -42,6 +42,9 @@ pub struct Limit {
 /// The largest URDF file read, bytes (the makers' files are under 100 KB; meshes are separate).
 pub const MAX_URDF_BYTES: u64 = 32 << 20;
 
+/// The longest link name accepted, characters.
+pub const MAX_LINK_NAME: usize = 256;
+
 /// The deepest element nesting accepted (URDF needs 4: robot, joint, limit/origin).
 pub const MAX_XML_DEPTH: usize = 64;
 
@@ -198,6 +201,15 @@ impl Urdf {
         }
         let mut seen = HashSet::new();
         for (l, _) in &links {
+            // Link names reach messages and `--base`/`--tip`, not controller files: printable
+            // and bounded (joint names get the stricter check of `robot::check_name`).
+            if l.chars().count() > MAX_LINK_NAME || l.chars().any(char::is_control) {
+                return Err(format!(
+                    "link name {:?} is longer than {MAX_LINK_NAME} characters or holds a control \
+                     character",
+                    crate::error::cut(l)
+                ));
+            }
             if !seen.insert(l.as_str()) {
                 return Err(format!("link `{l}` is defined twice"));
             }
