@@ -73,12 +73,12 @@ fn joint_names_that_would_break_a_controller_file_are_refused_naming_the_joint()
             "{name}: {e}"
         );
     }
-    // A link name with a control character (it reaches messages and --tip).
+    // A link name with a control character (a tab; it reaches messages and --tip).
     let text = urdf(
         r#"<joint name="j" type="continuous"><parent link="base"/><child link="l1"/></joint>"#,
     )
-    .replace("<link name=\"l1\">", "<link name=\"l1&#27;[31m\">")
-    .replace("<child link=\"l1\"/>", "<child link=\"l1&#27;[31m\"/>");
+    .replace("<link name=\"l1\">", "<link name=\"l1&#9;x\">")
+    .replace("<child link=\"l1\"/>", "<child link=\"l1&#9;x\"/>");
     let e = Robot::load(s(&write(dir.path(), "r.urdf", &text)))
         .unwrap_err()
         .to_string();

@@ -1,19 +1,24 @@
 //! Robot description (standard DH rows or URDF joint frames, joint limits, link inertia, §6,
-//! §12) and its one kinematic model ([`kinematics`]).
+//! §12) and its one kinematic model ([`kinematics`], on [`transform`]'s rigid transforms).
 //!
-//! A robot is any serial chain of revolute and prismatic joints; nothing here assumes six.
+//! Files fill the description: `dh.rs` the built-in DH presets, [`urdf`] a URDF chain (with
+//! the bundled makers' files and the `--robot-extra` overlay), this module robot TOML files,
+//! the one `validate` and the names every output may carry. A robot is any serial chain of
+//! revolute and prismatic joints; nothing here assumes six.
 
-use std::f64::consts::{FRAC_PI_2, PI};
+use std::f64::consts::PI;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+mod dh;
 pub mod kinematics;
 pub mod transform;
 pub mod urdf;
 
+pub use dh::UR5_AMAX_ASSUMED;
 pub use kinematics::{Kinematics, Pose};
 pub use transform::{compose, Transform};
 
@@ -200,37 +205,6 @@ pub struct Robot {
     pub assumed: Vec<String>,
 }
 
-/// Published UR5 link masses (kg) and centres of mass in the DH link frames (m).
-const UR5_INERTIA: [(f64, [f64; 3]); 6] = [
-    (3.7, [0.0, -0.02561, 0.00193]),
-    (8.393, [0.2125, 0.0, 0.11336]),
-    (2.275, [0.15, 0.0, 0.0265]),
-    (1.219, [0.0, -0.0018, 0.01634]),
-    (1.219, [0.0, 0.0018, 0.01634]),
-    (0.1879, [0.0, 0.0, -0.001159]),
-];
-
-/// The thesis' UR5 joint ranges, degrees, symmetric (±): the EJDM-JL range of the presets.
-const UR5_JL_DEG: [f64; 6] = [45.0, 75.0, 45.0, 75.0, 15.0, 35.0];
-
-/// UR5 controller joint names (Universal Robots' description package).
-const UR5_NAMES: [&str; 6] = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-];
-/// UR5 velocity limits, rad/s (Universal Robots' description package, joint_limits.yaml).
-const UR5_VMAX: [f64; 6] = [3.15, 3.15, 3.15, 3.2, 3.2, 3.2];
-/// UR5 maximum joint torques, N·m (the maker's published values).
-const UR5_EFFORT: [f64; 6] = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0];
-/// UR5 acceleration limit, rad/s², every joint: not published by the maker, an assumption (§6).
-pub const UR5_AMAX_ASSUMED: f64 = 15.0;
-/// UR5 home pose, rad: the arm pointing up (§10).
-const UR5_HOME: [f64; 6] = [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0];
-
 /// The longest link length (|d|, |a|) a robot may have, m.
 pub const MAX_LINK_M: f64 = 100.0;
 
@@ -245,40 +219,6 @@ pub const PRESETS: &[&str] = &[
     "panda",
     "iiwa14",
     "kr6",
-];
-
-/// The bundled URDF files: preset name, file (for messages), text.
-const URDF_PRESETS: &[(&str, &str, &str)] = &[
-    (
-        "ur5-urdf",
-        "data/robots/ur5/ur5.urdf",
-        include_str!("../../data/robots/ur5/ur5.urdf"),
-    ),
-    (
-        "ur3",
-        "data/robots/ur3/ur3.urdf",
-        include_str!("../../data/robots/ur3/ur3.urdf"),
-    ),
-    (
-        "ur10",
-        "data/robots/ur10/ur10.urdf",
-        include_str!("../../data/robots/ur10/ur10.urdf"),
-    ),
-    (
-        "panda",
-        "data/robots/panda/panda.urdf",
-        include_str!("../../data/robots/panda/panda.urdf"),
-    ),
-    (
-        "iiwa14",
-        "data/robots/iiwa14/iiwa14_no_collision.urdf",
-        include_str!("../../data/robots/iiwa14/iiwa14_no_collision.urdf"),
-    ),
-    (
-        "kr6",
-        "data/robots/kr6/kr6r900sixx.urdf",
-        include_str!("../../data/robots/kr6/kr6r900sixx.urdf"),
-    ),
 ];
 
 /// The most joints a robot may have.
@@ -317,13 +257,6 @@ pub fn check_name(what: &str, name: &str, spaces: bool) -> std::result::Result<(
     Ok(())
 }
 
-/// Acceleration limits the makers publish for bundled URDF robots (URDF has no acceleration
-/// limit), rad/s², base to tip; applied where the `--robot-extra` overlay sets none. Franka
-/// Emika Panda: the joint-space limits ddq_max of Franka's "Robot and interface
-/// specifications" (Franka Control Interface documentation). Universal Robots, KUKA (iiwa14,
-/// KR 6) publish none per joint, so those robots keep acceleration unchecked.
-const PUBLISHED_AMAX: &[(&str, &[f64])] = &[("panda", &[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])];
-
 /// |limit| beyond which a URDF position limit means "none" (continuous joints, pseudo-infinite
 /// limits such as ±1e16): it is kept at ±1e4 (rad or m), far outside any motion.
 pub const NO_LIMIT: f64 = 1e4;
@@ -345,55 +278,6 @@ pub struct RobotOptions {
 }
 
 impl Robot {
-    /// A built-in robot by name (`ur5`, `ur5-thesis`).
-    pub fn preset(name: &str) -> Option<Robot> {
-        let (d, a, alpha): ([f64; 6], [f64; 6], [f64; 6]) = match name {
-            "ur5" => (
-                [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823],
-                [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0],
-                [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0],
-            ),
-            "ur5-thesis" => (
-                [0.089, 0.0, 0.0, 0.10915, 0.09456, 0.0823],
-                [0.0, 0.425, 0.39225, 0.0, 0.0, 0.0],
-                [0.0, FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2],
-            ),
-            _ => return None,
-        };
-        let joints = (0..6)
-            .map(|i| {
-                let jl = UR5_JL_DEG[i].to_radians();
-                Joint {
-                    name: UR5_NAMES[i].to_string(),
-                    d: d[i],
-                    a: a[i],
-                    alpha: alpha[i],
-                    offset: 0.0,
-                    lo: -2.0 * PI,
-                    hi: 2.0 * PI,
-                    jl_lo: Some(-jl),
-                    jl_hi: Some(jl),
-                    vmax: UR5_VMAX[i],
-                    amax: Some(UR5_AMAX_ASSUMED),
-                    effort: UR5_EFFORT[i],
-                    radius: DEFAULT_RADIUS,
-                    home: UR5_HOME[i],
-                    mass: UR5_INERTIA[i].0,
-                    com: UR5_INERTIA[i].1,
-                    ..Joint::default()
-                }
-            })
-            .collect();
-        Some(Robot {
-            name: name.to_string(),
-            velocity_limit: None,
-            acceleration_limit: None,
-            joints,
-            tip: None,
-            assumed: vec![],
-        })
-    }
-
     /// A preset name, a path to a TOML robot file or a path to a URDF file.
     pub fn load(spec: &str) -> Result<Robot> {
         Robot::load_with(spec, &RobotOptions::default())
@@ -401,7 +285,7 @@ impl Robot {
 
     /// [`Robot::load`] with a URDF chain's base and tip and the TOML overlay.
     pub fn load_with(spec: &str, opts: &RobotOptions) -> Result<Robot> {
-        let urdf_preset = URDF_PRESETS.iter().find(|(n, _, _)| *n == spec);
+        let urdf_preset = urdf::URDF_PRESETS.iter().find(|(n, _, _)| *n == spec);
         let is_urdf = urdf_preset.is_some()
             || Path::new(spec)
                 .extension()
@@ -419,7 +303,7 @@ impl Robot {
                 what,
             })?;
             let mut robot = Robot::from_urdf(&urdf, name, Path::new(file), opts)?;
-            if let Some((_, amax)) = PUBLISHED_AMAX.iter().find(|(n, _)| n == name) {
+            if let Some((_, amax)) = urdf::PUBLISHED_AMAX.iter().find(|(n, _)| n == name) {
                 if robot.dof() == amax.len() {
                     for (j, a) in robot.joints.iter_mut().zip(amax.iter()) {
                         j.amax = j.amax.or(Some(*a));
@@ -478,171 +362,6 @@ impl Robot {
         robot.fill_missing(&table);
         robot.validate()?;
         Ok(robot)
-    }
-
-    /// The chain of a parsed URDF (`file` for messages) as a robot in the general form (§12):
-    /// joint frames with the fixed joints folded in, axes, prismatic joints, limits (continuous
-    /// and pseudo-infinite ones at ±[`NO_LIMIT`]), masses and inertia tensors of the links the
-    /// joints move (`<inertial>`, rotated into the link frame; links hanging off by fixed
-    /// joints are not added), names from the URDF, then the overlay. What the file does not
-    /// give is assumed and noted in `assumed`: vmax π rad/s (or m/s), effort 150, no amax,
-    /// radius 0.04 m, home 0 (the middle of the limits when 0 is outside them).
-    pub fn from_urdf(
-        urdf: &urdf::Urdf,
-        name: &str,
-        file: &Path,
-        opts: &RobotOptions,
-    ) -> Result<Robot> {
-        let chain = urdf
-            .chain(opts.base.as_deref(), opts.tip.as_deref())
-            .map_err(|what| Error::Parse {
-                path: file.to_path_buf(),
-                what,
-            })?;
-        let mut assumed = Vec::new();
-        let mut joints = Vec::with_capacity(chain.dof());
-        for cj in &chain.joints {
-            let limit = cj
-                .limit
-                .expect("the chain gives every movable joint its limits");
-            let lo = limit.lower.max(-NO_LIMIT);
-            let hi = limit.upper.min(NO_LIMIT);
-            let mut note =
-                |what: String| assumed.push(format!("robot `{name}`: joint `{}` {what}", cj.name));
-            let vmax = if limit.velocity > 0.0 {
-                limit.velocity
-            } else {
-                note(format!(
-                    "gives no velocity limit; assuming {}",
-                    default_vmax()
-                ));
-                default_vmax()
-            };
-            let effort = if limit.effort > 0.0 {
-                limit.effort
-            } else {
-                note(format!(
-                    "gives no effort limit; assuming {}",
-                    default_effort()
-                ));
-                default_effort()
-            };
-            let home = if (lo..=hi).contains(&0.0) {
-                0.0
-            } else {
-                0.5 * (lo + hi)
-            };
-            let inertial = urdf
-                .links
-                .iter()
-                .find(|(l, _)| *l == cj.child)
-                .and_then(|(_, i)| i.clone());
-            // A zero mass or a zero tensor (placeholder links) cannot be simulated either.
-            let inertial = inertial.filter(|i| {
-                let t = i.inertia;
-                i.mass > 0.0 && t[0][0] + t[1][1] + t[2][2] > 0.0
-            });
-            let (mass, com, inertia) = match inertial {
-                Some(i) => {
-                    let t = i.inertia;
-                    (
-                        i.mass,
-                        i.com,
-                        Some([t[0][0], t[0][1], t[0][2], t[1][1], t[1][2], t[2][2]]),
-                    )
-                }
-                None => {
-                    note(format!(
-                        "moves link `{}`, which has no <inertial> with a positive mass and \
-                         tensor (playback needs one)",
-                        cj.child
-                    ));
-                    (default_mass(), [0.0; 3], None)
-                }
-            };
-            joints.push(Joint {
-                name: cj.name.clone(),
-                origin: Some(Origin::of(&cj.origin)),
-                axis: Some(cj.axis),
-                prismatic: cj.kind == urdf::JointType::Prismatic,
-                lo,
-                hi,
-                vmax,
-                effort,
-                home,
-                mass,
-                com,
-                inertia,
-                ..Joint::default()
-            });
-        }
-        let mut robot = Robot {
-            name: name.to_string(),
-            velocity_limit: None,
-            acceleration_limit: None,
-            joints,
-            tip: Some(Origin::of(&chain.tip_transform)),
-            assumed,
-        };
-        if let Some(extra) = &opts.extra {
-            robot.apply_extra(extra)?;
-        }
-        robot.validate()?;
-        Ok(robot)
-    }
-
-    /// The `--robot-extra` overlay: `[joint.<URDF name>]` tables with any of name, amax,
-    /// radius, home, jl_lo, jl_hi, vmax, effort; unknown joints or keys are errors.
-    fn apply_extra(&mut self, path: &Path) -> Result<()> {
-        #[derive(Deserialize)]
-        #[serde(deny_unknown_fields)]
-        struct Extra {
-            #[serde(default)]
-            joint: std::collections::BTreeMap<String, JointExtra>,
-        }
-        #[derive(Deserialize)]
-        #[serde(deny_unknown_fields)]
-        struct JointExtra {
-            name: Option<String>,
-            amax: Option<f64>,
-            radius: Option<f64>,
-            home: Option<f64>,
-            jl_lo: Option<f64>,
-            jl_hi: Option<f64>,
-            vmax: Option<f64>,
-            effort: Option<f64>,
-        }
-        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
-        let extra: Extra = toml::from_str(&text).map_err(|e| Error::Parse {
-            path: path.to_path_buf(),
-            what: e.to_string(),
-        })?;
-        for (key, x) in extra.joint {
-            let Some(j) = self.joints.iter_mut().find(|j| j.name == key) else {
-                return Err(Error::Parse {
-                    path: path.to_path_buf(),
-                    what: format!(
-                        "[joint.{key}]: the chain has no joint `{key}` (its joints: {})",
-                        self.joint_names().join(", ")
-                    ),
-                });
-            };
-            // What the table gives replaces the URDF's (or the default) value.
-            fn set<T>(field: &mut T, given: Option<T>) {
-                if let Some(v) = given {
-                    *field = v;
-                }
-            }
-            set(&mut j.amax, x.amax.map(Some));
-            set(&mut j.radius, x.radius);
-            set(&mut j.home, x.home);
-            set(&mut j.jl_lo, x.jl_lo.map(Some));
-            set(&mut j.jl_hi, x.jl_hi.map(Some));
-            set(&mut j.vmax, x.vmax);
-            set(&mut j.effort, x.effort);
-            set(&mut j.name, x.name);
-        }
-        Ok(())
     }
 
     /// Fills the per-joint fields an older robot file lacks and records in `assumed` what was
@@ -891,7 +610,7 @@ impl Robot {
             && self
                 .joints
                 .iter()
-                .zip(UR5_NAMES)
+                .zip(dh::UR5_NAMES)
                 .all(|(j, n)| j.name == n || j.name.ends_with(&format!("_{n}")))
     }
 

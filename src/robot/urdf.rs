@@ -1,6 +1,9 @@
 //! URDF robots (§12): reading a URDF file into its links and joints, and extracting the serial
 //! chain from a base link to a tip link with the fixed joints folded into the next movable
-//! joint's transform, plus the chain's forward kinematics exactly as §12 defines it.
+//! joint's transform, plus the chain's forward kinematics exactly as §12 defines it, and the
+//! chain turned into the robot description's general joints (`Robot::from_urdf`: limits,
+//! inertia, the makers' published acceleration limits of bundled files, the `--robot-extra`
+//! overlay).
 //!
 //! Only direct children of `<robot>` are read (`<link>`, `<joint>`; `<gazebo>`,
 //! `<transmission>`, `<ros2_control>`, `<material>` and anything else are skipped), and of a
@@ -15,6 +18,11 @@
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 
+use serde::Deserialize;
+
+use super::{
+    default_effort, default_mass, default_vmax, Joint, Origin, Robot, RobotOptions, NO_LIMIT,
+};
 use crate::error::{Error, Result};
 
 pub use super::transform::{compose, origin, Transform, IDENTITY};
@@ -704,4 +712,210 @@ fn inertial(node: &roxmltree::Node, link: &str) -> std::result::Result<Inertial,
         com: [frame[0][3], frame[1][3], frame[2][3]],
         inertia,
     })
+}
+
+// ---- The chain as the kinematic model's general joints (§12) ----
+
+/// The bundled URDF files: preset name, file (for messages), text.
+pub(super) const URDF_PRESETS: &[(&str, &str, &str)] = &[
+    (
+        "ur5-urdf",
+        "data/robots/ur5/ur5.urdf",
+        include_str!("../../data/robots/ur5/ur5.urdf"),
+    ),
+    (
+        "ur3",
+        "data/robots/ur3/ur3.urdf",
+        include_str!("../../data/robots/ur3/ur3.urdf"),
+    ),
+    (
+        "ur10",
+        "data/robots/ur10/ur10.urdf",
+        include_str!("../../data/robots/ur10/ur10.urdf"),
+    ),
+    (
+        "panda",
+        "data/robots/panda/panda.urdf",
+        include_str!("../../data/robots/panda/panda.urdf"),
+    ),
+    (
+        "iiwa14",
+        "data/robots/iiwa14/iiwa14_no_collision.urdf",
+        include_str!("../../data/robots/iiwa14/iiwa14_no_collision.urdf"),
+    ),
+    (
+        "kr6",
+        "data/robots/kr6/kr6r900sixx.urdf",
+        include_str!("../../data/robots/kr6/kr6r900sixx.urdf"),
+    ),
+];
+
+/// Acceleration limits the makers publish for bundled URDF robots (URDF has no acceleration
+/// limit), rad/s², base to tip; applied where the `--robot-extra` overlay sets none. Franka
+/// Emika Panda: the joint-space limits ddq_max of Franka's "Robot and interface
+/// specifications" (Franka Control Interface documentation). Universal Robots, KUKA (iiwa14,
+/// KR 6) publish none per joint, so those robots keep acceleration unchecked.
+pub(super) const PUBLISHED_AMAX: &[(&str, &[f64])] =
+    &[("panda", &[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])];
+
+impl Robot {
+    /// The chain of a parsed URDF (`file` for messages) as a robot in the general form (§12):
+    /// joint frames with the fixed joints folded in, axes, prismatic joints, limits (continuous
+    /// and pseudo-infinite ones at ±[`NO_LIMIT`]), masses and inertia tensors of the links the
+    /// joints move (`<inertial>`, rotated into the link frame; links hanging off by fixed
+    /// joints are not added), names from the URDF, then the overlay. What the file does not
+    /// give is assumed and noted in `assumed`: vmax π rad/s (or m/s), effort 150, no amax,
+    /// radius 0.04 m, home 0 (the middle of the limits when 0 is outside them).
+    pub fn from_urdf(urdf: &Urdf, name: &str, file: &Path, opts: &RobotOptions) -> Result<Robot> {
+        let chain = urdf
+            .chain(opts.base.as_deref(), opts.tip.as_deref())
+            .map_err(|what| Error::Parse {
+                path: file.to_path_buf(),
+                what,
+            })?;
+        let mut assumed = Vec::new();
+        let mut joints = Vec::with_capacity(chain.dof());
+        for cj in &chain.joints {
+            let limit = cj
+                .limit
+                .expect("the chain gives every movable joint its limits");
+            let lo = limit.lower.max(-NO_LIMIT);
+            let hi = limit.upper.min(NO_LIMIT);
+            let mut note =
+                |what: String| assumed.push(format!("robot `{name}`: joint `{}` {what}", cj.name));
+            let vmax = if limit.velocity > 0.0 {
+                limit.velocity
+            } else {
+                note(format!(
+                    "gives no velocity limit; assuming {}",
+                    default_vmax()
+                ));
+                default_vmax()
+            };
+            let effort = if limit.effort > 0.0 {
+                limit.effort
+            } else {
+                note(format!(
+                    "gives no effort limit; assuming {}",
+                    default_effort()
+                ));
+                default_effort()
+            };
+            let home = if (lo..=hi).contains(&0.0) {
+                0.0
+            } else {
+                0.5 * (lo + hi)
+            };
+            let inertial = urdf
+                .links
+                .iter()
+                .find(|(l, _)| *l == cj.child)
+                .and_then(|(_, i)| i.clone());
+            // A zero mass or a zero tensor (placeholder links) cannot be simulated either.
+            let inertial = inertial.filter(|i| {
+                let t = i.inertia;
+                i.mass > 0.0 && t[0][0] + t[1][1] + t[2][2] > 0.0
+            });
+            let (mass, com, inertia) = match inertial {
+                Some(i) => {
+                    let t = i.inertia;
+                    (
+                        i.mass,
+                        i.com,
+                        Some([t[0][0], t[0][1], t[0][2], t[1][1], t[1][2], t[2][2]]),
+                    )
+                }
+                None => {
+                    note(format!(
+                        "moves link `{}`, which has no <inertial> with a positive mass and \
+                         tensor (playback needs one)",
+                        cj.child
+                    ));
+                    (default_mass(), [0.0; 3], None)
+                }
+            };
+            joints.push(Joint {
+                name: cj.name.clone(),
+                origin: Some(Origin::of(&cj.origin)),
+                axis: Some(cj.axis),
+                prismatic: cj.kind == JointType::Prismatic,
+                lo,
+                hi,
+                vmax,
+                effort,
+                home,
+                mass,
+                com,
+                inertia,
+                ..Joint::default()
+            });
+        }
+        let mut robot = Robot {
+            name: name.to_string(),
+            velocity_limit: None,
+            acceleration_limit: None,
+            joints,
+            tip: Some(Origin::of(&chain.tip_transform)),
+            assumed,
+        };
+        if let Some(extra) = &opts.extra {
+            robot.apply_extra(extra)?;
+        }
+        robot.validate()?;
+        Ok(robot)
+    }
+
+    /// The `--robot-extra` overlay: `[joint.<URDF name>]` tables with any of name, amax,
+    /// radius, home, jl_lo, jl_hi, vmax, effort; unknown joints or keys are errors.
+    fn apply_extra(&mut self, path: &Path) -> Result<()> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Extra {
+            #[serde(default)]
+            joint: std::collections::BTreeMap<String, JointExtra>,
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct JointExtra {
+            name: Option<String>,
+            amax: Option<f64>,
+            radius: Option<f64>,
+            home: Option<f64>,
+            jl_lo: Option<f64>,
+            jl_hi: Option<f64>,
+            vmax: Option<f64>,
+            effort: Option<f64>,
+        }
+        let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
+        let extra: Extra = toml::from_str(&text).map_err(|e| Error::Parse {
+            path: path.to_path_buf(),
+            what: e.to_string(),
+        })?;
+        for (key, x) in extra.joint {
+            let Some(j) = self.joints.iter_mut().find(|j| j.name == key) else {
+                return Err(Error::Parse {
+                    path: path.to_path_buf(),
+                    what: format!(
+                        "[joint.{key}]: the chain has no joint `{key}` (its joints: {})",
+                        self.joint_names().join(", ")
+                    ),
+                });
+            };
+            // What the table gives replaces the URDF's (or the default) value.
+            fn set<T>(field: &mut T, given: Option<T>) {
+                if let Some(v) = given {
+                    *field = v;
+                }
+            }
+            set(&mut j.amax, x.amax.map(Some));
+            set(&mut j.radius, x.radius);
+            set(&mut j.home, x.home);
+            set(&mut j.jl_lo, x.jl_lo.map(Some));
+            set(&mut j.jl_hi, x.jl_hi.map(Some));
+            set(&mut j.vmax, x.vmax);
+            set(&mut j.effort, x.effort);
+            set(&mut j.name, x.name);
+        }
+        Ok(())
+    }
 }
