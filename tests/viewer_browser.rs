@@ -397,3 +397,67 @@ fn inconsistent_viewer_data_is_an_error() {
     assert!(write_viewer(&page, &bad).is_err());
     assert!(!page.exists());
 }
+
+/// §14's viewer: the header carries the verdict (red when NO), the clock the performer's time,
+/// and a link that violates a limit in a frame is drawn red (rgb(220, 30, 30)).
+#[test]
+fn viewer_shows_the_verdict_and_tints_violating_links_red() {
+    let (_keep, dir) = out_dir();
+    let page = dir.join("viewer_verdict.html");
+    let mut data = synthetic(200);
+    let dof = data.robot_joints;
+    data.header = Some("executable on ur5: NO — floor 200/200 samples · retime follow".into());
+    data.floor = Some(0.0);
+    data.link_violations = Some(vec![1; 200 * dof]);
+    data.performer_s = Some((0..200).map(|k| k as f64 / 120.0 * 0.9).collect());
+    write_viewer(&page, &data).unwrap();
+    let out = run_chromium(
+        &page,
+        "#frame=100",
+        &["--virtual-time-budget=1000".into(), "--dump-dom".into()],
+    );
+    assert!(
+        out.stdout
+            .contains("executable on ur5: NO — floor 200/200 samples")
+            && out.stdout.contains("class=\"no\""),
+        "header missing"
+    );
+    assert!(
+        out.stdout.contains("performer "),
+        "the clock shows the performer's time"
+    );
+    let png_path = dir.join("viewer_red.png");
+    run_chromium(
+        &page,
+        "#frame=100",
+        &[
+            "--window-size=800,600".into(),
+            "--virtual-time-budget=2000".into(),
+            format!("--screenshot={}", png_path.display()),
+        ],
+    );
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(&png_path).expect("chromium wrote the screenshot"),
+    ));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = if info.color_type == png::ColorType::Rgba {
+        4
+    } else {
+        3
+    };
+    // Below the header (its NO is red text too): the scene only.
+    let width = info.width as usize;
+    let red = buf[..info.buffer_size()]
+        .chunks(channels)
+        .enumerate()
+        .filter(|(i, p)| {
+            i / width > 120
+                && p[0].abs_diff(220) <= 24
+                && p[1].abs_diff(30) <= 24
+                && p[2].abs_diff(30) <= 24
+        })
+        .count();
+    assert!(red > 300, "violating links drawn red: {red} pixels");
+}
