@@ -244,6 +244,36 @@ fn every_figure_is_valid_svg_with_its_series() {
     );
     assert!(svg.lines >= 2, "kinetic_energy.svg: {} lines", svg.lines);
 
+    // §14's time warp: s(τ) of a law that slows in the middle, against the identity.
+    let tau: Vec<f64> = (0..=400).map(|k| k as f64 * 0.1).collect();
+    let s_of: Vec<f64> = tau
+        .iter()
+        .map(|&t| {
+            if t < 10.0 {
+                t
+            } else if t < 30.0 {
+                10.0 + 0.5 * (t - 10.0)
+            } else {
+                t - 10.0
+            }
+        })
+        .collect();
+    let p = dir.join("time_warp.svg");
+    plots::time_warp_svg(&p, "Time warp (follow)", &tau, &s_of).unwrap();
+    let svg = parse(&p);
+    assert_has_text(
+        &svg,
+        &[
+            "Time warp (follow)",
+            "robot time τ (s)",
+            "performer time s (s)",
+            "s = τ (the performer's tempo)",
+        ],
+        "time_warp.svg",
+    );
+    assert!(svg.lines >= 2, "time_warp.svg: {} lines", svg.lines);
+    assert!(plots::time_warp_svg(&p, "t", &[], &[]).is_err());
+
     let terms: Vec<Terms> = (0..frames)
         .map(|t| {
             let s = t as f64 / FPS;
