@@ -107,6 +107,49 @@ fn typed_files_round_trip() {
     });
     one.write(d).unwrap();
     assert_eq!(Summary::read(d).unwrap(), one);
+    // A retarget summary reads back as itself, not as the one-to-one kind its fields include.
+    let ur5 = Robot::preset("ur5").unwrap();
+    let home = [0.0, -1.5707963, 0.0, -1.5707963, 0.0, 0.0];
+    let angles: Vec<f64> = (0..60)
+        .flat_map(|t| {
+            let mut q = home;
+            q[0] = 0.01 * t as f64;
+            q
+        })
+        .collect();
+    let retimed = mocap_retarget::export::retime(
+        &ur5,
+        &angles,
+        60.0,
+        &mocap_retarget::export::RetimeOptions {
+            mode: mocap_retarget::export::Retime::Follow,
+            rate_hz: 125.0,
+            margin: 1.0,
+            floor: Some(0.0),
+            ending: mocap_retarget::export::Ending::Exact,
+        },
+    )
+    .unwrap();
+    let retarget = Summary::Retarget(mocap_retarget::results::RetargetSummary {
+        kind: "retarget".into(),
+        motion: "other.c3d".into(),
+        weights_from: "walk/best.json".into(),
+        marker_set: "full20".into(),
+        robot: "ur5".into(),
+        fitness_kind: "ejdm".into(),
+        fitness: 139.0,
+        mean_d: 120.0,
+        mean_v: 19.0,
+        mean_e: 0.0,
+        metrics: metrics(),
+        feasibility: mocap_retarget::feasibility::summarize(&[[0.0; 5]; 2], &Default::default()),
+        frames_verdict: "executable on ur5: yes".into(),
+        retime: retimed.report,
+        verdict: "executable on ur5: yes".into(),
+        frames: 60,
+    });
+    retarget.write(d).unwrap();
+    assert_eq!(Summary::read(d).unwrap(), retarget);
 
     let row = |run, gen, min: f64| GenRecord {
         run,

@@ -100,25 +100,25 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
         .with_context(|| format!("copying {}", best_path.display()))?;
     TrajectoryFile::at_rate(fps, problem.robot.joint_names(), angles)
         .write(&work.join(TrajectoryFile::FILE))?;
-    let doc = json!({
-        "kind": "retarget",
-        "motion": config.motion,
-        "weights_from": best_path.display().to_string(),
-        "marker_set": config.marker_set.name,
-        "robot": problem.robot.name,
-        "fitness_kind": problem.params.kind.name(),
-        "fitness": ev.fitness,
-        "mean_D": ev.mean_d,
-        "mean_V": ev.mean_v,
-        "mean_E": ev.mean_e,
-        "metrics": ev.metrics,
-        "feasibility": ev.feasibility,
-        "frames_verdict": frames_verdict,
-        "retime": retimed.report,
-        "verdict": verdict,
-        "frames": problem.frames(),
-    });
-    write_json(&work.join("summary.json"), &doc)?;
+    let doc = results::RetargetSummary {
+        kind: "retarget".into(),
+        motion: config.motion.clone(),
+        weights_from: best_path.display().to_string(),
+        marker_set: config.marker_set.name.clone(),
+        robot: problem.robot.name.clone(),
+        fitness_kind: problem.params.kind.name().into(),
+        fitness: ev.fitness,
+        mean_d: ev.mean_d,
+        mean_v: ev.mean_v,
+        mean_e: ev.mean_e,
+        metrics: ev.metrics.clone(),
+        feasibility: ev.feasibility.clone(),
+        frames_verdict: frames_verdict.clone(),
+        retime: retimed.report.clone(),
+        verdict: verdict.clone(),
+        frames: problem.frames(),
+    };
+    results::Summary::Retarget(doc.clone()).write(&work)?;
     if !a.no_report {
         report(&work)?;
     }

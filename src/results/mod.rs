@@ -366,12 +366,45 @@ pub struct OneToOneSummary {
     pub metrics: Metrics,
 }
 
-/// `summary.json`, either kind.
+/// `summary.json` of `retarget`: a W found earlier applied to another take (§11), with the
+/// frames' §10 report and the retimed samples' §14 report and verdict.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RetargetSummary {
+    /// Always `retarget`.
+    pub kind: String,
+    pub motion: String,
+    /// The best.json whose W was applied.
+    pub weights_from: String,
+    pub marker_set: String,
+    pub robot: String,
+    pub fitness_kind: String,
+    pub fitness: f64,
+    #[serde(rename = "mean_D")]
+    pub mean_d: f64,
+    #[serde(rename = "mean_V")]
+    pub mean_v: f64,
+    #[serde(rename = "mean_E")]
+    pub mean_e: f64,
+    pub metrics: Metrics,
+    /// §10 of the frames at the recorded k.
+    pub feasibility: crate::feasibility::Feasibility,
+    /// The frames' verdict, before retiming.
+    pub frames_verdict: String,
+    /// §14 of the retimed samples at the motion's rate.
+    pub retime: crate::export::RetimeReport,
+    /// The verdict on those samples.
+    pub verdict: String,
+    pub frames: usize,
+}
+
+/// `summary.json`, any kind (the most specific first: the variants are told apart by their
+/// fields).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 // One value per results folder, read or written once: the variants' sizes do not matter.
 #[allow(clippy::large_enum_variant)]
 pub enum Summary {
+    Retarget(RetargetSummary),
     OneToOne(OneToOneSummary),
     Optimize(OptimizeSummary),
 }
