@@ -109,7 +109,8 @@ fn typed_files_round_trip() {
     assert_eq!(Summary::read(d).unwrap(), one);
     // A retarget summary reads back as itself, not as the one-to-one kind its fields include.
     let ur5 = Robot::preset("ur5").unwrap();
-    let home = [0.0, -1.5707963, 0.0, -1.5707963, 0.0, 0.0];
+    let h = std::f64::consts::FRAC_PI_2;
+    let home = [0.0, -h, 0.0, -h, 0.0, 0.0];
     let angles: Vec<f64> = (0..60)
         .flat_map(|t| {
             let mut q = home;
