@@ -213,6 +213,13 @@ impl Feasibility {
         .filter(|(_, n)| *n > 0)
         .collect()
     }
+
+    /// The failing checks no retiming can change (position limits, floor, self-collision).
+    pub fn geometric_failing(&self) -> Vec<(&'static str, usize)> {
+        let mut f = self.failing();
+        f.retain(|(what, _)| !matches!(*what, "velocity" | "acceleration"));
+        f
+    }
 }
 
 /// The failing checks of a solution with fitness `fitness`: `f.failing()`, preceded by
@@ -468,6 +475,45 @@ pub fn frame_violations(
         .collect()
 }
 
+/// Visits the violation terms of one pose that no timing can change, in the order G sums them:
+/// `f(kind, link, other link, value)` with kind 0 (position limit of joint `link`), 1 (floor,
+/// a segment of `link`) or 2 (self-collision of a segment pair of `link` and `other`), value ≥ 0.
+#[allow(clippy::too_many_arguments)]
+fn visit_geometry(
+    robot: &Robot,
+    kin: &Kinematics,
+    capsules: &Capsules,
+    th: &[f64],
+    floor: Option<f64>,
+    segs: &mut Vec<Segment>,
+    mut f: impl FnMut(usize, usize, Option<usize>, f64),
+) {
+    for (i, j) in robot.joints.iter().enumerate() {
+        let a = th[i];
+        f(0, i, None, (a - j.hi).max(0.0) + (j.lo - a).max(0.0));
+    }
+    segments(kin, th, segs);
+    if let Some(z) = floor {
+        for s in segs.iter().filter(|s| s.link >= 1) {
+            let r = capsules.radius[s.link];
+            f(1, s.link, None, (z + r - s.a[2].min(s.b[2])).max(0.0));
+        }
+    }
+    for &(j, k) in &capsules.pairs {
+        let reach = capsules.radius[j] + capsules.radius[k];
+        for sj in segs.iter().filter(|s| s.link == j) {
+            for sk in segs.iter().filter(|s| s.link == k) {
+                f(
+                    2,
+                    j,
+                    Some(k),
+                    (reach - segment_distance(sj.a, sj.b, sk.a, sk.b)).max(0.0),
+                );
+            }
+        }
+    }
+}
+
 /// The violations of one pose that no timing can change — position limits, floor and
 /// self-collision — per frame (or per controller sample, §14), `[t][pos, floor, coll]`.
 pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<[f64; 3]> {
@@ -477,33 +523,22 @@ pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) ->
     let kin = robot.kinematics();
     let mut segs = Vec::new();
     let mut out = Vec::with_capacity(frames);
-    for t in 0..frames {
-        let th = &angles[t * dof..(t + 1) * dof];
+    for th in angles.chunks_exact(dof.max(1)) {
         if th.iter().any(|a| !a.is_finite()) {
             // Fail closed: a pose that is not a number violates everything.
             out.push([f64::INFINITY; 3]);
             continue;
         }
         let mut g = [0.0; 3];
-        for (i, j) in robot.joints.iter().enumerate() {
-            let a = th[i];
-            g[0] += (a - j.hi).max(0.0) + (j.lo - a).max(0.0);
-        }
-        segments(&kin, th, &mut segs);
-        if let Some(z) = floor {
-            for s in segs.iter().filter(|s| s.link >= 1) {
-                let r = capsules.radius[s.link];
-                g[1] += (z + r - s.a[2].min(s.b[2])).max(0.0);
-            }
-        }
-        for &(j, k) in &capsules.pairs {
-            let reach = capsules.radius[j] + capsules.radius[k];
-            for sj in segs.iter().filter(|s| s.link == j) {
-                for sk in segs.iter().filter(|s| s.link == k) {
-                    g[2] += (reach - segment_distance(sj.a, sj.b, sk.a, sk.b)).max(0.0);
-                }
-            }
-        }
+        visit_geometry(
+            robot,
+            &kin,
+            &capsules,
+            th,
+            floor,
+            &mut segs,
+            |kind, _, _, v| g[kind] += v,
+        );
         out.push(g);
     }
     out
@@ -512,39 +547,31 @@ pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) ->
 /// Which links violate a limit in each frame (`[t * M + i]` is 1 when link i is beyond its
 /// joint's position limit, below the floor, or intersecting another link), for the viewer.
 pub fn link_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<u8> {
-    let dof = robot.dof();
-    let frames = angles.len() / dof.max(1);
+    let dof = robot.dof().max(1);
     let capsules = Capsules::new(robot);
     let kin = robot.kinematics();
     let mut segs = Vec::new();
-    let mut out = vec![0u8; frames * dof];
-    for t in 0..frames {
-        let th = &angles[t * dof..(t + 1) * dof];
-        let flags = &mut out[t * dof..(t + 1) * dof];
-        for (i, j) in robot.joints.iter().enumerate() {
-            if th[i] > j.hi || th[i] < j.lo {
-                flags[i] = 1;
-            }
+    let mut out = vec![0u8; angles.len() / dof * dof];
+    for (th, flags) in angles.chunks_exact(dof).zip(out.chunks_exact_mut(dof)) {
+        if th.iter().any(|a| !a.is_finite()) {
+            continue;
         }
-        segments(&kin, th, &mut segs);
-        if let Some(z) = floor {
-            for s in segs.iter().filter(|s| s.link >= 1) {
-                if z + capsules.radius[s.link] - s.a[2].min(s.b[2]) > 0.0 {
-                    flags[s.link] = 1;
-                }
-            }
-        }
-        for &(j, k) in &capsules.pairs {
-            let reach = capsules.radius[j] + capsules.radius[k];
-            for sj in segs.iter().filter(|s| s.link == j) {
-                for sk in segs.iter().filter(|s| s.link == k) {
-                    if reach - segment_distance(sj.a, sj.b, sk.a, sk.b) > 0.0 {
-                        flags[j] = 1;
+        visit_geometry(
+            robot,
+            &kin,
+            &capsules,
+            th,
+            floor,
+            &mut segs,
+            |_, link, other, v| {
+                if v > 0.0 {
+                    flags[link] = 1;
+                    if let Some(k) = other {
                         flags[k] = 1;
                     }
                 }
-            }
-        }
+            },
+        );
     }
     out
 }

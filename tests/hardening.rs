@@ -5,36 +5,11 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
-use common::fixture;
+use common::{bin, fails, fixture, run, s};
 use mocap_retarget::feasibility::{feasibility, FeasibilityParams};
 use mocap_retarget::robot::{Origin, Robot};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn run(args: &[&str]) -> (bool, String, String) {
-    let out = bin().args(args).output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn fails(args: &[&str]) -> String {
-    let (good, _, err) = run(args);
-    assert!(!good, "{args:?} succeeded");
-    assert!(!err.contains("panicked"), "{args:?} panicked:\n{err}");
-    err
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// A one-joint URDF with `joint` as the movable joint's XML.
 fn urdf(joint: &str) -> String {

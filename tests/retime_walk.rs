@@ -6,30 +6,22 @@
 //! is executable in playback, lasts at most 1.15× the performer and keeps motion_path_ratio
 //! ≥ 0.45.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
+use std::path::{Path, PathBuf};
+
+use common::{run, s};
 use mocap_retarget::robot::Robot;
 
 fn walk() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data/HDM_mm_01-02_03_120.c3d")
 }
 
-fn run(args: &[&str]) -> (String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-        .args(args)
-        .output()
-        .unwrap();
-    let (o, e) = (
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    );
-    assert!(out.status.success(), "{args:?}:\n{e}");
+/// Runs the binary, which must succeed: (stdout, stderr).
+fn ok(args: &[&str]) -> (String, String) {
+    let (good, o, e) = run(args);
+    assert!(good, "{args:?}:\n{e}");
     (o, e)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// The demo's executable optimisation, with `extra` options, into `out`.
@@ -61,14 +53,14 @@ fn optimize(out: &Path, extra: &[&str]) {
         s(out),
     ];
     args.extend_from_slice(extra);
-    run(&args);
+    ok(&args);
 }
 
 /// Exports `dir` as json and returns (duration, performer duration, max |v|/vmax, max |a|/amax)
 /// from finite differences of the file's own samples.
 fn exported(dir: &Path, retime: &str, rate: &str) -> (f64, f64, f64, f64) {
     let file = dir.join(format!("{}-{rate}.json", retime.replace(':', "_")));
-    run(&[
+    ok(&[
         "export-trajectory",
         s(dir),
         "--format",
@@ -151,7 +143,7 @@ fn the_geometry_only_route_is_executable_after_follow_and_keeps_half_the_motion(
     let text = summary.to_string();
     let ratio = find_number(&summary, "motion_path_ratio").unwrap_or_else(|| panic!("{text}"));
     assert!(ratio >= 0.45, "motion_path_ratio {ratio}");
-    let (out, _) = run(&["playback", s(&geo)]);
+    let (out, _) = ok(&["playback", s(&geo)]);
     assert!(out.trim_end().ends_with("executable on ur5: yes"), "{out}");
     let (follow, performer, v, a) = exported(&geo, "follow", "500");
     assert!(v <= 1.0 + 1e-6 && a <= 1.0 + 1e-6, "{v} {a}");

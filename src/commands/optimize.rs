@@ -218,9 +218,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     }
     let published = dir.publish()?;
     if !o.silent {
-        let frames_failing = print_summary(&published, &s, &outcome);
-        let frames_verdict =
-            feasibility::verdict(&s.problem.robot.name, &frames_failing, s.problem.frames());
+        let frames = print_summary(&published, &s, &outcome);
         if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
         }
@@ -228,17 +226,9 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         // runs, and the simulation), unless the frames fail a check no retiming can change
         // (position limits, floor, self-collision) where the samples pass.
         if let Some(v) = played {
-            let last = if v.contains(": yes") && !frames_verdict.contains(": yes") {
-                let geometric: Vec<(&str, usize)> = frames_failing
-                    .iter()
-                    .copied()
-                    .filter(|(w, _)| matches!(*w, "position limits" | "floor" | "self-collision"))
-                    .collect();
-                if geometric.is_empty() {
-                    v
-                } else {
-                    feasibility::verdict(&s.problem.robot.name, &geometric, s.problem.frames())
-                }
+            let geometric = frames.map(|f| f.geometric_failing()).unwrap_or_default();
+            let last = if v.contains(": yes") && !geometric.is_empty() {
+                feasibility::verdict(&s.problem.robot.name, &geometric, s.problem.frames())
             } else {
                 v
             };
@@ -248,12 +238,8 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     Ok(())
 }
 
-/// Prints the runs' table, the best's §10 line and verdict; returns the failing checks.
-pub(crate) fn print_summary(
-    out: &Path,
-    s: &Setup,
-    outcome: &run::Outcome,
-) -> Vec<(&'static str, usize)> {
+/// Prints the runs' table, the best's §10 line and verdict; returns the best's §10 report.
+pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> Option<Feasibility> {
     let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
     println!(
         "{} on {} with {} ({}), {} runs in {:.1} s",
@@ -283,21 +269,24 @@ pub(crate) fn print_summary(
         "best fitness {:.5} (run {})",
         summary.best, summary.best_run
     );
-    let mut failing = vec![];
-    if let Some(best) = results.iter().find(|r| r.run == summary.best_run) {
-        let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
-        println!("{}", motion_line(&m));
-        let f = s.problem.feasibility_of(&best.best);
-        println!("{}", feasibility_line(&f, &s.problem.robot));
-        failing = f.failing();
-        let verdict = feasibility::verdict(&s.problem.robot.name, &failing, s.problem.frames());
-        println!(
-            "{verdict} (the frames at k = {}, before retiming)",
-            f.time_scale
-        );
-    }
+    let best = results
+        .iter()
+        .find(|r| r.run == summary.best_run)
+        .map(|best| {
+            let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
+            println!("{}", motion_line(&m));
+            let f = s.problem.feasibility_of(&best.best);
+            println!("{}", feasibility_line(&f, &s.problem.robot));
+            let verdict =
+                feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames());
+            println!(
+                "{verdict} (the frames at k = {}, before retiming)",
+                f.time_scale
+            );
+            f
+        });
     println!("results in {}", out.display());
-    failing
+    best
 }
 
 pub(crate) fn evaluate(
@@ -593,11 +582,7 @@ fn demo_export(dir: &Path) -> Result<String> {
     let follow = at(Retime::Follow)?;
     let uniform = at(Retime::UniformAuto)?;
     let path = dir.join("trajectory_follow_500hz.ros2.yaml");
-    let ctx = export::ExportContext {
-        joint_names: robot.joint_names(),
-        prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
-        lead_in_s: export::DEFAULT_LEAD_IN_S,
-    };
+    let ctx = export::ExportContext::for_robot(robot, export::DEFAULT_LEAD_IN_S);
     let verdict = follow.report.verdict(&robot.name, &[]);
     if follow.report.refusals().is_empty() {
         let text = export::Export {

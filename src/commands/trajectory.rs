@@ -294,11 +294,7 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
             traj_path.display()
         );
     }
-    let ctx = export::ExportContext {
-        joint_names: robot.joint_names(),
-        prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
-        lead_in_s: a.lead_in,
-    };
+    let ctx = export::ExportContext::for_robot(&robot, a.lead_in);
     let text = export::Export {
         ctx: &ctx,
         samples: s,

@@ -256,13 +256,15 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
     };
     const TRIES: usize = 8;
     let (law, (samples, checks), time_scale, factor) = match opts.mode {
-        Retime::None => {
-            let law = TimeLaw::uniform(end, 1.0);
-            (law.clone(), check(&law)?, Some(1.0), 1.0)
-        }
-        Retime::Uniform(k) => {
+        Retime::None | Retime::Uniform(_) => {
+            let k = if let Retime::Uniform(k) = opts.mode {
+                k
+            } else {
+                1.0
+            };
             let law = TimeLaw::uniform(end, k);
-            (law.clone(), check(&law)?, Some(k), 1.0)
+            let out = check(&law)?;
+            (law, out, Some(k), 1.0)
         }
         Retime::UniformAuto => {
             // Velocities scale by 1/K and accelerations by 1/K²: K from the spline's bounds.
@@ -355,6 +357,17 @@ pub struct ExportContext {
     /// ROS 2: the time of the first point, s (the controller moves there from wherever the
     /// arm is).
     pub lead_in_s: f64,
+}
+
+impl ExportContext {
+    /// `robot`'s controller names and joint kinds, the first ROS 2 point at `lead_in_s`.
+    pub fn for_robot(robot: &Robot, lead_in_s: f64) -> ExportContext {
+        ExportContext {
+            joint_names: robot.joint_names(),
+            prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
+            lead_in_s,
+        }
+    }
 }
 
 /// A retimed trajectory with what its file needs.

@@ -1,7 +1,36 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The binary under test.
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
+}
+
+/// Runs the binary: (success, stdout, stderr).
+pub fn run(args: &[&str]) -> (bool, String, String) {
+    let out = bin().args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Runs the binary expecting a clean failure (no panic); returns stderr.
+pub fn fails(args: &[&str]) -> String {
+    let (good, _, err) = run(args);
+    assert!(!good, "{args:?} succeeded");
+    assert!(!err.contains("panicked"), "{args:?} panicked:\n{err}");
+    err
+}
+
+/// A path as a command-line argument.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
 
 /// Path of a file in ../shared/data/mocap. Without that folder the test stops with one clear
 /// message instead of a raw NotFound somewhere inside it.
