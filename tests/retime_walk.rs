@@ -161,3 +161,41 @@ fn find_number(doc: &serde_json::Value, key: &str) -> Option<f64> {
         _ => None,
     }
 }
+
+/// A short take whose `follow` law first missed by 1.5 % at 500 Hz (one sample of wrist 2
+/// where ṡ ≤ 1 binds, so tightening the limits by the excess alone did not converge): every
+/// controller rate now passes without --force.
+#[test]
+fn follow_passes_its_checks_at_every_controller_rate_on_another_take() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("arm4");
+    let motion = common::fixture("85_02.c3d");
+    ok(&[
+        "optimize",
+        s(&motion),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--bias",
+        "--feasibility",
+        "strict",
+        "--optimizer",
+        "cmaes",
+        "--sigma0",
+        "0.05",
+        "--evals",
+        "2000",
+        "--runs",
+        "1",
+        "--no-report",
+        "--silent",
+        "--out",
+        s(&out),
+    ]);
+    for rate in ["125", "250", "500", "1000"] {
+        let (_, performer, v, a) = exported(&out, "follow", rate);
+        assert!(v <= 1.0 + 1e-6 && a <= 1.0 + 1e-6, "{rate} Hz: {v} {a}");
+        assert!(performer > 6.0);
+    }
+}

@@ -238,6 +238,8 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         let hint = if r.report.checks.geometric_failure() {
             "position limits, floor and self-collision lie in the path itself: no retiming \
              can fix them"
+        } else if mode == Retime::Follow {
+            "try a smaller --margin, or --retime uniform:auto"
         } else {
             "try --retime follow or uniform:auto, or a smaller --margin"
         };

@@ -303,16 +303,20 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
             };
             let mut law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
             let mut out = check(&law)?;
-            for _ in 0..TRIES {
+            for attempt in 0..TRIES {
                 let (v, a) = excess(&out.1);
                 if out.1.counts.vel + out.1.counts.acc == 0 {
                     break;
                 }
+                // The samples' excess does not shrink in proportion to the limits everywhere
+                // (where ṡ ≤ 1 binds, the law is the performer's own): tighten by the excess,
+                // and by more on each further attempt.
+                let push = (attempt + 1) as f64;
                 if v > 1.0 {
-                    cv /= v * (1.0 + 1e-4);
+                    cv /= v.powf(push) * (1.0 + 1e-4);
                 }
                 if a > 1.0 {
-                    ca /= a * (1.0 + 1e-4);
+                    ca /= a.powf(push) * (1.0 + 1e-4);
                 }
                 law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
                 out = check(&law)?;
