@@ -454,11 +454,43 @@ pub fn frame_violations(
     fps: f64,
     params: &FeasibilityParams,
 ) -> Vec<[f64; 5]> {
+    let geometry = geometry_violations(robot, angles, params.floor);
+    with_rates(robot, angles, fps, params, geometry)
+}
+
+/// [`frame_violations`] with the per-pose part computed in chunks of
+/// [`crate::gradient::FRAME_CHUNK`] frames on up to `threads` threads (the same values).
+pub fn frame_violations_threads(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    params: &FeasibilityParams,
+    threads: usize,
+) -> Vec<[f64; 5]> {
+    let chunks: Vec<&[f64]> = angles
+        .chunks(crate::gradient::FRAME_CHUNK * robot.dof().max(1))
+        .collect();
+    let geometry = crate::gradient::parallel_map(&chunks, threads, |a| {
+        geometry_violations(robot, a, params.floor)
+    })
+    .into_iter()
+    .flatten()
+    .collect();
+    with_rates(robot, angles, fps, params, geometry)
+}
+
+/// The per-frame violations from the per-pose ones, adding the velocity and acceleration terms.
+fn with_rates(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    params: &FeasibilityParams,
+    geometry: Vec<[f64; 3]>,
+) -> Vec<[f64; 5]> {
     let dof = robot.dof();
     let delta = params.time_scale / fps;
     let vel = gradient(angles, dof, delta);
     let acc = gradient(&vel, dof, delta);
-    let geometry = geometry_violations(robot, angles, params.floor);
     geometry
         .iter()
         .enumerate()

@@ -101,6 +101,22 @@ choice!(JlMode {
     Clamp => "clamp",
 });
 
+/// How a genome becomes joint angles θ̂(t) (§15).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mapping {
+    /// θ̂(t) = W θ(t) (+ b with `--bias`): M × columns genes, the same for every frame (§6).
+    #[default]
+    Linear,
+    /// θ̂(t) itself, frame-major: T × M genes, one take's best trajectory (§15).
+    Free,
+}
+
+choice!(Mapping {
+    Linear => "linear",
+    Free => "free",
+});
+
 /// Everything that defines the fitness besides the data.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FitnessParams {
@@ -153,6 +169,8 @@ pub struct Problem {
     pub params: FitnessParams,
     /// The §10 settings every report of this problem uses (and constrained ranking ranks by).
     pub feasibility: FeasibilityParams,
+    /// What the genome is: W (linear) or θ̂ of every frame (free, §15).
+    pub mapping: Mapping,
 }
 
 impl Problem {
@@ -199,7 +217,44 @@ impl Problem {
             features,
             params,
             feasibility: FeasibilityParams::default(),
+            mapping: Mapping::Linear,
         })
+    }
+
+    /// The same problem with genomes of `mapping` (§15). The free mapping gives θ̂ directly, so
+    /// what needs W is refused: the weighted V (it is W applied to q̇), EJDM-JL's transform (of
+    /// Wθ) and the bias (the affine form of W).
+    pub fn with_mapping(mut self, mapping: Mapping) -> Result<Problem> {
+        if mapping == Mapping::Free {
+            if self.params.kind.limited() {
+                return Err(Error::param(
+                    "fitness",
+                    self.params.kind.name(),
+                    "has no meaning for --mapping free (its limit transform acts on W θ); use \
+                     ejdm with --feasibility strict or penalty:ρ to keep θ̂ within the position \
+                     limits (§10)",
+                ));
+            }
+            if self.params.kind.weights().uses_velocity()
+                && self.params.velocity == VelocityMode::Weighted
+            {
+                return Err(Error::param(
+                    "velocity",
+                    "weighted",
+                    "needs W (u = W q̇), which --mapping free does not have; use --velocity \
+                     kinematic",
+                ));
+            }
+            if self.features.bias {
+                return Err(Error::param(
+                    "bias",
+                    "on",
+                    "is the affine form of W; --mapping free optimises θ̂ itself (drop --bias)",
+                ));
+            }
+        }
+        self.mapping = mapping;
+        Ok(self)
     }
 
     /// The same problem with §10 settings `f` (validated).
@@ -227,9 +282,17 @@ impl Problem {
     pub fn columns(&self) -> usize {
         self.features.angle_columns()
     }
-    /// Genome length L = M · columns.
+    /// Genome length L: M · columns (linear), T · M (free).
     pub fn genes(&self) -> usize {
-        self.dof() * self.columns()
+        let (rows, cols) = self.genome_shape();
+        rows * cols
+    }
+    /// The genome as a row-major matrix: W's M × columns (linear), or θ̂'s T × M (free).
+    pub fn genome_shape(&self) -> (usize, usize) {
+        match self.mapping {
+            Mapping::Linear => (self.dof(), self.columns()),
+            Mapping::Free => (self.frames(), self.dof()),
+        }
     }
     /// Frames T.
     pub fn frames(&self) -> usize {
@@ -256,8 +319,14 @@ impl Problem {
         out
     }
 
-    /// θ̂(t) = W θ(t), with joint limits applied when the fitness asks for them.
+    /// θ̂(t) = W θ(t), with joint limits applied when the fitness asks for them; the genome's
+    /// row t under the free mapping.
     pub fn joint_angles_at(&self, w: &[f64], t: usize, out: &mut [f64]) {
+        if self.mapping == Mapping::Free {
+            let m = self.dof();
+            out.copy_from_slice(&w[t * m..(t + 1) * m]);
+            return;
+        }
         let cols = self.columns();
         let theta = &self.features.theta[t * cols..(t + 1) * cols];
         for (m, o) in out.iter_mut().enumerate() {
@@ -290,12 +359,26 @@ impl Problem {
 
     /// Per-frame D, V, E given θ̂ for every frame (playback recomputes them from simulated angles).
     pub fn frame_terms_from_angles(&self, w: &[f64], angles: &[f64]) -> Vec<Terms> {
-        let (t_count, m_count, n) = (self.frames(), self.dof(), self.markers());
         let p = self.positions(angles);
+        self.frame_terms_of(w, &p, 0..self.frames())
+    }
+
+    /// Per-frame D, V, E of the frames in `frames`, given the joint positions `p` of every
+    /// frame (`[t * M + m]`).
+    pub(crate) fn frame_terms_of(
+        &self,
+        w: &[f64],
+        p: &[[f64; 3]],
+        frames: std::ops::Range<usize>,
+    ) -> Vec<Terms> {
+        let (t_count, m_count, n) = (self.frames(), self.dof(), self.markers());
         let f = &self.features;
-        let vw = self.velocity_weights(w);
-        let mut out = Vec::with_capacity(t_count);
-        for t in 0..t_count {
+        let vw = match self.params.velocity {
+            VelocityMode::Weighted => self.velocity_weights(w),
+            VelocityMode::Kinematic => Vec::new(),
+        };
+        let mut out = Vec::with_capacity(frames.len());
+        for t in frames {
             let q = &f.q[t * n..(t + 1) * n];
             let qd = &f.qd[t * n..(t + 1) * n];
             let pt = &p[t * m_count..(t + 1) * m_count];
@@ -317,7 +400,7 @@ impl Problem {
                         }
                         u
                     }
-                    VelocityMode::Kinematic => gradient(&p, t, m, m_count, t_count, f.fps),
+                    VelocityMode::Kinematic => gradient(p, t, m, m_count, t_count, f.fps),
                 };
                 for qdj in qd {
                     v += dist(vel, *qdj);

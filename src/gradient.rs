@@ -19,8 +19,10 @@
 //! so the velocity terms pass their adjoint back through its transpose. A zero norm and a
 //! threshold contribute the one-sided value (0 at a zero norm).
 
+use std::ops::Range;
+
 use crate::feasibility::{self, Capsules, Segment};
-use crate::fitness::{limit, limit_slope, Problem, TermWeights, VelocityMode};
+use crate::fitness::{limit, limit_slope, Mapping, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 use crate::robot::Pose;
 
@@ -41,9 +43,14 @@ pub struct Gradient {
     pub dg: Vec<f64>,
 }
 
-/// Adjoints of one scalar (f or G): per frame and per "moved by the first n joints" the summed
-/// forces and moments on points, direct adjoints of θ̂ (after limits), and of W itself.
+/// Adjoints of one scalar (f or G) over a window of frames: per frame and per "moved by the
+/// first n joints" the summed forces and moments on points, direct adjoints of θ̂ (after
+/// limits), and of W itself. The whole take is one window; the free mapping's frame-parallel
+/// gradient gives each chunk of frames its own, wide enough for the terms that reach the
+/// neighbours (kinematic V: t ± 1; velocity and acceleration limits: t ± 2).
 struct Adjoint {
+    first: usize,
+    frames: usize,
     stride: usize,
     force: Vec<[f64; 3]>,
     moment: Vec<[f64; 3]>,
@@ -53,8 +60,16 @@ struct Adjoint {
 
 impl Adjoint {
     fn new(frames: usize, dof: usize, genes: usize) -> Adjoint {
+        Adjoint::window(0..frames, dof, genes)
+    }
+
+    /// Room for the frames of `window`.
+    fn window(window: Range<usize>, dof: usize, genes: usize) -> Adjoint {
         let stride = dof + 1;
+        let frames = window.len();
         Adjoint {
+            first: window.start,
+            frames,
             stride,
             force: vec![[0.0; 3]; frames * stride],
             moment: vec![[0.0; 3]; frames * stride],
@@ -68,10 +83,25 @@ impl Adjoint {
         if moved == 0 {
             return;
         }
-        let k = t * self.stride + moved;
+        let k = (t - self.first) * self.stride + moved;
         add_to(&mut self.force[k], g);
         add_to(&mut self.moment[k], cross(x, g));
     }
+
+    /// The adjoint of θ̂_i at frame `t`.
+    fn angle(&mut self, t: usize, i: usize) -> &mut f64 {
+        let dof = self.stride - 1;
+        &mut self.angle[(t - self.first) * dof + i]
+    }
+}
+
+/// Frames per chunk of the free mapping's frame-parallel evaluation (§15). Fixed, so that f,
+/// G and their gradients are summed in the same order whatever the number of threads.
+pub const FRAME_CHUNK: usize = 256;
+
+/// `range` widened by `by` frames each side, within 0..`frames`.
+fn widen(range: &Range<usize>, by: usize, frames: usize) -> Range<usize> {
+    range.start.saturating_sub(by)..(range.end + by).min(frames)
 }
 
 impl Problem {
@@ -80,9 +110,10 @@ impl Problem {
     pub fn gradient(&self, w: &[f64], with_g: bool) -> Gradient {
         let genes = self.genes();
         let (angles, slope, kin) = self.forward(w);
+        let all = 0..self.frames();
         let mut af = Adjoint::new(self.frames(), self.dof(), genes);
-        let f = self.fitness_adjoint(w, &kin, &mut af);
-        let df = self.backward(af, &kin, &slope);
+        let f = self.fitness_adjoint(w, &kin, &mut af, all);
+        let df = self.back(af, &kin, &slope);
         let (g, dg) = if with_g {
             self.violation_part(&angles, &slope, &kin)
         } else {
@@ -99,12 +130,110 @@ impl Problem {
 
     fn violation_part(&self, angles: &[f64], slope: &[f64], kin: &[Pose]) -> (f64, Vec<f64>) {
         let mut ag = Adjoint::new(self.frames(), self.dof(), self.genes());
-        let g = self.violation_adjoint(angles, &mut ag);
-        (g, self.backward(ag, kin, slope))
+        let (vel, acc) = self.joint_rates(angles);
+        let g = self.violation_adjoint(angles, &vel, &acc, &mut ag, 0..self.frames());
+        (g, self.back(ag, kin, slope))
+    }
+
+    /// The genome's gradient from the adjoints of the whole take.
+    fn back(&self, adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
+        match self.mapping {
+            Mapping::Linear => self.backward(adj, kin, slope),
+            Mapping::Free => self.backward_free(adj, kin),
+        }
+    }
+
+    /// θ̂' and θ̂'' of §10 (numpy.gradient at the time-scaled spacing).
+    fn joint_rates(&self, angles: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let delta = self.feasibility.time_scale / self.features.fps;
+        let vel = feasibility::gradient(angles, self.dof(), delta);
+        let acc = feasibility::gradient(&vel, self.dof(), delta);
+        (vel, acc)
+    }
+
+    /// f, G, ∇f and ∇G of a free-mapping genome (θ̂ frame-major, §15) on up to `threads`
+    /// threads: every chunk of [`FRAME_CHUNK`] frames computes its terms' adjoints in its own
+    /// window and turns them into its share of the gradient; the shares are summed in chunk
+    /// order, so the result does not depend on `threads`. Equals [`Problem::gradient`] within
+    /// rounding.
+    pub fn free_gradient(&self, angles: &[f64], with_g: bool, threads: usize) -> Gradient {
+        assert_eq!(
+            self.mapping,
+            Mapping::Free,
+            "free_gradient needs the free mapping"
+        );
+        let (t_count, m_count) = (self.frames(), self.dof());
+        let kin = self.poses(angles, threads);
+        let (vel, acc) = if with_g {
+            self.joint_rates(angles)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let chunks: Vec<Range<usize>> = (0..t_count)
+            .step_by(FRAME_CHUNK)
+            .map(|a| a..(a + FRAME_CHUNK).min(t_count))
+            .collect();
+        let share = |range: &Range<usize>| {
+            let window = widen(range, 2, t_count);
+            let mut af = Adjoint::window(window.clone(), m_count, 0);
+            let f = self.fitness_adjoint(angles, &kin, &mut af, range.clone());
+            let df = self.backward_free(af, &kin);
+            let (g, dg) = if with_g {
+                let mut ag = Adjoint::window(window.clone(), m_count, 0);
+                let g = self.violation_adjoint(angles, &vel, &acc, &mut ag, range.clone());
+                (g, self.backward_free(ag, &kin))
+            } else {
+                (0.0, Vec::new())
+            };
+            (window.start, f, df, g, dg)
+        };
+        let shares = parallel_map(&chunks, threads, share);
+        let mut out = Gradient {
+            f: 0.0,
+            g: 0.0,
+            df: vec![0.0; t_count * m_count],
+            dg: vec![0.0; t_count * m_count],
+        };
+        for (first, f, df, g, dg) in shares {
+            out.f += f;
+            out.g += g;
+            let at = first * m_count;
+            for (o, v) in out.df[at..at + df.len()].iter_mut().zip(&df) {
+                *o += v;
+            }
+            for (o, v) in out.dg[at..at + dg.len()].iter_mut().zip(&dg) {
+                *o += v;
+            }
+        }
+        if !out.f.is_finite() {
+            out.f = f64::INFINITY;
+        }
+        if !out.g.is_finite() {
+            out.g = f64::INFINITY;
+        }
+        out
+    }
+
+    /// The kinematics of every frame of θ̂ (frame-major), computed in chunks on up to `threads`
+    /// threads.
+    pub(crate) fn poses(&self, angles: &[f64], threads: usize) -> Vec<Pose> {
+        let m_count = self.dof();
+        let chunks: Vec<&[f64]> = angles.chunks(FRAME_CHUNK * m_count).collect();
+        parallel_map(&chunks, threads, |a| {
+            a.chunks(m_count)
+                .map(|a| self.kinematics.pose(a))
+                .collect::<Vec<_>>()
+        })
+        .into_iter()
+        .flatten()
+        .collect()
     }
 
     /// θ̂ (after limits), the limits' slopes and the kinematics of every frame.
     fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Pose>) {
+        if self.mapping == Mapping::Free {
+            return (w.to_vec(), vec![1.0; w.len()], self.poses(w, 1));
+        }
         let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let feat = &self.features;
         let params = &self.params;
@@ -134,8 +263,14 @@ impl Problem {
         (angles, slope, kin)
     }
 
-    /// f (§6) and its adjoints.
-    fn fitness_adjoint(&self, w: &[f64], kin: &[Pose], adj: &mut Adjoint) -> f64 {
+    /// The share of f (§6) of the frames in `frames`, and its adjoints.
+    fn fitness_adjoint(
+        &self,
+        w: &[f64],
+        kin: &[Pose],
+        adj: &mut Adjoint,
+        frames: Range<usize>,
+    ) -> f64 {
         let (t_count, m_count, n, cols) =
             (self.frames(), self.dof(), self.markers(), self.columns());
         let feat = &self.features;
@@ -147,10 +282,15 @@ impl Problem {
         let lambda = self.params.velocity_weight;
         let inv_t = 1.0 / t_count as f64;
         let (cd, cv, ce) = (wd * inv_t, wv * lambda * inv_t, we * inv_t);
-        let vw = self.velocity_weights(w);
+        let weighted = self.params.velocity == VelocityMode::Weighted;
+        let vw = if weighted {
+            self.velocity_weights(w)
+        } else {
+            Vec::new()
+        };
         let mut dvw = vec![0.0; m_count * n];
         let (mut sum_d, mut sum_v, mut sum_e) = (0.0, 0.0, 0.0);
-        for t in 0..t_count {
+        for t in frames {
             let q = &feat.q[t * n..(t + 1) * n];
             let qd = &feat.qd[t * n..(t + 1) * n];
             let p = &kin[t].points[1..];
@@ -211,7 +351,7 @@ impl Problem {
             }
         }
         // W'_mj is W_mj, or with xyz angles the sum of marker j's three columns.
-        for m in 0..m_count {
+        for m in (0..m_count).filter(|_| weighted && wv != 0.0) {
             for j in 0..n {
                 match self.features.angle_mode {
                     AngleMode::Z => adj.w[m * cols + j] += dvw[m * n + j],
@@ -231,51 +371,77 @@ impl Problem {
         }
     }
 
-    /// G (§10, the kinds that count) and its adjoints.
-    fn violation_adjoint(&self, angles: &[f64], adj: &mut Adjoint) -> f64 {
+    /// The share of G (§10, the kinds that count) of the frames in `frames`, and its adjoints;
+    /// `vel`, `acc` are θ̂' and θ̂'' of the whole take.
+    fn violation_adjoint(
+        &self,
+        angles: &[f64],
+        vel: &[f64],
+        acc: &[f64],
+        adj: &mut Adjoint,
+        frames: Range<usize>,
+    ) -> f64 {
         let (t_count, m_count) = (self.frames(), self.dof());
         let fp = &self.feasibility;
         let [pos, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
         let inv_t = 1.0 / t_count as f64;
         let delta = fp.time_scale / self.features.fps;
-        let vel = feasibility::gradient(angles, m_count, delta);
-        let acc = feasibility::gradient(&vel, m_count, delta);
-        let mut dvel = vec![0.0; angles.len()];
-        let mut dacc = vec![0.0; angles.len()];
+        // θ̂'' at `frames` reads θ̂' one frame further out, which reads θ̂ one more.
+        let vel_window = widen(&frames, 1, t_count);
+        let at = |t: usize, w: &Range<usize>| (t - w.start) * m_count;
+        let mut dvel = vec![0.0; vel_window.len() * m_count];
+        let mut dacc = vec![0.0; frames.len() * m_count];
         let mut total = 0.0;
-        for t in 0..t_count {
+        for t in frames.clone() {
             for (i, j) in self.robot.joints.iter().enumerate() {
                 let k = t * m_count + i;
                 let a = angles[k];
                 if pos {
                     total += (a - j.hi).max(0.0) + (j.lo - a).max(0.0);
                     if a > j.hi {
-                        adj.angle[k] += inv_t;
+                        *adj.angle(t, i) += inv_t;
                     } else if a < j.lo {
-                        adj.angle[k] -= inv_t;
+                        *adj.angle(t, i) -= inv_t;
                     }
                 }
                 let excess = vel[k].abs() - j.vmax;
                 if vel_on && excess > 0.0 {
                     total += excess / j.vmax;
-                    dvel[k] += vel[k].signum() / j.vmax * inv_t;
+                    dvel[at(t, &vel_window) + i] += vel[k].signum() / j.vmax * inv_t;
                 }
                 if let Some(amax) = j.amax.filter(|_| acc_on) {
                     let excess = acc[k].abs() - amax;
                     if excess > 0.0 {
                         total += excess / amax;
-                        dacc[k] += acc[k].signum() / amax * inv_t;
+                        dacc[at(t, &frames) + i] += acc[k].signum() / amax * inv_t;
                     }
                 }
             }
         }
-        gradient_transpose(&dacc, m_count, delta, &mut dvel);
-        gradient_transpose(&dvel, m_count, delta, &mut adj.angle);
+        let angle_window = adj.first..adj.first + adj.frames;
+        gradient_transpose_window(
+            &dacc,
+            &frames,
+            t_count,
+            m_count,
+            delta,
+            &mut dvel,
+            &vel_window,
+        );
+        gradient_transpose_window(
+            &dvel,
+            &vel_window,
+            t_count,
+            m_count,
+            delta,
+            &mut adj.angle,
+            &angle_window,
+        );
 
         if floor_on || coll_on {
             let capsules = Capsules::new(&self.robot);
             let mut segs: Vec<Segment> = Vec::new();
-            for t in 0..t_count {
+            for t in frames {
                 feasibility::segments(
                     &self.kinematics,
                     &angles[t * m_count..(t + 1) * m_count],
@@ -336,14 +502,15 @@ impl Problem {
     }
 
     /// Turns the adjoints of one scalar into its gradient with respect to the genome.
-    fn backward(&self, adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
+    fn backward(&self, mut adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
         let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let theta = &self.features.theta;
-        let mut grad = adj.w;
-        for (t, k) in kin.iter().enumerate() {
+        let mut grad = std::mem::take(&mut adj.w);
+        for (local, k) in kin[adj.first..adj.first + adj.frames].iter().enumerate() {
+            let t = adj.first + local;
             let (mut force, mut moment) = ([0.0; 3], [0.0; 3]);
             for j in (0..m_count).rev() {
-                let at = t * adj.stride + j + 1;
+                let at = local * adj.stride + j + 1;
                 add_to(&mut force, adj.force[at]);
                 add_to(&mut moment, adj.moment[at]);
                 // ∂p/∂q_j: z_j × (p − o_j) for a revolute joint, z_j for a prismatic one.
@@ -352,7 +519,7 @@ impl Problem {
                 } else {
                     sub(moment, cross(k.points[j], force))
                 };
-                let d_angle = dot(k.axes[j], lever) + adj.angle[t * m_count + j];
+                let d_angle = dot(k.axes[j], lever) + adj.angle[local * m_count + j];
                 let d_raw = d_angle * slope[t * m_count + j];
                 if d_raw != 0.0 {
                     let row = &mut grad[j * cols..(j + 1) * cols];
@@ -364,6 +531,78 @@ impl Problem {
         }
         debug_assert_eq!(t_count, kin.len());
         grad
+    }
+
+    /// The free mapping's [`Problem::backward`]: the gradient with respect to θ̂ of the
+    /// adjoint's window, `[(t − first) · M + j]` (no limits, no chain into W).
+    fn backward_free(&self, adj: Adjoint, kin: &[Pose]) -> Vec<f64> {
+        let m_count = self.dof();
+        let mut grad = adj.angle;
+        for (local, k) in kin[adj.first..adj.first + adj.frames].iter().enumerate() {
+            let (mut force, mut moment) = ([0.0; 3], [0.0; 3]);
+            for j in (0..m_count).rev() {
+                let at = local * adj.stride + j + 1;
+                add_to(&mut force, adj.force[at]);
+                add_to(&mut moment, adj.moment[at]);
+                let lever = if self.kinematics.links[j].prismatic {
+                    force
+                } else {
+                    sub(moment, cross(k.points[j], force))
+                };
+                grad[local * m_count + j] += dot(k.axes[j], lever);
+            }
+        }
+        grad
+    }
+}
+
+/// `f` applied to every item, on up to `threads` scoped threads (contiguous shares), in order.
+pub(crate) fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let threads = threads.clamp(1, items.len().max(1));
+    if threads == 1 {
+        return items.iter().map(f).collect();
+    }
+    let per = items.len().div_ceil(threads);
+    let f = &f;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = items
+            .chunks(per)
+            .map(|part| scope.spawn(move || part.iter().map(f).collect::<Vec<R>>()))
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("evaluation thread panicked"))
+            .collect()
+    })
+}
+
+/// The transpose of numpy.gradient over a take of `frames` frames, applied to the adjoints `d`
+/// of the frames `d_window` and added into `out`, which holds the frames `out_window` (wide
+/// enough for the stencils' neighbours: one frame each side of `d_window`, within the take).
+fn gradient_transpose_window(
+    d: &[f64],
+    d_window: &Range<usize>,
+    frames: usize,
+    dof: usize,
+    delta: f64,
+    out: &mut [f64],
+    out_window: &Range<usize>,
+) {
+    if frames < 2 {
+        return;
+    }
+    for t in d_window.clone() {
+        let (a, b, span) = feasibility::stencil(t, frames, delta);
+        let local = t - d_window.start;
+        for i in 0..dof {
+            let v = d[local * dof + i] / span;
+            out[(b - out_window.start) * dof + i] += v;
+            out[(a - out_window.start) * dof + i] -= v;
+        }
     }
 }
 

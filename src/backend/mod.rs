@@ -3,6 +3,7 @@
 
 pub mod cpu;
 pub mod cpu_ref;
+pub mod free;
 pub mod gpu;
 
 use serde::{Deserialize, Serialize};
@@ -156,6 +157,9 @@ crate::choice::choice!(BackendKind {
 
 /// Builds the evaluator for `kind`; returns it with the concrete backend chosen.
 pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+    if problem.mapping == crate::fitness::Mapping::Free {
+        return create_free(kind, problem);
+    }
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(cpu_ref::CpuRef::new(problem.clone())), kind),
         BackendKind::Cpu => (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu),
@@ -172,6 +176,26 @@ pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator
             }
             None => (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu),
         },
+    })
+}
+
+/// The free mapping's evaluator (§15): `cpu-ref` on one thread, `cpu` (and `auto`) on every
+/// core.
+fn create_free(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+    Ok(match kind {
+        BackendKind::CpuRef => (Box::new(free::Free::new(problem, 1, "cpu-ref")?), kind),
+        BackendKind::Cpu | BackendKind::Auto => (
+            Box::new(free::Free::new(problem, free::Free::host_threads(), "cpu")?),
+            BackendKind::Cpu,
+        ),
+        BackendKind::Gpu => {
+            return Err(crate::Error::param(
+                "backend",
+                "gpu",
+                "has no kernel for --mapping free yet; use --backend cpu (frame-parallel on \
+                 every core)",
+            ))
+        }
     })
 }
 

@@ -1,0 +1,182 @@
+//! Contract (§15): under `--mapping free` the genome is θ̂ of every frame (T × M genes). The
+//! exact gradient (§13's adjoint stopped at ∂/∂θ̂(t)) agrees with central finite differences of
+//! `Problem::fitness` and of the §10 G within 1e-5 relative in norm, across chunk boundaries of
+//! the frame-parallel evaluation; the frame-parallel evaluator (`cpu-ref` on one thread, `cpu` on
+//! every core) returns f and G equal to the definition and gradients equal to
+//! `Problem::gradient` within 1e-12; what needs W is refused with a message naming the fix.
+
+mod common;
+
+use mocap_retarget::backend::{self, BackendKind, Gradients};
+use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, Mapping, Problem, VelocityMode};
+use mocap_retarget::mocap::FeatureOptions;
+
+fn first_frames(mut p: Problem, frames: usize) -> Problem {
+    let f = &mut p.features;
+    let (n, cols) = (f.markers(), f.angle_columns());
+    f.frames = frames;
+    f.q.truncate(frames * n);
+    f.qd.truncate(frames * n);
+    f.theta.truncate(frames * cols);
+    p
+}
+
+fn free(set: &str, kind: FitnessKind, frames: usize) -> Problem {
+    let params = FitnessParams {
+        kind,
+        velocity: VelocityMode::Kinematic,
+        ..FitnessParams::default()
+    };
+    let p = common::problem("85_02.c3d", set, params, FeatureOptions::default());
+    first_frames(p, frames)
+        .with_feasibility(FeasibilityParams {
+            constraints: Constraints::parse("all").unwrap(),
+            time_scale: 1.0,
+            floor: Some(0.0),
+        })
+        .unwrap()
+        .with_mapping(Mapping::Free)
+        .unwrap()
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    norm(&d) / norm(b).max(1e-300)
+}
+
+fn central(w: &[f64], h: f64, value: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    let mut x = w.to_vec();
+    (0..w.len())
+        .map(|i| {
+            x[i] = w[i] + h;
+            let up = value(&x);
+            x[i] = w[i] - h;
+            let down = value(&x);
+            x[i] = w[i];
+            (up - down) / (2.0 * h)
+        })
+        .collect()
+}
+
+/// A smooth trajectory around the home pose with a little noise: every joint moves, the arm
+/// passes its velocity and acceleration limits and (near the floor) the floor.
+fn trajectory(p: &Problem, seed: u64) -> Vec<f64> {
+    let m = p.dof();
+    let noise = common::random_genomes(1, p.genes(), seed, -0.05, 0.05);
+    (0..p.genes())
+        .map(|k| {
+            let (t, j) = (k / m, k % m);
+            let s = t as f64 / p.frames() as f64;
+            p.robot.joints[j].home + 1.2 * (7.0 * s + j as f64).sin() + noise[k]
+        })
+        .collect()
+}
+
+#[test]
+fn the_free_gradient_matches_finite_differences_across_chunks() {
+    // 300 frames: two chunks of the frame-parallel evaluation, so the window edges are crossed.
+    for (set, kind) in [
+        ("arm4", FitnessKind::Euclidean),
+        ("full20", FitnessKind::Ejdm),
+        ("arm4", FitnessKind::BcdmEuclidean),
+    ] {
+        let p = free(set, kind, 300);
+        assert_eq!(p.genes(), 300 * 6);
+        assert_eq!(p.genome_shape(), (300, 6));
+        let w = trajectory(&p, 5);
+        let g = p.feasibility_of(&w).g;
+        assert!(g > 0.0, "{set} {kind:?}: the trajectory violates nothing");
+        let reference = p.gradient(&w, true);
+        assert!((reference.f - p.fitness(&w)).abs() <= 1e-12 * reference.f);
+        let fd = central(&w, 1e-6, |x| p.fitness(x));
+        let r = rel(&reference.df, &fd);
+        assert!(r <= 1e-5, "{set} {kind:?}: ∇f vs fd {r:e}");
+        let fd_g = central(&w, 1e-7, |x| p.feasibility_of(x).g);
+        let r = rel(&reference.dg, &fd_g);
+        assert!(r <= 1e-5, "{set} {kind:?}: ∇G vs fd {r:e}");
+        for threads in [1, 2, 3] {
+            let chunked = p.free_gradient(&w, true, threads);
+            assert!((chunked.f - reference.f).abs() <= 1e-12 * reference.f);
+            assert!((chunked.g - g).abs() <= 1e-12 * g);
+            assert!(rel(&chunked.df, &reference.df) <= 1e-12);
+            assert!(rel(&chunked.dg, &reference.dg) <= 1e-12);
+        }
+        // The same numbers whatever the thread count.
+        assert_eq!(p.free_gradient(&w, true, 1), p.free_gradient(&w, true, 4));
+    }
+}
+
+/// Contract: `cpu-ref` and `cpu` agree with the definition on the free mapping (f and G
+/// exactly, gradients within 1e-12, i.e. far inside §13's 1e-3).
+#[test]
+fn every_backend_evaluates_the_free_mapping_as_the_definition() {
+    let p = free("full20", FitnessKind::Ejdm, 700);
+    let genomes: Vec<f64> = [trajectory(&p, 1), trajectory(&p, 2)].concat();
+    for kind in [BackendKind::CpuRef, BackendKind::Cpu, BackendKind::Auto] {
+        let (mut eval, chosen) = backend::create(kind, &p).unwrap();
+        assert_ne!(chosen, BackendKind::Gpu);
+        assert!(
+            eval.describe().contains("free mapping"),
+            "{}",
+            eval.describe()
+        );
+        let (mut f, mut g) = (vec![0.0; 2], vec![0.0; 2]);
+        eval.evaluate_with_violations(&genomes, &mut f, &mut g)
+            .unwrap();
+        let mut grads = Gradients::new(2, p.genes());
+        eval.gradients(&genomes, true, &mut grads).unwrap();
+        for (i, w) in genomes.chunks(p.genes()).enumerate() {
+            assert_eq!(f[i], p.fitness(w), "{kind:?} f");
+            assert_eq!(g[i], p.feasibility_of(w).g, "{kind:?} G");
+            let r = p.gradient(w, true);
+            let at = i * p.genes()..(i + 1) * p.genes();
+            assert!(rel(&grads.df[at.clone()], &r.df) <= 1e-12, "{kind:?} ∇f");
+            assert!(rel(&grads.dg[at], &r.dg) <= 1e-12, "{kind:?} ∇G");
+            assert!((grads.f[i] - r.f).abs() <= 1e-12 * r.f);
+        }
+    }
+}
+
+#[test]
+fn what_needs_w_is_refused_under_the_free_mapping() {
+    let base = |kind, velocity, bias| {
+        let params = FitnessParams {
+            kind,
+            velocity,
+            ..FitnessParams::default()
+        };
+        let opts = FeatureOptions {
+            bias,
+            ..FeatureOptions::default()
+        };
+        first_frames(common::problem("85_02.c3d", "full20", params, opts), 50)
+    };
+    let err = |p: Problem| p.with_mapping(Mapping::Free).unwrap_err().to_string();
+    let e = err(base(FitnessKind::Ejdm, VelocityMode::Weighted, false));
+    assert!(e.contains("--velocity kinematic"), "{e}");
+    let e = err(base(FitnessKind::EjdmJl, VelocityMode::Kinematic, false));
+    assert!(
+        e.contains("ejdm-jl") && e.contains("--feasibility strict"),
+        "{e}"
+    );
+    let e = err(base(FitnessKind::Bcdm, VelocityMode::Kinematic, true));
+    assert!(e.contains("--bias"), "{e}");
+    // The weighted V is no obstacle where the fitness has no V.
+    assert!(base(FitnessKind::Bcdm, VelocityMode::Weighted, false)
+        .with_mapping(Mapping::Free)
+        .is_ok());
+    // No GPU kernel: a clear refusal, not a silent CPU fallback under the name `gpu`.
+    let p = base(FitnessKind::Bcdm, VelocityMode::Kinematic, false)
+        .with_mapping(Mapping::Free)
+        .unwrap();
+    let e = backend::create(BackendKind::Gpu, &p)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("--backend cpu"), "{e}");
+}
