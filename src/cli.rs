@@ -11,7 +11,7 @@ use mocap_retarget::backend::BackendKind;
 use mocap_retarget::choice::Choice;
 use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
-use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
 use mocap_retarget::optim::{CmaesConfig, GaConfig, LbfgsConfig, OptimizerConfig, Ranking};
 use mocap_retarget::run::RunSpec;
@@ -371,17 +371,19 @@ pub enum OptimizerArg {
 /// Optimiser options: shared ones, the GA's (§7) and CMA-ES's (§13).
 #[derive(Debug, Clone, Args)]
 pub struct GaArgs {
-    /// Optimiser: `ga` (the thesis' method), `cmaes` or `lbfgs` (§13).
-    #[arg(long, value_enum, default_value = "ga")]
-    pub optimizer: OptimizerArg,
+    /// Optimiser: `ga` (the thesis' method), `cmaes` or `lbfgs` (§13) [default: ga; lbfgs, the
+    /// only one for --mapping free].
+    #[arg(long, value_enum)]
+    pub optimizer: Option<OptimizerArg>,
     /// Population: the GA's P (default 300) or CMA-ES's λ (default 64).
     #[arg(long)]
     pub pop: Option<usize>,
     /// GA generations after the initial population.
     #[arg(long, default_value_t = 50)]
     pub gens: usize,
-    #[arg(long, default_value_t = 3)]
-    pub runs: usize,
+    /// Independent runs, seeds seed, seed + 1, … [default: 3; 1 with --mapping free].
+    #[arg(long)]
+    pub runs: Option<usize>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long, default_value_t = 15)]
@@ -418,9 +420,10 @@ pub struct GaArgs {
     #[arg(long, default_value_t = 8192)]
     pub evals: usize,
     /// L-BFGS starts per run: x₀ = 0 (bias at the home pose), then alternately uniform [−2, 2]
-    /// and [−50, 50] around it (§13; the wide ones reach the basins of the small problems).
-    #[arg(long, default_value_t = LbfgsConfig::default().starts)]
-    pub starts: usize,
+    /// and [−50, 50] around it (§13; the wide ones reach the basins of the small problems)
+    /// [default: 4; with --mapping free 1, at the home pose or --init-from, with --runs 1].
+    #[arg(long)]
+    pub starts: Option<usize>,
     /// L-BFGS: the cost c of one gradient in evaluations (default: measured on the backend at
     /// start-up, and recorded; give it to make the budget, and so the result, reproducible).
     #[arg(long)]
@@ -428,8 +431,8 @@ pub struct GaArgs {
 }
 
 impl GaArgs {
-    /// The optimiser configuration these options describe.
-    pub fn config(&self) -> anyhow::Result<OptimizerConfig> {
+    /// The optimiser configuration these options describe, for genomes of `mapping`.
+    pub fn config(&self, mapping: Mapping) -> anyhow::Result<OptimizerConfig> {
         // Every option is checked, also those of the optimisers not chosen.
         self.ga()?.validate_values()?;
         CmaesConfig {
@@ -438,7 +441,13 @@ impl GaArgs {
             ..CmaesConfig::default()
         }
         .validate_values()?;
-        Ok(match self.optimizer {
+        let free = mapping == Mapping::Free;
+        let default = if free {
+            OptimizerArg::Lbfgs
+        } else {
+            OptimizerArg::Ga
+        };
+        Ok(match self.optimizer.unwrap_or(default) {
             OptimizerArg::Ga => OptimizerConfig::Ga(self.ga()?),
             OptimizerArg::Cmaes => OptimizerConfig::Cmaes(CmaesConfig {
                 pop: self.pop.unwrap_or(CmaesConfig::default().pop),
@@ -446,19 +455,31 @@ impl GaArgs {
                 x0: self.x0,
                 full: self.cma_full,
                 evals: self.evals,
-                runs: self.runs,
+                runs: self.runs(),
                 seed: self.seed,
                 ..CmaesConfig::default()
             }),
-            OptimizerArg::Lbfgs => OptimizerConfig::Lbfgs(LbfgsConfig {
-                starts: self.starts,
-                evals: self.evals,
-                grad_cost: self.grad_cost,
-                runs: self.runs,
-                seed: self.seed,
-                ..LbfgsConfig::default()
-            }),
+            OptimizerArg::Lbfgs => {
+                let base = if free {
+                    LbfgsConfig::default().for_free()
+                } else {
+                    LbfgsConfig::default()
+                };
+                OptimizerConfig::Lbfgs(LbfgsConfig {
+                    starts: self.starts.unwrap_or(base.starts),
+                    evals: self.evals,
+                    grad_cost: self.grad_cost,
+                    runs: self.runs.unwrap_or(base.runs),
+                    seed: self.seed,
+                    ..base
+                })
+            }
         })
+    }
+
+    /// `--runs`, 3 by default.
+    fn runs(&self) -> usize {
+        self.runs.unwrap_or(3)
     }
 
     fn ga(&self) -> anyhow::Result<GaConfig> {
@@ -477,7 +498,7 @@ impl GaArgs {
         Ok(GaConfig {
             pop: self.pop.unwrap_or(GaConfig::default().pop),
             gens: self.gens,
-            runs: self.runs,
+            runs: self.runs(),
             seed: self.seed,
             tournament: self.tournament,
             cxpb: self.cxpb,
@@ -501,6 +522,15 @@ pub struct OptimizeArgs {
     pub fitness: FitnessArgs,
     #[command(flatten)]
     pub ga: GaArgs,
+    /// What is optimised (§15): `linear`, a W that maps every frame the same way (it runs on
+    /// new takes), or `free`, θ̂ of every frame itself: the best trajectory for this one take
+    /// (L-BFGS on the exact gradient; about twice as close as W where W cannot follow).
+    #[arg(long, value_parser = choice::<Mapping>(), default_value = "linear")]
+    pub mapping: Mapping,
+    /// --mapping free: start from this results folder's trajectory.csv (the same motion and
+    /// robot) instead of the home pose in every frame.
+    #[arg(long)]
+    pub init_from: Option<PathBuf>,
     #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
     pub backend: BackendKind,
     /// Results folder.
@@ -806,6 +836,8 @@ pub fn run_spec(
         optimizer,
         backend,
         checkpoint_every,
+        mapping: Mapping::Linear,
+        init_from: None,
     };
     spec.validate()?;
     Ok(spec)
@@ -815,13 +847,19 @@ impl TryFrom<&OptimizeArgs> for RunSpec {
     type Error = anyhow::Error;
 
     fn try_from(a: &OptimizeArgs) -> anyhow::Result<RunSpec> {
-        run_spec(
-            &a.motion,
-            &a.features,
-            &a.fitness,
-            a.ga.config()?,
-            a.backend,
-            a.checkpoint_every,
-        )
+        let spec = RunSpec {
+            mapping: a.mapping,
+            init_from: a.init_from.clone(),
+            ..run_spec(
+                &a.motion,
+                &a.features,
+                &a.fitness,
+                a.ga.config(a.mapping)?,
+                a.backend,
+                a.checkpoint_every,
+            )?
+        };
+        spec.validate()?;
+        Ok(spec)
     }
 }

@@ -214,6 +214,38 @@ impl Problem {
         out
     }
 
+    /// The frame-local part of φ = f + ρ·G at frame `t` (§15): D and E of the frame and, with
+    /// ρ > 0, ρ times its position-limit, floor and self-collision violations (each with f's and
+    /// G's 1/T), for θ̂(t) = `a`; its gradient with respect to `a` goes to `grad`. `angles` and
+    /// `kin` are the take's trajectory and poses, of which frame `t` is overwritten with `a` (the
+    /// terms read frame t alone). What couples frames (kinematic V, velocity and acceleration
+    /// limits) is left out.
+    pub fn frame_local(
+        &self,
+        t: usize,
+        a: &[f64],
+        rho: f64,
+        work: &mut FrameWork,
+        grad: &mut [f64],
+    ) -> f64 {
+        let m_count = self.dof();
+        work.angles[t * m_count..(t + 1) * m_count].copy_from_slice(a);
+        work.kin[t] = self.kinematics.pose(a);
+        let mut adj = Adjoint::window(t..t + 1, m_count, 0);
+        let f = self.fitness_adjoint_terms(&work.angles, &work.kin, &mut adj, t..t + 1, false);
+        let mut value = f;
+        if rho > 0.0 {
+            let mut ag = Adjoint::window(t..t + 1, m_count, 0);
+            let g = self.violation_adjoint_terms(&work.angles, &[], &[], &mut ag, t..t + 1, false);
+            value += rho * g;
+            scale_adjoint(&mut ag, rho);
+            add_adjoint(&mut adj, &ag);
+        }
+        let g = self.backward_window(adj, &work.kin[t..t + 1]);
+        grad.copy_from_slice(&g);
+        value
+    }
+
     /// The kinematics of every frame of θ̂ (frame-major), computed in chunks on up to `threads`
     /// threads.
     pub(crate) fn poses(&self, angles: &[f64], threads: usize) -> Vec<Pose> {
@@ -271,6 +303,18 @@ impl Problem {
         adj: &mut Adjoint,
         frames: Range<usize>,
     ) -> f64 {
+        self.fitness_adjoint_terms(w, kin, adj, frames, true)
+    }
+
+    /// [`Problem::fitness_adjoint`], without V when `coupled` is false (the frame-local part).
+    fn fitness_adjoint_terms(
+        &self,
+        w: &[f64],
+        kin: &[Pose],
+        adj: &mut Adjoint,
+        frames: Range<usize>,
+        coupled: bool,
+    ) -> f64 {
         let (t_count, m_count, n, cols) =
             (self.frames(), self.dof(), self.markers(), self.columns());
         let feat = &self.features;
@@ -310,7 +354,7 @@ impl Problem {
                     adj.point(t, m + 1, p[m], scale(unit, ce));
                 }
             }
-            if wv == 0.0 {
+            if wv == 0.0 || !coupled {
                 continue;
             }
             for m in 0..m_count {
@@ -381,9 +425,24 @@ impl Problem {
         adj: &mut Adjoint,
         frames: Range<usize>,
     ) -> f64 {
+        self.violation_adjoint_terms(angles, vel, acc, adj, frames, true)
+    }
+
+    /// [`Problem::violation_adjoint`], without the velocity and acceleration terms when
+    /// `coupled` is false (the per-pose part; `vel`, `acc` are then not read).
+    fn violation_adjoint_terms(
+        &self,
+        angles: &[f64],
+        vel: &[f64],
+        acc: &[f64],
+        adj: &mut Adjoint,
+        frames: Range<usize>,
+        coupled: bool,
+    ) -> f64 {
         let (t_count, m_count) = (self.frames(), self.dof());
         let fp = &self.feasibility;
         let [pos, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
+        let (vel_on, acc_on) = (vel_on && coupled, acc_on && coupled);
         let inv_t = 1.0 / t_count as f64;
         let delta = fp.time_scale / self.features.fps;
         // θ̂'' at `frames` reads θ̂' one frame further out, which reads θ̂ one more.
@@ -404,10 +463,12 @@ impl Problem {
                         *adj.angle(t, i) -= inv_t;
                     }
                 }
-                let excess = vel[k].abs() - j.vmax;
-                if vel_on && excess > 0.0 {
-                    total += excess / j.vmax;
-                    dvel[at(t, &vel_window) + i] += vel[k].signum() / j.vmax * inv_t;
+                if vel_on {
+                    let excess = vel[k].abs() - j.vmax;
+                    if excess > 0.0 {
+                        total += excess / j.vmax;
+                        dvel[at(t, &vel_window) + i] += vel[k].signum() / j.vmax * inv_t;
+                    }
                 }
                 if let Some(amax) = j.amax.filter(|_| acc_on) {
                     let excess = acc[k].abs() - amax;
@@ -418,25 +479,13 @@ impl Problem {
                 }
             }
         }
-        let angle_window = adj.first..adj.first + adj.frames;
-        gradient_transpose_window(
-            &dacc,
-            &frames,
-            t_count,
-            m_count,
-            delta,
-            &mut dvel,
-            &vel_window,
-        );
-        gradient_transpose_window(
-            &dvel,
-            &vel_window,
-            t_count,
-            m_count,
-            delta,
-            &mut adj.angle,
-            &angle_window,
-        );
+        if coupled {
+            let angle_window = adj.first..adj.first + adj.frames;
+            let (d, dv) = (&frames, &vel_window);
+            gradient_transpose_window(&dacc, d, t_count, m_count, delta, &mut dvel, dv);
+            let out = &mut adj.angle;
+            gradient_transpose_window(&dvel, dv, t_count, m_count, delta, out, &angle_window);
+        }
 
         if floor_on || coll_on {
             let capsules = Capsules::new(&self.robot);
@@ -536,9 +585,15 @@ impl Problem {
     /// The free mapping's [`Problem::backward`]: the gradient with respect to θ̂ of the
     /// adjoint's window, `[(t − first) · M + j]` (no limits, no chain into W).
     fn backward_free(&self, adj: Adjoint, kin: &[Pose]) -> Vec<f64> {
+        let window = adj.first..adj.first + adj.frames;
+        self.backward_window(adj, &kin[window])
+    }
+
+    /// [`Problem::backward_free`] given the poses of the adjoint's window alone.
+    fn backward_window(&self, adj: Adjoint, kin: &[Pose]) -> Vec<f64> {
         let m_count = self.dof();
         let mut grad = adj.angle;
-        for (local, k) in kin[adj.first..adj.first + adj.frames].iter().enumerate() {
+        for (local, k) in kin.iter().enumerate() {
             let (mut force, mut moment) = ([0.0; 3], [0.0; 3]);
             for j in (0..m_count).rev() {
                 let at = local * adj.stride + j + 1;
@@ -553,6 +608,43 @@ impl Problem {
             }
         }
         grad
+    }
+}
+
+/// The take's trajectory and poses that [`Problem::frame_local`] overwrites frame by frame.
+pub struct FrameWork {
+    angles: Vec<f64>,
+    kin: Vec<Pose>,
+}
+
+impl FrameWork {
+    /// Room for `p`'s take, starting at trajectory `angles` (θ̂, frame-major).
+    pub fn new(p: &Problem, angles: &[f64]) -> FrameWork {
+        FrameWork {
+            angles: angles.to_vec(),
+            kin: p.poses(angles, 1),
+        }
+    }
+}
+
+fn scale_adjoint(a: &mut Adjoint, s: f64) {
+    for v in a.force.iter_mut().chain(a.moment.iter_mut()) {
+        *v = scale(*v, s);
+    }
+    for v in &mut a.angle {
+        *v *= s;
+    }
+}
+
+fn add_adjoint(a: &mut Adjoint, b: &Adjoint) {
+    for (x, y) in a.force.iter_mut().zip(&b.force) {
+        add_to(x, *y);
+    }
+    for (x, y) in a.moment.iter_mut().zip(&b.moment) {
+        add_to(x, *y);
+    }
+    for (x, y) in a.angle.iter_mut().zip(&b.angle) {
+        *x += y;
     }
 }
 

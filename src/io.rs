@@ -176,6 +176,16 @@ pub fn sha256_file(path: &Path) -> Result<String> {
     Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
 }
 
+/// SHA-256 (hex) of the little-endian bytes of `values` (fingerprints of start points).
+pub fn sha256_f64(values: &[f64]) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    for v in values {
+        h.update(v.to_le_bytes());
+    }
+    format!("{:x}", h.finalize())
+}
+
 /// Serde helpers that keep non-finite floats in JSON (as the strings `inf`, `-inf`, `nan`),
 /// which plain JSON numbers cannot hold; used for checkpoints and logbooks.
 pub mod json_f64 {

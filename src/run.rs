@@ -14,9 +14,10 @@ use crate::backend::{BackendKind, Evaluator};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
 use crate::feasibility::FeasibilityParams;
-use crate::fitness::{FitnessParams, Problem};
+use crate::fitness::{FitnessParams, Mapping, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
+use crate::optim::sweep::SweepReport;
 use crate::optim::{
     summarize, Checkpoint, CheckpointSink, Driver, Observer, OptimizerConfig, Ranking, RunResult,
     Summary,
@@ -50,6 +51,10 @@ pub struct RunSpec {
     pub backend: BackendKind,
     /// Checkpoint every this many generations (0: never).
     pub checkpoint_every: usize,
+    /// W (linear) or θ̂ of every frame (free, §15).
+    pub mapping: Mapping,
+    /// The free mapping's start: that results folder's trajectory.csv (else the home pose).
+    pub init_from: Option<PathBuf>,
 }
 
 impl RunSpec {
@@ -57,7 +62,23 @@ impl RunSpec {
     pub fn validate(&self) -> Result<()> {
         self.load.validate()?;
         self.features.validate()?;
-        self.fitness.validate()
+        self.fitness.validate()?;
+        match self.mapping {
+            Mapping::Free if !matches!(self.optimizer, OptimizerConfig::Lbfgs(_)) => {
+                Err(Error::param(
+                    "optimizer",
+                    self.optimizer.name(),
+                    "cannot search the free mapping's T × M genes (one angle per joint and \
+                     frame); use --optimizer lbfgs, the default for --mapping free",
+                ))
+            }
+            Mapping::Linear if self.init_from.is_some() => Err(Error::param(
+                "init-from",
+                self.init_from.as_ref().expect("some").display(),
+                "starts the free mapping's θ̂ from a trajectory; it needs --mapping free",
+            )),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -67,6 +88,8 @@ pub struct Setup {
     pub prepared: Prepared,
     pub set: MarkerSet,
     pub problem: Problem,
+    /// Where every optimiser starts ([`start_centre`], or `--init-from`'s trajectory).
+    pub centre: Vec<f64>,
 }
 
 /// Loads the robot, the marker set and the motion and builds the problem of `spec`.
@@ -92,19 +115,66 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
             context: spec.motion.display().to_string(),
             what: e.to_string(),
         })?;
-    let problem =
-        Problem::new(robot, features, spec.fitness)?.with_feasibility(spec.feasibility)?;
+    let problem = Problem::new(robot, features, spec.fitness)?
+        .with_feasibility(spec.feasibility)?
+        .with_mapping(spec.mapping)?;
     spec.optimizer.validate(problem.genes())?;
+    let centre = match &spec.init_from {
+        Some(dir) => initial_trajectory(&problem, dir)?,
+        None => start_centre(&problem),
+    };
     Ok(Setup {
         prepared,
         set,
         problem,
+        centre,
     })
 }
 
+/// θ̂ of every frame from results folder `dir`'s trajectory.csv, as the free mapping's start
+/// (`--init-from`): it must have this take's frames and the robot's joints, in range.
+pub fn initial_trajectory(p: &Problem, dir: &Path) -> Result<Vec<f64>> {
+    let path = if dir.is_dir() {
+        dir.join(TrajectoryFile::FILE)
+    } else {
+        dir.to_path_buf()
+    };
+    let t = TrajectoryFile::read(&path)?;
+    let names = p.robot.joint_names();
+    if t.names.len() != names.len() || t.frames.len() != p.frames() {
+        return Err(Error::Data {
+            context: path.display().to_string(),
+            what: format!(
+                "has {} frames of {} joints; --init-from needs this take's {} frames of the \
+                 robot's {} joints (a result of the same motion and robot)",
+                t.frames.len(),
+                t.names.len(),
+                p.frames(),
+                names.len()
+            ),
+        });
+    }
+    if let Some(a) = t
+        .angles
+        .iter()
+        .find(|a| !a.is_finite() || a.abs() > crate::optim::MAX_GENE)
+    {
+        return Err(Error::Data {
+            context: path.display().to_string(),
+            what: format!("holds the angle {a}, which no start needs"),
+        });
+    }
+    Ok(t.angles)
+}
+
 /// Where every optimiser starts (§10): 0, except with `--bias` the bias genes (W's last
-/// column) at the robot's home pose; empty when all are 0.
+/// column) at the robot's home pose; empty when all are 0. The free mapping (§15) starts at
+/// the home pose in every frame.
 pub fn start_centre(p: &Problem) -> Vec<f64> {
+    if p.mapping == Mapping::Free {
+        let home: Vec<f64> = p.robot.joints.iter().map(|j| j.home).collect();
+        return home.repeat(p.frames());
+    }
     if !p.features.bias {
         return Vec::new();
     }
@@ -184,6 +254,10 @@ fn fingerprint(spec: &RunSpec, s: &Setup, chosen: BackendKind) -> Result<String>
         "robot": s.problem.robot,
         "features": spec.features,
         "fitness": s.problem.params,
+        "feasibility": s.problem.feasibility,
+        "ranking": spec.ranking.name(),
+        "mapping": s.problem.mapping.name(),
+        "start": crate::io::sha256_f64(&s.centre),
         "optimizer": spec.optimizer,
     }))
     .map_err(|e| Error::Data {
@@ -257,7 +331,17 @@ pub struct Outcome {
     pub results: Vec<RunResult>,
     pub summary: Summary,
     pub wall_s: f64,
+    /// The free mapping's frame-by-frame start (§15).
+    pub sweep: Option<SweepReport>,
 }
+
+/// Random poses per frame the free mapping's sweep tries besides the neighbour's solution and
+/// the given trajectory's frame ([`crate::optim::sweep`]).
+pub const SWEEP_RANDOM_STARTS: usize = 4;
+
+/// The low-pass cut-off (× Nyquist) of the swept trajectory before the free mapping's feasible
+/// start is sought along the segment to it ([`crate::optim::sweep::feasible_start`]).
+pub const FEASIBLE_START_CUTOFF: f64 = 0.05;
 
 /// Optimises `s` (built from `spec`) on `eval` (whose backend is `chosen`, described as
 /// `backend_desc`) and writes config.toml, logbook.csv, best.json, trajectory.csv and
@@ -310,14 +394,55 @@ pub fn optimize(
     };
     let resume = resume.map(|ck| ck.checkpoint);
     let mut driver = Driver::new(optimizer.clone(), genes, spec.ranking)?;
-    driver.centre = start_centre(&s.problem);
+    // The free mapping starts from every frame solved alone, one branch through the take.
+    let mut feasible_alpha = None;
+    let sweep = (s.problem.mapping == Mapping::Free).then(|| {
+        let rho = match spec.ranking {
+            Ranking::Fitness => 0.0,
+            Ranking::Penalty { rho } => rho,
+            Ranking::Strict => 1.0,
+        };
+        crate::optim::sweep::sweep(
+            &s.problem,
+            &s.centre,
+            rho,
+            SWEEP_RANDOM_STARTS,
+            spec.optimizer.seed(),
+            spec.ranking == Ranking::Fitness,
+        )
+    });
+    driver.centre = match &sweep {
+        // Ranked by §10: from a feasible point towards the (smoothed) sweep, as far as G = 0.
+        Some((angles, _)) if spec.ranking != Ranking::Fitness => {
+            let (x, alpha) = crate::optim::sweep::feasible_start(
+                &s.problem,
+                angles,
+                &s.centre,
+                FEASIBLE_START_CUTOFF,
+                crate::backend::free::Free::host_threads(),
+            );
+            feasible_alpha = Some(alpha);
+            x
+        }
+        Some((angles, _)) => angles.clone(),
+        None => s.centre.clone(),
+    };
+    let sweep = sweep.map(|(_, r)| SweepReport {
+        feasible_alpha,
+        ..r
+    });
     let mut sink = FileSink {
         path: ckpt_path,
         fingerprint: &fingerprint,
         grad_cost,
         every: spec.checkpoint_every,
     };
-    let results = driver.run(eval, obs, &mut sink, resume)?;
+    let mut results = driver.run(eval, obs, &mut sink, resume)?;
+    if s.problem.mapping == Mapping::Free && spec.ranking != Ranking::Fitness {
+        for r in &mut results {
+            exactly_feasible(&s.problem, &driver.centre, r);
+        }
+    }
     let summary = summarize(&results);
     if !summary.best.is_finite() {
         return Err(Error::Data {
@@ -347,12 +472,71 @@ pub fn optimize(
         &results,
         &summary,
         wall_s,
+        sweep.as_ref(),
     )?;
     Ok(Outcome {
         results,
         summary,
         wall_s,
+        sweep,
     })
+}
+
+/// The free mapping's best under a §10 ranking, pulled back towards the run's start (feasible,
+/// [`crate::optim::sweep::feasible_start`]) until no frame violates anything: the ranking
+/// counts G ≤ 1e-9 as feasible, where a frame 1e-10 m below the floor still fails the verdict,
+/// which counts frames. The largest step back from the best towards the start that has G = 0
+/// exactly, with [`FREE_MARGIN`] where the start has it too (bisection, 40 halvings); the best
+/// and its fitness are replaced, the logbook kept.
+fn exactly_feasible(p: &Problem, start: &[f64], r: &mut RunResult) {
+    // With a margin where the start allows it: the controller's samples between frames follow
+    // a spline that dips past a frame that touches the floor or a position limit exactly.
+    let tight = tightened(p);
+    let p = if crate::feasibility::violates(tight.feasibility_of(start).g) {
+        p
+    } else {
+        &tight
+    };
+    let g = |x: &[f64]| p.feasibility_of(x).g;
+    if !crate::feasibility::violates(g(&r.best)) || crate::feasibility::violates(g(start)) {
+        return;
+    }
+    let at = |beta: f64| -> Vec<f64> {
+        start
+            .iter()
+            .zip(&r.best)
+            .map(|(s, b)| s + beta * (b - s))
+            .collect()
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if crate::feasibility::violates(g(&at(mid))) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    r.best = at(lo);
+    r.best_fitness = p.fitness(&r.best);
+}
+
+/// The margin [`exactly_feasible`] keeps from the floor (m) and the position limits (rad).
+pub const FREE_MARGIN: f64 = 1e-3;
+
+/// `p` with its floor raised and its position limits narrowed by [`FREE_MARGIN`].
+fn tightened(p: &Problem) -> Problem {
+    let mut t = p.clone();
+    for j in &mut t.robot.joints {
+        if j.hi - j.lo > 4.0 * FREE_MARGIN {
+            j.lo += FREE_MARGIN;
+            j.hi -= FREE_MARGIN;
+        }
+    }
+    if let Some(z) = &mut t.feasibility.floor {
+        *z += FREE_MARGIN;
+    }
+    t
 }
 
 /// c of §13: the wall time of one gradient (f, ∇f and, with `with_g`, G and ∇G) over that of
@@ -399,9 +583,11 @@ fn write_results(
     results: &[RunResult],
     summary: &Summary,
     wall: f64,
+    sweep: Option<&SweepReport>,
 ) -> Result<()> {
     let p = &s.problem;
-    let cols = p.columns();
+    let (_, cols) = p.genome_shape();
+    let free = p.mapping == Mapping::Free;
     let opt = &spec.optimizer;
     let sha = sha256_file(&spec.motion)?;
     RunConfig {
@@ -429,6 +615,7 @@ fn write_results(
         },
         marker_set: s.set.clone(),
         robot_definition: p.robot.clone(),
+        mapping: p.mapping,
     }
     .write(out)?;
     results::write_logbook(out, results)?;
@@ -444,7 +631,12 @@ fn write_results(
                 mean_d: ev.mean_d,
                 mean_v: ev.mean_v,
                 mean_e: ev.mean_e,
-                weights: weights_matrix(&r.best, cols),
+                // The free mapping's trajectory is written once, as best.json's `weights`.
+                weights: if free {
+                    Vec::new()
+                } else {
+                    weights_matrix(&r.best, cols)
+                },
                 metrics: ev.metrics,
             }
         })
@@ -465,6 +657,7 @@ fn write_results(
         robot: p.robot.clone(),
         fitness: p.params,
         backend: backend_desc.to_string(),
+        mapping: p.mapping,
         weights: weights_matrix(&best.best, cols),
         overall: per_run[summary.best_run].clone(),
         runs: per_run,
@@ -507,6 +700,7 @@ fn write_results(
         )),
         feasibility: Some(feasible),
         metrics: Some(p.metrics(&p.joint_angles(&best.best))),
+        sweep: sweep.cloned(),
     })
     .write(out)
 }

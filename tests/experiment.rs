@@ -616,3 +616,66 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+/// §15: `mapping = ["linear", "free"]` is an axis; a free job runs L-BFGS (one start, one run)
+/// and writes best.json with `mapping = "free"`; what the free mapping cannot do is refused
+/// before any job.
+#[test]
+fn the_mapping_axis_runs_linear_and_free_jobs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = manifest(
+        tmp.path(),
+        r#"
+[ga]
+pop = 30
+gens = 4
+runs = 1
+
+[lbfgs]
+evals = 200
+grad_cost = 3.0
+
+[[grid]]
+name = "arm"
+markers = ["arm3"]
+fitness = ["euclidean"]
+mapping = ["linear", "free"]
+"#,
+    );
+    let out = tmp.path().join("out");
+    run_ok(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let linear = read(&out.join("jobs/arm__85_02__arm3__euclidean/best.json"));
+    assert!(
+        linear.contains("\"mapping\": \"linear\""),
+        "linear best.json"
+    );
+    let free = read(&out.join("jobs/arm__85_02__arm3__euclidean__free/best.json"));
+    assert!(free.contains("\"mapping\": \"free\""), "free best.json");
+    let config = read(&out.join("jobs/arm__85_02__arm3__euclidean__free/config.toml"));
+    assert!(
+        config.contains("[lbfgs]") && config.contains("starts = 1"),
+        "{config}"
+    );
+    assert!(config.contains("mapping = \"free\""), "{config}");
+    let bad = manifest(
+        tmp.path(),
+        "[[grid]]\nname = \"x\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\nmapping = [\"free\"]\n",
+    );
+    let o = bin()
+        .args([
+            "experiment",
+            bad.to_str().unwrap(),
+            "--out",
+            tmp.path().join("bad").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("kinematic"));
+}

@@ -180,3 +180,214 @@ fn what_needs_w_is_refused_under_the_free_mapping() {
         .to_string();
     assert!(e.contains("--backend cpu"), "{e}");
 }
+
+fn walk() -> String {
+    common::fixture("HDM_mm_01-02_03_120.c3d")
+        .display()
+        .to_string()
+}
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// §15 on the bundled walk, arm4 Euclidean: the free mapping, unconstrained, within 2 % of the
+/// per-frame optimum it prints (≤ the independent 0.322); its result is written like any other
+/// (best.json says `mapping = "free"` and holds T × M angles), exports with §14 retiming, and
+/// `retarget` refuses it with the reason.
+#[test]
+fn the_free_mapping_tracks_the_walk_within_two_percent_of_the_per_frame_optimum() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("free");
+    let (ok, stdout, err) = common::run(&[
+        "optimize",
+        &walk(),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--mapping",
+        "free",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        common::s(&out),
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("per-frame optimum"), "{stdout}");
+    let s = summary(&out);
+    let optimum = s["sweep"]["per_frame_optimum"].as_f64().unwrap();
+    let best = s["best"].as_f64().unwrap();
+    assert!(
+        optimum <= 0.322,
+        "per-frame optimum {optimum} above the independent 0.322"
+    );
+    assert!(
+        best <= 1.02 * optimum,
+        "free {best} vs per-frame optimum {optimum}"
+    );
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    assert_eq!(b["mapping"], "free");
+    let rows = b["weights"].as_array().unwrap();
+    assert_eq!((rows.len(), rows[0].as_array().unwrap().len()), (3990, 6));
+    // Unconstrained, the arm cannot run it: export refuses cleanly (fail closed).
+    let file = tmp.path().join("t.csv");
+    common::fails(&[
+        "export-trajectory",
+        common::s(&out),
+        "--format",
+        "csv",
+        "--rate",
+        "125",
+        "--out",
+        common::s(&file),
+    ]);
+    // Retarget refuses: there is no W.
+    let err = common::fails(&[
+        "retarget",
+        "--weights",
+        common::s(&out),
+        &walk(),
+        "--out",
+        common::s(&tmp.path().join("r")),
+    ]);
+    assert!(err.contains("no W to apply"), "{err}");
+}
+
+/// §15 under `--feasibility strict` at k = 1, started from the best feasible affine mapping of
+/// the same run (CMA-ES): G = 0 exactly, the playback's verdict yes, and a fitness below the
+/// affine mapping's.
+#[test]
+fn the_strict_free_mapping_is_executable_and_beats_the_feasible_affine_mapping() {
+    let tmp = tempfile::tempdir().unwrap();
+    let affine = tmp.path().join("affine");
+    let (ok, _, err) = common::run(&[
+        "optimize",
+        &walk(),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--bias",
+        "--angle-filter",
+        "0.1",
+        "--feasibility",
+        "strict",
+        "--optimizer",
+        "cmaes",
+        "--sigma0",
+        "0.05",
+        "--evals",
+        "6000",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        common::s(&affine),
+    ]);
+    assert!(ok, "{err}");
+    let free = tmp.path().join("free");
+    let (ok, _, err) = common::run(&[
+        "optimize",
+        &walk(),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--mapping",
+        "free",
+        "--init-from",
+        common::s(&affine),
+        "--feasibility",
+        "strict",
+        "--evals",
+        "600",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        common::s(&free),
+    ]);
+    assert!(ok, "{err}");
+    let (a, f) = (summary(&affine), summary(&free));
+    assert_eq!(a["feasibility"]["G"].as_f64(), Some(0.0));
+    assert_eq!(f["feasibility"]["G"].as_f64(), Some(0.0), "{f}");
+    let (fa, ff) = (a["best"].as_f64().unwrap(), f["best"].as_f64().unwrap());
+    assert!(
+        ff < fa,
+        "free strict {ff} not below the feasible affine {fa}"
+    );
+    let (ok, stdout, err) = common::run(&["playback", common::s(&free)]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("executable on ur5: yes"), "{stdout}");
+    // §14: the controller's samples at 500 Hz pass too (the result keeps a margin).
+    let file = tmp.path().join("t.yaml");
+    let (ok, stdout, err) = common::run(&[
+        "export-trajectory",
+        common::s(&free),
+        "--format",
+        "ros2",
+        "--rate",
+        "500",
+        "--out",
+        common::s(&file),
+    ]);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("executable on ur5: yes"), "{stdout}");
+}
+
+#[test]
+fn the_command_line_refuses_what_the_free_mapping_cannot_do() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("x");
+    let base = |extra: &[&str]| {
+        let mut a = vec![
+            "optimize".to_string(),
+            walk(),
+            "--markers".into(),
+            "arm4".into(),
+            "--out".into(),
+            common::s(&out).into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let fails = |extra: &[&str]| {
+        let a = base(extra);
+        common::fails(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let e = fails(&["--mapping", "free", "--optimizer", "ga"]);
+    assert!(e.contains("--optimizer lbfgs"), "{e}");
+    let e = fails(&["--mapping", "free", "--optimizer", "cmaes"]);
+    assert!(e.contains("--optimizer lbfgs"), "{e}");
+    let e = fails(&["--mapping", "free", "--fitness", "ejdm"]);
+    assert!(e.contains("--velocity kinematic"), "{e}");
+    let e = fails(&[
+        "--mapping",
+        "free",
+        "--fitness",
+        "ejdm-jl",
+        "--velocity",
+        "kinematic",
+    ]);
+    assert!(e.contains("ejdm-jl"), "{e}");
+    let e = fails(&["--init-from", common::s(tmp.path())]);
+    assert!(e.contains("--mapping free"), "{e}");
+    let e = fails(&[
+        "--mapping",
+        "free",
+        "--fitness",
+        "euclidean",
+        "--backend",
+        "gpu",
+    ]);
+    assert!(e.contains("--backend cpu"), "{e}");
+    assert!(!out.exists());
+}

@@ -265,6 +265,18 @@ pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> Op
         "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
         "avg", summary.avg_min, summary.avg_avg, summary.avg_max, summary.avg_std
     );
+    if let Some(w) = &outcome.sweep {
+        println!(
+            "per-frame optimum {:.5} (each frame alone, best of {} starts; a lower bound of the \
+             frame-local terms); the sweep kept {:.5} on one branch ({} switches) in {:.1} s",
+            w.per_frame_optimum, w.starts_per_frame, w.swept, w.switches, w.wall_s
+        );
+        if let Some(alpha) = w.feasible_alpha {
+            println!(
+                "feasible start: {alpha:.3} of the way from the start pose to the smoothed sweep"
+            );
+        }
+    }
     println!(
         "best fitness {:.5} (run {})",
         summary.best, summary.best_run
@@ -487,6 +499,8 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
         optimizer: OptimizerConfig::Ga(GaConfig::default()),
         backend: backend_kind,
         checkpoint_every: 0,
+        mapping: Default::default(),
+        init_from: None,
     };
     let options = |dir: PathBuf| OutputOptions {
         out: dir,

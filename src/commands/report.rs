@@ -21,7 +21,11 @@ fn load_result(dir: &Path) -> Result<(RunConfig, Prepared, Problem, Vec<f64>)> {
     let c = RunConfig::read(dir)?
         .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
     let (prepared, problem) = c.problem(None)?;
-    let w = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+    let w = read_weights(
+        &dir.join("best.json"),
+        problem.genome_shape().0,
+        problem.genome_shape().1,
+    )?;
     Ok((c, prepared, problem, w))
 }
 

@@ -21,7 +21,11 @@ pub(crate) fn playback_metrics(
             problem.frames()
         );
     }
-    let best = read_weights(&dir.join("best.json"), problem.dof(), problem.columns())?;
+    let best = read_weights(
+        &dir.join("best.json"),
+        problem.genome_shape().0,
+        problem.genome_shape().1,
+    )?;
     let commanded = problem.evaluate_angles(&best, commanded);
     let simulated = problem.evaluate_angles(&best, simulated);
     Ok(json!({ "commanded": commanded, "simulated": simulated }))

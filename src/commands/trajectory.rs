@@ -34,6 +34,14 @@ pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
             src.display()
         )
     })?;
+    if config.mapping == mocap_retarget::fitness::Mapping::Free {
+        bail!(
+            "{}: a free-mapping result (§15) is the trajectory of its own take, θ̂ frame by \
+             frame; there is no W to apply to another motion. Retarget a linear result (optimize \
+             without --mapping free), or optimise the new take with --mapping free",
+            src.display()
+        );
+    }
     if let Some(m) = &a.markers {
         config.marker_set = MarkerSet::load(m)?;
         config.markers = m.clone();

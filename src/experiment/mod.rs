@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use crate::backend::{self, BackendKind};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
-use crate::fitness::{FitnessKind, FitnessParams, JlMode, VelocityMode};
+use crate::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use crate::io::{num, write_atomic, write_json};
 use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
 use crate::optim::{
@@ -183,6 +183,11 @@ pub struct Grid {
     /// Optimisers every markers × fitness pair is run with (default: the GA alone).
     #[serde(default)]
     pub optimizer: Vec<OptimizerKind>,
+    /// Mappings (§15) every markers × fitness pair is run with (default: linear alone). A
+    /// free-mapping job always runs L-BFGS (one start from the home pose, one run): the only
+    /// optimiser that fits T × M genes.
+    #[serde(default)]
+    pub mapping: Vec<Mapping>,
 }
 
 /// One unit of work.
@@ -196,6 +201,13 @@ pub struct Job {
     pub fitness: Option<FitnessKind>,
     #[serde(default)]
     pub optimizer: OptimizerKind,
+    /// Written only when free, so that linear jobs keep the fingerprints they had.
+    #[serde(default, skip_serializing_if = "is_linear")]
+    pub mapping: Mapping,
+}
+
+fn is_linear(m: &Mapping) -> bool {
+    *m == Mapping::Linear
 }
 
 /// The thesis' two grids (§7 summary tables; thesis tables 5.3/5.9/5.15 and 5.7/5.8).
@@ -218,6 +230,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                 fitness: vec![FitnessKind::Ejdm, FitnessKind::EjdmJl],
                 one_to_one: vec![],
                 optimizer: vec![],
+                mapping: vec![],
             },
             Grid {
                 name: "right-arm".into(),
@@ -229,6 +242,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                 ],
                 one_to_one: vec!["arm6".into()],
                 optimizer: vec![],
+                mapping: vec![],
             },
         ],
     }
@@ -326,6 +340,22 @@ impl Manifest {
             if !g.markers.is_empty() && g.fitness.is_empty() {
                 bail!("{here}: `markers` given but no `fitness`");
             }
+            if g.mapping.contains(&Mapping::Free) {
+                // What `Problem::with_mapping` refuses, said before any job starts.
+                if self.problem.bias {
+                    bail!("{here}: mapping `free` optimises θ̂ itself; problem.bias (the affine W) does not apply");
+                }
+                for f in &g.fitness {
+                    if f.limited() {
+                        bail!("{here}: fitness `ejdm-jl` has no meaning for mapping `free`; use ejdm with problem.feasibility = \"strict\"");
+                    }
+                    if f.weights().uses_velocity()
+                        && self.problem.velocity == VelocityMode::Weighted
+                    {
+                        bail!("{here}: fitness `{}` with mapping `free` needs problem.velocity = \"kinematic\" (the weighted V needs W)", f.name());
+                    }
+                }
+            }
             for m in &g.markers {
                 let set = MarkerSet::load(&self.resolve(m))
                     .with_context(|| format!("{here}: markers `{m}`"))?;
@@ -422,21 +452,36 @@ impl Manifest {
                 } else {
                     g.optimizer.clone()
                 };
+                let mappings = if g.mapping.is_empty() {
+                    vec![Mapping::Linear]
+                } else {
+                    g.mapping.clone()
+                };
                 for m in &g.markers {
                     for f in &g.fitness {
-                        for &o in &optimizers {
-                            let mut id = format!("{}__{stem}__{}__{}", g.name, m, f.name());
-                            if o != OptimizerKind::Ga {
-                                id = format!("{id}__{}", o.name());
+                        for &mapping in &mappings {
+                            // The free mapping has one optimiser: one job, named `__free`.
+                            let runs: Vec<OptimizerKind> = match mapping {
+                                Mapping::Linear => optimizers.clone(),
+                                Mapping::Free => vec![OptimizerKind::Lbfgs],
+                            };
+                            for o in runs {
+                                let mut id = format!("{}__{stem}__{}__{}", g.name, m, f.name());
+                                if mapping == Mapping::Free {
+                                    id = format!("{id}__free");
+                                } else if o != OptimizerKind::Ga {
+                                    id = format!("{id}__{}", o.name());
+                                }
+                                jobs.push(Job {
+                                    id: sanitize(&id),
+                                    grid: g.name.clone(),
+                                    motion: motion.clone(),
+                                    markers: m.clone(),
+                                    fitness: Some(*f),
+                                    optimizer: o,
+                                    mapping,
+                                });
                             }
-                            jobs.push(Job {
-                                id: sanitize(&id),
-                                grid: g.name.clone(),
-                                motion: motion.clone(),
-                                markers: m.clone(),
-                                fitness: Some(*f),
-                                optimizer: o,
-                            });
                         }
                     }
                 }
@@ -448,6 +493,7 @@ impl Manifest {
                         markers: m.clone(),
                         fitness: None,
                         optimizer: OptimizerKind::Ga,
+                        mapping: Mapping::Linear,
                     });
                 }
             }
@@ -641,9 +687,14 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
         },
         feasibility: p.feasibility_params().expect("validated"),
         ranking: crate::optim::Ranking::parse(&p.feasibility).expect("validated"),
-        optimizer: manifest.optimizer_config(job.optimizer),
+        optimizer: match (job.mapping, manifest.optimizer_config(job.optimizer)) {
+            (Mapping::Free, OptimizerConfig::Lbfgs(c)) => OptimizerConfig::Lbfgs(c.for_free()),
+            (_, c) => c,
+        },
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
+        mapping: job.mapping,
+        init_from: None,
     }
 }
 

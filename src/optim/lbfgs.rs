@@ -113,6 +113,19 @@ impl Default for LbfgsConfig {
 }
 
 impl LbfgsConfig {
+    /// These settings for the free mapping (§15): one start (at the home pose or the given
+    /// trajectory; a start drawn gene by gene would be noise from frame to frame), one run (with
+    /// one deterministic start every seed gives the same), no wide starts.
+    pub fn for_free(self) -> LbfgsConfig {
+        LbfgsConfig {
+            starts: 1,
+            runs: 1,
+            wide: 0.0,
+            spread: 0.5,
+            ..self
+        }
+    }
+
     /// Checks every parameter against the genome length `genes`.
     pub fn validate(&self, genes: usize) -> Result<()> {
         crate::io::check_range("starts", self.starts, 1, 10_000)?;

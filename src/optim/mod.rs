@@ -19,6 +19,7 @@ pub mod driver;
 pub mod ga;
 pub mod lbfgs;
 pub mod ops;
+pub mod sweep;
 
 use std::cmp::Ordering;
 

@@ -77,6 +77,9 @@ pub struct RunConfig {
     /// files they came from.
     pub marker_set: MarkerSet,
     pub robot_definition: Robot,
+    /// W (linear) or θ̂ of every frame (free, §15); linear in older folders.
+    #[serde(default)]
+    pub mapping: crate::fitness::Mapping,
 }
 
 impl RunConfig {
@@ -142,8 +145,9 @@ impl RunConfig {
         let prepared = Prepared::load(&path, &self.load)?;
         let robot = self.robot_definition.clone();
         let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
-        let problem =
-            Problem::new(robot, features, self.fitness)?.with_feasibility(self.feasibility)?;
+        let problem = Problem::new(robot, features, self.fitness)?
+            .with_feasibility(self.feasibility)?
+            .with_mapping(self.mapping)?;
         Ok((prepared, problem))
     }
 }
@@ -292,7 +296,11 @@ pub struct Best {
     pub robot: Robot,
     pub fitness: FitnessParams,
     pub backend: String,
-    /// The best W, M rows × columns.
+    /// What `weights` holds: W (linear) or θ̂ of every frame (free, §15); linear in older files.
+    #[serde(default)]
+    pub mapping: crate::fitness::Mapping,
+    /// The best genome as a matrix: W's M rows × columns (linear), or θ̂'s T rows × M (free,
+    /// the trajectory itself; the runs' entries leave it empty).
     pub weights: Vec<Vec<f64>>,
     pub overall: RunBest,
     pub runs: Vec<RunBest>,
@@ -342,6 +350,9 @@ pub struct OptimizeSummary {
     /// (absent in folders written before they existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub metrics: Option<crate::fitness::Metrics>,
+    /// The free mapping's frame-by-frame start and the per-frame optimum (§15).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<crate::optim::sweep::SweepReport>,
 }
 
 fn default_ranking() -> String {
