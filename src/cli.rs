@@ -75,7 +75,7 @@ pub enum Command {
         out: Option<PathBuf>,
     },
     /// Optimise W (GA, CMA-ES or L-BFGS) and write a results folder.
-    Optimize(OptimizeArgs),
+    Optimize(Box<OptimizeArgs>),
     /// Evaluate a given weight matrix (or the one-to-one mapping) on a motion.
     Evaluate {
         #[command(flatten)]

@@ -464,22 +464,14 @@ pub fn optimize(
         optimizer,
         ..spec.clone()
     };
-    write_results(
-        dir.work(),
-        &resolved,
-        s,
-        backend_desc,
-        &results,
-        &summary,
-        wall_s,
-        sweep.as_ref(),
-    )?;
-    Ok(Outcome {
+    let outcome = Outcome {
         results,
         summary,
         wall_s,
         sweep,
-    })
+    };
+    write_results(dir.work(), &resolved, s, backend_desc, &outcome)?;
+    Ok(outcome)
 }
 
 /// The free mapping's best under a §10 ranking, pulled back towards the run's start (feasible,
@@ -580,11 +572,10 @@ fn write_results(
     spec: &RunSpec,
     s: &Setup,
     backend_desc: &str,
-    results: &[RunResult],
-    summary: &Summary,
-    wall: f64,
-    sweep: Option<&SweepReport>,
+    outcome: &Outcome,
 ) -> Result<()> {
+    let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
+    let sweep = outcome.sweep.as_ref();
     let p = &s.problem;
     let (_, cols) = p.genome_shape();
     let free = p.mapping == Mapping::Free;

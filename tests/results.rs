@@ -57,6 +57,7 @@ fn typed_files_round_trip() {
         robot: Robot::preset("ur5").unwrap(),
         fitness: FitnessParams::default(),
         backend: "cpu".into(),
+        mapping: Default::default(),
         weights: run.weights.clone(),
         overall: run.clone(),
         runs: vec![run],
@@ -94,6 +95,7 @@ fn typed_files_round_trip() {
             "executable on ur5: NO — velocity 1/2 frames, self-collision 1/2 frames".into(),
         ),
         metrics: Some(metrics()),
+        sweep: None,
     });
     opt.write(d).unwrap();
     assert_eq!(Summary::read(d).unwrap(), opt);

@@ -155,13 +155,6 @@ pub fn feasible_start(
             }
         }
     }
-    let at = |alpha: f64| -> Vec<f64> {
-        feasible
-            .iter()
-            .zip(&smooth)
-            .map(|(f, s)| f + alpha * (s - f))
-            .collect()
-    };
     let g = |x: &[f64]| {
         let per = crate::feasibility::frame_violations_threads(
             &p.robot,
@@ -172,9 +165,51 @@ pub fn feasible_start(
         );
         crate::feasibility::summarize(&per, &p.feasibility).g
     };
-    if crate::feasibility::violates(g(feasible)) {
-        return (feasible.to_vec(), 0.0);
-    }
+    // A start that the ranking counts feasible (G ≤ 1e-9) but that violates a frame (an
+    // L-BFGS result on the boundary): first the largest step from the home pose held towards it
+    // with G = 0 exactly.
+    let home: Vec<f64> = p
+        .robot
+        .joints
+        .iter()
+        .map(|j| j.home)
+        .collect::<Vec<_>>()
+        .repeat(p.frames());
+    let pulled;
+    let feasible = if crate::feasibility::violates(g(feasible)) {
+        if crate::feasibility::violates(g(&home)) {
+            return (feasible.to_vec(), 0.0);
+        }
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            let x: Vec<f64> = home
+                .iter()
+                .zip(feasible)
+                .map(|(h, f)| h + mid * (f - h))
+                .collect();
+            if crate::feasibility::violates(g(&x)) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        pulled = home
+            .iter()
+            .zip(feasible)
+            .map(|(h, f)| h + lo * (f - h))
+            .collect::<Vec<f64>>();
+        &pulled[..]
+    } else {
+        feasible
+    };
+    let at = |alpha: f64| -> Vec<f64> {
+        feasible
+            .iter()
+            .zip(&smooth)
+            .map(|(f, s)| f + alpha * (s - f))
+            .collect()
+    };
     let full = at(1.0);
     if !crate::feasibility::violates(g(&full)) {
         return (full, 1.0);
