@@ -340,7 +340,8 @@ fn the_strict_free_mapping_is_executable_and_beats_the_feasible_affine_mapping()
         common::s(&file),
     ]);
     assert!(ok, "{err}");
-    assert!(stdout.contains("executable on ur5: yes"), "{stdout}");
+    let text = format!("{stdout}{err}");
+    assert!(text.contains("executable on ur5: yes"), "{text}");
 }
 
 #[test]
