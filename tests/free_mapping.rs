@@ -170,15 +170,62 @@ fn what_needs_w_is_refused_under_the_free_mapping() {
     assert!(base(FitnessKind::Bcdm, VelocityMode::Weighted, false)
         .with_mapping(Mapping::Free)
         .is_ok());
-    // No GPU kernel: a clear refusal, not a silent CPU fallback under the name `gpu`.
-    let p = base(FitnessKind::Bcdm, VelocityMode::Kinematic, false)
-        .with_mapping(Mapping::Free)
-        .unwrap();
-    let e = backend::create(BackendKind::Gpu, &p)
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(e.contains("--backend cpu"), "{e}");
+}
+
+/// Contract: `gpu` (the generated kernels with θ̂ read from the genome; G and ∇G from the f64
+/// definition on the host) agrees with `cpu-ref` on the free mapping: f within 1e-4
+/// relative, ∇f within 1e-3 relative in norm (§13), across motion segments and dispatch pieces.
+#[test]
+fn the_gpu_evaluates_the_free_mapping_as_the_reference() {
+    use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
+    use mocap_retarget::backend::Evaluator;
+    for (set, kind) in [
+        ("full20", FitnessKind::Ejdm),
+        ("arm4", FitnessKind::Euclidean),
+        ("arm4", FitnessKind::BcdmEuclidean),
+    ] {
+        let p = free(set, kind, 700);
+        let genomes: Vec<f64> = [trajectory(&p, 3), trajectory(&p, 4)].concat();
+        for options in [
+            GpuOptions::default(),
+            // Motion segments and dispatch pieces (the gradient's 1 + T·M partial rows of one
+            // genome, 185 kB here, must fit one binding; full20's motion, 224 kB, does not).
+            GpuOptions {
+                max_binding_bytes: Some(200 * 1024),
+                max_workgroups_per_dimension: Some(2),
+                ..GpuOptions::default()
+            },
+        ] {
+            let dev = GpuDevice::best().expect("a GPU adapter (lavapipe in CI)");
+            let mut gpu = Gpu::with_device(&p, dev, options).unwrap();
+            if options.max_binding_bytes.is_some() && set == "full20" {
+                assert!(gpu.segments() > 1, "{set}: one segment");
+            }
+            let mut f = vec![0.0; 2];
+            gpu.evaluate(&genomes, &mut f).unwrap();
+            let mut grads = Gradients::new(2, p.genes());
+            gpu.gradients(&genomes, true, &mut grads).unwrap();
+            for (i, w) in genomes.chunks(p.genes()).enumerate() {
+                let r = p.gradient(w, true);
+                let what = format!("{set} {kind:?} {options:?}");
+                assert!(
+                    (f[i] - r.f).abs() <= 1e-4 * r.f,
+                    "{what}: f {} vs {}",
+                    f[i],
+                    r.f
+                );
+                assert!(
+                    (grads.f[i] - r.f).abs() <= 1e-4 * r.f,
+                    "{what}: gradient's f"
+                );
+                let at = i * p.genes()..(i + 1) * p.genes();
+                let e = rel(&grads.df[at.clone()], &r.df);
+                assert!(e <= 1e-3, "{what}: ∇f {e:e}");
+                assert!(rel(&grads.dg[at], &r.dg) <= 1e-12, "{what}: ∇G (host)");
+                assert_eq!(grads.g[i], r.g);
+            }
+        }
+    }
 }
 
 fn walk() -> String {
@@ -381,14 +428,5 @@ fn the_command_line_refuses_what_the_free_mapping_cannot_do() {
     assert!(e.contains("ejdm-jl"), "{e}");
     let e = fails(&["--init-from", common::s(tmp.path())]);
     assert!(e.contains("--mapping free"), "{e}");
-    let e = fails(&[
-        "--mapping",
-        "free",
-        "--fitness",
-        "euclidean",
-        "--backend",
-        "gpu",
-    ]);
-    assert!(e.contains("--backend cpu"), "{e}");
     assert!(!out.exists());
 }

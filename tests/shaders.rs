@@ -295,3 +295,48 @@ fn every_shader_file_is_covered() {
     assert_eq!(read("frames.wgsl"), FRAMES_TEMPLATE);
     assert_eq!(read("reduce.wgsl"), REDUCE_WGSL);
 }
+
+/// The free mapping's kernels (§15: θ̂ read from the genome, ∇f written per frame) validate for
+/// every fitness it accepts, K and W placement, on both robots.
+#[test]
+fn generated_free_mapping_kernels_are_valid() {
+    use mocap_retarget::fitness::Mapping;
+    let mut count = 0;
+    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+        for kind in [
+            FitnessKind::Ejdm,
+            FitnessKind::Bcdm,
+            FitnessKind::Euclidean,
+            FitnessKind::BcdmEuclidean,
+        ] {
+            let fp = FitnessParams {
+                kind,
+                velocity: VelocityMode::Kinematic,
+                ..Default::default()
+            };
+            let pr = synthetic(robot.clone(), 5, AngleMode::Z, fp)
+                .with_mapping(Mapping::Free)
+                .unwrap();
+            for w_in_workgroup in [true, false] {
+                for individuals in [1, 4] {
+                    let cfg = KernelConfig {
+                        workgroup_frames: 64,
+                        individuals,
+                        w_in_workgroup,
+                    };
+                    let what = format!("free {} {kind:?} {cfg:?}", robot.name);
+                    let src = frames_kernel(&pr, &cfg);
+                    assert!(src.contains("tc * M + 0u"), "{what}: θ̂ not from the genome");
+                    validate(&src, &what);
+                    if individuals == 1 {
+                        let src = gradient_kernel(&pr, &cfg);
+                        assert!(src.contains("t * M + m"), "{what}: ∇f not per frame");
+                        validate(&src, &format!("{what} gradient"));
+                    }
+                    count += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(count, 2 * 4 * 2 * 2);
+}

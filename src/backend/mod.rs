@@ -179,23 +179,31 @@ pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator
     })
 }
 
-/// The free mapping's evaluator (§15): `cpu-ref` on one thread, `cpu` (and `auto`) on every
-/// core.
+/// The free mapping's evaluators (§15): `cpu-ref` on one thread, `cpu` on every core, `gpu`
+/// the generated kernels (θ̂ from the genome), `auto` a hardware GPU if there is one.
 fn create_free(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(free::Free::new(problem, 1, "cpu-ref")?), kind),
-        BackendKind::Cpu | BackendKind::Auto => (
+        BackendKind::Cpu => (
             Box::new(free::Free::new(problem, free::Free::host_threads(), "cpu")?),
             BackendKind::Cpu,
         ),
-        BackendKind::Gpu => {
-            return Err(crate::Error::param(
-                "backend",
-                "gpu",
-                "has no kernel for --mapping free yet; use --backend cpu (frame-parallel on \
-                 every core)",
-            ))
-        }
+        // f and ∇f in the generated kernels with θ̂ read from the genome; G and ∇G on the host.
+        BackendKind::Gpu => (Box::new(gpu::Gpu::new(problem)?), kind),
+        BackendKind::Auto => match gpu::hardware_adapter() {
+            Some(adapter) => {
+                let dev = gpu::GpuDevice::new(&adapter)?;
+                let options = gpu::GpuOptions::default();
+                (
+                    Box::new(gpu::Gpu::with_device(problem, dev, options)?),
+                    BackendKind::Gpu,
+                )
+            }
+            None => (
+                Box::new(free::Free::new(problem, free::Free::host_threads(), "cpu")?),
+                BackendKind::Cpu,
+            ),
+        },
     })
 }
 

@@ -97,7 +97,7 @@ struct Buffers {
     params_entries: usize,
     genomes: wgpu::Buffer,
     /// Partial sums of one batch, [individual · blocks + block] (only the bind groups use it).
-    _partials: wgpu::Buffer,
+    partials: wgpu::Buffer,
     sums: wgpu::Buffer,
     staging: wgpu::Buffer,
     params: wgpu::Buffer,
@@ -397,7 +397,12 @@ impl Gpu {
         use wgpu::BufferUsages as U;
         let genomes = buffer("genomes", groups * k * self.genes, U::STORAGE | U::COPY_DST);
         let r = self.rows();
-        let partials = buffer("partials", groups * k * r * self.blocks, U::STORAGE);
+        // COPY_DST: the free mapping's gradient clears it before each batch (§15).
+        let partials = buffer(
+            "partials",
+            groups * k * r * self.blocks,
+            U::STORAGE | U::COPY_DST,
+        );
         let sums = buffer("sums", groups * k * r, U::STORAGE | U::COPY_SRC);
         let staging = buffer("staging", staging_groups * k * r, U::MAP_READ | U::COPY_DST);
         let params = device.create_buffer(&wgpu::BufferDescriptor {
@@ -443,7 +448,7 @@ impl Gpu {
             staging_groups,
             params_entries: entries,
             genomes,
-            _partials: partials,
+            partials,
             sums,
             staging,
             params,
@@ -690,7 +695,7 @@ impl Evaluator for Gpu {
         if self.kind == KernelKind::Violations {
             return self.evaluate(genomes, out);
         }
-        if self.problem.params.kind.limited() {
+        if self.host_g() {
             return super::host_violations(&self.problem, genomes, out, host_threads());
         }
         self.inner(KernelKind::Violations)?.evaluate(genomes, out)
@@ -708,7 +713,7 @@ impl Evaluator for Gpu {
         let threads = host_threads();
         super::check_gradient_shapes(self.genes, genomes, out)?;
         let l = self.genes;
-        let limited = self.problem.params.kind.limited();
+        let limited = self.host_g();
         // Row 0 of each genome the value (f or G), rows 1.. its gradient (`run`: sums / T).
         let mut rows = |kind, value: &mut [f64], grad: &mut [f64]| -> Result<()> {
             let inner = self.inner(kind)?;
@@ -743,6 +748,13 @@ impl Evaluator for Gpu {
 }
 
 impl Gpu {
+    /// Whether G and ∇G come from the f64 definition on the host threads: under EJDM-JL limits
+    /// and for the free mapping (§15), where θ̂', θ̂'' are not W θ', W θ'' (the violations
+    /// kernels' shortcut).
+    fn host_g(&self) -> bool {
+        self.problem.params.kind.limited() || self.problem.mapping == crate::fitness::Mapping::Free
+    }
+
     /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T).
     fn run(&mut self, genomes: &[f64], p: usize, out: &mut [f64]) -> Result<()> {
         if p == 0 {
@@ -849,6 +861,12 @@ impl Gpu {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("evaluate"),
             });
+        // The free mapping's gradient writes each row in one block only (§15).
+        if self.kind == KernelKind::Gradient
+            && self.problem.mapping == crate::fitness::Mapping::Free
+        {
+            enc.clear_buffer(&b.partials, 0, None);
+        }
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("fitness"),

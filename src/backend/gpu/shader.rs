@@ -11,7 +11,7 @@ use std::fmt::Write;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::fitness::{JlMode, Problem, TermWeights, VelocityMode};
+use crate::fitness::{JlMode, Mapping, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
 /// The template of the frames kernel (see its header for bindings).
@@ -398,31 +398,46 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
              let hs = FPS / f32(thi - tlo);\n    let llo = tlo - params.seg_base;\n    let lhi = thi - params.seg_base;"
         );
     }
-    for set in at_sets {
-        for (k, m) in km() {
-            let _ = writeln!(b, "    var a{set}{k}_{m} = 0.0;");
-        }
-    }
-    let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
-    for set in at_sets {
-        let idx = if set.is_empty() {
-            "lt".to_string()
-        } else {
-            format!("l{set}")
-        };
-        let _ = writeln!(b, "        let th{set} = theta[c * sl + {idx}];");
-    }
-    for (k, m) in km() {
-        let _ = writeln!(
-            b,
-            "        let w{k}_{m} = {};",
-            w_at(k, &format!("{}u + c", m * cols))
-        );
+    if problem.mapping == Mapping::Free {
+        // §15: θ̂ itself, frame-major in the genome (global frame indices).
         for set in at_sets {
-            let _ = writeln!(b, "        a{set}{k}_{m} += w{k}_{m} * th{set};");
+            let frame = if set.is_empty() {
+                "tc".to_string()
+            } else {
+                format!("t{set}")
+            };
+            for (k, m) in km() {
+                let a = w_at(k, &format!("{frame} * M + {m}u"));
+                let _ = writeln!(b, "    let a{set}{k}_{m} = {a};");
+            }
         }
+    } else {
+        for set in at_sets {
+            for (k, m) in km() {
+                let _ = writeln!(b, "    var a{set}{k}_{m} = 0.0;");
+            }
+        }
+        let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
+        for set in at_sets {
+            let idx = if set.is_empty() {
+                "lt".to_string()
+            } else {
+                format!("l{set}")
+            };
+            let _ = writeln!(b, "        let th{set} = theta[c * sl + {idx}];");
+        }
+        for (k, m) in km() {
+            let _ = writeln!(
+                b,
+                "        let w{k}_{m} = {};",
+                w_at(k, &format!("{}u + c", m * cols))
+            );
+            for set in at_sets {
+                let _ = writeln!(b, "        a{set}{k}_{m} += w{k}_{m} * th{set};");
+            }
+        }
+        let _ = writeln!(b, "    }}");
     }
-    let _ = writeln!(b, "    }}");
     let call = |set: &str, k: usize| {
         let a: Vec<String> = (0..m_count).map(|m| format!("a{set}{k}_{m}")).collect();
         format!("fk({})", a.join(", "))
@@ -1057,23 +1072,31 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
         );
     }
     let w_at = |idx: &str| w_expr(cfg, l_genes, 0, idx);
+    let free = problem.mapping == Mapping::Free;
     let mut b = String::new();
-    for m in 0..m_count {
-        let _ = writeln!(b, "    var a{m} = 0.0;");
-    }
-    let _ = writeln!(
-        b,
-        "    for (var c = 0u; c < COLS; c++) {{
-        let th = theta[c * sl + lt];"
-    );
-    for m in 0..m_count {
+    if free {
+        // §15: θ̂(tc) itself from the genome.
+        for m in 0..m_count {
+            let _ = writeln!(b, "    let a{m} = {};", w_at(&format!("tc * M + {m}u")));
+        }
+    } else {
+        for m in 0..m_count {
+            let _ = writeln!(b, "    var a{m} = 0.0;");
+        }
         let _ = writeln!(
             b,
-            "        a{m} += {} * th;",
-            w_at(&format!("{}u + c", m * cols))
+            "    for (var c = 0u; c < COLS; c++) {{
+        let th = theta[c * sl + lt];"
         );
+        for m in 0..m_count {
+            let _ = writeln!(
+                b,
+                "        a{m} += {} * th;",
+                w_at(&format!("{}u + c", m * cols))
+            );
+        }
+        let _ = writeln!(b, "    }}");
     }
-    let _ = writeln!(b, "    }}");
     // The limit's slope: 1 inside the JL range, γ (scale) or 0 (clamp) outside.
     for (m, j) in problem.robot.joints.iter().enumerate() {
         if params.kind.limited() {
@@ -1218,6 +1241,20 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
         "    red[l] = select(0.0, fv, t < T);
     workgroupBarrier();"
     );
+    if free {
+        // §15: ∂f/∂θ̂(t) is frame t's alone: its M rows get this block's entry, the other
+        // blocks' entries of those rows stay as the host cleared them (0).
+        let _ = writeln!(
+            b,
+            "    if t < T {{
+        for (var m = 0u; m < M; m++) {{
+            partials[(i0 * R + 1u + t * M + m) * BLOCKS + blk] = adj[m * WG + l];
+        }}
+    }}"
+        );
+        let fk = fk_function(problem, FkExtra::Axes);
+        return fill_template(&constants, &workgroup, &fk, &load, &b);
+    }
     let _ = writeln!(
         b,
         "    for (var x = l; x < L; x += WG) {{
@@ -1270,18 +1307,32 @@ fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelConfig, wvl:
             let _ = writeln!(b, "    var a{name}_{m} = 0.0;");
         }
     }
-    let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
-    for (_, name) in near {
-        let _ = writeln!(b, "        let th{name} = theta[c * sl + x{name}];");
-    }
-    for m in 0..m_count {
-        let w = w_expr(cfg, l_genes, 0, &format!("{}u + c", m * cols));
-        let _ = writeln!(b, "        let wk{m} = {w};");
+    if problem.mapping == Mapping::Free {
         for (_, name) in near {
-            let _ = writeln!(b, "        a{name}_{m} += wk{m} * th{name};");
+            for m in 0..m_count {
+                let w = w_expr(
+                    cfg,
+                    l_genes,
+                    0,
+                    &format!("(x{name} + params.seg_base) * M + {m}u"),
+                );
+                let _ = writeln!(b, "    a{name}_{m} = {w};");
+            }
         }
+    } else {
+        let _ = writeln!(b, "    for (var c = 0u; c < COLS; c++) {{");
+        for (_, name) in near {
+            let _ = writeln!(b, "        let th{name} = theta[c * sl + x{name}];");
+        }
+        for m in 0..m_count {
+            let w = w_expr(cfg, l_genes, 0, &format!("{}u + c", m * cols));
+            let _ = writeln!(b, "        let wk{m} = {w};");
+            for (_, name) in near {
+                let _ = writeln!(b, "        a{name}_{m} += wk{m} * th{name};");
+            }
+        }
+        let _ = writeln!(b, "    }}");
     }
-    let _ = writeln!(b, "    }}");
     for (_, name) in near {
         let a: Vec<String> = (0..m_count).map(|m| format!("a{name}_{m}")).collect();
         let _ = writeln!(b, "    let P{name} = fk({});", a.join(", "));
