@@ -154,8 +154,13 @@ crate::choice::choice!(BackendKind {
     Gpu => "gpu",
 });
 
-/// Builds the evaluator for `kind`; returns it with the concrete backend chosen.
-pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+/// Builds the evaluator for `kind`; returns it with the concrete backend chosen. Every
+/// evaluator is `Send`, so a front end may run it on another thread (the Python module runs it
+/// with the interpreter's lock released).
+pub fn create(
+    kind: BackendKind,
+    problem: &Problem,
+) -> Result<(Box<dyn Evaluator + Send>, BackendKind)> {
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(cpu_ref::CpuRef::new(problem.clone())), kind),
         BackendKind::Cpu => (Box::new(cpu::Cpu::new(problem)?), BackendKind::Cpu),
