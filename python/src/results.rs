@@ -1,0 +1,807 @@
+//! `mr.optimize` (one optimisation into a results folder, as `optimize` writes it),
+//! `mr.load_result`, `mr.retarget` (a W applied to another take, §11) and `mr.export` (the
+//! retimed samples a controller runs, §14).
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use mocap_retarget::backend::{Evaluator, Gradients};
+use mocap_retarget::choice::Choice;
+use mocap_retarget::export::{self, Ending, ExportFormat, Retime, RetimeOptions};
+use mocap_retarget::feasibility;
+use mocap_retarget::optim::{
+    CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig,
+};
+use mocap_retarget::results::{
+    self, Best, Existing, ResultsDir, RetargetSummary, RunConfig, Summary, TrajectoryFile,
+};
+use mocap_retarget::robot::Robot;
+use mocap_retarget::run::{self, RunSpec};
+use mocap_retarget::Error;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert;
+use crate::motion::Motion;
+use crate::problem::{choice, Problem};
+use crate::{bad, py_err};
+
+/// The first Python exception of a run (Ctrl-C, or a callback's), kept until the run returns.
+type Stop = Arc<Mutex<Option<PyErr>>>;
+
+/// The library error an interrupted run returns (its Python exception is kept in [`Stop`]).
+fn interrupted() -> Error {
+    Error::Data {
+        context: "optimize".into(),
+        what: "interrupted".into(),
+    }
+}
+
+/// Checks for signals (Ctrl-C) before every batch and stops the run with the Python
+/// exception they raise; otherwise passes every call to the backend.
+struct Interruptible<'a> {
+    inner: &'a mut (dyn Evaluator + Send),
+    stop: Stop,
+}
+
+impl Interruptible<'_> {
+    fn check(&self) -> mocap_retarget::Result<()> {
+        let mut stop = self.stop.lock().unwrap_or_else(|e| e.into_inner());
+        if stop.is_some() {
+            return Err(interrupted());
+        }
+        if let Err(e) = Python::with_gil(|py| py.check_signals()) {
+            *stop = Some(e);
+            return Err(interrupted());
+        }
+        Ok(())
+    }
+}
+
+impl Evaluator for Interruptible<'_> {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
+        self.check()?;
+        self.inner.evaluate(genomes, out)
+    }
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
+        self.check()?;
+        self.inner.violations(genomes, out)
+    }
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> mocap_retarget::Result<()> {
+        self.check()?;
+        self.inner.evaluate_with_violations(genomes, f, g)
+    }
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        with_g: bool,
+        out: &mut Gradients,
+    ) -> mocap_retarget::Result<()> {
+        self.check()?;
+        self.inner.gradients(genomes, with_g, out)
+    }
+}
+
+/// Calls the user's `callback(record)` after every generation, with the interpreter's lock;
+/// an exception it raises ends the run (before the next batch) and is re-raised.
+struct Callback {
+    callback: Option<Py<PyAny>>,
+    stop: Stop,
+}
+
+impl Observer for Callback {
+    fn generation(&mut self, r: &GenRecord, best: f64, evals_per_s: f64) {
+        let Some(cb) = &self.callback else { return };
+        let mut stop = self.stop.lock().unwrap_or_else(|e| e.into_inner());
+        if stop.is_some() {
+            return;
+        }
+        let called = Python::with_gil(|py| -> PyResult<()> {
+            let d = PyDict::new(py);
+            d.set_item("run", r.run)?;
+            d.set_item("gen", r.gen)?;
+            d.set_item("nevals", r.nevals)?;
+            d.set_item("ngrads", r.ngrads)?;
+            d.set_item("min", r.min)?;
+            d.set_item("avg", r.avg)?;
+            d.set_item("max", r.max)?;
+            d.set_item("std", r.std)?;
+            d.set_item("feasible", r.feasible)?;
+            d.set_item("g_min", r.g_min)?;
+            d.set_item("best", best)?;
+            d.set_item("evals_per_s", evals_per_s)?;
+            cb.call1(py, (d,))?;
+            Ok(())
+        });
+        if let Err(e) = called {
+            *stop = Some(e);
+        }
+    }
+}
+
+/// A finished optimisation: the files of its results folder, read back.
+#[pyclass(module = "mocap_retarget", frozen)]
+pub struct RunResult {
+    config: RunConfig,
+    best: Best,
+    summary: Summary,
+    trajectory: TrajectoryFile,
+    logbook: Vec<GenRecord>,
+    folder: Option<PathBuf>,
+}
+
+impl RunResult {
+    /// Reads a results folder written by `optimize` (CLI or Python).
+    fn read(dir: &Path, keep: bool) -> mocap_retarget::Result<RunResult> {
+        let config = RunConfig::read(dir)?.ok_or_else(|| Error::Data {
+            context: dir.display().to_string(),
+            what: "no config.toml: not a results folder of `optimize`".into(),
+        })?;
+        Ok(RunResult {
+            config,
+            best: Best::read(dir)?,
+            summary: Summary::read(dir)?,
+            trajectory: TrajectoryFile::read(&dir.join(TrajectoryFile::FILE))?,
+            logbook: results::read_logbook(&dir.join(results::LOGBOOK))?,
+            folder: keep.then(|| dir.to_path_buf()),
+        })
+    }
+
+    fn weights_flat(&self) -> Vec<f64> {
+        self.best.weights.iter().flatten().copied().collect()
+    }
+
+    fn optimize_summary(&self) -> Option<&results::OptimizeSummary> {
+        match &self.summary {
+            Summary::Optimize(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+#[pymethods]
+impl RunResult {
+    /// The best W over all runs, float64 (M, C).
+    #[getter]
+    fn weights(&self, py: Python<'_>) -> PyResult<PyObject> {
+        let rows = self.best.weights.len();
+        let cols = self.best.weights.first().map_or(0, Vec::len);
+        convert::array(py, self.weights_flat(), &[rows, cols])
+    }
+    /// The best W as one genome, float64 (L,) (for `Problem.evaluate(genome[None])`).
+    #[getter]
+    fn genome(&self, py: Python<'_>) -> PyObject {
+        convert::vec1(py, self.weights_flat())
+    }
+    /// Its fitness f, as the run's backend evaluated it (best.json's `overall.fitness`).
+    #[getter]
+    fn fitness(&self) -> f64 {
+        self.best.overall.fitness
+    }
+    /// The joint angles θ̂ of the best W per frame, float64 (T, M), rad (trajectory.csv).
+    #[getter]
+    fn trajectory(&self, py: Python<'_>) -> PyResult<PyObject> {
+        let t = &self.trajectory;
+        convert::array(py, t.angles.clone(), &[t.times.len(), t.dof])
+    }
+    /// The frame rate of the trajectory, Hz.
+    #[getter]
+    fn fps(&self) -> f64 {
+        self.trajectory.fps()
+    }
+    /// The robot's joint names (the trajectory's columns).
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.trajectory.names.clone()
+    }
+    /// The §10 report of the best W (summary.json's `feasibility`), a dict.
+    #[getter]
+    fn feasibility(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.optimize_summary().and_then(|s| s.feasibility.clone()))
+    }
+    /// The verdict of the best W's frames, e.g. `executable on ur5: NO — velocity …`.
+    #[getter]
+    fn verdict(&self) -> Option<String> {
+        self.optimize_summary().and_then(|s| s.verdict.clone())
+    }
+    /// The logbook (logbook.csv) as a dict of numpy columns: run, gen, nevals, min, max,
+    /// avg, std (and ngrads, feasible, g_min where the run recorded them).
+    #[getter]
+    fn logbook<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let col = |f: &dyn Fn(&GenRecord) -> f64| -> PyObject {
+            convert::vec1(py, self.logbook.iter().map(f).collect())
+        };
+        d.set_item("run", col(&|g| g.run as f64))?;
+        d.set_item("gen", col(&|g| g.gen as f64))?;
+        d.set_item("nevals", col(&|g| g.nevals as f64))?;
+        d.set_item("min", col(&|g| g.min))?;
+        d.set_item("max", col(&|g| g.max))?;
+        d.set_item("avg", col(&|g| g.avg))?;
+        d.set_item("std", col(&|g| g.std))?;
+        if self.logbook.iter().any(|g| g.ngrads.is_some()) {
+            d.set_item("ngrads", col(&|g| g.ngrads.unwrap_or(0) as f64))?;
+        }
+        if self.logbook.iter().any(|g| g.feasible.is_some()) {
+            d.set_item("feasible", col(&|g| g.feasible.unwrap_or(0) as f64))?;
+            d.set_item("g_min", col(&|g| g.g_min.unwrap_or(f64::NAN)))?;
+        }
+        Ok(d)
+    }
+    /// best.json as a dict.
+    #[getter]
+    fn best(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.best)
+    }
+    /// summary.json as a dict.
+    #[getter]
+    fn summary(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.summary)
+    }
+    /// config.toml as a dict.
+    #[getter]
+    fn config(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.config)
+    }
+    /// The results folder, or None when `optimize` ran without `out`.
+    #[getter]
+    fn folder(&self) -> Option<String> {
+        self.folder.as_ref().map(|p| p.display().to_string())
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "<mocap_retarget.RunResult {} fitness {:.6}{}>",
+            self.config.optimizer.name(),
+            self.best.overall.fitness,
+            self.folder
+                .as_ref()
+                .map_or_else(String::new, |f| format!(" in {}", f.display()))
+        )
+    }
+}
+
+/// The optimiser configuration of `mr.optimize`'s arguments (the CLI's defaults where None).
+#[allow(clippy::too_many_arguments)]
+fn optimizer_config(
+    optimizer: &str,
+    evals: usize,
+    runs: usize,
+    seed: u64,
+    pop: Option<usize>,
+    gens: usize,
+    sigma0: f64,
+    x0: f64,
+    cma_full: bool,
+    starts: Option<usize>,
+    grad_cost: Option<f64>,
+    ga: &Bound<'_, PyDict>,
+) -> PyResult<OptimizerConfig> {
+    let ga_or = |key: &str| ga.get_item(key);
+    Ok(match optimizer {
+        "ga" => {
+            let d = GaConfig::default();
+            let mut c = GaConfig {
+                pop: pop.unwrap_or(d.pop),
+                gens,
+                runs,
+                seed,
+                ..d
+            };
+            if let Some(v) = ga_or("tournament")? {
+                c.tournament = v.extract()?;
+            }
+            if let Some(v) = ga_or("cxpb")? {
+                c.cxpb = v.extract()?;
+            }
+            if let Some(v) = ga_or("mutpb")? {
+                c.mutpb = v.extract()?;
+            }
+            if let Some(v) = ga_or("indpb")? {
+                c.indpb = v.extract()?;
+            }
+            if let Some(v) = ga_or("mu")? {
+                c.mu = v.extract()?;
+            }
+            if let Some(v) = ga_or("sigma")? {
+                c.sigma = v.extract()?;
+            }
+            if let Some(v) = ga_or("init")? {
+                c.init = v.extract()?;
+            }
+            if let Some(v) = ga_or("elite")? {
+                c.elite = v.extract()?;
+            }
+            c.validate_values().map_err(py_err)?;
+            OptimizerConfig::Ga(c)
+        }
+        "cmaes" => OptimizerConfig::Cmaes(CmaesConfig {
+            pop: pop.unwrap_or(CmaesConfig::default().pop),
+            sigma0,
+            x0,
+            full: cma_full,
+            evals,
+            runs,
+            seed,
+            ..CmaesConfig::default()
+        }),
+        "lbfgs" => OptimizerConfig::Lbfgs(LbfgsConfig {
+            starts: starts.unwrap_or(LbfgsConfig::default().starts),
+            evals,
+            grad_cost,
+            runs,
+            seed,
+            ..LbfgsConfig::default()
+        }),
+        other => {
+            return Err(py_err(Error::param(
+                "optimizer",
+                other,
+                "must be one of: ga, cmaes, lbfgs",
+            )))
+        }
+    })
+}
+
+/// Optimises W for `problem` as the CLI's `optimize` does (same defaults, seeds and files):
+/// `optimizer` `ga` (§7; `gens`, `pop` and the GA keywords `tournament`, `cxpb`, `mutpb`,
+/// `indpb`, `mu`, `sigma`, `init`, `elite`), `cmaes` (`pop` λ, `sigma0`, `x0`, `cma_full`,
+/// `evals`) or `lbfgs` (`starts`, `evals`, `grad_cost`: c fixed makes the run reproducible).
+/// `out`: a results folder to write (config.toml, logbook.csv, best.json, trajectory.csv,
+/// summary.json; an existing one only with `force=True`, or `resume=True` to continue its
+/// checkpoint), or None for a temporary one removed afterwards. `callback(record)` is called
+/// after every generation. The interpreter's lock is released during the run; Ctrl-C raises
+/// KeyboardInterrupt before the next batch.
+#[pyfunction]
+#[pyo3(signature = (problem, optimizer="lbfgs", evals=8192, runs=1, seed=1, out=None, *,
+    pop=None, gens=50, sigma0=0.3, x0=0.0, cma_full=false, starts=None, grad_cost=None,
+    force=false, resume=false, checkpoint_every=0, callback=None, **ga))]
+#[allow(clippy::too_many_arguments)]
+pub fn optimize(
+    py: Python<'_>,
+    problem: PyRef<'_, Problem>,
+    optimizer: &str,
+    evals: usize,
+    runs: usize,
+    seed: u64,
+    out: Option<PathBuf>,
+    pop: Option<usize>,
+    gens: usize,
+    sigma0: f64,
+    x0: f64,
+    cma_full: bool,
+    starts: Option<usize>,
+    grad_cost: Option<f64>,
+    force: bool,
+    resume: bool,
+    checkpoint_every: usize,
+    callback: Option<Py<PyAny>>,
+    ga: Option<&Bound<'_, PyDict>>,
+) -> PyResult<RunResult> {
+    let empty = PyDict::new(py);
+    let ga = ga.unwrap_or(&empty);
+    const GA_KEYS: [&str; 8] = [
+        "tournament",
+        "cxpb",
+        "mutpb",
+        "indpb",
+        "mu",
+        "sigma",
+        "init",
+        "elite",
+    ];
+    for key in ga.keys() {
+        let key: String = key.extract()?;
+        if !GA_KEYS.contains(&key.as_str()) {
+            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                "optimize() got an unexpected keyword argument '{key}'"
+            )));
+        }
+    }
+    if optimizer != "ga" && !ga.is_empty() {
+        return Err(bad(format!(
+            "{} apply to optimizer=\"ga\" only, not {optimizer:?}",
+            ga.keys()
+        )));
+    }
+    let config = optimizer_config(
+        optimizer, evals, runs, seed, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
+    )?;
+    if callback.as_ref().is_some_and(|c| !c.bind(py).is_callable()) {
+        return Err(pyo3::exceptions::PyTypeError::new_err(
+            "callback must be callable (it receives one dict per generation)",
+        ));
+    }
+    let p: &Problem = &problem;
+    let spec = RunSpec {
+        optimizer: config,
+        checkpoint_every,
+        ..p.spec.clone()
+    };
+    spec.optimizer
+        .validate(p.setup.problem.genes())
+        .map_err(py_err)?;
+    let (target, temp) = match out {
+        Some(o) => (o, None),
+        None => {
+            let parent = temp_folder().map_err(py_err)?;
+            (parent.join("results"), Some(parent))
+        }
+    };
+    let existing = match (resume, force || temp.is_some()) {
+        (true, _) => Existing::Resume,
+        (false, true) => Existing::Replace,
+        (false, false) => Existing::Refuse,
+    };
+    let stop: Stop = Arc::new(Mutex::new(None));
+    let mut observer = Callback {
+        callback,
+        stop: stop.clone(),
+    };
+    let ran = py.allow_threads(|| {
+        let dir = ResultsDir::create(&target, existing)?;
+        let mut eval = p.evaluator();
+        let mut guarded = Interruptible {
+            inner: &mut **eval,
+            stop: stop.clone(),
+        };
+        run::optimize(
+            &spec,
+            &p.setup,
+            &mut guarded,
+            p.chosen,
+            &p.desc,
+            &dir,
+            &mut observer,
+        )?;
+        let published = dir.publish()?;
+        RunResult::read(&published, temp.is_none())
+    });
+    if let Some(parent) = &temp {
+        let _ = std::fs::remove_dir_all(parent);
+    }
+    if let Some(e) = stop.lock().unwrap_or_else(|e| e.into_inner()).take() {
+        return Err(e);
+    }
+    ran.map_err(py_err)
+}
+
+/// A fresh folder under the system's temporary directory.
+fn temp_folder() -> mocap_retarget::Result<PathBuf> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static COUNT: AtomicUsize = AtomicUsize::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let dir = std::env::temp_dir().join(format!(
+        "mocap-retarget-py-{}-{}-{nanos}",
+        std::process::id(),
+        COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    Ok(dir)
+}
+
+/// Reads a results folder written by `optimize` (the CLI's or `mr.optimize(..., out=...)`).
+#[pyfunction]
+pub fn load_result(py: Python<'_>, folder: PathBuf) -> PyResult<RunResult> {
+    py.allow_threads(|| RunResult::read(&folder, true))
+        .map_err(py_err)
+}
+
+/// A W applied to another take (§11): joint angles, the fitness and §10 report of the
+/// frames, and the §14 report and verdict of the retimed samples.
+#[pyclass(module = "mocap_retarget", frozen)]
+pub struct Trajectory {
+    robot: Robot,
+    angles: Vec<f64>,
+    fps: f64,
+    floor: Option<f64>,
+    summary: RetargetSummary,
+}
+
+#[pymethods]
+impl Trajectory {
+    /// Joint angles per frame, float64 (T, M), rad.
+    #[getter]
+    fn angles(&self, py: Python<'_>) -> PyResult<PyObject> {
+        let m = self.robot.dof();
+        convert::array(py, self.angles.clone(), &[self.angles.len() / m.max(1), m])
+    }
+    /// The same as `angles` (the name a `RunResult` uses).
+    #[getter]
+    fn trajectory(&self, py: Python<'_>) -> PyResult<PyObject> {
+        self.angles(py)
+    }
+    /// Frame rate, Hz.
+    #[getter]
+    fn fps(&self) -> f64 {
+        self.fps
+    }
+    /// The robot's joint names.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.robot.joint_names()
+    }
+    /// f of W on this take (the f64 reference).
+    #[getter]
+    fn fitness(&self) -> f64 {
+        self.summary.fitness
+    }
+    /// The §10 report of the frames, a dict.
+    #[getter]
+    fn feasibility(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.summary.feasibility)
+    }
+    /// The verdict of the retimed samples (what `retarget` prints last).
+    #[getter]
+    fn verdict(&self) -> String {
+        self.summary.verdict.clone()
+    }
+    /// The verdict of the frames before retiming.
+    #[getter]
+    fn frames_verdict(&self) -> String {
+        self.summary.frames_verdict.clone()
+    }
+    /// The §14 report of the retimed samples, a dict.
+    #[getter]
+    fn retime(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.summary.retime)
+    }
+    /// What `retarget --json` prints (its summary.json), a dict.
+    #[getter]
+    fn summary(&self, py: Python<'_>) -> PyResult<PyObject> {
+        convert::to_py(py, &self.summary)
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "<mocap_retarget.Trajectory {} frames on {}, fitness {:.6}; {}>",
+            self.angles.len() / self.robot.dof().max(1),
+            self.robot.name,
+            self.summary.fitness,
+            self.summary.verdict
+        )
+    }
+}
+
+/// Applies the W of `result` (a `RunResult`, or a results folder's path) to `motion` (a
+/// `Motion` or a path) with the marker set, robot and options it was optimised with, as the
+/// CLI's `retarget` does (without writing a folder). `retime`, `margin`: the §14 time law of
+/// the samples the verdict judges; `time_scale`, `constraints`, `floor` override §10's.
+#[pyfunction]
+#[pyo3(signature = (motion, result, *, retime="follow", margin=1.0, time_scale=None,
+    constraints=None, floor=Some(0.0), markers=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn retarget(
+    py: Python<'_>,
+    motion: &Bound<'_, PyAny>,
+    result: &Bound<'_, PyAny>,
+    retime: &str,
+    margin: f64,
+    time_scale: Option<f64>,
+    constraints: Option<&str>,
+    floor: Option<f64>,
+    markers: Option<&str>,
+) -> PyResult<Trajectory> {
+    let owned;
+    let result: &RunResult = match result.downcast::<RunResult>() {
+        Ok(r) => r.get(),
+        Err(_) => {
+            let folder: PathBuf = result.extract().map_err(|_| {
+                pyo3::exceptions::PyTypeError::new_err(
+                    "result must be a mocap_retarget.RunResult or a results folder's path",
+                )
+            })?;
+            owned = load_result(py, folder)?;
+            &owned
+        }
+    };
+    let (path, load) = match motion.downcast::<Motion>() {
+        Ok(m) => (m.get().path.clone(), m.get().load.clone()),
+        Err(_) => {
+            let path: PathBuf = motion.extract().map_err(|_| {
+                pyo3::exceptions::PyTypeError::new_err(
+                    "motion must be a mocap_retarget.Motion (mr.load(path)) or a file path",
+                )
+            })?;
+            (path, Default::default())
+        }
+    };
+    let mode = Retime::parse(retime).map_err(py_err)?;
+    let mut config = result.config.clone();
+    if let Some(m) = markers {
+        config.marker_set = mocap_retarget::mocap::MarkerSet::load(m).map_err(py_err)?;
+        config.markers = m.to_string();
+    }
+    if let Some(k) = time_scale {
+        config.feasibility.time_scale = k;
+    }
+    if let Some(c) = constraints {
+        config.feasibility.constraints = feasibility::Constraints::parse(c).map_err(py_err)?;
+    }
+    config.feasibility.floor = floor;
+    config.feasibility.validate().map_err(py_err)?;
+    config.load = load;
+    let w = result.weights_flat();
+    let weights_from = result
+        .folder
+        .as_ref()
+        .map_or_else(|| "(mr.optimize result)".into(), |f| f.join("best.json").display().to_string());
+    py.allow_threads(|| {
+        let (_, problem) = config.problem(Some(&path))?;
+        if w.len() != problem.genes() {
+            return Err(Error::param(
+                "weights",
+                w.len(),
+                format!(
+                    "W has {} genes but this take gives {} × {} (marker set `{}`)",
+                    w.len(),
+                    problem.dof(),
+                    problem.columns(),
+                    config.marker_set.name
+                ),
+            ));
+        }
+        let ev = problem.evaluate(&w);
+        let frames_failing =
+            feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, problem.frames());
+        let frames_verdict =
+            feasibility::verdict(&problem.robot.name, &frames_failing, problem.frames());
+        let angles = problem.joint_angles(&w);
+        let fps = problem.features.fps;
+        let opts = RetimeOptions {
+            mode,
+            rate_hz: fps,
+            margin,
+            floor: config.feasibility.floor,
+            ending: Ending::Exact,
+        };
+        let retimed = export::retime(&problem.robot, &angles, fps, &opts)?;
+        let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
+            vec![]
+        } else {
+            vec![("fitness not finite", problem.frames())]
+        };
+        let verdict = retimed.report.verdict(&problem.robot.name, &extra);
+        let summary = RetargetSummary {
+            kind: "retarget".into(),
+            motion: std::fs::canonicalize(&path)
+                .unwrap_or_else(|_| path.clone())
+                .display()
+                .to_string(),
+            weights_from,
+            marker_set: config.marker_set.name.clone(),
+            robot: problem.robot.name.clone(),
+            fitness_kind: problem.params.kind.name().into(),
+            fitness: ev.fitness,
+            mean_d: ev.mean_d,
+            mean_v: ev.mean_v,
+            mean_e: ev.mean_e,
+            metrics: ev.metrics.clone(),
+            feasibility: ev.feasibility.clone(),
+            frames_verdict,
+            retime: retimed.report.clone(),
+            verdict,
+            frames: problem.frames(),
+        };
+        Ok(Trajectory {
+            robot: problem.robot.clone(),
+            angles,
+            fps,
+            floor: config.feasibility.floor,
+            summary,
+        })
+    })
+    .map_err(py_err)
+}
+
+/// The retimed samples a controller runs (§14), as `export-trajectory` computes them, from a
+/// `RunResult` or a `Trajectory`: a dict of `time_s` (N,), `performer_s` (N,), `positions`,
+/// `velocities`, `accelerations` (N, M), `report` (the §14 report), `verdict`, `refused` (the
+/// failing checks) and `joint_names`. `rate` Hz (default: the motion's), `retime` `follow`,
+/// `uniform:K`, `uniform:auto` or `none`, `margin` the fraction of vmax/amax. With `format`
+/// (`csv`, `json`, `ros2`, `urscript`) the dict also holds the file's `text`; like the CLI,
+/// that refuses samples the arm cannot execute unless `force=True`.
+#[pyfunction]
+#[pyo3(signature = (source, rate=None, retime="follow", *, margin=1.0, format=None,
+    lead_in=3.0, force=false))]
+#[pyo3(name = "export")]
+#[allow(clippy::too_many_arguments)]
+pub fn export_samples<'py>(
+    py: Python<'py>,
+    source: &Bound<'py, PyAny>,
+    rate: Option<f64>,
+    retime: &str,
+    margin: f64,
+    format: Option<&str>,
+    lead_in: f64,
+    force: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (robot, angles, fps, floor) = if let Ok(r) = source.downcast::<RunResult>() {
+        let r = r.get();
+        (
+            r.config.robot_definition.clone(),
+            r.trajectory.angles.clone(),
+            r.trajectory.fps(),
+            r.config.feasibility.floor,
+        )
+    } else if let Ok(t) = source.downcast::<Trajectory>() {
+        let t = t.get();
+        (t.robot.clone(), t.angles.clone(), t.fps, t.floor)
+    } else {
+        return Err(pyo3::exceptions::PyTypeError::new_err(
+            "source must be a mocap_retarget.RunResult (mr.optimize) or Trajectory (mr.retarget)",
+        ));
+    };
+    let mode = Retime::parse(retime).map_err(py_err)?;
+    let format = format
+        .map(|f| choice::<ExportFormat>("format", f))
+        .transpose()?;
+    if !(lead_in.is_finite() && (0.0..=600.0).contains(&lead_in)) {
+        return Err(bad(format!(
+            "lead_in = {lead_in} must be a time in [0, 600] s"
+        )));
+    }
+    let opts = RetimeOptions {
+        mode,
+        rate_hz: rate.unwrap_or(fps),
+        margin,
+        floor,
+        ending: Ending::Exact,
+    };
+    let r = py
+        .allow_threads(|| export::retime(&robot, &angles, fps, &opts))
+        .map_err(py_err)?;
+    let refused = r.report.refusals();
+    let text = match format {
+        Some(f) => {
+            if !refused.is_empty() && !force {
+                return Err(bad(format!(
+                    "refusing to export samples robot `{}` cannot execute ({}): {} (force=True \
+                     exports anyway)",
+                    robot.name,
+                    r.report.mode,
+                    refused.join(", ")
+                )));
+            }
+            let ctx = export::ExportContext::for_robot(&robot, lead_in);
+            Some(
+                export::Export {
+                    ctx: &ctx,
+                    samples: &r.samples,
+                    report: &r.report,
+                }
+                .render(f)
+                .map_err(py_err)?,
+            )
+        }
+        None => None,
+    };
+    let s = &r.samples;
+    let n = s.len();
+    let d = PyDict::new(py);
+    d.set_item("time_s", convert::vec1(py, s.time_s.clone()))?;
+    d.set_item("performer_s", convert::vec1(py, s.performer_s.clone()))?;
+    d.set_item("positions", convert::array(py, s.positions.clone(), &[n, s.dof])?)?;
+    d.set_item("velocities", convert::array(py, s.velocities.clone(), &[n, s.dof])?)?;
+    d.set_item(
+        "accelerations",
+        convert::array(py, s.accelerations.clone(), &[n, s.dof])?,
+    )?;
+    d.set_item("rate_hz", s.rate_hz)?;
+    d.set_item("report", convert::to_py(py, &r.report)?)?;
+    d.set_item("verdict", r.report.verdict(&robot.name, &[]))?;
+    d.set_item("refused", refused)?;
+    d.set_item("joint_names", robot.joint_names())?;
+    if let Some(t) = text {
+        d.set_item("text", t)?;
+    }
+    Ok(d)
+}
