@@ -37,7 +37,7 @@ impl Motion {
     fn labels(&self) -> Vec<String> {
         self.prepared.motion.labels.clone()
     }
-    /// `c3d`, `asf/amc` or `bvh`.
+    /// `c3d`, `asf-amc` or `bvh`.
     #[getter]
     fn format(&self) -> &'static str {
         self.prepared.motion.format.name()

@@ -1,0 +1,161 @@
+"""Shapes, dtypes and argument checks; the gradient; the GIL and Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import mocap_retarget as mr
+
+
+@pytest.fixture(scope="module")
+def problem(walk):
+    return mr.Problem(mr.load(walk), markers="full20", fitness="ejdm", backend="cpu")
+
+
+def test_load(walk, shared):
+    m = mr.load(walk)
+    assert m.fps == 120.0
+    assert m.positions.shape == (m.frames, len(m.labels), 3) == (3990, 44, 3)
+    assert m.positions.dtype == np.float64 and m.positions.flags.c_contiguous
+    # metres, z-up: the performer's head is between 1 and 2 m above the floor.
+    assert 1.0 < np.nanmax(m.positions[:, :, 2]) < 2.2
+    amc = mr.load(shared / "HDM_mm_throwBasketball_011_120.amc", asf=shared / "HDM_mm.asf", fps=120)
+    assert amc.format == "asf-amc" and amc.positions.shape[2] == 3
+    bvh = mr.load(shared / "dataset-2_wave-right-hand_normal_001.bvh")
+    assert bvh.format == "bvh" and bvh.frames > 0
+
+
+def test_problem_shapes(problem):
+    assert problem.n_genes == 6 * 20
+    assert problem.weights_shape == (6, 20)
+    f = problem.features()
+    t = problem.frames
+    assert f["q"].shape == (t, 20, 3) and f["qd"].shape == (t, 20, 3) and f["theta"].shape == (t, 20)
+    assert all(f[k].dtype == np.float64 for k in ("q", "qd", "theta"))
+    assert problem.backend.startswith("cpu")
+    assert problem.evaluate(np.zeros((0, 120))).shape == (0,)
+    assert problem.joint_angles(np.zeros(120)).shape == (t, 6)
+
+
+def test_genome_checks_name_the_argument_and_shape(problem):
+    good = np.zeros((3, 120))
+    with pytest.raises(mr.MocapError, match=r"genomes has shape \(3, 119\).*119 columns.*120 genes.*\(P, 120\)"):
+        problem.evaluate(np.zeros((3, 119)))
+    with pytest.raises(ValueError, match=r"1 dimension.*\(P, 120\)"):
+        problem.evaluate(np.zeros(120))
+    with pytest.raises(mr.MocapError, match="not C-contiguous.*np.ascontiguousarray"):
+        problem.evaluate(np.asfortranarray(np.zeros((120, 120)))[:3])
+    with pytest.raises(mr.MocapError, match="not C-contiguous"):
+        problem.evaluate(np.zeros((3, 240))[:, ::2])
+    with pytest.raises(TypeError, match="dtype float32; expected float64"):
+        problem.evaluate(good.astype(np.float32))
+    with pytest.raises(TypeError, match="numpy array of shape \\(P, 120\\)"):
+        problem.evaluate(good.tolist())
+    bad = good.copy()
+    bad[1, 7] = np.nan
+    with pytest.raises(mr.MocapError, match=r"genomes\[1, 7\] = NaN is not finite"):
+        problem.evaluate(bad)
+    bad[1, 7] = np.inf
+    with pytest.raises(mr.MocapError, match=r"genomes\[1, 7\] = inf"):
+        problem.evaluate(bad)
+    with pytest.raises(mr.MocapError, match=r"genome has shape \(119,\).*\(120,\)"):
+        problem.gradient(np.zeros(119))
+    with pytest.raises(mr.MocapError, match="backend"):
+        mr.Problem(problem_motion(), backend="tpu")
+
+
+def problem_motion():
+    from conftest import WALK
+    return mr.load(WALK)
+
+
+def test_gradient_is_exact(walk):
+    p = mr.Problem(mr.load(walk), markers="full7", fitness="ejdm", backend="cpu-ref")
+    w = np.random.default_rng(3).uniform(-0.5, 0.5, p.n_genes)
+    f, grad = p.gradient(w)
+    assert grad.shape == (p.n_genes,) and grad.dtype == np.float64
+    assert f == pytest.approx(p.evaluate(w[None])[0], rel=1e-12)
+    h = 1e-6
+    for k in (0, 5, 17, p.n_genes - 1):
+        e = np.zeros_like(w)
+        e[k] = h
+        fd = (p.evaluate((w + e)[None])[0] - p.evaluate((w - e)[None])[0]) / (2 * h)
+        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-6)
+    batch = p.gradients(np.stack([w, w]))
+    np.testing.assert_allclose(batch["grad"][1], grad, rtol=1e-12)
+    f2, grad2, g, grad_g = p.gradient(w, with_violations=True)
+    assert grad_g.shape == (p.n_genes,) and g >= 0
+
+
+def test_evaluate_releases_the_gil(problem):
+    genomes = np.random.default_rng(1).uniform(-2, 2, (1500, problem.n_genes))
+    ticks = []
+    done = threading.Event()
+
+    def count():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    t = threading.Thread(target=count)
+    t.start()
+    time.sleep(0.05)
+    start = time.perf_counter()
+    calls = 0
+    while time.perf_counter() - start < 0.6:
+        problem.evaluate(genomes)
+        calls += 1
+    end = time.perf_counter()
+    done.set()
+    t.join()
+    inside = [x for x in ticks if start < x < end]
+    # With the lock held through each call, the thread would stall for whole evaluations.
+    assert len(inside) > 100, (len(inside), calls, end - start)
+    gaps = np.diff([start, *inside, end])
+    assert gaps.max() < 0.1, gaps.max()
+
+
+def test_callback_sees_generations_and_can_stop(walk):
+    p = mr.Problem(walk, markers="full7", backend="cpu")
+    seen = []
+
+    def cb(rec):
+        seen.append(rec)
+        if rec["gen"] == 3:
+            raise RuntimeError("stop here")
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        mr.optimize(p, optimizer="ga", pop=20, gens=50, callback=cb)
+    assert [r["gen"] for r in seen] == [0, 1, 2, 3]
+    assert seen[-1]["best"] <= seen[0]["min"]
+
+
+def test_ctrl_c_interrupts_optimize(walk, tmp_path):
+    script = textwrap.dedent(f"""
+        import sys, time, mocap_retarget as mr
+        p = mr.Problem({str(walk)!r}, markers="full28", backend="cpu")
+        print("ready", flush=True)
+        t = time.perf_counter()
+        try:
+            mr.optimize(p, optimizer="ga", pop=300, gens=100000, out={str(tmp_path / 'r')!r})
+        except KeyboardInterrupt:
+            print("interrupted after %.1f s" % (time.perf_counter() - t), flush=True)
+            sys.exit(3)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(1.5)
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 3, out
+    assert "interrupted" in out
+    assert time.perf_counter() - sent < 5
+    assert not (tmp_path / "r").exists()
