@@ -135,8 +135,5 @@ pub(crate) fn points(
 /// floats; non-finite numbers as the library's files spell them).
 pub(crate) fn to_py<T: serde::Serialize>(py: Python<'_>, value: &T) -> PyResult<PyObject> {
     let text = serde_json::to_string(value).map_err(|e| bad(format!("serialising: {e}")))?;
-    Ok(py
-        .import("json")?
-        .call_method1("loads", (text,))?
-        .unbind())
+    Ok(py.import("json")?.call_method1("loads", (text,))?.unbind())
 }

@@ -248,7 +248,10 @@ impl Problem {
         }
         let f = convert::vec1(py, f);
         Ok(if with_violations {
-            (f, convert::vec1(py, g)).into_pyobject(py)?.into_any().unbind()
+            (f, convert::vec1(py, g))
+                .into_pyobject(py)?
+                .into_any()
+                .unbind()
         } else {
             f
         })

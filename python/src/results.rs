@@ -205,7 +205,10 @@ impl RunResult {
     /// The §10 report of the best W (summary.json's `feasibility`), a dict.
     #[getter]
     fn feasibility(&self, py: Python<'_>) -> PyResult<PyObject> {
-        convert::to_py(py, &self.optimize_summary().and_then(|s| s.feasibility.clone()))
+        convert::to_py(
+            py,
+            &self.optimize_summary().and_then(|s| s.feasibility.clone()),
+        )
     }
     /// The verdict of the best W's frames, e.g. `executable on ur5: NO — velocity …`.
     #[getter]
@@ -630,10 +633,10 @@ pub fn retarget(
     config.feasibility.validate().map_err(py_err)?;
     config.load = load;
     let w = result.weights_flat();
-    let weights_from = result
-        .folder
-        .as_ref()
-        .map_or_else(|| "(mr.optimize result)".into(), |f| f.join("best.json").display().to_string());
+    let weights_from = result.folder.as_ref().map_or_else(
+        || "(mr.optimize result)".into(),
+        |f| f.join("best.json").display().to_string(),
+    );
     py.allow_threads(|| {
         let (_, problem) = config.problem(Some(&path))?;
         if w.len() != problem.genes() {
@@ -789,8 +792,14 @@ pub fn export_samples<'py>(
     let d = PyDict::new(py);
     d.set_item("time_s", convert::vec1(py, s.time_s.clone()))?;
     d.set_item("performer_s", convert::vec1(py, s.performer_s.clone()))?;
-    d.set_item("positions", convert::array(py, s.positions.clone(), &[n, s.dof])?)?;
-    d.set_item("velocities", convert::array(py, s.velocities.clone(), &[n, s.dof])?)?;
+    d.set_item(
+        "positions",
+        convert::array(py, s.positions.clone(), &[n, s.dof])?,
+    )?;
+    d.set_item(
+        "velocities",
+        convert::array(py, s.velocities.clone(), &[n, s.dof])?,
+    )?;
     d.set_item(
         "accelerations",
         convert::array(py, s.accelerations.clone(), &[n, s.dof])?,
