@@ -42,7 +42,7 @@ def main():
     ap.add_argument("--pop", type=int, default=300)
     ap.add_argument("--markers", default="full28")
     ap.add_argument("--reps", type=int, default=15)
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()
 
     p = mr.Problem(mr.load(WALK), markers=a.markers, fitness="ejdm", backend=a.backend)
@@ -61,6 +61,15 @@ def main():
             p.evaluate(genomes)
             times.append(time.perf_counter() - t)
         py.append(float(np.median(times)))
+    # Paired in one process: the library's evaluator timed in Rust (no Python between calls,
+    # as `bench` times it) and Problem.evaluate, alternating call by call, so machine load
+    # (a shared VM) hits both alike.
+    native, paired = [], []
+    for _ in range(a.rounds * a.reps):
+        native += p._time_native(genomes, 1)
+        t = time.perf_counter()
+        p.evaluate(genomes)
+        paired.append(time.perf_counter() - t)
     c, q = float(np.median(cli)), float(np.median(py))
     frames = p.frames
     print(f"CPU: {cpu_name()}; backend {p.backend} (CLI: {row['adapter']})")
@@ -69,7 +78,13 @@ def main():
           f"   rounds: {', '.join(f'{x * 1e3:.2f}' for x in cli)}")
     print(f"  Problem.evaluate   {q * 1e3:8.2f} ms / evaluation  ({a.pop * frames / q / 1e6:.2f} M individual-frames/s)"
           f"   rounds: {', '.join(f'{x * 1e3:.2f}' for x in py)}")
-    print(f"  Python / CLI time  {q / c:.4f}  (binding cost {100 * (q / c - 1):+.2f} %)")
+    n_, p_ = float(np.median(native)), float(np.median(paired))
+    print(f"  paired, one process: Rust-timed {n_ * 1e3:.2f} ms, Problem.evaluate {p_ * 1e3:.2f} ms, "
+          f"ratio {p_ / n_:.4f} (binding cost {100 * (p_ / n_ - 1):+.2f} %; median of per-call ratios "
+          f"{float(np.median(np.array(paired) / np.array(native))):.4f}, {len(native)} pairs)")
+    ratios = sorted(y / x for x, y in zip(cli, py))
+    print(f"  Python / CLI time  {q / c:.4f}  (binding cost {100 * (q / c - 1):+.2f} %); per round: "
+          f"{', '.join(f'{r:.4f}' for r in ratios)}; fastest rounds: {min(py) / min(cli):.4f}")
 
 
 if __name__ == "__main__":

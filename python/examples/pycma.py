@@ -8,8 +8,10 @@ and, for comparison, the library's own CMA-ES on the same problem (`mr.optimize`
 
 import pathlib
 import time
+import warnings
 
-import cma
+warnings.filterwarnings("ignore", message="Could not import matplotlib")  # cma's plotting, unused
+import cma  # noqa: E402
 import numpy as np
 
 import mocap_retarget as mr

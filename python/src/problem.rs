@@ -385,6 +385,37 @@ impl Problem {
         convert::vec1(py, c)
     }
 
+    /// Benchmark helper (examples/bench.py): the wall time in seconds of each of `reps`
+    /// evaluations of `genomes` timed inside Rust, as the CLI's `bench` times them — no
+    /// Python between the calls — so that the binding's cost can be measured against it in
+    /// the same process, alternating with `evaluate` under the same machine load.
+    fn _time_native(
+        &self,
+        py: Python<'_>,
+        genomes: &Bound<'_, PyAny>,
+        reps: usize,
+    ) -> PyResult<Vec<f64>> {
+        let genes = self.n_genes();
+        let (w, count) = convert::f64_array(
+            genomes,
+            "genomes",
+            Shape::Rows { cols: genes },
+            &self.genes_text(),
+        )?;
+        let mut f = vec![0.0; count];
+        py.allow_threads(|| {
+            let mut eval = self.evaluator();
+            (0..reps)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    eval.evaluate(&w, &mut f)?;
+                    Ok(t.elapsed().as_secs_f64())
+                })
+                .collect::<mocap_retarget::Result<Vec<f64>>>()
+        })
+        .map_err(py_err)
+    }
+
     fn __repr__(&self) -> String {
         let p = &self.setup.problem;
         format!(
