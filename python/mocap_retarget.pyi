@@ -239,3 +239,15 @@ def export(
 ) -> dict[str, Any]:
     """The retimed samples (§14): time_s, performer_s, positions, velocities, accelerations,
     rate_hz, report, verdict, refused, joint_names (and text with `format`)."""
+
+def playback(
+    source: Union[RunResult, Trajectory],
+    *,
+    retime: str = "follow",
+    margin: float = 1.0,
+    substeps: int = 4,
+    gravity_comp: bool = True,
+) -> dict[str, Any]:
+    """The rapier3d playback (§9) of the retimed samples, as `playback --json`: tracking,
+    torque, violations, self_collision, feasibility, retime, verdict, plus arrays commanded,
+    simulated, torque (N, M)."""

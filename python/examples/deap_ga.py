@@ -101,12 +101,13 @@ def main():
         bests.append(best)
         finals.append(final)
     wall = time.perf_counter() - t
-    print(f"DEAP + Problem.evaluate: final min averaged over runs {np.mean(finals):.4f}, best {min(bests):.4f}, "
-          f"{wall:.1f} s")
+    print(f"DEAP + Problem.evaluate: best per run {np.mean(bests):.4f} ± {np.std(bests):.4f} (mean ± sd), final min "
+          f"averaged over runs {np.mean(finals):.4f}, best {min(bests):.4f}, {wall:.1f} s")
     if a.cli:
         runs, avg_min, best, wall = cli_ga(a.cli, a.markers, a.fitness, a.backend, a.pop, a.gens, a.runs, a.seed)
-        print(f"CLI optimize --optimizer ga: runs {', '.join(f'{x:.4f}' for x in runs)}; final min averaged "
-              f"over runs {avg_min:.4f}, best {best:.4f}, {wall:.1f} s")
+        print(f"CLI optimize --optimizer ga: best per run {np.mean(runs):.4f} ± {np.std(runs):.4f} (runs "
+              f"{', '.join(f'{x:.4f}' for x in runs)}); final min averaged over runs {avg_min:.4f}, best {best:.4f}, "
+              f"{wall:.1f} s")
 
 
 if __name__ == "__main__":

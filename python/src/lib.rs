@@ -67,5 +67,6 @@ fn py_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(results::load_result, m)?)?;
     m.add_function(wrap_pyfunction!(results::retarget, m)?)?;
     m.add_function(wrap_pyfunction!(results::export_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(results::playback, m)?)?;
     Ok(())
 }

@@ -814,3 +814,100 @@ pub fn export_samples<'py>(
     }
     Ok(d)
 }
+
+/// The rapier3d playback (§9) of the retimed samples a controller runs, as the CLI's
+/// `playback` does it (without writing playback.csv/json), from a `RunResult` or a
+/// `Trajectory`: a dict of what `playback --json` prints (tracking, torque, violations,
+/// self-collision, real-time factor, `feasibility` of the frames, `retime`, `verdict`) plus
+/// numpy arrays `commanded`, `simulated` and `torque` (N, M) at the samples. The verdict
+/// adds torque saturation to the §14 checks of the samples.
+#[pyfunction]
+#[pyo3(signature = (source, *, retime="follow", margin=1.0, substeps=4, gravity_comp=true))]
+pub fn playback<'py>(
+    py: Python<'py>,
+    source: &Bound<'py, PyAny>,
+    retime: &str,
+    margin: f64,
+    substeps: usize,
+    gravity_comp: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (robot, angles, fps, recorded) = if let Ok(r) = source.downcast::<RunResult>() {
+        let r = r.get();
+        (
+            r.config.robot_definition.clone(),
+            r.trajectory.angles.clone(),
+            r.trajectory.fps(),
+            r.config.feasibility,
+        )
+    } else if let Ok(t) = source.downcast::<Trajectory>() {
+        let t = t.get();
+        let recorded = feasibility::FeasibilityParams {
+            floor: t.floor,
+            ..Default::default()
+        };
+        (t.robot.clone(), t.angles.clone(), t.fps, recorded)
+    } else {
+        return Err(pyo3::exceptions::PyTypeError::new_err(
+            "source must be a mocap_retarget.RunResult (mr.optimize) or Trajectory (mr.retarget)",
+        ));
+    };
+    let mode = Retime::parse(retime).map_err(py_err)?;
+    let dof = robot.dof();
+    let (retimed, played, feas) = py
+        .allow_threads(|| {
+            let opts = RetimeOptions {
+                mode,
+                rate_hz: fps,
+                margin,
+                floor: recorded.floor,
+                ending: Ending::Hold,
+            };
+            let retimed = export::retime(&robot, &angles, fps, &opts)?;
+            let traj = mocap_retarget::playback::Trajectory {
+                fps,
+                dof,
+                angles: retimed.samples.positions.clone(),
+            };
+            let opts = mocap_retarget::playback::PlaybackOptions {
+                substeps,
+                gravity_comp,
+                ..Default::default()
+            };
+            let played = mocap_retarget::playback::simulate(&robot, &traj, &opts)?;
+            let feas = feasibility::feasibility(
+                &robot,
+                &angles,
+                fps,
+                &feasibility::FeasibilityParams {
+                    constraints: Default::default(),
+                    ..recorded
+                },
+            );
+            Ok::<_, Error>((retimed, played, feas))
+        })
+        .map_err(py_err)?;
+    let saturated = played.report.torque.frames_saturated;
+    let extra: Vec<(&str, usize)> = if saturated > 0 {
+        vec![("torque saturation", saturated)]
+    } else {
+        vec![]
+    };
+    let verdict = retimed.report.verdict(&robot.name, &extra);
+    let d = convert::to_py(py, &played.report)?
+        .into_bound(py)
+        .downcast_into::<PyDict>()?;
+    d.set_item("feasibility", convert::to_py(py, &feas)?)?;
+    d.set_item("retime", convert::to_py(py, &retimed.report)?)?;
+    d.set_item("verdict", verdict)?;
+    let n = retimed.samples.len();
+    d.set_item(
+        "commanded",
+        convert::array(py, retimed.samples.positions.clone(), &[n, dof])?,
+    )?;
+    d.set_item(
+        "simulated",
+        convert::array(py, played.simulated, &[n, dof])?,
+    )?;
+    d.set_item("torque", convert::array(py, played.torque, &[n, dof])?)?;
+    Ok(d)
+}

@@ -157,3 +157,15 @@ def test_errors_carry_the_cli_message(cli, walk, tmp_path):
         mr.optimize(p, optimizer="ga", pop=1)
     assert str(e.value) == cli_error(cli("optimize", walk, "--markers", "full7", "--pop", "1",
                                          "--out", tmp_path / "o", check=False))
+
+
+def test_playback_equals_cli_playback(cli, walk, tmp_path):
+    p = mr.Problem(walk, markers="full7", backend="cpu", bias=True, time_scale=2.0, feasibility="strict")
+    r = mr.optimize(p, optimizer="cmaes", evals=300, sigma0=0.05, seed=4, out=tmp_path / "r")
+    got = mr.playback(r)
+    doc = cli_json(cli("playback", tmp_path / "r", "--json"))
+    assert got["verdict"] == doc["verdict"]
+    assert got["retime"] == doc["retime"]
+    assert got["feasibility"] == doc["feasibility"]
+    assert got["tracking"] == doc["tracking"]
+    assert got["torque"] is not None and got["simulated"].shape == got["commanded"].shape
