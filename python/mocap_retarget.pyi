@@ -222,7 +222,8 @@ def retarget(
     margin: float = 1.0,
     time_scale: Optional[float] = None,
     constraints: Optional[str] = None,
-    floor: Optional[float] = 0.0,
+    floor: Optional[float] = None,
+    no_floor: bool = False,
     markers: Optional[str] = None,
 ) -> Trajectory:
     """Applies a result's W to another take, as the CLI's `retarget` (no folder written)."""

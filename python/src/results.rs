@@ -360,7 +360,8 @@ fn optimizer_config(
 /// `out`: a results folder to write (config.toml, logbook.csv, best.json, trajectory.csv,
 /// summary.json; an existing one only with `force=True`, or `resume=True` to continue its
 /// checkpoint), or None for a temporary one removed afterwards. `callback(record)` is called
-/// after every generation. The interpreter's lock is released during the run; Ctrl-C raises
+/// after every generation. The interpreter's lock is released during the run (the problem's
+/// evaluator is busy meanwhile: another thread's `evaluate` on it waits); Ctrl-C raises
 /// KeyboardInterrupt before the next batch.
 #[pyfunction]
 #[pyo3(signature = (problem, optimizer="lbfgs", evals=8192, runs=1, seed=1, out=None, *,
@@ -577,10 +578,11 @@ impl Trajectory {
 /// Applies the W of `result` (a `RunResult`, or a results folder's path) to `motion` (a
 /// `Motion` or a path) with the marker set, robot and options it was optimised with, as the
 /// CLI's `retarget` does (without writing a folder). `retime`, `margin`: the §14 time law of
-/// the samples the verdict judges; `time_scale`, `constraints`, `floor` override §10's.
+/// the samples the verdict judges; `time_scale`, `constraints`, `floor` (m) or `no_floor`
+/// override the recorded §10 settings.
 #[pyfunction]
 #[pyo3(signature = (motion, result, *, retime="follow", margin=1.0, time_scale=None,
-    constraints=None, floor=Some(0.0), markers=None))]
+    constraints=None, floor=None, no_floor=false, markers=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn retarget(
     py: Python<'_>,
@@ -591,6 +593,7 @@ pub fn retarget(
     time_scale: Option<f64>,
     constraints: Option<&str>,
     floor: Option<f64>,
+    no_floor: bool,
     markers: Option<&str>,
 ) -> PyResult<Trajectory> {
     let owned;
@@ -629,7 +632,11 @@ pub fn retarget(
     if let Some(c) = constraints {
         config.feasibility.constraints = feasibility::Constraints::parse(c).map_err(py_err)?;
     }
-    config.feasibility.floor = floor;
+    if no_floor {
+        config.feasibility.floor = None;
+    } else if let Some(z) = floor {
+        config.feasibility.floor = Some(z);
+    }
     config.feasibility.validate().map_err(py_err)?;
     config.load = load;
     let w = result.weights_flat();

@@ -169,3 +169,18 @@ def test_playback_equals_cli_playback(cli, walk, tmp_path):
     assert got["feasibility"] == doc["feasibility"]
     assert got["tracking"] == doc["tracking"]
     assert got["torque"] is not None and got["simulated"].shape == got["commanded"].shape
+
+
+def test_retarget_keeps_the_recorded_floor(cli, walk, shared, tmp_path):
+    other = shared / "HDM_mm_01-02_03_120.c3d"
+    p = mr.Problem(walk, markers="full7", backend="cpu", floor=None)  # --no-floor
+    r = mr.optimize(p, optimizer="cmaes", evals=200, seed=2, out=tmp_path / "r")
+    t = mr.retarget(other, r)
+    doc = cli_json(cli("retarget", other, "--weights", tmp_path / "r", "--out", tmp_path / "t", "--json",
+                       "--no-report"))
+    assert t.feasibility == doc["feasibility"]
+    assert t.verdict == doc["verdict"]
+    floored = mr.retarget(other, r, floor=0.0)
+    doc = cli_json(cli("retarget", other, "--weights", tmp_path / "r", "--out", tmp_path / "t2", "--json",
+                       "--no-report", "--floor", "0"))
+    assert floored.feasibility == doc["feasibility"]
