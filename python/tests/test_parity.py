@@ -184,3 +184,13 @@ def test_retarget_keeps_the_recorded_floor(cli, walk, shared, tmp_path):
     doc = cli_json(cli("retarget", other, "--weights", tmp_path / "r", "--out", tmp_path / "t2", "--json",
                        "--no-report", "--floor", "0"))
     assert floored.feasibility == doc["feasibility"]
+
+
+def test_features_equal_cli_features(cli, walk):
+    doc = cli_json(cli("features", walk, "--markers", "full7", "--angles", "xyz", "--bias", "--format", "json"))
+    f = mr.Problem(walk, markers="full7", angles="xyz", bias=True).features()
+    assert f["names"] == doc["names"] and f["fps"] == doc["fps"]
+    # Bit-equal: the same library computes both; JSON round-trips every f64.
+    np.testing.assert_array_equal(f["q"], np.array(doc["q"]))
+    np.testing.assert_array_equal(f["qd"], np.array(doc["qd"]))
+    np.testing.assert_array_equal(f["theta"], np.array(doc["theta"]))
