@@ -155,8 +155,13 @@ crate::choice::choice!(BackendKind {
     Gpu => "gpu",
 });
 
-/// Builds the evaluator for `kind`; returns it with the concrete backend chosen.
-pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+/// Builds the evaluator for `kind`; returns it with the concrete backend chosen. Every
+/// evaluator is `Send`, so a front end may run it on another thread (the Python module runs it
+/// with the interpreter's lock released).
+pub fn create(
+    kind: BackendKind,
+    problem: &Problem,
+) -> Result<(Box<dyn Evaluator + Send>, BackendKind)> {
     if problem.mapping == crate::fitness::Mapping::Free {
         return create_free(kind, problem);
     }
@@ -181,7 +186,10 @@ pub fn create(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator
 
 /// The free mapping's evaluators (§15): `cpu-ref` on one thread, `cpu` on every core, `gpu`
 /// the generated kernels (θ̂ from the genome), `auto` a hardware GPU if there is one.
-fn create_free(kind: BackendKind, problem: &Problem) -> Result<(Box<dyn Evaluator>, BackendKind)> {
+fn create_free(
+    kind: BackendKind,
+    problem: &Problem,
+) -> Result<(Box<dyn Evaluator + Send>, BackendKind)> {
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(free::Free::new(problem, 1, "cpu-ref")?), kind),
         BackendKind::Cpu => (
