@@ -428,6 +428,10 @@ pub struct GaArgs {
     /// start-up, and recorded; give it to make the budget, and so the result, reproducible).
     #[arg(long)]
     pub grad_cost: Option<f64>,
+    /// L-BFGS with --mapping free: μ of the smoothing preconditioner (I + μ D₂ᵀD₂)⁻¹ along the
+    /// frames, D₂ the second difference (0: plain L-BFGS) [default: 1600].
+    #[arg(long)]
+    pub precondition: Option<f64>,
 }
 
 impl GaArgs {
@@ -442,6 +446,12 @@ impl GaArgs {
         }
         .validate_values()?;
         let free = mapping == Mapping::Free;
+        if self.precondition.is_some() && !free {
+            anyhow::bail!(
+                "--precondition smooths L-BFGS's steps along a trajectory's frames: it needs \
+                 --mapping free"
+            );
+        }
         let default = if free {
             OptimizerArg::Lbfgs
         } else {
@@ -471,6 +481,7 @@ impl GaArgs {
                     grad_cost: self.grad_cost,
                     runs: self.runs.unwrap_or(base.runs),
                     seed: self.seed,
+                    precondition: self.precondition.unwrap_or(base.precondition),
                     ..base
                 })
             }

@@ -90,6 +90,22 @@ pub struct Setup {
     pub problem: Problem,
     /// Where every optimiser starts ([`start_centre`], or `--init-from`'s trajectory).
     pub centre: Vec<f64>,
+    /// The free mapping under a §10 ranking is searched against [`tightened`] limits (None:
+    /// against `problem`'s); see [`Setup::searched`].
+    pub tight: Option<Problem>,
+}
+
+impl Setup {
+    /// The problem the optimiser's evaluator is built from: `problem`, except that the free
+    /// mapping under a §10 ranking is searched with the floor raised and the position limits
+    /// narrowed by [`FREE_MARGIN`]. Why: its trajectory presses hundreds of frames against the
+    /// limits, where the ranking's G ≤ 1e-9 still lets
+    /// frames a few µm past them pass, and the controller's spline between frames dips past a
+    /// frame that touches a limit exactly (measured: see [`FREE_MARGIN`]). Results, reports and
+    /// verdicts are computed against `problem`.
+    pub fn searched(&self) -> &Problem {
+        self.tight.as_ref().unwrap_or(&self.problem)
+    }
 }
 
 /// Loads the robot, the marker set and the motion and builds the problem of `spec`.
@@ -123,11 +139,14 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
         Some(dir) => initial_trajectory(&problem, dir)?,
         None => start_centre(&problem),
     };
+    let tight = (spec.mapping == Mapping::Free && spec.ranking != Ranking::Fitness)
+        .then(|| tightened(&problem));
     Ok(Setup {
         prepared,
         set,
         problem,
         centre,
+        tight,
     })
 }
 
@@ -357,6 +376,8 @@ pub fn optimize(
 ) -> Result<Outcome> {
     let started = Instant::now();
     let genes = s.problem.genes();
+    // What the evaluator was built from (`eval`'s problem).
+    let searched = s.searched();
     let fingerprint = fingerprint(spec, s, chosen)?;
     let ckpt_path = dir.checkpoint();
     let resume = match std::fs::read_to_string(&ckpt_path) {
@@ -379,12 +400,17 @@ pub fn optimize(
     // L-BFGS budgets in evaluation-equivalents: c measured now, or kept from the checkpoint.
     let mut optimizer = spec.optimizer.clone();
     if let OptimizerConfig::Lbfgs(c) = &mut optimizer {
+        // The free mapping's genome is a trajectory of M genes per frame: its smoothing
+        // preconditioner (`precondition`, set by `LbfgsConfig::for_free`) runs along the frames.
+        if s.problem.mapping == Mapping::Free && c.stride == 0 {
+            c.stride = s.problem.dof();
+        }
         if c.grad_cost.is_none() {
             let kept = resume.as_ref().and_then(|ck| ck.grad_cost);
             let with_g = spec.ranking != Ranking::Fitness;
             c.grad_cost = Some(match kept {
                 Some(k) => k,
-                None => gradient_cost(eval, &s.problem, with_g)?,
+                None => gradient_cost(eval, searched, with_g)?,
             });
         }
     }
@@ -403,7 +429,7 @@ pub fn optimize(
             Ranking::Strict => 1.0,
         };
         crate::optim::sweep::sweep(
-            &s.problem,
+            searched,
             &s.centre,
             rho,
             SWEEP_RANDOM_STARTS,
@@ -415,7 +441,7 @@ pub fn optimize(
         // Ranked by §10: from a feasible point towards the (smoothed) sweep, as far as G = 0.
         Some((angles, _)) if spec.ranking != Ranking::Fitness => {
             let (x, alpha) = crate::optim::sweep::feasible_start(
-                &s.problem,
+                searched,
                 angles,
                 &s.centre,
                 FEASIBLE_START_CUTOFF,
@@ -440,7 +466,7 @@ pub fn optimize(
     let mut results = driver.run(eval, obs, &mut sink, resume)?;
     if s.problem.mapping == Mapping::Free && spec.ranking != Ranking::Fitness {
         for r in &mut results {
-            exactly_feasible(&s.problem, &driver.centre, r);
+            exactly_feasible(searched, &s.problem, &driver.centre, r);
         }
     }
     let summary = summarize(&results);
@@ -478,19 +504,19 @@ pub fn optimize(
 /// [`crate::optim::sweep::feasible_start`]) until no frame violates anything: the ranking
 /// counts G ≤ 1e-9 as feasible, where a frame 1e-10 m below the floor still fails the verdict,
 /// which counts frames. The largest step back from the best towards the start that has G = 0
-/// exactly, with [`FREE_MARGIN`] where the start has it too (bisection, 40 halvings); the best
-/// and its fitness are replaced, the logbook kept.
-fn exactly_feasible(p: &Problem, start: &[f64], r: &mut RunResult) {
-    // With a margin where the start allows it: the controller's samples between frames follow
-    // a spline that dips past a frame that touches the floor or a position limit exactly.
-    let tight = tightened(p);
-    let p = if crate::feasibility::violates(tight.feasibility_of(start).g) {
-        p
-    } else {
-        &tight
+/// exactly on the `searched` problem (with [`FREE_MARGIN`]) if the start has it there, else on
+/// `p` (bisection, 40 halvings); the best and its fitness are replaced, the logbook kept. The
+/// two problems differ in their limits only, so f is the same on both.
+fn exactly_feasible(searched: &Problem, p: &Problem, start: &[f64], r: &mut RunResult) {
+    use crate::feasibility::violates;
+    let Some(q) = [searched, p]
+        .into_iter()
+        .find(|q| !violates(q.feasibility_of(start).g))
+    else {
+        return;
     };
-    let g = |x: &[f64]| p.feasibility_of(x).g;
-    if !crate::feasibility::violates(g(&r.best)) || crate::feasibility::violates(g(start)) {
+    let g = |x: &[f64]| q.feasibility_of(x).g;
+    if !violates(g(&r.best)) {
         return;
     }
     let at = |beta: f64| -> Vec<f64> {
@@ -503,7 +529,7 @@ fn exactly_feasible(p: &Problem, start: &[f64], r: &mut RunResult) {
     let (mut lo, mut hi) = (0.0, 1.0);
     for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
-        if crate::feasibility::violates(g(&at(mid))) {
+        if violates(g(&at(mid))) {
             hi = mid;
         } else {
             lo = mid;
@@ -513,20 +539,28 @@ fn exactly_feasible(p: &Problem, start: &[f64], r: &mut RunResult) {
     r.best_fitness = p.fitness(&r.best);
 }
 
-/// The margin [`exactly_feasible`] keeps from the floor (m) and the position limits (rad).
-pub const FREE_MARGIN: f64 = 1e-3;
+/// The margin the free mapping keeps from the floor (m) and the position limits (rad) under a
+/// §10 ranking ([`Setup::searched`]). Measured on the bundled walk (arm4 Euclidean `strict`,
+/// k = 1, from the CMA-ES affine result): with no margin the result (1.889) passed at the
+/// frames and failed playback at 4 of 5,180 samples below the floor; with 0.2 mm it reached
+/// the same fitness and passed; with 1 mm L-BFGS stalled at G ≈ 1e-3 and the result stayed
+/// at its start. The same margin on the links' capsules (against self-collision between
+/// frames) stalled it too (2.207 at k = 1), so there is none: at k = 2 the result (1.754) then
+/// collides at 2 of 4,976 samples.
+pub const FREE_MARGIN: f64 = 2e-4;
 
 /// `p` with its floor raised and its position limits narrowed by [`FREE_MARGIN`].
 fn tightened(p: &Problem) -> Problem {
     let mut t = p.clone();
+    let margin = FREE_MARGIN;
     for j in &mut t.robot.joints {
-        if j.hi - j.lo > 4.0 * FREE_MARGIN {
-            j.lo += FREE_MARGIN;
-            j.hi -= FREE_MARGIN;
+        if j.hi - j.lo > 4.0 * margin {
+            j.lo += margin;
+            j.hi -= margin;
         }
     }
     if let Some(z) = &mut t.feasibility.floor {
-        *z += FREE_MARGIN;
+        *z += margin;
     }
     t
 }

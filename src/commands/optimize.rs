@@ -144,7 +144,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         warn_robot(&s.problem.robot);
     }
     let genes = s.problem.genes();
-    let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
+    let (mut eval, chosen) = backend::create(spec.backend, s.searched())?;
     let backend_desc = eval.describe();
     if !o.quiet {
         eprintln!(

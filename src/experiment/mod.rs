@@ -704,7 +704,7 @@ fn run_job(manifest: &Manifest, job: &Job, dir: &Path, obs: &mut dyn Observer) -
     let results = ResultsDir::create(dir, Existing::Resume)?;
     match job.fitness {
         Some(_) => {
-            let (mut eval, chosen) = backend::create(spec.backend, &s.problem)?;
+            let (mut eval, chosen) = backend::create(spec.backend, s.searched())?;
             let desc = eval.describe();
             run::optimize(&spec, &s, eval.as_mut(), chosen, &desc, &results, obs)?;
         }

@@ -92,7 +92,36 @@ pub struct LbfgsConfig {
     pub runs: usize,
     /// Run r uses seed + r.
     pub seed: u64,
+    /// μ of the smoothing preconditioner H₀ = γ (I + μ D₂ᵀD₂)⁻¹ along the frames of a
+    /// trajectory genome (the free mapping, §15; D₂ the second difference), instead of H₀ = γ I;
+    /// 0: none. See [`Smoothing`].
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub precondition: f64,
+    /// Genes per frame of a trajectory genome (M; frame t's genes at t·M … t·M + M − 1), which
+    /// `precondition` smooths along; 0 when the genome is not a trajectory.
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub stride: usize,
 }
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_zero_usize(v: &usize) -> bool {
+    *v == 0
+}
+
+/// μ of the free mapping's preconditioner (`precondition`): (I + μ D₂ᵀD₂)⁻¹ halves the amplitude of
+/// a frame-to-frame oscillation at 16 μ sin⁴(ω/2) = 1, i.e. at about 0.05 of Nyquist for
+/// μ = 1,600 (the feasible start's cut-off).
+pub const FREE_PRECONDITION: f64 = 1600.0;
+
+/// `penalty_tol` of the free mapping: ρ rises once φ falls by less than 0.1 % over 10
+/// iterations. Its T·M genes keep improving by a little for thousands of iterations at one ρ:
+/// with 1e-6, measured on the bundled walk (arm4 Euclidean `strict`, k = 1), the whole budget
+/// went to ρ = 1 (6,285 iterations, G still 0.07) and the pull-back to feasibility returned
+/// the start.
+pub const FREE_PENALTY_TOL: f64 = 1e-3;
 
 impl Default for LbfgsConfig {
     fn default() -> Self {
@@ -108,6 +137,8 @@ impl Default for LbfgsConfig {
             penalty_tol: 1e-6,
             runs: 3,
             seed: 0,
+            precondition: 0.0,
+            stride: 0,
         }
     }
 }
@@ -122,6 +153,8 @@ impl LbfgsConfig {
             runs: 1,
             wide: 0.0,
             spread: 0.5,
+            precondition: FREE_PRECONDITION,
+            penalty_tol: FREE_PENALTY_TOL,
             ..self
         }
     }
@@ -143,6 +176,20 @@ impl LbfgsConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::param(name, v, "must be finite and ≥ 0"));
             }
+        }
+        if !(self.precondition.is_finite() && (0.0..=1e12).contains(&self.precondition)) {
+            return Err(Error::param(
+                "precondition",
+                self.precondition,
+                "must be in [0, 1e12]",
+            ));
+        }
+        if self.stride > 0 && genes % self.stride != 0 {
+            return Err(Error::param(
+                "stride",
+                self.stride,
+                format!("must divide the genome's {genes} genes (one frame's genes)"),
+            ));
         }
         if let Some(c) = self.grad_cost {
             if !(c.is_finite() && c > 0.0 && c <= 1e6) {
@@ -174,10 +221,39 @@ const WINDOW: usize = 10;
 /// Polyak steps of a feasibility restoration, and their overshoot β.
 const POLYAK_STEPS: usize = 8;
 const POLYAK_OVERSHOOT: f64 = 1.5;
+/// q ← P q with the free mapping's preconditioner ([`FREE_PRECONDITION`]) along the frames of a
+/// trajectory of `stride` genes per frame (nothing when `stride` does not divide it).
+pub fn smooth_along_frames(q: &mut [f64], stride: usize) {
+    let cfg = LbfgsConfig {
+        precondition: FREE_PRECONDITION,
+        stride,
+        ..LbfgsConfig::default()
+    };
+    if let Some(sm) = Smoothing::new(&cfg, q.len()) {
+        sm.apply(q);
+    }
+}
+
 /// Bisection steps of a feasibility restoration (the segment to 2⁻¹² of its length).
 const BISECTION_STEPS: usize = 12;
-/// The most trials one restoration takes.
-const RESTORE_STEPS: usize = POLYAK_STEPS + BISECTION_STEPS;
+/// Polyak steps of a restoration on a trajectory genome (`precondition` on): its G sums hinges over
+/// hundreds of frames at the floor, each step fixes their sum, not each one, and G falls by about
+/// half a step (measured on the bundled walk: 8 steps took G from 1e-4 to 5e-7, short of 1e-9).
+const FREE_POLYAK_STEPS: usize = 48;
+
+/// The Polyak steps of one restoration under `cfg`.
+fn polyak_steps(cfg: &LbfgsConfig) -> usize {
+    if cfg.precondition > 0.0 && cfg.stride > 0 {
+        FREE_POLYAK_STEPS
+    } else {
+        POLYAK_STEPS
+    }
+}
+
+/// The most trials one restoration takes under `cfg`.
+fn restore_steps(cfg: &LbfgsConfig) -> usize {
+    polyak_steps(cfg) + BISECTION_STEPS
+}
 /// Narrow (screened or random) and wide genomes kept, each, for starts 1.. and restarts.
 const RESERVE: usize = 64;
 
@@ -263,7 +339,8 @@ struct Start {
     restore: Option<Restore>,
 }
 
-/// Feasibility restoration (`strict`): first up to [`POLYAK_STEPS`] Polyak steps on G alone,
+/// Feasibility restoration (`strict`): first up to [`POLYAK_STEPS`] ([`FREE_POLYAK_STEPS`] on a
+/// trajectory genome) Polyak steps on G alone (along P∇G with [`Smoothing`]),
 /// x ← x − β·G/|∇G|²·∇G (β = [`POLYAK_OVERSHOOT`]: the projection onto the linearised
 /// boundary, pushed slightly inside because the hinge violations are zero only there); if that
 /// does not reach G ≤ 1e-9, bisection on t along anchor + t·(target − anchor) between the best
@@ -527,10 +604,10 @@ impl Optimizer for Lbfgs {
         if self.ranking == Ranking::Strict {
             let active = self.pending().len();
             let left = self.cfg.evals as f64 - self.spent();
-            if left < self.cfg.cost() * (RESTORE_STEPS * active) as f64 {
+            if left < self.cfg.cost() * (restore_steps(&self.cfg) * active) as f64 {
                 for s in &mut self.starts {
                     if s.trial.is_some() && s.restore.is_none() {
-                        s.begin_restore(true);
+                        s.begin_restore(true, &self.cfg);
                     }
                 }
             }
@@ -577,7 +654,7 @@ impl Start {
             self.feasible = Some((p.x.clone(), p.value));
         }
         if let Some(r) = self.restore.take() {
-            return self.restore_step(r, &p);
+            return self.restore_step(r, &p, cfg);
         }
         let Some(search) = self.search.take() else {
             // The start point, or a restart after a ρ increase.
@@ -659,9 +736,9 @@ impl Start {
             return self.accept(p, cfg, ranking);
         }
         if self.failed >= 2 {
-            self.converged(ranking);
+            self.converged(cfg, ranking);
         } else {
-            self.next_search();
+            self.next_search(cfg);
         }
     }
 
@@ -703,40 +780,40 @@ impl Start {
             self.history.remove(0);
         }
         if stalled || !phi.is_finite() {
-            return self.converged(ranking);
+            return self.converged(cfg, ranking);
         }
-        self.next_search();
+        self.next_search(cfg);
     }
 
     /// A start has converged: with `strict`, raise ρ while infeasible; otherwise finish.
     /// A start has converged: with `strict` and an infeasible point, restore feasibility
     /// towards the best feasible point seen, then raise ρ (×10, up to 1e12); otherwise finish.
-    fn converged(&mut self, ranking: Ranking) {
+    fn converged(&mut self, cfg: &LbfgsConfig, ranking: Ranking) {
         let at = self.at.as_ref().expect("an iterate");
         if ranking == Ranking::Strict && at.value.g > FEASIBLE {
             let last = self.rho * 10.0 > RHO_MAX;
-            if self.begin_restore(last) {
+            if self.begin_restore(last, cfg) {
                 return;
             }
             if !last {
-                return self.raise_rho();
+                return self.raise_rho(cfg);
             }
         }
         self.finish();
     }
 
-    fn raise_rho(&mut self) {
+    fn raise_rho(&mut self, cfg: &LbfgsConfig) {
         let at = self.at.as_ref().expect("an iterate");
         self.rho *= 10.0;
         self.mem.clear();
         self.history = vec![at.phi(self.rho)];
         self.failed = 0;
-        self.next_search();
+        self.next_search(cfg);
     }
 
     /// Starts a restoration from the current iterate if it is infeasible; returns whether it
     /// started.
-    fn begin_restore(&mut self, then_finish: bool) -> bool {
+    fn begin_restore(&mut self, then_finish: bool, cfg: &LbfgsConfig) -> bool {
         let Some(at) = &self.at else {
             return false;
         };
@@ -754,7 +831,7 @@ impl Start {
         };
         let at = at.clone();
         self.search = None;
-        self.trial = r.next(&at);
+        self.trial = r.next(&at, cfg);
         if self.trial.is_none() {
             return false;
         }
@@ -763,11 +840,11 @@ impl Start {
     }
 
     /// One restoration step with its evaluated trial `p`.
-    fn restore_step(&mut self, mut r: Restore, p: &Point) {
-        if r.polyak < POLYAK_STEPS {
+    fn restore_step(&mut self, mut r: Restore, p: &Point, cfg: &LbfgsConfig) {
+        if r.polyak < polyak_steps(cfg) {
             r.polyak += 1;
             if p.value.g <= FEASIBLE {
-                return self.end_restore(r);
+                return self.end_restore(r, cfg);
             }
             r.target = p.x.clone();
         } else {
@@ -779,20 +856,20 @@ impl Start {
             }
             r.steps += 1;
         }
-        match r.next(p) {
+        match r.next(p, cfg) {
             Some(x) => {
                 self.trial = Some(x);
                 self.restore = Some(r);
             }
-            None => self.end_restore(r),
+            None => self.end_restore(r, cfg),
         }
     }
 
-    fn end_restore(&mut self, r: Restore) {
+    fn end_restore(&mut self, r: Restore, cfg: &LbfgsConfig) {
         if r.then_finish || self.rho * 10.0 > RHO_MAX {
             self.finish();
         } else {
-            self.raise_rho();
+            self.raise_rho(cfg);
         }
     }
 
@@ -810,23 +887,23 @@ impl Start {
     }
 
     /// Sets up the line search along the L-BFGS direction from the current iterate.
-    fn next_search(&mut self) {
+    fn next_search(&mut self, cfg: &LbfgsConfig) {
         let at = self.at.as_ref().expect("an iterate");
         let g = at.grad(self.rho);
         let gnorm = norm(&g);
         if gnorm == 0.0 || !gnorm.is_finite() {
             return self.finish();
         }
-        let mut d = two_loop(&g, &self.mem);
+        let mut d = two_loop(&g, &self.mem, cfg);
         let mut dphi = dot(&g, &d);
         if !(dphi < 0.0 && dphi.is_finite()) {
             self.mem.clear();
-            d = g.iter().map(|v| -v).collect();
-            dphi = -gnorm * gnorm;
+            d = two_loop(&g, &self.mem, cfg);
+            dphi = dot(&g, &d);
         }
         // Without curvature information the first step moves x by at most 1 per the norm.
         let alpha = if self.mem.is_empty() {
-            (1.0 / gnorm).min(1.0)
+            (1.0 / norm(&d)).min(1.0)
         } else {
             1.0
         };
@@ -852,14 +929,21 @@ impl Start {
 impl Restore {
     /// The next trial after the infeasible point `p`: a Polyak step from it, or the bisection
     /// midpoint; None when the restoration is over.
-    fn next(&mut self, p: &Point) -> Option<Vec<f64>> {
-        if self.polyak < POLYAK_STEPS {
-            let gg = dot(&p.dg, &p.dg);
+    /// With `cfg.precondition`, the Polyak step runs along P∇G (P: [`Smoothing`]), so that it lifts
+    /// a frame off the floor together with its neighbours instead of alone (a lone frame's
+    /// correction δ is an acceleration of 2δ·fps², which breaks the limits it restores).
+    fn next(&mut self, p: &Point, cfg: &LbfgsConfig) -> Option<Vec<f64>> {
+        if self.polyak < polyak_steps(cfg) {
+            let mut d = p.dg.clone();
+            if let Some(sm) = Smoothing::new(cfg, d.len()) {
+                sm.apply(&mut d);
+            }
+            let gg = dot(&p.dg, &d);
             if gg > 0.0 && gg.is_finite() && p.value.g.is_finite() {
                 let step = POLYAK_OVERSHOOT * p.value.g / gg;
-                return Some(p.x.iter().zip(&p.dg).map(|(x, d)| x - step * d).collect());
+                return Some(p.x.iter().zip(&d).map(|(x, d)| x - step * d).collect());
             }
-            self.polyak = POLYAK_STEPS;
+            self.polyak = polyak_steps(cfg);
         }
         let anchor = self.anchor.as_ref()?;
         if self.steps >= BISECTION_STEPS {
@@ -885,8 +969,9 @@ fn initial_rho(ranking: Ranking) -> f64 {
     }
 }
 
-/// d = −H ∇ by the two-loop recursion with H₀ = (sᵀy / yᵀy) I (Nocedal & Wright Alg. 7.4).
-fn two_loop(g: &[f64], mem: &[(Vec<f64>, Vec<f64>)]) -> Vec<f64> {
+/// d = −H ∇ by the two-loop recursion with H₀ = γ P, γ = sᵀy / yᵀPy (Nocedal & Wright
+/// Alg. 7.4; P = I, or the smoothing of `cfg.precondition`); d = −P∇ without memory.
+fn two_loop(g: &[f64], mem: &[(Vec<f64>, Vec<f64>)], cfg: &LbfgsConfig) -> Vec<f64> {
     let mut q = g.to_vec();
     let mut alphas = Vec::with_capacity(mem.len());
     for (s, y) in mem.iter().rev() {
@@ -897,8 +982,20 @@ fn two_loop(g: &[f64], mem: &[(Vec<f64>, Vec<f64>)]) -> Vec<f64> {
         }
         alphas.push((a, rho));
     }
+    let smoothing = Smoothing::new(cfg, g.len());
+    if let Some(sm) = &smoothing {
+        sm.apply(&mut q);
+    }
     if let Some((s, y)) = mem.last() {
-        let gamma = dot(s, y) / dot(y, y);
+        let yy = match &smoothing {
+            Some(sm) => {
+                let mut py = y.clone();
+                sm.apply(&mut py);
+                dot(y, &py)
+            }
+            None => dot(y, y),
+        };
+        let gamma = dot(s, y) / yy;
         for qi in &mut q {
             *qi *= gamma;
         }
@@ -910,6 +1007,101 @@ fn two_loop(g: &[f64], mem: &[(Vec<f64>, Vec<f64>)]) -> Vec<f64> {
         }
     }
     q.iter().map(|v| -v).collect()
+}
+
+/// P = (I + μ D₂ᵀD₂)⁻¹ applied to each joint's column of a trajectory genome (T frames × M
+/// genes per frame, frame-major), D₂ the (T − 2) × T second difference: the metric of CHOMP
+/// (Ratliff et al., ICRA 2009), in which a step is smooth in time. Why: on the free mapping the
+/// §10 acceleration terms couple neighbouring frames through (θ̂(t+1) − 2θ̂(t) + θ̂(t−1))·fps²,
+/// so G's curvature along a frame-to-frame zigzag is fps⁴ (2·10⁸ at 120 Hz) times that along a
+/// slow drift, and steepest descent in the plain metric stalls at the limits: measured on the
+/// bundled walk, arm4 Euclidean `strict`, 1,350 iterations from an affine start moved f by
+/// 0.1 %. P is positive definite (I + a positive semidefinite term), so the L-BFGS direction
+/// stays a descent direction; it is factored once per call (banded Cholesky, bandwidth 2:
+/// O(T), small beside one evaluation of T frames).
+struct Smoothing {
+    stride: usize,
+    /// The Cholesky factor L of I + μ D₂ᵀD₂: diagonal, first and second subdiagonal
+    /// (`l1[i]` = L[i][i−1], `l2[i]` = L[i][i−2]).
+    l0: Vec<f64>,
+    l1: Vec<f64>,
+    l2: Vec<f64>,
+}
+
+impl Smoothing {
+    /// The smoothing of `cfg` for a genome of `genes` genes; None when it is off.
+    fn new(cfg: &LbfgsConfig, genes: usize) -> Option<Smoothing> {
+        if cfg.precondition == 0.0 || cfg.stride == 0 || genes % cfg.stride != 0 {
+            return None;
+        }
+        let t = genes / cfg.stride;
+        let mu = cfg.precondition;
+        // A = I + μ D₂ᵀD₂ as bands: a0 diagonal, a1[i] = A[i+1][i], a2[i] = A[i+2][i].
+        let mut a0 = vec![1.0; t];
+        let mut a1 = vec![0.0; t];
+        let mut a2 = vec![0.0; t];
+        let c = [1.0, -2.0, 1.0];
+        for r in 0..t.saturating_sub(2) {
+            for i in 0..3 {
+                a0[r + i] += mu * c[i] * c[i];
+                for j in i + 1..3 {
+                    let v = mu * c[i] * c[j];
+                    if j - i == 1 {
+                        a1[r + i] += v;
+                    } else {
+                        a2[r + i] += v;
+                    }
+                }
+            }
+        }
+        let (mut l0, mut l1, mut l2) = (vec![0.0; t], vec![0.0; t], vec![0.0; t]);
+        for i in 0..t {
+            l0[i] = (a0[i] - l1[i] * l1[i] - l2[i] * l2[i]).sqrt();
+            if i + 1 < t {
+                l1[i + 1] = (a1[i] - l2[i + 1] * l1[i]) / l0[i];
+            }
+            if i + 2 < t {
+                l2[i + 2] = a2[i] / l0[i];
+            }
+        }
+        Some(Smoothing {
+            stride: cfg.stride,
+            l0,
+            l1,
+            l2,
+        })
+    }
+
+    /// q ← P q.
+    fn apply(&self, q: &mut [f64]) {
+        let (m, t) = (self.stride, self.l0.len());
+        let mut z = vec![0.0; t];
+        for j in 0..m {
+            for i in 0..t {
+                let mut v = q[i * m + j];
+                if i >= 1 {
+                    v -= self.l1[i] * z[i - 1];
+                }
+                if i >= 2 {
+                    v -= self.l2[i] * z[i - 2];
+                }
+                z[i] = v / self.l0[i];
+            }
+            for i in (0..t).rev() {
+                let mut v = z[i];
+                if i + 1 < t {
+                    v -= self.l1[i + 1] * z[i + 1];
+                }
+                if i + 2 < t {
+                    v -= self.l2[i + 2] * z[i + 2];
+                }
+                z[i] = v / self.l0[i];
+            }
+            for i in 0..t {
+                q[i * m + j] = z[i];
+            }
+        }
+    }
 }
 
 /// The minimiser of the cubic through the bracket ends (φ and φ'), kept in the inner 80 % of
@@ -942,4 +1134,61 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// P = (I + μ D₂ᵀD₂)⁻¹: applying it to A x gives x back for every joint column, and a
+    /// frame-to-frame zigzag is damped by far more than a slow drift.
+    #[test]
+    fn smoothing_solves_the_banded_system_per_joint() {
+        let (t, m, mu) = (37, 3, 1600.0);
+        let cfg = LbfgsConfig {
+            precondition: mu,
+            stride: m,
+            ..LbfgsConfig::default()
+        };
+        let sm = Smoothing::new(&cfg, t * m).expect("on");
+        let x: Vec<f64> = (0..t * m)
+            .map(|i| ((i * 7919) % 101) as f64 / 50.0 - 1.0)
+            .collect();
+        // A x, column by column: x + μ D₂ᵀ (D₂ x).
+        let mut ax = x.clone();
+        for j in 0..m {
+            let col = |i: usize| x[i * m + j];
+            for r in 0..t - 2 {
+                let d2 = col(r) - 2.0 * col(r + 1) + col(r + 2);
+                ax[r * m + j] += mu * d2;
+                ax[(r + 1) * m + j] -= 2.0 * mu * d2;
+                ax[(r + 2) * m + j] += mu * d2;
+            }
+        }
+        sm.apply(&mut ax);
+        let err = ax
+            .iter()
+            .zip(&x)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-9, "P A x − x = {err}");
+
+        // Zigzag (Nyquist) vs a straight drift: the drift is in D₂'s null space, kept exactly.
+        let mut zig: Vec<f64> = (0..t * m)
+            .map(|i| if (i / m) % 2 == 0 { 1.0 } else { -1.0 })
+            .collect();
+        let mut drift: Vec<f64> = (0..t * m).map(|i| (i / m) as f64 / t as f64).collect();
+        let (z0, d0) = (norm(&zig), norm(&drift));
+        sm.apply(&mut zig);
+        sm.apply(&mut drift);
+        assert!(norm(&zig) / z0 < 1e-3, "zigzag kept {}", norm(&zig) / z0);
+        assert!(
+            (norm(&drift) / d0 - 1.0).abs() < 1e-9,
+            "drift kept {}",
+            norm(&drift) / d0
+        );
+        // Off, or a genome that is not a trajectory of this stride: no smoothing.
+        assert!(Smoothing::new(&LbfgsConfig::default(), t * m).is_none());
+        assert!(Smoothing::new(&cfg, t * m + 1).is_none());
+    }
 }

@@ -176,7 +176,12 @@ pub fn feasible_start(
         .collect::<Vec<_>>()
         .repeat(p.frames());
     let pulled;
-    let feasible = if crate::feasibility::violates(g(feasible)) {
+    let projected = crate::feasibility::violates(g(feasible))
+        .then(|| project(p, feasible, threads))
+        .flatten();
+    let feasible = if let Some(x) = &projected {
+        &x[..]
+    } else if crate::feasibility::violates(g(feasible)) {
         if crate::feasibility::violates(g(&home)) {
             return (feasible.to_vec(), 0.0);
         }
@@ -234,6 +239,43 @@ pub fn feasible_start(
         .map(|(alpha, _)| (at(alpha), alpha))
         .expect("α = 0 is feasible")
 }
+
+/// Polyak steps on G (§10) alone along P∇G, P the smoothing of the free mapping's L-BFGS
+/// ([`crate::optim::lbfgs::smooth_along_frames`]), from `x` until G = 0 exactly: a start on the
+/// limits of a problem whose limits were tightened ([`crate::run::Setup::searched`]) moves
+/// by the margin, where the segment from the home pose would give up most of its fitness.
+/// None when [`PROJECTION_STEPS`] steps do not reach it.
+fn project(p: &Problem, x: &[f64], threads: usize) -> Option<Vec<f64>> {
+    let mut x = x.to_vec();
+    for _ in 0..PROJECTION_STEPS {
+        let grad = p.free_gradient(&x, true, threads);
+        if !crate::feasibility::violates(grad.g) {
+            return Some(x);
+        }
+        let mut d = grad.dg.clone();
+        crate::optim::lbfgs::smooth_along_frames(&mut d, p.dof());
+        let gg: f64 = grad.dg.iter().zip(&d).map(|(a, b)| a * b).sum();
+        if !(gg > 0.0 && gg.is_finite() && grad.g.is_finite()) {
+            return None;
+        }
+        let step = 1.5 * grad.g / gg;
+        for (xi, di) in x.iter_mut().zip(&d) {
+            *xi -= step * di;
+        }
+    }
+    let per = crate::feasibility::frame_violations_threads(
+        &p.robot,
+        &x,
+        p.features.fps,
+        &p.feasibility,
+        threads,
+    );
+    (!crate::feasibility::violates(crate::feasibility::summarize(&per, &p.feasibility).g))
+        .then_some(x)
+}
+
+/// The most Polyak steps [`project`] takes.
+pub const PROJECTION_STEPS: usize = 48;
 
 /// A small L-BFGS (memory 6, Armijo backtracking) for one frame's M angles: `f(x, grad)`
 /// returns the value and writes the gradient. Returns the best point and its value.
