@@ -430,7 +430,13 @@ fn the_command_line_refuses_what_the_free_mapping_cannot_do() {
     assert!(e.contains("--mapping free"), "{e}");
     let e = fails(&["--precondition", "100"]);
     assert!(e.contains("--mapping free"), "{e}");
-    let e = fails(&["--mapping", "free", "--precondition=-1"]);
+    let e = fails(&[
+        "--mapping",
+        "free",
+        "--fitness",
+        "euclidean",
+        "--precondition=-1",
+    ]);
     assert!(e.contains("precondition"), "{e}");
     assert!(!out.exists());
 }
