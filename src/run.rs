@@ -99,10 +99,10 @@ impl Setup {
     /// The problem the optimiser's evaluator is built from: `problem`, except that the free
     /// mapping under a §10 ranking is searched with the floor raised and the position limits
     /// narrowed by [`FREE_MARGIN`]. Why: its trajectory presses hundreds of frames against the
-    /// limits, where the ranking's G ≤ 1e-9 still lets
-    /// frames a few µm past them pass, and the controller's spline between frames dips past a
-    /// frame that touches a limit exactly (measured: see [`FREE_MARGIN`]). Results, reports and
-    /// verdicts are computed against `problem`.
+    /// limits, where the ranking's G ≤ 1e-9 still lets frames a few µm past them pass, and the
+    /// controller's spline between frames dips past a frame that touches a limit exactly
+    /// (measured: see [`FREE_MARGIN`]). Results, reports and verdicts are computed against
+    /// `problem`.
     pub fn searched(&self) -> &Problem {
         self.tight.as_ref().unwrap_or(&self.problem)
     }
@@ -552,15 +552,14 @@ pub const FREE_MARGIN: f64 = 2e-4;
 /// `p` with its floor raised and its position limits narrowed by [`FREE_MARGIN`].
 fn tightened(p: &Problem) -> Problem {
     let mut t = p.clone();
-    let margin = FREE_MARGIN;
     for j in &mut t.robot.joints {
-        if j.hi - j.lo > 4.0 * margin {
-            j.lo += margin;
-            j.hi -= margin;
+        if j.hi - j.lo > 4.0 * FREE_MARGIN {
+            j.lo += FREE_MARGIN;
+            j.hi -= FREE_MARGIN;
         }
     }
     if let Some(z) = &mut t.feasibility.floor {
-        *z += margin;
+        *z += FREE_MARGIN;
     }
     t
 }

@@ -111,9 +111,9 @@ fn is_zero_usize(v: &usize) -> bool {
     *v == 0
 }
 
-/// μ of the free mapping's preconditioner (`precondition`): (I + μ D₂ᵀD₂)⁻¹ halves the amplitude of
-/// a frame-to-frame oscillation at 16 μ sin⁴(ω/2) = 1, i.e. at about 0.05 of Nyquist for
-/// μ = 1,600 (the feasible start's cut-off).
+/// μ of the free mapping's preconditioner (`precondition`): (I + μ D₂ᵀD₂)⁻¹ halves the
+/// amplitude of a frame-to-frame oscillation at 16 μ sin⁴(ω/2) = 1, i.e. at about 0.05 of
+/// Nyquist for μ = 1,600 (the feasible start's cut-off).
 pub const FREE_PRECONDITION: f64 = 1600.0;
 
 /// `penalty_tol` of the free mapping: ρ rises once φ falls by less than 0.1 % over 10
@@ -221,25 +221,14 @@ const WINDOW: usize = 10;
 /// Polyak steps of a feasibility restoration, and their overshoot β.
 const POLYAK_STEPS: usize = 8;
 const POLYAK_OVERSHOOT: f64 = 1.5;
-/// q ← P q with the free mapping's preconditioner ([`FREE_PRECONDITION`]) along the frames of a
-/// trajectory of `stride` genes per frame (nothing when `stride` does not divide it).
-pub fn smooth_along_frames(q: &mut [f64], stride: usize) {
-    let cfg = LbfgsConfig {
-        precondition: FREE_PRECONDITION,
-        stride,
-        ..LbfgsConfig::default()
-    };
-    if let Some(sm) = Smoothing::new(&cfg, q.len()) {
-        sm.apply(q);
-    }
-}
-
 /// Bisection steps of a feasibility restoration (the segment to 2⁻¹² of its length).
 const BISECTION_STEPS: usize = 12;
-/// Polyak steps of a restoration on a trajectory genome (`precondition` on): its G sums hinges over
-/// hundreds of frames at the floor, each step fixes their sum, not each one, and G falls by about
-/// half a step (measured on the bundled walk: 8 steps took G from 1e-4 to 5e-7, short of 1e-9).
-const FREE_POLYAK_STEPS: usize = 48;
+/// Polyak steps of a restoration on a trajectory genome (`precondition` on), and of the free
+/// mapping's projected start ([`crate::optim::sweep::feasible_start`]): its G sums hinges over
+/// hundreds of frames at the floor, each step fixes their sum, not each one, and G falls by
+/// about half a step (measured on the bundled walk: 8 steps took G from 1e-4 to 5e-7, short of
+/// 1e-9).
+pub const FREE_POLYAK_STEPS: usize = 48;
 
 /// The Polyak steps of one restoration under `cfg`.
 fn polyak_steps(cfg: &LbfgsConfig) -> usize {
@@ -929,19 +918,10 @@ impl Start {
 impl Restore {
     /// The next trial after the infeasible point `p`: a Polyak step from it, or the bisection
     /// midpoint; None when the restoration is over.
-    /// With `cfg.precondition`, the Polyak step runs along P∇G (P: [`Smoothing`]), so that it lifts
-    /// a frame off the floor together with its neighbours instead of alone (a lone frame's
-    /// correction δ is an acceleration of 2δ·fps², which breaks the limits it restores).
     fn next(&mut self, p: &Point, cfg: &LbfgsConfig) -> Option<Vec<f64>> {
         if self.polyak < polyak_steps(cfg) {
-            let mut d = p.dg.clone();
-            if let Some(sm) = Smoothing::new(cfg, d.len()) {
-                sm.apply(&mut d);
-            }
-            let gg = dot(&p.dg, &d);
-            if gg > 0.0 && gg.is_finite() && p.value.g.is_finite() {
-                let step = POLYAK_OVERSHOOT * p.value.g / gg;
-                return Some(p.x.iter().zip(&d).map(|(x, d)| x - step * d).collect());
+            if let Some(x) = polyak_step(&p.x, p.value.g, &p.dg, cfg) {
+                return Some(x);
             }
             self.polyak = polyak_steps(cfg);
         }
@@ -958,6 +938,34 @@ impl Restore {
                 .collect(),
         )
     }
+}
+
+/// One Polyak step on G from x: x − β·G/(∇GᵀP∇G)·P∇G (β = [`POLYAK_OVERSHOOT`]; P = I, or the
+/// [`Smoothing`] of `cfg.precondition`, so that a frame is lifted off the floor together with its
+/// neighbours instead of alone: a lone frame's correction δ is an acceleration of 2δ·fps², which
+/// breaks the limits it restores). None when ∇GᵀP∇G or G is not a positive finite number.
+fn polyak_step(x: &[f64], g: f64, dg: &[f64], cfg: &LbfgsConfig) -> Option<Vec<f64>> {
+    let mut d = dg.to_vec();
+    if let Some(sm) = Smoothing::new(cfg, d.len()) {
+        sm.apply(&mut d);
+    }
+    let gg = dot(dg, &d);
+    if !(gg > 0.0 && gg.is_finite() && g.is_finite()) {
+        return None;
+    }
+    let step = POLYAK_OVERSHOOT * g / gg;
+    Some(x.iter().zip(&d).map(|(x, d)| x - step * d).collect())
+}
+
+/// [`polyak_step`] on a trajectory genome of `stride` genes per frame, smoothed as the free
+/// mapping's L-BFGS smooths ([`FREE_PRECONDITION`]).
+pub fn free_polyak_step(x: &[f64], g: f64, dg: &[f64], stride: usize) -> Option<Vec<f64>> {
+    let cfg = LbfgsConfig {
+        precondition: FREE_PRECONDITION,
+        stride,
+        ..LbfgsConfig::default()
+    };
+    polyak_step(x, g, dg, &cfg)
 }
 
 /// ρ of a fresh start: 0 (f alone), the penalty's ρ, or 1 for `strict`.

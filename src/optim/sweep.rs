@@ -166,8 +166,9 @@ pub fn feasible_start(
         crate::feasibility::summarize(&per, &p.feasibility).g
     };
     // A start that the ranking counts feasible (G ≤ 1e-9) but that violates a frame (an
-    // L-BFGS result on the boundary): first the largest step from the home pose held towards it
-    // with G = 0 exactly.
+    // L-BFGS result on the boundary, or on the limits that [`crate::run::Setup::searched`]
+    // tightened): first projected onto G = 0, else the largest step from the home pose held
+    // towards it with G = 0 exactly.
     let home: Vec<f64> = p
         .robot
         .joints
@@ -176,34 +177,33 @@ pub fn feasible_start(
         .collect::<Vec<_>>()
         .repeat(p.frames());
     let pulled;
-    let projected = crate::feasibility::violates(g(feasible))
-        .then(|| project(p, feasible, threads))
-        .flatten();
-    let feasible = if let Some(x) = &projected {
-        &x[..]
-    } else if crate::feasibility::violates(g(feasible)) {
-        if crate::feasibility::violates(g(&home)) {
-            return (feasible.to_vec(), 0.0);
-        }
-        let (mut lo, mut hi) = (0.0, 1.0);
-        for _ in 0..40 {
-            let mid = 0.5 * (lo + hi);
-            let x: Vec<f64> = home
-                .iter()
-                .zip(feasible)
-                .map(|(h, f)| h + mid * (f - h))
-                .collect();
-            if crate::feasibility::violates(g(&x)) {
-                hi = mid;
-            } else {
-                lo = mid;
+    let feasible = if crate::feasibility::violates(g(feasible)) {
+        pulled = match project(p, feasible, threads, &g) {
+            Some(x) => x,
+            None => {
+                if crate::feasibility::violates(g(&home)) {
+                    return (feasible.to_vec(), 0.0);
+                }
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..40 {
+                    let mid = 0.5 * (lo + hi);
+                    let x: Vec<f64> = home
+                        .iter()
+                        .zip(feasible)
+                        .map(|(h, f)| h + mid * (f - h))
+                        .collect();
+                    if crate::feasibility::violates(g(&x)) {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                home.iter()
+                    .zip(feasible)
+                    .map(|(h, f)| h + lo * (f - h))
+                    .collect()
             }
-        }
-        pulled = home
-            .iter()
-            .zip(feasible)
-            .map(|(h, f)| h + lo * (f - h))
-            .collect::<Vec<f64>>();
+        };
         &pulled[..]
     } else {
         feasible
@@ -240,42 +240,23 @@ pub fn feasible_start(
         .expect("α = 0 is feasible")
 }
 
-/// Polyak steps on G (§10) alone along P∇G, P the smoothing of the free mapping's L-BFGS
-/// ([`crate::optim::lbfgs::smooth_along_frames`]), from `x` until G = 0 exactly: a start on the
-/// limits of a problem whose limits were tightened ([`crate::run::Setup::searched`]) moves
-/// by the margin, where the segment from the home pose would give up most of its fitness.
-/// None when [`PROJECTION_STEPS`] steps do not reach it.
-fn project(p: &Problem, x: &[f64], threads: usize) -> Option<Vec<f64>> {
+/// Polyak steps on G (§10) alone, smoothed along the frames as the free mapping's L-BFGS
+/// smooths ([`crate::optim::lbfgs::free_polyak_step`]), from `x` until G = 0 exactly (`g`): a
+/// start on the limits of a problem whose limits were tightened
+/// ([`crate::run::Setup::searched`]) moves by the margin, where the segment from the home pose
+/// would give up most of its fitness. None when
+/// [`FREE_POLYAK_STEPS`](crate::optim::lbfgs::FREE_POLYAK_STEPS) steps do not reach it.
+fn project(p: &Problem, x: &[f64], threads: usize, g: &dyn Fn(&[f64]) -> f64) -> Option<Vec<f64>> {
     let mut x = x.to_vec();
-    for _ in 0..PROJECTION_STEPS {
+    for _ in 0..crate::optim::lbfgs::FREE_POLYAK_STEPS {
         let grad = p.free_gradient(&x, true, threads);
         if !crate::feasibility::violates(grad.g) {
             return Some(x);
         }
-        let mut d = grad.dg.clone();
-        crate::optim::lbfgs::smooth_along_frames(&mut d, p.dof());
-        let gg: f64 = grad.dg.iter().zip(&d).map(|(a, b)| a * b).sum();
-        if !(gg > 0.0 && gg.is_finite() && grad.g.is_finite()) {
-            return None;
-        }
-        let step = 1.5 * grad.g / gg;
-        for (xi, di) in x.iter_mut().zip(&d) {
-            *xi -= step * di;
-        }
+        x = crate::optim::lbfgs::free_polyak_step(&x, grad.g, &grad.dg, p.dof())?;
     }
-    let per = crate::feasibility::frame_violations_threads(
-        &p.robot,
-        &x,
-        p.features.fps,
-        &p.feasibility,
-        threads,
-    );
-    (!crate::feasibility::violates(crate::feasibility::summarize(&per, &p.feasibility).g))
-        .then_some(x)
+    (!crate::feasibility::violates(g(&x))).then_some(x)
 }
-
-/// The most Polyak steps [`project`] takes.
-pub const PROJECTION_STEPS: usize = 48;
 
 /// A small L-BFGS (memory 6, Armijo backtracking) for one frame's M angles: `f(x, grad)`
 /// returns the value and writes the gradient. Returns the best point and its value.
