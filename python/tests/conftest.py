@@ -15,7 +15,9 @@ SHARED = REPO.parent / "shared" / "data" / "mocap"
 @pytest.fixture(scope="session")
 def cli():
     """Runs `mocap-retarget ARGS...`; returns the CompletedProcess (text, not checked)."""
-    exe = pathlib.Path(os.environ.get("MOCAP_RETARGET_BIN", REPO / "target" / "release" / "mocap-retarget"))
+    # Where cargo put it: CARGO_TARGET_DIR when set (as in .ci/run's shared build), else target/.
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    exe = pathlib.Path(os.environ.get("MOCAP_RETARGET_BIN", target / "release" / "mocap-retarget"))
     assert exe.is_file(), f"{exe} not found: run `cargo build --release` first (or set MOCAP_RETARGET_BIN)"
 
     def run(*args, check=True):
