@@ -13,7 +13,7 @@ use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{CmaesConfig, GaConfig, LbfgsConfig, OptimizerConfig, Ranking};
+use mocap_retarget::optim::{OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking};
 use mocap_retarget::run::RunSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
@@ -39,89 +39,19 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Summarise a motion file: format, rate, frames, labels and their missing samples.
-    Inspect {
-        #[command(flatten)]
-        motion: MotionArgs,
-        /// Print JSON instead of text.
-        #[arg(long)]
-        json: bool,
-    },
+    Inspect(InspectArgs),
     /// Write the labelled trajectories as CSV (metres) or OpenSim TRC (mm).
-    Export {
-        #[command(flatten)]
-        motion: MotionArgs,
-        /// Output file, `.csv` or `.trc`; `-` writes to standard output.
-        out: PathBuf,
-        /// Fill gaps (§1.3) instead of leaving missing samples empty.
-        #[arg(long)]
-        fill: bool,
-        /// Output format; by default from OUT's extension (`csv` for `-`).
-        #[arg(long, value_parser = ["csv", "trc"])]
-        format: Option<String>,
-    },
+    Export(ExportArgs),
     /// Print or write the per-frame q, q̇ and θ of a marker set (§3–§5).
-    Features {
-        #[command(flatten)]
-        motion: MotionArgs,
-        #[command(flatten)]
-        features: FeatureArgs,
-        /// Robot whose reach `--scale auto` uses.
-        #[arg(long, default_value = "ur5")]
-        robot: String,
-        #[arg(long, value_enum, default_value = "json")]
-        format: OutFormat,
-        /// Output file, `-` for stdout (without it: stdout unless that is a terminal).
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Features(FeaturesArgs),
     /// Optimise W (GA, CMA-ES or L-BFGS) and write a results folder.
     Optimize(Box<OptimizeArgs>),
     /// Evaluate a given weight matrix (or the one-to-one mapping) on a motion.
-    Evaluate {
-        #[command(flatten)]
-        motion: MotionArgs,
-        #[command(flatten)]
-        features: FeatureArgs,
-        #[command(flatten)]
-        fitness: FitnessArgs,
-        /// A best.json or any JSON with a top-level `weights` (M × columns) matrix.
-        #[arg(long, required_unless_present = "one_to_one")]
-        weights: Option<PathBuf>,
-        /// Evaluate W = identity (needs as many virtual markers as robot joints).
-        #[arg(long, conflicts_with = "weights")]
-        one_to_one: bool,
-        #[arg(long, value_parser = choice::<BackendKind>(), default_value = "cpu-ref")]
-        backend: BackendKind,
-        #[arg(long)]
-        json: bool,
-    },
+    Evaluate(EvaluateArgs),
     /// A short real optimisation on the bundled HDM05 motion.
-    Demo {
-        /// Results folder.
-        #[arg(long, default_value = "results/demo")]
-        out: PathBuf,
-        #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
-        backend: BackendKind,
-        /// The robot (a preset, a DH TOML or a URDF file, as for optimize).
-        #[arg(long, default_value = "ur5")]
-        robot: String,
-        #[arg(long)]
-        quiet: bool,
-    },
+    Demo(DemoArgs),
     /// Write a synthetic articulated human motion (HDM05 labels) as C3D.
-    Synth {
-        #[arg(long, default_value_t = 1200)]
-        frames: usize,
-        /// Number of markers (the first K of the HDM05 41-marker set, cycled beyond 41).
-        #[arg(long, default_value_t = 41)]
-        markers: usize,
-        #[arg(long, default_value_t = 120.0)]
-        fps: f64,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Synth(SynthArgs),
     /// Time population evaluations on each backend.
     Bench(BenchArgs),
     /// Run GA, CMA-ES (sep and full) and L-BFGS on one problem over the same seeds and write
@@ -142,22 +72,116 @@ pub enum Command {
         sub: MarkersSub,
     },
     /// List the GPU adapters wgpu sees (and which one `--backend auto` would use).
-    Devices {
-        #[arg(long)]
-        json: bool,
-    },
+    Devices(DevicesArgs),
     /// Write the plots (SVG) and the 3-D viewer (viewer.html) of a results folder.
-    Report {
-        /// A results folder written by `optimize`.
-        dir: PathBuf,
-        /// The §14 retiming the viewer and the time-warp plot show (default: the one playback
-        /// recorded in playback.json, else `follow`).
-        #[arg(long)]
-        retime: Option<String>,
-    },
+    Report(ReportArgs),
     /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
     /// combines shard folders.
     Experiment(ExperimentCmd),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct InspectArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ExportArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    /// Output file, `.csv` or `.trc`; `-` writes to standard output.
+    pub out: PathBuf,
+    /// Fill gaps (§1.3) instead of leaving missing samples empty.
+    #[arg(long)]
+    pub fill: bool,
+    /// Output format; by default from OUT's extension (`csv` for `-`).
+    #[arg(long, value_parser = ["csv", "trc"])]
+    pub format: Option<String>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FeaturesArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    #[command(flatten)]
+    pub features: FeatureArgs,
+    /// Robot whose reach `--scale auto` uses.
+    #[arg(long, default_value = "ur5")]
+    pub robot: String,
+    #[arg(long, value_enum, default_value = "json")]
+    pub format: OutFormat,
+    /// Output file, `-` for stdout (without it: stdout unless that is a terminal).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct EvaluateArgs {
+    #[command(flatten)]
+    pub motion: MotionArgs,
+    #[command(flatten)]
+    pub features: FeatureArgs,
+    #[command(flatten)]
+    pub fitness: FitnessArgs,
+    /// A best.json or any JSON with a top-level `weights` (M × columns) matrix.
+    #[arg(long, required_unless_present = "one_to_one")]
+    pub weights: Option<PathBuf>,
+    /// Evaluate W = identity (needs as many virtual markers as robot joints).
+    #[arg(long, conflicts_with = "weights")]
+    pub one_to_one: bool,
+    #[arg(long, value_parser = choice::<BackendKind>(), default_value = "cpu-ref")]
+    pub backend: BackendKind,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    /// Results folder.
+    #[arg(long, default_value = "results/demo")]
+    pub out: PathBuf,
+    #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
+    pub backend: BackendKind,
+    /// The robot (a preset, a DH TOML or a URDF file, as for optimize).
+    #[arg(long, default_value = "ur5")]
+    pub robot: String,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SynthArgs {
+    #[arg(long, default_value_t = 1200)]
+    pub frames: usize,
+    /// Number of markers (the first K of the HDM05 41-marker set, cycled beyond 41).
+    #[arg(long, default_value_t = 41)]
+    pub markers: usize,
+    #[arg(long, default_value_t = 120.0)]
+    pub fps: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DevicesArgs {
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReportArgs {
+    /// A results folder written by `optimize`.
+    pub dir: PathBuf,
+    /// The §14 retiming the viewer and the time-warp plot show (default: the one playback
+    /// recorded in playback.json, else `follow`).
+    #[arg(long)]
+    pub retime: Option<String>,
 }
 
 #[derive(Debug, Clone, Subcommand)]
@@ -357,67 +381,56 @@ impl FitnessArgs {
     }
 }
 
-/// Which optimiser (§13).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OptimizerArg {
-    /// The thesis' genetic algorithm (§7).
-    Ga,
-    /// (μ/μ_w, λ)-CMA-ES, diagonal (sep) by default, IPOP restarts.
-    Cmaes,
-    /// L-BFGS on the exact gradient, from several starts.
-    Lbfgs,
-}
-
 /// Optimiser options: shared ones, the GA's (§7) and CMA-ES's (§13).
 #[derive(Debug, Clone, Args)]
 pub struct GaArgs {
     /// Optimiser: `ga` (the thesis' method), `cmaes` or `lbfgs` (§13) [default: ga; lbfgs, the
     /// only one for --mapping free].
-    #[arg(long, value_enum)]
-    pub optimizer: Option<OptimizerArg>,
+    #[arg(long, value_parser = choice::<OptimizerKind>())]
+    pub optimizer: Option<OptimizerKind>,
     /// Population: the GA's P (default 300) or CMA-ES's λ (default 64).
     #[arg(long)]
     pub pop: Option<usize>,
     /// GA generations after the initial population.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = OptimizerOptions::default().gens)]
     pub gens: usize,
     /// Independent runs, seeds seed, seed + 1, … [default: 3; 1 with --mapping free].
     #[arg(long)]
     pub runs: Option<usize>,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = OptimizerOptions::default().seed)]
     pub seed: u64,
-    #[arg(long, default_value_t = 15)]
+    #[arg(long, default_value_t = OptimizerOptions::default().tournament)]
     pub tournament: usize,
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = OptimizerOptions::default().cxpb)]
     pub cxpb: f64,
-    #[arg(long, default_value_t = 0.05, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = OptimizerOptions::default().mutpb, allow_negative_numbers = true)]
     pub mutpb: f64,
     /// Per-gene mutation probability (default 1/L).
     #[arg(long)]
     pub indpb: Option<f64>,
     /// Mean of the Gaussian mutation noise.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = OptimizerOptions::default().mu, allow_negative_numbers = true)]
     pub mu: f64,
     /// Standard deviation of the Gaussian mutation noise.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = OptimizerOptions::default().sigma, allow_negative_numbers = true)]
     pub sigma: f64,
     /// Initial gene range `lo,hi`.
     #[arg(long, default_value = "-2,2", allow_hyphen_values = true)]
     pub init: String,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = OptimizerOptions::default().elite)]
     pub elite: usize,
     /// CMA-ES initial step size σ₀.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = OptimizerOptions::default().sigma0)]
     pub sigma0: f64,
     /// CMA-ES start: every gene of x₀.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = OptimizerOptions::default().x0, allow_negative_numbers = true)]
     pub x0: f64,
     /// CMA-ES with the full covariance matrix (default: sep-CMA-ES, diagonal).
     #[arg(long)]
     pub cma_full: bool,
     /// CMA-ES and L-BFGS budget per run, in fitness evaluations (L-BFGS: nevals + c·ngrads);
     /// default 8,192: what the thesis GA spends.
-    #[arg(long, default_value_t = 8192)]
+    #[arg(long, default_value_t = OptimizerOptions::default().evals)]
     pub evals: usize,
     /// L-BFGS starts per run: x₀ = 0 (bias at the home pose), then alternately uniform [−2, 2]
     /// and [−50, 50] around it (§13; the wide ones reach the basins of the small problems)
@@ -437,68 +450,10 @@ pub struct GaArgs {
 impl GaArgs {
     /// The optimiser configuration these options describe, for genomes of `mapping`.
     pub fn config(&self, mapping: Mapping) -> anyhow::Result<OptimizerConfig> {
-        // Every option is checked, also those of the optimisers not chosen.
-        self.ga()?.validate_values()?;
-        CmaesConfig {
-            sigma0: self.sigma0,
-            x0: self.x0,
-            ..CmaesConfig::default()
-        }
-        .validate_values()?;
-        let free = mapping == Mapping::Free;
-        if self.precondition.is_some() && !free {
-            anyhow::bail!(
-                "--precondition smooths L-BFGS's steps along a trajectory's frames: it needs \
-                 --mapping free"
-            );
-        }
-        let default = if free {
-            OptimizerArg::Lbfgs
-        } else {
-            OptimizerArg::Ga
-        };
-        Ok(match self.optimizer.unwrap_or(default) {
-            OptimizerArg::Ga => OptimizerConfig::Ga(self.ga()?),
-            OptimizerArg::Cmaes => OptimizerConfig::Cmaes(CmaesConfig {
-                pop: self.pop.unwrap_or(CmaesConfig::default().pop),
-                sigma0: self.sigma0,
-                x0: self.x0,
-                full: self.cma_full,
-                evals: self.evals,
-                runs: self.runs(),
-                seed: self.seed,
-                ..CmaesConfig::default()
-            }),
-            OptimizerArg::Lbfgs => {
-                let base = if free {
-                    LbfgsConfig::default().for_free()
-                } else {
-                    LbfgsConfig::default()
-                };
-                OptimizerConfig::Lbfgs(LbfgsConfig {
-                    starts: self.starts.unwrap_or(base.starts),
-                    evals: self.evals,
-                    grad_cost: self.grad_cost,
-                    runs: self.runs.unwrap_or(base.runs),
-                    seed: self.seed,
-                    precondition: self.precondition.unwrap_or(base.precondition),
-                    ..base
-                })
-            }
-        })
-    }
-
-    /// `--runs`, 3 by default.
-    fn runs(&self) -> usize {
-        self.runs.unwrap_or(3)
-    }
-
-    fn ga(&self) -> anyhow::Result<GaConfig> {
         let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();
-        let parse = |s: &str| s.parse::<f64>().ok();
         let init = match parts.as_slice() {
-            [a, b] => match (parse(a), parse(b)) {
-                (Some(a), Some(b)) => (a, b),
+            [a, b] => match (a.parse::<f64>(), b.parse::<f64>()) {
+                (Ok(a), Ok(b)) => (a, b),
                 _ => anyhow::bail!(
                     "invalid --init `{}`: expected two numbers `lo,hi`",
                     self.init
@@ -506,10 +461,11 @@ impl GaArgs {
             },
             _ => anyhow::bail!("invalid --init `{}`: expected `lo,hi`", self.init),
         };
-        Ok(GaConfig {
-            pop: self.pop.unwrap_or(GaConfig::default().pop),
+        Ok(OptimizerOptions {
+            optimizer: self.optimizer,
+            pop: self.pop,
             gens: self.gens,
-            runs: self.runs(),
+            runs: self.runs,
             seed: self.seed,
             tournament: self.tournament,
             cxpb: self.cxpb,
@@ -519,7 +475,15 @@ impl GaArgs {
             sigma: self.sigma,
             init,
             elite: self.elite,
-        })
+            sigma0: self.sigma0,
+            x0: self.x0,
+            cma_full: self.cma_full,
+            evals: self.evals,
+            starts: self.starts,
+            grad_cost: self.grad_cost,
+            precondition: self.precondition,
+        }
+        .config(mapping)?)
     }
 }
 

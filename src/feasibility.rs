@@ -200,6 +200,47 @@ pub struct Feasibility {
 }
 
 impl Feasibility {
+    /// `feasibility at k = …: G … (feasible); pos … (n frames), …`, the line every command
+    /// prints; a robot without any amax says `acc: not checked (no amax)` instead of counting
+    /// zero frames.
+    pub fn line(&self, robot: &Robot) -> String {
+        let kinds = [
+            ("pos", &self.pos),
+            ("vel", &self.vel),
+            ("acc", &self.acc),
+            ("floor", &self.floor),
+            ("coll", &self.coll),
+        ];
+        let no_amax: Vec<&str> = (robot.joints.iter())
+            .filter(|j| j.amax.is_none())
+            .map(|j| j.name.as_str())
+            .collect();
+        let parts: Vec<String> = kinds
+            .iter()
+            .map(|(name, k)| match *name {
+                "acc" if no_amax.len() == robot.dof() => "acc: not checked (no amax)".to_string(),
+                "acc" if !no_amax.is_empty() => format!(
+                    "acc {:.3e} ({} frames; not checked for {}: no amax)",
+                    k.mean,
+                    k.frames,
+                    no_amax.join(", ")
+                ),
+                _ => format!("{name} {:.3e} ({} frames)", k.mean, k.frames),
+            })
+            .collect();
+        format!(
+            "feasibility at k = {}: G {:.4e} ({}); {}",
+            self.time_scale,
+            self.g,
+            if self.feasible {
+                "feasible"
+            } else {
+                "infeasible"
+            },
+            parts.join(", ")
+        )
+    }
+
     /// The kinds with violating frames, as (name for people, frames), in report order.
     pub fn failing(&self) -> Vec<(&'static str, usize)> {
         [

@@ -662,12 +662,27 @@ pub struct Metrics {
     pub motion_speed_corr: f64,
 }
 
+impl Metrics {
+    /// How much of the performer's motion survives (§6), the line every summary prints.
+    pub fn motion_line(&self) -> String {
+        format!(
+            "motion kept: path ratio {:.2} (arm path / performer path; 0 = a statue), speed \
+             correlation {:.3}",
+            self.motion_path_ratio, self.motion_speed_corr
+        )
+    }
+}
+
 /// A genome's fitness with its term means and metrics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
+    #[serde(with = "crate::io::json_f64")]
     pub fitness: f64,
+    #[serde(with = "crate::io::json_f64")]
     pub mean_d: f64,
+    #[serde(with = "crate::io::json_f64")]
     pub mean_v: f64,
+    #[serde(with = "crate::io::json_f64")]
     pub mean_e: f64,
     pub metrics: Metrics,
     /// The §10 report (always computed, whatever the ranking).

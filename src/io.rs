@@ -1,6 +1,6 @@
 //! File helpers shared by every writer: atomic writes (temporary file + fsync + rename, so an
-//! interrupted run never leaves a complete-looking partial file), CSV number formatting,
-//! SHA-256 of inputs, and serde helpers for non-finite floats.
+//! interrupted run never leaves a complete-looking partial file), the one CSV writer ([`Csv`])
+//! and its number formatting, SHA-256 of inputs, and serde helpers for non-finite floats.
 
 use std::io::Write;
 use std::path::Path;
@@ -169,6 +169,127 @@ pub fn num(v: f64) -> String {
     }
 }
 
+/// A CSV field: quoted (RFC 4180, inner quotes doubled) when it holds a comma, quote or line
+/// break. Names are validated at load; this keeps the file well-formed whatever reaches it.
+pub fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// The one CSV writer every file goes through (logbooks, trajectories, playback, exports,
+/// experiment tables): a header of quoted names, then rows of exactly as many cells, `\n`
+/// line ends. Numbers are spelled by [`num`] (shortest round-trip, `inf`/`nan`) unless a cell
+/// asks for fixed decimals.
+#[derive(Debug, Clone)]
+pub struct Csv {
+    text: String,
+    columns: usize,
+    rows: usize,
+}
+
+/// One row being written; [`Csv::row`] ends it.
+pub struct CsvRow<'a> {
+    text: &'a mut String,
+    cells: usize,
+}
+
+impl CsvRow<'_> {
+    fn sep(&mut self) {
+        if self.cells > 0 {
+            self.text.push(',');
+        }
+        self.cells += 1;
+    }
+    /// A cell written with `Display` (integers, preformatted text that needs no quoting).
+    pub fn cell(&mut self, v: impl std::fmt::Display) -> &mut Self {
+        use std::fmt::Write as _;
+        self.sep();
+        let _ = write!(self.text, "{v}");
+        self
+    }
+    /// A text cell, quoted when it must be.
+    pub fn text(&mut self, v: &str) -> &mut Self {
+        self.sep();
+        self.text.push_str(&csv_field(v));
+        self
+    }
+    /// A number as [`num`] spells it.
+    pub fn num(&mut self, v: f64) -> &mut Self {
+        self.sep();
+        self.text.push_str(&num(v));
+        self
+    }
+    /// A number, empty when it is not finite (a gap in a marker trajectory).
+    pub fn num_or_empty(&mut self, v: f64) -> &mut Self {
+        self.sep();
+        if v.is_finite() {
+            self.text.push_str(&num(v));
+        }
+        self
+    }
+    /// Numbers as [`num`] spells them.
+    pub fn nums<'v>(&mut self, vs: impl IntoIterator<Item = &'v f64>) -> &mut Self {
+        for v in vs {
+            self.num(*v);
+        }
+        self
+    }
+}
+
+impl Csv {
+    /// A table with these column names.
+    pub fn new<S: AsRef<str>>(header: impl IntoIterator<Item = S>) -> Csv {
+        let mut text = String::new();
+        let mut columns = 0;
+        for (i, h) in header.into_iter().enumerate() {
+            if i > 0 {
+                text.push(',');
+            }
+            text.push_str(&csv_field(h.as_ref()));
+            columns += 1;
+        }
+        text.push('\n');
+        Csv {
+            text,
+            columns,
+            rows: 0,
+        }
+    }
+
+    /// Appends one row, its cells written by `fill`; it must write one cell per column.
+    pub fn row(&mut self, fill: impl FnOnce(&mut CsvRow<'_>)) {
+        let mut row = CsvRow {
+            text: &mut self.text,
+            cells: 0,
+        };
+        fill(&mut row);
+        debug_assert_eq!(
+            row.cells, self.columns,
+            "a CSV row with the wrong cell count"
+        );
+        self.text.push('\n');
+        self.rows += 1;
+    }
+
+    /// Data rows written so far.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// The file's text.
+    pub fn into_string(self) -> String {
+        self.text
+    }
+
+    /// Writes the table to `path` atomically.
+    pub fn write(self, path: &Path) -> Result<()> {
+        write_atomic(path, self.text.as_bytes())
+    }
+}
+
 /// SHA-256 of a file, hex.
 pub fn sha256_file(path: &Path) -> Result<String> {
     use sha2::Digest;
@@ -196,6 +317,8 @@ pub mod json_f64 {
     enum Repr {
         Num(f64),
         Text(String),
+        /// `null`, what serde_json writes for a non-finite float: read as NaN.
+        Null,
     }
 
     fn to_repr(v: f64) -> Repr {
@@ -209,6 +332,7 @@ pub mod json_f64 {
     fn from_repr<E: serde::de::Error>(r: Repr) -> Result<f64, E> {
         match r {
             Repr::Num(v) => Ok(v),
+            Repr::Null => Ok(f64::NAN),
             Repr::Text(s) => match s.as_str() {
                 "inf" => Ok(f64::INFINITY),
                 "-inf" => Ok(f64::NEG_INFINITY),

@@ -7,6 +7,7 @@
 //! simulates the result in rapier3d. [`io`] has the file helpers every writer uses.
 
 pub mod choice;
+pub mod compare;
 pub mod error;
 pub mod experiment;
 pub mod export;
@@ -23,4 +24,5 @@ pub mod optim;
 pub mod playback;
 pub mod report;
 pub mod results;
+pub mod retarget;
 pub mod run;

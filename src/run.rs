@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::{BackendKind, Evaluator};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
-use crate::feasibility::FeasibilityParams;
+use crate::feasibility::{Feasibility, FeasibilityParams};
 use crate::fitness::{FitnessParams, Mapping, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
@@ -23,8 +23,8 @@ use crate::optim::{
     Summary,
 };
 use crate::results::{
-    self, Best, OptimizeSummary, ResultsDir, RunBest, RunConfig, Summary as SummaryFile,
-    TrajectoryFile,
+    Best, Logbook, OptimizeSummary, ResultFile, ResultsDir, RunBest, RunConfig,
+    Summary as SummaryFile, TrajectoryFile, WeightsFile,
 };
 use crate::robot::{Robot, RobotOptions};
 
@@ -154,11 +154,11 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
 /// (`--init-from`): it must have this take's frames and the robot's joints, in range.
 pub fn initial_trajectory(p: &Problem, dir: &Path) -> Result<Vec<f64>> {
     let path = if dir.is_dir() {
-        dir.join(TrajectoryFile::FILE)
+        TrajectoryFile::path(dir)
     } else {
         dir.to_path_buf()
     };
-    let t = TrajectoryFile::read(&path)?;
+    let t = TrajectoryFile::read_path(&path)?;
     let names = p.robot.joint_names();
     if t.names.len() != names.len() || t.frames.len() != p.frames() {
         return Err(Error::Data {
@@ -642,7 +642,7 @@ fn write_results(
         mapping: p.mapping,
     }
     .write(out)?;
-    results::write_logbook(out, results)?;
+    Logbook::of(results).write(out)?;
     let per_run: Vec<RunBest> = results
         .iter()
         .map(|r| {
@@ -692,7 +692,7 @@ fn write_results(
         p.robot.joint_names(),
         p.joint_angles(&best.best),
     )
-    .write(&out.join(TrajectoryFile::FILE))?;
+    .write(out)?;
     let feasible = p.feasibility_of(&best.best);
     SummaryFile::Optimize(OptimizeSummary {
         motion,
@@ -727,4 +727,231 @@ fn write_results(
         sweep: sweep.cloned(),
     })
     .write(out)
+}
+
+/// Which of `evaluate`'s options were given rather than left at their defaults: those left
+/// are taken from the results folder the weights come from.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Given {
+    pub bias: bool,
+    pub angle_filter: bool,
+    pub time_scale: bool,
+    pub fitness: bool,
+}
+
+/// `evaluate`: one W (from a weights file, else the identity of a one-to-one set) judged on
+/// `spec`'s problem, on its backend and in f64.
+pub fn evaluate_weights(
+    mut spec: RunSpec,
+    weights: Option<&Path>,
+    given: Given,
+) -> Result<(
+    Setup,
+    crate::results::EvaluateReport,
+    crate::fitness::Evaluation,
+)> {
+    // A results folder's W comes with the options it was optimised with (config.toml beside
+    // best.json): the affine bias, the angle filter and the time scale apply unless the
+    // command line sets them.
+    if let Some(c) = weights
+        .and_then(|w| w.parent())
+        .map(RunConfig::read_opt)
+        .transpose()?
+        .flatten()
+    {
+        if !given.bias {
+            spec.features.bias = c.features.bias;
+        }
+        if !given.angle_filter {
+            spec.features.angle_filter = c.features.angle_filter;
+        }
+        if !given.time_scale {
+            spec.feasibility.time_scale = c.feasibility.time_scale;
+        }
+    }
+    // A W is judged by the fitness it was optimised for unless --fitness says otherwise (then
+    // the output says so).
+    let mut note = None;
+    let file = weights.map(WeightsFile::read_path).transpose()?;
+    if let Some(recorded) = file.as_ref().and_then(|f| f.fitness) {
+        if !given.fitness {
+            spec.fitness = recorded;
+        } else if recorded != spec.fitness {
+            note = Some(format!(
+                "W was optimised for {} ({:?} velocity, λ {}, γ {}); evaluated with {} as asked",
+                recorded.kind.name(),
+                recorded.velocity,
+                recorded.velocity_weight,
+                recorded.jl_gamma,
+                spec.fitness.kind.name()
+            ));
+        }
+    }
+    let s = setup(&spec)?;
+    let p = &s.problem;
+    let w: Vec<f64> = match &file {
+        None => identity_weights(p).map_err(|e| Error::MarkerSet {
+            set: s.set.name.clone(),
+            what: e.to_string(),
+        })?,
+        Some(file) => {
+            file.check_origin(&s.set.name, p)?;
+            file.matrix(p.dof(), p.columns())?
+        }
+    };
+    let (mut eval, _) = crate::backend::create(spec.backend, p)?;
+    let mut out = [0.0];
+    eval.evaluate(&w, &mut out)?;
+    let ev = p.evaluate(&w);
+    let verdict = crate::feasibility::verdict(
+        &p.robot.name,
+        &crate::feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, p.frames()),
+        p.frames(),
+    );
+    let doc = crate::results::EvaluateReport {
+        note,
+        fitness: out[0],
+        fitness_ref: ev.fitness,
+        backend: eval.describe(),
+        mean_d: ev.mean_d,
+        mean_v: ev.mean_v,
+        mean_e: ev.mean_e,
+        mse_pos_mm2: ev.metrics.mse_pos_mm2,
+        rmse_pos_mm: ev.metrics.rmse_pos_mm,
+        mse_qom_rad2: ev.metrics.mse_qom_rad2,
+        max_abs_joint_rad: ev.metrics.max_abs_joint_rad,
+        outside_limits: ev.metrics.outside_limits.clone(),
+        frames: p.frames(),
+        markers: p.markers(),
+        feasibility: ev.feasibility.clone(),
+        verdict,
+    };
+    drop(eval);
+    Ok((s, doc, ev))
+}
+impl Outcome {
+    /// What `optimize` prints: the runs' table, the free mapping's sweep, the best's §6 motion
+    /// line, §10 line and the frames' verdict; with the best's §10 report.
+    pub fn text(&self, s: &Setup, out: &Path) -> (String, Option<Feasibility>) {
+        use std::fmt::Write as _;
+        let mut t = String::new();
+        let outcome = self;
+        let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
+        let _ = writeln!(
+            t,
+            "{} on {} with {} ({}), {} runs in {:.1} s",
+            s.problem.params.kind.name(),
+            s.prepared.motion.name(),
+            s.set.name,
+            s.problem.robot.name,
+            results.len(),
+            wall
+        );
+        let _ = writeln!(
+            t,
+            "{:>4} {:>12} {:>12} {:>12} {:>12}",
+            "run", "final min", "final avg", "final max", "final std"
+        );
+        for r in results {
+            let g = r.logbook.last().expect("generations recorded");
+            let _ = writeln!(
+                t,
+                "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
+                r.run, g.min, g.avg, g.max, g.std
+            );
+        }
+        let _ = writeln!(
+            t,
+            "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
+            "avg", summary.avg_min, summary.avg_avg, summary.avg_max, summary.avg_std
+        );
+        if let Some(w) = &outcome.sweep {
+            let _ = writeln!(t,
+            "per-frame optimum {:.5} (each frame alone, best of {} starts; a lower bound of the \
+             frame-local terms); the sweep kept {:.5} on one branch ({} switches) in {:.1} s",
+            w.per_frame_optimum, w.starts_per_frame, w.swept, w.switches, w.wall_s
+        );
+            if let Some(alpha) = w.feasible_alpha {
+                let _ = writeln!(t,
+                "feasible start: {alpha:.3} of the way from the start pose to the smoothed sweep"
+            );
+            }
+        }
+        let _ = writeln!(
+            t,
+            "best fitness {:.5} (run {})",
+            summary.best, summary.best_run
+        );
+        let best = results
+            .iter()
+            .find(|r| r.run == summary.best_run)
+            .map(|best| {
+                let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
+                let _ = writeln!(t, "{}", m.motion_line());
+                let f = s.problem.feasibility_of(&best.best);
+                let _ = writeln!(t, "{}", f.line(&s.problem.robot));
+                let verdict = crate::feasibility::verdict(
+                    &s.problem.robot.name,
+                    &f.failing(),
+                    s.problem.frames(),
+                );
+                let _ = writeln!(
+                    t,
+                    "{verdict} (the frames at k = {}, before retiming)",
+                    f.time_scale
+                );
+                f
+            });
+        let _ = writeln!(t, "results in {}", out.display());
+        (t, best)
+    }
+}
+
+/// `demo`'s two problems on `motion` (the bundled HDM05 walk): the thesis mapping (full20,
+/// EJDM, the GA of §7, ranked by f alone) and an executable one.
+pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpec, RunSpec) {
+    let spec = RunSpec {
+        motion,
+        load: LoadOptions::default(),
+        markers: "full20".into(),
+        robot: robot.into(),
+        robot_options: Default::default(),
+        features: FeatureOptions::default(),
+        fitness: FitnessParams {
+            kind: crate::fitness::FitnessKind::Ejdm,
+            ..Default::default()
+        },
+        feasibility: Default::default(),
+        ranking: Default::default(),
+        optimizer: OptimizerConfig::Ga(crate::optim::GaConfig::default()),
+        backend,
+        checkpoint_every: 0,
+        mapping: Default::default(),
+        init_from: None,
+    };
+    // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
+    // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules, CMA-ES
+    // with a small initial step. Measured on the bundled walk (cpu): f 139.0 with G = 0 in about
+    // 2 s, against L-BFGS's 146 (penalty schedule and restoration, 7 s) and the thesis GA's
+    // unconstrained 193 — CMA-ES ranks by Deb's rules directly, which suits the hard limits.
+    let executable = RunSpec {
+        features: FeatureOptions {
+            angle_filter: Some(0.1),
+            bias: true,
+            ..Default::default()
+        },
+        feasibility: FeasibilityParams {
+            time_scale: 2.0,
+            ..Default::default()
+        },
+        ranking: Ranking::Strict,
+        optimizer: OptimizerConfig::Cmaes(crate::optim::CmaesConfig {
+            sigma0: 0.05,
+            evals: 6000,
+            runs: 1,
+            ..Default::default()
+        }),
+        ..spec.clone()
+    };
+    (spec, executable)
 }

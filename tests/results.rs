@@ -12,8 +12,8 @@ use mocap_retarget::fitness::{FitnessParams, Metrics};
 use mocap_retarget::mocap::AngleMode;
 use mocap_retarget::optim::{GenRecord, RunResult};
 use mocap_retarget::results::{
-    read_logbook, write_logbook, Best, Existing, Lock, OneToOneSummary, OptimizeSummary,
-    ResultsDir, RunBest, Summary, TrajectoryFile,
+    Best, Existing, Lock, Logbook, OneToOneSummary, OptimizeSummary, ResultFile, ResultsDir,
+    RunBest, Summary, TrajectoryFile,
 };
 use mocap_retarget::robot::Robot;
 use mocap_retarget::Error;
@@ -182,8 +182,8 @@ fn typed_files_round_trip() {
             best_fitness: 0.25,
         },
     ];
-    write_logbook(d, &results).unwrap();
-    let back = read_logbook(&d.join("logbook.csv")).unwrap();
+    Logbook::of(&results).write(d).unwrap();
+    let back = Logbook::read(d).unwrap().rows;
     let all: Vec<GenRecord> = results.iter().flat_map(|r| r.logbook.clone()).collect();
     assert_eq!(back, all, "every f64 (and +∞) survives the CSV");
 
@@ -192,9 +192,8 @@ fn typed_files_round_trip() {
         vec!["shoulder".into(), "elbow".into()],
         vec![0.0, 1.0, 0.5, -1.0, 1e-17, 2.0],
     );
-    let path = d.join("trajectory.csv");
-    traj.write(&path).unwrap();
-    let back = TrajectoryFile::read(&path).unwrap();
+    traj.write(d).unwrap();
+    let back = TrajectoryFile::read(d).unwrap();
     assert_eq!(back, traj);
     assert_eq!(back.fps(), 120.0);
 }

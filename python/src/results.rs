@@ -13,7 +13,8 @@ use mocap_retarget::optim::{
     CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig,
 };
 use mocap_retarget::results::{
-    self, Best, Existing, ResultsDir, RetargetSummary, RunConfig, Summary, TrajectoryFile,
+    self, Best, Existing, ResultFile, ResultsDir, RetargetSummary, RunConfig, Summary,
+    TrajectoryFile,
 };
 use mocap_retarget::robot::Robot;
 use mocap_retarget::run::{self, RunSpec};
@@ -141,16 +142,13 @@ pub struct RunResult {
 impl RunResult {
     /// Reads a results folder written by `optimize` (CLI or Python).
     fn read(dir: &Path, keep: bool) -> mocap_retarget::Result<RunResult> {
-        let config = RunConfig::read(dir)?.ok_or_else(|| Error::Data {
-            context: dir.display().to_string(),
-            what: "no config.toml: not a results folder of `optimize`".into(),
-        })?;
+        let config = RunConfig::read(dir)?;
         Ok(RunResult {
             config,
             best: Best::read(dir)?,
             summary: Summary::read(dir)?,
-            trajectory: TrajectoryFile::read(&dir.join(TrajectoryFile::FILE))?,
-            logbook: results::read_logbook(&dir.join(results::LOGBOOK))?,
+            trajectory: TrajectoryFile::read(dir)?,
+            logbook: results::Logbook::read(dir)?.rows,
             folder: keep.then(|| dir.to_path_buf()),
         })
     }

@@ -6,25 +6,23 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use serde_json::{json, Value};
 
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::choice::Choice;
-use mocap_retarget::feasibility::{self, Feasibility};
-use mocap_retarget::fitness::{FitnessKind, FitnessParams, Problem};
-use mocap_retarget::io::{check_memory, check_range, num, write_atomic, write_json};
-use mocap_retarget::mocap::{
-    self, c3d, FeatureOptions, Features, LoadOptions, MarkerSet, Motion, Prepared,
-};
-use mocap_retarget::optim::{self, GaConfig, GenRecord, Observer, OptimizerConfig};
+use mocap_retarget::feasibility;
+use mocap_retarget::io::{check_memory, check_range, write_atomic};
+use mocap_retarget::mocap::{self, c3d, Features, MarkerSet, Motion, Prepared};
+use mocap_retarget::optim::{GaConfig, GenRecord, Observer, OptimizerConfig};
 use mocap_retarget::playback;
-use mocap_retarget::results::{self, Existing, ResultsDir, RunConfig, TrajectoryFile};
+use mocap_retarget::report::folder::report_folder;
+use mocap_retarget::results::{self, Existing, ResultsDir};
 use mocap_retarget::robot::Robot;
-use mocap_retarget::run::{self, RunSpec, Setup};
+use mocap_retarget::run::{self, RunSpec};
 
 use crate::cli::{
-    BenchArgs, Cli, Command, ExperimentArgs, ExportTrajectoryArgs, FeatureArgs, FitnessArgs,
-    MotionArgs, OptimizeArgs, OutFormat, PlaybackArgs, RetargetArgs, RetimeArgs,
+    BenchArgs, Cli, Command, DemoArgs, EvaluateArgs, ExperimentArgs, ExportArgs,
+    ExportTrajectoryArgs, FeatureArgs, FeaturesArgs, InspectArgs, MotionArgs, OptimizeArgs,
+    OutFormat, PlaybackArgs, ReportArgs, RetargetArgs, RetimeArgs, SynthArgs,
 };
 
 mod bench;
@@ -32,7 +30,6 @@ mod compare;
 mod experiment;
 mod motion;
 mod optimize;
-mod report;
 mod simulate;
 mod trajectory;
 
@@ -41,7 +38,6 @@ use compare::*;
 use experiment::*;
 use motion::*;
 use optimize::*;
-use report::*;
 use simulate::*;
 use trajectory::*;
 
@@ -68,51 +64,13 @@ pub(crate) fn demo_motion(dir: &Path) -> Result<PathBuf> {
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Inspect { motion, json } => inspect(&motion, json),
-        Command::Export {
-            motion,
-            out,
-            fill,
-            format,
-        } => export(&motion, &out, fill, format.as_deref()),
-        Command::Features {
-            motion,
-            features,
-            robot,
-            format,
-            out,
-        } => features_cmd(&motion, &features, &robot, format, out.as_deref()),
+        Command::Inspect(a) => inspect(&a),
+        Command::Export(a) => export(&a),
+        Command::Features(a) => features_cmd(&a),
         Command::Optimize(args) => optimize(&args),
-        Command::Evaluate {
-            motion,
-            features,
-            fitness,
-            weights,
-            one_to_one,
-            backend,
-            json,
-        } => evaluate(
-            &motion,
-            &features,
-            &fitness,
-            weights.as_deref(),
-            one_to_one,
-            backend,
-            json,
-        ),
-        Command::Demo {
-            out,
-            backend,
-            robot,
-            quiet,
-        } => demo(&out, backend, &robot, quiet),
-        Command::Synth {
-            frames,
-            markers,
-            fps,
-            seed,
-            out,
-        } => synth(frames, markers, fps, seed, &out),
+        Command::Evaluate(a) => evaluate(&a),
+        Command::Demo(a) => demo(&a),
+        Command::Synth(a) => synth(&a),
         Command::Bench(args) => bench(&args),
         Command::Compare(args) => compare(&args),
         Command::Retarget(args) => retarget(&args),
@@ -126,15 +84,16 @@ pub fn run(cli: Cli) -> Result<()> {
             let _lock = folder.map(|d| results::Lock::acquire(&d)).transpose()?;
             playback(&args).map(|_| ())
         }
-        Command::Report { dir, retime } => {
+        Command::Report(ReportArgs { dir, retime }) => {
             let retime = retime
                 .as_deref()
                 .map(mocap_retarget::export::Retime::parse)
                 .transpose()?;
             let _lock = results::Lock::acquire(&dir)?;
-            report_with(&dir, retime).map(|_| ())
+            report_folder(&dir, retime).map(|_| ())?;
+            Ok(())
         }
-        Command::Devices { json } => devices(json),
+        Command::Devices(a) => devices(a.json),
         Command::Markers {
             sub: crate::cli::MarkersSub::Show { set, toml },
         } => markers_show(&set, toml),
@@ -192,94 +151,11 @@ pub(crate) fn features_of(
     Ok((prepared, features))
 }
 
-/// A best.json records the problem its W was optimised for; refuse one made for another
-/// marker set, angle mode or robot even when the matrix shape happens to fit.
-pub(crate) fn check_weights_origin(path: &Path, s: &Setup) -> Result<()> {
-    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
-    let doc: Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let p = &s.problem;
-    let checks = [
-        ("marker_set", json!(s.set.name)),
-        ("angles", serde_json::to_value(p.features.angle_mode)?),
-    ];
-    for (key, want) in checks {
-        if let Some(got) = doc.get(key) {
-            if *got != want {
-                bail!(
-                    "{}: W was optimised for {key} {got} but this evaluation uses {want}",
-                    path.display(),
-                );
-            }
-        }
+/// `--force`: replace an existing output folder, else refuse it.
+pub(crate) fn existing(force: bool) -> Existing {
+    if force {
+        Existing::Replace
+    } else {
+        Existing::Refuse
     }
-    // The robot: only its kinematic chain matters to W (limits, capsules and masses may be
-    // refined later without invalidating it).
-    if let Some(got) = doc.get("robot") {
-        let recorded: Robot = serde_json::from_value(got.clone())
-            .with_context(|| format!("{}: `robot` is not a robot description", path.display()))?;
-        recorded
-            .validate()
-            .with_context(|| format!("{}: `robot`", path.display()))?;
-        if recorded.kinematics() != p.robot.kinematics() {
-            bail!(
-                "{}: W was optimised for robot `{}` ({} joints), whose kinematic chain \
-                 differs from this evaluation's robot `{}` ({} joints)",
-                path.display(),
-                recorded.name,
-                recorded.dof(),
-                p.robot.name,
-                p.robot.dof()
-            );
-        }
-    }
-    Ok(())
-}
-
-/// The largest |W_ij| a weights file may hold.
-const MAX_WEIGHT: f64 = 1e6;
-
-/// Reads a `weights` matrix (M × columns) from a best.json or any JSON with that key.
-pub(crate) fn read_weights(path: &Path, rows: usize, cols: usize) -> Result<Vec<f64>> {
-    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
-    let doc: Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let Some(mat) = doc.get("weights").and_then(Value::as_array) else {
-        bail!("{}: no top-level `weights` array", path.display());
-    };
-    if mat.len() != rows {
-        bail!(
-            "{}: `weights` has {} rows but the robot has {rows} joints (L mismatch: need {rows} × {cols})",
-            path.display(),
-            mat.len()
-        );
-    }
-    let mut w = Vec::with_capacity(rows * cols);
-    for (i, row) in mat.iter().enumerate() {
-        let row = row
-            .as_array()
-            .with_context(|| format!("{}: weights row {i} is not an array", path.display()))?;
-        if row.len() != cols {
-            bail!(
-                "{}: weights row {i} has {} columns but the marker set gives {cols} (L mismatch: need {rows} × {cols})",
-                path.display(),
-                row.len()
-            );
-        }
-        for (j, v) in row.iter().enumerate() {
-            match v.as_f64() {
-                Some(x) if x.is_finite() && x.abs() <= MAX_WEIGHT => w.push(x),
-                Some(x) if x.is_finite() => bail!(
-                    "{}: weights[{i}][{j}] = {x} is larger than {MAX_WEIGHT:e} in magnitude (no \
-                     mapping needs it; joint angles would be meaningless)",
-                    path.display()
-                ),
-                _ => bail!(
-                    "{}: weights[{i}][{j}] = {v} is not a finite number",
-                    path.display()
-                ),
-            }
-        }
-    }
-    Ok(w)
 }

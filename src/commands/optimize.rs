@@ -214,11 +214,12 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         None
     };
     if o.report {
-        report(&work)?;
+        report_folder(&work, None)?;
     }
     let published = dir.publish()?;
     if !o.silent {
-        let frames = print_summary(&published, &s, &outcome);
+        let (text, frames) = outcome.text(&s, &published);
+        print!("{text}");
         if o.report {
             println!("viewer: {}", published.join("viewer.html").display());
         }
@@ -238,79 +239,11 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
     Ok(())
 }
 
-/// Prints the runs' table, the best's §10 line and verdict; returns the best's §10 report.
-pub(crate) fn print_summary(out: &Path, s: &Setup, outcome: &run::Outcome) -> Option<Feasibility> {
-    let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
-    println!(
-        "{} on {} with {} ({}), {} runs in {:.1} s",
-        s.problem.params.kind.name(),
-        s.prepared.motion.name(),
-        s.set.name,
-        s.problem.robot.name,
-        results.len(),
-        wall
-    );
-    println!(
-        "{:>4} {:>12} {:>12} {:>12} {:>12}",
-        "run", "final min", "final avg", "final max", "final std"
-    );
-    for r in results {
-        let g = r.logbook.last().expect("generations recorded");
-        println!(
-            "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
-            r.run, g.min, g.avg, g.max, g.std
-        );
-    }
-    println!(
-        "{:>4} {:>12.5} {:>12.5} {:>12.5} {:>12.5}",
-        "avg", summary.avg_min, summary.avg_avg, summary.avg_max, summary.avg_std
-    );
-    if let Some(w) = &outcome.sweep {
-        println!(
-            "per-frame optimum {:.5} (each frame alone, best of {} starts; a lower bound of the \
-             frame-local terms); the sweep kept {:.5} on one branch ({} switches) in {:.1} s",
-            w.per_frame_optimum, w.starts_per_frame, w.swept, w.switches, w.wall_s
-        );
-        if let Some(alpha) = w.feasible_alpha {
-            println!(
-                "feasible start: {alpha:.3} of the way from the start pose to the smoothed sweep"
-            );
-        }
-    }
-    println!(
-        "best fitness {:.5} (run {})",
-        summary.best, summary.best_run
-    );
-    let best = results
-        .iter()
-        .find(|r| r.run == summary.best_run)
-        .map(|best| {
-            let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
-            println!("{}", motion_line(&m));
-            let f = s.problem.feasibility_of(&best.best);
-            println!("{}", feasibility_line(&f, &s.problem.robot));
-            let verdict =
-                feasibility::verdict(&s.problem.robot.name, &f.failing(), s.problem.frames());
-            println!(
-                "{verdict} (the frames at k = {}, before retiming)",
-                f.time_scale
-            );
-            f
-        });
-    println!("results in {}", out.display());
-    best
-}
-
-pub(crate) fn evaluate(
-    m: &MotionArgs,
-    f: &FeatureArgs,
-    fit: &FitnessArgs,
-    weights: Option<&Path>,
-    one_to_one: bool,
-    backend_kind: BackendKind,
-    as_json: bool,
-) -> Result<()> {
-    let mut spec = crate::cli::run_spec(
+pub(crate) fn evaluate(a: &EvaluateArgs) -> Result<()> {
+    let (m, f, fit) = (&a.motion, &a.features, &a.fitness);
+    let (weights, one_to_one, backend_kind, as_json) =
+        (a.weights.as_deref(), a.one_to_one, a.backend, a.json);
+    let spec = crate::cli::run_spec(
         m,
         f,
         fit,
@@ -318,190 +251,31 @@ pub(crate) fn evaluate(
         backend_kind,
         0,
     )?;
-    // A results folder's W comes with the options it was optimised with (config.toml beside
-    // best.json): the affine bias, the angle filter and the time scale apply unless the
-    // command line sets them.
-    if let Some(c) = weights
-        .and_then(|w| w.parent())
-        .map(RunConfig::read)
-        .transpose()?
-        .flatten()
-    {
-        if !f.bias {
-            spec.features.bias = c.features.bias;
-        }
-        if f.angle_filter.is_none() {
-            spec.features.angle_filter = c.features.angle_filter;
-        }
-        if fit.feasibility.time_scale == 1.0 {
-            spec.feasibility.time_scale = c.feasibility.time_scale;
-        }
-    }
-    // A W is judged by the fitness it was optimised for unless --fitness says otherwise (then
-    // the output says so).
-    let mut note = None;
-    if let Some(recorded) = weights.map(recorded_fitness).transpose()?.flatten() {
-        match fit.fitness {
-            None => spec.fitness = recorded,
-            Some(kind) if recorded != spec.fitness => {
-                note = Some(format!(
-                    "W was optimised for {} ({:?} velocity, λ {}, γ {}); evaluated with {} as asked",
-                    recorded.kind.name(),
-                    recorded.velocity,
-                    recorded.velocity_weight,
-                    recorded.jl_gamma,
-                    kind.name()
-                ));
-            }
-            Some(_) => {}
-        }
-    }
-    let s = run::setup(&spec)?;
+    let given = run::Given {
+        bias: f.bias,
+        angle_filter: f.angle_filter.is_some(),
+        time_scale: fit.feasibility.time_scale != 1.0,
+        fitness: fit.fitness.is_some(),
+    };
+    // clap: --weights unless --one-to-one.
+    let (s, doc, ev) = run::evaluate_weights(spec, weights.filter(|_| !one_to_one), given)?;
     warn_reader(&s.prepared.motion);
     warn_robot(&s.problem.robot);
     let p = &s.problem;
-    let (rows, cols) = (p.dof(), p.columns());
-    let w: Vec<f64> = if one_to_one {
-        run::identity_weights(p).with_context(|| format!("marker set `{}`", s.set.name))?
-    } else {
-        let path = weights.expect("clap requires --weights without --one-to-one");
-        check_weights_origin(path, &s)?;
-        read_weights(path, rows, cols)?
-    };
-    let (mut eval, _) = backend::create(backend_kind, p)?;
-    let mut out = [0.0];
-    eval.evaluate(&w, &mut out)?;
-    let ev = p.evaluate(&w);
-    let verdict = feasibility::verdict(
-        &p.robot.name,
-        &feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, p.frames()),
-        p.frames(),
-    );
-    if let Some(n) = &note {
+    if let Some(n) = &doc.note {
         eprintln!("note: {n}");
     }
-    let doc = json!({
-        "note": note,
-        "fitness": out[0],
-        "fitness_ref": ev.fitness,
-        "backend": eval.describe(),
-        "mean_D": ev.mean_d,
-        "mean_V": ev.mean_v,
-        "mean_E": ev.mean_e,
-        "mse_pos_mm2": ev.metrics.mse_pos_mm2,
-        "rmse_pos_mm": ev.metrics.rmse_pos_mm,
-        "mse_qom_rad2": ev.metrics.mse_qom_rad2,
-        "max_abs_joint_rad": ev.metrics.max_abs_joint_rad,
-        "outside_limits": ev.metrics.outside_limits,
-        "frames": p.frames(),
-        "markers": p.markers(),
-        "feasibility": ev.feasibility,
-        "verdict": verdict,
-    });
     if as_json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
-        println!("fitness ({}): {:.6}", p.params.kind.name(), out[0]);
-        println!(
-            "mean D {:.6}  mean V {:.6}  mean E {:.6}",
-            ev.mean_d, ev.mean_v, ev.mean_e
-        );
-        println!(
-            "rmse_pos {:.2} mm  mse_pos {:.1} mm²  mse_qom {:.5} rad²  max |θ̂| {:.3} rad",
-            ev.metrics.rmse_pos_mm,
-            ev.metrics.mse_pos_mm2,
-            ev.metrics.mse_qom_rad2,
-            ev.metrics.max_abs_joint_rad
-        );
-        println!("{}", motion_line(&ev.metrics));
-        println!("{} frames, {} virtual markers", p.frames(), p.markers());
-        println!("{}", feasibility_line(&ev.feasibility, &p.robot));
-        println!("{verdict}");
+        print!("{}", doc.text(p.params.kind.name(), &ev.metrics, &p.robot));
     }
     Ok(())
 }
 
-/// One line of the §10 report: G, the time scale and each kind's mean and frame count.
-/// How much of the performer's motion survives (§6), for every summary.
-pub(crate) fn motion_line(m: &mocap_retarget::fitness::Metrics) -> String {
-    format!(
-        "motion kept: path ratio {:.2} (arm path / performer path; 0 = a statue), speed \
-         correlation {:.3}",
-        m.motion_path_ratio, m.motion_speed_corr
-    )
-}
-
-/// `feasibility at k = …: G … (feasible); pos … (n frames), …`; a robot without any amax says
-/// `acc: not checked (no amax)` instead of counting zero frames.
-pub(crate) fn feasibility_line(f: &Feasibility, robot: &Robot) -> String {
-    let kinds = [
-        ("pos", f.pos),
-        ("vel", f.vel),
-        ("acc", f.acc),
-        ("floor", f.floor),
-        ("coll", f.coll),
-    ];
-    let no_amax: Vec<String> = robot
-        .joints
-        .iter()
-        .filter(|j| j.amax.is_none())
-        .map(|j| j.name.clone())
-        .collect();
-    let parts: Vec<String> = kinds
-        .iter()
-        .map(|(name, k)| match *name {
-            "acc" if no_amax.len() == robot.dof() => "acc: not checked (no amax)".to_string(),
-            "acc" if !no_amax.is_empty() => format!(
-                "acc {:.3e} ({} frames; not checked for {}: no amax)",
-                k.mean,
-                k.frames,
-                no_amax.join(", ")
-            ),
-            _ => format!("{name} {:.3e} ({} frames)", k.mean, k.frames),
-        })
-        .collect();
-    format!(
-        "feasibility at k = {}: G {:.4e} ({}); {}",
-        f.time_scale,
-        f.g,
-        if f.feasible { "feasible" } else { "infeasible" },
-        parts.join(", ")
-    )
-}
-
-/// The fitness parameters a best.json records (`None` for a weights file without them).
-fn recorded_fitness(path: &Path) -> Result<Option<FitnessParams>> {
-    let text = mocap_retarget::io::read_capped(path, mocap_retarget::io::MAX_TEXT_BYTES)?;
-    let doc: Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    match doc.get("fitness") {
-        Some(v) => Ok(Some(serde_json::from_value(v.clone()).with_context(
-            || format!("{}: `fitness` is not a fitness description", path.display()),
-        )?)),
-        None => Ok(None),
-    }
-}
-
-pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bool) -> Result<()> {
-    let spec = RunSpec {
-        motion: demo_motion(out)?,
-        load: LoadOptions::default(),
-        markers: "full20".into(),
-        robot: robot.into(),
-        robot_options: Default::default(),
-        features: FeatureOptions::default(),
-        fitness: FitnessParams {
-            kind: FitnessKind::Ejdm,
-            ..Default::default()
-        },
-        feasibility: Default::default(),
-        ranking: Default::default(),
-        optimizer: OptimizerConfig::Ga(GaConfig::default()),
-        backend: backend_kind,
-        checkpoint_every: 0,
-        mapping: Default::default(),
-        init_from: None,
-    };
+pub(crate) fn demo(a: &DemoArgs) -> Result<()> {
+    let (out, backend_kind, robot, quiet) = (a.out.as_path(), a.backend, a.robot.as_str(), a.quiet);
+    let (spec, executable) = run::demo_specs(demo_motion(out)?, robot, backend_kind);
     let options = |dir: PathBuf| OutputOptions {
         out: dir,
         // The demo's folders are the demo's: a second demo replaces them.
@@ -518,30 +292,6 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
         );
     }
     optimize_spec(&spec, &options(out.to_path_buf()))?;
-    // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
-    // pose, θ low-passed at 0.1 Nyquist, played at half speed, Deb's feasibility rules, CMA-ES
-    // with a small initial step. Measured on the bundled walk (cpu): f 139.0 with G = 0 in about
-    // 2 s, against L-BFGS's 146 (penalty schedule and restoration, 7 s) and the thesis GA's
-    // unconstrained 193 — CMA-ES ranks by Deb's rules directly, which suits the hard limits.
-    let executable = RunSpec {
-        features: FeatureOptions {
-            angle_filter: Some(0.1),
-            bias: true,
-            ..Default::default()
-        },
-        feasibility: mocap_retarget::feasibility::FeasibilityParams {
-            time_scale: 2.0,
-            ..Default::default()
-        },
-        ranking: optim::Ranking::Strict,
-        optimizer: OptimizerConfig::Cmaes(optim::CmaesConfig {
-            sigma0: 0.05,
-            evals: 6000,
-            runs: 1,
-            ..Default::default()
-        }),
-        ..spec.clone()
-    };
     let name = out
         .file_name()
         .map_or_else(|| "demo".into(), |n| n.to_string_lossy().into_owned());
@@ -554,7 +304,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
     }
     optimize_spec(&executable, &options(second.clone()))?;
     let exported = demo_export(&second)?;
-    let compare = compare_with_thesis(&second, out)?;
+    let compare = mocap_retarget::report::folder::compare_with_thesis(&second, out)?;
     println!(
         "\nthesis mapping in {}, executable mapping in {} (compare their verdicts above)",
         out.display(),
@@ -576,7 +326,7 @@ pub(crate) fn demo(out: &Path, backend_kind: BackendKind, robot: &str, quiet: bo
 fn demo_export(dir: &Path) -> Result<String> {
     use mocap_retarget::export::{self, Ending, Retime, RetimeOptions};
     let _lock = results::Lock::acquire(dir)?;
-    let input = trajectory_input(dir, None)?;
+    let input = mocap_retarget::playback::folder::TrajectoryInput::resolve(dir, None)?;
     let (robot, angles, fps) = (&input.robot, &input.traj.angles, input.traj.fps());
     let floor = input.config.as_ref().and_then(|c| c.feasibility.floor);
     let at = |mode| {
@@ -621,7 +371,7 @@ fn demo_export(dir: &Path) -> Result<String> {
         follow.report.ratio,
         uniform.report.robot_s,
         uniform.report.time_scale.unwrap_or(f64::NAN),
-        motion_line(&m),
+        m.motion_line(),
         follow.report.samples_line(),
         if follow.report.refusals().is_empty() {
             format!(" (ROS 2 JointTrajectory at 500 Hz: {})", path.display())

@@ -12,12 +12,14 @@ use crate::backend::{self, BackendKind};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
 use crate::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
-use crate::io::{num, write_atomic, write_json};
+use crate::io::{num, write_atomic, write_json, Csv};
 use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
 use crate::optim::{
     CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, OptimizerKind,
 };
-use crate::results::{Existing, Lock, OneToOneSummary, ResultsDir, Summary};
+use crate::results::{
+    Best, Existing, Lock, Logbook, OneToOneSummary, ResultFile, ResultsDir, Summary,
+};
 use crate::robot::{Robot, RobotOptions};
 use crate::run::{self, RunSpec};
 
@@ -52,7 +54,7 @@ impl<T, E: std::fmt::Display> Context<T> for std::result::Result<T, E> {
     }
 }
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::json;
 
 /// The experiment manifest (TOML). Unknown keys are errors.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -417,13 +419,17 @@ impl Manifest {
         .context("fingerprint")
     }
 
-    /// The parameters of an optimiser as this manifest sets them.
+    /// The parameters of an optimiser as this manifest sets them (its `[ga]`, `[cmaes]` or
+    /// `[lbfgs]` table); an optimiser without a table here runs with its defaults.
     pub fn optimizer_config(&self, kind: OptimizerKind) -> OptimizerConfig {
-        match kind {
-            OptimizerKind::Ga => OptimizerConfig::Ga(self.ga.clone()),
-            OptimizerKind::Cmaes => OptimizerConfig::Cmaes(self.cmaes.clone()),
-            OptimizerKind::Lbfgs => OptimizerConfig::Lbfgs(self.lbfgs.clone()),
-        }
+        [
+            OptimizerConfig::Ga(self.ga.clone()),
+            OptimizerConfig::Cmaes(self.cmaes.clone()),
+            OptimizerConfig::Lbfgs(self.lbfgs.clone()),
+        ]
+        .into_iter()
+        .find(|c| c.kind() == kind)
+        .unwrap_or_else(|| OptimizerConfig::default_of(kind))
     }
 
     /// The job list, in a fixed order (grid, motion, marker set, fitness, optimiser). GA jobs
@@ -583,15 +589,11 @@ pub fn run(manifest: &Manifest, out: &Path, opts: RunOptions, hooks: &mut dyn Ho
         let work = ResultsDir::work_path(&dir)?;
         let fingerprint = manifest.fingerprint(job)?;
         for d in [&dir, &work] {
-            if d.join("job.json").is_file() {
-                let recorded = read_json(&d.join("job.json"))?;
-                if recorded.get("fingerprint").and_then(Value::as_str) != Some(fingerprint.as_str())
-                {
-                    bail!(
-                        "{} was computed with a different configuration (manifest, overrides or motion file changed); use another --out",
-                        dir.display()
-                    );
-                }
+            if d.join("job.json").is_file() && JobRecord::read(d)?.fingerprint != fingerprint {
+                bail!(
+                    "{} was computed with a different configuration (manifest, overrides or motion file changed); use another --out",
+                    dir.display()
+                );
             }
         }
         if job_finished(&dir) {
@@ -607,9 +609,11 @@ pub fn run(manifest: &Manifest, out: &Path, opts: RunOptions, hooks: &mut dyn Ho
         let mut obs = hooks.job(k, mine.len(), job);
         // job.json first, in the staging folder the job publishes: a job with summary.json
         // but no job.json never exists.
-        let mut record = serde_json::to_value(job).context("job.json")?;
-        record["fingerprint"] = json!(fingerprint);
-        write_json(&work.join("job.json"), &record)?;
+        JobRecord {
+            job: (*job).clone(),
+            fingerprint,
+        }
+        .write(&work)?;
         run_job(manifest, job, &dir, obs.as_mut())?;
     }
     aggregate(std::slice::from_ref(&out.to_path_buf()), out)
@@ -632,14 +636,7 @@ fn job_finished(dir: &Path) -> bool {
     if !summary.is_file() || !dir.join("job.json").is_file() {
         return false;
     }
-    let one_to_one = read_json(&summary)
-        .ok()
-        .and_then(|v| {
-            v.get("kind")
-                .and_then(Value::as_str)
-                .map(|k| k == "one-to-one")
-        })
-        .unwrap_or(false);
+    let one_to_one = matches!(Summary::read(dir), Ok(Summary::OneToOne(_)));
     one_to_one || JOB_FILES.iter().all(|f| dir.join(f).is_file())
 }
 
@@ -758,15 +755,30 @@ struct Row {
     final_best: Vec<f64>,
 }
 
-fn read_json(path: &Path) -> Result<Value> {
-    let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))
+/// `job.json`: the job and the fingerprint of everything its results depend on.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct JobRecord {
+    #[serde(flatten)]
+    job: Job,
+    #[serde(default)]
+    fingerprint: String,
+}
+
+impl ResultFile for JobRecord {
+    const FILE: &'static str = "job.json";
+    fn read(dir: &Path) -> Result<Self> {
+        let path = Self::path(dir);
+        let text = crate::io::read_capped(&path, crate::io::MAX_TEXT_BYTES)?;
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+    }
+    fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&Self::path(dir), self)
+    }
 }
 
 fn row_of(dir: &Path) -> Result<Row> {
-    let job: Job = serde_json::from_value(read_json(&dir.join("job.json"))?)
-        .with_context(|| format!("{}", dir.join("job.json").display()))?;
-    let summary = read_json(&dir.join("summary.json"))?;
+    let job = JobRecord::read(dir)?.job;
+    let summary = Summary::read(dir)?;
     let motion = job
         .motion
         .file_stem()
@@ -775,46 +787,49 @@ fn row_of(dir: &Path) -> Result<Row> {
     let n = MarkerSet::load(&job.markers)
         .map(|s| s.markers.len())
         .unwrap_or(0);
-    let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
-    let g = f(&summary["feasibility"], "G");
-    let feasible = summary["feasibility"]["feasible"].as_bool();
-    let failing = summary["verdict"]
-        .as_str()
-        .and_then(|v| v.split_once(" — "))
-        .map(|(_, list)| list.replace(", ", "; "))
-        .unwrap_or_default();
-    if job.fitness.is_none() {
-        let m = &summary["metrics"];
-        return Ok(Row {
-            grid: job.grid,
-            motion,
-            markers: job.markers,
-            n,
-            method: "one-to-one".into(),
-            optimizer: String::new(),
-            runs: 0,
-            avg_min: None,
-            avg_max: None,
-            avg_avg: None,
-            avg_std: None,
-            best: None,
-            mse_pos_mm2: f(m, "mse_pos_mm2").unwrap_or(f64::NAN),
-            rmse_pos_mm: f(m, "rmse_pos_mm").unwrap_or(f64::NAN),
-            mse_qom_rad2: f(m, "mse_qom_rad2").unwrap_or(f64::NAN),
-            g,
-            feasible,
-            failing,
-            logbook: vec![],
-            final_best: vec![],
-        });
-    }
-    let best = read_json(&dir.join("best.json"))?;
-    let metrics = &best["overall"]["metrics"];
-    let final_best = best["runs"]
-        .as_array()
-        .map(|r| r.iter().filter_map(|x| f(x, "fitness")).collect())
-        .unwrap_or_default();
-    let logbook = crate::results::read_logbook(&dir.join("logbook.csv"))?;
+    let failing_of = |verdict: Option<&str>| {
+        verdict
+            .and_then(|v| v.split_once(" — "))
+            .map(|(_, list)| list.replace(", ", "; "))
+            .unwrap_or_default()
+    };
+    let opt = match summary {
+        Summary::OneToOne(one) => {
+            let m = &one.metrics;
+            return Ok(Row {
+                grid: job.grid,
+                motion,
+                markers: job.markers,
+                n,
+                method: "one-to-one".into(),
+                optimizer: String::new(),
+                runs: 0,
+                avg_min: None,
+                avg_max: None,
+                avg_avg: None,
+                avg_std: None,
+                best: None,
+                mse_pos_mm2: m.mse_pos_mm2,
+                rmse_pos_mm: m.rmse_pos_mm,
+                mse_qom_rad2: m.mse_qom_rad2,
+                g: None,
+                feasible: None,
+                failing: String::new(),
+                logbook: vec![],
+                final_best: vec![],
+            });
+        }
+        Summary::Optimize(opt) => opt,
+        Summary::Retarget(_) => {
+            return Err(Error::Experiment(format!(
+                "{}: a retarget's summary.json in an experiment's job folder",
+                dir.display()
+            )))
+        }
+    };
+    let best = Best::read(dir)?;
+    let metrics = &best.overall.metrics;
+    let o = &opt.over_runs;
     Ok(Row {
         grid: job.grid,
         motion,
@@ -825,21 +840,49 @@ fn row_of(dir: &Path) -> Result<Row> {
             .map(|f| f.name().to_string())
             .unwrap_or_default(),
         optimizer: job.optimizer.name().into(),
-        runs: summary["runs"].as_u64().unwrap_or(0) as usize,
-        avg_min: f(&summary, "avg_min"),
-        avg_max: f(&summary, "avg_max"),
-        avg_avg: f(&summary, "avg_avg"),
-        avg_std: f(&summary, "avg_std"),
-        best: f(&summary, "best"),
-        mse_pos_mm2: f(metrics, "mse_pos_mm2").unwrap_or(f64::NAN),
-        rmse_pos_mm: f(metrics, "rmse_pos_mm").unwrap_or(f64::NAN),
-        mse_qom_rad2: f(metrics, "mse_qom_rad2").unwrap_or(f64::NAN),
-        g,
-        feasible,
-        failing,
-        logbook,
-        final_best,
+        runs: o.runs,
+        avg_min: Some(o.avg_min),
+        avg_max: Some(o.avg_max),
+        avg_avg: Some(o.avg_avg),
+        avg_std: Some(o.avg_std),
+        best: Some(o.best),
+        mse_pos_mm2: metrics.mse_pos_mm2,
+        rmse_pos_mm: metrics.rmse_pos_mm,
+        mse_qom_rad2: metrics.mse_qom_rad2,
+        g: opt.feasibility.as_ref().map(|f| f.g),
+        feasible: opt.feasibility.as_ref().map(|f| f.feasible),
+        failing: failing_of(opt.verdict.as_deref()),
+        logbook: Logbook::read(dir)?.rows,
+        final_best: best.runs.iter().map(|r| r.fitness).collect(),
     })
+}
+
+/// The one-row-per-job table, `results.csv`.
+const RESULTS_COLUMNS: [&str; 18] = [
+    "grid",
+    "motion",
+    "markers",
+    "n",
+    "method",
+    "optimizer",
+    "runs",
+    "avg_min",
+    "avg_max",
+    "avg_avg",
+    "avg_std",
+    "best",
+    "mse_pos_mm2",
+    "rmse_pos_mm",
+    "mse_qom_rad2",
+    "G",
+    "feasible",
+    "failing",
+];
+
+/// `results.json`.
+#[derive(Serialize)]
+struct ResultsJson<'a> {
+    results: &'a [&'a Row],
 }
 
 /// Collects every finished job under `dirs/jobs/*` into `out`: results.csv, results.json,
@@ -877,35 +920,28 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
         }
     }
     let rows: Vec<&Row> = order.iter().filter_map(|id| rows.get(id)).collect();
-    let mut csv = String::from(
-        "grid,motion,markers,n,method,optimizer,runs,avg_min,avg_max,avg_avg,avg_std,best,mse_pos_mm2,rmse_pos_mm,mse_qom_rad2,G,feasible,failing\n",
-    );
+    let mut csv = Csv::new(RESULTS_COLUMNS);
     let o = |v: Option<f64>| v.map(num).unwrap_or_default();
     for r in &rows {
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            r.grid,
-            r.motion,
-            r.markers,
-            r.n,
-            r.method,
-            r.optimizer,
-            r.runs,
-            o(r.avg_min),
-            o(r.avg_max),
-            o(r.avg_avg),
-            o(r.avg_std),
-            o(r.best),
-            num(r.mse_pos_mm2),
-            num(r.rmse_pos_mm),
-            num(r.mse_qom_rad2),
-            o(r.g),
-            r.feasible.map(|b| b.to_string()).unwrap_or_default(),
-            r.failing
-        ));
+        csv.row(|c| {
+            c.text(&r.grid)
+                .text(&r.motion)
+                .text(&r.markers)
+                .cell(r.n)
+                .text(&r.method)
+                .text(&r.optimizer)
+                .cell(r.runs);
+            for v in [r.avg_min, r.avg_max, r.avg_avg, r.avg_std, r.best] {
+                c.cell(o(v));
+            }
+            c.nums([&r.mse_pos_mm2, &r.rmse_pos_mm, &r.mse_qom_rad2])
+                .cell(o(r.g))
+                .cell(r.feasible.map(|b| b.to_string()).unwrap_or_default())
+                .text(&r.failing);
+        });
     }
-    write_atomic(&out.join("results.csv"), csv.as_bytes())?;
-    write_json(&out.join("results.json"), &json!({ "results": rows }))?;
+    csv.write(&out.join("results.csv"))?;
+    write_json(&out.join("results.json"), &ResultsJson { results: &rows })?;
     write_atomic(&out.join("tables.md"), tables(&rows).as_bytes())?;
     plots(&rows, out)?;
     Ok(())
@@ -1085,11 +1121,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, allow_partial: bool) -> Result<MergeR
             if name.starts_with('.') || !job_finished(&e.path()) {
                 continue;
             }
-            let fp = read_json(&e.path().join("job.json"))?
-                .get("fingerprint")
-                .and_then(Value::as_str)
-                .unwrap_or_default()
-                .to_string();
+            let fp = JobRecord::read(&e.path())?.fingerprint;
             if let Some((other, at)) = fingerprints.get(&name) {
                 if *other != fp {
                     bail!(

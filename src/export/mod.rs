@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::choice::choice;
 use crate::error::{Error, Result};
+use crate::io::Csv;
 use crate::robot::Robot;
 pub use retime::{Limits, Retime, TimeLaw};
 pub use samples::{Ending, SampleChecks, Samples, MAX_SAMPLES};
@@ -130,6 +131,16 @@ pub struct RetimeReport {
 }
 
 impl RetimeReport {
+    /// The report's last lines as commands print them: the time law, the sample maxima and
+    /// the verdict.
+    pub fn lines(&self, verdict: &str) -> String {
+        format!(
+            "{}\n{}\n{verdict}",
+            self.summary_line(),
+            self.samples_line()
+        )
+    }
+
     /// `retime follow: 34.52 s for the performer's 33.24 s (×1.039, …)`.
     pub fn summary_line(&self) -> String {
         let k = match (self.mode.as_str(), self.time_scale) {
@@ -392,15 +403,7 @@ fn fixed(x: f64, digits: usize) -> String {
     }
 }
 
-/// A CSV field: quoted (RFC 4180, inner quotes doubled) when it holds a comma, quote or line
-/// break. Names are validated at load; this keeps the file well-formed whatever reaches it.
-pub fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_string()
-    }
-}
+pub use crate::io::csv_field;
 
 /// A YAML single-quoted scalar (inner quotes doubled).
 fn yaml_quoted(text: &str) -> String {
@@ -447,31 +450,29 @@ impl Export<'_> {
     /// `time_s,performer_s,<joint>_rad…,<joint>_rad_s…,<joint>_rad_s2…` (`_m…` for a
     /// prismatic joint).
     fn csv(&self) -> String {
-        let mut s = String::from("time_s,performer_s");
+        let mut header = vec!["time_s".to_string(), "performer_s".to_string()];
         for suffix in ["", "_s", "_s2"] {
             for (j, n) in self.ctx.joint_names.iter().enumerate() {
-                let _ = write!(
-                    s,
-                    ",{}",
-                    csv_field(&format!("{n}_{}{suffix}", self.unit(j)))
-                );
+                header.push(format!("{n}_{}{suffix}", self.unit(j)));
             }
         }
-        s.push('\n');
+        let mut csv = Csv::new(header);
         let x = self.samples;
         for k in 0..x.len() {
-            let _ = write!(s, "{:.6},{:.6}", x.time_s[k], x.performer_s[k]);
-            for v in x
-                .row(&x.positions, k)
-                .iter()
-                .chain(x.row(&x.velocities, k))
-                .chain(x.row(&x.accelerations, k))
-            {
-                let _ = write!(s, ",{}", fixed(*v, 9));
-            }
-            s.push('\n');
+            csv.row(|r| {
+                r.cell(format_args!("{:.6}", x.time_s[k]))
+                    .cell(format_args!("{:.6}", x.performer_s[k]));
+                for v in x
+                    .row(&x.positions, k)
+                    .iter()
+                    .chain(x.row(&x.velocities, k))
+                    .chain(x.row(&x.accelerations, k))
+                {
+                    r.cell(fixed(*v, 9));
+                }
+            });
         }
-        s
+        csv.into_string()
     }
 
     /// Samples and the §14 report, units in `units` (position, velocity, acceleration).
@@ -580,4 +581,174 @@ impl Export<'_> {
         s.push_str("  stopj(2.0)\nend\n");
         s
     }
+}
+/// The largest `--lead-in`, s.
+const MAX_LEAD_IN_S: f64 = 600.0;
+
+/// What [`export_trajectory`] makes of a trajectory.
+#[derive(Debug, Clone)]
+pub struct ExportJob {
+    pub format: ExportFormat,
+    pub retime: Retime,
+    /// Samples per second (default: the trajectory's rate).
+    pub rate: Option<f64>,
+    /// The fraction of vmax and amax to use.
+    pub margin: f64,
+    /// ROS 2: the first point's time, s.
+    pub lead_in: f64,
+    /// Export even when the §14 checks fail, or URScript for an arm not named as a UR.
+    pub force: bool,
+}
+
+/// An export's text and what it is.
+pub struct Exported {
+    pub text: String,
+    pub retimed: Retimed,
+    pub verdict: String,
+    /// What `force` let through.
+    pub warnings: Vec<String>,
+}
+
+/// A trajectory retimed (§14), checked and rendered for a controller. Refused: samples the
+/// robot cannot execute (unless `force`), and never written even with `force`: a position
+/// beyond a joint's hard limits or a revolute angle beyond ±2π, fewer than two samples, a
+/// non-finite value.
+pub fn export_trajectory(
+    input: &crate::playback::folder::TrajectoryInput,
+    job: &ExportJob,
+) -> Result<Exported> {
+    let (traj_path, traj, robot) = (&input.path, &input.traj, &input.robot);
+    let fps = traj.fps();
+    let mode = job.retime;
+    let refuse = |what: String| Error::Data {
+        context: traj_path.display().to_string(),
+        what,
+    };
+    let mut warnings = Vec::new();
+    if !(job.lead_in.is_finite() && (0.0..=MAX_LEAD_IN_S).contains(&job.lead_in)) {
+        return Err(Error::param(
+            "lead-in",
+            job.lead_in,
+            format!("must be a time in [0, {MAX_LEAD_IN_S}] s"),
+        ));
+    }
+    if job.format == ExportFormat::Urscript {
+        if robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic) {
+            // URScript's servoj takes six revolute joints (Universal Robots' controllers).
+            return Err(Error::param(
+                "format",
+                "urscript",
+                format!(
+                    "is for Universal Robots' six revolute joints; robot `{}` has {} (use \
+                     --format ros2, csv or json)",
+                    robot.name,
+                    robot.dof()
+                ),
+            ));
+        }
+        if !robot.is_universal_robots() {
+            if !job.force {
+                return Err(Error::param(
+                    "format",
+                    "urscript",
+                    format!(
+                        "runs on Universal Robots' controllers, and robot `{}` is not a UR arm \
+                         (its joints are not UR's shoulder_pan … wrist_3); use --format ros2, \
+                         csv or json, or --force if it really is one",
+                        robot.name
+                    ),
+                ));
+            }
+            warnings.push(format!(
+                "URScript for robot `{}`, which is not named as a UR arm (--force)",
+                robot.name
+            ));
+        }
+    }
+    let floor = input
+        .config
+        .as_ref()
+        .map_or(Some(0.0), |c| c.feasibility.floor);
+    let rate = job.rate.unwrap_or(fps);
+    let opts = RetimeOptions {
+        mode,
+        rate_hz: rate,
+        margin: job.margin,
+        floor,
+        ending: Ending::Exact,
+    };
+    let r = retime(robot, &traj.angles, fps, &opts)?;
+    let refused = r.report.refusals();
+    if !refused.is_empty() {
+        let hint = if r.report.checks.geometric_failure() {
+            "position limits, floor and self-collision lie in the path itself: no retiming \
+             can fix them"
+        } else if mode == Retime::Follow {
+            "try a smaller --margin, or --retime uniform:auto"
+        } else {
+            "try --retime follow or uniform:auto, or a smaller --margin"
+        };
+        if !job.force {
+            return Err(refuse(format!(
+                "refusing to export samples robot `{}` cannot execute ({}): {} ({hint}; --force \
+                 exports anyway)",
+                robot.name,
+                r.report.mode,
+                refused.join(", ")
+            )));
+        }
+        warnings.push(format!(
+            "exporting despite {} (--force)",
+            refused.join(", ")
+        ));
+    }
+    let s = &r.samples;
+    // Never written, even with --force: a position beyond a joint's hard limits, or a
+    // revolute angle beyond ±2π (a controller takes it literally).
+    if let Some(k) = s.positions.iter().enumerate().position(|(k, v)| {
+        let j = &robot.joints[k % s.dof];
+        *v < j.lo || *v > j.hi || (!j.prismatic && v.abs() > std::f64::consts::TAU)
+    }) {
+        let j = &robot.joints[k % s.dof];
+        return Err(refuse(format!(
+            "sample {} puts joint `{}` at {}, beyond its limits [{}, {}] (or ±2π); such a file \
+             is never written, even with --force",
+            k / s.dof,
+            j.name,
+            crate::error::cut(&s.positions[k].to_string()),
+            j.lo,
+            j.hi
+        )));
+    }
+    if s.len() < 2 {
+        return Err(refuse(format!(
+            "{} sample at {rate} Hz; a controller needs at least two (raise --rate)",
+            s.len()
+        )));
+    }
+    if let Some(k) = s
+        .positions
+        .iter()
+        .chain(&s.velocities)
+        .chain(&s.accelerations)
+        .position(|v| !v.is_finite())
+    {
+        return Err(refuse(format!(
+            "a sample value is not finite (index {k}); nothing written"
+        )));
+    }
+    let ctx = ExportContext::for_robot(robot, job.lead_in);
+    let text = Export {
+        ctx: &ctx,
+        samples: s,
+        report: &r.report,
+    }
+    .render(job.format)?;
+    let verdict = r.report.verdict(&robot.name, &[]);
+    Ok(Exported {
+        text,
+        retimed: r,
+        verdict,
+        warnings,
+    })
 }

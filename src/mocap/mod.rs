@@ -10,6 +10,7 @@ pub mod gaps;
 pub mod markerset;
 pub mod motion;
 pub mod synth;
+pub mod write;
 
 use std::path::Path;
 

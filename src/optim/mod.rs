@@ -11,8 +11,12 @@
 //! [`Lbfgs`] (limited-memory BFGS on the exact gradient, several starts, exterior penalty for
 //! the §10 rankings).
 //!
-//! Adding an optimiser: implement [`Optimizer`] in a new file with a serde-serialisable state,
-//! add a variant to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`].
+//! Adding an optimiser (three files, the README's "Extending it"): implement [`Optimizer`] in a
+//! new file with a serde-serialisable state; here, add its name to [`OptimizerKind`], a variant
+//! to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`] (with its arms), and its
+//! settings to [`OptimizerOptions`] and [`OptimizerOptions::config`]; in the binary's `cli.rs`,
+//! its flags. Manifests then run it with its defaults (a `[name]` table in
+//! `experiment::Manifest` would make them settable there).
 
 pub mod cmaes;
 pub mod driver;
@@ -257,14 +261,163 @@ pub enum OptimizerConfig {
     Lbfgs(LbfgsConfig),
 }
 
+/// Every optimiser's settings as a command line or a script gives them, one list with the
+/// defaults of [`GaConfig`], [`CmaesConfig`] and [`LbfgsConfig`], and the one place that turns
+/// them into an [`OptimizerConfig`] ([`OptimizerOptions::config`]). `None` fields take a
+/// default that depends on the optimiser or the mapping.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimizerOptions {
+    /// `None`: the GA, or L-BFGS for the free mapping (the only one that fits T × M genes).
+    pub optimizer: Option<OptimizerKind>,
+    /// The GA's P or CMA-ES's λ.
+    pub pop: Option<usize>,
+    pub gens: usize,
+    /// `None`: 3, or 1 with the free mapping.
+    pub runs: Option<usize>,
+    pub seed: u64,
+    pub tournament: usize,
+    pub cxpb: f64,
+    pub mutpb: f64,
+    pub indpb: Option<f64>,
+    pub mu: f64,
+    pub sigma: f64,
+    pub init: (f64, f64),
+    pub elite: usize,
+    pub sigma0: f64,
+    pub x0: f64,
+    /// CMA-ES with the full covariance.
+    pub cma_full: bool,
+    /// CMA-ES's and L-BFGS's budget per run.
+    pub evals: usize,
+    /// L-BFGS starts per run.
+    pub starts: Option<usize>,
+    /// L-BFGS: c, one gradient in evaluations (`None`: measured).
+    pub grad_cost: Option<f64>,
+    /// L-BFGS, free mapping: μ of the smoothing preconditioner.
+    pub precondition: Option<f64>,
+}
+
+impl Default for OptimizerOptions {
+    fn default() -> Self {
+        let (ga, cmaes, lbfgs) = (
+            GaConfig::default(),
+            CmaesConfig::default(),
+            LbfgsConfig::default(),
+        );
+        OptimizerOptions {
+            optimizer: None,
+            pop: None,
+            gens: ga.gens,
+            runs: None,
+            seed: ga.seed,
+            tournament: ga.tournament,
+            cxpb: ga.cxpb,
+            mutpb: ga.mutpb,
+            indpb: ga.indpb,
+            mu: ga.mu,
+            sigma: ga.sigma,
+            init: ga.init,
+            elite: ga.elite,
+            sigma0: cmaes.sigma0,
+            x0: cmaes.x0,
+            cma_full: cmaes.full,
+            evals: lbfgs.evals,
+            starts: None,
+            grad_cost: None,
+            precondition: None,
+        }
+    }
+}
+
+impl OptimizerOptions {
+    /// The configuration these options describe for genomes of `mapping`. Every option is
+    /// checked, also those of the optimisers not chosen.
+    pub fn config(&self, mapping: crate::fitness::Mapping) -> Result<OptimizerConfig> {
+        let ga = GaConfig {
+            pop: self.pop.unwrap_or(GaConfig::default().pop),
+            gens: self.gens,
+            runs: self.runs.unwrap_or(GaConfig::default().runs),
+            seed: self.seed,
+            tournament: self.tournament,
+            cxpb: self.cxpb,
+            mutpb: self.mutpb,
+            indpb: self.indpb,
+            mu: self.mu,
+            sigma: self.sigma,
+            init: self.init,
+            elite: self.elite,
+        };
+        ga.validate_values()?;
+        let cmaes = CmaesConfig {
+            pop: self.pop.unwrap_or(CmaesConfig::default().pop),
+            sigma0: self.sigma0,
+            x0: self.x0,
+            full: self.cma_full,
+            evals: self.evals,
+            runs: self.runs.unwrap_or(CmaesConfig::default().runs),
+            seed: self.seed,
+            ..CmaesConfig::default()
+        };
+        cmaes.validate_values()?;
+        let free = mapping == crate::fitness::Mapping::Free;
+        if self.precondition.is_some() && !free {
+            return Err(crate::Error::param(
+                "precondition",
+                self.precondition.unwrap_or_default(),
+                "smooths L-BFGS's steps along a trajectory's frames: it needs --mapping free",
+            ));
+        }
+        let base = if free {
+            LbfgsConfig::default().for_free()
+        } else {
+            LbfgsConfig::default()
+        };
+        let lbfgs = LbfgsConfig {
+            starts: self.starts.unwrap_or(base.starts),
+            evals: self.evals,
+            grad_cost: self.grad_cost,
+            runs: self.runs.unwrap_or(base.runs),
+            seed: self.seed,
+            precondition: self.precondition.unwrap_or(base.precondition),
+            ..base
+        };
+        let default = if free {
+            OptimizerKind::Lbfgs
+        } else {
+            OptimizerKind::Ga
+        };
+        Ok(match self.optimizer.unwrap_or(default) {
+            OptimizerKind::Ga => OptimizerConfig::Ga(ga),
+            OptimizerKind::Cmaes => OptimizerConfig::Cmaes(cmaes),
+            OptimizerKind::Lbfgs => OptimizerConfig::Lbfgs(lbfgs),
+        })
+    }
+}
+
 impl OptimizerConfig {
+    /// `kind` with its default parameters (for linear genomes).
+    pub fn default_of(kind: OptimizerKind) -> OptimizerConfig {
+        OptimizerOptions {
+            optimizer: Some(kind),
+            ..OptimizerOptions::default()
+        }
+        .config(crate::fitness::Mapping::Linear)
+        .expect("the defaults are valid")
+    }
+
+    /// Which optimiser.
+    pub fn kind(&self) -> OptimizerKind {
+        match self {
+            OptimizerConfig::Ga(_) => OptimizerKind::Ga,
+            OptimizerConfig::Cmaes(_) => OptimizerKind::Cmaes,
+            OptimizerConfig::Lbfgs(_) => OptimizerKind::Lbfgs,
+        }
+    }
+
     /// The name used on the command line and in reports.
     pub fn name(&self) -> &'static str {
-        match self {
-            OptimizerConfig::Ga(_) => "ga",
-            OptimizerConfig::Cmaes(_) => "cmaes",
-            OptimizerConfig::Lbfgs(_) => "lbfgs",
-        }
+        use crate::choice::Choice;
+        self.kind().name()
     }
     /// Independent runs (run r uses seed + r).
     pub fn runs(&self) -> usize {

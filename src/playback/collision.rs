@@ -11,13 +11,13 @@
 use rapier3d::parry::query;
 use rapier3d::parry::shape::Capsule;
 use rapier3d::prelude::{Pose, Real, Vector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::robot::Robot;
 
 /// One pair of links that penetrated during playback.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CollisionPair {
     /// The two links, 1-based, lower first.
     pub links: [usize; 2],
@@ -30,7 +30,7 @@ pub struct CollisionPair {
 }
 
 /// Self-collision summary of a playback.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SelfCollision {
     /// Capsule radius of each link, m (the robot's `radius` per joint).
     pub link_radius_m: Vec<f64>,

@@ -1,7 +1,7 @@
 //! Playback metrics: finite-difference derivatives, tracking error and velocity/acceleration
 //! limit checks (§9). Arrays are frame-major, `x[t * dof + i]`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Time derivative like `numpy.gradient`: central differences inside, one-sided at the ends,
 /// times `fps` (§10's [`crate::feasibility::gradient`] at spacing 1/fps). A single frame has
@@ -32,7 +32,7 @@ pub fn second_difference(x: &[f64], dof: usize, fps: f64) -> Vec<f64> {
 }
 
 /// Tracking error of the simulated joint angles against the commanded ones, per joint.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrackingError {
     /// Root mean square over frames of (simulated − commanded), rad.
     pub rms_rad: Vec<f64>,
@@ -72,7 +72,7 @@ impl TrackingError {
 }
 
 /// Frames where |value| exceeds a limit, per joint.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LimitViolations {
     /// Per joint: the limit checked against (rad/s or rad/s²); `None` (not checked) for a
     /// joint without one.
@@ -120,7 +120,7 @@ impl LimitViolations {
 
 /// The four limit checks of §9: velocity and acceleration, commanded and simulated, all by
 /// finite differences of the per-frame joint angles.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Violations {
     /// |q̇*| against the velocity limit (rad/s).
     pub velocity_commanded: LimitViolations,

@@ -44,12 +44,13 @@
 //! delivered ±τmax, i.e. the implicit law was cut (sustained saturation).
 
 mod collision;
+pub mod folder;
 mod metrics;
 mod model;
 
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use collision::{CollisionPair, SelfCollision};
 pub use metrics::{gradient, second_difference, LimitViolations, TrackingError, Violations};
@@ -64,7 +65,7 @@ use model::{motor_law, ArmModel, MotorGains};
 pub const MAX_SUBSTEPS: usize = 100;
 
 /// Playback settings. Defaults are the thesis' gains (§9).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaybackOptions {
     /// Physics steps per motion frame (≥ 1); dt = 1/(fps·substeps).
     pub substeps: usize,
@@ -159,7 +160,7 @@ impl Trajectory {
 }
 
 /// Result of a playback. Arrays are frame-major like [`Trajectory::angles`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Playback {
     /// Simulated joint angles at each frame's instant, rad.
     pub simulated: Vec<f64>,
@@ -173,7 +174,7 @@ pub struct Playback {
 }
 
 /// Torque use per joint.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TorqueUse {
     /// Largest |τ| over frames (the commands in [`Playback::torque`]), N·m.
     pub peak_nm: Vec<f64>,
@@ -192,7 +193,7 @@ pub struct TorqueUse {
 }
 
 /// What a playback reports (§9).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlaybackReport {
     /// Robot name.
     pub robot: String,
@@ -217,8 +218,10 @@ pub struct PlaybackReport {
     /// Penetrations between non-adjacent links.
     pub self_collision: SelfCollision,
     /// Wall-clock time of the simulation loop, s (not deterministic).
+    #[serde(with = "crate::io::json_f64")]
     pub wall_s: f64,
-    /// Simulated seconds per wall-clock second (not deterministic).
+    /// Simulated seconds per wall-clock second (not deterministic; `inf` for an instant).
+    #[serde(with = "crate::io::json_f64")]
     pub real_time_factor: f64,
 }
 

@@ -1,23 +1,62 @@
-//! The results-folder format: one typed struct per file, read and written only here, and
-//! [`ResultsDir`] (lock, staging, atomic publish). The binary, playback, report and
-//! experiments all go through this module.
+//! The results-folder format: one typed struct per file, each a [`ResultFile`] (its name,
+//! how it is read and written) defined only here, and [`ResultsDir`] (lock, staging, atomic
+//! publish). The binary, playback, report, compare and experiments all go through this module.
 //!
 //! A folder written by `optimize` holds `config.toml` ([`RunConfig`]: every resolved
-//! parameter, enough to rebuild the problem), `logbook.csv` ([`write_logbook`]), `best.json`
+//! parameter, enough to rebuild the problem), `logbook.csv` ([`Logbook`]), `best.json`
 //! ([`Best`]), `trajectory.csv` ([`TrajectoryFile`]) and `summary.json` ([`Summary`]); playback
-//! and report add derived files beside them.
+//! adds `playback.json` ([`PlaybackFile`]) and `playback.csv` ([`PlaybackCsv`]), `compare`
+//! writes `compare.json` ([`CompareReport`]). A weights file ([`WeightsFile`]) is any JSON
+//! with a `weights` matrix, a best.json among them.
 
 mod dir;
+mod playback;
+mod reports;
+mod weights;
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 pub use dir::{Existing, Lock, ResultsDir};
+pub use playback::{PlaybackCsv, PlaybackFile, PlaybackMetrics};
+pub use reports::{
+    BenchReport, BenchRobot, BenchRow, CompareReport, CompareRow, DevicesReport, EvaluateReport,
+    FeaturesReport, MotionReport,
+};
+pub use weights::{WeightsFile, MAX_WEIGHT};
+
+/// A file of a results folder: its name, how it is read and how it is written (atomically).
+/// Every file a command reads from or writes into a folder is one of these.
+pub trait ResultFile: Sized {
+    /// The file name inside a results folder.
+    const FILE: &'static str;
+
+    /// Reads `dir/FILE`, naming the file in any error.
+    fn read(dir: &Path) -> Result<Self>;
+
+    /// Writes `dir/FILE` atomically.
+    fn write(&self, dir: &Path) -> Result<()>;
+
+    /// `dir/FILE`.
+    fn path(dir: &Path) -> PathBuf {
+        dir.join(Self::FILE)
+    }
+
+    /// Reads `dir/FILE`; `None` when the folder has none (a special file is not none: reading
+    /// refuses it by name).
+    fn read_opt(dir: &Path) -> Result<Option<Self>> {
+        if Self::path(dir).exists() {
+            Self::read(dir).map(Some)
+        } else {
+            Ok(None)
+        }
+    }
+}
 
 use crate::error::{Error, Result};
 use crate::fitness::{FitnessParams, Metrics, Problem};
-use crate::io::{num, sha256_file, write_atomic, write_json};
+use crate::io::{sha256_file, write_atomic, write_json, Csv};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
 use crate::optim::{GenRecord, OptimizerConfig, RunResult};
 use crate::robot::Robot;
@@ -82,15 +121,17 @@ pub struct RunConfig {
     pub mapping: crate::fitness::Mapping,
 }
 
-impl RunConfig {
-    /// The file name inside a results folder.
-    pub const FILE: &'static str = "config.toml";
+impl ResultFile for RunConfig {
+    const FILE: &'static str = "config.toml";
 
-    /// Reads `dir/config.toml`; `None` when the folder has none.
-    pub fn read(dir: &Path) -> Result<Option<RunConfig>> {
-        let path = dir.join(Self::FILE);
+    /// Reads and validates `dir/config.toml`.
+    fn read(dir: &Path) -> Result<RunConfig> {
+        let path = Self::path(dir);
         if !path.exists() {
-            return Ok(None);
+            return Err(Error::Data {
+                context: dir.display().to_string(),
+                what: format!("not a results folder (no {})", Self::FILE),
+            });
         }
         let text = read_text(&path)?;
         let config: RunConfig = toml::from_str(&text).map_err(|e| parse_err(&path, e))?;
@@ -100,9 +141,19 @@ impl RunConfig {
             context: path.display().to_string(),
             what: e.to_string(),
         })?;
-        Ok(Some(config))
+        Ok(config)
     }
 
+    fn write(&self, dir: &Path) -> Result<()> {
+        let text = toml::to_string_pretty(self).map_err(|e| Error::Data {
+            context: Self::FILE.into(),
+            what: e.to_string(),
+        })?;
+        write_atomic(&Self::path(dir), text.as_bytes())
+    }
+}
+
+impl RunConfig {
     /// The checks the command line applies to the same settings: the robot, the marker set,
     /// the load, feature, fitness and §10 options, the optimiser's parameters.
     pub fn validate(&self) -> Result<()> {
@@ -119,15 +170,6 @@ impl RunConfig {
         crate::optim::Ranking::parse(&self.ranking)?;
         self.optimizer.validate(self.genes)?;
         Ok(())
-    }
-
-    /// Writes `dir/config.toml`.
-    pub fn write(&self, dir: &Path) -> Result<()> {
-        let text = toml::to_string_pretty(self).map_err(|e| Error::Data {
-            context: Self::FILE.into(),
-            what: e.to_string(),
-        })?;
-        write_atomic(&dir.join(Self::FILE), text.as_bytes())
     }
 
     /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
@@ -153,56 +195,70 @@ impl RunConfig {
 }
 
 /// The logbook file name.
-pub const LOGBOOK: &str = "logbook.csv";
+pub const LOGBOOK: &str = Logbook::FILE;
 
-/// Writes every run's logbook rows to `dir/logbook.csv` (`run,gen,nevals,min,max,avg,std`;
-/// non-finite values spelled `inf`/`nan`).
-pub fn write_logbook(dir: &Path, results: &[RunResult]) -> Result<()> {
-    let rows: Vec<&GenRecord> = results.iter().flat_map(|r| &r.logbook).collect();
-    // Constrained ranking (§10) adds `feasible` and `g_min`; gradient optimisers `ngrads`.
-    let constrained = rows.iter().any(|g| g.feasible.is_some());
-    let gradients = rows.iter().any(|g| g.ngrads.is_some());
-    let mut log = String::from("run,gen,nevals,min,max,avg,std");
-    if constrained {
-        log.push_str(",feasible,g_min");
+/// `logbook.csv`: every run's generations (`run,gen,nevals,min,max,avg,std`, then
+/// `feasible,g_min` under §10 ranking and `ngrads` for gradient optimisers; non-finite values
+/// spelled `inf`/`nan`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Logbook {
+    pub rows: Vec<GenRecord>,
+}
+
+impl Logbook {
+    /// Every run's rows, in run order.
+    pub fn of(results: &[RunResult]) -> Logbook {
+        Logbook {
+            rows: results.iter().flat_map(|r| r.logbook.clone()).collect(),
+        }
     }
-    if gradients {
-        log.push_str(",ngrads");
-    }
-    log.push('\n');
-    for g in rows {
-        log.push_str(&format!(
-            "{},{},{},{},{},{},{}",
-            g.run,
-            g.gen,
-            g.nevals,
-            num(g.min),
-            num(g.max),
-            num(g.avg),
-            num(g.std)
-        ));
+}
+
+impl ResultFile for Logbook {
+    const FILE: &'static str = "logbook.csv";
+
+    fn write(&self, dir: &Path) -> Result<()> {
+        let rows = &self.rows;
+        // Constrained ranking (§10) adds `feasible` and `g_min`; gradient optimisers `ngrads`.
+        let constrained = rows.iter().any(|g| g.feasible.is_some());
+        let gradients = rows.iter().any(|g| g.ngrads.is_some());
+        let mut header = LOGBOOK_COLUMNS.to_vec();
         if constrained {
-            log.push_str(&format!(
-                ",{},{}",
-                g.feasible.unwrap_or(0),
-                num(g.g_min.unwrap_or(f64::INFINITY))
-            ));
+            header.extend(["feasible", "g_min"]);
         }
         if gradients {
-            log.push_str(&format!(",{}", g.ngrads.unwrap_or(0)));
+            header.push("ngrads");
         }
-        log.push('\n');
+        let mut csv = Csv::new(header);
+        for g in rows {
+            csv.row(|r| {
+                r.cell(g.run)
+                    .cell(g.gen)
+                    .cell(g.nevals)
+                    .nums([&g.min, &g.max, &g.avg, &g.std]);
+                if constrained {
+                    r.cell(g.feasible.unwrap_or(0))
+                        .num(g.g_min.unwrap_or(f64::INFINITY));
+                }
+                if gradients {
+                    r.cell(g.ngrads.unwrap_or(0));
+                }
+            });
+        }
+        csv.write(&Self::path(dir))
     }
-    write_atomic(&dir.join(LOGBOOK), log.as_bytes())
+
+    /// Reads the columns named by its header, naming the line of any bad value.
+    fn read(dir: &Path) -> Result<Logbook> {
+        read_logbook(&Self::path(dir)).map(|rows| Logbook { rows })
+    }
 }
 
 /// The columns a logbook.csv may have: the seven of §7, then optional ones.
 const LOGBOOK_COLUMNS: [&str; 7] = ["run", "gen", "nevals", "min", "max", "avg", "std"];
 const LOGBOOK_OPTIONAL: [&str; 3] = ["feasible", "g_min", "ngrads"];
 
-/// Reads a logbook.csv written by [`write_logbook`] (columns named by its header), naming the
-/// line of any bad value.
-pub fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
+fn read_logbook(path: &Path) -> Result<Vec<GenRecord>> {
     let text = read_text(path)?;
     let bad = |ln: usize, what: String| at_line(path, ln + 1, what);
     let header: Vec<&str> = text.lines().next().unwrap_or("").split(',').collect();
@@ -306,15 +362,13 @@ pub struct Best {
     pub runs: Vec<RunBest>,
 }
 
-impl Best {
-    /// The file name inside a results folder.
-    pub const FILE: &'static str = "best.json";
-
-    pub fn read(dir: &Path) -> Result<Best> {
-        read_json_file(&dir.join(Self::FILE))
+impl ResultFile for Best {
+    const FILE: &'static str = "best.json";
+    fn read(dir: &Path) -> Result<Best> {
+        read_json_file(&Self::path(dir))
     }
-    pub fn write(&self, dir: &Path) -> Result<()> {
-        write_json(&dir.join(Self::FILE), self)
+    fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&Self::path(dir), self)
     }
 }
 
@@ -408,6 +462,29 @@ pub struct RetargetSummary {
     pub frames: usize,
 }
 
+impl RetargetSummary {
+    /// What `retarget` prints after its first line: the fitness, §6 metrics, the folder, the
+    /// frames' §10 line and verdict, then the samples' §14 lines and verdict.
+    pub fn text(&self, robot: &Robot, dir: &Path) -> String {
+        let m = &self.metrics;
+        format!(
+            "fitness ({}): {:.6}\nrmse_pos {:.2} mm  mse_qom {:.5} rad²  max |θ̂| {:.3} rad\n{}\n\
+             results in {}\n{}\n{} (the frames at k = {}, before retiming)\n{}\n",
+            self.fitness_kind,
+            self.fitness,
+            m.rmse_pos_mm,
+            m.mse_qom_rad2,
+            m.max_abs_joint_rad,
+            m.motion_line(),
+            dir.display(),
+            self.feasibility.line(robot),
+            self.frames_verdict,
+            self.feasibility.time_scale,
+            self.retime.lines(&self.verdict)
+        )
+    }
+}
+
 /// `summary.json`, any kind (the most specific first: the variants are told apart by their
 /// fields).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -420,15 +497,14 @@ pub enum Summary {
     Optimize(OptimizeSummary),
 }
 
-impl Summary {
-    /// The file name inside a results folder; its presence marks a finished job.
-    pub const FILE: &'static str = "summary.json";
-
-    pub fn read(dir: &Path) -> Result<Summary> {
-        read_json_file(&dir.join(Self::FILE))
+/// Its presence marks a finished job.
+impl ResultFile for Summary {
+    const FILE: &'static str = "summary.json";
+    fn read(dir: &Path) -> Result<Summary> {
+        read_json_file(&Self::path(dir))
     }
-    pub fn write(&self, dir: &Path) -> Result<()> {
-        write_json(&dir.join(Self::FILE), self)
+    fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&Self::path(dir), self)
     }
 }
 
@@ -448,10 +524,17 @@ pub struct TrajectoryFile {
     pub angles: Vec<f64>,
 }
 
-impl TrajectoryFile {
-    /// The file name inside a results folder.
-    pub const FILE: &'static str = "trajectory.csv";
+impl ResultFile for TrajectoryFile {
+    const FILE: &'static str = "trajectory.csv";
+    fn read(dir: &Path) -> Result<Self> {
+        Self::read_path(&Self::path(dir))
+    }
+    fn write(&self, dir: &Path) -> Result<()> {
+        self.write_path(&Self::path(dir))
+    }
+}
 
+impl TrajectoryFile {
     /// Frames at `fps` from frame 0, for joints `names`.
     pub fn at_rate(fps: f64, names: Vec<String>, angles: Vec<f64>) -> TrajectoryFile {
         let dof = names.len();
@@ -467,32 +550,28 @@ impl TrajectoryFile {
 
     /// The CSV text.
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("frame,time_s");
-        for n in &self.names {
-            s.push_str(&format!(
-                ",{}",
-                crate::export::csv_field(&format!("{n}_rad"))
-            ));
-        }
-        s.push('\n');
+        let header = ["frame".to_string(), "time_s".to_string()]
+            .into_iter()
+            .chain(self.names.iter().map(|n| format!("{n}_rad")));
+        let mut csv = Csv::new(header);
         for (row, (f, t)) in self.frames.iter().zip(&self.times).enumerate() {
-            s.push_str(&format!("{f},{}", num(*t)));
-            for a in &self.angles[row * self.dof..(row + 1) * self.dof] {
-                s.push_str(&format!(",{}", num(*a)));
-            }
-            s.push('\n');
+            csv.row(|r| {
+                r.cell(f)
+                    .num(*t)
+                    .nums(&self.angles[row * self.dof..(row + 1) * self.dof]);
+            });
         }
-        s
+        csv.into_string()
     }
 
     /// Writes `path` atomically.
-    pub fn write(&self, path: &Path) -> Result<()> {
+    pub fn write_path(&self, path: &Path) -> Result<()> {
         write_atomic(path, self.to_csv().as_bytes())
     }
 
     /// Reads a trajectory.csv, naming the line and column of any bad value. Needs at least two
     /// rows with increasing times.
-    pub fn read(path: &Path) -> Result<TrajectoryFile> {
+    pub fn read_path(path: &Path) -> Result<TrajectoryFile> {
         let text = read_text(path)?;
         let bad = |what: String| Error::format(path, what);
         let mut lines = text

@@ -1,51 +1,40 @@
-//! `report`: the plots and the 3-D viewer of a results folder.
+//! The report of a results folder: convergence and final-best plots of its logbook, the
+//! joint angles (commanded and, after playback, simulated) against the limits, the §14 time
+//! warp, the motion's kinetic energy, the fitness terms, and the viewer playing the retimed
+//! samples. The binary's `report`, `optimize` and `retarget` call [`report_folder`].
 
-use super::*;
+use std::path::{Path, PathBuf};
 
-use mocap_retarget::export::{self, Ending, Retime, RetimeOptions};
-
-/// A results folder's playback.json, when there is one.
-fn read_playback_json(dir: &Path) -> Result<Option<Value>> {
-    let path = dir.join("playback.json");
-    if !path.is_file() {
-        return Ok(None);
-    }
-    let text = mocap_retarget::io::read_capped(&path, mocap_retarget::io::MAX_TEXT_BYTES)?;
-    Ok(Some(serde_json::from_str(&text).with_context(|| {
-        format!("{}: not JSON", path.display())
-    })?))
-}
+use super::{plots, viewer};
+use crate::choice::Choice;
+use crate::error::{Error, Result};
+use crate::export::{self, Ending, Retime, RetimeOptions};
+use crate::feasibility;
+use crate::fitness::Problem;
+use crate::mocap::Prepared;
+use crate::playback::folder::at_performer_frames;
+use crate::results::{
+    Best, Logbook, PlaybackCsv, PlaybackFile, ResultFile, RunConfig, WeightsFile,
+};
 
 /// A results folder's config, rebuilt motion and problem, and best W.
 fn load_result(dir: &Path) -> Result<(RunConfig, Prepared, Problem, Vec<f64>)> {
-    let c = RunConfig::read(dir)?
-        .with_context(|| format!("{}: not a results folder (no config.toml)", dir.display()))?;
+    let c = RunConfig::read(dir)?;
     let (prepared, problem) = c.problem(None)?;
-    let w = read_weights(
-        &dir.join("best.json"),
-        problem.genome_shape().0,
-        problem.genome_shape().1,
-    )?;
+    let w = WeightsFile::read_path(&Best::path(dir))?.for_problem(&problem)?;
     Ok((c, prepared, problem, w))
 }
 
-/// Writes every plot and viewer.html into a results folder; returns the viewer's path.
-pub(crate) fn report(dir: &Path) -> Result<PathBuf> {
-    report_with(dir, None)
-}
-
-/// [`report`] with the §14 retiming given (`None`: playback's recorded one, else `follow`).
-pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
-    use mocap_retarget::report::{plots, viewer};
+/// Writes every plot and viewer.html into a results folder, the §14 retiming given (`None`:
+/// the one playback recorded, else `follow`); returns the viewer's path.
+pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
     let (c, prepared, problem, w) = load_result(dir)?;
     let set = &c.marker_set;
     let (dof, fps) = (problem.dof(), problem.features.fps);
     let label = format!("{} {}", set.name, c.fitness.kind.name());
     let title = format!("{} — {}", prepared.motion.name(), label);
     // Convergence plots for an optimisation; a retargeted take has no logbook.
-    let logbook_path = dir.join(results::LOGBOOK);
-    if logbook_path.is_file() {
-        let logbook = results::read_logbook(&logbook_path)?;
+    if let Some(Logbook { rows: logbook }) = Logbook::read_opt(dir)? {
         plots::convergence_svg(
             &dir.join("convergence.svg"),
             &format!("Convergence: {title}"),
@@ -53,7 +42,7 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
         )?;
         // Each run's best as the run ranked it (best.json; under --feasibility strict a
         // feasible genome before a lower but infeasible fitness), not the logbook's minimum f.
-        let finals: Vec<f64> = match results::Best::read(dir) {
+        let finals: Vec<f64> = match Best::read(dir) {
             Ok(best) => best.runs.iter().map(|r| r.fitness).collect(),
             Err(_) => (0..c.optimizer.runs())
                 .filter_map(|r| {
@@ -75,21 +64,15 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
     let commanded = problem.joint_angles(&w);
     let frames = problem.frames();
     // §14: the retiming playback recorded (else `follow`), at the motion's rate.
-    let played = read_playback_json(dir)?;
+    let played = PlaybackFile::read_opt(dir)?;
     let recorded = played
         .as_ref()
-        .and_then(|p| p.pointer("/retime/mode"))
-        .and_then(Value::as_str)
-        .map(Retime::parse)
+        .map(|p| Retime::parse(&p.retime.mode))
         .transpose()?;
     let mode = retime.or(recorded).unwrap_or(Retime::Follow);
     // Playback's verdict speaks for the header only when it played this retiming.
     let played = played.filter(|_| recorded.is_none_or(|r| r == mode));
-    let margin = played
-        .as_ref()
-        .and_then(|p| p.pointer("/retime/margin"))
-        .and_then(Value::as_f64)
-        .unwrap_or(1.0);
+    let margin = played.as_ref().map_or(1.0, |p| p.retime.margin);
     let retimed = export::retime(
         &problem.robot,
         &commanded,
@@ -105,19 +88,23 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
     let samples = &retimed.samples;
     // Playback's samples: at the performer's frames for the joint-angle plot, as they are
     // (the same retiming) for the viewer.
-    let (sim_frames, sim_samples) = match dir.join("playback.csv") {
-        p if p.is_file() => {
-            let (perf, sim) = read_simulated(&p, dof)?;
-            match perf {
-                Some(perf) => {
-                    let at = at_performer_frames(&perf, &sim, dof, fps, frames);
-                    let same = perf.len() == samples.len();
-                    (Some(at), same.then_some(sim))
-                }
-                None if sim.len() == commanded.len() => (Some(sim), None),
-                None => (None, None),
-            }
+    let (sim_frames, sim_samples) = match PlaybackCsv::read_opt(dir)? {
+        Some(csv) if csv.dof != dof => {
+            return Err(Error::format(
+                PlaybackCsv::path(dir),
+                format!("{} joints, the robot has {dof}", csv.dof),
+            ))
         }
+        Some(PlaybackCsv {
+            performer_s: Some(perf),
+            simulated,
+            ..
+        }) => {
+            let at = at_performer_frames(&perf, &simulated, dof, fps, frames);
+            let same = perf.len() == samples.len();
+            (Some(at), same.then_some(simulated))
+        }
+        Some(csv) if csv.simulated.len() == commanded.len() => (Some(csv.simulated), None),
         _ => (None, None),
     };
     let limits: Vec<(f64, f64)> = problem.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
@@ -165,14 +152,10 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
         let t = ((s * fps).round() as usize).min(frames - 1);
         markers.extend_from_slice(&q[t * n..(t + 1) * n]);
     }
-    let verdict = played
-        .as_ref()
-        .and_then(|p| p.get("verdict"))
-        .and_then(Value::as_str)
-        .map_or_else(
-            || retimed.report.verdict(&problem.robot.name, &[]),
-            str::to_string,
-        );
+    let verdict = played.map_or_else(
+        || retimed.report.verdict(&problem.robot.name, &[]),
+        |p| p.verdict,
+    );
     let header = format!(
         "{verdict} · retime {}: {:.2} s for the performer's {:.2} s",
         retimed.report.mode, retimed.report.robot_s, retimed.report.performer_s
@@ -207,13 +190,15 @@ pub(crate) fn report_with(dir: &Path, retime: Option<Retime>) -> Result<PathBuf>
 /// `demo`'s comparison of an executable mapping (folder `exe`) with the thesis mapping (folder
 /// `thesis`) on the same motion: joint angles of both against the physical limits
 /// (`compare_thesis.svg`) and a viewer with both arms (`compare_thesis.html`), written into `exe`.
-pub(crate) fn compare_with_thesis(exe: &Path, thesis: &Path) -> Result<PathBuf> {
-    use mocap_retarget::report::{plots, viewer};
+pub fn compare_with_thesis(exe: &Path, thesis: &Path) -> Result<PathBuf> {
     let (_, _, p, w) = load_result(exe)?;
     let (_, _, q, v) = load_result(thesis)?;
     let (exe_angles, thesis_angles) = (p.joint_angles(&w), q.joint_angles(&v));
     if p.frames() != q.frames() || p.dof() != q.dof() {
-        bail!("the two folders are not the same motion and robot");
+        return Err(Error::Data {
+            context: format!("{} and {}", exe.display(), thesis.display()),
+            what: "the two folders are not the same motion and robot".into(),
+        });
     }
     let limits: Vec<(f64, f64)> = p.robot.joints.iter().map(|j| (j.lo, j.hi)).collect();
     let fps = p.features.fps;
