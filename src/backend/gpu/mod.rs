@@ -721,7 +721,7 @@ impl Evaluator for Gpu {
             let mut raw = vec![0.0; value.len() * r];
             inner.run(genomes, value.len(), &mut raw)?;
             for (i, row) in raw.chunks(r).enumerate() {
-                value[i] = row[0]; // non-finite already +∞ (`read_back`)
+                value[i] = row[0]; // non-finite already +∞ (`collect`)
                 grad[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
             }
             Ok(())
@@ -738,12 +738,29 @@ impl Evaluator for Gpu {
         Ok(())
     }
 
-    /// One evaluation in three steps: per batch, [`Gpu::upload_batch`] (genomes as f32) and
-    /// [`Gpu::encode_batch`] (the frames and reduction dispatches, the copy to staging), one
-    /// submit each; then [`Gpu::read_back`] maps the whole population's sums once.
+    /// One evaluation: [`Gpu::submit`] (per batch the genomes as f32, the frames and
+    /// reduction dispatches and the copy to staging, one submit each, then the map of the
+    /// whole population's sums), one blocking wait, [`Gpu::collect`].
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         check_shapes(self.genes, genomes, out)?;
         self.run(genomes, out.len(), out)
+    }
+
+    /// f and G in one submission and one wait (the fitness kernel's evaluator with G on the
+    /// device); else [`Evaluator::evaluate`] then [`Evaluator::violations`].
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> Result<()> {
+        if self.kind != KernelKind::Fitness || self.host_g() {
+            self.evaluate(genomes, f)?;
+            return self.violations(genomes, g);
+        }
+        check_shapes(self.genes, genomes, f)?;
+        check_shapes(self.genes, genomes, g)?;
+        self.evaluate_both(genomes, f, g)
     }
 }
 
@@ -755,14 +772,32 @@ impl Gpu {
         self.problem.params.kind.limited() || self.problem.mapping == crate::fitness::Mapping::Free
     }
 
-    /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T).
+    /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T): one
+    /// [`Gpu::submit`], one blocking wait, one [`Gpu::collect`].
     fn run(&mut self, genomes: &[f64], p: usize, out: &mut [f64]) -> Result<()> {
         if p == 0 {
             return Ok(());
         }
-        if let Some(e) = self.dev.take_uncaptured() {
-            return Err(Error::Gpu(e));
+        let dev = self.dev.clone();
+        let submitted = waited(&dev, "evaluate", || self.submit(genomes, p));
+        if submitted.is_err() {
+            self.cancel_map();
         }
+        self.collect(submitted?, out)
+    }
+
+    /// Cancels a pending map of the staging buffer (after a failed wait), so the next
+    /// evaluation can map it again.
+    fn cancel_map(&self) {
+        if let Some(b) = &self.buffers {
+            b.staging.unmap();
+        }
+    }
+
+    /// Encodes and submits the evaluation of `p` genomes (per batch: [`upload_batch`], then
+    /// [`Gpu::encode_batch`], one submit each) and asks for the population's sums to be mapped
+    /// when the work is done. Nothing blocks; [`waited`] waits, [`Gpu::collect`] reads.
+    fn submit(&mut self, genomes: &[f64], p: usize) -> Submitted {
         let k = self.cfg.individuals as usize;
         let groups = p.div_ceil(k);
         let batches: Vec<(usize, usize)> = (0..groups)
@@ -775,9 +810,6 @@ impl Gpu {
             .map(|&(_, gn)| self.plan_batch(gn, &mut bytes))
             .collect();
         let entries = bytes.len() / self.param_stride as usize;
-        let device = self.dev.device.clone();
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         self.ensure_buffers(batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
         // Written before the first submit, so every batch sees its own entries.
@@ -796,27 +828,107 @@ impl Gpu {
             let commands = self.encode_batch(b, plan, first, count);
             self.dev.queue.submit([commands]);
         }
-        let polled = device.poll(wgpu::PollType::wait_indefinitely());
-        let oom_err = pollster::block_on(oom.pop());
-        let val_err = pollster::block_on(scope.pop());
-        let failure = if let Some(e) = val_err {
-            Some(gpu_err("evaluate", e))
-        } else if let Some(e) = oom_err {
-            Some(gpu_err("evaluate: out of memory", e))
-        } else if let Err(e) = polled {
-            Some(gpu_err("waiting for the device", e))
-        } else {
-            None
+        // The map happens after the submitted work (the queue is ordered); its callback runs
+        // during the one wait.
+        let read = (p * self.rows() * 4) as u64;
+        let (tx, rx) = std::sync::mpsc::channel();
+        b.staging
+            .slice(..read)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+        Submitted { rx, read }
+    }
+
+    /// f and G of the same genomes with the fitness and the violations kernels submitted
+    /// together and one wait for both (the §10 rankings ask for both every generation).
+    fn evaluate_both(&mut self, genomes: &[f64], f: &mut [f64], g: &mut [f64]) -> Result<()> {
+        let p = f.len();
+        if p == 0 {
+            return Ok(());
+        }
+        self.inner(KernelKind::Violations)?;
+        let dev = self.dev.clone();
+        let both = waited(&dev, "evaluate", || {
+            let sf = self.submit(genomes, p);
+            let inner = self.violation_kernel.as_mut().expect("built above");
+            (sf, inner.submit(genomes, p))
+        });
+        let inner = self.violation_kernel.as_ref().expect("built above");
+        if both.is_err() {
+            self.cancel_map();
+            inner.cancel_map();
+        }
+        let (sf, sg) = both?;
+        let got_g = inner.collect(sg, g);
+        self.collect(sf, f)?;
+        got_g
+    }
+
+    /// Reads the sums [`Gpu::submit`] asked for (after [`waited`]) and writes sum / T in f64
+    /// per row, +∞ for a non-finite f (row 0). The staging buffer is left unmapped, also on
+    /// error.
+    fn collect(&self, s: Submitted, out: &mut [f64]) -> Result<()> {
+        let b = self.buffers.as_ref().expect("submit ensured the buffers");
+        let mapped = match s.rx.try_recv() {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(gpu_err("reading the results back", e)),
+            Err(e) => Err(gpu_err("reading the results back", e)),
         };
-        if let Some(e) = failure {
+        if let Err(e) = mapped {
+            // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
+            b.staging.unmap();
             return Err(e);
         }
-        self.read_back(b, out)?;
+        let rows = self.rows();
+        let copied = b.staging.slice(..s.read).get_mapped_range().map(|view| {
+            let sums: &[f32] = bytemuck::cast_slice(&view);
+            let t_count = self.frames as f64;
+            for (i, (o, &v)) in out.iter_mut().zip(sums).enumerate() {
+                let f = v as f64 / t_count;
+                *o = if f.is_finite() || i % rows != 0 {
+                    f
+                } else {
+                    f64::INFINITY
+                };
+            }
+        });
+        b.staging.unmap();
+        copied.map_err(|e| gpu_err("reading the results back", e))?;
         if let Some(e) = self.dev.take_uncaptured() {
             return Err(Error::Gpu(e));
         }
         Ok(())
     }
+}
+
+/// An evaluation submitted by [`Gpu::submit`]: the map of its staging buffer, pending.
+struct Submitted {
+    rx: std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+    read: u64,
+}
+
+/// Runs `submit` (encoding and submitting work) inside validation and out-of-memory error
+/// scopes, then waits for the device once: the only blocking wait of an evaluation.
+fn waited<T>(dev: &GpuDevice, what: &str, submit: impl FnOnce() -> T) -> Result<T> {
+    if let Some(e) = dev.take_uncaptured() {
+        return Err(Error::Gpu(e));
+    }
+    let device = &dev.device;
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let submitted = submit();
+    let polled = device.poll(wgpu::PollType::wait_indefinitely());
+    let oom_err = pollster::block_on(oom.pop());
+    let val_err = pollster::block_on(scope.pop());
+    if let Some(e) = val_err {
+        return Err(gpu_err(what, e));
+    }
+    if let Some(e) = oom_err {
+        return Err(gpu_err(&format!("{what}: out of memory"), e));
+    }
+    polled.map_err(|e| gpu_err("waiting for the device", e))?;
+    Ok(submitted)
 }
 
 /// Writes the genomes of individuals [first, first + count) as f32 into the genome buffer
@@ -894,45 +1006,5 @@ impl Gpu {
             (count * r * 4) as u64,
         );
         enc.finish()
-    }
-
-    /// Maps the population's sums (after the last submit finished) once and writes sum / T in
-    /// f64 per row, +∞ for a non-finite f (row 0). The staging buffer is left unmapped, also
-    /// on error.
-    fn read_back(&self, b: &Buffers, out: &mut [f64]) -> Result<()> {
-        let read = (out.len() * 4) as u64;
-        let (tx, rx) = std::sync::mpsc::channel();
-        b.staging
-            .slice(..read)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-        // Blocks until the map callback has run.
-        let polled = self.dev.device.poll(wgpu::PollType::wait_indefinitely());
-        let mapped = match (polled, rx.recv()) {
-            (Err(e), _) => Err(gpu_err("waiting for the device", e)),
-            (Ok(_), Ok(Ok(()))) => Ok(()),
-            (Ok(_), Ok(Err(e))) => Err(gpu_err("reading the results back", e)),
-            (Ok(_), Err(e)) => Err(gpu_err("reading the results back", e)),
-        };
-        if let Err(e) = mapped {
-            // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
-            b.staging.unmap();
-            return Err(e);
-        }
-        let copied = b.staging.slice(..read).get_mapped_range().map(|view| {
-            let sums: &[f32] = bytemuck::cast_slice(&view);
-            let t_count = self.frames as f64;
-            for (i, (o, &s)) in out.iter_mut().zip(sums).enumerate() {
-                let f = s as f64 / t_count;
-                *o = if f.is_finite() || i % self.rows() != 0 {
-                    f
-                } else {
-                    f64::INFINITY
-                };
-            }
-        });
-        b.staging.unmap();
-        copied.map_err(|e| gpu_err("reading the results back", e))
     }
 }
