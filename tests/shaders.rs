@@ -3,12 +3,13 @@
 //! as generated for every fitness function, velocity variant, angle mode, joint-limit mode,
 //! K, W placement and joint count, as the §13 gradient kernel, and as the §10 violations
 //! kernel and its gradient for every constraint kind, with and without the floor. Each uniform struct's WGSL size equals its `#[repr(C)]`
-//! bytemuck mirror's, and every file in `shaders/` is covered here.
+//! bytemuck mirror's, and every file in `shaders/` is covered here (`segment.wgsl` validated
+//! alone and in the kernels that append it).
 
 use mocap_retarget::backend::gpu::shader::{
     frames_kernel, gradient_kernel, gradient_workgroup_bytes, violation_gradient_kernel,
     violation_gradient_workgroup_bytes, violations_kernel, FrameParams, KernelConfig, ReduceParams,
-    FRAMES_TEMPLATE, REDUCE_WGSL,
+    FRAMES_TEMPLATE, REDUCE_WGSL, SEGMENT_WGSL, TEMPLATE_SLOTS,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -289,11 +290,50 @@ fn every_shader_file_is_covered() {
         .filter(|n| n.ends_with(".wgsl"))
         .collect();
     files.sort();
-    assert_eq!(files, ["frames.wgsl", "reduce.wgsl"]);
-    // The embedded copies are the files on disk.
-    let read = |f: &str| std::fs::read_to_string(format!("{dir}/{f}")).unwrap();
-    assert_eq!(read("frames.wgsl"), FRAMES_TEMPLATE);
-    assert_eq!(read("reduce.wgsl"), REDUCE_WGSL);
+    // A new file must be added here and validated: reduce.wgsl and segment.wgsl are complete
+    // modules (validated alone), frames.wgsl is the template of every generated kernel.
+    assert_eq!(files, ["frames.wgsl", "reduce.wgsl", "segment.wgsl"]);
+    validate(SEGMENT_WGSL, "segment.wgsl");
+    // Each slot the generator fills is one line of the template, exactly once, and no
+    // generated kernel keeps a slot or leaves out the segment distance it calls.
+    for slot in TEMPLATE_SLOTS {
+        let lines = FRAMES_TEMPLATE
+            .lines()
+            .filter(|l| l.trim_end() == slot)
+            .count();
+        assert_eq!(lines, 1, "{slot} in frames.wgsl");
+    }
+    let p = synthetic(Robot::preset("ur5").unwrap(), 6, AngleMode::Z, FitnessParams::default())
+        .with_feasibility(FeasibilityParams::default())
+        .unwrap();
+    let cfg = KernelConfig {
+        workgroup_frames: 64,
+        individuals: 1,
+        w_in_workgroup: true,
+    };
+    let kernels = [
+        ("frames", frames_kernel(&p, &cfg)),
+        ("gradient", gradient_kernel(&p, &cfg)),
+        ("violations", violations_kernel(&p, &cfg)),
+        ("violation gradient", violation_gradient_kernel(&p, &cfg)),
+    ];
+    for (what, src) in &kernels {
+        assert!(
+            !src.lines().any(|l| l.trim_start().starts_with("//#")),
+            "{what}: a template slot was left unfilled"
+        );
+        validate(src, what);
+    }
+    // The violations kernels call the functions segment.wgsl defines (ur5 has link pairs).
+    for (what, src, call) in [
+        ("violations", &kernels[2].1, "segment_distance("),
+        ("violation gradient", &kernels[3].1, "closest_st("),
+    ] {
+        assert!(
+            src.contains(&format!("fn {call}")) && src.matches(call).count() > 1,
+            "{what}: the self-collision terms need segment.wgsl"
+        );
+    }
 }
 
 /// The free mapping's kernels (§15: θ̂ read from the genome, ∇f written per frame) validate for

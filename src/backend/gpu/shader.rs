@@ -18,6 +18,17 @@ use crate::mocap::features::AngleMode;
 pub const FRAMES_TEMPLATE: &str = include_str!("../../../shaders/frames.wgsl");
 /// The per-individual reduction over blocks (see its header for bindings).
 pub const REDUCE_WGSL: &str = include_str!("../../../shaders/reduce.wgsl");
+/// The segment distance of the self-collision check (§10), appended to the violations kernels'
+/// forward kinematics.
+pub const SEGMENT_WGSL: &str = include_str!("../../../shaders/segment.wgsl");
+/// The lines of [`FRAMES_TEMPLATE`] the generator replaces, each exactly once.
+pub const TEMPLATE_SLOTS: [&str; 5] = [
+    "//#CONSTANTS",
+    "//#WORKGROUP",
+    "//#FK",
+    "//#LOAD_W",
+    "//#BODY",
+];
 /// Invocations per workgroup of `reduce.wgsl`.
 pub const REDUCE_WORKGROUP: u32 = 256;
 
@@ -781,10 +792,7 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
         let _ = writeln!(b, "    red[{}u + l] = select(0.0, g{k}, t < T);", k * wg);
     }
-    let fk = format!(
-        "{}\n{SEGMENT_DISTANCE}",
-        fk_function(problem, FkExtra::Corners)
-    );
+    let fk = format!("{}\n{SEGMENT_WGSL}", fk_function(problem, FkExtra::Corners));
     fill_template(&constants, &workgroup, &fk, &load, &b)
 }
 
@@ -991,7 +999,7 @@ var<workgroup> adj_c: array<f32, M * WG>;
     }}"
     );
     let fk = format!(
-        "{}\n{SEGMENT_DISTANCE}",
+        "{}\n{SEGMENT_WGSL}",
         fk_function(problem, FkExtra::CornersAxes)
     );
     fill_template(&constants, &workgroup, &fk, &load, &b)
@@ -1389,35 +1397,6 @@ fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelConfig, wvl:
         }
     }
 }
-
-/// The closest points of segments p0–p1 and q0–q1 as (s, t) along them (Ericson §5.1.9), as
-/// the cpu kernel computes them: both segments non-degenerate (legs under 1e-6 m are dropped),
-/// near-parallel (within f32 precision) ones take s = 0; and their distance.
-const SEGMENT_DISTANCE: &str =
-    "fn closest_st(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> vec2<f32> {
-    let d1 = p1 - p0;
-    let d2 = q1 - q0;
-    let r = p0 - q0;
-    let a = dot(d1, d1);
-    let e = dot(d2, d2);
-    let b = dot(d1, d2);
-    let c = dot(d1, r);
-    let f = dot(d2, r);
-    let denom = a * e - b * b;
-    let s0 = select(0.0, clamp((b * f - c * e) / denom, 0.0, 1.0), denom > 1e-6 * a * e);
-    let t0 = (b * s0 + f) / e;
-    let s_lo = clamp(-c / a, 0.0, 1.0);
-    let s_hi = clamp((b - c) / a, 0.0, 1.0);
-    let s = select(select(s0, s_hi, t0 > 1.0), s_lo, t0 < 0.0);
-    return vec2<f32>(s, clamp(t0, 0.0, 1.0));
-}
-
-fn segment_distance(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> f32 {
-    let st = closest_st(p0, p1, q0, q1);
-    let v = (p0 + (p1 - p0) * st.x) - (q0 + (q1 - q0) * st.y);
-    return sqrt(dot(v, v));
-}
-";
 
 #[cfg(test)]
 mod tests {
