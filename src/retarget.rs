@@ -105,6 +105,98 @@ fn weights_source(path: &Path) -> Result<(PathBuf, PathBuf)> {
     })
 }
 
+/// W applied to a configuration's take: what `retarget` writes and prints.
+pub struct Applied {
+    pub summary: RetargetSummary,
+    pub problem: crate::fitness::Problem,
+    /// θ̂ of every frame, rad.
+    pub angles: Vec<f64>,
+    /// The take as read.
+    pub motion: Motion,
+}
+
+/// Evaluates the W `weights` gives for the problem of `config` (its motion, or `motion` when
+/// given, read without the SHA-256 check) and retimes its trajectory (§14) for the verdict;
+/// writes nothing. `weights_from` names W's source in the summary.
+pub fn apply(
+    config: &RunConfig,
+    motion: Option<&Path>,
+    weights: impl FnOnce(&crate::fitness::Problem) -> Result<Vec<f64>>,
+    retime: Retime,
+    margin: f64,
+    weights_from: String,
+) -> Result<Applied> {
+    let (prepared, problem) = config.problem(motion)?;
+    let w = weights(&problem)?;
+    if w.len() != problem.genes() {
+        return Err(Error::param(
+            "weights",
+            w.len(),
+            format!(
+                "W has {} genes but this take gives {} × {} (marker set `{}`)",
+                w.len(),
+                problem.dof(),
+                problem.columns(),
+                config.marker_set.name
+            ),
+        ));
+    }
+    let ev = problem.evaluate(&w);
+    let frames_failing =
+        feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, problem.frames());
+    let frames_verdict =
+        feasibility::verdict(&problem.robot.name, &frames_failing, problem.frames());
+    // §14: the verdict is about the retimed samples (at the motion's rate) a controller runs.
+    let angles = problem.joint_angles(&w);
+    let fps = problem.features.fps;
+    let retimed = export::retime(
+        &problem.robot,
+        &angles,
+        fps,
+        &RetimeOptions {
+            mode: retime,
+            rate_hz: fps,
+            margin,
+            floor: config.feasibility.floor,
+            ending: Ending::Exact,
+        },
+    )?;
+    let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
+        vec![]
+    } else {
+        vec![("fitness not finite", problem.frames())]
+    };
+    let verdict = retimed.report.verdict(&problem.robot.name, &extra);
+    let source = motion.map_or_else(|| PathBuf::from(&config.motion), Path::to_path_buf);
+    let summary = RetargetSummary {
+        kind: "retarget".into(),
+        motion: std::fs::canonicalize(&source)
+            .unwrap_or(source)
+            .display()
+            .to_string(),
+        weights_from,
+        marker_set: config.marker_set.name.clone(),
+        robot: problem.robot.name.clone(),
+        fitness_kind: problem.params.kind.name().into(),
+        fitness: ev.fitness,
+        mean_d: ev.mean_d,
+        mean_v: ev.mean_v,
+        mean_e: ev.mean_e,
+        metrics: ev.metrics,
+        feasibility: ev.feasibility,
+        frames_verdict,
+        retime: retimed.report,
+        verdict,
+        frames: problem.frames(),
+    };
+    Ok(Applied {
+        summary,
+        problem,
+        angles,
+        motion: prepared.motion,
+    })
+}
+
 /// Applies a recorded W to another take and publishes the results folder.
 pub fn retarget(job: &RetargetJob) -> Result<Retargeted> {
     let (src, best_path) = weights_source(&job.weights)?;
@@ -133,58 +225,26 @@ pub fn retarget(job: &RetargetJob) -> Result<Retargeted> {
         .display()
         .to_string();
     config.motion_sha256 = sha256_file(&job.motion)?;
-    let (prepared, problem) = config.problem(None)?;
-    let w = WeightsFile::read_path(&best_path)?.matrix(problem.dof(), problem.columns())?;
-    let ev = problem.evaluate(&w);
-    let frames_failing =
-        feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, problem.frames());
-    let frames_verdict =
-        feasibility::verdict(&problem.robot.name, &frames_failing, problem.frames());
-    // §14: the verdict is about the retimed samples (at the motion's rate) a controller runs.
-    let angles = problem.joint_angles(&w);
-    let fps = problem.features.fps;
-    let retimed = export::retime(
-        &problem.robot,
-        &angles,
-        fps,
-        &RetimeOptions {
-            mode: job.retime,
-            rate_hz: fps,
-            margin: job.margin,
-            floor: config.feasibility.floor,
-            ending: Ending::Exact,
-        },
+    let weights = WeightsFile::read_path(&best_path)?;
+    let Applied {
+        summary,
+        problem,
+        angles,
+        motion,
+    } = apply(
+        &config,
+        None,
+        |p| weights.matrix(p.dof(), p.columns()),
+        job.retime,
+        job.margin,
+        best_path.display().to_string(),
     )?;
-    let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
-        vec![]
-    } else {
-        vec![("fitness not finite", problem.frames())]
-    };
-    let verdict = retimed.report.verdict(&problem.robot.name, &extra);
-
+    let fps = problem.features.fps;
     let dir = ResultsDir::create(&job.out, job.existing)?;
     let work = dir.work().to_path_buf();
     config.write(&work)?;
     std::fs::copy(&best_path, Best::path(&work)).map_err(|e| Error::io(&best_path, e))?;
     TrajectoryFile::at_rate(fps, problem.robot.joint_names(), angles).write(&work)?;
-    let summary = RetargetSummary {
-        kind: "retarget".into(),
-        motion: config.motion.clone(),
-        weights_from: best_path.display().to_string(),
-        marker_set: config.marker_set.name.clone(),
-        robot: problem.robot.name.clone(),
-        fitness_kind: problem.params.kind.name().into(),
-        fitness: ev.fitness,
-        mean_d: ev.mean_d,
-        mean_v: ev.mean_v,
-        mean_e: ev.mean_e,
-        metrics: ev.metrics.clone(),
-        feasibility: ev.feasibility.clone(),
-        frames_verdict,
-        retime: retimed.report,
-        verdict,
-        frames: problem.frames(),
-    };
     Summary::Retarget(summary.clone()).write(&work)?;
     if job.report {
         crate::report::folder::report_folder(&work, None)?;
@@ -193,7 +253,7 @@ pub fn retarget(job: &RetargetJob) -> Result<Retargeted> {
         summary,
         robot: problem.robot.clone(),
         best_path,
-        motion: prepared.motion,
+        motion,
         dir: dir.publish()?,
     })
 }

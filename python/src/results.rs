@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use mocap_retarget::backend::{Evaluator, Gradients};
-use mocap_retarget::choice::Choice;
 use mocap_retarget::export::{self, Ending, ExportFormat, Retime, RetimeOptions};
 use mocap_retarget::feasibility;
 use mocap_retarget::optim::{
@@ -16,6 +15,7 @@ use mocap_retarget::results::{
     self, Best, Existing, ResultFile, ResultsDir, RetargetSummary, RunConfig, Summary,
     TrajectoryFile,
 };
+use mocap_retarget::retarget::Overrides;
 use mocap_retarget::robot::Robot;
 use mocap_retarget::run::{self, RunSpec};
 use mocap_retarget::Error;
@@ -620,21 +620,22 @@ pub fn retarget(
     };
     let mode = Retime::parse(retime).map_err(py_err)?;
     let mut config = result.config.clone();
-    if let Some(m) = markers {
-        config.marker_set = mocap_retarget::mocap::MarkerSet::load(m).map_err(py_err)?;
-        config.markers = m.to_string();
+    Overrides {
+        markers: markers.map(str::to_string),
+        time_scale,
+        constraints: constraints
+            .map(feasibility::Constraints::parse)
+            .transpose()
+            .map_err(py_err)?,
+        floor: if no_floor {
+            Some(None)
+        } else {
+            floor.map(Some)
+        },
+        ..Overrides::default()
     }
-    if let Some(k) = time_scale {
-        config.feasibility.time_scale = k;
-    }
-    if let Some(c) = constraints {
-        config.feasibility.constraints = feasibility::Constraints::parse(c).map_err(py_err)?;
-    }
-    if no_floor {
-        config.feasibility.floor = None;
-    } else if let Some(z) = floor {
-        config.feasibility.floor = Some(z);
-    }
+    .apply(&mut config)
+    .map_err(py_err)?;
     config.feasibility.validate().map_err(py_err)?;
     config.load = load;
     let w = result.weights_flat();
@@ -643,68 +644,20 @@ pub fn retarget(
         |f| f.join("best.json").display().to_string(),
     );
     py.allow_threads(|| {
-        let (_, problem) = config.problem(Some(&path))?;
-        if w.len() != problem.genes() {
-            return Err(Error::param(
-                "weights",
-                w.len(),
-                format!(
-                    "W has {} genes but this take gives {} × {} (marker set `{}`)",
-                    w.len(),
-                    problem.dof(),
-                    problem.columns(),
-                    config.marker_set.name
-                ),
-            ));
-        }
-        let ev = problem.evaluate(&w);
-        let frames_failing =
-            feasibility::failing_with_fitness(&ev.feasibility, ev.fitness, problem.frames());
-        let frames_verdict =
-            feasibility::verdict(&problem.robot.name, &frames_failing, problem.frames());
-        let angles = problem.joint_angles(&w);
-        let fps = problem.features.fps;
-        let opts = RetimeOptions {
+        let a = mocap_retarget::retarget::apply(
+            &config,
+            Some(&path),
+            |_| Ok(w),
             mode,
-            rate_hz: fps,
             margin,
-            floor: config.feasibility.floor,
-            ending: Ending::Exact,
-        };
-        let retimed = export::retime(&problem.robot, &angles, fps, &opts)?;
-        let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
-            vec![]
-        } else {
-            vec![("fitness not finite", problem.frames())]
-        };
-        let verdict = retimed.report.verdict(&problem.robot.name, &extra);
-        let summary = RetargetSummary {
-            kind: "retarget".into(),
-            motion: std::fs::canonicalize(&path)
-                .unwrap_or_else(|_| path.clone())
-                .display()
-                .to_string(),
             weights_from,
-            marker_set: config.marker_set.name.clone(),
-            robot: problem.robot.name.clone(),
-            fitness_kind: problem.params.kind.name().into(),
-            fitness: ev.fitness,
-            mean_d: ev.mean_d,
-            mean_v: ev.mean_v,
-            mean_e: ev.mean_e,
-            metrics: ev.metrics.clone(),
-            feasibility: ev.feasibility.clone(),
-            frames_verdict,
-            retime: retimed.report.clone(),
-            verdict,
-            frames: problem.frames(),
-        };
+        )?;
         Ok(Trajectory {
-            robot: problem.robot.clone(),
-            angles,
-            fps,
+            robot: a.problem.robot.clone(),
+            fps: a.problem.features.fps,
+            angles: a.angles,
             floor: config.feasibility.floor,
-            summary,
+            summary: a.summary,
         })
     })
     .map_err(py_err)
@@ -752,46 +705,40 @@ pub fn export_samples<'py>(
     let format = format
         .map(|f| choice::<ExportFormat>("format", f))
         .transpose()?;
-    if !(lead_in.is_finite() && (0.0..=600.0).contains(&lead_in)) {
-        return Err(bad(format!(
-            "lead_in = {lead_in} must be a time in [0, 600] s"
-        )));
-    }
-    let opts = RetimeOptions {
-        mode,
-        rate_hz: rate.unwrap_or(fps),
-        margin,
-        floor,
-        ending: Ending::Exact,
-    };
-    let r = py
-        .allow_threads(|| export::retime(&robot, &angles, fps, &opts))
-        .map_err(py_err)?;
-    let refused = r.report.refusals();
-    let text = match format {
-        Some(f) => {
-            if !refused.is_empty() && !force {
-                return Err(bad(format!(
-                    "refusing to export samples robot `{}` cannot execute ({}): {} (force=True \
-                     exports anyway)",
-                    robot.name,
-                    r.report.mode,
-                    refused.join(", ")
-                )));
-            }
-            let ctx = export::ExportContext::for_robot(&robot, lead_in);
-            Some(
-                export::Export {
-                    ctx: &ctx,
-                    samples: &r.samples,
-                    report: &r.report,
-                }
-                .render(f)
-                .map_err(py_err)?,
-            )
+    // With a format: the CLI's export, its checks and refusals included (one definition,
+    // `export::export_samples`); without: the retimed samples as they are.
+    let (r, text) = match format {
+        Some(format) => {
+            let job = export::ExportJob {
+                format,
+                retime: mode,
+                rate,
+                margin,
+                lead_in,
+                force,
+            };
+            let done = py
+                .allow_threads(|| {
+                    export::export_samples(&robot, &angles, fps, floor, &job, "mr.export")
+                })
+                .map_err(py_err)?;
+            (done.retimed, Some(done.text))
         }
-        None => None,
+        None => {
+            let opts = RetimeOptions {
+                mode,
+                rate_hz: rate.unwrap_or(fps),
+                margin,
+                floor,
+                ending: Ending::Exact,
+            };
+            let r = py
+                .allow_threads(|| export::retime(&robot, &angles, fps, &opts))
+                .map_err(py_err)?;
+            (r, None)
+        }
     };
+    let refused = r.report.refusals();
     let s = &r.samples;
     let n = s.len();
     let d = PyDict::new(py);
@@ -858,46 +805,23 @@ pub fn playback<'py>(
     };
     let mode = Retime::parse(retime).map_err(py_err)?;
     let dof = robot.dof();
-    let (retimed, played, feas) = py
+    let options = mocap_retarget::playback::PlaybackOptions {
+        substeps,
+        gravity_comp,
+        ..Default::default()
+    };
+    let mocap_retarget::playback::folder::Played {
+        retimed,
+        playback: played,
+        feasibility: feas,
+        verdict,
+    } = py
         .allow_threads(|| {
-            let opts = RetimeOptions {
-                mode,
-                rate_hz: fps,
-                margin,
-                floor: recorded.floor,
-                ending: Ending::Hold,
-            };
-            let retimed = export::retime(&robot, &angles, fps, &opts)?;
-            let traj = mocap_retarget::playback::Trajectory {
-                fps,
-                dof,
-                angles: retimed.samples.positions.clone(),
-            };
-            let opts = mocap_retarget::playback::PlaybackOptions {
-                substeps,
-                gravity_comp,
-                ..Default::default()
-            };
-            let played = mocap_retarget::playback::simulate(&robot, &traj, &opts)?;
-            let feas = feasibility::feasibility(
-                &robot,
-                &angles,
-                fps,
-                &feasibility::FeasibilityParams {
-                    constraints: Default::default(),
-                    ..recorded
-                },
-            );
-            Ok::<_, Error>((retimed, played, feas))
+            mocap_retarget::playback::folder::play(
+                &robot, &angles, fps, &recorded, mode, margin, &options,
+            )
         })
         .map_err(py_err)?;
-    let saturated = played.report.torque.frames_saturated;
-    let extra: Vec<(&str, usize)> = if saturated > 0 {
-        vec![("torque saturation", saturated)]
-    } else {
-        vec![]
-    };
-    let verdict = retimed.report.verdict(&robot.name, &extra);
     let d = convert::to_py(py, &played.report)?
         .into_bound(py)
         .downcast_into::<PyDict>()?;

@@ -617,11 +617,27 @@ pub fn export_trajectory(
     input: &crate::playback::folder::TrajectoryInput,
     job: &ExportJob,
 ) -> Result<Exported> {
-    let (traj_path, traj, robot) = (&input.path, &input.traj, &input.robot);
-    let fps = traj.fps();
+    let floor = input
+        .config
+        .as_ref()
+        .map_or(Some(0.0), |c| c.feasibility.floor);
+    let (traj, context) = (&input.traj, input.path.display().to_string());
+    export_samples(&input.robot, &traj.angles, traj.fps(), floor, job, &context)
+}
+
+/// [`export_trajectory`] of θ̂ `angles` (frame-major at `fps`) for `robot`, the floor check at
+/// `floor`; errors name `context` (the trajectory's file).
+pub fn export_samples(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    floor: Option<f64>,
+    job: &ExportJob,
+    context: &str,
+) -> Result<Exported> {
     let mode = job.retime;
     let refuse = |what: String| Error::Data {
-        context: traj_path.display().to_string(),
+        context: context.to_string(),
         what,
     };
     let mut warnings = Vec::new();
@@ -665,10 +681,6 @@ pub fn export_trajectory(
             ));
         }
     }
-    let floor = input
-        .config
-        .as_ref()
-        .map_or(Some(0.0), |c| c.feasibility.floor);
     let rate = job.rate.unwrap_or(fps);
     let opts = RetimeOptions {
         mode,
@@ -677,7 +689,7 @@ pub fn export_trajectory(
         floor,
         ending: Ending::Exact,
     };
-    let r = retime(robot, &traj.angles, fps, &opts)?;
+    let r = retime(robot, angles, fps, &opts)?;
     let refused = r.report.refusals();
     if !refused.is_empty() {
         let hint = if r.report.checks.geometric_failure() {

@@ -152,6 +152,69 @@ fn metrics(
     })
 }
 
+/// A trajectory played back: the retimed samples (the targets), the simulation, the frames'
+/// §10 report and the verdict.
+pub struct Played {
+    pub retimed: export::Retimed,
+    pub playback: super::Playback,
+    pub feasibility: crate::feasibility::Feasibility,
+    pub verdict: String,
+}
+
+/// Plays θ̂ `angles` (frame-major at `fps`) back on `robot`: the §14 samples at the motion's
+/// rate are the targets, the §9 verdict is on them plus the simulation's torque saturation,
+/// and the frames' §10 report uses `recorded`'s time scale and floor with every kind counted.
+pub fn play(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    recorded: &FeasibilityParams,
+    retime: Retime,
+    margin: f64,
+    options: &super::PlaybackOptions,
+) -> Result<Played> {
+    let retimed = export::retime(
+        robot,
+        angles,
+        fps,
+        &RetimeOptions {
+            mode: retime,
+            rate_hz: fps,
+            margin,
+            floor: recorded.floor,
+            ending: Ending::Hold,
+        },
+    )?;
+    let traj = super::Trajectory {
+        fps,
+        dof: robot.dof(),
+        angles: retimed.samples.positions.clone(),
+    };
+    let playback = super::simulate(robot, &traj, options)?;
+    let feasibility = feasibility::feasibility(
+        robot,
+        angles,
+        fps,
+        &FeasibilityParams {
+            constraints: Default::default(),
+            ..*recorded
+        },
+    );
+    let saturated = playback.report.torque.frames_saturated;
+    let extra: Vec<(&str, usize)> = if saturated > 0 {
+        vec![("torque saturation", saturated)]
+    } else {
+        vec![]
+    };
+    let verdict = retimed.report.verdict(&robot.name, &extra);
+    Ok(Played {
+        retimed,
+        playback,
+        feasibility,
+        verdict,
+    })
+}
+
 /// Plays a results folder (or a trajectory.csv) back and writes playback.csv and
 /// playback.json: the §14 samples at the motion's rate are the targets, the §9 verdict is on
 /// them plus the simulation's torque saturation, and the frames' §10 report (at the recorded
@@ -168,25 +231,16 @@ pub fn play_folder(input: &Path, o: &FolderPlayback) -> Result<FolderPlayed> {
         .as_ref()
         .map_or_else(FeasibilityParams::default, |c| c.feasibility);
     let (fps, dof) = (file.fps(), file.dof);
-    let retimed = export::retime(
+    let played = play(
         &robot,
         &file.angles,
         fps,
-        &RetimeOptions {
-            mode: o.retime,
-            rate_hz: fps,
-            margin: o.margin,
-            floor: recorded.floor,
-            ending: Ending::Hold,
-        },
+        &recorded,
+        o.retime,
+        o.margin,
+        &o.options,
     )?;
-    let samples = &retimed.samples;
-    let traj = super::Trajectory {
-        fps,
-        dof,
-        angles: samples.positions.clone(),
-    };
-    let result = super::simulate(&robot, &traj, &o.options)?;
+    let (samples, result) = (&played.retimed.samples, &played.playback);
     // The §6 metrics from the simulated angles at the performer's frames, when the problem
     // can be rebuilt; the simulation itself only needs the trajectory.
     let frames = file.angles.len() / dof;
@@ -210,33 +264,17 @@ pub fn play_folder(input: &Path, o: &FolderPlayback) -> Result<FolderPlayed> {
         dof,
         time_s: samples.time_s.clone(),
         performer_s: Some(samples.performer_s.clone()),
-        commanded: traj.angles,
-        simulated: result.simulated,
-        torque: result.torque,
+        commanded: samples.positions.clone(),
+        simulated: result.simulated.clone(),
+        torque: result.torque.clone(),
     }
     .write(&out_dir)?;
-    let feasibility = feasibility::feasibility(
-        &robot,
-        &file.angles,
-        fps,
-        &FeasibilityParams {
-            constraints: Default::default(),
-            ..recorded
-        },
-    );
-    let saturated = result.report.torque.frames_saturated;
-    let extra: Vec<(&str, usize)> = if saturated > 0 {
-        vec![("torque saturation", saturated)]
-    } else {
-        vec![]
-    };
-    let verdict = retimed.report.verdict(&robot.name, &extra);
     let file = PlaybackFile {
-        report: result.report,
+        report: played.playback.report,
         metrics,
-        feasibility,
-        retime: retimed.report,
-        verdict,
+        feasibility: played.feasibility,
+        retime: played.retimed.report,
+        verdict: played.verdict,
     };
     file.write(&out_dir)?;
     Ok(FolderPlayed {
