@@ -303,9 +303,14 @@ fn every_shader_file_is_covered() {
             .count();
         assert_eq!(lines, 1, "{slot} in frames.wgsl");
     }
-    let p = synthetic(Robot::preset("ur5").unwrap(), 6, AngleMode::Z, FitnessParams::default())
-        .with_feasibility(FeasibilityParams::default())
-        .unwrap();
+    let p = synthetic(
+        Robot::preset("ur5").unwrap(),
+        6,
+        AngleMode::Z,
+        FitnessParams::default(),
+    )
+    .with_feasibility(FeasibilityParams::default())
+    .unwrap();
     let cfg = KernelConfig {
         workgroup_frames: 64,
         individuals: 1,
