@@ -15,6 +15,7 @@ use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, Veloc
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
 use mocap_retarget::optim::{OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking};
 use mocap_retarget::run::RunSpec;
+use mocap_retarget::spec::ProblemSpec;
 
 /// A clap parser for a library [`Choice`]: its names are the possible values (listed in
 /// `--help` and in errors).
@@ -804,14 +805,16 @@ pub fn run_spec(
         markers: f.markers.clone(),
         robot: fit.robot.clone(),
         robot_options: fit.robot_options(),
-        features: f.options(),
-        fitness: fit.params(),
-        feasibility: fit.feasibility.params()?,
-        ranking: fit.feasibility.ranking()?,
+        problem: ProblemSpec {
+            features: f.options(),
+            fitness: fit.params(),
+            feasibility: fit.feasibility.params()?,
+            ranking: fit.feasibility.ranking()?,
+            mapping: Mapping::Linear,
+        },
         optimizer,
         backend,
         checkpoint_every,
-        mapping: Mapping::Linear,
         init_from: None,
     };
     spec.validate()?;
@@ -822,8 +825,7 @@ impl TryFrom<&OptimizeArgs> for RunSpec {
     type Error = anyhow::Error;
 
     fn try_from(a: &OptimizeArgs) -> anyhow::Result<RunSpec> {
-        let spec = RunSpec {
-            mapping: a.mapping,
+        let mut spec = RunSpec {
             init_from: a.init_from.clone(),
             ..run_spec(
                 &a.motion,
@@ -834,6 +836,7 @@ impl TryFrom<&OptimizeArgs> for RunSpec {
                 a.checkpoint_every,
             )?
         };
+        spec.problem.mapping = a.mapping;
         spec.validate()?;
         Ok(spec)
     }

@@ -98,7 +98,7 @@ pub fn compare(
     let dir = ResultsDir::create(out, existing)?;
     let (mut eval, _) = backend::create(spec.backend, p)?;
     let desc = eval.describe();
-    let with_g = spec.ranking != Ranking::Fitness;
+    let with_g = spec.problem.ranking != Ranking::Fitness;
     let c = run::gradient_cost(eval.as_mut(), p, with_g)?;
     let configs = [
         ("ga", OptimizerConfig::Ga(ga)),
@@ -131,7 +131,7 @@ pub fn compare(
     ];
     let mut rows = Vec::new();
     for (name, config) in configs {
-        let mut driver = Driver::new(config, p.genes(), spec.ranking)?;
+        let mut driver = Driver::new(config, p.genes(), spec.problem.ranking)?;
         driver.centre = run::start_centre(p);
         let mut row = Row {
             name,
@@ -179,7 +179,7 @@ pub fn compare(
         p.frames(),
         runs,
         runs - 1,
-        spec.ranking.name(),
+        spec.problem.ranking.name(),
         evals,
     );
     let mut json_rows = Vec::new();
@@ -215,7 +215,7 @@ pub fn compare(
         motion: spec.motion.display().to_string(),
         markers: s.set.name.clone(),
         fitness: p.params.kind.name().into(),
-        ranking: spec.ranking.name(),
+        ranking: spec.problem.ranking.name(),
         backend: desc,
         grad_cost: c,
         ga_wall_s: t_ga,

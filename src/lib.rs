@@ -26,3 +26,4 @@ pub mod report;
 pub mod results;
 pub mod retarget;
 pub mod run;
+pub mod spec;

@@ -17,6 +17,7 @@ use crate::results::{
     WeightsFile,
 };
 use crate::robot::Robot;
+use crate::spec::ProblemSpec;
 
 /// What a retarget may change of the recorded problem; `None` keeps the recorded value.
 #[derive(Debug, Clone, Default)]
@@ -34,7 +35,22 @@ pub struct Overrides {
 }
 
 impl Overrides {
-    /// Applies the patch to a recorded configuration.
+    /// The patch on the problem's options: the §10 settings given.
+    pub fn patch(&self, spec: &mut ProblemSpec) {
+        let f = &mut spec.feasibility;
+        if let Some(k) = self.time_scale {
+            f.time_scale = k;
+        }
+        if let Some(c) = self.constraints {
+            f.constraints = c;
+        }
+        if let Some(z) = self.floor {
+            f.floor = z;
+        }
+    }
+
+    /// Applies the overrides to a recorded configuration: the marker set and robot, and
+    /// [`Overrides::patch`] on its problem, validated.
     pub fn apply(&self, config: &mut RunConfig) -> Result<()> {
         if let Some(m) = &self.markers {
             config.marker_set = MarkerSet::load(m)?;
@@ -44,15 +60,10 @@ impl Overrides {
             config.robot_definition = Robot::load(r)?;
             config.robot = r.clone();
         }
-        if let Some(k) = self.time_scale {
-            config.feasibility.time_scale = k;
-        }
-        if let Some(c) = self.constraints {
-            config.feasibility.constraints = c;
-        }
-        if let Some(z) = self.floor {
-            config.feasibility.floor = z;
-        }
+        let mut spec = config.spec()?;
+        self.patch(&mut spec);
+        spec.validate()?;
+        config.set_spec(spec);
         Ok(())
     }
 }

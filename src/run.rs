@@ -14,7 +14,7 @@ use crate::backend::{BackendKind, Evaluator};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
 use crate::feasibility::{Feasibility, FeasibilityParams};
-use crate::fitness::{FitnessParams, Mapping, Problem};
+use crate::fitness::{Mapping, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
 use crate::optim::sweep::SweepReport;
@@ -27,6 +27,7 @@ use crate::results::{
     Summary as SummaryFile, TrajectoryFile, WeightsFile,
 };
 use crate::robot::{Robot, RobotOptions};
+use crate::spec::ProblemSpec;
 
 /// Everything that defines an optimisation run, validated before any work starts.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,18 +42,12 @@ pub struct RunSpec {
     pub robot: String,
     /// A URDF robot's `--base`, `--tip` and `--robot-extra`.
     pub robot_options: RobotOptions,
-    pub features: FeatureOptions,
-    pub fitness: FitnessParams,
-    /// §10 settings: the kinds counted in G, the time scale, the floor.
-    pub feasibility: FeasibilityParams,
-    /// How candidates are ranked (§10 `--feasibility`).
-    pub ranking: Ranking,
+    /// Features, fitness, §10 settings and ranking, mapping.
+    pub problem: ProblemSpec,
     pub optimizer: OptimizerConfig,
     pub backend: BackendKind,
     /// Checkpoint every this many generations (0: never).
     pub checkpoint_every: usize,
-    /// W (linear) or θ̂ of every frame (free, §15).
-    pub mapping: Mapping,
     /// The free mapping's start: that results folder's trajectory.csv (else the home pose).
     pub init_from: Option<PathBuf>,
 }
@@ -61,9 +56,8 @@ impl RunSpec {
     /// Checks the numbers that need no data: frame rates, fitness parameters.
     pub fn validate(&self) -> Result<()> {
         self.load.validate()?;
-        self.features.validate()?;
-        self.fitness.validate()?;
-        match self.mapping {
+        self.problem.validate()?;
+        match self.problem.mapping {
             Mapping::Free if !matches!(self.optimizer, OptimizerConfig::Lbfgs(_)) => {
                 Err(Error::param(
                     "optimizer",
@@ -113,10 +107,10 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
     spec.validate()?;
     let robot = Robot::load_with(&spec.robot, &spec.robot_options)?;
     let set = MarkerSet::load(&spec.markers)?.paired_for(robot.dof());
-    if spec.fitness.kind.needs_pairs() && !set.has_pairs() && set.name != "raw" {
+    if spec.problem.fitness.kind.needs_pairs() && !set.has_pairs() && set.name != "raw" {
         return Err(Error::param(
             "fitness",
-            spec.fitness.kind.name(),
+            spec.problem.fitness.kind.name(),
             format!(
                 "needs a marker set with paired robot joints; `{}` has none (use arm2 … arm8 or \
                  add `joint = N` to members)",
@@ -126,20 +120,20 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
     }
     let prepared = Prepared::load(&spec.motion, &spec.load)?;
     let features = prepared
-        .features(&set, &spec.features, robot.reach())
+        .features(&set, &spec.problem.features, robot.reach())
         .map_err(|e| Error::Data {
             context: spec.motion.display().to_string(),
             what: e.to_string(),
         })?;
-    let problem = Problem::new(robot, features, spec.fitness)?
-        .with_feasibility(spec.feasibility)?
-        .with_mapping(spec.mapping)?;
+    let problem = Problem::new(robot, features, spec.problem.fitness)?
+        .with_feasibility(spec.problem.feasibility)?
+        .with_mapping(spec.problem.mapping)?;
     spec.optimizer.validate(problem.genes())?;
     let centre = match &spec.init_from {
         Some(dir) => initial_trajectory(&problem, dir)?,
         None => start_centre(&problem),
     };
-    let tight = (spec.mapping == Mapping::Free && spec.ranking != Ranking::Fitness)
+    let tight = (spec.problem.mapping == Mapping::Free && spec.problem.ranking != Ranking::Fitness)
         .then(|| tightened(&problem));
     Ok(Setup {
         prepared,
@@ -271,10 +265,10 @@ fn fingerprint(spec: &RunSpec, s: &Setup, chosen: BackendKind) -> Result<String>
         "backend": chosen.name(),
         "markers": spec.markers,
         "robot": s.problem.robot,
-        "features": spec.features,
+        "features": spec.problem.features,
         "fitness": s.problem.params,
         "feasibility": s.problem.feasibility,
-        "ranking": spec.ranking.name(),
+        "ranking": spec.problem.ranking.name(),
         "mapping": s.problem.mapping.name(),
         "start": crate::io::sha256_f64(&s.centre),
         "optimizer": spec.optimizer,
@@ -407,7 +401,7 @@ pub fn optimize(
         }
         if c.grad_cost.is_none() {
             let kept = resume.as_ref().and_then(|ck| ck.grad_cost);
-            let with_g = spec.ranking != Ranking::Fitness;
+            let with_g = spec.problem.ranking != Ranking::Fitness;
             c.grad_cost = Some(match kept {
                 Some(k) => k,
                 None => gradient_cost(eval, searched, with_g)?,
@@ -419,11 +413,11 @@ pub fn optimize(
         _ => None,
     };
     let resume = resume.map(|ck| ck.checkpoint);
-    let mut driver = Driver::new(optimizer.clone(), genes, spec.ranking)?;
+    let mut driver = Driver::new(optimizer.clone(), genes, spec.problem.ranking)?;
     // The free mapping starts from every frame solved alone, one branch through the take.
     let mut feasible_alpha = None;
     let sweep = (s.problem.mapping == Mapping::Free).then(|| {
-        let rho = match spec.ranking {
+        let rho = match spec.problem.ranking {
             Ranking::Fitness => 0.0,
             Ranking::Penalty { rho } => rho,
             Ranking::Strict => 1.0,
@@ -434,12 +428,12 @@ pub fn optimize(
             rho,
             SWEEP_RANDOM_STARTS,
             spec.optimizer.seed(),
-            spec.ranking == Ranking::Fitness,
+            spec.problem.ranking == Ranking::Fitness,
         )
     });
     driver.centre = match &sweep {
         // Ranked by §10: from a feasible point towards the (smoothed) sweep, as far as G = 0.
-        Some((angles, _)) if spec.ranking != Ranking::Fitness => {
+        Some((angles, _)) if spec.problem.ranking != Ranking::Fitness => {
             let (x, alpha) = crate::optim::sweep::feasible_start(
                 searched,
                 angles,
@@ -464,7 +458,7 @@ pub fn optimize(
         every: spec.checkpoint_every,
     };
     let mut results = driver.run(eval, obs, &mut sink, resume)?;
-    if s.problem.mapping == Mapping::Free && spec.ranking != Ranking::Fitness {
+    if s.problem.mapping == Mapping::Free && spec.problem.ranking != Ranking::Fitness {
         for r in &mut results {
             exactly_feasible(searched, &s.problem, &driver.centre, r);
         }
@@ -627,10 +621,10 @@ fn write_results(
         robot: spec.robot.clone(),
         backend_requested: spec.backend.name().into(),
         backend: backend_desc.to_string(),
-        features: spec.features,
+        features: spec.problem.features,
         fitness: p.params,
         feasibility: p.feasibility,
-        ranking: spec.ranking.name(),
+        ranking: spec.problem.ranking.name(),
         optimizer: opt.clone(),
         genes: p.genes(),
         indpb_resolved: match opt {
@@ -700,11 +694,7 @@ fn write_results(
         fitness: p.params.kind.name().into(),
         optimizer: opt.name().into(),
         backend: backend_desc.to_string(),
-        pop: match opt {
-            OptimizerConfig::Ga(c) => c.pop,
-            OptimizerConfig::Cmaes(c) => c.pop,
-            OptimizerConfig::Lbfgs(c) => c.starts,
-        },
+        pop: opt.pop(),
         gens: generations.saturating_sub(1),
         seed: opt.seed(),
         over_runs: summary.clone(),
@@ -760,13 +750,13 @@ pub fn evaluate_weights(
         .flatten()
     {
         if !given.bias {
-            spec.features.bias = c.features.bias;
+            spec.problem.features.bias = c.features.bias;
         }
         if !given.angle_filter {
-            spec.features.angle_filter = c.features.angle_filter;
+            spec.problem.features.angle_filter = c.features.angle_filter;
         }
         if !given.time_scale {
-            spec.feasibility.time_scale = c.feasibility.time_scale;
+            spec.problem.feasibility.time_scale = c.feasibility.time_scale;
         }
     }
     // A W is judged by the fitness it was optimised for unless --fitness says otherwise (then
@@ -775,15 +765,15 @@ pub fn evaluate_weights(
     let file = weights.map(WeightsFile::read_path).transpose()?;
     if let Some(recorded) = file.as_ref().and_then(|f| f.fitness) {
         if !given.fitness {
-            spec.fitness = recorded;
-        } else if recorded != spec.fitness {
+            spec.problem.fitness = recorded;
+        } else if recorded != spec.problem.fitness {
             note = Some(format!(
                 "W was optimised for {} ({:?} velocity, λ {}, γ {}); evaluated with {} as asked",
                 recorded.kind.name(),
                 recorded.velocity,
                 recorded.velocity_weight,
                 recorded.jl_gamma,
-                spec.fitness.kind.name()
+                spec.problem.fitness.kind.name()
             ));
         }
     }
@@ -916,17 +906,11 @@ pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpe
         markers: "full20".into(),
         robot: robot.into(),
         robot_options: Default::default(),
-        features: FeatureOptions::default(),
-        fitness: FitnessParams {
-            kind: crate::fitness::FitnessKind::Ejdm,
-            ..Default::default()
-        },
-        feasibility: Default::default(),
-        ranking: Default::default(),
+        // EJDM, ranked by f alone: the thesis (every default).
+        problem: ProblemSpec::default(),
         optimizer: OptimizerConfig::Ga(crate::optim::GaConfig::default()),
         backend,
         checkpoint_every: 0,
-        mapping: Default::default(),
         init_from: None,
     };
     // The same motion and fitness, executable on the UR5 (§10): the affine map from the home
@@ -935,16 +919,19 @@ pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpe
     // 2 s, against L-BFGS's 146 (penalty schedule and restoration, 7 s) and the thesis GA's
     // unconstrained 193 — CMA-ES ranks by Deb's rules directly, which suits the hard limits.
     let executable = RunSpec {
-        features: FeatureOptions {
-            angle_filter: Some(0.1),
-            bias: true,
-            ..Default::default()
+        problem: ProblemSpec {
+            features: FeatureOptions {
+                angle_filter: Some(0.1),
+                bias: true,
+                ..Default::default()
+            },
+            feasibility: FeasibilityParams {
+                time_scale: 2.0,
+                ..Default::default()
+            },
+            ranking: Ranking::Strict,
+            ..ProblemSpec::default()
         },
-        feasibility: FeasibilityParams {
-            time_scale: 2.0,
-            ..Default::default()
-        },
-        ranking: Ranking::Strict,
         optimizer: OptimizerConfig::Cmaes(crate::optim::CmaesConfig {
             sigma0: 0.05,
             evals: 6000,

@@ -11,6 +11,7 @@ use mocap_retarget::mocap::{AngleMode, FeatureOptions, RootMode, Scale};
 use mocap_retarget::optim::{GaConfig, OptimizerConfig, Ranking};
 use mocap_retarget::robot::RobotOptions;
 use mocap_retarget::run::{self, RunSpec, Setup};
+use mocap_retarget::spec::ProblemSpec;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -128,28 +129,31 @@ impl Problem {
                 tip,
                 extra: robot_extra,
             },
-            features: FeatureOptions {
-                angles: choice::<AngleMode>("angles", angles)?,
-                scale,
-                root_mode: choice::<RootMode>("root-mode", root_mode)?,
-                smooth,
-                angle_filter,
-                bias,
+            problem: ProblemSpec {
+                features: FeatureOptions {
+                    angles: choice::<AngleMode>("angles", angles)?,
+                    scale,
+                    root_mode: choice::<RootMode>("root-mode", root_mode)?,
+                    smooth,
+                    angle_filter,
+                    bias,
+                },
+                fitness: FitnessParams {
+                    kind: choice::<FitnessKind>("fitness", fitness)?,
+                    velocity: choice::<VelocityMode>("velocity", velocity)?,
+                    velocity_weight,
+                    jl_gamma,
+                    jl_mode: choice::<JlMode>("jl-mode", jl_mode)?,
+                },
+                feasibility: feasibility_params,
+                ranking: Ranking::parse(feasibility).map_err(py_err)?,
+                // The module evaluates and optimises W; the free mapping (§15) is the CLI's
+                // for now.
+                mapping: Mapping::Linear,
             },
-            fitness: FitnessParams {
-                kind: choice::<FitnessKind>("fitness", fitness)?,
-                velocity: choice::<VelocityMode>("velocity", velocity)?,
-                velocity_weight,
-                jl_gamma,
-                jl_mode: choice::<JlMode>("jl-mode", jl_mode)?,
-            },
-            feasibility: feasibility_params,
-            ranking: Ranking::parse(feasibility).map_err(py_err)?,
             optimizer: OptimizerConfig::Ga(GaConfig::default()),
             backend: choice::<BackendKind>("backend", backend)?,
             checkpoint_every: 0,
-            // The module evaluates and optimises W; the free mapping (§15) is the CLI's for now.
-            mapping: Mapping::Linear,
             init_from: None,
         };
         let (setup, eval, chosen) = py
@@ -202,7 +206,7 @@ impl Problem {
     /// The ranking (`off`, `strict`, `penalty:ρ`).
     #[getter]
     fn feasibility(&self) -> String {
-        self.spec.ranking.name()
+        self.spec.problem.ranking.name()
     }
 
     /// Per-frame features (§3–§5), numpy float64: `q` (T, n, 3) virtual marker positions in
@@ -433,7 +437,7 @@ impl Problem {
             p.dof(),
             p.genes(),
             self.desc,
-            self.spec.ranking.name()
+            self.spec.problem.ranking.name()
         )
     }
 }

@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use crate::backend::{self, BackendKind};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
-use crate::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
+use crate::fitness::{FitnessKind, FitnessParams, Mapping, VelocityMode};
 use crate::io::{num, write_atomic, write_json, Csv};
-use crate::mocap::{AngleMode, FeatureOptions, MarkerSet, Prepared, RootMode, Scale};
+use crate::mocap::{MarkerSet, Prepared};
 use crate::optim::{
     CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, OptimizerKind,
 };
@@ -22,6 +22,7 @@ use crate::results::{
 };
 use crate::robot::{Robot, RobotOptions};
 use crate::run::{self, RunSpec};
+use crate::spec::ProblemSpec;
 
 /// Returns an experiment error from a format string.
 macro_rules! bail {
@@ -81,8 +82,10 @@ pub struct Manifest {
     /// L-BFGS parameters, for grids with `optimizer = ["lbfgs", …]`.
     #[serde(default)]
     pub lbfgs: LbfgsConfig,
+    /// Feature, fitness and §10 options shared by every job (the grids choose the fitness
+    /// and the mapping).
     #[serde(default)]
-    pub problem: ProblemOptions,
+    pub problem: ProblemSpec,
     #[serde(rename = "grid")]
     pub grids: Vec<Grid>,
     /// The manifest's folder: marker-set and robot files named relative to the manifest are
@@ -103,71 +106,6 @@ fn default_backend() -> BackendKind {
 }
 fn default_checkpoint() -> usize {
     5
-}
-
-/// Feature and fitness options shared by every job.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ProblemOptions {
-    pub angles: AngleMode,
-    /// A number or `auto`.
-    pub scale: String,
-    pub root_mode: RootMode,
-    pub smooth: bool,
-    pub velocity: VelocityMode,
-    pub velocity_weight: f64,
-    pub jl_gamma: f64,
-    pub jl_mode: JlMode,
-    /// §10 ranking: `off`, `strict` or `penalty:ρ` (as `--feasibility`).
-    pub feasibility: String,
-    /// Kinds counted in G (as `--constraints`).
-    pub constraints: String,
-    /// k of §10 (as `--time-scale`).
-    pub time_scale: f64,
-    /// Mounting-plane height, m (as `--floor`); ignored with `no_floor`.
-    pub floor: f64,
-    /// No floor check (as `--no-floor`).
-    pub no_floor: bool,
-    /// θ low-pass cutoff (as `--angle-filter`); absent: off.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub angle_filter: Option<f64>,
-    /// θ̂ = Wθ + b (as `--bias`).
-    pub bias: bool,
-}
-
-impl ProblemOptions {
-    /// The §10 settings of every job.
-    pub fn feasibility_params(&self) -> Result<crate::feasibility::FeasibilityParams> {
-        let p = crate::feasibility::FeasibilityParams {
-            constraints: crate::feasibility::Constraints::parse(&self.constraints)?,
-            time_scale: self.time_scale,
-            floor: (!self.no_floor).then_some(self.floor),
-        };
-        p.validate()?;
-        Ok(p)
-    }
-}
-
-impl Default for ProblemOptions {
-    fn default() -> Self {
-        ProblemOptions {
-            angles: AngleMode::Z,
-            scale: "1".into(),
-            root_mode: RootMode::Frame,
-            smooth: true,
-            velocity: VelocityMode::Weighted,
-            velocity_weight: 1.0,
-            jl_gamma: 0.5,
-            jl_mode: JlMode::Scale,
-            feasibility: "off".into(),
-            constraints: "all".into(),
-            time_scale: 1.0,
-            floor: 0.0,
-            no_floor: false,
-            angle_filter: None,
-            bias: false,
-        }
-    }
 }
 
 /// One grid: every motion × marker set × fitness, plus optional one-to-one evaluations.
@@ -223,7 +161,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
         ga: GaConfig::default(),
         cmaes: CmaesConfig::default(),
         lbfgs: LbfgsConfig::default(),
-        problem: ProblemOptions::default(),
+        problem: ProblemSpec::default(),
         base: None,
         grids: vec![
             Grid {
@@ -312,28 +250,11 @@ impl Manifest {
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
         self.lbfgs.validate(1).context("manifest: [lbfgs]")?;
-        for (name, v) in [
-            ("velocity_weight", self.problem.velocity_weight),
-            ("jl_gamma", self.problem.jl_gamma),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                bail!("manifest: problem.{name} = {v}: must be a finite number ≥ 0");
-            }
-        }
+        // The [problem] table was parsed and validated into a ProblemSpec (`ProblemTable`); a
+        // manifest built in code is checked the same way.
         self.problem
-            .scale
-            .parse::<Scale>()
-            .map_err(|e| Error::Experiment(format!("manifest: problem.scale: {e}")))?;
-        crate::optim::Ranking::parse(&self.problem.feasibility)
-            .map_err(|e| Error::Experiment(format!("manifest: problem.feasibility: {e}")))?;
-        self.problem
-            .feasibility_params()
+            .validate()
             .map_err(|e| Error::Experiment(format!("manifest: problem: {e}")))?;
-        if let Some(c) = self.problem.angle_filter {
-            if !(c.is_finite() && c > 0.0 && c < 1.0) {
-                bail!("manifest: problem.angle_filter = {c}: must be between 0 and 1");
-            }
-        }
         for (gi, g) in self.grids.iter().enumerate() {
             let here = format!("manifest: grid[{gi}] `{}`", g.name);
             if g.markers.is_empty() && g.one_to_one.is_empty() {
@@ -344,7 +265,7 @@ impl Manifest {
             }
             if g.mapping.contains(&Mapping::Free) {
                 // What `Problem::with_mapping` refuses, said before any job starts.
-                if self.problem.bias {
+                if self.problem.features.bias {
                     bail!("{here}: mapping `free` optimises θ̂ itself; problem.bias (the affine W) does not apply");
                 }
                 for f in &g.fitness {
@@ -352,7 +273,7 @@ impl Manifest {
                         bail!("{here}: fitness `ejdm-jl` has no meaning for mapping `free`; use ejdm with problem.feasibility = \"strict\"");
                     }
                     if f.weights().uses_velocity()
-                        && self.problem.velocity == VelocityMode::Weighted
+                        && self.problem.fitness.velocity == VelocityMode::Weighted
                     {
                         bail!("{here}: fitness `{}` with mapping `free` needs problem.velocity = \"kinematic\" (the weighted V needs W)", f.name());
                     }
@@ -667,30 +588,20 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
         markers: manifest.resolve(&job.markers),
         robot: manifest.resolve(&manifest.robot),
         robot_options: manifest.robot_options(),
-        features: FeatureOptions {
-            angles: p.angles,
-            scale: p.scale.parse().expect("validated"),
-            root_mode: p.root_mode,
-            smooth: p.smooth,
-            angle_filter: p.angle_filter,
-            bias: p.bias,
+        problem: ProblemSpec {
+            fitness: FitnessParams {
+                kind: job.fitness.unwrap_or(FitnessKind::Bcdm),
+                ..p.fitness
+            },
+            mapping: job.mapping,
+            ..p.clone()
         },
-        fitness: FitnessParams {
-            kind: job.fitness.unwrap_or(FitnessKind::Bcdm),
-            velocity: p.velocity,
-            velocity_weight: p.velocity_weight,
-            jl_gamma: p.jl_gamma,
-            jl_mode: p.jl_mode,
-        },
-        feasibility: p.feasibility_params().expect("validated"),
-        ranking: crate::optim::Ranking::parse(&p.feasibility).expect("validated"),
         optimizer: match (job.mapping, manifest.optimizer_config(job.optimizer)) {
             (Mapping::Free, OptimizerConfig::Lbfgs(c)) => OptimizerConfig::Lbfgs(c.for_free()),
             (_, c) => c,
         },
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
-        mapping: job.mapping,
         init_from: None,
     }
 }

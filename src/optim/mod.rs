@@ -419,6 +419,15 @@ impl OptimizerConfig {
         use crate::choice::Choice;
         self.kind().name()
     }
+    /// What summary.json calls `pop`: the GA's P, CMA-ES's initial λ, L-BFGS's starts.
+    pub fn pop(&self) -> usize {
+        match self {
+            OptimizerConfig::Ga(c) => c.pop,
+            OptimizerConfig::Cmaes(c) => c.pop,
+            OptimizerConfig::Lbfgs(c) => c.starts,
+        }
+    }
+
     /// Independent runs (run r uses seed + r).
     pub fn runs(&self) -> usize {
         match self {

@@ -164,12 +164,29 @@ impl RunConfig {
             self.marker_set.validate()?;
         }
         self.load.validate()?;
-        self.features.validate()?;
-        self.fitness.validate()?;
-        self.feasibility.validate()?;
-        crate::optim::Ranking::parse(&self.ranking)?;
+        self.spec()?.validate()?;
         self.optimizer.validate(self.genes)?;
         Ok(())
+    }
+
+    /// The problem's options as recorded.
+    pub fn spec(&self) -> Result<crate::spec::ProblemSpec> {
+        Ok(crate::spec::ProblemSpec {
+            features: self.features,
+            fitness: self.fitness,
+            feasibility: self.feasibility,
+            ranking: crate::optim::Ranking::parse(&self.ranking)?,
+            mapping: self.mapping,
+        })
+    }
+
+    /// Records `spec` as the problem's options (a retarget's patched ones).
+    pub fn set_spec(&mut self, spec: crate::spec::ProblemSpec) {
+        self.features = spec.features;
+        self.fitness = spec.fitness;
+        self.feasibility = spec.feasibility;
+        self.ranking = spec.ranking.name();
+        self.mapping = spec.mapping;
     }
 
     /// Rebuilds the optimised problem; `motion` overrides the recorded file, which otherwise
@@ -186,10 +203,11 @@ impl RunConfig {
         }
         let prepared = Prepared::load(&path, &self.load)?;
         let robot = self.robot_definition.clone();
-        let features = prepared.features(&self.marker_set, &self.features, robot.reach())?;
-        let problem = Problem::new(robot, features, self.fitness)?
-            .with_feasibility(self.feasibility)?
-            .with_mapping(self.mapping)?;
+        let spec = self.spec()?;
+        let features = prepared.features(&self.marker_set, &spec.features, robot.reach())?;
+        let problem = Problem::new(robot, features, spec.fitness)?
+            .with_feasibility(spec.feasibility)?
+            .with_mapping(spec.mapping)?;
         Ok((prepared, problem))
     }
 }
