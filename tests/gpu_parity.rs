@@ -268,6 +268,30 @@ fn gpu_matches_reference_seven_joints() {
 
 /// One evaluator, populations that grow and shrink (buffers grow, are reused), K = 1 and a
 /// non-default workgroup size.
+/// A motion shorter than a workgroup gets a workgroup no wider than it (frames past the end
+/// would compute on padding), and the same f: 20 frames of the CMU walk, 32-frame workgroups.
+#[test]
+fn gpu_short_motion_gets_a_narrow_workgroup() {
+    let base = problem(
+        CMU,
+        "arm4",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    let f = &base.features;
+    let (n, cols, t) = (f.markers(), f.angle_columns(), 20);
+    let features = Features {
+        frames: t,
+        q: f.q[..t * n].to_vec(),
+        qd: f.qd[..t * n].to_vec(),
+        theta: f.theta[..t * cols].to_vec(),
+        ..f.clone()
+    };
+    let pr = Problem::new(base.robot.clone(), features, base.params).unwrap();
+    let gpu = compare(&pr, 9, GpuOptions::default(), "20 frames");
+    assert_eq!(gpu.kernel_config().workgroup_frames, 32);
+}
+
 #[test]
 fn gpu_reuses_buffers_across_population_sizes() {
     let pr = problem(

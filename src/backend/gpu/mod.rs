@@ -188,7 +188,18 @@ impl Gpu {
         if t_count == 0 || problem.genes() == 0 {
             return Err(Error::Gpu("the problem has no frames or no genes".into()));
         }
-        let mut wg = options.workgroup_frames.max(2).next_power_of_two();
+        // No wider than the motion: a workgroup's frames past the end still compute (on the
+        // last frame) and take part in the barriers, so a 16-frame motion in 128-frame
+        // workgroups spent 7/8 of the kernel on padding.
+        let frames_pow2 = u32::try_from(t_count)
+            .unwrap_or(u32::MAX)
+            .checked_next_power_of_two()
+            .unwrap_or(u32::MAX);
+        let mut wg = options
+            .workgroup_frames
+            .max(2)
+            .next_power_of_two()
+            .min(frames_pow2.max(2));
         while wg > 2
             && (wg > limits.max_compute_invocations_per_workgroup
                 || wg > limits.max_compute_workgroup_size_x)
