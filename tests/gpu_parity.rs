@@ -292,6 +292,27 @@ fn gpu_short_motion_gets_a_narrow_workgroup() {
     assert_eq!(gpu.kernel_config().workgroup_frames, 32);
 }
 
+/// The four kernels (f, G, ∇f, ∇G) read two kinds of motion data, each uploaded once.
+#[test]
+fn gpu_kernels_share_the_motion() {
+    let pr = problem(
+        CMU,
+        "arm4",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    let genomes = random_genomes(3, pr.genes(), 5, -1.0, 1.0);
+    let mut gpu = Gpu::with_device(&pr, device(), GpuOptions::default()).unwrap();
+    let (mut f, mut g) = (vec![0.0; 3], vec![0.0; 3]);
+    gpu.evaluate(&genomes, &mut f).unwrap();
+    assert_eq!(gpu.motion_uploads(), 1, "θ, q, q̇");
+    gpu.evaluate_with_violations(&genomes, &mut f, &mut g)
+        .unwrap();
+    let mut grads = Gradients::new(3, pr.genes());
+    gpu.gradients(&genomes, true, &mut grads).unwrap();
+    assert_eq!(gpu.motion_uploads(), 2, "and θ, θ', θ'' for G and ∇G");
+}
+
 #[test]
 fn gpu_reuses_buffers_across_population_sizes() {
     let pr = problem(

@@ -11,8 +11,11 @@
 //! invocation loops over frames (Mesa llvmpipe silently stops a loop after 65,535
 //! iterations), and f32 sums are only ever pairwise or short (§8).
 //!
-//! Data movement. The motion (θ, q, q̇) goes up once, at construction, frame-contiguous per
-//! marker or column so that neighbouring invocations read neighbouring addresses. Each
+//! Data movement. The motion goes up once per data kind (θ, q, q̇ for the fitness and its
+//! gradient; θ, θ', θ'' for the violations and theirs), into buffers the kernels share through
+//! their `GpuContext` (with the device, the bind group layouts and the reduction),
+//! frame-contiguous per marker or column so that neighbouring invocations read neighbouring
+//! addresses. Each
 //! `evaluate` writes the genomes (as f32) and the dispatch parameters, submits, and maps P
 //! values back: one map per call, one submit per batch (normally one). Pipelines, bind groups
 //! and buffers are built once and grown only when P grows.
@@ -82,11 +85,8 @@ const HALO: usize = 2;
 struct Segment {
     first_block: u32,
     blocks: u32,
-    base: u32,
-    len: u32,
-    theta: wgpu::Buffer,
-    q: wgpu::Buffer,
-    qd: wgpu::Buffer,
+    /// Its stored frames' buffers (shared with the other kernels of the same data kind).
+    data: Uploaded,
 }
 
 /// Per-population buffers and the bind groups that use them, sized for `groups` individual
@@ -140,7 +140,8 @@ pub struct Gpu {
     /// The violations' gradient kernel's evaluator, built at the first gradient with G.
     violation_gradient_kernel: Option<Box<Gpu>>,
     options: GpuOptions,
-    dev: GpuDevice,
+    /// The device, layouts, reduction and motion buffers this kernel shares with the others.
+    ctx: GpuContext,
     cfg: KernelConfig,
     frames: usize,
     genes: usize,
@@ -148,10 +149,7 @@ pub struct Gpu {
     max_dim: u32,
     batch_groups: usize,
     param_stride: u64,
-    frames_layout: wgpu::BindGroupLayout,
-    reduce_layout: wgpu::BindGroupLayout,
     frames_pipeline: wgpu::ComputePipeline,
-    reduce_pipeline: wgpu::ComputePipeline,
     segments: Vec<Segment>,
     buffers: Option<Buffers>,
     host: Vec<f32>,
@@ -174,15 +172,17 @@ impl Gpu {
 
     /// The evaluator on a given device (tests pass the software adapter they have).
     pub fn with_device(problem: &Problem, dev: GpuDevice, options: GpuOptions) -> Result<Gpu> {
-        Gpu::build(problem, dev, options, KernelKind::Fitness)
+        let ctx = GpuContext::new(dev)?;
+        Gpu::build(problem, ctx, options, KernelKind::Fitness)
     }
 
     fn build(
         problem: &Problem,
-        dev: GpuDevice,
+        ctx: GpuContext,
         options: GpuOptions,
         kind: KernelKind,
     ) -> Result<Gpu> {
+        let dev = &ctx.dev;
         let limits = dev.limits.clone();
         let t_count = problem.frames();
         if t_count == 0 || problem.genes() == 0 {
@@ -289,17 +289,14 @@ impl Gpu {
 
         let scope = dev.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = dev.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let segments = upload_segments(&dev.device, problem, span, wg, kind);
-        let frames_layout = layout(&dev.device, "frames", &[true, false, true, true, true]);
-        let reduce_layout = layout(&dev.device, "reduce", &[true, false]);
+        let segments = ctx.segments(problem, span, wg, kind);
         let source = match kind {
             KernelKind::Fitness => shader::frames_kernel(problem, &cfg),
             KernelKind::Violations => shader::violations_kernel(problem, &cfg),
             KernelKind::Gradient => shader::gradient_kernel(problem, &cfg),
             KernelKind::ViolationGradient => shader::violation_gradient_kernel(problem, &cfg),
         };
-        let frames_pipeline = pipeline(&dev.device, "frames", &source, &frames_layout);
-        let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
+        let frames_pipeline = pipeline(&dev.device, "frames", &source, &ctx.frames_layout);
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(gpu_err("out of memory uploading the motion", e));
         }
@@ -312,7 +309,7 @@ impl Gpu {
         let param_stride = (std::mem::size_of::<FrameParams>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         Ok(Gpu {
-            dev,
+            ctx,
             cfg,
             frames: t_count,
             genes,
@@ -320,10 +317,7 @@ impl Gpu {
             max_dim,
             batch_groups,
             param_stride,
-            frames_layout,
-            reduce_layout,
             frames_pipeline,
-            reduce_pipeline,
             segments,
             buffers: None,
             host: Vec::new(),
@@ -354,7 +348,7 @@ impl Gpu {
             KernelKind::Fitness => unreachable!("the fitness kernel is this evaluator"),
         };
         if slot.is_none() {
-            let built = Gpu::build(&self.problem, self.dev.clone(), self.options, kind)?;
+            let built = Gpu::build(&self.problem, self.ctx.clone(), self.options, kind)?;
             *slot = Some(Box::new(built));
         }
         Ok(slot.as_mut().expect("just built"))
@@ -363,6 +357,12 @@ impl Gpu {
     /// The kernel shape chosen for this device (K, WG, where W lives).
     pub fn kernel_config(&self) -> KernelConfig {
         self.cfg
+    }
+
+    /// Motion segments uploaded for this evaluator and the kernels it built (each data kind's
+    /// segments once, whichever kernels read them).
+    pub fn motion_uploads(&self) -> usize {
+        self.ctx.motion.lock().map_or(0, |m| m.len())
     }
 
     /// Motion segments in use (1 unless the motion exceeds a storage binding).
@@ -396,7 +396,7 @@ impl Gpu {
             None => (groups, staging_groups, entries),
         };
         let k = self.cfg.individuals as usize;
-        let device = &self.dev.device;
+        let device = &self.ctx.dev.device;
         let buffer = |label: &str, floats: usize, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -433,21 +433,21 @@ impl Gpu {
             .map(|s| {
                 bind_group(
                     device,
-                    &self.frames_layout,
+                    &self.ctx.frames_layout,
                     &[
                         uniform.clone(),
                         genomes.as_entire_binding(),
                         partials.as_entire_binding(),
-                        s.theta.as_entire_binding(),
-                        s.q.as_entire_binding(),
-                        s.qd.as_entire_binding(),
+                        s.data.theta.as_entire_binding(),
+                        s.data.q.as_entire_binding(),
+                        s.data.qd.as_entire_binding(),
                     ],
                 )
             })
             .collect();
         let reduce_group = bind_group(
             device,
-            &self.reduce_layout,
+            &self.ctx.reduce_layout,
             &[
                 uniform.clone(),
                 partials.as_entire_binding(),
@@ -486,8 +486,8 @@ impl Gpu {
                     let p = FrameParams {
                         ind_base: x0 as u32,
                         block_base: s.first_block + y0 as u32,
-                        seg_base: s.base,
-                        seg_len: s.len,
+                        seg_base: s.data.base,
+                        seg_len: s.data.len,
                     };
                     out.push(Dispatch {
                         segment: Some(si),
@@ -521,89 +521,163 @@ impl Gpu {
 /// Cuts the motion into segments of `span` evaluated frames (a multiple of `wg`) and uploads
 /// each: θ as `[c * len + t]`, q and q̇ as vec4 `[j * len + t]` (t relative to the segment's
 /// first stored frame).
-fn upload_segments(
+/// What every kernel of one evaluator shares: the device, the bind group layouts, the
+/// reduction pipeline, and the motion's buffers, uploaded once per data kind and segment
+/// (θ, q, q̇ for the fitness and its gradient; θ, θ', θ'' for the violations and theirs).
+/// Cloning shares it: wgpu's handles are reference-counted.
+#[derive(Clone)]
+struct GpuContext {
+    dev: GpuDevice,
+    frames_layout: wgpu::BindGroupLayout,
+    reduce_layout: wgpu::BindGroupLayout,
+    reduce_pipeline: wgpu::ComputePipeline,
+    motion: std::sync::Arc<std::sync::Mutex<Vec<Uploaded>>>,
+}
+
+/// One segment's motion buffers: frames [base, base + len) of one data kind.
+#[derive(Clone)]
+struct Uploaded {
+    derivatives: bool,
+    base: u32,
+    len: u32,
+    theta: wgpu::Buffer,
+    q: wgpu::Buffer,
+    qd: wgpu::Buffer,
+}
+
+impl GpuContext {
+    fn new(dev: GpuDevice) -> Result<GpuContext> {
+        let scope = dev.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let frames_layout = layout(&dev.device, "frames", &[true, false, true, true, true]);
+        let reduce_layout = layout(&dev.device, "reduce", &[true, false]);
+        let reduce_pipeline = pipeline(&dev.device, "reduce", shader::REDUCE_WGSL, &reduce_layout);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err("building the reduction", e));
+        }
+        Ok(GpuContext {
+            dev,
+            frames_layout,
+            reduce_layout,
+            reduce_pipeline,
+            motion: Default::default(),
+        })
+    }
+
+    /// The motion cut into segments of `span` frames for a kernel of `kind` with `wg` frames
+    /// per workgroup; a segment's buffers another kernel already uploaded are reused.
+    fn segments(
+        &self,
+        problem: &Problem,
+        span: usize,
+        wg: usize,
+        kind: KernelKind,
+    ) -> Vec<Segment> {
+        let derivatives = matches!(kind, KernelKind::Violations | KernelKind::ViolationGradient);
+        let t_count = problem.frames();
+        let mut cache = self.motion.lock().unwrap_or_else(|p| p.into_inner());
+        (0..t_count)
+            .step_by(span)
+            .map(|s0| {
+                let s1 = (s0 + span).min(t_count);
+                let base = s0.saturating_sub(HALO);
+                let len = (s1 + HALO).min(t_count) - base;
+                let found = cache
+                    .iter()
+                    .find(|u| {
+                        u.derivatives == derivatives
+                            && u.base as usize == base
+                            && u.len as usize == len
+                    })
+                    .cloned();
+                let data = found.unwrap_or_else(|| {
+                    let u = upload(&self.dev.device, problem, base, len, derivatives);
+                    cache.push(u.clone());
+                    u
+                });
+                Segment {
+                    first_block: (s0 / wg) as u32,
+                    blocks: (s1 - s0).div_ceil(wg) as u32,
+                    data,
+                }
+            })
+            .collect()
+    }
+}
+
+/// Uploads frames [base, base + len) of the motion: θ per column, and q, q̇ per marker (as
+/// vec4) or, with `derivatives`, (θ', θ'', 0, 0) per column in q's place (numpy.gradient of θ
+/// over Δ = k/fps, in f64 before rounding) and no q̇.
+fn upload(
     device: &wgpu::Device,
     problem: &Problem,
-    span: usize,
-    wg: usize,
-    kind: KernelKind,
-) -> Vec<Segment> {
-    // The violations kernel reads (θ', θ'', 0, 0) per column in q's place (numpy.gradient of θ
-    // over Δ = k/fps, in f64 before rounding) and no q̇.
-    let derivatives =
-        matches!(kind, KernelKind::Violations | KernelKind::ViolationGradient).then(|| {
-            let f = &problem.features;
-            let (t_count, cols) = (f.frames, f.angle_columns());
-            let delta = problem.feasibility.time_scale / f.fps;
-            let column =
-                |c: usize| -> Vec<f64> { (0..t_count).map(|t| f.theta[t * cols + c]).collect() };
-            (0..cols)
-                .map(|c| {
-                    let d1 = crate::feasibility::gradient(&column(c), 1, delta);
-                    let d2 = crate::feasibility::gradient(&d1, 1, delta);
-                    (d1, d2)
-                })
-                .collect::<Vec<_>>()
-        });
+    base: usize,
+    len: usize,
+    derivatives: bool,
+) -> Uploaded {
+    let derivatives_of = derivatives.then(|| {
+        let f = &problem.features;
+        let (t_count, cols) = (f.frames, f.angle_columns());
+        let delta = problem.feasibility.time_scale / f.fps;
+        let column =
+            |c: usize| -> Vec<f64> { (0..t_count).map(|t| f.theta[t * cols + c]).collect() };
+        (0..cols)
+            .map(|c| {
+                let d1 = crate::feasibility::gradient(&column(c), 1, delta);
+                let d2 = crate::feasibility::gradient(&d1, 1, delta);
+                (d1, d2)
+            })
+            .collect::<Vec<_>>()
+    });
     let f = &problem.features;
-    let (t_count, n, cols) = (f.frames, f.markers(), f.angle_columns());
-    let mut out = Vec::new();
-    for s0 in (0..t_count).step_by(span) {
-        let s1 = (s0 + span).min(t_count);
-        let base = s0.saturating_sub(HALO);
-        let end = (s1 + HALO).min(t_count);
-        let len = end - base;
-        let mut theta = vec![0.0f32; cols * len];
-        for c in 0..cols {
+    let (n, cols) = (f.markers(), f.angle_columns());
+    let mut theta = vec![0.0f32; cols * len];
+    for c in 0..cols {
+        for t in 0..len {
+            theta[c * len + t] = f.theta[(base + t) * cols + c] as f32;
+        }
+    }
+    let vec4 = |src: &[[f64; 3]]| {
+        let mut v = vec![0.0f32; 4 * n * len];
+        for j in 0..n {
             for t in 0..len {
-                theta[c * len + t] = f.theta[(base + t) * cols + c] as f32;
+                let p = src[(base + t) * n + j];
+                let o = 4 * (j * len + t);
+                v[o] = p[0] as f32;
+                v[o + 1] = p[1] as f32;
+                v[o + 2] = p[2] as f32;
             }
         }
-        let vec4 = |src: &[[f64; 3]]| {
-            let mut v = vec![0.0f32; 4 * n * len];
-            for j in 0..n {
+        v
+    };
+    let upload = |label: &str, data: &[f32]| {
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(data),
+            usage: wgpu::BufferUsages::STORAGE,
+        })
+    };
+    let (q, qd) = match &derivatives_of {
+        None => (upload("q", &vec4(&f.q)), upload("qd", &vec4(&f.qd))),
+        Some(dd) => {
+            let mut v = vec![0.0f32; 4 * cols * len];
+            for (c, (d1, d2)) in dd.iter().enumerate() {
                 for t in 0..len {
-                    let p = src[(base + t) * n + j];
-                    let o = 4 * (j * len + t);
-                    v[o] = p[0] as f32;
-                    v[o + 1] = p[1] as f32;
-                    v[o + 2] = p[2] as f32;
+                    let o = 4 * (c * len + t);
+                    v[o] = d1[base + t] as f32;
+                    v[o + 1] = d2[base + t] as f32;
                 }
             }
-            v
-        };
-        let upload = |label: &str, data: &[f32]| {
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::cast_slice(data),
-                usage: wgpu::BufferUsages::STORAGE,
-            })
-        };
-        let (q, qd) = match &derivatives {
-            None => (upload("q", &vec4(&f.q)), upload("qd", &vec4(&f.qd))),
-            Some(dd) => {
-                let mut v = vec![0.0f32; 4 * cols * len];
-                for (c, (d1, d2)) in dd.iter().enumerate() {
-                    for t in 0..len {
-                        let o = 4 * (c * len + t);
-                        v[o] = d1[base + t] as f32;
-                        v[o + 1] = d2[base + t] as f32;
-                    }
-                }
-                (upload("derivatives", &v), upload("unused", &[0.0f32; 4]))
-            }
-        };
-        out.push(Segment {
-            first_block: (s0 / wg) as u32,
-            blocks: (s1 - s0).div_ceil(wg) as u32,
-            base: base as u32,
-            len: len as u32,
-            theta: upload("theta", &theta),
-            q,
-            qd,
-        });
+            (upload("derivatives", &v), upload("unused", &[0.0f32; 4]))
+        }
+    };
+    Uploaded {
+        derivatives,
+        base: base as u32,
+        len: len as u32,
+        theta: upload("theta", &theta),
+        q,
+        qd,
     }
-    out
 }
 
 /// A bind group layout: binding 0 a uniform with a dynamic offset, then storage buffers
@@ -684,7 +758,7 @@ fn bind_group(
 
 impl Evaluator for Gpu {
     fn describe(&self) -> String {
-        let i = &self.dev.info;
+        let i = &self.ctx.dev.info;
         format!(
             "gpu ({}, {:?}, {:?}; {} individuals × {} frames per workgroup{})",
             i.name,
@@ -789,7 +863,7 @@ impl Gpu {
         if p == 0 {
             return Ok(());
         }
-        let dev = self.dev.clone();
+        let dev = self.ctx.dev.clone();
         let submitted = waited(&dev, "evaluate", || self.submit(genomes, p));
         if submitted.is_err() {
             self.cancel_map();
@@ -824,11 +898,11 @@ impl Gpu {
         self.ensure_buffers(batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
         // Written before the first submit, so every batch sees its own entries.
-        self.dev.queue.write_buffer(&b.params, 0, &bytes);
+        self.ctx.dev.queue.write_buffer(&b.params, 0, &bytes);
         for (&(g0, gn), plan) in batches.iter().zip(&plans) {
             let (first, count) = (g0 * k, gn * k);
             upload_batch(
-                &self.dev.queue,
+                &self.ctx.dev.queue,
                 b,
                 &mut self.host,
                 genomes,
@@ -837,7 +911,7 @@ impl Gpu {
                 count,
             );
             let commands = self.encode_batch(b, plan, first, count);
-            self.dev.queue.submit([commands]);
+            self.ctx.dev.queue.submit([commands]);
         }
         // The map happens after the submitted work (the queue is ordered); its callback runs
         // during the one wait.
@@ -859,7 +933,7 @@ impl Gpu {
             return Ok(());
         }
         self.inner(KernelKind::Violations)?;
-        let dev = self.dev.clone();
+        let dev = self.ctx.dev.clone();
         let both = waited(&dev, "evaluate", || {
             let sf = self.submit(genomes, p);
             let inner = self.violation_kernel.as_mut().expect("built above");
@@ -906,7 +980,7 @@ impl Gpu {
         });
         b.staging.unmap();
         copied.map_err(|e| gpu_err("reading the results back", e))?;
-        if let Some(e) = self.dev.take_uncaptured() {
+        if let Some(e) = self.ctx.dev.take_uncaptured() {
             return Err(Error::Gpu(e));
         }
         Ok(())
@@ -979,6 +1053,7 @@ impl Gpu {
         count: usize,
     ) -> wgpu::CommandBuffer {
         let mut enc = self
+            .ctx
             .dev
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -1002,7 +1077,7 @@ impl Gpu {
                 pass.dispatch_workgroups(d.x, d.y, 1);
             }
             // Same pass: wgpu orders dispatches that write then read `partials`.
-            pass.set_pipeline(&self.reduce_pipeline);
+            pass.set_pipeline(&self.ctx.reduce_pipeline);
             for d in plan.iter().filter(|d| d.segment.is_none()) {
                 pass.set_bind_group(0, &b.reduce_group, &[d.offset]);
                 pass.dispatch_workgroups(d.x, d.y, 1);
