@@ -427,15 +427,16 @@ impl Problem {
 
     /// The fitness value of §6 from per-frame terms: the frame mean of the weighted sum.
     pub fn combine(&self, terms: &[Terms]) -> f64 {
-        let TermWeights {
-            d: wd,
-            v: wv,
-            e: we,
-        } = self.params.kind.weights();
-        let lambda = self.params.velocity_weight;
+        let weights = TERMS.map(|k| (k.weight)(&self.params));
         let total: f64 = terms
             .iter()
-            .map(|t| wd * t.d + wv * lambda * t.v + we * t.e)
+            .map(|t| {
+                let mut frame = 0.0;
+                for (k, w) in TERMS.iter().zip(weights) {
+                    frame += w * (k.value)(t);
+                }
+                frame
+            })
             .sum();
         let f = total / terms.len() as f64;
         if f.is_finite() {
@@ -459,13 +460,9 @@ impl Problem {
     /// As [`Problem::evaluate`] but for given joint angles (e.g. simulated ones).
     pub fn evaluate_angles(&self, w: &[f64], angles: &[f64]) -> Evaluation {
         let terms = self.frame_terms_from_angles(w, angles);
-        let t_count = terms.len() as f64;
-        let mean = |f: fn(&Terms) -> f64| terms.iter().map(f).sum::<f64>() / t_count;
         Evaluation {
             fitness: self.combine(&terms),
-            mean_d: mean(|t| t.d),
-            mean_v: mean(|t| t.v),
-            mean_e: mean(|t| t.e),
+            terms: TermMeans::of(&terms),
             metrics: self.metrics(angles),
             feasibility: self.feasibility_of_angles(angles),
         }
@@ -639,6 +636,134 @@ pub struct Terms {
     pub e: f64,
 }
 
+/// One term of the §6 fitness: its name, its per-frame value, and its weight in f for given
+/// parameters; f = Σ over [`TERMS`] of weight × (the term's mean over frames).
+#[derive(Debug, Clone, Copy)]
+pub struct Term {
+    /// `D`, `V`, `E`: files write the term's mean as `mean_<name>`.
+    pub name: &'static str,
+    /// What it measures, for reports.
+    pub what: &'static str,
+    pub value: fn(&Terms) -> f64,
+    pub weight: fn(&FitnessParams) -> f64,
+}
+
+fn term_d(t: &Terms) -> f64 {
+    t.d
+}
+fn term_v(t: &Terms) -> f64 {
+    t.v
+}
+fn term_e(t: &Terms) -> f64 {
+    t.e
+}
+fn weight_d(p: &FitnessParams) -> f64 {
+    p.kind.weights().d
+}
+fn weight_v(p: &FitnessParams) -> f64 {
+    p.kind.weights().v * p.velocity_weight
+}
+fn weight_e(p: &FitnessParams) -> f64 {
+    p.kind.weights().e
+}
+
+/// The terms of §6, in report order. The f64 definition (`combine`, `Evaluation::terms`) and
+/// every file iterate this list; the backends compute the same per-frame values in their own
+/// kernels (`backend/cpu.rs`, `backend/gpu/shader.rs`, the adjoints in `gradient.rs`).
+pub const TERMS: [Term; 3] = [
+    Term {
+        name: "D",
+        what: "distance matrix Σ_m Σ_j |p_m − q_j|, m",
+        value: term_d,
+        weight: weight_d,
+    },
+    Term {
+        name: "V",
+        what: "velocity matrix, m/s (weighted by λ)",
+        value: term_v,
+        weight: weight_v,
+    },
+    Term {
+        name: "E",
+        what: "paired Euclidean Σ |p_m − q_j| over the marker pairs, m",
+        value: term_e,
+        weight: weight_e,
+    },
+];
+
+/// Each term's mean over frames, in [`TERMS`] order. Written beside a file's other fields as
+/// `mean_<name>` (`mean_D`, `mean_V`, `mean_E`: the keys files have always had; a `null`, a
+/// non-finite mean, reads back as NaN); a term a file lacks is absent.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TermMeans(pub Vec<(&'static str, f64)>);
+
+impl TermMeans {
+    /// The means of per-frame `terms`.
+    pub fn of(terms: &[Terms]) -> TermMeans {
+        let t_count = terms.len() as f64;
+        TermMeans(
+            TERMS
+                .iter()
+                .map(|k| (k.name, terms.iter().map(k.value).sum::<f64>() / t_count))
+                .collect(),
+        )
+    }
+
+    /// The mean of term `name` (NaN when absent).
+    pub fn get(&self, name: &str) -> f64 {
+        self.0
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map_or(f64::NAN, |(_, v)| *v)
+    }
+}
+
+impl Serialize for TermMeans {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for (name, v) in &self.0 {
+            map.serialize_entry(&format!("mean_{name}"), v)?;
+        }
+        map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for TermMeans {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = TermMeans;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("the terms' means, mean_D, mean_V, mean_E")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<TermMeans, A::Error> {
+                let mut found: Vec<(&'static str, f64)> = Vec::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    let term = key
+                        .strip_prefix("mean_")
+                        .and_then(|n| TERMS.iter().find(|k| k.name == n));
+                    match term {
+                        Some(k) => {
+                            let v: Option<f64> = map.next_value()?;
+                            found.push((k.name, v.unwrap_or(f64::NAN)));
+                        }
+                        None => {
+                            map.next_value::<serde::de::IgnoredAny>()?;
+                        }
+                    }
+                }
+                found.sort_by_key(|(n, _)| TERMS.iter().position(|k| k.name == *n));
+                Ok(TermMeans(found))
+            }
+        }
+        d.deserialize_map(Visit)
+    }
+}
+
 /// The §6 metrics of a solution.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
@@ -678,12 +803,9 @@ impl Metrics {
 pub struct Evaluation {
     #[serde(with = "crate::io::json_f64")]
     pub fitness: f64,
-    #[serde(with = "crate::io::json_f64")]
-    pub mean_d: f64,
-    #[serde(with = "crate::io::json_f64")]
-    pub mean_v: f64,
-    #[serde(with = "crate::io::json_f64")]
-    pub mean_e: f64,
+    /// Each term's mean over frames (`mean_D`, `mean_V`, `mean_E` in files).
+    #[serde(flatten)]
+    pub terms: TermMeans,
     pub metrics: Metrics,
     /// The §10 report (always computed, whatever the ranking).
     pub feasibility: Feasibility,

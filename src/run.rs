@@ -646,9 +646,7 @@ fn write_results(
                 seed: r.seed,
                 fitness: r.best_fitness,
                 fitness_ref: ev.fitness,
-                mean_d: ev.mean_d,
-                mean_v: ev.mean_v,
-                mean_e: ev.mean_e,
+                terms: ev.terms.clone(),
                 // The free mapping's trajectory is written once, as best.json's `weights`.
                 weights: if free {
                     Vec::new()
@@ -803,9 +801,7 @@ pub fn evaluate_weights(
         fitness: out[0],
         fitness_ref: ev.fitness,
         backend: eval.describe(),
-        mean_d: ev.mean_d,
-        mean_v: ev.mean_v,
-        mean_e: ev.mean_e,
+        terms: ev.terms.clone(),
         mse_pos_mm2: ev.metrics.mse_pos_mm2,
         rmse_pos_mm: ev.metrics.rmse_pos_mm,
         mse_qom_rad2: ev.metrics.mse_qom_rad2,

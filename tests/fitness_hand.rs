@@ -540,10 +540,11 @@ fn population_evaluation_is_per_genome() {
 fn evaluate_reports_term_means() {
     let pr = problem(FitnessKind::Ejdm);
     let ev = pr.evaluate(&W);
-    close(ev.mean_d, mean(&d_unlimited()), 1e-9, "mean_d");
-    close(ev.mean_v, mean(&v_weighted()), 1e-9, "mean_v");
-    close(ev.mean_e, mean(&e_pairs()), 1e-9, "mean_e");
-    close(ev.fitness, ev.mean_d + ev.mean_v, 1e-9, "fitness");
+    let (d, v, e) = (ev.terms.get("D"), ev.terms.get("V"), ev.terms.get("E"));
+    close(d, mean(&d_unlimited()), 1e-9, "mean_D");
+    close(v, mean(&v_weighted()), 1e-9, "mean_V");
+    close(e, mean(&e_pairs()), 1e-9, "mean_E");
+    close(ev.fitness, d + v, 1e-9, "fitness");
 }
 
 #[test]

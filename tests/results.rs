@@ -8,7 +8,7 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use mocap_retarget::fitness::{FitnessParams, Metrics};
+use mocap_retarget::fitness::{FitnessParams, Metrics, TermMeans};
 use mocap_retarget::mocap::AngleMode;
 use mocap_retarget::optim::{GenRecord, RunResult};
 use mocap_retarget::results::{
@@ -39,9 +39,7 @@ fn typed_files_round_trip() {
         seed: 8,
         fitness: 1.5,
         fitness_ref: 1.500001,
-        mean_d: 1.0,
-        mean_v: 0.5,
-        mean_e: 0.0,
+        terms: TermMeans(vec![("D", 1.0), ("V", 0.5), ("E", 0.0)]),
         weights: vec![vec![0.1, -0.2], vec![1e-300, 7.0]],
         metrics: metrics(),
     };
@@ -103,8 +101,7 @@ fn typed_files_round_trip() {
         kind: "one-to-one".into(),
         motion: "walk.c3d".into(),
         marker_set: "arm6".into(),
-        mean_d: 3.0,
-        mean_e: 1.0,
+        terms: TermMeans(vec![("D", 3.0), ("V", 0.25), ("E", 1.0)]),
         metrics: metrics(),
     });
     one.write(d).unwrap();
@@ -141,9 +138,7 @@ fn typed_files_round_trip() {
         robot: "ur5".into(),
         fitness_kind: "ejdm".into(),
         fitness: 139.0,
-        mean_d: 120.0,
-        mean_v: 19.0,
-        mean_e: 0.0,
+        terms: TermMeans(vec![("D", 120.0), ("V", 19.0), ("E", 0.0)]),
         metrics: metrics(),
         feasibility: mocap_retarget::feasibility::summarize(&[[0.0; 5]; 2], &Default::default()),
         frames_verdict: "executable on ur5: yes".into(),
@@ -301,4 +296,25 @@ fn an_unwritable_target_fails_before_any_work() {
     // A path below a regular file can never be created.
     let err = ResultsDir::create(&file.join("out"), Existing::Refuse).unwrap_err();
     assert!(err.to_string().contains("plain-file"), "{err}");
+}
+
+/// A best.json from before the terms list (keys `mean_D`, `mean_V`, `mean_E`, one of them
+/// `null` for a non-finite mean) reads back into the terms, in the list's order.
+#[test]
+fn term_means_read_from_their_keys() {
+    let run: RunBest = serde_json::from_str(
+        r#"{"run":0,"seed":1,"fitness":2.0,"fitness_ref":2.0,"mean_E":0.5,"mean_D":1.5,
+            "mean_V":null,"weights":[[1.0]],"metrics":{"mse_pos_mm2":1.0,"rmse_pos_mm":1.0,
+            "mse_qom_rad2":0.0,"max_abs_joint_rad":0.1,"outside_limits":[0.0]}}"#,
+    )
+    .unwrap();
+    let names: Vec<&str> = run.terms.0.iter().map(|(n, _)| *n).collect();
+    assert_eq!(names, ["D", "V", "E"]);
+    assert_eq!(run.terms.get("D"), 1.5);
+    assert!(run.terms.get("V").is_nan());
+    let text = serde_json::to_string(&run).unwrap();
+    assert!(
+        text.contains(r#""mean_D":1.5"#) && text.contains(r#""mean_E":0.5"#),
+        "{text}"
+    );
 }

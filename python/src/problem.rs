@@ -352,9 +352,9 @@ impl Problem {
         );
         let d = PyDict::new(py);
         d.set_item("fitness_ref", ev.fitness)?;
-        d.set_item("mean_D", ev.mean_d)?;
-        d.set_item("mean_V", ev.mean_v)?;
-        d.set_item("mean_E", ev.mean_e)?;
+        for (name, v) in &ev.terms.0 {
+            d.set_item(format!("mean_{name}"), v)?;
+        }
         d.set_item("metrics", convert::to_py(py, &ev.metrics)?)?;
         d.set_item("feasibility", convert::to_py(py, &ev.feasibility)?)?;
         d.set_item("verdict", verdict)?;

@@ -623,8 +623,7 @@ fn run_job(manifest: &Manifest, job: &Job, dir: &Path, obs: &mut dyn Observer) -
                 kind: "one-to-one".into(),
                 motion: job.motion.display().to_string(),
                 marker_set: job.markers.clone(),
-                mean_d: ev.mean_d,
-                mean_e: ev.mean_e,
+                terms: ev.terms.clone(),
                 metrics: ev.metrics,
             })
             .write(results.work())?;

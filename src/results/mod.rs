@@ -343,12 +343,9 @@ pub struct RunBest {
     pub fitness: f64,
     /// The f64 reference fitness (`cpu-ref`).
     pub fitness_ref: f64,
-    #[serde(rename = "mean_D")]
-    pub mean_d: f64,
-    #[serde(rename = "mean_V")]
-    pub mean_v: f64,
-    #[serde(rename = "mean_E")]
-    pub mean_e: f64,
+    /// Each term's mean over frames (`mean_D`, `mean_V`, `mean_E`).
+    #[serde(flatten)]
+    pub terms: crate::fitness::TermMeans,
     /// W, M rows × columns.
     pub weights: Vec<Vec<f64>>,
     pub metrics: Metrics,
@@ -442,10 +439,9 @@ pub struct OneToOneSummary {
     pub kind: String,
     pub motion: String,
     pub marker_set: String,
-    #[serde(rename = "mean_D")]
-    pub mean_d: f64,
-    #[serde(rename = "mean_E")]
-    pub mean_e: f64,
+    /// Each term's mean over frames (`mean_D`, `mean_V`, `mean_E`).
+    #[serde(flatten)]
+    pub terms: crate::fitness::TermMeans,
     pub metrics: Metrics,
 }
 
@@ -462,12 +458,9 @@ pub struct RetargetSummary {
     pub robot: String,
     pub fitness_kind: String,
     pub fitness: f64,
-    #[serde(rename = "mean_D")]
-    pub mean_d: f64,
-    #[serde(rename = "mean_V")]
-    pub mean_v: f64,
-    #[serde(rename = "mean_E")]
-    pub mean_e: f64,
+    /// Each term's mean over frames (`mean_D`, `mean_V`, `mean_E`).
+    #[serde(flatten)]
+    pub terms: crate::fitness::TermMeans,
     pub metrics: Metrics,
     /// §10 of the frames at the recorded k.
     pub feasibility: crate::feasibility::Feasibility,

@@ -329,14 +329,14 @@ impl FeaturesReport<'_> {
 impl EvaluateReport {
     /// What `evaluate` prints (`kind`: the fitness's name; `metrics`: the §6 metrics of W).
     pub fn text(&self, kind: &str, metrics: &crate::fitness::Metrics, robot: &Robot) -> String {
+        let means: Vec<String> = (self.terms.0.iter())
+            .map(|(name, v)| format!("mean {name} {v:.6}"))
+            .collect();
         format!(
-            "fitness ({kind}): {:.6}\nmean D {:.6}  mean V {:.6}  mean E {:.6}\nrmse_pos {:.2} mm  \
-             mse_pos {:.1} mm²  mse_qom {:.5} rad²  max |θ̂| {:.3} rad\n{}\n{} frames, {} virtual \
-             markers\n{}\n{}\n",
+            "fitness ({kind}): {:.6}\n{}\nrmse_pos {:.2} mm  mse_pos {:.1} mm²  mse_qom {:.5} rad²  \
+             max |θ̂| {:.3} rad\n{}\n{} frames, {} virtual markers\n{}\n{}\n",
             self.fitness,
-            self.mean_d,
-            self.mean_v,
-            self.mean_e,
+            means.join("  "),
             self.rmse_pos_mm,
             self.mse_pos_mm2,
             self.mse_qom_rad2,
@@ -361,12 +361,9 @@ pub struct EvaluateReport {
     #[serde(with = "crate::io::json_f64")]
     pub fitness_ref: f64,
     pub backend: String,
-    #[serde(rename = "mean_D", with = "crate::io::json_f64")]
-    pub mean_d: f64,
-    #[serde(rename = "mean_V", with = "crate::io::json_f64")]
-    pub mean_v: f64,
-    #[serde(rename = "mean_E", with = "crate::io::json_f64")]
-    pub mean_e: f64,
+    /// Each term's mean over frames (`mean_D`, `mean_V`, `mean_E`).
+    #[serde(flatten)]
+    pub terms: crate::fitness::TermMeans,
     pub mse_pos_mm2: f64,
     pub rmse_pos_mm: f64,
     pub mse_qom_rad2: f64,
