@@ -427,7 +427,7 @@ impl Problem {
 
     /// The fitness value of §6 from per-frame terms: the frame mean of the weighted sum.
     pub fn combine(&self, terms: &[Terms]) -> f64 {
-        let weights = TERMS.map(|k| (k.weight)(&self.params));
+        let weights = term_weights(&self.params);
         let total: f64 = terms
             .iter()
             .map(|t| {
@@ -642,10 +642,28 @@ pub struct Terms {
 pub struct Term {
     /// `D`, `V`, `E`: files write the term's mean as `mean_<name>`.
     pub name: &'static str,
-    /// What it measures, for reports.
-    pub what: &'static str,
+    /// What it is, for reports.
+    pub label: &'static str,
+    /// Its unit.
+    pub unit: &'static str,
+    /// What it sums over.
+    pub sums: TermSum,
     pub value: fn(&Terms) -> f64,
     pub weight: fn(&FitnessParams) -> f64,
+}
+
+/// What a term sums over in each frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TermSum {
+    /// Every (robot joint, virtual marker) couple: M·n.
+    AllCouples,
+    /// The marker set's paired (joint, marker) couples.
+    PairedJoints,
+}
+
+/// Each term's weight in f for `params`, in [`TERMS`] order.
+pub fn term_weights(params: &FitnessParams) -> [f64; 3] {
+    TERMS.map(|k| (k.weight)(params))
 }
 
 fn term_d(t: &Terms) -> f64 {
@@ -673,19 +691,25 @@ fn weight_e(p: &FitnessParams) -> f64 {
 pub const TERMS: [Term; 3] = [
     Term {
         name: "D",
-        what: "distance matrix Σ_m Σ_j |p_m − q_j|, m",
+        label: "distance matrix",
+        unit: "m",
+        sums: TermSum::AllCouples,
         value: term_d,
         weight: weight_d,
     },
     Term {
         name: "V",
-        what: "velocity matrix, m/s (weighted by λ)",
+        label: "velocity term",
+        unit: "m/s",
+        sums: TermSum::AllCouples,
         value: term_v,
         weight: weight_v,
     },
     Term {
         name: "E",
-        what: "paired Euclidean Σ |p_m − q_j| over the marker pairs, m",
+        label: "paired Euclidean",
+        unit: "m",
+        sums: TermSum::PairedJoints,
         value: term_e,
         weight: weight_e,
     },

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use mocap_retarget::fitness::{FitnessKind, Terms};
+use mocap_retarget::fitness::{term_weights, FitnessKind, FitnessParams, Terms};
 use mocap_retarget::optim::GenRecord;
 use mocap_retarget::report::plots;
 
@@ -290,7 +290,10 @@ fn every_figure_is_valid_svg_with_its_series() {
         .collect();
     let p = dir.join("terms.svg");
     let layout = plots::TermsLayout {
-        uses: FitnessKind::BcdmEuclidean.weights(),
+        uses: term_weights(&FitnessParams {
+            kind: FitnessKind::BcdmEuclidean,
+            ..Default::default()
+        }),
         joints: 6,
         markers: 4,
         pairs: 4,
@@ -340,7 +343,10 @@ fn every_figure_is_valid_svg_with_its_series() {
         })
         .collect();
     let layout = plots::TermsLayout {
-        uses: FitnessKind::Ejdm.weights(),
+        uses: term_weights(&FitnessParams {
+            kind: FitnessKind::Ejdm,
+            ..Default::default()
+        }),
         pairs: 0,
         ..layout
     };
@@ -380,7 +386,10 @@ fn empty_or_inconsistent_input_is_an_error() {
         FPS,
         &[],
         plots::TermsLayout {
-            uses: FitnessKind::Ejdm.weights(),
+            uses: term_weights(&FitnessParams {
+                kind: FitnessKind::Ejdm,
+                ..Default::default()
+            }),
             joints: 6,
             markers: 2,
             pairs: 0

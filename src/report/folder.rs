@@ -138,7 +138,7 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
         fps,
         &problem.frame_terms(&w),
         plots::TermsLayout {
-            uses: problem.params.kind.weights(),
+            uses: crate::fitness::term_weights(&problem.params),
             joints: dof,
             markers: problem.markers(),
             pairs: problem.features.pairs.len(),

@@ -24,7 +24,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::error::{Error, Result};
-use crate::fitness::{TermWeights, Terms};
+use crate::fitness::{TermSum, Terms, TERMS};
 use crate::io::write_atomic;
 use crate::optim::GenRecord;
 
@@ -564,8 +564,9 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
 /// fitness weighs, and how many (joint, marker) pairs each term sums over.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TermsLayout {
-    /// The fitness function's weights of D, V and E (§6); a zero weight is noted.
-    pub uses: TermWeights,
+    /// Each term's weight in the fitness (§6, [`crate::fitness::term_weights`]); a zero
+    /// weight is noted.
+    pub uses: [f64; 3],
     /// Robot joints M.
     pub joints: usize,
     /// Virtual markers n.
@@ -594,35 +595,29 @@ pub fn terms_svg(
     let times: Vec<f64> = (0..terms.len()).map(|t| t as f64 / fps).collect();
     let (m, n) = (layout.joints, layout.markers);
     let all_pairs = format!("sum over {m}×{n} joint–marker pairs");
-    // (panel caption, symbol, unit, weight in the fitness, values).
+    // (panel caption, symbol, unit, weight in the fitness, values), one per term of §6.
     type Series<'a> = (String, &'a str, &'a str, f64, Vec<f64>);
-    let mut series: Vec<Series> = vec![
-        (
-            format!("D — distance matrix, {all_pairs}"),
-            "D",
-            "m",
-            layout.uses.d,
-            terms.iter().map(|t| t.d).collect(),
-        ),
-        (
-            format!("V — velocity term, {all_pairs}"),
-            "V",
-            "m/s",
-            layout.uses.v,
-            terms.iter().map(|t| t.v).collect(),
-        ),
-        (
-            format!(
-                "E — paired Euclidean, sum over {} paired joint{}",
-                layout.pairs,
-                if layout.pairs == 1 { "" } else { "s" }
-            ),
-            "E",
-            "m",
-            layout.uses.e,
-            terms.iter().map(|t| t.e).collect(),
-        ),
-    ];
+    let mut series: Vec<Series> = TERMS
+        .iter()
+        .zip(layout.uses)
+        .map(|(k, weight)| {
+            let sums = match k.sums {
+                TermSum::AllCouples => all_pairs.clone(),
+                TermSum::PairedJoints => format!(
+                    "sum over {} paired joint{}",
+                    layout.pairs,
+                    if layout.pairs == 1 { "" } else { "s" }
+                ),
+            };
+            (
+                format!("{} — {}, {sums}", k.name, k.label),
+                k.name,
+                k.unit,
+                weight,
+                terms.iter().map(k.value).collect(),
+            )
+        })
+        .collect();
     series.retain(|(_, _, _, weight, values)| *weight != 0.0 || values.iter().any(|&v| v != 0.0));
     let height = 140 + 260 * series.len() as u32;
     render(path, (960, height), |root| {
