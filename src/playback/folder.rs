@@ -260,21 +260,27 @@ pub fn play_folder(input: &Path, o: &FolderPlayback) -> Result<FolderPlayed> {
         None => (None, None),
     };
     let out_dir = o.out.clone().unwrap_or(dir);
+    let Played {
+        retimed,
+        playback,
+        feasibility,
+        verdict,
+    } = played;
     PlaybackCsv {
         dof,
-        time_s: samples.time_s.clone(),
-        performer_s: Some(samples.performer_s.clone()),
-        commanded: samples.positions.clone(),
-        simulated: result.simulated.clone(),
-        torque: result.torque.clone(),
+        time_s: retimed.samples.time_s,
+        performer_s: Some(retimed.samples.performer_s),
+        commanded: retimed.samples.positions,
+        simulated: playback.simulated,
+        torque: playback.torque,
     }
     .write(&out_dir)?;
     let file = PlaybackFile {
-        report: played.playback.report,
+        report: playback.report,
         metrics,
-        feasibility: played.feasibility,
-        retime: played.retimed.report,
-        verdict: played.verdict,
+        feasibility,
+        retime: retimed.report,
+        verdict,
     };
     file.write(&out_dir)?;
     Ok(FolderPlayed {
