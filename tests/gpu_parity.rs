@@ -503,3 +503,43 @@ fn gpu_violation_gradient_is_the_same_when_split() {
         assert!(rel <= 1e-4, "∇G of genome {i} off by {rel:e}");
     }
 }
+
+/// Threads that share one device (the tests here, an experiment's jobs, Python threads) each
+/// wait for their own submissions, but the map callback of one thread's results may run in
+/// another thread's poll. Every evaluation must still read its own results back, equal to
+/// the reference (CI once failed with "receiving on an empty channel").
+#[test]
+fn gpu_threads_sharing_a_device_each_read_their_results() {
+    let pr = problem(
+        CMU,
+        "arm4",
+        params(FitnessKind::Ejdm, VelocityMode::Weighted),
+        angles(AngleMode::Z),
+    );
+    let genomes = random_genomes(8, pr.genes(), 11, -1.0, 1.0);
+    let mut want = vec![0.0; 8];
+    CpuRef::new(pr.clone())
+        .evaluate(&genomes, &mut want)
+        .unwrap();
+    let dev = device();
+    std::thread::scope(|s| {
+        for t in 0..6 {
+            let (pr, dev, genomes, want) = (&pr, dev.clone(), &genomes, &want);
+            s.spawn(move || {
+                let mut gpu = Gpu::with_device(pr, dev, GpuOptions::default()).unwrap();
+                let (mut f, mut g) = (vec![0.0; 8], vec![0.0; 8]);
+                for i in 0..150 {
+                    let what = format!("thread {t}, evaluation {i}");
+                    if i % 2 == 0 {
+                        gpu.evaluate(genomes, &mut f)
+                            .unwrap_or_else(|e| panic!("{what}: {e}"));
+                    } else {
+                        gpu.evaluate_with_violations(genomes, &mut f, &mut g)
+                            .unwrap_or_else(|e| panic!("{what}: {e}"));
+                    }
+                    common::assert_close(&f, want, Tolerance::rel(1e-4), &what);
+                }
+            });
+        }
+    });
+}

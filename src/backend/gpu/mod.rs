@@ -955,11 +955,7 @@ impl Gpu {
     /// error.
     fn collect(&self, s: Submitted, out: &mut [f64]) -> Result<()> {
         let b = self.buffers.as_ref().expect("submit ensured the buffers");
-        let mapped = match s.rx.try_recv() {
-            Ok(Ok(())) => Ok(()),
-            Ok(Err(e)) => Err(gpu_err("reading the results back", e)),
-            Err(e) => Err(gpu_err("reading the results back", e)),
-        };
+        let mapped = mapped(&self.ctx.dev, &s.rx);
         if let Err(e) = mapped {
             // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
             b.staging.unmap();
@@ -991,6 +987,36 @@ impl Gpu {
 struct Submitted {
     rx: std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
     read: u64,
+}
+
+/// The outcome of a staging buffer's map, after [`waited`]. The wait has finished the mapped
+/// work, but when threads share the device another thread's poll may be the one that runs the
+/// callback and may not have run it yet: then this polls (without blocking) until the callback
+/// has reported, for at most a minute.
+fn mapped(
+    dev: &GpuDevice,
+    rx: &std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+) -> Result<()> {
+    use std::sync::mpsc::TryRecvError;
+    let what = "reading the results back";
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        match rx.try_recv() {
+            Ok(r) => return r.map_err(|e| gpu_err(what, e)),
+            Err(TryRecvError::Disconnected) => {
+                return Err(gpu_err(what, "the map was dropped without a result"))
+            }
+            Err(TryRecvError::Empty) if std::time::Instant::now() > deadline => {
+                return Err(gpu_err(what, "the map did not finish within a minute"))
+            }
+            Err(TryRecvError::Empty) => {
+                dev.device
+                    .poll(wgpu::PollType::Poll)
+                    .map_err(|e| gpu_err("waiting for the device", e))?;
+                std::thread::yield_now();
+            }
+        }
+    }
 }
 
 /// Runs `submit` (encoding and submitting work) inside validation and out-of-memory error
