@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
 use crate::feasibility::{self, Feasibility, FeasibilityParams};
+use crate::gradient::{add_to, dot, norm_unit, scale, sub, TermFrame};
 use crate::mocap::features::{AngleMode, Features};
 use crate::robot::{Kinematics, Robot};
 
@@ -648,8 +649,18 @@ pub struct Term {
     pub unit: &'static str,
     /// What it sums over.
     pub sums: TermSum,
+    /// Its value at a frame, from the frame's [`Terms`].
     pub value: fn(&Terms) -> f64,
+    /// Its weight in f.
     pub weight: fn(&FitnessParams) -> f64,
+    /// Whether its value at a frame reads other frames (kinematic V: t ± 1); the free
+    /// mapping's frame-local part (§15) leaves such terms out.
+    pub couples_frames: bool,
+    /// Its adjoint at one frame (§13): adds the frame's value (as `value` gives it, within
+    /// rounding) to `sum`, term by term (the order f's sum has always had), and `c` × its
+    /// derivative with respect to the joint points (and W' for
+    /// the weighted V) to the frame's adjoints. `gradient.rs` iterates the list.
+    pub adjoint: fn(&mut TermFrame, sum: &mut f64),
 }
 
 /// What a term sums over in each frame.
@@ -685,9 +696,80 @@ fn weight_e(p: &FitnessParams) -> f64 {
     p.kind.weights().e
 }
 
-/// The terms of §6, in report order. The f64 definition (`combine`, `Evaluation::terms`) and
-/// every file iterate this list; the backends compute the same per-frame values in their own
-/// kernels (`backend/cpu.rs`, `backend/gpu/shader.rs`, the adjoints in `gradient.rs`).
+/// D's adjoint: Σ_m Σ_j |p_m − q_j| pulls every joint point along (p_m − q_j)/|p_m − q_j|.
+fn adjoint_d(fr: &mut TermFrame, sum: &mut f64) {
+    let (t, n, c) = (fr.t, fr.problem.markers(), fr.c);
+    let q = &fr.problem.features.q[t * n..(t + 1) * n];
+    for (m, &pm) in fr.kin[t].points[1..].iter().enumerate() {
+        for &qj in q {
+            let (len, unit) = norm_unit(sub(pm, qj));
+            *sum += len;
+            fr.point(t, m + 1, pm, scale(unit, c));
+        }
+    }
+}
+
+/// V's adjoint: weighted, through u_m = Σ_j W'_mj q̇_j into W'; kinematic, through
+/// numpy.gradient's stencil into the points of the neighbouring frames.
+fn adjoint_v(fr: &mut TermFrame, sum: &mut f64) {
+    let p = fr.problem;
+    let (t, t_count, m_count, n, c) = (fr.t, p.frames(), p.dof(), p.markers(), fr.c);
+    let qd = &p.features.qd[t * n..(t + 1) * n];
+    for m in 0..m_count {
+        match p.params.velocity {
+            VelocityMode::Weighted => {
+                let mut u = [0.0; 3];
+                for (j, &qdj) in qd.iter().enumerate() {
+                    add_to(&mut u, scale(qdj, fr.vw[m * n + j]));
+                }
+                let mut r = [0.0; 3];
+                for &qdj in qd {
+                    let (len, unit) = norm_unit(sub(u, qdj));
+                    *sum += len;
+                    add_to(&mut r, unit);
+                }
+                for (k, &qdk) in qd.iter().enumerate() {
+                    fr.velocity_weight(m, k, c * dot(r, qdk));
+                }
+            }
+            VelocityMode::Kinematic => {
+                let (a, b, h) = if t == 0 {
+                    (0, 1, 1.0)
+                } else if t + 1 == t_count {
+                    (t - 1, t, 1.0)
+                } else {
+                    (t - 1, t + 1, 2.0)
+                };
+                let rate = p.features.fps / h;
+                let (pa, pb) = (fr.kin[a].points[m + 1], fr.kin[b].points[m + 1]);
+                let vel = scale(sub(pb, pa), rate);
+                for &qdj in qd {
+                    let (len, unit) = norm_unit(sub(vel, qdj));
+                    *sum += len;
+                    fr.point(b, m + 1, pb, scale(unit, c * rate));
+                    fr.point(a, m + 1, pa, scale(unit, -c * rate));
+                }
+            }
+        }
+    }
+}
+
+/// E's adjoint: each paired joint point pulled along (p_m − q_j)/|p_m − q_j|.
+fn adjoint_e(fr: &mut TermFrame, sum: &mut f64) {
+    let (t, n, c) = (fr.t, fr.problem.markers(), fr.c);
+    let q = &fr.problem.features.q[t * n..(t + 1) * n];
+    let p = &fr.kin[t].points[1..];
+    for &(m, j) in &fr.problem.features.pairs {
+        let (len, unit) = norm_unit(sub(p[m], q[j]));
+        *sum += len;
+        fr.point(t, m + 1, p[m], scale(unit, c));
+    }
+}
+
+/// The terms of §6, in report order. The f64 definition (`combine`, `Evaluation::terms`), the
+/// f64 gradient (`gradient.rs`, through each term's adjoint) and every file iterate this list;
+/// the SIMD and WGSL backends compute the same per-frame values in their own kernels
+/// (`backend/cpu.rs`, `backend/gpu/shader.rs`).
 pub const TERMS: [Term; 3] = [
     Term {
         name: "D",
@@ -696,6 +778,8 @@ pub const TERMS: [Term; 3] = [
         sums: TermSum::AllCouples,
         value: term_d,
         weight: weight_d,
+        couples_frames: false,
+        adjoint: adjoint_d,
     },
     Term {
         name: "V",
@@ -704,6 +788,8 @@ pub const TERMS: [Term; 3] = [
         sums: TermSum::AllCouples,
         value: term_v,
         weight: weight_v,
+        couples_frames: true,
+        adjoint: adjoint_v,
     },
     Term {
         name: "E",
@@ -712,6 +798,8 @@ pub const TERMS: [Term; 3] = [
         sums: TermSum::PairedJoints,
         value: term_e,
         weight: weight_e,
+        couples_frames: false,
+        adjoint: adjoint_e,
     },
 ];
 

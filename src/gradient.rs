@@ -9,6 +9,9 @@
 //! ∇G and `gpu` generated WGSL ones; `gpu` takes ∇G from [`Problem::violation_gradient`] on
 //! host threads under EJDM-JL limits (θ̂ not linear in θ), as it does G.
 //!
+//! The fitness terms' adjoints are part of their definition ([`crate::fitness::TERMS`]); this
+//! module iterates the list and chains the adjoints back to the genome.
+//!
 //! How: every term is a function of joint positions (D, E, kinematic V, floor, self-collision),
 //! of joint angles (position, velocity and acceleration limits) or of W directly (weighted V).
 //! A point x moved by the first n joints contributes, for its adjoint gₓ = ∂F/∂x, the amount
@@ -22,7 +25,7 @@
 use std::ops::Range;
 
 use crate::feasibility::{self, Capsules, Segment};
-use crate::fitness::{limit, limit_slope, Mapping, Problem, TermWeights, VelocityMode};
+use crate::fitness::{limit, limit_slope, term_weights, Mapping, Problem, VelocityMode, TERMS};
 use crate::mocap::features::AngleMode;
 use crate::robot::Pose;
 
@@ -92,6 +95,41 @@ impl Adjoint {
     fn angle(&mut self, t: usize, i: usize) -> &mut f64 {
         let dof = self.stride - 1;
         &mut self.angle[(t - self.first) * dof + i]
+    }
+}
+
+/// What a fitness term's adjoint ([`crate::fitness::Term::adjoint`]) sees of frame `t`, and
+/// where it adds c × ∂(its frame value)/∂(points, W').
+pub struct TermFrame<'a> {
+    pub problem: &'a Problem,
+    /// The poses of every frame of the take.
+    pub kin: &'a [Pose],
+    /// The velocity weights W'_mj, `[m * n + j]` (weighted V only; empty otherwise).
+    pub vw: &'a [f64],
+    /// The frame.
+    pub t: usize,
+    /// The term's weight in f over T: what one unit of the frame's value adds to f.
+    pub c: f64,
+    adj: &'a mut Adjoint,
+}
+
+impl TermFrame<'_> {
+    /// Point `x` of frame `t`, moved by the first `moved` joints, has adjoint `g`.
+    pub fn point(&mut self, t: usize, moved: usize, x: [f64; 3], g: [f64; 3]) {
+        self.adj.point(t, moved, x, g);
+    }
+
+    /// W'_mj has adjoint `g`: it goes to W_mj, or with xyz angles to marker j's three columns.
+    pub fn velocity_weight(&mut self, m: usize, j: usize, g: f64) {
+        let cols = self.problem.columns();
+        match self.problem.features.angle_mode {
+            AngleMode::Z => self.adj.w[m * cols + j] += g,
+            AngleMode::Xyz => {
+                for c in 0..3 {
+                    self.adj.w[m * cols + 3 * j + c] += g;
+                }
+            }
+        }
     }
 }
 
@@ -306,7 +344,9 @@ impl Problem {
         self.fitness_adjoint_terms(w, kin, adj, frames, true)
     }
 
-    /// [`Problem::fitness_adjoint`], without V when `coupled` is false (the frame-local part).
+    /// [`Problem::fitness_adjoint`] over the terms of [`TERMS`], without those that couple
+    /// frames (kinematic V) when `coupled` is false (the frame-local part). Each frame adds the
+    /// frame-local terms' adjoints first, then the coupling ones'.
     fn fitness_adjoint_terms(
         &self,
         w: &[f64],
@@ -315,99 +355,34 @@ impl Problem {
         frames: Range<usize>,
         coupled: bool,
     ) -> f64 {
-        let (t_count, m_count, n, cols) =
-            (self.frames(), self.dof(), self.markers(), self.columns());
-        let feat = &self.features;
-        let TermWeights {
-            d: wd,
-            v: wv,
-            e: we,
-        } = self.params.kind.weights();
-        let lambda = self.params.velocity_weight;
-        let inv_t = 1.0 / t_count as f64;
-        let (cd, cv, ce) = (wd * inv_t, wv * lambda * inv_t, we * inv_t);
-        let weighted = self.params.velocity == VelocityMode::Weighted;
-        let vw = if weighted {
+        let weights = term_weights(&self.params);
+        let inv_t = 1.0 / self.frames() as f64;
+        let vw = if self.params.velocity == VelocityMode::Weighted {
             self.velocity_weights(w)
         } else {
             Vec::new()
         };
-        let mut dvw = vec![0.0; m_count * n];
-        let (mut sum_d, mut sum_v, mut sum_e) = (0.0, 0.0, 0.0);
+        let local = (0..TERMS.len()).filter(|&k| !TERMS[k].couples_frames);
+        let coupling = (0..TERMS.len()).filter(|&k| TERMS[k].couples_frames && coupled);
+        let order: Vec<usize> = local
+            .chain(coupling)
+            .filter(|&k| weights[k] != 0.0)
+            .collect();
+        let mut sums = [0.0; TERMS.len()];
         for t in frames {
-            let q = &feat.q[t * n..(t + 1) * n];
-            let qd = &feat.qd[t * n..(t + 1) * n];
-            let p = &kin[t].points[1..];
-            if wd != 0.0 {
-                for (m, &pm) in p.iter().enumerate() {
-                    for &qj in q {
-                        let (len, unit) = norm_unit(sub(pm, qj));
-                        sum_d += len;
-                        adj.point(t, m + 1, pm, scale(unit, cd));
-                    }
-                }
-            }
-            if we != 0.0 {
-                for &(m, j) in &feat.pairs {
-                    let (len, unit) = norm_unit(sub(p[m], q[j]));
-                    sum_e += len;
-                    adj.point(t, m + 1, p[m], scale(unit, ce));
-                }
-            }
-            if wv == 0.0 || !coupled {
-                continue;
-            }
-            for m in 0..m_count {
-                match self.params.velocity {
-                    VelocityMode::Weighted => {
-                        let mut u = [0.0; 3];
-                        for (j, &qdj) in qd.iter().enumerate() {
-                            add_to(&mut u, scale(qdj, vw[m * n + j]));
-                        }
-                        let mut r = [0.0; 3];
-                        for &qdj in qd {
-                            let (len, unit) = norm_unit(sub(u, qdj));
-                            sum_v += len;
-                            add_to(&mut r, unit);
-                        }
-                        for (k, &qdk) in qd.iter().enumerate() {
-                            dvw[m * n + k] += cv * dot(r, qdk);
-                        }
-                    }
-                    VelocityMode::Kinematic => {
-                        let (a, b, h) = if t == 0 {
-                            (0, 1, 1.0)
-                        } else if t + 1 == t_count {
-                            (t - 1, t, 1.0)
-                        } else {
-                            (t - 1, t + 1, 2.0)
-                        };
-                        let c = feat.fps / h;
-                        let vel = scale(sub(kin[b].points[m + 1], kin[a].points[m + 1]), c);
-                        for &qdj in qd {
-                            let (len, unit) = norm_unit(sub(vel, qdj));
-                            sum_v += len;
-                            adj.point(b, m + 1, kin[b].points[m + 1], scale(unit, cv * c));
-                            adj.point(a, m + 1, kin[a].points[m + 1], scale(unit, -cv * c));
-                        }
-                    }
-                }
+            for &k in &order {
+                let mut frame = TermFrame {
+                    problem: self,
+                    kin,
+                    vw: &vw,
+                    t,
+                    c: weights[k] * inv_t,
+                    adj: &mut *adj,
+                };
+                (TERMS[k].adjoint)(&mut frame, &mut sums[k]);
             }
         }
-        // W'_mj is W_mj, or with xyz angles the sum of marker j's three columns.
-        for m in (0..m_count).filter(|_| weighted && wv != 0.0) {
-            for j in 0..n {
-                match self.features.angle_mode {
-                    AngleMode::Z => adj.w[m * cols + j] += dvw[m * n + j],
-                    AngleMode::Xyz => {
-                        for c in 0..3 {
-                            adj.w[m * cols + 3 * j + c] += dvw[m * n + j];
-                        }
-                    }
-                }
-            }
-        }
-        let f = (wd * sum_d + wv * lambda * sum_v + we * sum_e) * inv_t;
+        let f = weights.iter().zip(&sums).map(|(w, s)| w * s).sum::<f64>() * inv_t;
         if f.is_finite() {
             f
         } else {
@@ -715,7 +690,7 @@ pub(crate) fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f
 }
 
 /// |v| and v/|v| (zero for a zero vector: a zero norm contributes 0, §13).
-fn norm_unit(v: [f64; 3]) -> (f64, [f64; 3]) {
+pub(crate) fn norm_unit(v: [f64; 3]) -> (f64, [f64; 3]) {
     let len = dot(v, v).sqrt();
     if len > 0.0 {
         (len, scale(v, 1.0 / len))
@@ -724,23 +699,23 @@ fn norm_unit(v: [f64; 3]) -> (f64, [f64; 3]) {
     }
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+pub(crate) fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
     [a[0] * s, a[1] * s, a[2] * s]
 }
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
         a[0] * b[1] - a[1] * b[0],
     ]
 }
-fn add_to(a: &mut [f64; 3], b: [f64; 3]) {
+pub(crate) fn add_to(a: &mut [f64; 3], b: [f64; 3]) {
     a[0] += b[0];
     a[1] += b[1];
     a[2] += b[2];
