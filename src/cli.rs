@@ -13,7 +13,7 @@ use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking};
+use mocap_retarget::optim::{OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking, RunPlan};
 use mocap_retarget::run::RunSpec;
 use mocap_retarget::spec::ProblemSpec;
 
@@ -449,8 +449,9 @@ pub struct GaArgs {
 }
 
 impl GaArgs {
-    /// The optimiser configuration these options describe, for genomes of `mapping`.
-    pub fn config(&self, mapping: Mapping) -> anyhow::Result<OptimizerConfig> {
+    /// The optimiser configuration and the run plan these options describe, for genomes of
+    /// `mapping`.
+    pub fn config(&self, mapping: Mapping) -> anyhow::Result<(OptimizerConfig, RunPlan)> {
         let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();
         let init = match parts.as_slice() {
             [a, b] => match (a.parse::<f64>(), b.parse::<f64>()) {
@@ -462,7 +463,7 @@ impl GaArgs {
             },
             _ => anyhow::bail!("invalid --init `{}`: expected `lo,hi`", self.init),
         };
-        Ok(OptimizerOptions {
+        let options = OptimizerOptions {
             optimizer: self.optimizer,
             pop: self.pop,
             gens: self.gens,
@@ -483,8 +484,8 @@ impl GaArgs {
             starts: self.starts,
             grad_cost: self.grad_cost,
             precondition: self.precondition,
-        }
-        .config(mapping)?)
+        };
+        Ok((options.config(mapping)?, options.plan(mapping)?))
     }
 }
 
@@ -795,7 +796,7 @@ pub fn run_spec(
     m: &MotionArgs,
     f: &FeatureArgs,
     fit: &FitnessArgs,
-    optimizer: OptimizerConfig,
+    (optimizer, plan): (OptimizerConfig, RunPlan),
     backend: BackendKind,
     checkpoint_every: usize,
 ) -> anyhow::Result<RunSpec> {
@@ -813,6 +814,7 @@ pub fn run_spec(
             mapping: Mapping::Linear,
         },
         optimizer,
+        plan,
         backend,
         checkpoint_every,
         init_from: None,

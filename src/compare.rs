@@ -13,7 +13,8 @@ use crate::choice::Choice;
 use crate::error::Result;
 use crate::io::{check_range, write_atomic};
 use crate::optim::{
-    self, CmaesConfig, Driver, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, Ranking,
+    self, CmaesConfig, Driver, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig,
+    Ranking, RunPlan,
 };
 use crate::results::{CompareReport, CompareRow, Existing, ResultFile, ResultsDir};
 use crate::run::{self, RunSpec};
@@ -85,12 +86,11 @@ pub fn compare(
 ) -> Result<Compared> {
     check_range("runs", runs, 1, 100)?;
     check_range("evals", evals, 64, optim::MAX_EVALS)?;
-    let ga = GaConfig {
-        runs,
-        ..GaConfig::default()
-    };
+    let ga = GaConfig::default();
+    let plan = RunPlan { runs, seed: 0 };
     let spec = RunSpec {
         optimizer: OptimizerConfig::Ga(ga.clone()),
+        plan,
         ..spec.clone()
     };
     let s = run::setup(&spec)?;
@@ -106,7 +106,6 @@ pub fn compare(
             "cmaes",
             OptimizerConfig::Cmaes(CmaesConfig {
                 evals,
-                runs,
                 ..CmaesConfig::default()
             }),
         ),
@@ -115,7 +114,6 @@ pub fn compare(
             OptimizerConfig::Cmaes(CmaesConfig {
                 full: true,
                 evals,
-                runs,
                 ..CmaesConfig::default()
             }),
         ),
@@ -124,14 +122,13 @@ pub fn compare(
             OptimizerConfig::Lbfgs(LbfgsConfig {
                 evals,
                 grad_cost: Some(c),
-                runs,
                 ..LbfgsConfig::default()
             }),
         ),
     ];
     let mut rows = Vec::new();
     for (name, config) in configs {
-        let mut driver = Driver::new(config, p.genes(), spec.problem.ranking)?;
+        let mut driver = Driver::new(config, plan, p.genes(), spec.problem.ranking)?;
         driver.centre = run::start_centre(p);
         let mut row = Row {
             name,

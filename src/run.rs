@@ -19,8 +19,8 @@ use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
 use crate::optim::sweep::SweepReport;
 use crate::optim::{
-    summarize, Checkpoint, CheckpointSink, Driver, Observer, OptimizerConfig, Ranking, RunResult,
-    Summary,
+    summarize, Checkpoint, CheckpointSink, Driver, Observer, OptimizerConfig, Ranking, RunPlan,
+    RunResult, Summary,
 };
 use crate::results::{
     Best, Logbook, OptimizeSummary, ResultFile, ResultsDir, RunBest, RunConfig,
@@ -45,6 +45,8 @@ pub struct RunSpec {
     /// Features, fitness, §10 settings and ranking, mapping.
     pub problem: ProblemSpec,
     pub optimizer: OptimizerConfig,
+    /// How many runs, from which seed.
+    pub plan: RunPlan,
     pub backend: BackendKind,
     /// Checkpoint every this many generations (0: never).
     pub checkpoint_every: usize,
@@ -272,6 +274,7 @@ fn fingerprint(spec: &RunSpec, s: &Setup, chosen: BackendKind) -> Result<String>
         "mapping": s.problem.mapping.name(),
         "start": crate::io::sha256_f64(&s.centre),
         "optimizer": spec.optimizer,
+        "plan": spec.plan,
     }))
     .map_err(|e| Error::Data {
         context: "fingerprint".into(),
@@ -286,20 +289,35 @@ pub fn checkpoint_state(
     chosen: BackendKind,
     dir: &ResultsDir,
 ) -> Result<CheckpointState> {
-    let path = dir.checkpoint();
+    Ok(read_checkpoint(&dir.checkpoint(), &fingerprint(spec, s, chosen)?)?.0)
+}
+
+/// The checkpoint at `path` and what it is to a run of `fingerprint`; the checkpoint itself
+/// only when it is that run's. The fingerprint is compared before the rest is read, so a
+/// checkpoint another version wrote (whose optimiser state may not parse) is "another
+/// configuration", not an error.
+fn read_checkpoint(
+    path: &Path,
+    fingerprint: &str,
+) -> Result<(CheckpointState, Option<CheckpointFile>)> {
     if !path.is_file() {
-        return Ok(CheckpointState::Absent);
+        return Ok((CheckpointState::Absent, None));
     }
-    let text = crate::io::read_capped(&path, crate::io::MAX_TEXT_BYTES)?;
-    let ck: CheckpointFile = serde_json::from_str(&text).map_err(|e| Error::Parse {
-        path: path.clone(),
+    let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
+    let parse_err = |e: serde_json::Error| Error::Parse {
+        path: path.to_path_buf(),
         what: format!("not a checkpoint: {e}"),
-    })?;
-    Ok(if ck.fingerprint == fingerprint(spec, s, chosen)? {
-        CheckpointState::Resumable
-    } else {
-        CheckpointState::OtherConfiguration
-    })
+    };
+    #[derive(Deserialize)]
+    struct Head {
+        fingerprint: String,
+    }
+    let head: Head = serde_json::from_str(&text).map_err(parse_err)?;
+    if head.fingerprint != fingerprint {
+        return Ok((CheckpointState::OtherConfiguration, None));
+    }
+    let ck: CheckpointFile = serde_json::from_str(&text).map_err(parse_err)?;
+    Ok((CheckpointState::Resumable, Some(ck)))
 }
 
 /// checkpoint.json: the driver's checkpoint and the configuration it belongs to.
@@ -374,23 +392,11 @@ pub fn optimize(
     let searched = s.searched();
     let fingerprint = fingerprint(spec, s, chosen)?;
     let ckpt_path = dir.checkpoint();
-    let resume = match std::fs::read_to_string(&ckpt_path) {
-        Ok(text) => {
-            let ck: CheckpointFile = serde_json::from_str(&text).map_err(|e| Error::Parse {
-                path: ckpt_path.clone(),
-                what: format!("not a checkpoint: {e}"),
-            })?;
-            if ck.fingerprint != fingerprint {
-                // Another configuration's: its staging folder must not be mixed with this run.
-                dir.reset_work()?;
-                None
-            } else {
-                Some(ck)
-            }
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => return Err(Error::io(&ckpt_path, e)),
-    };
+    let (state, resume) = read_checkpoint(&ckpt_path, &fingerprint)?;
+    if state == CheckpointState::OtherConfiguration {
+        // Another configuration's: its staging folder must not be mixed with this run.
+        dir.reset_work()?;
+    }
     // L-BFGS budgets in evaluation-equivalents: c measured now, or kept from the checkpoint.
     let mut optimizer = spec.optimizer.clone();
     if let OptimizerConfig::Lbfgs(c) = &mut optimizer {
@@ -413,7 +419,7 @@ pub fn optimize(
         _ => None,
     };
     let resume = resume.map(|ck| ck.checkpoint);
-    let mut driver = Driver::new(optimizer.clone(), genes, spec.problem.ranking)?;
+    let mut driver = Driver::new(optimizer.clone(), spec.plan, genes, spec.problem.ranking)?;
     // The free mapping starts from every frame solved alone, one branch through the take.
     let mut feasible_alpha = None;
     let sweep = (s.problem.mapping == Mapping::Free).then(|| {
@@ -427,7 +433,7 @@ pub fn optimize(
             &s.centre,
             rho,
             SWEEP_RANDOM_STARTS,
-            spec.optimizer.seed(),
+            spec.plan.seed,
             spec.problem.ranking == Ranking::Fitness,
         )
     });
@@ -626,6 +632,7 @@ fn write_results(
         feasibility: p.feasibility,
         ranking: spec.problem.ranking.name(),
         optimizer: opt.clone(),
+        plan: spec.plan,
         genes: p.genes(),
         indpb_resolved: match opt {
             OptimizerConfig::Ga(c) => Some(c.indpb_for(p.genes())),
@@ -664,7 +671,7 @@ fn write_results(
     Best {
         program: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        seed: opt.seed(),
+        seed: spec.plan.seed,
         motion: motion.clone(),
         marker_set: s.set.name.clone(),
         markers: p.features.names.clone(),
@@ -694,7 +701,7 @@ fn write_results(
         backend: backend_desc.to_string(),
         pop: opt.pop(),
         gens: generations.saturating_sub(1),
-        seed: opt.seed(),
+        seed: spec.plan.seed,
         over_runs: summary.clone(),
         frames: p.frames(),
         filled_samples: filled_samples(s)?,
@@ -905,6 +912,7 @@ pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpe
         // EJDM, ranked by f alone: the thesis (every default).
         problem: ProblemSpec::default(),
         optimizer: OptimizerConfig::Ga(crate::optim::GaConfig::default()),
+        plan: RunPlan::default(),
         backend,
         checkpoint_every: 0,
         init_from: None,
@@ -931,9 +939,9 @@ pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpe
         optimizer: OptimizerConfig::Cmaes(crate::optim::CmaesConfig {
             sigma0: 0.05,
             evals: 6000,
-            runs: 1,
             ..Default::default()
         }),
+        plan: RunPlan { runs: 1, seed: 0 },
         ..spec.clone()
     };
     (spec, executable)

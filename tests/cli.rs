@@ -235,7 +235,27 @@ fn optimize_is_reproducible_and_writes_every_file() {
     assert!(config.contains(
         "motion_sha256 = \"313168a9d34b0a76a73c9d525e91784a81a1a00b1d88e6de353443c92843f21f\""
     ));
-    assert!(config.contains("seed = 5"));
+    // Runs and seed are the driver's plan, not the GA's.
+    let plan = "[plan]\nruns = 2\nseed = 5\n";
+    assert!(config.contains(plan), "{config}");
+    // Older folders wrote them in the optimiser's table: they read back as the same plan.
+    let legacy = dir.path().join("legacy");
+    std::fs::create_dir(&legacy).unwrap();
+    let old = config
+        .replace(plan, "")
+        .replace("[ga]\n", "[ga]\nruns = 2\nseed = 5\n");
+    assert!(
+        !old.contains("[plan]") && old.contains("[ga]\nruns = 2"),
+        "{old}"
+    );
+    std::fs::write(legacy.join("config.toml"), old).unwrap();
+    use mocap_retarget::results::{ResultFile, RunConfig};
+    let (new, old) = (
+        RunConfig::read(&a).unwrap(),
+        RunConfig::read(&legacy).unwrap(),
+    );
+    assert_eq!(old.plan, new.plan);
+    assert_eq!(old.optimizer, new.optimizer);
     let traj = std::fs::read_to_string(a.join("trajectory.csv")).unwrap();
     assert!(traj.starts_with(
         "frame,time_s,shoulder_pan_joint_rad,shoulder_lift_joint_rad,elbow_joint_rad,\

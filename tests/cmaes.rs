@@ -14,7 +14,7 @@ use common::Keep;
 use mocap_retarget::backend::Evaluator;
 use mocap_retarget::optim::{
     Checkpoint, Cmaes, CmaesConfig, CmaesParams, Driver, Optimizer, OptimizerConfig, Ranking,
-    RunResult, Silent, Value, FEASIBLE,
+    RunPlan, RunResult, Silent, Value, FEASIBLE,
 };
 
 /// A test function of L genes as a batch evaluator, counting evaluations.
@@ -100,14 +100,26 @@ fn rastrigin(x: &[f64]) -> f64 {
 fn cfg(full: bool) -> CmaesConfig {
     CmaesConfig {
         full,
-        runs: 1,
-        seed: 7,
         ..CmaesConfig::default()
     }
 }
 
+/// The seed of run 0 in these tests.
+const SEED: u64 = 7;
+
 fn driver(cfg: &CmaesConfig, genes: usize) -> Driver {
-    Driver::new(OptimizerConfig::Cmaes(cfg.clone()), genes, Ranking::Fitness).unwrap()
+    driver_runs(cfg, 1, genes)
+}
+
+fn driver_runs(cfg: &CmaesConfig, runs: usize, genes: usize) -> Driver {
+    let plan = RunPlan { runs, seed: SEED };
+    Driver::new(
+        OptimizerConfig::Cmaes(cfg.clone()),
+        plan,
+        genes,
+        Ranking::Fitness,
+    )
+    .unwrap()
 }
 
 fn run(cfg: &CmaesConfig, f: fn(&[f64]) -> f64, genes: usize, run: usize) -> (RunResult, usize) {
@@ -186,7 +198,7 @@ fn default_parameters_for_lambda_64_on_10_genes() {
 fn config_defaults_toml_and_validation() {
     let d = CmaesConfig::default();
     assert_eq!((d.pop, d.sigma0, d.x0, d.full), (64, 0.3, 0.0, false));
-    assert_eq!((d.evals, d.runs, d.seed, d.ipop), (8192, 3, 0, true));
+    assert_eq!((d.evals, d.ipop), (8192, true));
     assert_eq!((d.tol_fun, d.tol_x, d.max_condition), (1e-12, 1e-11, 1e14));
     let partial: CmaesConfig = toml::from_str("pop = 32\nfull = true").unwrap();
     assert_eq!(
@@ -236,13 +248,6 @@ fn config_defaults_toml_and_validation() {
             },
         ),
         (
-            "runs",
-            CmaesConfig {
-                runs: 0,
-                ..d.clone()
-            },
-        ),
-        (
             "tol_fun",
             CmaesConfig {
                 tol_fun: -1.0,
@@ -268,15 +273,16 @@ fn config_defaults_toml_and_validation() {
         let err = c.validate(10).unwrap_err().to_string();
         assert!(err.contains(&format!("`{name}`")), "{name}: {err}");
         let config = OptimizerConfig::Cmaes(c);
-        assert!(Driver::new(config, 10, Ranking::Fitness).is_err());
+        assert!(Driver::new(config, RunPlan::default(), 10, Ranking::Fitness).is_err());
     }
     assert!(d.validate(0).unwrap_err().to_string().contains("`genes`"));
     let config = OptimizerConfig::Cmaes(d);
     assert_eq!(config.name(), "cmaes");
-    assert_eq!(
-        (config.runs(), config.seed(), config.generations()),
-        (3, 0, None)
-    );
+    assert_eq!(config.generations(), None);
+    assert_eq!(RunPlan::default(), RunPlan { runs: 3, seed: 0 });
+    let no_runs = RunPlan { runs: 0, seed: 0 };
+    let err = Driver::new(config, no_runs, 10, Ranking::Fitness).unwrap_err();
+    assert!(err.to_string().contains("`runs`"), "{err}");
 }
 
 #[test]
@@ -387,7 +393,7 @@ fn runs_are_reproducible_and_seed_dependent() {
         assert_eq!(a.best, b.best);
         assert_eq!(a.best_fitness.to_bits(), b.best_fitness.to_bits());
         let (other, _) = run(&c, rosenbrock, 10, 1);
-        assert_eq!(other.seed, c.seed + 1);
+        assert_eq!(other.seed, SEED + 1);
         assert_ne!(a.logbook, other.logbook);
         assert_ne!(a.best, other.best);
     }
@@ -400,10 +406,9 @@ fn resumes_from_a_json_checkpoint_bit_for_bit() {
         let c = CmaesConfig {
             pop: 8,
             evals: 3000,
-            runs: 2,
             ..cfg(full)
         };
-        let d = driver(&c, 5);
+        let d = driver_runs(&c, 2, 5);
         let uninterrupted = d
             .run(
                 &mut Fun::new(rastrigin, 5),
@@ -514,7 +519,7 @@ fn ipop_doubles_lambda_on_rastrigin() {
     assert!(seen.windows(2).all(|w| w[1] == 2 * w[0]), "{seen:?}");
     assert_eq!(seen[0], 8);
     // By hand: the optimiser reports the restarts and the current λ.
-    let mut es = Cmaes::new(c.clone(), 5, c.seed, Ranking::Fitness);
+    let mut es = Cmaes::new(c.clone(), 5, SEED, Ranking::Fitness);
     while !es.done() {
         let req = es.ask().unwrap();
         let v: Vec<Value> = req

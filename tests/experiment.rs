@@ -26,11 +26,12 @@ fn manifest(dir: &Path, body: &str) -> std::path::PathBuf {
 }
 
 const GRID: &str = r#"
+runs = 2
+seed = 3
+
 [ga]
 pop = 80
 gens = 25
-runs = 2
-seed = 3
 
 [[grid]]
 name = "body"
@@ -335,20 +336,19 @@ fn the_optimizer_axis_compares_ga_cmaes_and_lbfgs() {
     let m = manifest(
         tmp.path(),
         r#"
+runs = 2
+
 [ga]
 pop = 30
 gens = 8
-runs = 2
 
 [cmaes]
 pop = 16
 evals = 250
-runs = 2
 
 [lbfgs]
 evals = 300
 grad_cost = 3.0
-runs = 2
 
 [[grid]]
 name = "arm"
@@ -678,4 +678,60 @@ mapping = ["linear", "free"]
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("kinematic"));
+}
+
+/// Manifests written before the run plan gave `runs` and `seed` in an optimiser's table: they
+/// still read, as the same top-level plan; two tables that disagree, or a table and the top
+/// level, are refused with both named.
+#[test]
+fn manifests_with_runs_in_an_optimiser_table_still_read() {
+    use mocap_retarget::experiment::Manifest;
+    let path = Path::new("m.toml");
+    let grid = "[[grid]]\nname = \"g\"\nmarkers = [\"arm4\"]\n";
+    let old = Manifest::parse(
+        &format!("motions = []\n[ga]\nruns = 2\nseed = 9\npop = 8\n{grid}"),
+        path,
+    )
+    .unwrap();
+    let new = Manifest::parse(
+        &format!("motions = []\nruns = 2\nseed = 9\n[ga]\npop = 8\n{grid}"),
+        path,
+    )
+    .unwrap();
+    assert_eq!((old.runs, old.seed), (Some(2), 9));
+    assert_eq!((new.runs, new.seed, new.ga.pop), (Some(2), 9, 8));
+    assert_eq!(old.ga, new.ga);
+    let same = Manifest::parse(
+        &format!("motions = []\n[ga]\nruns = 2\n[cmaes]\nruns = 2\n{grid}"),
+        path,
+    );
+    assert_eq!(same.unwrap().runs, Some(2));
+    let err = Manifest::parse(
+        &format!("motions = []\n[ga]\nruns = 2\n[cmaes]\nruns = 4\n{grid}"),
+        path,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("[ga]") && err.contains("[cmaes]") && err.contains("m.toml"),
+        "{err}"
+    );
+    let err = Manifest::parse(
+        &format!("motions = []\nruns = 2\n[ga]\nruns = 2\n{grid}"),
+        path,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("once"), "{err}");
+    // The plan is checked like the command line's --runs.
+    let motion = fixture("85_02.c3d")
+        .display()
+        .to_string()
+        .replace('\\', "/");
+    let text = format!("runs = 0\nmotions = [\"{motion}\"]\n[[grid]]\nname = \"g\"\n");
+    let err = Manifest::parse(&text, path)
+        .unwrap()
+        .validate()
+        .unwrap_err();
+    assert!(format!("{err:#}").contains("`runs`"), "{err:#}");
 }

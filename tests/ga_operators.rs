@@ -12,7 +12,7 @@ use std::collections::HashMap;
 use mocap_retarget::backend::Evaluator;
 use mocap_retarget::optim::{
     self, ops, Checkpoint, Driver, Ga, GaConfig, GenRecord, Observer, Optimizer, OptimizerConfig,
-    Ranking, RunResult, Silent, Value,
+    Ranking, RunPlan, RunResult, Silent, Value,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -27,8 +27,18 @@ fn values(f: &[f64]) -> Vec<Value> {
 }
 
 /// The driver of a GA configuration.
-fn driver(cfg: &GaConfig, genes: usize) -> mocap_retarget::Result<Driver> {
-    Driver::new(OptimizerConfig::Ga(cfg.clone()), genes, Ranking::Fitness)
+fn driver(cfg: &GaConfig, plan: RunPlan, genes: usize) -> mocap_retarget::Result<Driver> {
+    Driver::new(
+        OptimizerConfig::Ga(cfg.clone()),
+        plan,
+        genes,
+        Ranking::Fitness,
+    )
+}
+
+/// One run from `seed`.
+fn plan(seed: u64) -> RunPlan {
+    RunPlan { runs: 1, seed }
 }
 
 /// One GA generation stepped by hand through ask/tell, values from `f`; returns the recorded
@@ -345,7 +355,6 @@ fn validate_rejects_bad_parameters() {
     let ok = GaConfig {
         pop: 10,
         gens: 3,
-        runs: 1,
         tournament: 3,
         ..Default::default()
     };
@@ -367,13 +376,6 @@ fn validate_rejects_bad_parameters() {
                 pop: 1,
                 tournament: 1,
                 elite: 0,
-                ..ok.clone()
-            },
-        ),
-        (
-            "runs 0",
-            GaConfig {
-                runs: 0,
                 ..ok.clone()
             },
         ),
@@ -581,7 +583,9 @@ fn validate_rejects_bad_parameters() {
         tournament: 0,
         ..ok
     };
-    assert!(driver(&cfg, 6).is_err());
+    assert!(driver(&cfg, plan(0), 6).is_err());
+    // And the plan: at least one run.
+    assert!(driver(&ok, RunPlan { runs: 0, seed: 0 }, 6).is_err());
 }
 
 #[test]
@@ -649,8 +653,6 @@ fn cfg() -> GaConfig {
     GaConfig {
         pop: 40,
         gens: 25,
-        runs: 1,
-        seed: 42,
         tournament: 3,
         cxpb: 0.5,
         mutpb: 0.2,
@@ -662,10 +664,13 @@ fn cfg() -> GaConfig {
     }
 }
 
-fn run(cfg: &GaConfig, run: usize) -> (RunResult, Sphere, Recorder) {
+/// The seed [`cfg`]'s runs use.
+const SEED: u64 = 42;
+
+fn run(cfg: &GaConfig, seed: u64, run: usize) -> (RunResult, Sphere, Recorder) {
     let mut ev = Sphere::new(L);
     let mut obs = Recorder::default();
-    let res = driver(cfg, L)
+    let res = driver(cfg, plan(seed), L)
         .unwrap()
         .run_one(run, &mut ev, &mut obs)
         .unwrap();
@@ -675,8 +680,8 @@ fn run(cfg: &GaConfig, run: usize) -> (RunResult, Sphere, Recorder) {
 #[test]
 fn run_is_reproducible_and_seed_dependent() {
     let c = cfg();
-    let (a, _, _) = run(&c, 0);
-    let (b, _, _) = run(&c, 0);
+    let (a, _, _) = run(&c, SEED, 0);
+    let (b, _, _) = run(&c, SEED, 0);
     assert_eq!(a.logbook, b.logbook);
     assert_eq!(a.best, b.best);
     assert_eq!(a.best_fitness.to_bits(), b.best_fitness.to_bits());
@@ -685,17 +690,11 @@ fn run_is_reproducible_and_seed_dependent() {
         assert_eq!(x.std.to_bits(), y.std.to_bits());
     }
     // Another seed: different run.
-    let (d, _, _) = run(
-        &GaConfig {
-            seed: 43,
-            ..c.clone()
-        },
-        0,
-    );
+    let (d, _, _) = run(&c, 43, 0);
     assert_ne!(a.logbook, d.logbook);
     assert_ne!(a.best, d.best);
     // Run r uses seed + r: run 1 of seed 42 is run 0 of seed 43 (apart from the run field).
-    let (e, _, _) = run(&c, 1);
+    let (e, _, _) = run(&c, SEED, 1);
     assert_eq!(e.seed, 43);
     assert_eq!(e.best, d.best);
     for (x, y) in e.logbook.iter().zip(&d.logbook) {
@@ -710,8 +709,8 @@ fn run_is_reproducible_and_seed_dependent() {
 #[test]
 fn logbook_shape_nevals_and_hall_of_fame() {
     for seed in [1u64, 2, 3] {
-        let c = GaConfig { seed, ..cfg() };
-        let (res, ev, obs) = run(&c, 0);
+        let c = cfg();
+        let (res, ev, obs) = run(&c, seed, 0);
         assert_eq!(res.logbook.len(), c.gens + 1);
         assert_eq!(obs.rows, res.logbook, "observer sees every row");
         for (g, row) in res.logbook.iter().enumerate() {
@@ -763,7 +762,7 @@ fn nevals_counts_changed_individuals() {
         mutpb: 0.0,
         ..cfg()
     };
-    let (res, ev, _) = run(&c, 0);
+    let (res, ev, _) = run(&c, SEED, 0);
     assert_eq!(ev.batches, vec![c.pop]);
     assert!(res.logbook[1..].iter().all(|r| r.nevals == 0));
     // Every pair crosses: all P (even) individuals change.
@@ -772,7 +771,7 @@ fn nevals_counts_changed_individuals() {
         mutpb: 0.0,
         ..cfg()
     };
-    let (res, _, _) = run(&c, 0);
+    let (res, _, _) = run(&c, SEED, 0);
     assert!(res.logbook.iter().all(|r| r.nevals == c.pop));
     // Odd P: the last individual has no partner.
     let c = GaConfig {
@@ -781,7 +780,7 @@ fn nevals_counts_changed_individuals() {
         mutpb: 0.0,
         ..cfg()
     };
-    let (res, _, _) = run(&c, 0);
+    let (res, _, _) = run(&c, SEED, 0);
     assert!(res.logbook[1..].iter().all(|r| r.nevals == 40));
     // Mutation only, every individual.
     let c = GaConfig {
@@ -789,15 +788,15 @@ fn nevals_counts_changed_individuals() {
         mutpb: 1.0,
         ..cfg()
     };
-    let (res, _, _) = run(&c, 0);
+    let (res, _, _) = run(&c, SEED, 0);
     assert!(res.logbook.iter().all(|r| r.nevals == c.pop));
 }
 
 #[test]
 fn recorded_statistics_describe_the_population() {
     let c = cfg();
-    let (res, _, _) = run(&c, 0);
-    let mut ga = Ga::new(c.clone(), L, c.seed, Ranking::Fitness);
+    let (res, _, _) = run(&c, SEED, 0);
+    let mut ga = Ga::new(c.clone(), L, SEED, Ranking::Fitness);
     let mut gen = 0;
     while !ga.done() {
         let told = step_by_hand(&mut ga, sphere);
@@ -853,14 +852,13 @@ fn elitism_keeps_best_fitness_non_increasing() {
         // High mutation makes a non-elitist GA lose its best individual now and then.
         let c = GaConfig {
             elite,
-            seed,
             mutpb: 0.9,
             indpb: Some(0.8),
             sigma: 2.0,
             tournament: 2,
             ..cfg()
         };
-        let (res, _, _) = run(&c, 0);
+        let (res, _, _) = run(&c, seed, 0);
         for w in res.logbook.windows(2) {
             assert!(
                 w[1].min <= w[0].min,
@@ -882,14 +880,13 @@ fn without_elitism_the_minimum_can_rise() {
     let mut rose = false;
     for seed in 5..15u64 {
         let c = GaConfig {
-            seed,
             mutpb: 0.9,
             indpb: Some(0.8),
             sigma: 2.0,
             tournament: 2,
             ..cfg()
         };
-        let (res, _, _) = run(&c, 0);
+        let (res, _, _) = run(&c, seed, 0);
         rose |= res.logbook.windows(2).any(|w| w[1].min > w[0].min);
     }
     assert!(rose);
@@ -898,8 +895,8 @@ fn without_elitism_the_minimum_can_rise() {
 #[test]
 fn ask_tell_by_hand_equals_the_driver() {
     for (run_idx, c) in [(0usize, cfg()), (2, GaConfig { elite: 2, ..cfg() })] {
-        let (res, _, _) = run(&c, run_idx);
-        let mut ga = Ga::new(c.clone(), L, c.seed + run_idx as u64, Ranking::Fitness);
+        let (res, _, _) = run(&c, SEED, run_idx);
+        let mut ga = Ga::new(c.clone(), L, SEED + run_idx as u64, Ranking::Fitness);
         let mut rows = Vec::new();
         while !ga.done() {
             let req = ga.ask().unwrap();
@@ -914,14 +911,22 @@ fn ask_tell_by_hand_equals_the_driver() {
         }
         assert_eq!(rows.len(), c.gens + 1);
         assert_eq!(rows, res.logbook);
-        assert_eq!((res.run, res.seed), (run_idx, c.seed + run_idx as u64));
+        assert_eq!((res.run, res.seed), (run_idx, SEED + run_idx as u64));
     }
 }
 
 #[test]
 fn driver_resumes_from_a_checkpoint_bit_for_bit() {
-    let c = GaConfig { runs: 2, ..cfg() };
-    let d = driver(&c, L).unwrap();
+    let c = cfg();
+    let d = driver(
+        &c,
+        RunPlan {
+            runs: 2,
+            seed: SEED,
+        },
+        L,
+    )
+    .unwrap();
     let full = d
         .run(&mut Sphere::new(L), &mut Silent, &mut Keep(0, vec![]), None)
         .unwrap();
@@ -969,7 +974,7 @@ impl Evaluator for Poisoned {
 fn non_finite_fitness_ranks_worst() {
     let c = cfg();
     let poisoned = |g: &[f64]| if g[0] > 0.0 { f64::NAN } else { sphere(g) };
-    let mut ga = Ga::new(c.clone(), L, c.seed, Ranking::Fitness);
+    let mut ga = Ga::new(c.clone(), L, SEED, Ranking::Fitness);
     let mut first_max = None;
     while !ga.done() {
         let told = step_by_hand(&mut ga, poisoned);
@@ -987,7 +992,7 @@ fn non_finite_fitness_ranks_worst() {
     // Generation 0 (uniform in [−2, 2]) has some NaN individuals: max is +∞.
     assert_eq!(first_max, Some(f64::INFINITY));
     // Through the driver: the hall of fame never holds a NaN genome.
-    let res = driver(&c, L)
+    let res = driver(&c, plan(SEED), L)
         .unwrap()
         .run_one(0, &mut Poisoned, &mut Silent)
         .unwrap();

@@ -9,7 +9,7 @@ use common::problem;
 use mocap_retarget::backend::{cpu::Cpu, gpu::Gpu};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams};
 use mocap_retarget::mocap::FeatureOptions;
-use mocap_retarget::optim::{Driver, GaConfig, OptimizerConfig, Ranking, Silent};
+use mocap_retarget::optim::{Driver, GaConfig, OptimizerConfig, Ranking, RunPlan, Silent};
 
 #[test]
 fn gpu_generation_zero_matches_cpu() {
@@ -26,13 +26,12 @@ fn gpu_generation_zero_matches_cpu() {
     let cfg = GaConfig {
         pop: 64,
         gens: 2,
-        runs: 1,
-        seed: 11,
         ..Default::default()
     };
     let mut gpu = Gpu::new(&pr).expect("a wgpu adapter (lavapipe in CI)");
     let mut cpu = Cpu::new(&pr).unwrap();
-    let driver = Driver::new(OptimizerConfig::Ga(cfg), pr.genes(), Ranking::Fitness).unwrap();
+    let plan = RunPlan { runs: 1, seed: 11 };
+    let driver = Driver::new(OptimizerConfig::Ga(cfg), plan, pr.genes(), Ranking::Fitness).unwrap();
     let a = driver.run_one(0, &mut gpu, &mut Silent).unwrap();
     let b = driver.run_one(0, &mut cpu, &mut Silent).unwrap();
     let (g, c) = (&a.logbook[0], &b.logbook[0]);

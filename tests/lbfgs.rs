@@ -10,8 +10,8 @@ mod common;
 use common::Keep;
 use mocap_retarget::backend::{self, BackendKind, Evaluator, Gradients};
 use mocap_retarget::optim::{
-    Checkpoint, Driver, GaConfig, LbfgsConfig, OptimizerConfig, Ranking, RunResult, Silent,
-    FEASIBLE,
+    Checkpoint, Driver, GaConfig, LbfgsConfig, OptimizerConfig, Ranking, RunPlan, RunResult,
+    Silent, FEASIBLE,
 };
 
 /// A smooth test function with its gradient as a batch evaluator; G = max(0, x₀ − 0.5) when
@@ -107,14 +107,15 @@ fn cfg(evals: usize) -> LbfgsConfig {
         starts: 2,
         evals,
         grad_cost: Some(2.0),
-        runs: 2,
-        seed: 3,
         ..LbfgsConfig::default()
     }
 }
 
+/// Two runs from seed 3.
+const PLAN: RunPlan = RunPlan { runs: 2, seed: 3 };
+
 fn run(c: &LbfgsConfig, fun: &mut Fun, ranking: Ranking) -> Vec<RunResult> {
-    Driver::new(OptimizerConfig::Lbfgs(c.clone()), fun.genes, ranking)
+    Driver::new(OptimizerConfig::Lbfgs(c.clone()), PLAN, fun.genes, ranking)
         .unwrap()
         .run(fun, &mut Silent, &mut Keep(0, vec![]), None)
         .unwrap()
@@ -247,7 +248,7 @@ fn never_spends_more_than_the_budget_and_is_reproducible() {
 fn resumes_from_a_json_checkpoint_bit_for_bit() {
     for ranking in [Ranking::Fitness, Ranking::Strict] {
         let c = cfg(400);
-        let d = Driver::new(OptimizerConfig::Lbfgs(c), 6, ranking).unwrap();
+        let d = Driver::new(OptimizerConfig::Lbfgs(c), PLAN, 6, ranking).unwrap();
         let fun = || Fun {
             f: rosenbrock,
             genes: 6,
@@ -310,19 +311,15 @@ fn beats_the_ga_on_a_fixture_and_strict_ends_executable() {
     let (mut eval, _) = backend::create(BackendKind::Cpu, &p).unwrap();
     let lbfgs = LbfgsConfig {
         grad_cost: Some(3.0),
-        runs: 1,
         ..LbfgsConfig::default()
     };
     let best = |config: OptimizerConfig, eval: &mut dyn Evaluator, ranking, centre: Vec<f64>| {
-        let mut d = Driver::new(config, genes, ranking).unwrap();
+        let mut d = Driver::new(config, RunPlan::default(), genes, ranking).unwrap();
         d.centre = centre;
         d.run_one(0, eval, &mut Silent).unwrap()
     };
     let ga = best(
-        OptimizerConfig::Ga(GaConfig {
-            runs: 1,
-            ..GaConfig::default()
-        }),
+        OptimizerConfig::Ga(GaConfig::default()),
         eval.as_mut(),
         Ranking::Fitness,
         vec![],
@@ -354,7 +351,14 @@ fn beats_the_ga_on_a_fixture_and_strict_ends_executable() {
     let centre = mocap_retarget::run::start_centre(&p);
     let home = p.evaluate(&centre);
     let (mut eval, _) = backend::create(BackendKind::Cpu, &p).unwrap();
-    let mut d = Driver::new(OptimizerConfig::Lbfgs(lbfgs), p.genes(), Ranking::Strict).unwrap();
+    let plan = RunPlan::default();
+    let mut d = Driver::new(
+        OptimizerConfig::Lbfgs(lbfgs),
+        plan,
+        p.genes(),
+        Ranking::Strict,
+    )
+    .unwrap();
     d.centre = centre;
     let r = d.run_one(0, eval.as_mut(), &mut Silent).unwrap();
     let ev = p.evaluate(&r.best);

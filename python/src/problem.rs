@@ -8,7 +8,7 @@ use mocap_retarget::choice::Choice;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, RootMode, Scale};
-use mocap_retarget::optim::{GaConfig, OptimizerConfig, Ranking};
+use mocap_retarget::optim::{GaConfig, OptimizerConfig, Ranking, RunPlan};
 use mocap_retarget::robot::RobotOptions;
 use mocap_retarget::run::{self, RunSpec, Setup};
 use mocap_retarget::spec::ProblemSpec;
@@ -152,6 +152,7 @@ impl Problem {
                 mapping: Mapping::Linear,
             },
             optimizer: OptimizerConfig::Ga(GaConfig::default()),
+            plan: RunPlan::default(),
             backend: choice::<BackendKind>("backend", backend)?,
             checkpoint_every: 0,
             init_from: None,

@@ -9,7 +9,7 @@ use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::export::{self, Ending, ExportFormat, Retime, RetimeOptions};
 use mocap_retarget::feasibility;
 use mocap_retarget::optim::{
-    CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig,
+    CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, RunPlan,
 };
 use mocap_retarget::results::{
     self, Best, Existing, ResultFile, ResultsDir, RetargetSummary, RunConfig, Summary,
@@ -274,8 +274,6 @@ impl RunResult {
 fn optimizer_config(
     optimizer: &str,
     evals: usize,
-    runs: usize,
-    seed: u64,
     pop: Option<usize>,
     gens: usize,
     sigma0: f64,
@@ -292,8 +290,6 @@ fn optimizer_config(
             let mut c = GaConfig {
                 pop: pop.unwrap_or(d.pop),
                 gens,
-                runs,
-                seed,
                 ..d
             };
             if let Some(v) = ga_or("tournament")? {
@@ -329,16 +325,12 @@ fn optimizer_config(
             x0,
             full: cma_full,
             evals,
-            runs,
-            seed,
             ..CmaesConfig::default()
         }),
         "lbfgs" => OptimizerConfig::Lbfgs(LbfgsConfig {
             starts: starts.unwrap_or(LbfgsConfig::default().starts),
             evals,
             grad_cost,
-            runs,
-            seed,
             ..LbfgsConfig::default()
         }),
         other => {
@@ -414,8 +406,10 @@ pub fn optimize(
         )));
     }
     let config = optimizer_config(
-        optimizer, evals, runs, seed, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
+        optimizer, evals, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
     )?;
+    let plan = RunPlan { runs, seed };
+    plan.validate().map_err(py_err)?;
     if callback.as_ref().is_some_and(|c| !c.bind(py).is_callable()) {
         return Err(pyo3::exceptions::PyTypeError::new_err(
             "callback must be callable (it receives one dict per generation)",
@@ -424,6 +418,7 @@ pub fn optimize(
     let p: &Problem = &problem;
     let spec = RunSpec {
         optimizer: config,
+        plan,
         checkpoint_every,
         ..p.spec.clone()
     };

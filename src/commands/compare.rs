@@ -8,7 +8,7 @@ pub(crate) fn compare(args: &CompareArgs) -> Result<()> {
         &args.motion,
         &args.features,
         &args.fitness,
-        OptimizerConfig::Ga(GaConfig::default()),
+        (OptimizerConfig::Ga(GaConfig::default()), RunPlan::default()),
         args.backend,
         0,
     )?;

@@ -74,9 +74,7 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
         manifest.ga.gens = g;
     }
     if let Some(r) = args.runs {
-        manifest.ga.runs = r;
-        manifest.cmaes.runs = r;
-        manifest.lbfgs.runs = r;
+        manifest.runs = Some(r);
     }
     let shard = match &args.shard {
         Some(s) => experiment::parse_shard(s)?,
@@ -91,7 +89,8 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
         },
         &mut Printer {
             quiet: args.quiet,
-            generations: (manifest.ga.runs * (manifest.ga.gens + 1)) as u64,
+            generations: (manifest.runs.unwrap_or(RunPlan::default().runs) * (manifest.ga.gens + 1))
+                as u64,
         },
     )?;
     eprintln!(

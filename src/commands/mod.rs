@@ -12,7 +12,7 @@ use mocap_retarget::choice::Choice;
 use mocap_retarget::feasibility;
 use mocap_retarget::io::{check_memory, check_range, write_atomic};
 use mocap_retarget::mocap::{self, c3d, Features, MarkerSet, Motion, Prepared};
-use mocap_retarget::optim::{GaConfig, GenRecord, Observer, OptimizerConfig};
+use mocap_retarget::optim::{GaConfig, GenRecord, Observer, OptimizerConfig, RunPlan};
 use mocap_retarget::playback;
 use mocap_retarget::report::folder::report_folder;
 use mocap_retarget::results::{self, Existing, ResultsDir};

@@ -182,7 +182,7 @@ pub(crate) fn optimize_spec(spec: &RunSpec, o: &OutputOptions) -> Result<()> {
         }
     }
     let opt = &spec.optimizer;
-    let total = opt.generations().map_or(0, |g| opt.runs() * g);
+    let total = opt.generations().map_or(0, |g| spec.plan.runs * g);
     let mut progress = Progress::new(!o.quiet, total as u64);
     let outcome = run::optimize(
         spec,
@@ -247,7 +247,7 @@ pub(crate) fn evaluate(a: &EvaluateArgs) -> Result<()> {
         m,
         f,
         fit,
-        OptimizerConfig::Ga(GaConfig::default()),
+        (OptimizerConfig::Ga(GaConfig::default()), RunPlan::default()),
         backend_kind,
         0,
     )?;

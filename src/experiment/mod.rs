@@ -16,6 +16,7 @@ use crate::io::{num, write_atomic, write_json, Csv};
 use crate::mocap::{MarkerSet, Prepared};
 use crate::optim::{
     CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, OptimizerKind,
+    RunPlan,
 };
 use crate::results::{
     Best, Existing, Lock, Logbook, OneToOneSummary, ResultFile, ResultsDir, Summary,
@@ -74,6 +75,13 @@ pub struct Manifest {
     /// Checkpoint every N generations (0: only finished runs are kept).
     #[serde(default = "default_checkpoint")]
     pub checkpoint_every: usize,
+    /// Independent runs of every optimisation job (default 3; a free-mapping job runs once).
+    /// Manifests before the run plan gave it in an optimiser's table; that is still read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub runs: Option<usize>,
+    /// Seed of run 0 (run r uses seed + r).
+    #[serde(default)]
+    pub seed: u64,
     #[serde(default)]
     pub ga: GaConfig,
     /// CMA-ES parameters, for grids with `optimizer = ["cmaes", …]`.
@@ -158,6 +166,8 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
         robot_options: RobotOptions::default(),
         backend: BackendKind::Auto,
         checkpoint_every: default_checkpoint(),
+        runs: None,
+        seed: 0,
         ga: GaConfig::default(),
         cmaes: CmaesConfig::default(),
         lbfgs: LbfgsConfig::default(),
@@ -204,8 +214,7 @@ impl Manifest {
     /// Reads a manifest; motion paths become relative to its folder.
     pub fn load(path: &Path) -> Result<Manifest> {
         let text = crate::io::read_capped(path, crate::io::MAX_TEXT_BYTES)?;
-        let mut m: Manifest =
-            toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        let mut m = Manifest::parse(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         for p in &mut m.motions {
             if p.is_relative() {
@@ -214,6 +223,36 @@ impl Manifest {
         }
         m.base = Some(base.to_path_buf());
         Ok(m)
+    }
+
+    /// A manifest's text (`path` names it in errors), `runs` and `seed` also where older
+    /// manifests wrote them: in the `[ga]`, `[cmaes]` or `[lbfgs]` table.
+    pub fn parse(text: &str, path: &Path) -> Result<Manifest> {
+        let what = path.display().to_string();
+        let mut doc: toml::Table = toml::from_str(text).with_context(|| what.clone())?;
+        for (key, found) in ["runs", "seed"]
+            .into_iter()
+            .zip(crate::optim::take_legacy_plan(&mut doc, &what)?)
+        {
+            let Some((table, v)) = found else { continue };
+            if doc.contains_key(key) {
+                bail!(
+                    "{what}: `{key}` is given at the top and in [{table}]; give it once, at the \
+                     top (it applies to every optimiser)"
+                );
+            }
+            doc.insert(key.into(), v);
+        }
+        doc.try_into().with_context(|| what.clone())
+    }
+
+    /// The runs and seed of `job`: the manifest's, or one run for the free mapping.
+    pub fn plan(&self, job: &Job) -> RunPlan {
+        let mut plan = RunPlan::for_mapping(job.mapping, self.seed);
+        if job.mapping == Mapping::Linear {
+            plan.runs = self.runs.unwrap_or(plan.runs);
+        }
+        plan
     }
 
     /// A `markers` or `robot` entry as a loadable argument: presets and absolute paths as they
@@ -250,6 +289,12 @@ impl Manifest {
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
         self.lbfgs.validate(1).context("manifest: [lbfgs]")?;
+        RunPlan {
+            runs: self.runs.unwrap_or(RunPlan::default().runs),
+            seed: self.seed,
+        }
+        .validate()
+        .context("manifest")?;
         // The [problem] table was parsed and validated into a ProblemSpec (`ProblemTable`); a
         // manifest built in code is checked the same way.
         self.problem
@@ -335,6 +380,7 @@ impl Manifest {
             "robot": self.robot,
             "backend": self.backend,
             "optimizer": self.optimizer_config(job.optimizer),
+            "plan": self.plan(job),
             "problem": self.problem,
         }))
         .context("fingerprint")
@@ -600,6 +646,7 @@ fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
             (Mapping::Free, OptimizerConfig::Lbfgs(c)) => OptimizerConfig::Lbfgs(c.for_free()),
             (_, c) => c,
         },
+        plan: manifest.plan(job),
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
         init_from: None,
@@ -802,7 +849,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let mut order: Vec<String> = Vec::new();
     for d in dirs {
         let manifest_jobs = match std::fs::read_to_string(d.join("manifest.toml")) {
-            Ok(text) => toml::from_str::<Manifest>(&text)
+            Ok(text) => Manifest::parse(&text, &d.join("manifest.toml"))
                 .map(|m| m.jobs())
                 .unwrap_or_default(),
             Err(_) => vec![],
@@ -1020,7 +1067,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, allow_partial: bool) -> Result<MergeR
             Some(_) => {}
             None => manifest = Some((path.clone(), value, text.clone())),
         }
-        let m: Manifest = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        let m = Manifest::parse(&text, &path)?;
         for j in m.jobs() {
             if !expected.contains(&j.id) {
                 expected.push(j.id);

@@ -63,10 +63,6 @@ pub struct CmaesConfig {
     pub full: bool,
     /// Fitness evaluations a run may spend.
     pub evals: usize,
-    /// Independent runs.
-    pub runs: usize,
-    /// Run r uses seed + r.
-    pub seed: u64,
     /// Restart with λ doubled when a stopping criterion holds; `false` ends the run there.
     pub ipop: bool,
     /// A generation's best must beat the reference best by more than this in f (absolute) to
@@ -86,8 +82,6 @@ impl Default for CmaesConfig {
             x0: 0.0,
             full: false,
             evals: 8192,
-            runs: 3,
-            seed: 0,
             ipop: true,
             tol_fun: 1e-12,
             tol_x: 1e-11,
@@ -121,7 +115,6 @@ impl CmaesConfig {
     /// Checks every parameter against the genome length `genes`.
     pub fn validate(&self, genes: usize) -> Result<()> {
         crate::io::check_range("pop", self.pop, 2, super::MAX_POP)?;
-        crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         crate::io::check_range("evals", self.evals, 2, super::MAX_EVALS)?;
         self.validate_values()?;
         if self.evals < self.pop {

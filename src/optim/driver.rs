@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, Value, FEASIBLE};
+use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, RunPlan, Value, FEASIBLE};
 use crate::backend::{Evaluator, Gradients};
 use crate::error::{Error, Result};
 
@@ -122,10 +122,13 @@ impl CheckpointSink for NoCheckpoints {
     }
 }
 
-/// Runs an optimiser configuration: `runs` independent runs with seeds seed, seed + 1, ….
+/// Runs an optimiser configuration by its [`RunPlan`]: `runs` independent runs with seeds
+/// seed, seed + 1, ….
 #[derive(Debug, Clone)]
 pub struct Driver {
     pub config: OptimizerConfig,
+    /// How many runs, from which seed (the same for every optimiser).
+    pub plan: RunPlan,
     pub genes: usize,
     pub ranking: Ranking,
     /// Where every run starts (one value per gene; empty: 0), see [`OptimizerConfig::build`].
@@ -133,11 +136,18 @@ pub struct Driver {
 }
 
 impl Driver {
-    /// A driver for `config` on genomes of `genes` genes, ranking by `ranking`.
-    pub fn new(config: OptimizerConfig, genes: usize, ranking: Ranking) -> Result<Driver> {
+    /// A driver for `config`, run by `plan`, on genomes of `genes` genes, ranking by `ranking`.
+    pub fn new(
+        config: OptimizerConfig,
+        plan: RunPlan,
+        genes: usize,
+        ranking: Ranking,
+    ) -> Result<Driver> {
         config.validate(genes)?;
+        plan.validate()?;
         Ok(Driver {
             config,
+            plan,
             genes,
             ranking,
             centre: Vec::new(),
@@ -153,7 +163,7 @@ impl Driver {
         resume: Option<Checkpoint>,
     ) -> Result<Vec<RunResult>> {
         let mut ck = resume.unwrap_or_default();
-        for r in ck.completed.len()..self.config.runs() {
+        for r in ck.completed.len()..self.plan.runs {
             if ck.current.is_none() {
                 ck.current = Some(self.fresh(r)?);
             }
@@ -179,7 +189,7 @@ impl Driver {
 
     /// A new run `r` with seed + r.
     fn fresh(&self, r: usize) -> Result<RunProgress> {
-        let seed = self.config.seed().wrapping_add(r as u64);
+        let seed = self.plan.seed.wrapping_add(r as u64);
         Ok(RunProgress::new(
             r,
             seed,

@@ -19,10 +19,6 @@ pub struct GaConfig {
     pub pop: usize,
     /// Generations G after the initial population.
     pub gens: usize,
-    /// Independent runs.
-    pub runs: usize,
-    /// Run r uses seed + r.
-    pub seed: u64,
     /// Tournament size k.
     pub tournament: usize,
     /// Probability that a pair of offspring is crossed over.
@@ -46,8 +42,6 @@ impl Default for GaConfig {
         GaConfig {
             pop: 300,
             gens: 50,
-            runs: 3,
-            seed: 0,
             tournament: 15,
             cxpb: 0.5,
             mutpb: 0.05,
@@ -113,7 +107,6 @@ impl GaConfig {
     pub fn validate(&self, genes: usize) -> Result<()> {
         check_range("pop", self.pop, 2, super::MAX_POP)?;
         check_range("gens", self.gens, 0, super::MAX_GENS)?;
-        check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         if self.tournament == 0 || self.tournament > self.pop {
             return Err(Error::param(
                 "tournament",

@@ -88,10 +88,6 @@ pub struct LbfgsConfig {
     pub tol: f64,
     /// `strict`: the relative decrease below which ρ is raised (the last ρ uses `tol`).
     pub penalty_tol: f64,
-    /// Independent runs.
-    pub runs: usize,
-    /// Run r uses seed + r.
-    pub seed: u64,
     /// μ of the smoothing preconditioner H₀ = γ (I + μ D₂ᵀD₂)⁻¹ along the frames of a
     /// trajectory genome (the free mapping, §15; D₂ the second difference), instead of H₀ = γ I;
     /// 0: none. See [`Smoothing`].
@@ -135,8 +131,6 @@ impl Default for LbfgsConfig {
             grad_cost: None,
             tol: 1e-9,
             penalty_tol: 1e-6,
-            runs: 3,
-            seed: 0,
             precondition: 0.0,
             stride: 0,
         }
@@ -145,12 +139,12 @@ impl Default for LbfgsConfig {
 
 impl LbfgsConfig {
     /// These settings for the free mapping (§15): one start (at the home pose or the given
-    /// trajectory; a start drawn gene by gene would be noise from frame to frame), one run (with
-    /// one deterministic start every seed gives the same), no wide starts.
+    /// trajectory; a start drawn gene by gene would be noise from frame to frame), no wide
+    /// starts (and one run, [`super::RunPlan::for_mapping`]: with one deterministic start every
+    /// seed gives the same).
     pub fn for_free(self) -> LbfgsConfig {
         LbfgsConfig {
             starts: 1,
-            runs: 1,
             wide: 0.0,
             spread: 0.5,
             precondition: FREE_PRECONDITION,
@@ -163,7 +157,6 @@ impl LbfgsConfig {
     pub fn validate(&self, genes: usize) -> Result<()> {
         crate::io::check_range("starts", self.starts, 1, 10_000)?;
         crate::io::check_range("memory", self.memory, 1, 1_000)?;
-        crate::io::check_range("runs", self.runs, 1, super::MAX_RUNS)?;
         crate::io::check_range("evals", self.evals, 1, super::MAX_EVALS)?;
         crate::io::check_range("screen", self.screen, 0, super::MAX_POP)?;
 

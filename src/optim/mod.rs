@@ -309,7 +309,7 @@ impl Default for OptimizerOptions {
             pop: None,
             gens: ga.gens,
             runs: None,
-            seed: ga.seed,
+            seed: RunPlan::default().seed,
             tournament: ga.tournament,
             cxpb: ga.cxpb,
             mutpb: ga.mutpb,
@@ -330,14 +330,22 @@ impl Default for OptimizerOptions {
 }
 
 impl OptimizerOptions {
+    /// The runs and seeds these options ask for, for genomes of `mapping` (checked).
+    pub fn plan(&self, mapping: crate::fitness::Mapping) -> Result<RunPlan> {
+        let mut plan = RunPlan::for_mapping(mapping, self.seed);
+        if let Some(runs) = self.runs {
+            plan.runs = runs;
+        }
+        plan.validate()?;
+        Ok(plan)
+    }
+
     /// The configuration these options describe for genomes of `mapping`. Every option is
     /// checked, also those of the optimisers not chosen.
     pub fn config(&self, mapping: crate::fitness::Mapping) -> Result<OptimizerConfig> {
         let ga = GaConfig {
             pop: self.pop.unwrap_or(GaConfig::default().pop),
             gens: self.gens,
-            runs: self.runs.unwrap_or(GaConfig::default().runs),
-            seed: self.seed,
             tournament: self.tournament,
             cxpb: self.cxpb,
             mutpb: self.mutpb,
@@ -354,8 +362,6 @@ impl OptimizerOptions {
             x0: self.x0,
             full: self.cma_full,
             evals: self.evals,
-            runs: self.runs.unwrap_or(CmaesConfig::default().runs),
-            seed: self.seed,
             ..CmaesConfig::default()
         };
         cmaes.validate_values()?;
@@ -376,8 +382,6 @@ impl OptimizerOptions {
             starts: self.starts.unwrap_or(base.starts),
             evals: self.evals,
             grad_cost: self.grad_cost,
-            runs: self.runs.unwrap_or(base.runs),
-            seed: self.seed,
             precondition: self.precondition.unwrap_or(base.precondition),
             ..base
         };
@@ -392,6 +396,75 @@ impl OptimizerOptions {
             OptimizerKind::Lbfgs => OptimizerConfig::Lbfgs(lbfgs),
         })
     }
+}
+
+/// How an optimiser is run, whichever it is: `runs` independent runs, run r with seed
+/// seed + r. The driver holds it; config.toml writes it as `[plan]`, a manifest as its
+/// top-level `runs` and `seed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunPlan {
+    /// Independent runs.
+    pub runs: usize,
+    /// Run r uses seed + r.
+    pub seed: u64,
+}
+
+impl Default for RunPlan {
+    /// Three runs from seed 0 (the thesis' three runs).
+    fn default() -> Self {
+        RunPlan { runs: 3, seed: 0 }
+    }
+}
+
+impl RunPlan {
+    /// The default plan for genomes of `mapping` with seed `seed`: three runs, or one for the
+    /// free mapping (L-BFGS from one deterministic start: every seed gives the same run).
+    pub fn for_mapping(mapping: crate::fitness::Mapping, seed: u64) -> RunPlan {
+        let runs = match mapping {
+            crate::fitness::Mapping::Linear => RunPlan::default().runs,
+            crate::fitness::Mapping::Free => 1,
+        };
+        RunPlan { runs, seed }
+    }
+
+    /// `runs` within 1 ..= [`MAX_RUNS`].
+    pub fn validate(&self) -> Result<()> {
+        crate::io::check_range("runs", self.runs, 1, MAX_RUNS)
+    }
+}
+
+/// Takes `runs` and `seed` out of the `[ga]`, `[cmaes]` and `[lbfgs]` tables of `doc`, where
+/// config.toml files and manifests wrote them before the [`RunPlan`] (`what` names the file
+/// in the error when two tables disagree). Returns what it found.
+pub fn take_legacy_plan(
+    doc: &mut toml::Table,
+    what: &str,
+) -> Result<[Option<(&'static str, toml::Value)>; 2]> {
+    let mut found: [Option<(&'static str, toml::Value)>; 2] = [None, None];
+    for table in ["ga", "cmaes", "lbfgs"] {
+        let Some(toml::Value::Table(t)) = doc.get_mut(table) else {
+            continue;
+        };
+        for (slot, key) in found.iter_mut().zip(["runs", "seed"]) {
+            let Some(v) = t.remove(key) else { continue };
+            match slot {
+                Some((first, old)) if *old != v => {
+                    return Err(crate::Error::Data {
+                        context: what.into(),
+                        what: format!(
+                            "[{first}] and [{table}] give different `{key}` ({old} and {v}); \
+                             runs and seed are the same for every optimiser: write one `{key}` \
+                             at the top of the file"
+                        ),
+                    })
+                }
+                Some(_) => {}
+                None => *slot = Some((table, v)),
+            }
+        }
+    }
+    Ok(found)
 }
 
 impl OptimizerConfig {
@@ -428,22 +501,6 @@ impl OptimizerConfig {
         }
     }
 
-    /// Independent runs (run r uses seed + r).
-    pub fn runs(&self) -> usize {
-        match self {
-            OptimizerConfig::Ga(c) => c.runs,
-            OptimizerConfig::Cmaes(c) => c.runs,
-            OptimizerConfig::Lbfgs(c) => c.runs,
-        }
-    }
-    /// Seed of run 0.
-    pub fn seed(&self) -> u64 {
-        match self {
-            OptimizerConfig::Ga(c) => c.seed,
-            OptimizerConfig::Cmaes(c) => c.seed,
-            OptimizerConfig::Lbfgs(c) => c.seed,
-        }
-    }
     /// Generations (or iterations) a run records, for progress bars; `None` when unknown.
     pub fn generations(&self) -> Option<usize> {
         match self {

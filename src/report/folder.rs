@@ -44,7 +44,7 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
         // feasible genome before a lower but infeasible fitness), not the logbook's minimum f.
         let finals: Vec<f64> = match Best::read(dir) {
             Ok(best) => best.runs.iter().map(|r| r.fitness).collect(),
-            Err(_) => (0..c.optimizer.runs())
+            Err(_) => (0..c.plan.runs)
                 .filter_map(|r| {
                     logbook
                         .iter()

@@ -58,7 +58,7 @@ use crate::error::{Error, Result};
 use crate::fitness::{FitnessParams, Metrics, Problem};
 use crate::io::{sha256_file, write_atomic, write_json, Csv};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
-use crate::optim::{GenRecord, OptimizerConfig, RunResult};
+use crate::optim::{GenRecord, OptimizerConfig, RunPlan, RunResult};
 use crate::robot::Robot;
 
 fn parse_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -105,9 +105,11 @@ pub struct RunConfig {
     /// The `--feasibility` ranking (`off`, `strict`, `penalty:ρ`).
     #[serde(default = "default_ranking")]
     pub ranking: String,
-    /// The optimiser and its parameters (a `[ga]` or `[cmaes]` table).
+    /// The optimiser and its parameters (a `[ga]`, `[cmaes]` or `[lbfgs]` table).
     #[serde(flatten)]
     pub optimizer: OptimizerConfig,
+    /// Runs and seed (`[plan]`; older folders wrote them in the optimiser's table).
+    pub plan: RunPlan,
     pub genes: usize,
     /// The GA's per-gene mutation probability after defaults (1/L).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -134,7 +136,19 @@ impl ResultFile for RunConfig {
             });
         }
         let text = read_text(&path)?;
-        let config: RunConfig = toml::from_str(&text).map_err(|e| parse_err(&path, e))?;
+        let mut doc: toml::Table = toml::from_str(&text).map_err(|e| parse_err(&path, e))?;
+        // Older folders: runs and seed in the optimiser's table, no [plan].
+        let legacy = crate::optim::take_legacy_plan(&mut doc, &path.display().to_string())?;
+        if !doc.contains_key("plan") {
+            let mut plan = toml::Table::new();
+            for (key, found) in ["runs", "seed"].into_iter().zip(legacy) {
+                if let Some((_, v)) = found {
+                    plan.insert(key.into(), v);
+                }
+            }
+            doc.insert("plan".into(), toml::Value::Table(plan));
+        }
+        let config: RunConfig = doc.try_into().map_err(|e| parse_err(&path, e))?;
         // What is read from disk is checked like what is typed (a `d = nan` robot, `lo > hi`,
         // a zero scale), naming the file.
         config.validate().map_err(|e| Error::Data {
@@ -166,6 +180,7 @@ impl RunConfig {
         self.load.validate()?;
         self.spec()?.validate()?;
         self.optimizer.validate(self.genes)?;
+        self.plan.validate()?;
         Ok(())
     }
 
