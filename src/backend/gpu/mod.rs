@@ -11,9 +11,12 @@
 //! invocation loops over frames (Mesa llvmpipe silently stops a loop after 65,535
 //! iterations), and f32 sums are only ever pairwise or short (§8).
 //!
+//! One `GpuContext` per evaluator holds the device, what the kernels share (`Shared`: the bind
+//! group layouts, the reduction pipeline, the motion's buffers) and the four kernels (f, G, ∇f,
+//! ∇G; `Kernel`), each built inside it at its first use.
+//!
 //! Data movement. The motion goes up once per data kind (θ, q, q̇ for the fitness and its
-//! gradient; θ, θ', θ'' for the violations and theirs), into buffers the kernels share through
-//! their `GpuContext` (with the device, the bind group layouts and the reduction),
+//! gradient; θ, θ', θ'' for the violations and theirs), into the shared buffers,
 //! frame-contiguous per marker or column so that neighbouring invocations read neighbouring
 //! addresses. Each
 //! `evaluate` writes the genomes (as f32) and the dispatch parameters, submits, and maps P
@@ -115,7 +118,8 @@ struct Dispatch {
 }
 
 /// What a frames kernel computes per frame: the §6 fitness terms, or the §10 violations
-/// (`shader::violations_kernel`; the same dispatch, reduction and read-back give G).
+/// (`shader::violations_kernel`; the same dispatch, reduction and read-back give G). Its
+/// discriminant is its slot in [`GpuContext::kernels`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum KernelKind {
     Fitness,
@@ -126,22 +130,23 @@ enum KernelKind {
     ViolationGradient,
 }
 
-/// The GPU evaluator.
+/// The GPU evaluator: the problem and its [`GpuContext`], which holds the device, what the
+/// kernels share and the kernels themselves.
 pub struct Gpu {
-    /// The problem itself, for the f64 host fallbacks: ∇G (§13), and G under
-    /// EJDM-JL limits (θ̂ not linear in θ: the f64 definition on the host).
+    /// The problem itself, for building kernels and the f64 host fallbacks: ∇G (§13), and G
+    /// under EJDM-JL limits (θ̂ not linear in θ: the f64 definition on the host).
     problem: Problem,
-    /// Which kernel this evaluator runs: the fitness, or the §10 violations.
-    kind: KernelKind,
-    /// The violations kernel's evaluator, built at the first [`Evaluator::violations`].
-    violation_kernel: Option<Box<Gpu>>,
-    /// The gradient kernel's evaluator, built at the first [`Evaluator::gradients`].
-    gradient_kernel: Option<Box<Gpu>>,
-    /// The violations' gradient kernel's evaluator, built at the first gradient with G.
-    violation_gradient_kernel: Option<Box<Gpu>>,
     options: GpuOptions,
-    /// The device, layouts, reduction and motion buffers this kernel shares with the others.
     ctx: GpuContext,
+}
+
+/// One compiled kernel of a [`KernelKind`] for one problem: its shape, pipeline, motion
+/// segments (the context's shared buffers) and population buffers.
+struct Kernel {
+    kind: KernelKind,
+    /// The free mapping's gradient kernel writes each row in one block only (§15): its
+    /// partials are cleared before each batch.
+    clear_partials: bool,
     cfg: KernelConfig,
     frames: usize,
     genes: usize,
@@ -172,17 +177,57 @@ impl Gpu {
 
     /// The evaluator on a given device (tests pass the software adapter they have).
     pub fn with_device(problem: &Problem, dev: GpuDevice, options: GpuOptions) -> Result<Gpu> {
-        let ctx = GpuContext::new(dev)?;
-        Gpu::build(problem, ctx, options, KernelKind::Fitness)
+        let mut ctx = GpuContext::new(dev)?;
+        // The fitness kernel now, so that a problem the device cannot run fails here.
+        ctx.kernel(problem, options, KernelKind::Fitness)?;
+        Ok(Gpu {
+            problem: problem.clone(),
+            options,
+            ctx,
+        })
     }
 
+    /// The fitness kernel (built at construction).
+    fn fitness(&self) -> &Kernel {
+        self.ctx.kernels[KernelKind::Fitness as usize]
+            .as_ref()
+            .expect("built at construction")
+    }
+
+    /// The kernel shape chosen for this device (K, WG, where W lives).
+    pub fn kernel_config(&self) -> KernelConfig {
+        self.fitness().cfg
+    }
+
+    /// Motion segments uploaded for this evaluator and the kernels it built (each data kind's
+    /// segments once, whichever kernels read them).
+    pub fn motion_uploads(&self) -> usize {
+        self.ctx.shared.motion.len()
+    }
+
+    /// Motion segments in use (1 unless the motion exceeds a storage binding).
+    pub fn segments(&self) -> usize {
+        self.fitness().segments.len()
+    }
+
+    /// Individuals evaluated per submit (the population is split into batches of this size
+    /// when its buffers would exceed a storage binding).
+    pub fn batch_individuals(&self) -> usize {
+        let k = self.fitness();
+        k.batch_groups * k.cfg.individuals as usize
+    }
+}
+
+impl Kernel {
+    /// Compiles the kernel of `kind` for `problem` on `sh`'s device, its motion segments
+    /// taken from (or uploaded into) `sh`'s cache.
     fn build(
         problem: &Problem,
-        ctx: GpuContext,
+        sh: &mut Shared,
         options: GpuOptions,
         kind: KernelKind,
-    ) -> Result<Gpu> {
-        let dev = &ctx.dev;
+    ) -> Result<Kernel> {
+        let dev = &sh.dev.clone();
         let limits = dev.limits.clone();
         let t_count = problem.frames();
         if t_count == 0 || problem.genes() == 0 {
@@ -289,14 +334,14 @@ impl Gpu {
 
         let scope = dev.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let oom = dev.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let segments = ctx.segments(problem, span, wg, kind);
+        let segments = sh.segments(problem, span, wg, kind);
         let source = match kind {
             KernelKind::Fitness => shader::frames_kernel(problem, &cfg),
             KernelKind::Violations => shader::violations_kernel(problem, &cfg),
             KernelKind::Gradient => shader::gradient_kernel(problem, &cfg),
             KernelKind::ViolationGradient => shader::violation_gradient_kernel(problem, &cfg),
         };
-        let frames_pipeline = pipeline(&dev.device, "frames", &source, &ctx.frames_layout);
+        let frames_pipeline = pipeline(&dev.device, "frames", &source, &sh.frames_layout);
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(gpu_err("out of memory uploading the motion", e));
         }
@@ -308,8 +353,10 @@ impl Gpu {
         }
         let param_stride = (std::mem::size_of::<FrameParams>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
-        Ok(Gpu {
-            ctx,
+        Ok(Kernel {
+            kind,
+            clear_partials: kind == KernelKind::Gradient
+                && problem.mapping == crate::fitness::Mapping::Free,
             cfg,
             frames: t_count,
             genes,
@@ -321,12 +368,6 @@ impl Gpu {
             segments,
             buffers: None,
             host: Vec::new(),
-            problem: problem.clone(),
-            kind,
-            violation_kernel: None,
-            gradient_kernel: None,
-            violation_gradient_kernel: None,
-            options,
         })
     }
 
@@ -338,47 +379,15 @@ impl Gpu {
         }
     }
 
-    /// The evaluator of the violations or gradient kernel beside this fitness one, built on
-    /// first use.
-    fn inner(&mut self, kind: KernelKind) -> Result<&mut Gpu> {
-        let slot = match kind {
-            KernelKind::Violations => &mut self.violation_kernel,
-            KernelKind::Gradient => &mut self.gradient_kernel,
-            KernelKind::ViolationGradient => &mut self.violation_gradient_kernel,
-            KernelKind::Fitness => unreachable!("the fitness kernel is this evaluator"),
-        };
-        if slot.is_none() {
-            let built = Gpu::build(&self.problem, self.ctx.clone(), self.options, kind)?;
-            *slot = Some(Box::new(built));
-        }
-        Ok(slot.as_mut().expect("just built"))
-    }
-
-    /// The kernel shape chosen for this device (K, WG, where W lives).
-    pub fn kernel_config(&self) -> KernelConfig {
-        self.cfg
-    }
-
-    /// Motion segments uploaded for this evaluator and the kernels it built (each data kind's
-    /// segments once, whichever kernels read them).
-    pub fn motion_uploads(&self) -> usize {
-        self.ctx.motion.lock().map_or(0, |m| m.len())
-    }
-
-    /// Motion segments in use (1 unless the motion exceeds a storage binding).
-    pub fn segments(&self) -> usize {
-        self.segments.len()
-    }
-
-    /// Individuals evaluated per submit (the population is split into batches of this size
-    /// when its buffers would exceed a storage binding).
-    pub fn batch_individuals(&self) -> usize {
-        self.batch_groups * self.cfg.individuals as usize
-    }
-
     /// Makes sure the population buffers hold `groups` groups per batch, `staging_groups` in
     /// all and `entries` dispatch parameters; rebuilds the bind groups when anything grows.
-    fn ensure_buffers(&mut self, groups: usize, staging_groups: usize, entries: usize) {
+    fn ensure_buffers(
+        &mut self,
+        sh: &Shared,
+        groups: usize,
+        staging_groups: usize,
+        entries: usize,
+    ) {
         if let Some(b) = &self.buffers {
             if b.groups >= groups
                 && b.staging_groups >= staging_groups
@@ -396,7 +405,7 @@ impl Gpu {
             None => (groups, staging_groups, entries),
         };
         let k = self.cfg.individuals as usize;
-        let device = &self.ctx.dev.device;
+        let device = &sh.dev.device;
         let buffer = |label: &str, floats: usize, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -433,7 +442,7 @@ impl Gpu {
             .map(|s| {
                 bind_group(
                     device,
-                    &self.ctx.frames_layout,
+                    &sh.frames_layout,
                     &[
                         uniform.clone(),
                         genomes.as_entire_binding(),
@@ -447,7 +456,7 @@ impl Gpu {
             .collect();
         let reduce_group = bind_group(
             device,
-            &self.ctx.reduce_layout,
+            &sh.reduce_layout,
             &[
                 uniform.clone(),
                 partials.as_entire_binding(),
@@ -518,20 +527,25 @@ impl Gpu {
     }
 }
 
-/// Cuts the motion into segments of `span` evaluated frames (a multiple of `wg`) and uploads
-/// each: θ as `[c * len + t]`, q and q̇ as vec4 `[j * len + t]` (t relative to the segment's
-/// first stored frame).
+/// One evaluator's GPU state: what its kernels share ([`Shared`]) and the kernels, each
+/// built inside it at its first use.
+struct GpuContext {
+    shared: Shared,
+    /// By [`KernelKind`] (its discriminant): the fitness kernel (built at construction), the
+    /// violations (at the first G), the gradient (at the first ∇f) and the violations'
+    /// gradient (at the first ∇G).
+    kernels: [Option<Kernel>; 4],
+}
+
 /// What every kernel of one evaluator shares: the device, the bind group layouts, the
 /// reduction pipeline, and the motion's buffers, uploaded once per data kind and segment
 /// (θ, q, q̇ for the fitness and its gradient; θ, θ', θ'' for the violations and theirs).
-/// Cloning shares it: wgpu's handles are reference-counted.
-#[derive(Clone)]
-struct GpuContext {
+struct Shared {
     dev: GpuDevice,
     frames_layout: wgpu::BindGroupLayout,
     reduce_layout: wgpu::BindGroupLayout,
     reduce_pipeline: wgpu::ComputePipeline,
-    motion: std::sync::Arc<std::sync::Mutex<Vec<Uploaded>>>,
+    motion: Vec<Uploaded>,
 }
 
 /// One segment's motion buffers: frames [base, base + len) of one data kind.
@@ -555,18 +569,39 @@ impl GpuContext {
             return Err(gpu_err("building the reduction", e));
         }
         Ok(GpuContext {
-            dev,
-            frames_layout,
-            reduce_layout,
-            reduce_pipeline,
-            motion: Default::default(),
+            shared: Shared {
+                dev,
+                frames_layout,
+                reduce_layout,
+                reduce_pipeline,
+                motion: Vec::new(),
+            },
+            kernels: [None, None, None, None],
         })
     }
 
-    /// The motion cut into segments of `span` frames for a kernel of `kind` with `wg` frames
-    /// per workgroup; a segment's buffers another kernel already uploaded are reused.
+    /// The kernel of `kind` for `problem`, built on first use, with what it shares.
+    fn kernel(
+        &mut self,
+        problem: &Problem,
+        options: GpuOptions,
+        kind: KernelKind,
+    ) -> Result<(&Shared, &mut Kernel)> {
+        let slot = &mut self.kernels[kind as usize];
+        if slot.is_none() {
+            *slot = Some(Kernel::build(problem, &mut self.shared, options, kind)?);
+        }
+        Ok((&self.shared, slot.as_mut().expect("just built")))
+    }
+}
+
+impl Shared {
+    /// The motion cut into segments of `span` evaluated frames (a multiple of `wg`) for a
+    /// kernel of `kind`; a segment's buffers another kernel already uploaded are reused, the
+    /// others uploaded (θ as `[c * len + t]`, q and q̇ as vec4 `[j * len + t]`, t relative to
+    /// the segment's first stored frame).
     fn segments(
-        &self,
+        &mut self,
         problem: &Problem,
         span: usize,
         wg: usize,
@@ -574,7 +609,7 @@ impl GpuContext {
     ) -> Vec<Segment> {
         let derivatives = matches!(kind, KernelKind::Violations | KernelKind::ViolationGradient);
         let t_count = problem.frames();
-        let mut cache = self.motion.lock().unwrap_or_else(|p| p.into_inner());
+        let cache = &mut self.motion;
         (0..t_count)
             .step_by(span)
             .map(|s0| {
@@ -758,15 +793,16 @@ fn bind_group(
 
 impl Evaluator for Gpu {
     fn describe(&self) -> String {
-        let i = &self.ctx.dev.info;
+        let i = &self.ctx.shared.dev.info;
+        let cfg = self.fitness().cfg;
         format!(
             "gpu ({}, {:?}, {:?}; {} individuals × {} frames per workgroup{})",
             i.name,
             i.backend,
             i.device_type,
-            self.cfg.individuals,
-            self.cfg.workgroup_frames,
-            if self.cfg.w_in_workgroup {
+            cfg.individuals,
+            cfg.workgroup_frames,
+            if cfg.w_in_workgroup {
                 ""
             } else {
                 ", W from storage"
@@ -777,13 +813,14 @@ impl Evaluator for Gpu {
     /// G by the violations kernel (built on first use); under EJDM-JL limits, where θ̂ is not
     /// linear in θ, by the f64 definition on the host threads.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        if self.kind == KernelKind::Violations {
-            return self.evaluate(genomes, out);
-        }
+        check_shapes(self.problem.genes(), genomes, out)?;
         if self.host_g() {
             return super::host_violations(&self.problem, genomes, out, host_threads());
         }
-        self.inner(KernelKind::Violations)?.evaluate(genomes, out)
+        let (sh, k) = self
+            .ctx
+            .kernel(&self.problem, self.options, KernelKind::Violations)?;
+        k.run(sh, genomes, out.len(), out)
     }
 
     /// f and ∇f by the gradient kernel (built on first use, both velocity variants), G and ∇G
@@ -796,15 +833,16 @@ impl Evaluator for Gpu {
         out: &mut super::Gradients,
     ) -> Result<()> {
         let threads = host_threads();
-        super::check_gradient_shapes(self.genes, genomes, out)?;
-        let l = self.genes;
+        let l = self.problem.genes();
+        super::check_gradient_shapes(l, genomes, out)?;
         let limited = self.host_g();
+        let (problem, options, ctx) = (&self.problem, self.options, &mut self.ctx);
         // Row 0 of each genome the value (f or G), rows 1.. its gradient (`run`: sums / T).
         let mut rows = |kind, value: &mut [f64], grad: &mut [f64]| -> Result<()> {
-            let inner = self.inner(kind)?;
-            let r = inner.rows();
+            let (sh, k) = ctx.kernel(problem, options, kind)?;
+            let r = k.rows();
             let mut raw = vec![0.0; value.len() * r];
-            inner.run(genomes, value.len(), &mut raw)?;
+            k.run(sh, genomes, value.len(), &mut raw)?;
             for (i, row) in raw.chunks(r).enumerate() {
                 value[i] = row[0]; // non-finite already +∞ (`collect`)
                 grad[i * l..(i + 1) * l].copy_from_slice(&row[1..]);
@@ -823,28 +861,31 @@ impl Evaluator for Gpu {
         Ok(())
     }
 
-    /// One evaluation: [`Gpu::submit`] (per batch the genomes as f32, the frames and
+    /// One evaluation: [`Kernel::submit`] (per batch the genomes as f32, the frames and
     /// reduction dispatches and the copy to staging, one submit each, then the map of the
-    /// whole population's sums), one blocking wait, [`Gpu::collect`].
+    /// whole population's sums), one blocking wait, [`Kernel::collect`].
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        check_shapes(self.genes, genomes, out)?;
-        self.run(genomes, out.len(), out)
+        check_shapes(self.problem.genes(), genomes, out)?;
+        let (sh, k) = self
+            .ctx
+            .kernel(&self.problem, self.options, KernelKind::Fitness)?;
+        k.run(sh, genomes, out.len(), out)
     }
 
-    /// f and G in one submission and one wait (the fitness kernel's evaluator with G on the
-    /// device); else [`Evaluator::evaluate`] then [`Evaluator::violations`].
+    /// f and G in one submission and one wait (G on the device); else
+    /// [`Evaluator::evaluate`] then [`Evaluator::violations`].
     fn evaluate_with_violations(
         &mut self,
         genomes: &[f64],
         f: &mut [f64],
         g: &mut [f64],
     ) -> Result<()> {
-        if self.kind != KernelKind::Fitness || self.host_g() {
+        if self.host_g() {
             self.evaluate(genomes, f)?;
             return self.violations(genomes, g);
         }
-        check_shapes(self.genes, genomes, f)?;
-        check_shapes(self.genes, genomes, g)?;
+        check_shapes(self.problem.genes(), genomes, f)?;
+        check_shapes(self.problem.genes(), genomes, g)?;
         self.evaluate_both(genomes, f, g)
     }
 }
@@ -857,18 +898,45 @@ impl Gpu {
         self.problem.params.kind.limited() || self.problem.mapping == crate::fitness::Mapping::Free
     }
 
-    /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T): one
-    /// [`Gpu::submit`], one blocking wait, one [`Gpu::collect`].
-    fn run(&mut self, genomes: &[f64], p: usize, out: &mut [f64]) -> Result<()> {
+    /// f and G of the same genomes with the fitness and the violations kernels submitted
+    /// together and one wait for both (the §10 rankings ask for both every generation).
+    fn evaluate_both(&mut self, genomes: &[f64], f: &mut [f64], g: &mut [f64]) -> Result<()> {
+        let p = f.len();
         if p == 0 {
             return Ok(());
         }
-        let dev = self.ctx.dev.clone();
-        let submitted = waited(&dev, "evaluate", || self.submit(genomes, p));
+        self.ctx
+            .kernel(&self.problem, self.options, KernelKind::Violations)?;
+        let sh = &self.ctx.shared;
+        let [Some(fit), Some(viol), ..] = &mut self.ctx.kernels else {
+            unreachable!("the fitness kernel is built at construction, the violations above")
+        };
+        let both = waited(&sh.dev, "evaluate", || {
+            (fit.submit(sh, genomes, p), viol.submit(sh, genomes, p))
+        });
+        if both.is_err() {
+            fit.cancel_map();
+            viol.cancel_map();
+        }
+        let (sf, sg) = both?;
+        let got_g = viol.collect(sh, sg, g);
+        fit.collect(sh, sf, f)?;
+        got_g
+    }
+}
+
+impl Kernel {
+    /// Runs the kernel over `p` genomes into `out` (R values per genome: row sums / T): one
+    /// [`Kernel::submit`], one blocking wait, one [`Kernel::collect`].
+    fn run(&mut self, sh: &Shared, genomes: &[f64], p: usize, out: &mut [f64]) -> Result<()> {
+        if p == 0 {
+            return Ok(());
+        }
+        let submitted = waited(&sh.dev, "evaluate", || self.submit(sh, genomes, p));
         if submitted.is_err() {
             self.cancel_map();
         }
-        self.collect(submitted?, out)
+        self.collect(sh, submitted?, out)
     }
 
     /// Cancels a pending map of the staging buffer (after a failed wait), so the next
@@ -880,9 +948,9 @@ impl Gpu {
     }
 
     /// Encodes and submits the evaluation of `p` genomes (per batch: [`upload_batch`], then
-    /// [`Gpu::encode_batch`], one submit each) and asks for the population's sums to be mapped
-    /// when the work is done. Nothing blocks; [`waited`] waits, [`Gpu::collect`] reads.
-    fn submit(&mut self, genomes: &[f64], p: usize) -> Submitted {
+    /// [`Kernel::encode_batch`], one submit each) and asks for the population's sums to be mapped
+    /// when the work is done. Nothing blocks; [`waited`] waits, [`Kernel::collect`] reads.
+    fn submit(&mut self, sh: &Shared, genomes: &[f64], p: usize) -> Submitted {
         let k = self.cfg.individuals as usize;
         let groups = p.div_ceil(k);
         let batches: Vec<(usize, usize)> = (0..groups)
@@ -895,14 +963,14 @@ impl Gpu {
             .map(|&(_, gn)| self.plan_batch(gn, &mut bytes))
             .collect();
         let entries = bytes.len() / self.param_stride as usize;
-        self.ensure_buffers(batches[0].1, groups, entries);
+        self.ensure_buffers(sh, batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
         // Written before the first submit, so every batch sees its own entries.
-        self.ctx.dev.queue.write_buffer(&b.params, 0, &bytes);
+        sh.dev.queue.write_buffer(&b.params, 0, &bytes);
         for (&(g0, gn), plan) in batches.iter().zip(&plans) {
             let (first, count) = (g0 * k, gn * k);
             upload_batch(
-                &self.ctx.dev.queue,
+                &sh.dev.queue,
                 b,
                 &mut self.host,
                 genomes,
@@ -910,8 +978,8 @@ impl Gpu {
                 first,
                 count,
             );
-            let commands = self.encode_batch(b, plan, first, count);
-            self.ctx.dev.queue.submit([commands]);
+            let commands = self.encode_batch(sh, b, plan, first, count);
+            sh.dev.queue.submit([commands]);
         }
         // The map happens after the submitted work (the queue is ordered); its callback runs
         // during the one wait.
@@ -925,37 +993,12 @@ impl Gpu {
         Submitted { rx, read }
     }
 
-    /// f and G of the same genomes with the fitness and the violations kernels submitted
-    /// together and one wait for both (the §10 rankings ask for both every generation).
-    fn evaluate_both(&mut self, genomes: &[f64], f: &mut [f64], g: &mut [f64]) -> Result<()> {
-        let p = f.len();
-        if p == 0 {
-            return Ok(());
-        }
-        self.inner(KernelKind::Violations)?;
-        let dev = self.ctx.dev.clone();
-        let both = waited(&dev, "evaluate", || {
-            let sf = self.submit(genomes, p);
-            let inner = self.violation_kernel.as_mut().expect("built above");
-            (sf, inner.submit(genomes, p))
-        });
-        let inner = self.violation_kernel.as_ref().expect("built above");
-        if both.is_err() {
-            self.cancel_map();
-            inner.cancel_map();
-        }
-        let (sf, sg) = both?;
-        let got_g = inner.collect(sg, g);
-        self.collect(sf, f)?;
-        got_g
-    }
-
-    /// Reads the sums [`Gpu::submit`] asked for (after [`waited`]) and writes sum / T in f64
+    /// Reads the sums [`Kernel::submit`] asked for (after [`waited`]) and writes sum / T in f64
     /// per row, +∞ for a non-finite f (row 0). The staging buffer is left unmapped, also on
     /// error.
-    fn collect(&self, s: Submitted, out: &mut [f64]) -> Result<()> {
+    fn collect(&self, sh: &Shared, s: Submitted, out: &mut [f64]) -> Result<()> {
         let b = self.buffers.as_ref().expect("submit ensured the buffers");
-        let mapped = mapped(&self.ctx.dev, &s.rx);
+        let mapped = mapped(&sh.dev, &s.rx);
         if let Err(e) = mapped {
             // Leaves the staging buffer unmapped (a pending map is cancelled) for the next call.
             b.staging.unmap();
@@ -976,14 +1019,14 @@ impl Gpu {
         });
         b.staging.unmap();
         copied.map_err(|e| gpu_err("reading the results back", e))?;
-        if let Some(e) = self.ctx.dev.take_uncaptured() {
+        if let Some(e) = sh.dev.take_uncaptured() {
             return Err(Error::Gpu(e));
         }
         Ok(())
     }
 }
 
-/// An evaluation submitted by [`Gpu::submit`]: the map of its staging buffer, pending.
+/// An evaluation submitted by [`Kernel::submit`]: the map of its staging buffer, pending.
 struct Submitted {
     rx: std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
     read: u64,
@@ -1068,27 +1111,25 @@ fn upload_batch(
     queue.write_buffer(&b.genomes, 0, bytemuck::cast_slice(host));
 }
 
-impl Gpu {
+impl Kernel {
     /// The commands of one batch: every frames dispatch, then the reductions, in one compute
     /// pass, and the copy of its sums into the staging buffer at the batch's offset.
     fn encode_batch(
         &self,
+        sh: &Shared,
         b: &Buffers,
         plan: &[Dispatch],
         first: usize,
         count: usize,
     ) -> wgpu::CommandBuffer {
-        let mut enc = self
-            .ctx
+        let mut enc = sh
             .dev
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("evaluate"),
             });
         // The free mapping's gradient writes each row in one block only (§15).
-        if self.kind == KernelKind::Gradient
-            && self.problem.mapping == crate::fitness::Mapping::Free
-        {
+        if self.clear_partials {
             enc.clear_buffer(&b.partials, 0, None);
         }
         {
@@ -1103,7 +1144,7 @@ impl Gpu {
                 pass.dispatch_workgroups(d.x, d.y, 1);
             }
             // Same pass: wgpu orders dispatches that write then read `partials`.
-            pass.set_pipeline(&self.ctx.reduce_pipeline);
+            pass.set_pipeline(&sh.reduce_pipeline);
             for d in plan.iter().filter(|d| d.segment.is_none()) {
                 pass.set_bind_group(0, &b.reduce_group, &[d.offset]);
                 pass.dispatch_workgroups(d.x, d.y, 1);
