@@ -9,7 +9,7 @@ use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::export::{self, Ending, ExportFormat, Retime, RetimeOptions};
 use mocap_retarget::feasibility;
 use mocap_retarget::optim::{
-    CmaesConfig, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig, RunPlan,
+    GenRecord, Observer, OptimizerConfig, OptimizerKind, OptimizerOptions, RunPlan,
 };
 use mocap_retarget::results::{
     self, Best, Existing, ResultFile, ResultsDir, RetargetSummary, RunConfig, Summary,
@@ -269,11 +269,14 @@ impl RunResult {
     }
 }
 
-/// The optimiser configuration of `mr.optimize`'s arguments (the CLI's defaults where None).
+/// The optimiser configuration and run plan of `mr.optimize`'s arguments, through the one list
+/// of optimiser settings the CLI fills too ([`OptimizerOptions`]; its defaults where None).
 #[allow(clippy::too_many_arguments)]
 fn optimizer_config(
     optimizer: &str,
     evals: usize,
+    runs: usize,
+    seed: u64,
     pop: Option<usize>,
     gens: usize,
     sigma0: f64,
@@ -282,65 +285,54 @@ fn optimizer_config(
     starts: Option<usize>,
     grad_cost: Option<f64>,
     ga: &Bound<'_, PyDict>,
-) -> PyResult<OptimizerConfig> {
+) -> PyResult<(OptimizerConfig, RunPlan)> {
+    use mocap_retarget::choice::Choice;
+    let kind = OptimizerKind::parse(optimizer)
+        .map_err(|e| py_err(Error::param("optimizer", optimizer, e)))?;
+    let mut o = OptimizerOptions {
+        optimizer: Some(kind),
+        pop,
+        gens,
+        runs: Some(runs),
+        seed,
+        sigma0,
+        x0,
+        cma_full,
+        evals,
+        starts,
+        grad_cost,
+        ..OptimizerOptions::default()
+    };
     let ga_or = |key: &str| ga.get_item(key);
-    Ok(match optimizer {
-        "ga" => {
-            let d = GaConfig::default();
-            let mut c = GaConfig {
-                pop: pop.unwrap_or(d.pop),
-                gens,
-                ..d
-            };
-            if let Some(v) = ga_or("tournament")? {
-                c.tournament = v.extract()?;
-            }
-            if let Some(v) = ga_or("cxpb")? {
-                c.cxpb = v.extract()?;
-            }
-            if let Some(v) = ga_or("mutpb")? {
-                c.mutpb = v.extract()?;
-            }
-            if let Some(v) = ga_or("indpb")? {
-                c.indpb = v.extract()?;
-            }
-            if let Some(v) = ga_or("mu")? {
-                c.mu = v.extract()?;
-            }
-            if let Some(v) = ga_or("sigma")? {
-                c.sigma = v.extract()?;
-            }
-            if let Some(v) = ga_or("init")? {
-                c.init = v.extract()?;
-            }
-            if let Some(v) = ga_or("elite")? {
-                c.elite = v.extract()?;
-            }
-            c.validate_values().map_err(py_err)?;
-            OptimizerConfig::Ga(c)
-        }
-        "cmaes" => OptimizerConfig::Cmaes(CmaesConfig {
-            pop: pop.unwrap_or(CmaesConfig::default().pop),
-            sigma0,
-            x0,
-            full: cma_full,
-            evals,
-            ..CmaesConfig::default()
-        }),
-        "lbfgs" => OptimizerConfig::Lbfgs(LbfgsConfig {
-            starts: starts.unwrap_or(LbfgsConfig::default().starts),
-            evals,
-            grad_cost,
-            ..LbfgsConfig::default()
-        }),
-        other => {
-            return Err(py_err(Error::param(
-                "optimizer",
-                other,
-                "must be one of: ga, cmaes, lbfgs",
-            )))
-        }
-    })
+    if let Some(v) = ga_or("tournament")? {
+        o.tournament = v.extract()?;
+    }
+    if let Some(v) = ga_or("cxpb")? {
+        o.cxpb = v.extract()?;
+    }
+    if let Some(v) = ga_or("mutpb")? {
+        o.mutpb = v.extract()?;
+    }
+    if let Some(v) = ga_or("indpb")? {
+        o.indpb = v.extract()?;
+    }
+    if let Some(v) = ga_or("mu")? {
+        o.mu = v.extract()?;
+    }
+    if let Some(v) = ga_or("sigma")? {
+        o.sigma = v.extract()?;
+    }
+    if let Some(v) = ga_or("init")? {
+        o.init = v.extract()?;
+    }
+    if let Some(v) = ga_or("elite")? {
+        o.elite = v.extract()?;
+    }
+    let linear = mocap_retarget::fitness::Mapping::Linear;
+    Ok((
+        o.config(linear).map_err(py_err)?,
+        o.plan(linear).map_err(py_err)?,
+    ))
 }
 
 /// Optimises W for `problem` as the CLI's `optimize` does (same defaults, seeds and files):
@@ -405,11 +397,9 @@ pub fn optimize(
             ga.keys()
         )));
     }
-    let config = optimizer_config(
-        optimizer, evals, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
+    let (config, plan) = optimizer_config(
+        optimizer, evals, runs, seed, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
     )?;
-    let plan = RunPlan { runs, seed };
-    plan.validate().map_err(py_err)?;
     if callback.as_ref().is_some_and(|c| !c.bind(py).is_callable()) {
         return Err(pyo3::exceptions::PyTypeError::new_err(
             "callback must be callable (it receives one dict per generation)",
