@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::fixture;
+use common::{fixture, s};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
@@ -734,4 +734,42 @@ fn manifests_with_runs_in_an_optimiser_table_still_read() {
         .validate()
         .unwrap_err();
     assert!(format!("{err:#}").contains("`runs`"), "{err:#}");
+}
+
+/// A finished job folder keeps its fingerprint whether the manifest spells the run plan the
+/// old way (in the optimiser's table) or the new one (at the top): `--resume` keeps the job.
+/// (Checked by hand against the build before the run plan too: its experiment folder's
+/// finished jobs are kept.) Another number of runs is another configuration.
+#[test]
+fn the_run_plan_spelling_does_not_change_a_jobs_fingerprint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = "[[grid]]\nname = \"g\"\nmarkers = [\"arm4\"]\nfitness = [\"euclidean\"]\n";
+    let old = manifest(
+        tmp.path(),
+        &format!("[ga]\npop = 10\ngens = 1\ntournament = 2\nruns = 2\nseed = 4\n{grid}"),
+    );
+    let out = tmp.path().join("out");
+    run_ok(&["experiment", s(&old), "--out", s(&out), "--quiet"]);
+    let new = manifest(
+        tmp.path(),
+        &format!("runs = 2\nseed = 4\n[ga]\npop = 10\ngens = 1\ntournament = 2\n{grid}"),
+    );
+    let again = bin()
+        .args(["experiment", s(&new), "--out", s(&out), "--resume"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{err}");
+    assert!(err.contains("finished earlier; kept"), "{err}");
+    let other = manifest(
+        tmp.path(),
+        &format!("runs = 3\nseed = 4\n[ga]\npop = 10\ngens = 1\ntournament = 2\n{grid}"),
+    );
+    let refused = bin()
+        .args(["experiment", s(&other), "--out", s(&out), "--resume"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "{err}");
+    assert!(err.contains("different configuration"), "{err}");
 }

@@ -373,14 +373,29 @@ impl Manifest {
 
     /// What a finished job's results depend on besides the job itself; a job folder computed
     /// under another configuration is not silently reused.
+    ///
+    /// The run plan is spelled inside the optimiser's table, the manifest's `runs` (default 3,
+    /// whatever the mapping) and `seed`, as manifests before the [`RunPlan`] wrote them: job
+    /// folders those finished keep their fingerprints (the keys are sorted, so the text is
+    /// the same).
     fn fingerprint(&self, job: &Job) -> Result<String> {
+        let mut optimizer =
+            serde_json::to_value(self.optimizer_config(job.optimizer)).context("fingerprint")?;
+        let table = optimizer
+            .as_object_mut()
+            .and_then(|o| o.values_mut().next())
+            .and_then(|v| v.as_object_mut());
+        if let Some(table) = table {
+            let runs = self.runs.unwrap_or(RunPlan::default().runs);
+            table.insert("runs".into(), json!(runs));
+            table.insert("seed".into(), json!(self.seed));
+        }
         serde_json::to_string(&json!({
             "job": job,
             "motion_sha256": crate::io::sha256_file(&job.motion)?,
             "robot": self.robot,
             "backend": self.backend,
-            "optimizer": self.optimizer_config(job.optimizer),
-            "plan": self.plan(job),
+            "optimizer": optimizer,
             "problem": self.problem,
         }))
         .context("fingerprint")
