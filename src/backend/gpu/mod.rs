@@ -18,10 +18,11 @@
 //! Data movement. The motion goes up once per data kind (θ, q, q̇ for the fitness and its
 //! gradient; θ, θ', θ'' for the violations and theirs), into the shared buffers,
 //! frame-contiguous per marker or column so that neighbouring invocations read neighbouring
-//! addresses. Each
-//! `evaluate` writes the genomes (as f32) and the dispatch parameters, submits, and maps P
-//! values back: one map per call, one submit per batch (normally one). Pipelines, bind groups
-//! and buffers are built once and grown only when P grows.
+//! addresses. Each `evaluate` copies the genomes (as f32) and the dispatch parameters in
+//! through the kernel's staging belt (`wgpu::util::StagingBelt`: its chunks are mapped again
+//! during the evaluation's one wait and reused), submits, and maps P values back into a
+//! readback buffer that is kept too: one map per call, one submit per batch (normally one).
+//! Pipelines, bind groups and buffers are built once and grown only when P grows.
 //!
 //! Splitting, so that no size fails or is truncated: the motion is cut into segments whose
 //! buffers fit the device's storage-binding limit (each with a two-frame halo for the
@@ -158,6 +159,9 @@ struct Kernel {
     segments: Vec<Segment>,
     buffers: Option<Buffers>,
     host: Vec<f32>,
+    /// Reused staging memory for the genomes and dispatch parameters: chunks mapped again
+    /// during each evaluation's one wait (`queue.write_buffer` would stage every call anew).
+    belt: wgpu::util::StagingBelt,
 }
 
 /// Threads for the f64 host fallbacks.
@@ -368,6 +372,7 @@ impl Kernel {
             segments,
             buffers: None,
             host: Vec::new(),
+            belt: new_belt(&dev.device),
         })
     }
 
@@ -915,8 +920,8 @@ impl Gpu {
             (fit.submit(sh, genomes, p), viol.submit(sh, genomes, p))
         });
         if both.is_err() {
-            fit.cancel_map();
-            viol.cancel_map();
+            fit.cancel_map(sh);
+            viol.cancel_map(sh);
         }
         let (sf, sg) = both?;
         let got_g = viol.collect(sh, sg, g);
@@ -934,21 +939,23 @@ impl Kernel {
         }
         let submitted = waited(&sh.dev, "evaluate", || self.submit(sh, genomes, p));
         if submitted.is_err() {
-            self.cancel_map();
+            self.cancel_map(sh);
         }
         self.collect(sh, submitted?, out)
     }
 
     /// Cancels a pending map of the staging buffer (after a failed wait), so the next
-    /// evaluation can map it again.
-    fn cancel_map(&self) {
+    /// evaluation can map it again, and starts a fresh upload belt (its chunks' maps may have
+    /// failed with the device).
+    fn cancel_map(&mut self, sh: &Shared) {
         if let Some(b) = &self.buffers {
             b.staging.unmap();
         }
+        self.belt = new_belt(&sh.dev.device);
     }
 
-    /// Encodes and submits the evaluation of `p` genomes (per batch: [`upload_batch`], then
-    /// [`Kernel::encode_batch`], one submit each) and asks for the population's sums to be mapped
+    /// Encodes and submits the evaluation of `p` genomes (per batch: its genomes as f32
+    /// through the upload belt, then [`Kernel::encode_batch`], one submit each) and asks for the population's sums to be mapped
     /// when the work is done. Nothing blocks; [`waited`] waits, [`Kernel::collect`] reads.
     fn submit(&mut self, sh: &Shared, genomes: &[f64], p: usize) -> Submitted {
         let k = self.cfg.individuals as usize;
@@ -965,22 +972,31 @@ impl Kernel {
         let entries = bytes.len() / self.param_stride as usize;
         self.ensure_buffers(sh, batches[0].1, groups, entries);
         let b = self.buffers.as_ref().expect("buffers were just ensured");
-        // Written before the first submit, so every batch sees its own entries.
-        sh.dev.queue.write_buffer(&b.params, 0, &bytes);
-        for (&(g0, gn), plan) in batches.iter().zip(&plans) {
+        for (i, (&(g0, gn), plan)) in batches.iter().zip(&plans).enumerate() {
             let (first, count) = (g0 * k, gn * k);
-            upload_batch(
-                &sh.dev.queue,
-                b,
-                &mut self.host,
-                genomes,
-                self.genes,
-                first,
-                count,
+            let mut enc = sh
+                .dev
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("evaluate"),
+                });
+            // The first batch's commands copy every batch's entries before any dispatch.
+            if i == 0 {
+                stage(&mut self.belt, &mut enc, &b.params, &bytes);
+            }
+            genomes_f32(&mut self.host, genomes, self.genes, first, count);
+            stage(
+                &mut self.belt,
+                &mut enc,
+                &b.genomes,
+                bytemuck::cast_slice(&self.host),
             );
-            let commands = self.encode_batch(sh, b, plan, first, count);
-            sh.dev.queue.submit([commands]);
+            self.encode_batch(sh, b, plan, first, count, &mut enc);
+            self.belt.finish();
+            sh.dev.queue.submit([enc.finish()]);
         }
+        // The belt's chunks are mapped again after the submitted work, during the one wait.
+        self.belt.recall();
         // The map happens after the submitted work (the queue is ordered); its callback runs
         // during the one wait.
         let read = (p * self.rows() * 4) as u64;
@@ -1085,19 +1101,10 @@ fn waited<T>(dev: &GpuDevice, what: &str, submit: impl FnOnce() -> T) -> Result<
     Ok(submitted)
 }
 
-/// Writes the genomes of individuals [first, first + count) as f32 into the genome buffer
-/// (zeros past the population's end). `queue.write_buffer` is staged and lands before this
-/// batch's submit, after the previous batch's work (the queue is ordered), so one genome buffer
-/// serves every batch.
-fn upload_batch(
-    queue: &wgpu::Queue,
-    b: &Buffers,
-    host: &mut Vec<f32>,
-    genomes: &[f64],
-    genes: usize,
-    first: usize,
-    count: usize,
-) {
+/// The genomes of individuals [first, first + count) as f32 in `host` (zeros past the
+/// population's end). Each batch's commands copy them into the one genome buffer before its
+/// dispatches, after the previous batch's work (the queue is ordered).
+fn genomes_f32(host: &mut Vec<f32>, genomes: &[f64], genes: usize, first: usize, count: usize) {
     let p = genomes.len() / genes;
     host.clear();
     host.resize(count * genes, 0.0);
@@ -1108,12 +1115,34 @@ fn upload_batch(
     {
         *dst = src as f32;
     }
-    queue.write_buffer(&b.genomes, 0, bytemuck::cast_slice(host));
+}
+
+/// Copies `bytes` into the start of `target` by `enc`'s commands, through `belt`'s reused
+/// staging memory.
+fn stage(
+    belt: &mut wgpu::util::StagingBelt,
+    enc: &mut wgpu::CommandEncoder,
+    target: &wgpu::Buffer,
+    bytes: &[u8],
+) {
+    if let Some(size) = wgpu::BufferSize::new(bytes.len() as u64) {
+        belt.write_buffer(enc, target, 0, size)
+            .copy_from_slice(bytes);
+    }
+}
+
+/// Bytes per chunk of a kernel's upload belt: a larger upload gets a chunk of its own, which
+/// is kept and reused like the others.
+const BELT_CHUNK: u64 = 1 << 20;
+
+fn new_belt(device: &wgpu::Device) -> wgpu::util::StagingBelt {
+    wgpu::util::StagingBelt::new(device.clone(), BELT_CHUNK)
 }
 
 impl Kernel {
-    /// The commands of one batch: every frames dispatch, then the reductions, in one compute
-    /// pass, and the copy of its sums into the staging buffer at the batch's offset.
+    /// The commands of one batch, into `enc` after its uploads: every frames dispatch, then
+    /// the reductions, in one compute pass, and the copy of its sums into the staging buffer
+    /// at the batch's offset.
     fn encode_batch(
         &self,
         sh: &Shared,
@@ -1121,13 +1150,8 @@ impl Kernel {
         plan: &[Dispatch],
         first: usize,
         count: usize,
-    ) -> wgpu::CommandBuffer {
-        let mut enc = sh
-            .dev
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("evaluate"),
-            });
+        enc: &mut wgpu::CommandEncoder,
+    ) {
         // The free mapping's gradient writes each row in one block only (§15).
         if self.clear_partials {
             enc.clear_buffer(&b.partials, 0, None);
@@ -1158,6 +1182,5 @@ impl Kernel {
             (first * r * 4) as u64,
             (count * r * 4) as u64,
         );
-        enc.finish()
     }
 }
