@@ -364,13 +364,15 @@ impl Problem {
         };
         let local = (0..TERMS.len()).filter(|&k| !TERMS[k].couples_frames);
         let coupling = (0..TERMS.len()).filter(|&k| TERMS[k].couples_frames && coupled);
-        let order: Vec<usize> = local
-            .chain(coupling)
-            .filter(|&k| weights[k] != 0.0)
-            .collect();
+        // No allocation: `frame_local` calls this once per frame.
+        let (mut order, mut used) = ([0; TERMS.len()], 0);
+        for k in local.chain(coupling).filter(|&k| weights[k] != 0.0) {
+            order[used] = k;
+            used += 1;
+        }
         let mut sums = [0.0; TERMS.len()];
         for t in frames {
-            for &k in &order {
+            for &k in &order[..used] {
                 let mut frame = TermFrame {
                     problem: self,
                     kin,

@@ -6,8 +6,8 @@
 //! one key per flag), [`crate::run::RunSpec`] carries it, and a retarget's overrides patch it.
 //!
 //! Not in it: the §14 retiming, which judges a trajectory after the optimisation (playback,
-//! retarget and export take it), and the run plan (runs, seeds: the optimiser's
-//! configuration, which the driver runs).
+//! retarget and export take it), and the run plan (runs and seeds,
+//! [`crate::optim::RunPlan`], which the driver holds).
 
 use serde::{Deserialize, Serialize};
 

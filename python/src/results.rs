@@ -269,6 +269,25 @@ impl RunResult {
     }
 }
 
+/// The GA's keyword arguments of `mr.optimize` (`**ga`), each an [`OptimizerOptions`] field
+/// of the same name: the one list of them, for the check of unknown keys and the copy.
+macro_rules! ga_keywords {
+    ($($field:ident),*) => {
+        const GA_KEYS: &[&str] = &[$(stringify!($field)),*];
+
+        /// Copies the GA keywords given in `ga` into `o`.
+        fn set_ga_keywords(o: &mut OptimizerOptions, ga: &Bound<'_, PyDict>) -> PyResult<()> {
+            $(
+                if let Some(v) = ga.get_item(stringify!($field))? {
+                    o.$field = v.extract()?;
+                }
+            )*
+            Ok(())
+        }
+    };
+}
+ga_keywords!(tournament, cxpb, mutpb, indpb, mu, sigma, init, elite);
+
 /// The optimiser configuration and run plan of `mr.optimize`'s arguments, through the one list
 /// of optimiser settings the CLI fills too ([`OptimizerOptions`]; its defaults where None).
 #[allow(clippy::too_many_arguments)]
@@ -303,31 +322,7 @@ fn optimizer_config(
         grad_cost,
         ..OptimizerOptions::default()
     };
-    let ga_or = |key: &str| ga.get_item(key);
-    if let Some(v) = ga_or("tournament")? {
-        o.tournament = v.extract()?;
-    }
-    if let Some(v) = ga_or("cxpb")? {
-        o.cxpb = v.extract()?;
-    }
-    if let Some(v) = ga_or("mutpb")? {
-        o.mutpb = v.extract()?;
-    }
-    if let Some(v) = ga_or("indpb")? {
-        o.indpb = v.extract()?;
-    }
-    if let Some(v) = ga_or("mu")? {
-        o.mu = v.extract()?;
-    }
-    if let Some(v) = ga_or("sigma")? {
-        o.sigma = v.extract()?;
-    }
-    if let Some(v) = ga_or("init")? {
-        o.init = v.extract()?;
-    }
-    if let Some(v) = ga_or("elite")? {
-        o.elite = v.extract()?;
-    }
+    set_ga_keywords(&mut o, ga)?;
     let linear = mocap_retarget::fitness::Mapping::Linear;
     Ok((
         o.config(linear).map_err(py_err)?,
@@ -373,16 +368,6 @@ pub fn optimize(
 ) -> PyResult<RunResult> {
     let empty = PyDict::new(py);
     let ga = ga.unwrap_or(&empty);
-    const GA_KEYS: [&str; 8] = [
-        "tournament",
-        "cxpb",
-        "mutpb",
-        "indpb",
-        "mu",
-        "sigma",
-        "init",
-        "elite",
-    ];
     for key in ga.keys() {
         let key: String = key.extract()?;
         if !GA_KEYS.contains(&key.as_str()) {

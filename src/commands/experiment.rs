@@ -89,8 +89,7 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
         },
         &mut Printer {
             quiet: args.quiet,
-            generations: (manifest.runs.unwrap_or(RunPlan::default().runs) * (manifest.ga.gens + 1))
-                as u64,
+            generations: (manifest.linear_plan().runs * (manifest.ga.gens + 1)) as u64,
         },
     )?;
     eprintln!(

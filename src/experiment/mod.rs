@@ -248,10 +248,16 @@ impl Manifest {
 
     /// The runs and seed of `job`: the manifest's, or one run for the free mapping.
     pub fn plan(&self, job: &Job) -> RunPlan {
-        let mut plan = RunPlan::for_mapping(job.mapping, self.seed);
-        if job.mapping == Mapping::Linear {
-            plan.runs = self.runs.unwrap_or(plan.runs);
+        match job.mapping {
+            Mapping::Linear => self.linear_plan(),
+            Mapping::Free => RunPlan::for_mapping(Mapping::Free, self.seed),
         }
+    }
+
+    /// The runs and seed of the manifest's linear jobs: its `runs` (default 3) and `seed`.
+    pub fn linear_plan(&self) -> RunPlan {
+        let mut plan = RunPlan::for_mapping(Mapping::Linear, self.seed);
+        plan.runs = self.runs.unwrap_or(plan.runs);
         plan
     }
 
@@ -289,12 +295,7 @@ impl Manifest {
         self.ga.validate(1).context("manifest: [ga]")?;
         self.cmaes.validate(1).context("manifest: [cmaes]")?;
         self.lbfgs.validate(1).context("manifest: [lbfgs]")?;
-        RunPlan {
-            runs: self.runs.unwrap_or(RunPlan::default().runs),
-            seed: self.seed,
-        }
-        .validate()
-        .context("manifest")?;
+        self.linear_plan().validate().context("manifest")?;
         // The [problem] table was parsed and validated into a ProblemSpec (`ProblemTable`); a
         // manifest built in code is checked the same way.
         self.problem
@@ -386,9 +387,9 @@ impl Manifest {
             .and_then(|o| o.values_mut().next())
             .and_then(|v| v.as_object_mut());
         if let Some(table) = table {
-            let runs = self.runs.unwrap_or(RunPlan::default().runs);
-            table.insert("runs".into(), json!(runs));
-            table.insert("seed".into(), json!(self.seed));
+            let plan = self.linear_plan();
+            table.insert("runs".into(), json!(plan.runs));
+            table.insert("seed".into(), json!(plan.seed));
         }
         serde_json::to_string(&json!({
             "job": job,
