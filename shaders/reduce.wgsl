@@ -1,8 +1,8 @@
-// reduce.wgsl — sums each individual's per-block partial fitness sums (written by
-// frames.wgsl) into one value: one workgroup per individual, a strided sequential pass over
-// the blocks (ceil(blocks / 256) iterations per invocation, kept far below Mesa llvmpipe's
-// 65,535-iteration loop cut-off by the host) followed by a pairwise tree in workgroup memory.
-// The host divides by T in f64.
+// reduce.wgsl — sums each individual's per-block partial sums (written by the four frames
+// kernels, one row at a time) into one value: one workgroup per individual, a strided
+// sequential pass over the blocks (ceil(blocks / 256) iterations per invocation, kept far below
+// Mesa llvmpipe's 65,535-iteration loop cut-off by the host) followed by a pairwise tree in
+// workgroup memory. The host divides by T in f64.
 //
 // Bindings (group 0):
 //   0  uniform, dynamic offset   Params                (Rust mirror: gpu::shader::ReduceParams)

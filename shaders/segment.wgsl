@@ -1,8 +1,8 @@
 // segment.wgsl — the closest points of segments p0–p1 and q0–q1 as (s, t) along them
 // (Ericson §5.1.9), as the cpu kernel computes them: both segments non-degenerate (legs under
 // 1e-6 m are dropped), near-parallel (within f32 precision) ones take s = 0; and their
-// distance. Appended as it is to the generated violations kernels (self-collision, §10);
-// tests/shaders.rs validates it alone and inside every generated kernel.
+// distance. Included as it is by violations.wgsl and violations_gradient.wgsl (self-collision,
+// §10); tests/shaders.rs validates it alone and inside every generated kernel.
 
 fn closest_st(p0: vec3<f32>, p1: vec3<f32>, q0: vec3<f32>, q1: vec3<f32>) -> vec2<f32> {
     let d1 = p1 - p0;

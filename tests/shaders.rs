@@ -1,15 +1,18 @@
 //! Every WGSL shader parses and validates with naga (all validation flags, no optional
-//! capabilities), without a device: `reduce.wgsl` as it is, and the `frames.wgsl` template
-//! as generated for every fitness function, velocity variant, angle mode, joint-limit mode,
-//! K, W placement and joint count, as the §13 gradient kernel, and as the §10 violations
-//! kernel and its gradient for every constraint kind, with and without the floor. Each uniform struct's WGSL size equals its `#[repr(C)]`
-//! bytemuck mirror's, and every file in `shaders/` is covered here (`segment.wgsl` validated
-//! alone and in the kernels that append it).
+//! capabilities), without a device: `reduce.wgsl` and `segment.wgsl` as they are, and each
+//! kernel's template as generated — `fitness.wgsl` for every fitness function, velocity
+//! variant, angle mode, joint-limit mode, K, W placement and joint count,
+//! `fitness_gradient.wgsl` (§13) likewise, `violations.wgsl` and `violations_gradient.wgsl`
+//! (§10, §13) for every constraint kind, with and without the floor, and the free mapping's
+//! (§15). Each uniform struct's WGSL size equals its `#[repr(C)]` bytemuck mirror's, and every
+//! file in `shaders/` is covered here: each template's slots and includes are checked against
+//! what its generator fills, and each generated kernel is checked to be its own template.
 
 use mocap_retarget::backend::gpu::shader::{
     frames_kernel, gradient_kernel, gradient_workgroup_bytes, violation_gradient_kernel,
     violation_gradient_workgroup_bytes, violations_kernel, FrameParams, KernelConfig, ReduceParams,
-    FRAMES_TEMPLATE, REDUCE_WGSL, SEGMENT_WGSL, TEMPLATE_SLOTS,
+    Template, FITNESS, FITNESS_GRADIENT, INCLUDES, REDUCE_WGSL, SEGMENT_WGSL, TEMPLATES,
+    VIOLATIONS, VIOLATIONS_GRADIENT,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -281,6 +284,25 @@ fn generated_gradient_kernels_are_valid() {
     assert_eq!(count, 2 * (6 * 2 + 3 * 2) * 2);
 }
 
+/// Whether `src` was generated from `template`: every line of the template that is not a slot
+/// or an include appears in `src` in the template's order, and so does every line of the files
+/// it includes.
+fn is_from(src: &str, template: &Template) -> bool {
+    let mut expected: Vec<&str> = Vec::new();
+    for line in template.text.lines() {
+        if let Some(file) = line.strip_prefix("//#include ") {
+            let text = INCLUDES.iter().find(|(n, _)| *n == file).unwrap().1;
+            expected.extend(text.lines());
+        } else if !line.starts_with("//#") {
+            expected.push(line);
+        }
+    }
+    let mut lines = src.lines();
+    expected
+        .iter()
+        .all(|want| lines.by_ref().any(|l| l.trim_end() == want.trim_end()))
+}
+
 #[test]
 fn every_shader_file_is_covered() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders");
@@ -291,17 +313,59 @@ fn every_shader_file_is_covered() {
         .collect();
     files.sort();
     // A new file must be added here and validated: reduce.wgsl and segment.wgsl are complete
-    // modules (validated alone), frames.wgsl is the template of every generated kernel.
-    assert_eq!(files, ["frames.wgsl", "reduce.wgsl", "segment.wgsl"]);
+    // modules (validated alone), frames_common.wgsl is included by every kernel template, and
+    // the four templates are the frames kernels.
+    let mut known: Vec<String> = TEMPLATES.iter().map(|t| t.file.to_string()).collect();
+    known.extend(INCLUDES.iter().map(|(f, _)| f.to_string()));
+    known.push("reduce.wgsl".into());
+    known.sort();
+    assert_eq!(files, known);
+    assert_eq!(
+        files,
+        [
+            "fitness.wgsl",
+            "fitness_gradient.wgsl",
+            "frames_common.wgsl",
+            "reduce.wgsl",
+            "segment.wgsl",
+            "violations.wgsl",
+            "violations_gradient.wgsl",
+        ]
+    );
+    // The constants' texts are the files on disk (the table above is not a stale copy).
+    for t in TEMPLATES {
+        let disk = std::fs::read_to_string(format!("{dir}/{}", t.file)).unwrap();
+        assert_eq!(disk, t.text, "{}", t.file);
+    }
+    for (file, text) in INCLUDES {
+        let disk = std::fs::read_to_string(format!("{dir}/{file}")).unwrap();
+        assert_eq!(disk, text, "{file}");
+    }
     validate(SEGMENT_WGSL, "segment.wgsl");
-    // Each slot the generator fills is one line of the template, exactly once, and no
-    // generated kernel keeps a slot or leaves out the segment distance it calls.
-    for slot in TEMPLATE_SLOTS {
-        let lines = FRAMES_TEMPLATE
-            .lines()
-            .filter(|l| l.trim_end() == slot)
-            .count();
-        assert_eq!(lines, 1, "{slot} in frames.wgsl");
+    // Each slot the generator fills is one line of its template, exactly once; a template has
+    // no other `//#` line but its includes, and includes only known files, each once.
+    for t in TEMPLATES {
+        for slot in t.slots {
+            let lines = t.text.lines().filter(|l| l.trim_end() == *slot).count();
+            assert_eq!(lines, 1, "{slot} in {}", t.file);
+        }
+        for line in t.text.lines().filter(|l| l.starts_with("//#")) {
+            if let Some(file) = line.strip_prefix("//#include ") {
+                assert!(
+                    INCLUDES.iter().any(|(n, _)| *n == file),
+                    "{}: {file} is not a shader it may include",
+                    t.file
+                );
+                assert_eq!(t.text.matches(line).count(), 1, "{}: {line}", t.file);
+            } else {
+                assert!(t.slots.contains(&line.trim_end()), "{}: {line}", t.file);
+            }
+        }
+        assert!(
+            t.text.contains("//#include frames_common.wgsl"),
+            "{}: every kernel shares frames_common.wgsl",
+            t.file
+        );
     }
     let p = synthetic(
         Robot::preset("ur5").unwrap(),
@@ -317,17 +381,27 @@ fn every_shader_file_is_covered() {
         w_in_workgroup: true,
     };
     let kernels = [
-        ("frames", frames_kernel(&p, &cfg)),
-        ("gradient", gradient_kernel(&p, &cfg)),
-        ("violations", violations_kernel(&p, &cfg)),
-        ("violation gradient", violation_gradient_kernel(&p, &cfg)),
+        (FITNESS, frames_kernel(&p, &cfg)),
+        (FITNESS_GRADIENT, gradient_kernel(&p, &cfg)),
+        (VIOLATIONS, violations_kernel(&p, &cfg)),
+        (VIOLATIONS_GRADIENT, violation_gradient_kernel(&p, &cfg)),
     ];
-    for (what, src) in &kernels {
+    for (template, src) in &kernels {
+        let what = template.file;
         assert!(
             !src.lines().any(|l| l.trim_start().starts_with("//#")),
             "{what}: a template slot was left unfilled"
         );
         validate(src, what);
+        // Each kernel is its own template filled, and no other.
+        for other in TEMPLATES {
+            assert_eq!(
+                is_from(src, &other),
+                other.file == what,
+                "{what} generated from {}?",
+                other.file
+            );
+        }
     }
     // The violations kernels call the functions segment.wgsl defines (ur5 has link pairs).
     for (what, src, call) in [

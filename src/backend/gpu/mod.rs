@@ -1,13 +1,15 @@
 //! `gpu`: the §6 fitness of a whole population in WGSL compute shaders through wgpu (§8).
 //!
-//! Layout of the work. The frames kernel (`shaders/frames.wgsl`, generated per problem by
+//! Layout of the work. The fitness kernel (`shaders/fitness.wgsl`, filled per problem by
 //! [`shader`]) runs one invocation per (frame, group of K individuals): it computes θ̂ = Wθ,
 //! the joint limits, unrolled forward kinematics and the D, V, E sums over the markers for its
 //! frame, and each workgroup of WG consecutive frames reduces its per-frame sums pairwise in
 //! workgroup memory into one partial per (individual, block). The reduction kernel
 //! (`shaders/reduce.wgsl`) sums each individual's partials; the host divides by T in f64. The
-//! gradient kernel (§13, `shader::gradient_kernel`) has the same shape with 1 + L partial rows
-//! per individual (f, then ∂f/∂W), which the same reduction sums row by row. No
+//! violations kernel (§10, `shaders/violations.wgsl`) has the same shape; the gradient kernels
+//! (§13, `shaders/fitness_gradient.wgsl`, `shaders/violations_gradient.wgsl`) too, with 1 + L
+//! partial rows per individual (the value, then its ∂/∂W), which the same reduction sums row by
+//! row. The four share their bindings, dispatch and tree (`shaders/frames_common.wgsl`). No
 //! invocation loops over frames (Mesa llvmpipe silently stops a loop after 65,535
 //! iterations), and f32 sums are only ever pairwise or short (§8).
 //!

@@ -1,11 +1,16 @@
-//! WGSL for the GPU evaluator: the static reduction shader, the per-problem frames kernel
-//! generated from the `shaders/frames.wgsl` template, and the `#[repr(C)]` mirrors of their
-//! uniform structs.
+//! WGSL for the GPU evaluator: the static reduction shader, the four per-problem frames kernels
+//! generated from their templates in `shaders/` (`fitness.wgsl`, `violations.wgsl`,
+//! `fitness_gradient.wgsl`, `violations_gradient.wgsl`, which include `frames_common.wgsl` and
+//! the violations' `segment.wgsl`), and the `#[repr(C)]` mirrors of their uniform structs.
 //!
-//! The generator bakes the robot's kinematic model (`robot::kinematics`, z form) into unrolled forward kinematics (terms that
-//! are zero or ±1 are folded away here, since a shader compiler may not fold `0.0 * x`),
-//! and the fitness weights, pairs and sizes into constants, so the kernel has no loop over
-//! joints or individuals, only over angle columns and markers. It works for any joint count.
+//! Each template is the kernel's WGSL: its header (what it computes, what its bindings hold),
+//! its entry point and every part that does not depend on the problem. The generator fills the
+//! slots (a line that is exactly `//#NAME`) with what does: the sizes, and the robot's kinematic
+//! model (`robot::kinematics`, z form) baked into unrolled forward kinematics (terms that are
+//! zero or ±1 are folded away here, since a shader compiler may not fold `0.0 * x`), the
+//! fitness weights and the pairs, unrolled over joints and individuals, so the kernel has no
+//! loop over joints or individuals, only over angle columns and markers. It works for any joint
+//! count.
 
 use std::fmt::Write;
 
@@ -14,25 +19,75 @@ use bytemuck::{Pod, Zeroable};
 use crate::fitness::{JlMode, Mapping, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
-/// The template of the frames kernel (see its header for bindings).
-pub const FRAMES_TEMPLATE: &str = include_str!("../../../shaders/frames.wgsl");
-/// The per-individual reduction over blocks (see its header for bindings).
-pub const REDUCE_WGSL: &str = include_str!("../../../shaders/reduce.wgsl");
-/// The segment distance of the self-collision check (§10), appended to the violations kernels'
-/// forward kinematics.
-pub const SEGMENT_WGSL: &str = include_str!("../../../shaders/segment.wgsl");
-/// The lines of [`FRAMES_TEMPLATE`] the generator replaces, each exactly once.
-pub const TEMPLATE_SLOTS: [&str; 5] = [
+/// One kernel's template in `shaders/`.
+#[derive(Debug, Clone, Copy)]
+pub struct Template {
+    /// Its file name in `shaders/`.
+    pub file: &'static str,
+    /// Its text.
+    pub text: &'static str,
+    /// The slots its generator fills, each a line of the text exactly once.
+    pub slots: &'static [&'static str],
+}
+
+/// The slots of the f and G kernels.
+const FRAME_SLOTS: &[&str] = &[
     "//#CONSTANTS",
     "//#WORKGROUP",
     "//#FK",
     "//#LOAD_W",
     "//#BODY",
 ];
+
+/// The fitness kernel f (§6), [`frames_kernel`].
+pub const FITNESS: Template = Template {
+    file: "fitness.wgsl",
+    text: include_str!("../../../shaders/fitness.wgsl"),
+    slots: FRAME_SLOTS,
+};
+/// The violations kernel G (§10), [`violations_kernel`].
+pub const VIOLATIONS: Template = Template {
+    file: "violations.wgsl",
+    text: include_str!("../../../shaders/violations.wgsl"),
+    slots: FRAME_SLOTS,
+};
+/// The fitness gradient kernel ∇f (§13), [`gradient_kernel`].
+pub const FITNESS_GRADIENT: Template = Template {
+    file: "fitness_gradient.wgsl",
+    text: include_str!("../../../shaders/fitness_gradient.wgsl"),
+    slots: &[
+        "//#CONSTANTS",
+        "//#WORKGROUP",
+        "//#FK",
+        "//#LOAD_W",
+        "//#BODY",
+        "//#ROWS",
+    ],
+};
+/// The violations' gradient kernel ∇G (§13), [`violation_gradient_kernel`].
+pub const VIOLATIONS_GRADIENT: Template = Template {
+    file: "violations_gradient.wgsl",
+    text: include_str!("../../../shaders/violations_gradient.wgsl"),
+    slots: FRAME_SLOTS,
+};
+/// Every kernel template.
+pub const TEMPLATES: [Template; 4] = [FITNESS, VIOLATIONS, FITNESS_GRADIENT, VIOLATIONS_GRADIENT];
+
+/// What the frames kernels share (bindings, `sincos`, `locate`, `sum_frames`); not a kernel.
+pub const FRAMES_COMMON_WGSL: &str = include_str!("../../../shaders/frames_common.wgsl");
+/// The segment distance of the self-collision check (§10), included by the violations kernels.
+pub const SEGMENT_WGSL: &str = include_str!("../../../shaders/segment.wgsl");
+/// The files a template may include with a line `//#include FILE`, by file name.
+pub const INCLUDES: [(&str, &str); 2] = [
+    ("frames_common.wgsl", FRAMES_COMMON_WGSL),
+    ("segment.wgsl", SEGMENT_WGSL),
+];
+/// The per-individual reduction over blocks (see its header for bindings).
+pub const REDUCE_WGSL: &str = include_str!("../../../shaders/reduce.wgsl");
 /// Invocations per workgroup of `reduce.wgsl`.
 pub const REDUCE_WORKGROUP: u32 = 256;
 
-/// Mirror of `Params` in `frames.wgsl`: one dispatch of the frames kernel.
+/// Mirror of `Params` in `frames_common.wgsl`: one dispatch of a frames kernel.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
 pub struct FrameParams {
@@ -367,7 +422,8 @@ fn fk_function(problem: &Problem, extra: FkExtra) -> String {
     code
 }
 
-/// The frames kernel for `problem`, ready for `create_shader_module`.
+/// The fitness kernel for `problem` (`shaders/fitness.wgsl` filled), ready for
+/// `create_shader_module`.
 pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     assert!(
         cfg.workgroup_frames >= 2 && cfg.workgroup_frames.is_power_of_two(),
@@ -541,26 +597,42 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         );
     }
 
-    fill_template(
-        &constants,
-        &workgroup,
-        &fk_function(problem, FkExtra::None),
-        &load,
-        &body,
+    fill(
+        &FITNESS,
+        &[
+            ("CONSTANTS", &constants),
+            ("WORKGROUP", &workgroup),
+            ("FK", &fk_function(problem, FkExtra::None)),
+            ("LOAD_W", &load),
+            ("BODY", &body),
+        ],
     )
 }
 
-/// The template with its generated parts.
-fn fill_template(constants: &str, workgroup: &str, fk: &str, load: &str, body: &str) -> String {
-    let mut out = String::with_capacity(FRAMES_TEMPLATE.len() + body.len() + fk.len() + 4096);
-    for line in FRAMES_TEMPLATE.lines() {
-        match line.trim_end() {
-            "//#CONSTANTS" => out.push_str(constants),
-            "//#WORKGROUP" => out.push_str(workgroup),
-            "//#FK" => out.push_str(fk),
-            "//#LOAD_W" => out.push_str(load),
-            "//#BODY" => out.push_str(body),
-            _ => out.push_str(line),
+/// `template` with its includes and its slots filled by `parts` (slot name without `//#`,
+/// text). Every slot of the template must be given, and only those: a generator that gives
+/// another is a bug, caught here and by tests/shaders.rs.
+fn fill(template: &Template, parts: &[(&str, &str)]) -> String {
+    let given: Vec<&str> = parts.iter().map(|(name, _)| *name).collect();
+    let wanted: Vec<&str> = template.slots.iter().map(|s| &s[3..]).collect();
+    assert_eq!(given, wanted, "the parts of {}", template.file);
+    let extra: usize = parts.iter().map(|(_, text)| text.len()).sum();
+    let mut out = String::with_capacity(template.text.len() + FRAMES_COMMON_WGSL.len() + extra);
+    for line in template.text.lines() {
+        let line = line.trim_end();
+        if let Some(file) = line.strip_prefix("//#include ") {
+            let (_, text) = INCLUDES
+                .iter()
+                .find(|(name, _)| *name == file)
+                .unwrap_or_else(|| panic!("{}: no shader {file} to include", template.file));
+            out.push_str(text);
+        } else if let Some((_, text)) = line
+            .strip_prefix("//#")
+            .and_then(|name| parts.iter().find(|(n, _)| *n == name))
+        {
+            out.push_str(text);
+        } else {
+            out.push_str(line);
         }
         out.push('\n');
     }
@@ -686,8 +758,9 @@ fn angle_series(b: &mut String, problem: &Problem, cfg: &KernelConfig, k_count: 
     let _ = writeln!(b, "    }}");
 }
 
-/// The §10 violations kernel for `problem` (θ̂ linear in θ: no EJDM-JL limit): the same
-/// template, bindings and reduction as [`frames_kernel`], with binding 4 (`q`) holding
+/// The §10 violations kernel for `problem` (θ̂ linear in θ: no EJDM-JL limit;
+/// `shaders/violations.wgsl` filled): the bindings, dispatch and reduction of
+/// [`frames_kernel`], with binding 4 (`q`) holding
 /// (θ', θ'', 0, 0) per angle column, `[c * seg_len + t]` — numpy.gradient of θ over Δ = k/fps
 /// and of that again, so θ̂' = W θ' and θ̂'' = W θ'' — and binding 5 unused. Per frame and
 /// individual it writes g_pos + g_vel + g_acc + g_floor + g_coll (the kinds that count) into
@@ -792,19 +865,23 @@ pub fn violations_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
         let _ = writeln!(b, "    red[{}u + l] = select(0.0, g{k}, t < T);", k * wg);
     }
-    let fk = format!("{}\n{SEGMENT_WGSL}", fk_function(problem, FkExtra::Corners));
-    fill_template(&constants, &workgroup, &fk, &load, &b)
+    fill(
+        &VIOLATIONS,
+        &[
+            ("CONSTANTS", &constants),
+            ("WORKGROUP", &workgroup),
+            ("FK", &fk_function(problem, FkExtra::Corners)),
+            ("LOAD_W", &load),
+            ("BODY", &b),
+        ],
+    )
 }
 
-/// The §13 gradient of G (θ̂ linear in θ, K = 1): the bindings of [`violations_kernel`] (θ', θ''
-/// in binding 4) and the rows of [`gradient_kernel`], row 0 the G sum, row 1 + m·COLS + c the
-/// sum of ∂G/∂W_mc. Per frame: the position, velocity and acceleration terms' slopes on θ̂, θ̂'
-/// and θ̂'' (linear in W, so numpy.gradient's transpose is implicit in θ' and θ''), the floor's
-/// −z on the lowest end of each leg under it and a colliding pair's −n (1 − s), −n s, n (1 − t),
-/// n t on its legs' ends (n the unit vector between the closest points; intersecting legs,
-/// under 10 µm, none: their normal is rounding), forces and moments of those ends summed from
-/// the tip into ∂G/∂θ̂_j; the three adjoints go to workgroup memory and each invocation sums its
-/// genes' Σ_f (∂G/∂θ̂ θ_c + ∂G/∂θ̂' θ'_c + ∂G/∂θ̂'' θ''_c) over the workgroup's frames.
+/// The §13 gradient of G (θ̂ linear in θ, K = 1; `shaders/violations_gradient.wgsl` filled):
+/// the bindings of [`violations_kernel`] (θ', θ'' in binding 4) and the rows of
+/// [`gradient_kernel`], row 0 the G sum, row 1 + m·COLS + c the sum of ∂G/∂W_mc. The body
+/// generated here computes the frame's G and its adjoints on θ̂, θ̂' and θ̂'' (the template's
+/// header says how); the template sums them into the rows.
 pub fn violation_gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     assert!(
         !problem.params.kind.limited(),
@@ -813,14 +890,7 @@ pub fn violation_gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> Strin
     assert!(cfg.individuals == 1, "the gradient kernels take K = 1");
     let m_count = problem.dof();
     let l_genes = problem.genes();
-    let (constants, mut workgroup, load) = preamble_rows(problem, cfg, 0, 1 + l_genes);
-    workgroup.push_str(
-        "// ∂G/∂θ̂_j, ∂G/∂θ̂'_j and ∂G/∂θ̂''_j of the workgroup's frames, [j * WG + l].
-var<workgroup> adj: array<f32, M * WG>;
-var<workgroup> adj_v: array<f32, M * WG>;
-var<workgroup> adj_c: array<f32, M * WG>;
-",
-    );
+    let (constants, workgroup, load) = preamble_rows(problem, cfg, 0, 1 + l_genes);
     let fp = &problem.feasibility;
     let [pos_on, vel_on, acc_on, floor_on, coll_on] = fp.constraints.mask();
     let joints = &problem.robot.joints;
@@ -981,28 +1051,16 @@ var<workgroup> adj_c: array<f32, M * WG>;
     adj_c[{m}u * WG + l] = select(0.0, dc{m}, t < T);"
         );
     }
-    let _ = writeln!(
-        b,
-        "    red[l] = select(0.0, gv, t < T);
-    workgroupBarrier();
-    for (var x = l; x < L; x += WG) {{
-        let m = x / COLS;
-        let c = x % COLS;
-        var s = 0.0;
-        for (var f = 0u; f < WG; f++) {{
-            let lf = min(blk * WG + f, T - 1u) - params.seg_base;
-            let dd = q[c * sl + lf];
-            s += adj[m * WG + f] * theta[c * sl + lf] + adj_v[m * WG + f] * dd.x
-                + adj_c[m * WG + f] * dd.y;
-        }}
-        partials[(i0 * R + 1u + x) * BLOCKS + blk] = s;
-    }}"
-    );
-    let fk = format!(
-        "{}\n{SEGMENT_WGSL}",
-        fk_function(problem, FkExtra::CornersAxes)
-    );
-    fill_template(&constants, &workgroup, &fk, &load, &b)
+    fill(
+        &VIOLATIONS_GRADIENT,
+        &[
+            ("CONSTANTS", &constants),
+            ("WORKGROUP", &workgroup),
+            ("FK", &fk_function(problem, FkExtra::CornersAxes)),
+            ("LOAD_W", &load),
+            ("BODY", &b),
+        ],
+    )
 }
 
 /// Bytes of workgroup memory the violations' gradient kernel declares: the tree, three adjoints
@@ -1032,8 +1090,8 @@ pub fn gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
     4 * (wg * (1 + m + res) + w)
 }
 
-/// The §13 gradient kernel for `problem` (K = 1): the same
-/// template, bindings, dispatch and reduction as [`frames_kernel`], with R = 1 + L partial
+/// The §13 gradient kernel for `problem` (K = 1; `shaders/fitness_gradient.wgsl` filled): the
+/// bindings, dispatch and reduction of [`frames_kernel`], with R = 1 + L partial
 /// rows per individual: row 0 the fitness sum, row 1 + m·COLS + c the sum of ∂f/∂W_mc.
 ///
 /// Per frame the adjoint of [`crate::gradient`]: each joint position's adjoint gₘ (the D and E
@@ -1067,11 +1125,6 @@ pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let xyz = problem.features.angle_mode == AngleMode::Xyz;
     let (constants, mut workgroup, load) =
         preamble_rows(problem, cfg, separate_wv(problem), 1 + l_genes);
-    workgroup.push_str(
-        "// ∂f/∂θ̂_j of the workgroup's frames, [j * WG + l].
-var<workgroup> adj: array<f32, M * WG>;
-",
-    );
     if weighted {
         workgroup.push_str(
             "// λ Σ_j (u_m − q̇_j) / |u_m − q̇_j| of the workgroup's frames, [m * WG + l].
@@ -1244,58 +1297,63 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
             "    adj[{j}u * WG + l] = select(0.0, dot({axis}, {lever}){slope}, t < T);"
         );
     }
-    let _ = writeln!(
-        b,
-        "    red[l] = select(0.0, fv, t < T);
-    workgroupBarrier();"
-    );
+    // Rows 1 … L of the block.
+    let mut rows = String::new();
     if free {
         // §15: ∂f/∂θ̂(t) is frame t's alone: its M rows get this block's entry, the other
         // blocks' entries of those rows stay as the host cleared them (0).
-        let _ = writeln!(
-            b,
-            "    if t < T {{
-        for (var m = 0u; m < M; m++) {{
+        rows.push_str(
+            "    if t < T {
+        for (var m = 0u; m < M; m++) {
             partials[(i0 * R + 1u + t * M + m) * BLOCKS + blk] = adj[m * WG + l];
-        }}
-    }}"
-        );
-        let fk = fk_function(problem, FkExtra::Axes);
-        return fill_template(&constants, &workgroup, &fk, &load, &b);
+        }
     }
-    let _ = writeln!(
-        b,
-        "    for (var x = l; x < L; x += WG) {{
+",
+        );
+    } else {
+        rows.push_str(
+            "    for (var x = l; x < L; x += WG) {
         let m = x / COLS;
         let c = x % COLS;
-                 var s = 0.0;
-        for (var f = 0u; f < WG; f++) {{
-                     let lf = min(blk * WG + f, T - 1u) - params.seg_base;
-                     s += adj[m * WG + f] * theta[c * sl + lf];
-        }}"
-    );
-    if weighted {
-        // Columns of marker k: c = k (z angles) or 3k, 3k + 1, 3k + 2 (xyz); the bias column
-        // has no velocity.
-        let (vcols, k) = if xyz { (3 * n, "c / 3u") } else { (n, "c") };
-        let _ = writeln!(
-            b,
-            "        if c < {vcols}u {{
+        var s = 0.0;
+        for (var f = 0u; f < WG; f++) {
+            let lf = min(blk * WG + f, T - 1u) - params.seg_base;
+            s += adj[m * WG + f] * theta[c * sl + lf];
+        }
+",
+        );
+        if weighted {
+            // Columns of marker k: c = k (z angles) or 3k, 3k + 1, 3k + 2 (xyz); the bias
+            // column has no velocity.
+            let (vcols, k) = if xyz { (3 * n, "c / 3u") } else { (n, "c") };
+            let _ = writeln!(
+                rows,
+                "        if c < {vcols}u {{
             let k = {k};
-                         for (var f = 0u; f < WG; f++) {{
-                             let lf = min(blk * WG + f, T - 1u) - params.seg_base;
-                             s += dot(res[m * WG + f], qd[k * sl + lf].xyz);
+            for (var f = 0u; f < WG; f++) {{
+                let lf = min(blk * WG + f, T - 1u) - params.seg_base;
+                s += dot(res[m * WG + f], qd[k * sl + lf].xyz);
             }}
         }}"
+            );
+        }
+        rows.push_str(
+            "        partials[(i0 * R + 1u + x) * BLOCKS + blk] = s;
+    }
+",
         );
     }
-    let _ = writeln!(
-        b,
-        "        partials[(i0 * R + 1u + x) * BLOCKS + blk] = s;
-    }}"
-    );
-    let fk = fk_function(problem, FkExtra::Axes);
-    fill_template(&constants, &workgroup, &fk, &load, &b)
+    fill(
+        &FITNESS_GRADIENT,
+        &[
+            ("CONSTANTS", &constants),
+            ("WORKGROUP", &workgroup),
+            ("FK", &fk_function(problem, FkExtra::Axes)),
+            ("LOAD_W", &load),
+            ("BODY", &b),
+            ("ROWS", &rows),
+        ],
+    )
 }
 
 /// The kinematic V term of [`gradient_kernel`] at frame tc: its value into `fv` and its
