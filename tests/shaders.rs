@@ -342,14 +342,23 @@ fn every_shader_file_is_covered() {
         assert_eq!(disk, text, "{file}");
     }
     validate(SEGMENT_WGSL, "segment.wgsl");
-    // Each slot the generator fills is one line of its template, exactly once; a template has
-    // no other `//#` line but its includes, and includes only known files, each once.
+    // Each slot is one line of its template, exactly once (the generators fill them, as
+    // `fill` checks, so every kernel below proves its slots); a template includes only known
+    // files, each once, and slots and includes start their lines.
     for t in TEMPLATES {
-        for slot in t.slots {
-            let lines = t.text.lines().filter(|l| l.trim_end() == *slot).count();
-            assert_eq!(lines, 1, "{slot} in {}", t.file);
-        }
-        for line in t.text.lines().filter(|l| l.starts_with("//#")) {
+        let slots = t.slots();
+        let mut unique = slots.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(
+            unique.len(),
+            slots.len(),
+            "{}: a slot twice in {slots:?}",
+            t.file
+        );
+        assert!(slots.contains(&"BODY"), "{}: {slots:?}", t.file);
+        for line in t.text.lines().filter(|l| l.trim_start().starts_with("//#")) {
+            assert!(line.starts_with("//#"), "{}: indented {line}", t.file);
             if let Some(file) = line.strip_prefix("//#include ") {
                 assert!(
                     INCLUDES.iter().any(|(n, _)| *n == file),
@@ -357,8 +366,6 @@ fn every_shader_file_is_covered() {
                     t.file
                 );
                 assert_eq!(t.text.matches(line).count(), 1, "{}: {line}", t.file);
-            } else {
-                assert!(t.slots.contains(&line.trim_end()), "{}: {line}", t.file);
             }
         }
         assert!(

@@ -19,56 +19,46 @@ use bytemuck::{Pod, Zeroable};
 use crate::fitness::{JlMode, Mapping, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
 
-/// One kernel's template in `shaders/`.
+/// One kernel's template in `shaders/`: WGSL in which a line `//#include FILE` stands for one
+/// of [`INCLUDES`] and any other line `//#NAME` is a slot its generator fills.
 #[derive(Debug, Clone, Copy)]
 pub struct Template {
     /// Its file name in `shaders/`.
     pub file: &'static str,
     /// Its text.
     pub text: &'static str,
-    /// The slots its generator fills, each a line of the text exactly once.
-    pub slots: &'static [&'static str],
 }
 
-/// The slots of the f and G kernels.
-const FRAME_SLOTS: &[&str] = &[
-    "//#CONSTANTS",
-    "//#WORKGROUP",
-    "//#FK",
-    "//#LOAD_W",
-    "//#BODY",
-];
+impl Template {
+    /// The names of its slots, in the order of the text.
+    pub fn slots(&self) -> Vec<&'static str> {
+        self.text
+            .lines()
+            .filter_map(|l| l.trim_end().strip_prefix("//#"))
+            .filter(|name| !name.starts_with("include "))
+            .collect()
+    }
+}
 
 /// The fitness kernel f (§6), [`frames_kernel`].
 pub const FITNESS: Template = Template {
     file: "fitness.wgsl",
     text: include_str!("../../../shaders/fitness.wgsl"),
-    slots: FRAME_SLOTS,
 };
 /// The violations kernel G (§10), [`violations_kernel`].
 pub const VIOLATIONS: Template = Template {
     file: "violations.wgsl",
     text: include_str!("../../../shaders/violations.wgsl"),
-    slots: FRAME_SLOTS,
 };
 /// The fitness gradient kernel ∇f (§13), [`gradient_kernel`].
 pub const FITNESS_GRADIENT: Template = Template {
     file: "fitness_gradient.wgsl",
     text: include_str!("../../../shaders/fitness_gradient.wgsl"),
-    slots: &[
-        "//#CONSTANTS",
-        "//#WORKGROUP",
-        "//#FK",
-        "//#LOAD_W",
-        "//#BODY",
-        "//#ROWS",
-    ],
 };
 /// The violations' gradient kernel ∇G (§13), [`violation_gradient_kernel`].
 pub const VIOLATIONS_GRADIENT: Template = Template {
     file: "violations_gradient.wgsl",
     text: include_str!("../../../shaders/violations_gradient.wgsl"),
-    slots: FRAME_SLOTS,
 };
 /// Every kernel template.
 pub const TEMPLATES: [Template; 4] = [FITNESS, VIOLATIONS, FITNESS_GRADIENT, VIOLATIONS_GRADIENT];
@@ -609,13 +599,12 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     )
 }
 
-/// `template` with its includes and its slots filled by `parts` (slot name without `//#`,
-/// text). Every slot of the template must be given, and only those: a generator that gives
-/// another is a bug, caught here and by tests/shaders.rs.
+/// `template` with its includes and its slots filled by `parts` (slot name, text), given in the
+/// template's order. Every slot of the template must be given, and only those: a generator
+/// that gives another is a bug, caught here and by tests/shaders.rs.
 fn fill(template: &Template, parts: &[(&str, &str)]) -> String {
     let given: Vec<&str> = parts.iter().map(|(name, _)| *name).collect();
-    let wanted: Vec<&str> = template.slots.iter().map(|s| &s[3..]).collect();
-    assert_eq!(given, wanted, "the parts of {}", template.file);
+    assert_eq!(given, template.slots(), "the parts of {}", template.file);
     let extra: usize = parts.iter().map(|(_, text)| text.len()).sum();
     let mut out = String::with_capacity(template.text.len() + FRAMES_COMMON_WGSL.len() + extra);
     for line in template.text.lines() {
