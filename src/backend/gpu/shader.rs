@@ -40,26 +40,24 @@ impl Template {
     }
 }
 
+/// The [`Template`] of `shaders/FILE`.
+macro_rules! template {
+    ($file:literal) => {
+        Template {
+            file: $file,
+            text: include_str!(concat!("../../../shaders/", $file)),
+        }
+    };
+}
+
 /// The fitness kernel f (§6), [`frames_kernel`].
-pub const FITNESS: Template = Template {
-    file: "fitness.wgsl",
-    text: include_str!("../../../shaders/fitness.wgsl"),
-};
+pub const FITNESS: Template = template!("fitness.wgsl");
 /// The violations kernel G (§10), [`violations_kernel`].
-pub const VIOLATIONS: Template = Template {
-    file: "violations.wgsl",
-    text: include_str!("../../../shaders/violations.wgsl"),
-};
+pub const VIOLATIONS: Template = template!("violations.wgsl");
 /// The fitness gradient kernel ∇f (§13), [`gradient_kernel`].
-pub const FITNESS_GRADIENT: Template = Template {
-    file: "fitness_gradient.wgsl",
-    text: include_str!("../../../shaders/fitness_gradient.wgsl"),
-};
+pub const FITNESS_GRADIENT: Template = template!("fitness_gradient.wgsl");
 /// The violations' gradient kernel ∇G (§13), [`violation_gradient_kernel`].
-pub const VIOLATIONS_GRADIENT: Template = Template {
-    file: "violations_gradient.wgsl",
-    text: include_str!("../../../shaders/violations_gradient.wgsl"),
-};
+pub const VIOLATIONS_GRADIENT: Template = template!("violations_gradient.wgsl");
 /// Every kernel template.
 pub const TEMPLATES: [Template; 4] = [FITNESS, VIOLATIONS, FITNESS_GRADIENT, VIOLATIONS_GRADIENT];
 
