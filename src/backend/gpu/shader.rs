@@ -612,12 +612,12 @@ fn fill(template: &Template, parts: &[(&str, &str)]) -> String {
                 .iter()
                 .find(|(name, _)| *name == file)
                 .unwrap_or_else(|| panic!("{}: no shader {file} to include", template.file));
-            out.push_str(text);
+            out.push_str(text.trim_end_matches('\n'));
         } else if let Some((_, text)) = line
             .strip_prefix("//#")
             .and_then(|name| parts.iter().find(|(n, _)| *n == name))
         {
-            out.push_str(text);
+            out.push_str(text.trim_end_matches('\n'));
         } else {
             out.push_str(line);
         }
