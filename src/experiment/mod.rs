@@ -250,15 +250,13 @@ impl Manifest {
     pub fn plan(&self, job: &Job) -> RunPlan {
         match job.mapping {
             Mapping::Linear => self.linear_plan(),
-            Mapping::Free => RunPlan::for_mapping(Mapping::Free, self.seed),
+            Mapping::Free => RunPlan::for_mapping(Mapping::Free, None, self.seed),
         }
     }
 
     /// The runs and seed of the manifest's linear jobs: its `runs` (default 3) and `seed`.
     pub fn linear_plan(&self) -> RunPlan {
-        let mut plan = RunPlan::for_mapping(Mapping::Linear, self.seed);
-        plan.runs = self.runs.unwrap_or(plan.runs);
-        plan
+        RunPlan::for_mapping(Mapping::Linear, self.runs, self.seed)
     }
 
     /// A `markers` or `robot` entry as a loadable argument: presets and absolute paths as they

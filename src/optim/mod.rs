@@ -332,10 +332,7 @@ impl Default for OptimizerOptions {
 impl OptimizerOptions {
     /// The runs and seeds these options ask for, for genomes of `mapping` (checked).
     pub fn plan(&self, mapping: crate::fitness::Mapping) -> Result<RunPlan> {
-        let mut plan = RunPlan::for_mapping(mapping, self.seed);
-        if let Some(runs) = self.runs {
-            plan.runs = runs;
-        }
+        let plan = RunPlan::for_mapping(mapping, self.runs, self.seed);
         plan.validate()?;
         Ok(plan)
     }
@@ -418,14 +415,22 @@ impl Default for RunPlan {
 }
 
 impl RunPlan {
-    /// The default plan for genomes of `mapping` with seed `seed`: three runs, or one for the
-    /// free mapping (L-BFGS from one deterministic start: every seed gives the same run).
-    pub fn for_mapping(mapping: crate::fitness::Mapping, seed: u64) -> RunPlan {
-        let runs = match mapping {
+    /// The plan for genomes of `mapping` from seed `seed`: `runs` runs, by default three, or
+    /// one for the free mapping (L-BFGS from one deterministic start: every seed gives the
+    /// same run). Not checked: see [`RunPlan::validate`].
+    pub fn for_mapping(
+        mapping: crate::fitness::Mapping,
+        runs: Option<usize>,
+        seed: u64,
+    ) -> RunPlan {
+        let default = match mapping {
             crate::fitness::Mapping::Linear => RunPlan::default().runs,
             crate::fitness::Mapping::Free => 1,
         };
-        RunPlan { runs, seed }
+        RunPlan {
+            runs: runs.unwrap_or(default),
+            seed,
+        }
     }
 
     /// `runs` within 1 ..= [`MAX_RUNS`].

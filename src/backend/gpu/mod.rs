@@ -957,8 +957,9 @@ impl Kernel {
     }
 
     /// Encodes and submits the evaluation of `p` genomes (per batch: its genomes as f32
-    /// through the upload belt, then [`Kernel::encode_batch`], one submit each) and asks for the population's sums to be mapped
-    /// when the work is done. Nothing blocks; [`waited`] waits, [`Kernel::collect`] reads.
+    /// through the upload belt, then [`Kernel::encode_batch`], one submit each) and asks for
+    /// the population's sums to be mapped when the work is done. Nothing blocks; [`waited`]
+    /// waits, [`Kernel::collect`] reads.
     fn submit(&mut self, sh: &Shared, genomes: &[f64], p: usize) -> Submitted {
         let k = self.cfg.individuals as usize;
         let groups = p.div_ceil(k);
@@ -1046,18 +1047,18 @@ impl Kernel {
 
 /// An evaluation submitted by [`Kernel::submit`]: the map of its staging buffer, pending.
 struct Submitted {
-    rx: std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+    rx: MapOutcome,
     read: u64,
 }
+
+/// Where a staging buffer's map callback reports.
+type MapOutcome = std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;
 
 /// The outcome of a staging buffer's map, after [`waited`]. The wait has finished the mapped
 /// work, but when threads share the device another thread's poll may be the one that runs the
 /// callback and may not have run it yet: then this polls (without blocking) until the callback
 /// has reported, for at most a minute.
-fn mapped(
-    dev: &GpuDevice,
-    rx: &std::sync::mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
-) -> Result<()> {
+fn mapped(dev: &GpuDevice, rx: &MapOutcome) -> Result<()> {
     use std::sync::mpsc::TryRecvError;
     let what = "reading the results back";
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
