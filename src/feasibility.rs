@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::robot::{Kinematics, Robot};
+use crate::vec3::{add, dist, dot, scale, sub};
 
 /// A solution is feasible when G ≤ this (§10).
 pub const FEASIBLE: f64 = 1e-9;
@@ -500,7 +501,7 @@ pub fn frame_violations(
 }
 
 /// [`frame_violations`] with the per-pose part computed in chunks of
-/// [`crate::gradient::FRAME_CHUNK`] frames on up to `threads` threads (the same values).
+/// [`crate::parallel::FRAME_CHUNK`] frames on up to `threads` threads (the same values).
 pub fn frame_violations_threads(
     robot: &Robot,
     angles: &[f64],
@@ -509,9 +510,9 @@ pub fn frame_violations_threads(
     threads: usize,
 ) -> Vec<[f64; 5]> {
     let chunks: Vec<&[f64]> = angles
-        .chunks(crate::gradient::FRAME_CHUNK * robot.dof().max(1))
+        .chunks(crate::parallel::FRAME_CHUNK * robot.dof().max(1))
         .collect();
-    let geometry = crate::gradient::parallel_map(&chunks, threads, |a| {
+    let geometry = crate::parallel::parallel_map(&chunks, threads, |a| {
         geometry_violations(robot, a, params.floor)
     })
     .into_iter()
@@ -691,21 +692,4 @@ pub fn summarize(per_frame: &[[f64; 5]], params: &FeasibilityParams) -> Feasibil
         floor: kinds[3],
         coll: kinds[4],
     }
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let d = sub(a, b);
-    dot(d, d).sqrt()
 }

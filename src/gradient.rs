@@ -25,9 +25,11 @@
 use std::ops::Range;
 
 use crate::feasibility::{self, Capsules, Segment};
+use crate::fitness::adjoint::{Adjoint, TermFrame};
 use crate::fitness::{limit, limit_slope, term_weights, Mapping, Problem, VelocityMode, TERMS};
-use crate::mocap::features::AngleMode;
+use crate::parallel::{parallel_map, FRAME_CHUNK};
 use crate::robot::Pose;
+use crate::vec3::{add_to, cross, dot, norm_unit, scale, sub};
 
 /// Closest distances below this (m) count as zero for the self-collision gradient: their
 /// normal is rounding noise.
@@ -45,97 +47,6 @@ pub struct Gradient {
     /// ∇G, one entry per gene (zeros when not asked for).
     pub dg: Vec<f64>,
 }
-
-/// Adjoints of one scalar (f or G) over a window of frames: per frame and per "moved by the
-/// first n joints" the summed forces and moments on points, direct adjoints of θ̂ (after
-/// limits), and of W itself. The whole take is one window; the free mapping's frame-parallel
-/// gradient gives each chunk of frames its own, wide enough for the terms that reach the
-/// neighbours (kinematic V: t ± 1; velocity and acceleration limits: t ± 2).
-struct Adjoint {
-    first: usize,
-    frames: usize,
-    stride: usize,
-    force: Vec<[f64; 3]>,
-    moment: Vec<[f64; 3]>,
-    angle: Vec<f64>,
-    w: Vec<f64>,
-}
-
-impl Adjoint {
-    fn new(frames: usize, dof: usize, genes: usize) -> Adjoint {
-        Adjoint::window(0..frames, dof, genes)
-    }
-
-    /// Room for the frames of `window`.
-    fn window(window: Range<usize>, dof: usize, genes: usize) -> Adjoint {
-        let stride = dof + 1;
-        let frames = window.len();
-        Adjoint {
-            first: window.start,
-            frames,
-            stride,
-            force: vec![[0.0; 3]; frames * stride],
-            moment: vec![[0.0; 3]; frames * stride],
-            angle: vec![0.0; frames * dof],
-            w: vec![0.0; genes],
-        }
-    }
-
-    /// Point `x` of frame `t`, moved by the first `moved` joints, has adjoint `g`.
-    fn point(&mut self, t: usize, moved: usize, x: [f64; 3], g: [f64; 3]) {
-        if moved == 0 {
-            return;
-        }
-        let k = (t - self.first) * self.stride + moved;
-        add_to(&mut self.force[k], g);
-        add_to(&mut self.moment[k], cross(x, g));
-    }
-
-    /// The adjoint of θ̂_i at frame `t`.
-    fn angle(&mut self, t: usize, i: usize) -> &mut f64 {
-        let dof = self.stride - 1;
-        &mut self.angle[(t - self.first) * dof + i]
-    }
-}
-
-/// What a fitness term's adjoint ([`crate::fitness::Term::adjoint`]) sees of frame `t`, and
-/// where it adds c × ∂(its frame value)/∂(points, W').
-pub struct TermFrame<'a> {
-    pub problem: &'a Problem,
-    /// The poses of every frame of the take.
-    pub kin: &'a [Pose],
-    /// The velocity weights W'_mj, `[m * n + j]` (weighted V only; empty otherwise).
-    pub vw: &'a [f64],
-    /// The frame.
-    pub t: usize,
-    /// The term's weight in f over T: what one unit of the frame's value adds to f.
-    pub c: f64,
-    adj: &'a mut Adjoint,
-}
-
-impl TermFrame<'_> {
-    /// Point `x` of frame `t`, moved by the first `moved` joints, has adjoint `g`.
-    pub fn point(&mut self, t: usize, moved: usize, x: [f64; 3], g: [f64; 3]) {
-        self.adj.point(t, moved, x, g);
-    }
-
-    /// W'_mj has adjoint `g`: it goes to W_mj, or with xyz angles to marker j's three columns.
-    pub fn velocity_weight(&mut self, m: usize, j: usize, g: f64) {
-        let cols = self.problem.columns();
-        match self.problem.features.angle_mode {
-            AngleMode::Z => self.adj.w[m * cols + j] += g,
-            AngleMode::Xyz => {
-                for c in 0..3 {
-                    self.adj.w[m * cols + 3 * j + c] += g;
-                }
-            }
-        }
-    }
-}
-
-/// Frames per chunk of the free mapping's frame-parallel evaluation (§15). Fixed, so that f,
-/// G and their gradients are summed in the same order whatever the number of threads.
-pub const FRAME_CHUNK: usize = 256;
 
 /// `range` widened by `by` frames each side, within 0..`frames`.
 fn widen(range: &Range<usize>, by: usize, frames: usize) -> Range<usize> {
@@ -625,30 +536,6 @@ fn add_adjoint(a: &mut Adjoint, b: &Adjoint) {
     }
 }
 
-/// `f` applied to every item, on up to `threads` scoped threads (contiguous shares), in order.
-pub(crate) fn parallel_map<T: Sync, R: Send>(
-    items: &[T],
-    threads: usize,
-    f: impl Fn(&T) -> R + Sync,
-) -> Vec<R> {
-    let threads = threads.clamp(1, items.len().max(1));
-    if threads == 1 {
-        return items.iter().map(f).collect();
-    }
-    let per = items.len().div_ceil(threads);
-    let f = &f;
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = items
-            .chunks(per)
-            .map(|part| scope.spawn(move || part.iter().map(f).collect::<Vec<R>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("evaluation thread panicked"))
-            .collect()
-    })
-}
-
 /// The transpose of numpy.gradient over a take of `frames` frames, applied to the adjoints `d`
 /// of the frames `d_window` and added into `out`, which holds the frames `out_window` (wide
 /// enough for the stencils' neighbours: one frame each side of `d_window`, within the take).
@@ -689,36 +576,4 @@ pub(crate) fn gradient_transpose(d: &[f64], dof: usize, delta: f64, out: &mut [f
             out[a * dof + i] -= v;
         }
     }
-}
-
-/// |v| and v/|v| (zero for a zero vector: a zero norm contributes 0, §13).
-pub(crate) fn norm_unit(v: [f64; 3]) -> (f64, [f64; 3]) {
-    let len = dot(v, v).sqrt();
-    if len > 0.0 {
-        (len, scale(v, 1.0 / len))
-    } else {
-        (0.0, [0.0; 3])
-    }
-}
-
-pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-pub(crate) fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-pub(crate) fn add_to(a: &mut [f64; 3], b: [f64; 3]) {
-    a[0] += b[0];
-    a[1] += b[1];
-    a[2] += b[2];
 }

@@ -17,13 +17,17 @@ pub mod robot;
 
 pub use error::{Error, Result};
 pub mod backend;
+pub mod bench;
 pub mod fitness;
 pub mod gradient;
 pub mod io;
 pub mod optim;
+pub mod play;
+pub mod parallel;
 pub mod playback;
 pub mod report;
 pub mod results;
 pub mod retarget;
 pub mod run;
 pub mod spec;
+pub mod vec3;

@@ -14,7 +14,7 @@
 use super::{check_gradient_shapes, check_shapes, Evaluator, Gradients};
 use crate::error::{Error, Result};
 use crate::fitness::{Mapping, Problem};
-use crate::gradient::{parallel_map, FRAME_CHUNK};
+use crate::parallel::{parallel_map, FRAME_CHUNK};
 
 /// f, G and their gradients of free-mapping genomes, frame-parallel in f64.
 pub struct Free {

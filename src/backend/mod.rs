@@ -1,7 +1,6 @@
 //! Population evaluators (§8). The GA engine only sees [`Evaluator`]: given P genomes it
 //! returns P fitness values.
 
-pub mod bench;
 pub mod cpu;
 pub mod cpu_ref;
 pub mod free;

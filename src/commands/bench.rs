@@ -1,8 +1,8 @@
-//! `bench` and `devices`: timing the backends ([`backend::bench`]) and listing adapters.
+//! `bench` and `devices`: timing the backends ([`mocap_retarget::bench`]) and listing adapters.
 
 use super::*;
 
-use mocap_retarget::backend::bench::{bench as run_bench, BenchOptions};
+use mocap_retarget::bench::{bench as run_bench, BenchOptions};
 
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     let backends = comma_list(&args.backends)

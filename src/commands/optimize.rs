@@ -326,9 +326,9 @@ pub(crate) fn demo(a: &DemoArgs) -> Result<()> {
 fn demo_export(dir: &Path) -> Result<String> {
     use mocap_retarget::export::{self, Ending, Retime, RetimeOptions};
     let _lock = results::Lock::acquire(dir)?;
-    let input = mocap_retarget::playback::folder::TrajectoryInput::resolve(dir, None)?;
+    let input = mocap_retarget::results::TrajectoryInput::resolve(dir, None)?;
     let (robot, angles, fps) = (&input.robot, &input.traj.angles, input.traj.fps());
-    let floor = input.config.as_ref().and_then(|c| c.feasibility.floor);
+    let floor = input.floor();
     let at = |mode| {
         export::retime(
             robot,

@@ -1,9 +1,9 @@
 //! `playback`: a results folder's trajectory through the rapier3d simulation
-//! ([`playback::folder::play_folder`]); this prints what it found.
+//! ([`mocap_retarget::play::play_folder`]); this prints what it found.
 
 use super::*;
 
-use mocap_retarget::playback::folder::{play_folder, FolderPlayback};
+use mocap_retarget::play::{play_folder, FolderPlayback};
 
 /// Plays `args.input` back; returns the §9 verdict.
 pub(crate) fn playback(args: &PlaybackArgs) -> Result<String> {

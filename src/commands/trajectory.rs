@@ -5,7 +5,7 @@ use super::*;
 
 use mocap_retarget::export::{self, Retime};
 use mocap_retarget::feasibility::Constraints;
-use mocap_retarget::playback::folder::TrajectoryInput;
+use mocap_retarget::results::TrajectoryInput;
 use mocap_retarget::retarget::{Overrides, RetargetJob};
 
 pub(crate) fn retarget(a: &RetargetArgs) -> Result<()> {
@@ -69,17 +69,14 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         Some(t) => Retime::from_time_scale(t)?,
         None => a.retime.mode()?,
     };
-    let done = export::export_trajectory(
-        &input,
-        &export::ExportJob {
-            format: a.format,
-            retime: mode,
-            rate: a.rate,
-            margin: a.retime.margin,
-            lead_in: a.lead_in,
-            force: a.force,
-        },
-    )?;
+    let done = input.export(&export::ExportJob {
+        format: a.format,
+        retime: mode,
+        rate: a.rate,
+        margin: a.retime.margin,
+        lead_in: a.lead_in,
+        force: a.force,
+    })?;
     for w in &done.warnings {
         eprintln!("warning: {w}");
     }

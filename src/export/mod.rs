@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::io::Csv;
 use crate::robot::Robot;
 pub use retime::{Limits, Retime, TimeLaw};
-pub use samples::{Ending, SampleChecks, Samples, MAX_SAMPLES};
+pub use samples::{at_performer_frames, Ending, SampleChecks, Samples, MAX_SAMPLES};
 pub use spline::PathSpline;
 /// The formats `export-trajectory` writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
@@ -585,7 +585,7 @@ impl Export<'_> {
 /// The largest `--lead-in`, s.
 const MAX_LEAD_IN_S: f64 = 600.0;
 
-/// What [`export_trajectory`] makes of a trajectory.
+/// What [`export_samples`] makes of a trajectory.
 #[derive(Debug, Clone)]
 pub struct ExportJob {
     pub format: ExportFormat,
@@ -609,24 +609,11 @@ pub struct Exported {
     pub warnings: Vec<String>,
 }
 
-/// A trajectory retimed (§14), checked and rendered for a controller. Refused: samples the
+/// θ̂ `angles` (frame-major at `fps`) retimed (§14), checked and rendered for `robot`, the
+/// floor check at `floor`; errors name `context` (the trajectory's file). Refused: samples the
 /// robot cannot execute (unless `force`), and never written even with `force`: a position
 /// beyond a joint's hard limits or a revolute angle beyond ±2π, fewer than two samples, a
 /// non-finite value.
-pub fn export_trajectory(
-    input: &crate::playback::folder::TrajectoryInput,
-    job: &ExportJob,
-) -> Result<Exported> {
-    let floor = input
-        .config
-        .as_ref()
-        .map_or(Some(0.0), |c| c.feasibility.floor);
-    let (traj, context) = (&input.traj, input.path.display().to_string());
-    export_samples(&input.robot, &traj.angles, traj.fps(), floor, job, &context)
-}
-
-/// [`export_trajectory`] of θ̂ `angles` (frame-major at `fps`) for `robot`, the floor check at
-/// `floor`; errors name `context` (the trajectory's file).
 pub fn export_samples(
     robot: &Robot,
     angles: &[f64],

@@ -312,3 +312,36 @@ impl SampleChecks {
         c.pos + c.floor + c.coll > 0
     }
 }
+
+/// Values sampled at robot times (sample-major, `dof` each, performer time `performer_s` per
+/// sample, nondecreasing) taken back to the performer's frames t/fps, t = 0 … frames−1, by
+/// linear interpolation between the samples on either side of each frame's performer time.
+pub fn at_performer_frames(
+    performer_s: &[f64],
+    values: &[f64],
+    dof: usize,
+    fps: f64,
+    frames: usize,
+) -> Vec<f64> {
+    let mut out = Vec::with_capacity(frames * dof);
+    let n = performer_s.len();
+    let mut k = 0;
+    for t in 0..frames {
+        let s = t as f64 / fps;
+        while k + 1 < n && performer_s[k + 1] < s {
+            k += 1;
+        }
+        let k1 = (k + 1).min(n - 1);
+        let (s0, s1) = (performer_s[k], performer_s[k1]);
+        let w = if s1 > s0 {
+            ((s - s0) / (s1 - s0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        for j in 0..dof {
+            let (a, b) = (values[k * dof + j], values[k1 * dof + j]);
+            out.push(a + (b - a) * w);
+        }
+    }
+    out
+}

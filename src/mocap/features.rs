@@ -10,6 +10,7 @@ use crate::error::{Error, Result};
 use crate::mocap::filter;
 use crate::mocap::markerset::Resolved;
 use crate::mocap::motion::Motion;
+use crate::vec3::norm;
 
 /// Which mocap angles feed W (§4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
@@ -332,10 +333,6 @@ impl Features {
             })
             .collect()
     }
-}
-
-fn norm(v: [f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
 /// Percentile with linear interpolation between order statistics (numpy's default).

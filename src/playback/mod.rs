@@ -44,9 +44,9 @@
 //! delivered ±τmax, i.e. the implicit law was cut (sustained saturation).
 
 mod collision;
-pub mod folder;
 mod metrics;
 mod model;
+mod play;
 
 use std::time::Instant;
 
@@ -55,6 +55,7 @@ use serde::{Deserialize, Serialize};
 pub use collision::{CollisionPair, SelfCollision};
 pub use metrics::{gradient, second_difference, LimitViolations, TrackingError, Violations};
 pub use model::{gravity_torques, GRAVITY};
+pub use play::{play, Played};
 
 use crate::error::{Error, Result};
 use crate::robot::Robot;

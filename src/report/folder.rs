@@ -12,7 +12,7 @@ use crate::export::{self, Ending, Retime, RetimeOptions};
 use crate::feasibility;
 use crate::fitness::Problem;
 use crate::mocap::Prepared;
-use crate::playback::folder::at_performer_frames;
+use crate::export::at_performer_frames;
 use crate::results::{
     Best, Logbook, PlaybackCsv, PlaybackFile, ResultFile, RunConfig, WeightsFile,
 };

@@ -12,6 +12,7 @@
 mod dir;
 mod playback;
 mod reports;
+mod trajectory;
 mod weights;
 
 use std::path::{Path, PathBuf};
@@ -24,6 +25,7 @@ pub use reports::{
     BenchReport, BenchRobot, BenchRow, CompareReport, CompareRow, DevicesReport, EvaluateReport,
     FeaturesReport, MotionReport,
 };
+pub use trajectory::TrajectoryInput;
 pub use weights::{WeightsFile, MAX_WEIGHT};
 
 /// A file of a results folder: its name, how it is read and how it is written (atomically).

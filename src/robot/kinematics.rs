@@ -24,6 +24,7 @@
 
 use super::transform::{Transform, IDENTITY};
 use super::{compose, Joint};
+use crate::vec3::{cross, normalize};
 
 /// One joint of the z form.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -232,19 +233,6 @@ fn transpose(r: &Transform) -> Transform {
         }
     }
     t
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn normalize(v: [f64; 3]) -> [f64; 3] {
-    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    [v[0] / n, v[1] / n, v[2] / n]
 }
 
 #[cfg(test)]

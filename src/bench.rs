@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use super::{create, BackendKind, Gradients};
+use crate::backend::{create, BackendKind, Gradients};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
 use crate::fitness::{FitnessKind, FitnessParams, Problem, VelocityMode};

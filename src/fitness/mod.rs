@@ -6,9 +6,12 @@ use serde::{Deserialize, Serialize};
 use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
 use crate::feasibility::{self, Feasibility, FeasibilityParams};
-use crate::gradient::{add_to, dot, norm_unit, scale, sub, TermFrame};
+use crate::vec3::{add_to, dist, dot, norm_unit, scale, sub};
 use crate::mocap::features::{AngleMode, Features};
 use crate::robot::{Kinematics, Robot};
+
+pub mod adjoint;
+pub use adjoint::TermFrame;
 
 /// Fitness functions of §6 (all minimised).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -596,10 +599,6 @@ pub fn limit_slope(v: f64, lo: f64, hi: f64, gamma: f64, mode: JlMode) -> f64 {
     } else {
         1.0
     }
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 /// numpy.gradient of p_m at frame t (central differences, one-sided at the ends) × fps.

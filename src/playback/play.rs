@@ -1,0 +1,71 @@
+//! A trajectory played back as a controller would run it: the §14 samples at the motion's
+//! rate are the targets of the §9 simulation, and the verdict covers both.
+
+use super::{simulate, Playback, PlaybackOptions, Trajectory};
+use crate::error::Result;
+use crate::export::{self, Ending, Retime, RetimeOptions};
+use crate::feasibility::{self, Feasibility, FeasibilityParams};
+use crate::robot::Robot;
+
+/// A trajectory played back: the retimed samples (the targets), the simulation, the frames'
+/// §10 report and the verdict.
+pub struct Played {
+    pub retimed: export::Retimed,
+    pub playback: Playback,
+    pub feasibility: Feasibility,
+    pub verdict: String,
+}
+
+/// Plays θ̂ `angles` (frame-major at `fps`) back on `robot`: the §14 samples at the motion's
+/// rate are the targets, the §9 verdict is on them plus the simulation's torque saturation,
+/// and the frames' §10 report uses `recorded`'s time scale and floor with every kind counted.
+pub fn play(
+    robot: &Robot,
+    angles: &[f64],
+    fps: f64,
+    recorded: &FeasibilityParams,
+    retime: Retime,
+    margin: f64,
+    options: &PlaybackOptions,
+) -> Result<Played> {
+    let retimed = export::retime(
+        robot,
+        angles,
+        fps,
+        &RetimeOptions {
+            mode: retime,
+            rate_hz: fps,
+            margin,
+            floor: recorded.floor,
+            ending: Ending::Hold,
+        },
+    )?;
+    let traj = Trajectory {
+        fps,
+        dof: robot.dof(),
+        angles: retimed.samples.positions.clone(),
+    };
+    let playback = simulate(robot, &traj, options)?;
+    let feasibility = feasibility::feasibility(
+        robot,
+        angles,
+        fps,
+        &FeasibilityParams {
+            constraints: Default::default(),
+            ..*recorded
+        },
+    );
+    let saturated = playback.report.torque.frames_saturated;
+    let extra: Vec<(&str, usize)> = if saturated > 0 {
+        vec![("torque saturation", saturated)]
+    } else {
+        vec![]
+    };
+    let verdict = retimed.report.verdict(&robot.name, &extra);
+    Ok(Played {
+        retimed,
+        playback,
+        feasibility,
+        verdict,
+    })
+}

@@ -1,0 +1,83 @@
+//! The trajectory of a results folder (or a bare trajectory.csv) as the commands that read one
+//! take it: `playback`, `export-trajectory` and `report`.
+
+use std::path::{Path, PathBuf};
+
+use super::{ResultFile, RunConfig, TrajectoryFile};
+use crate::error::{Error, Result};
+use crate::export::{self, ExportJob, Exported};
+use crate::robot::Robot;
+
+/// What a command reading a trajectory works on: the folder, the trajectory.csv (read, with
+/// as many joints as the robot), the folder's config.toml (if any) and the robot (given, else
+/// the recorded one, else ur5).
+pub struct TrajectoryInput {
+    pub dir: PathBuf,
+    pub path: PathBuf,
+    pub traj: TrajectoryFile,
+    pub config: Option<RunConfig>,
+    pub robot: Robot,
+}
+
+impl TrajectoryInput {
+    /// Resolves a results folder or a trajectory.csv as `playback` and `export-trajectory`
+    /// take it; `robot` is a preset or a file (its `assumed` notes are the caller's to show).
+    pub fn resolve(input: &Path, robot: Option<&str>) -> Result<TrajectoryInput> {
+        let (dir, path) = if input.is_dir() {
+            (input.to_path_buf(), TrajectoryFile::path(input))
+        } else {
+            let parent = input
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+            (parent, input.to_path_buf())
+        };
+        let config = RunConfig::read_opt(&dir)?;
+        let robot = match (robot, &config) {
+            (Some(spec), _) => Robot::load(spec)?,
+            (None, Some(c)) => c.robot_definition.clone(),
+            (None, None) => Robot::load("ur5")?,
+        };
+        let traj = TrajectoryFile::read_path(&path)?;
+        if traj.dof != robot.dof() {
+            return Err(Error::Data {
+                context: path.display().to_string(),
+                what: format!(
+                    "{} joint columns, but robot `{}` has {} joints",
+                    traj.dof,
+                    robot.name,
+                    robot.dof()
+                ),
+            });
+        }
+        Ok(TrajectoryInput {
+            dir,
+            path,
+            traj,
+            config,
+            robot,
+        })
+    }
+}
+
+impl TrajectoryInput {
+    /// The floor height the run was judged with (§10; z = 0 without a config, none when the
+    /// run had `--no-floor`).
+    pub fn floor(&self) -> Option<f64> {
+        self.config.as_ref().map_or(Some(0.0), |c| c.feasibility.floor)
+    }
+
+    /// The trajectory retimed (§14), checked and rendered for a controller
+    /// ([`export::export_samples`]); errors name the trajectory's file.
+    pub fn export(&self, job: &ExportJob) -> Result<Exported> {
+        let traj = &self.traj;
+        export::export_samples(
+            &self.robot,
+            &traj.angles,
+            traj.fps(),
+            self.floor(),
+            job,
+            &self.path.display().to_string(),
+        )
+    }
+}
