@@ -9,8 +9,7 @@ use crate::export::{at_performer_frames, Retime};
 use crate::feasibility::FeasibilityParams;
 use crate::playback::{play, PlaybackOptions, Played};
 use crate::results::{
-    PlaybackCsv, PlaybackFile, PlaybackMetrics, ResultFile, RunConfig, TrajectoryInput,
-    WeightsFile,
+    PlaybackCsv, PlaybackFile, PlaybackMetrics, ResultFile, RunConfig, TrajectoryInput, WeightsFile,
 };
 use crate::robot::Robot;
 

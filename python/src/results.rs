@@ -780,14 +780,14 @@ pub fn playback<'py>(
         gravity_comp,
         ..Default::default()
     };
-    let mocap_retarget::playback::folder::Played {
+    let mocap_retarget::playback::Played {
         retimed,
         playback: played,
         feasibility: feas,
         verdict,
     } = py
         .allow_threads(|| {
-            mocap_retarget::playback::folder::play(
+            mocap_retarget::playback::play(
                 &robot, &angles, fps, &recorded, mode, margin, &options,
             )
         })

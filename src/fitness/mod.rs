@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 use crate::choice::{choice, Choice};
 use crate::error::{Error, Result};
 use crate::feasibility::{self, Feasibility, FeasibilityParams};
-use crate::vec3::{add_to, dist, dot, norm_unit, scale, sub};
 use crate::mocap::features::{AngleMode, Features};
 use crate::robot::{Kinematics, Robot};
+use crate::vec3::{add_to, dist, dot, norm_unit, scale, sub};
 
 pub mod adjoint;
 pub use adjoint::TermFrame;

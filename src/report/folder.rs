@@ -8,11 +8,11 @@ use std::path::{Path, PathBuf};
 use super::{plots, viewer};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
+use crate::export::at_performer_frames;
 use crate::export::{self, Ending, Retime, RetimeOptions};
 use crate::feasibility;
 use crate::fitness::Problem;
 use crate::mocap::Prepared;
-use crate::export::at_performer_frames;
 use crate::results::{
     Best, Logbook, PlaybackCsv, PlaybackFile, ResultFile, RunConfig, WeightsFile,
 };

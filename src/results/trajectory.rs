@@ -64,7 +64,9 @@ impl TrajectoryInput {
     /// The floor height the run was judged with (§10; z = 0 without a config, none when the
     /// run had `--no-floor`).
     pub fn floor(&self) -> Option<f64> {
-        self.config.as_ref().map_or(Some(0.0), |c| c.feasibility.floor)
+        self.config
+            .as_ref()
+            .map_or(Some(0.0), |c| c.feasibility.floor)
     }
 
     /// The trajectory retimed (§14), checked and rendered for a controller
