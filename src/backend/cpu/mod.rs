@@ -14,6 +14,11 @@
 //!
 //! The exact gradient (§13): ∇f by [`genome_gradient`] (both velocity variants), ∇G by
 //! [`genome_violation_gradient`], the adjoints of [`crate::gradient`] in the same layout.
+//!
+//! One file per kernel: `fitness.rs` (f, and G fused beside it), `violations.rs` (G),
+//! `gradient.rs` (∇f), `violation_gradient.rs` (∇G); `lanes.rs` holds the lane arithmetic they
+//! share and `scratch.rs` a thread's working memory. This file holds the problem's data in the
+//! kernels' layout and the [`Evaluator`].
 
 // The kernels index several fixed-size lanes in lockstep (`a[f]`, `b[f]`, `c[f]`); that is the
 // form LLVM vectorises and the clearest way to read them.
