@@ -32,9 +32,10 @@ use std::path::Path;
 use std::time::Instant;
 
 use common::{fixture, C3D_FIXTURES};
-use mocap_retarget::mocap::asf::{parse_asf_amc, read_budget};
+use mocap_retarget::mocap::asf::parse_asf_amc;
 use mocap_retarget::mocap::bvh::parse_bvh;
 use mocap_retarget::mocap::c3d::{parse_c3d, write_c3d};
+use mocap_retarget::mocap::skeleton::read_budget;
 use mocap_retarget::mocap::synth::synthesize;
 
 // ---------------------------------------------------------------------------------------------

@@ -14,11 +14,12 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::mocap::asf::{
-    add, axis_rotation, check_read_size, decode_text, mat_mul, mat_vec, parse_finite, read_budget,
+use crate::mocap::motion::{metres_per_unit, Format, Motion, UpAxis};
+use crate::mocap::skeleton::{
+    axis_rotation, check_read_size, decode_text, mat_mul, mat_vec, parse_finite, read_budget,
     read_bytes, Axis, Mat3, IDENTITY,
 };
-use crate::mocap::motion::{metres_per_unit, Format, Motion, UpAxis};
+use crate::vec3::add;
 
 /// Rest-pose heights (file units) above which the units are guessed as mm, resp. cm.
 const GUESS_MM_ABOVE: f64 = 300.0;

@@ -9,6 +9,7 @@ pub mod filter;
 pub mod gaps;
 pub mod markerset;
 pub mod motion;
+pub mod skeleton;
 pub mod synth;
 pub mod write;
 
