@@ -11,7 +11,8 @@
 mod convert;
 mod motion;
 mod problem;
-mod results;
+mod run;
+mod trajectory;
 
 use pyo3::create_exception;
 use pyo3::exceptions::{
@@ -60,13 +61,13 @@ fn py_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<motion::Motion>()?;
     m.add_class::<problem::Problem>()?;
-    m.add_class::<results::RunResult>()?;
-    m.add_class::<results::Trajectory>()?;
+    m.add_class::<run::RunResult>()?;
+    m.add_class::<trajectory::Trajectory>()?;
     m.add_function(wrap_pyfunction!(motion::load, m)?)?;
-    m.add_function(wrap_pyfunction!(results::optimize, m)?)?;
-    m.add_function(wrap_pyfunction!(results::load_result, m)?)?;
-    m.add_function(wrap_pyfunction!(results::retarget, m)?)?;
-    m.add_function(wrap_pyfunction!(results::export_samples, m)?)?;
-    m.add_function(wrap_pyfunction!(results::playback, m)?)?;
+    m.add_function(wrap_pyfunction!(run::optimize, m)?)?;
+    m.add_function(wrap_pyfunction!(run::load_result, m)?)?;
+    m.add_function(wrap_pyfunction!(trajectory::retarget, m)?)?;
+    m.add_function(wrap_pyfunction!(trajectory::export_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(trajectory::playback, m)?)?;
     Ok(())
 }
