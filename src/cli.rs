@@ -13,7 +13,9 @@ use mocap_retarget::export::ExportFormat;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
-use mocap_retarget::optim::{OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking, RunPlan};
+use mocap_retarget::optim::{
+    OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking, RunPlan, SettingKind, SETTINGS,
+};
 use mocap_retarget::run::RunSpec;
 use mocap_retarget::spec::ProblemSpec;
 
@@ -382,110 +384,84 @@ impl FitnessArgs {
     }
 }
 
-/// Optimiser options: shared ones, the GA's (§7) and CMA-ES's (§13).
-#[derive(Debug, Clone, Args)]
-pub struct GaArgs {
-    /// Optimiser: `ga` (the thesis' method), `cmaes` or `lbfgs` (§13) [default: ga; lbfgs, the
-    /// only one for --mapping free].
-    #[arg(long, value_parser = choice::<OptimizerKind>())]
-    pub optimizer: Option<OptimizerKind>,
-    /// Population: the GA's P (default 300) or CMA-ES's λ (default 64).
-    #[arg(long)]
-    pub pop: Option<usize>,
-    /// GA generations after the initial population.
-    #[arg(long, default_value_t = OptimizerOptions::default().gens)]
-    pub gens: usize,
-    /// Independent runs, seeds seed, seed + 1, … [default: 3; 1 with --mapping free].
-    #[arg(long)]
-    pub runs: Option<usize>,
-    #[arg(long, default_value_t = OptimizerOptions::default().seed)]
-    pub seed: u64,
-    #[arg(long, default_value_t = OptimizerOptions::default().tournament)]
-    pub tournament: usize,
-    #[arg(long, default_value_t = OptimizerOptions::default().cxpb)]
-    pub cxpb: f64,
-    #[arg(long, default_value_t = OptimizerOptions::default().mutpb, allow_negative_numbers = true)]
-    pub mutpb: f64,
-    /// Per-gene mutation probability (default 1/L).
-    #[arg(long)]
-    pub indpb: Option<f64>,
-    /// Mean of the Gaussian mutation noise.
-    #[arg(long, default_value_t = OptimizerOptions::default().mu, allow_negative_numbers = true)]
-    pub mu: f64,
-    /// Standard deviation of the Gaussian mutation noise.
-    #[arg(long, default_value_t = OptimizerOptions::default().sigma, allow_negative_numbers = true)]
-    pub sigma: f64,
-    /// Initial gene range `lo,hi`.
-    #[arg(long, default_value = "-2,2", allow_hyphen_values = true)]
-    pub init: String,
-    #[arg(long, default_value_t = OptimizerOptions::default().elite)]
-    pub elite: usize,
-    /// CMA-ES initial step size σ₀.
-    #[arg(long, default_value_t = OptimizerOptions::default().sigma0)]
-    pub sigma0: f64,
-    /// CMA-ES start: every gene of x₀.
-    #[arg(long, default_value_t = OptimizerOptions::default().x0, allow_negative_numbers = true)]
-    pub x0: f64,
-    /// CMA-ES with the full covariance matrix (default: sep-CMA-ES, diagonal).
-    #[arg(long)]
-    pub cma_full: bool,
-    /// CMA-ES and L-BFGS budget per run, in fitness evaluations (L-BFGS: nevals + c·ngrads);
-    /// default 8,192: what the thesis GA spends.
-    #[arg(long, default_value_t = OptimizerOptions::default().evals)]
-    pub evals: usize,
-    /// L-BFGS starts per run: x₀ = 0 (bias at the home pose), then alternately uniform [−2, 2]
-    /// and [−50, 50] around it (§13; the wide ones reach the basins of the small problems)
-    /// [default: 4; with --mapping free 1, at the home pose or --init-from, with --runs 1].
-    #[arg(long)]
-    pub starts: Option<usize>,
-    /// L-BFGS: the cost c of one gradient in evaluations (default: measured on the backend at
-    /// start-up, and recorded; give it to make the budget, and so the result, reproducible).
-    #[arg(long)]
-    pub grad_cost: Option<f64>,
-    /// L-BFGS with --mapping free: μ of the smoothing preconditioner (I + μ D₂ᵀD₂)⁻¹ along the
-    /// frames, D₂ the second difference (0: plain L-BFGS) [default: 1600].
-    #[arg(long)]
-    pub precondition: Option<f64>,
-}
+/// The optimiser settings as flags, one per entry of the library's [`SETTINGS`] (its name, kind,
+/// help and the default of [`OptimizerOptions::default`]): nothing about a setting is written
+/// here.
+#[derive(Debug, Clone)]
+pub struct OptimizerArgs(pub OptimizerOptions);
 
-impl GaArgs {
+impl OptimizerArgs {
     /// The optimiser configuration and the run plan these options describe, for genomes of
     /// `mapping`.
     pub fn config(&self, mapping: Mapping) -> anyhow::Result<(OptimizerConfig, RunPlan)> {
-        let parts: Vec<&str> = self.init.split(',').map(str::trim).collect();
-        let init = match parts.as_slice() {
-            [a, b] => match (a.parse::<f64>(), b.parse::<f64>()) {
-                (Ok(a), Ok(b)) => (a, b),
-                _ => anyhow::bail!(
-                    "invalid --init `{}`: expected two numbers `lo,hi`",
-                    self.init
-                ),
-            },
-            _ => anyhow::bail!("invalid --init `{}`: expected `lo,hi`", self.init),
-        };
-        let options = OptimizerOptions {
-            optimizer: self.optimizer,
-            pop: self.pop,
-            gens: self.gens,
-            runs: self.runs,
-            seed: self.seed,
-            tournament: self.tournament,
-            cxpb: self.cxpb,
-            mutpb: self.mutpb,
-            indpb: self.indpb,
-            mu: self.mu,
-            sigma: self.sigma,
-            init,
-            elite: self.elite,
-            sigma0: self.sigma0,
-            x0: self.x0,
-            cma_full: self.cma_full,
-            evals: self.evals,
-            starts: self.starts,
-            grad_cost: self.grad_cost,
-            precondition: self.precondition,
-        };
-        Ok((options.config(mapping)?, options.plan(mapping)?))
+        Ok((self.0.config(mapping)?, self.0.plan(mapping)?))
+    }
+}
+
+impl clap::FromArgMatches for OptimizerArgs {
+    fn from_arg_matches(m: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut o = OptimizerOptions::default();
+        for s in SETTINGS {
+            let text = match s.kind {
+                SettingKind::Flag => m.get_flag(s.name).then(|| "true".to_string()),
+                _ => m.get_one::<String>(s.name).cloned(),
+            };
+            if let Some(text) = text {
+                o.set(s.name, &text)
+                    .map_err(|e| clap::Error::raw(clap::error::ErrorKind::ValueValidation, e))?;
+            }
+        }
+        Ok(OptimizerArgs(o))
+    }
+
+    fn update_from_arg_matches(&mut self, m: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+impl Args for OptimizerArgs {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        let defaults = OptimizerOptions::default();
+        SETTINGS.iter().fold(cmd, |cmd, s| {
+            let arg = clap::Arg::new(s.name)
+                .long(s.flag())
+                .help(s.doc)
+                .value_name(s.name.to_uppercase());
+            let arg = match s.kind {
+                SettingKind::Flag => arg.action(clap::ArgAction::SetTrue),
+                SettingKind::Optimizer => arg.value_parser(PossibleValuesParser::new(
+                    OptimizerKind::ALL.iter().map(|k| k.name()),
+                )),
+                SettingKind::Number => arg.allow_negative_numbers(true),
+                SettingKind::Range => arg.allow_hyphen_values(true),
+                SettingKind::Count => arg,
+            };
+            // Each value is read by the library's own `set`, so a bad one is refused here,
+            // with clap's usage line, and never later.
+            let name = s.name;
+            let arg = match s.kind {
+                SettingKind::Flag | SettingKind::Optimizer => arg,
+                _ => arg.value_parser(move |text: &str| {
+                    let mut o = OptimizerOptions::default();
+                    o.set(name, text)
+                        .map(|()| text.to_string())
+                        .map_err(|e| match e {
+                            mocap_retarget::Error::Parameter { why, .. } => why,
+                            other => other.to_string(),
+                        })
+                }),
+            };
+            let arg = match (s.kind, defaults.get(s.name)) {
+                (SettingKind::Flag, _) | (_, None) => arg,
+                (_, Some(d)) => arg.default_value(d),
+            };
+            cmd.arg(arg)
+        })
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
     }
 }
 
@@ -498,7 +474,7 @@ pub struct OptimizeArgs {
     #[command(flatten)]
     pub fitness: FitnessArgs,
     #[command(flatten)]
-    pub ga: GaArgs,
+    pub optimizer: OptimizerArgs,
     /// What is optimised (§15): `linear`, a W that maps every frame the same way (it runs on
     /// new takes), or `free`, θ̂ of every frame itself: the best trajectory for this one take
     /// (L-BFGS on the exact gradient; about twice as close as W where W cannot follow).
@@ -833,7 +809,7 @@ impl TryFrom<&OptimizeArgs> for RunSpec {
                 &a.motion,
                 &a.features,
                 &a.fitness,
-                a.ga.config(a.mapping)?,
+                a.optimizer.config(a.mapping)?,
                 a.backend,
                 a.checkpoint_every,
             )?

@@ -13,8 +13,7 @@ use crate::choice::Choice;
 use crate::error::Result;
 use crate::io::{check_range, write_atomic};
 use crate::optim::{
-    self, CmaesConfig, Driver, GaConfig, GenRecord, LbfgsConfig, Observer, OptimizerConfig,
-    Ranking, RunPlan,
+    self, Driver, GaConfig, GenRecord, Observer, OptimizerConfig, Ranking, RunPlan,
 };
 use crate::results::{CompareReport, CompareRow, Existing, ResultFile, ResultsDir};
 use crate::run::{self, RunSpec};
@@ -100,32 +99,7 @@ pub fn compare(
     let desc = eval.describe();
     let with_g = spec.problem.ranking != Ranking::Fitness;
     let c = run::gradient_cost(eval.as_mut(), p, with_g)?;
-    let configs = [
-        ("ga", OptimizerConfig::Ga(ga)),
-        (
-            "cmaes",
-            OptimizerConfig::Cmaes(CmaesConfig {
-                evals,
-                ..CmaesConfig::default()
-            }),
-        ),
-        (
-            "cmaes-full",
-            OptimizerConfig::Cmaes(CmaesConfig {
-                full: true,
-                evals,
-                ..CmaesConfig::default()
-            }),
-        ),
-        (
-            "lbfgs",
-            OptimizerConfig::Lbfgs(LbfgsConfig {
-                evals,
-                grad_cost: Some(c),
-                ..LbfgsConfig::default()
-            }),
-        ),
-    ];
+    let configs = OptimizerConfig::line_up(ga, evals, c);
     let mut rows = Vec::new();
     for (name, config) in configs {
         let mut driver = Driver::new(config, plan, p.genes(), spec.problem.ranking)?;

@@ -6,7 +6,8 @@ use std::sync::{Arc, Mutex};
 
 use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::optim::{
-    GenRecord, Observer, OptimizerConfig, OptimizerKind, OptimizerOptions, RunPlan,
+    GenRecord, Observer, OptimizerConfig, OptimizerKind, OptimizerOptions, RunPlan, Setting,
+    SettingKind,
 };
 use mocap_retarget::results::{
     self, Best, Existing, ResultFile, ResultsDir, RunConfig, Summary, TrajectoryFile,
@@ -262,60 +263,62 @@ impl RunResult {
     }
 }
 
-/// The GA's keyword arguments of `mr.optimize` (`**ga`), each an [`OptimizerOptions`] field
-/// of the same name: the one list of them, for the check of unknown keys and the copy.
-macro_rules! ga_keywords {
-    ($($field:ident),*) => {
-        const GA_KEYS: &[&str] = &[$(stringify!($field)),*];
-
-        /// Copies the GA keywords given in `ga` into `o`.
-        fn set_ga_keywords(o: &mut OptimizerOptions, ga: &Bound<'_, PyDict>) -> PyResult<()> {
-            $(
-                if let Some(v) = ga.get_item(stringify!($field))? {
-                    o.$field = v.extract()?;
-                }
-            )*
-            Ok(())
-        }
-    };
-}
-ga_keywords!(tournament, cxpb, mutpb, indpb, mu, sigma, init, elite);
-
-/// The optimiser configuration and run plan of `mr.optimize`'s arguments, through the one list
-/// of optimiser settings the CLI fills too ([`OptimizerOptions`]; its defaults where None).
-#[allow(clippy::too_many_arguments)]
+/// The optimiser configuration and run plan of `mr.optimize`'s arguments: every optimiser
+/// setting the library lists ([`SETTINGS`]) is a keyword of the same name, set through
+/// [`OptimizerOptions::set`] as the CLI's flags are; None leaves the default.
 fn optimizer_config(
     optimizer: &str,
-    evals: usize,
+    evals: Option<usize>,
     runs: usize,
     seed: u64,
-    pop: Option<usize>,
-    gens: usize,
-    sigma0: f64,
-    x0: f64,
-    cma_full: bool,
-    starts: Option<usize>,
-    grad_cost: Option<f64>,
-    ga: &Bound<'_, PyDict>,
+    settings: &Bound<'_, PyDict>,
 ) -> PyResult<(OptimizerConfig, RunPlan)> {
     use mocap_retarget::choice::Choice;
     let kind = OptimizerKind::parse(optimizer)
         .map_err(|e| py_err(Error::param("optimizer", optimizer, e)))?;
     let mut o = OptimizerOptions {
         optimizer: Some(kind),
-        pop,
-        gens,
         runs: Some(runs),
         seed,
-        sigma0,
-        x0,
-        cma_full,
-        evals,
-        starts,
-        grad_cost,
         ..OptimizerOptions::default()
     };
-    set_ga_keywords(&mut o, ga)?;
+    if let Some(evals) = evals {
+        o.evals = evals;
+    }
+    for (key, value) in settings.iter() {
+        let key: String = key.extract()?;
+        let Some(setting) = Setting::named(&key).filter(|_| !EXPLICIT.contains(&key.as_str()))
+        else {
+            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                "optimize() got an unexpected keyword argument '{key}'"
+            )));
+        };
+        if !setting.used_by(kind) {
+            return Err(bad(format!(
+                "{key} is not a setting of optimizer={optimizer:?} (it is read by {})",
+                setting
+                    .used_by
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        if value.is_none() {
+            continue;
+        }
+        let text = match setting.kind {
+            SettingKind::Count => value.extract::<u64>()?.to_string(),
+            SettingKind::Number => format!("{:?}", value.extract::<f64>()?),
+            SettingKind::Flag => value.extract::<bool>()?.to_string(),
+            SettingKind::Range => {
+                let (lo, hi) = value.extract::<(f64, f64)>()?;
+                format!("{lo:?},{hi:?}")
+            }
+            SettingKind::Optimizer => value.extract::<String>()?,
+        };
+        o.set(&key, &text).map_err(py_err)?;
+    }
     let linear = mocap_retarget::fitness::Mapping::Linear;
     Ok((
         o.config(linear).map_err(py_err)?,
@@ -323,10 +326,15 @@ fn optimizer_config(
     ))
 }
 
+/// The settings `mr.optimize` takes as its own parameters rather than as `**settings`.
+const EXPLICIT: &[&str] = &["optimizer", "evals", "runs", "seed"];
+
 /// Optimises W for `problem` as the CLI's `optimize` does (same defaults, seeds and files):
-/// `optimizer` `ga` (§7; `gens`, `pop` and the GA keywords `tournament`, `cxpb`, `mutpb`,
-/// `indpb`, `mu`, `sigma`, `init`, `elite`), `cmaes` (`pop` λ, `sigma0`, `x0`, `cma_full`,
-/// `evals`) or `lbfgs` (`starts`, `evals`, `grad_cost`: c fixed makes the run reproducible).
+/// `optimizer` `ga` (§7), `cmaes` or `lbfgs` (§13), and any optimiser setting of the CLI as a
+/// keyword of the same name (`pop`, `gens`, `tournament`, `cxpb`, `mutpb`, `indpb`, `mu`,
+/// `sigma`, `init`, `elite` for the GA; `pop` λ, `sigma0`, `x0`, `cma_full` for CMA-ES;
+/// `starts`, `grad_cost` (c fixed makes the run reproducible), `precondition` for L-BFGS;
+/// `evals` the budget of the last two), refused when the optimiser does not read it.
 /// `out`: a results folder to write (config.toml, logbook.csv, best.json, trajectory.csv,
 /// summary.json; an existing one only with `force=True`, or `resume=True` to continue its
 /// checkpoint), or None for a temporary one removed afterwards. `callback(record)` is called
@@ -334,50 +342,26 @@ fn optimizer_config(
 /// evaluator is busy meanwhile: another thread's `evaluate` on it waits); Ctrl-C raises
 /// KeyboardInterrupt before the next batch.
 #[pyfunction]
-#[pyo3(signature = (problem, optimizer="lbfgs", evals=8192, runs=1, seed=1, out=None, *,
-    pop=None, gens=50, sigma0=0.3, x0=0.0, cma_full=false, starts=None, grad_cost=None,
-    force=false, resume=false, checkpoint_every=0, callback=None, **ga))]
+#[pyo3(signature = (problem, optimizer="lbfgs", evals=None, runs=1, seed=1, out=None, *,
+    force=false, resume=false, checkpoint_every=0, callback=None, **settings))]
 #[allow(clippy::too_many_arguments)]
 pub fn optimize(
     py: Python<'_>,
     problem: PyRef<'_, Problem>,
     optimizer: &str,
-    evals: usize,
+    evals: Option<usize>,
     runs: usize,
     seed: u64,
     out: Option<PathBuf>,
-    pop: Option<usize>,
-    gens: usize,
-    sigma0: f64,
-    x0: f64,
-    cma_full: bool,
-    starts: Option<usize>,
-    grad_cost: Option<f64>,
     force: bool,
     resume: bool,
     checkpoint_every: usize,
     callback: Option<Py<PyAny>>,
-    ga: Option<&Bound<'_, PyDict>>,
+    settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<RunResult> {
     let empty = PyDict::new(py);
-    let ga = ga.unwrap_or(&empty);
-    for key in ga.keys() {
-        let key: String = key.extract()?;
-        if !GA_KEYS.contains(&key.as_str()) {
-            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
-                "optimize() got an unexpected keyword argument '{key}'"
-            )));
-        }
-    }
-    if optimizer != "ga" && !ga.is_empty() {
-        return Err(bad(format!(
-            "{} apply to optimizer=\"ga\" only, not {optimizer:?}",
-            ga.keys()
-        )));
-    }
-    let (config, plan) = optimizer_config(
-        optimizer, evals, runs, seed, pop, gens, sigma0, x0, cma_full, starts, grad_cost, ga,
-    )?;
+    let (config, plan) =
+        optimizer_config(optimizer, evals, runs, seed, settings.unwrap_or(&empty))?;
     if callback.as_ref().is_some_and(|c| !c.bind(py).is_callable()) {
         return Err(pyo3::exceptions::PyTypeError::new_err(
             "callback must be callable (it receives one dict per generation)",

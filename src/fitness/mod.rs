@@ -672,8 +672,8 @@ pub enum TermSum {
 }
 
 /// Each term's weight in f for `params`, in [`TERMS`] order.
-pub fn term_weights(params: &FitnessParams) -> [f64; 3] {
-    TERMS.map(|k| (k.weight)(params))
+pub fn term_weights(params: &FitnessParams) -> [f64; TERMS.len()] {
+    std::array::from_fn(|k| (TERMS[k].weight)(params))
 }
 
 fn term_d(t: &Terms) -> f64 {
@@ -769,7 +769,7 @@ fn adjoint_e(fr: &mut TermFrame, sum: &mut f64) {
 /// f64 gradient (`gradient.rs`, through each term's adjoint) and every file iterate this list;
 /// the SIMD and WGSL backends compute the same per-frame values in their own kernels
 /// (`backend/cpu.rs`, `backend/gpu/shader.rs`).
-pub const TERMS: [Term; 3] = [
+pub const TERMS: &[Term] = &[
     Term {
         name: "D",
         label: "distance matrix",

@@ -23,6 +23,7 @@ pub mod driver;
 pub mod ga;
 pub mod lbfgs;
 pub mod ops;
+pub mod options;
 pub mod sweep;
 
 use std::cmp::Ordering;
@@ -39,6 +40,7 @@ pub use driver::{
 };
 pub use ga::{Ga, GaConfig};
 pub use lbfgs::{Lbfgs, LbfgsConfig};
+pub use options::{OptimizerOptions, Setting, SettingKind, SETTINGS};
 
 /// What an optimiser learns about one genome: the fitness f (§6, minimised) and the total
 /// violation G (§10; 0 when feasibility is not computed). Non-finite values are stored as +∞,
@@ -261,140 +263,6 @@ pub enum OptimizerConfig {
     Lbfgs(LbfgsConfig),
 }
 
-/// Every optimiser's settings as a command line or a script gives them, one list with the
-/// defaults of [`GaConfig`], [`CmaesConfig`] and [`LbfgsConfig`], and the one place that turns
-/// them into an [`OptimizerConfig`] ([`OptimizerOptions::config`]). `None` fields take a
-/// default that depends on the optimiser or the mapping.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OptimizerOptions {
-    /// `None`: the GA, or L-BFGS for the free mapping (the only one that fits T × M genes).
-    pub optimizer: Option<OptimizerKind>,
-    /// The GA's P or CMA-ES's λ.
-    pub pop: Option<usize>,
-    pub gens: usize,
-    /// `None`: 3, or 1 with the free mapping.
-    pub runs: Option<usize>,
-    pub seed: u64,
-    pub tournament: usize,
-    pub cxpb: f64,
-    pub mutpb: f64,
-    pub indpb: Option<f64>,
-    pub mu: f64,
-    pub sigma: f64,
-    pub init: (f64, f64),
-    pub elite: usize,
-    pub sigma0: f64,
-    pub x0: f64,
-    /// CMA-ES with the full covariance.
-    pub cma_full: bool,
-    /// CMA-ES's and L-BFGS's budget per run.
-    pub evals: usize,
-    /// L-BFGS starts per run.
-    pub starts: Option<usize>,
-    /// L-BFGS: c, one gradient in evaluations (`None`: measured).
-    pub grad_cost: Option<f64>,
-    /// L-BFGS, free mapping: μ of the smoothing preconditioner.
-    pub precondition: Option<f64>,
-}
-
-impl Default for OptimizerOptions {
-    fn default() -> Self {
-        let (ga, cmaes, lbfgs) = (
-            GaConfig::default(),
-            CmaesConfig::default(),
-            LbfgsConfig::default(),
-        );
-        OptimizerOptions {
-            optimizer: None,
-            pop: None,
-            gens: ga.gens,
-            runs: None,
-            seed: RunPlan::default().seed,
-            tournament: ga.tournament,
-            cxpb: ga.cxpb,
-            mutpb: ga.mutpb,
-            indpb: ga.indpb,
-            mu: ga.mu,
-            sigma: ga.sigma,
-            init: ga.init,
-            elite: ga.elite,
-            sigma0: cmaes.sigma0,
-            x0: cmaes.x0,
-            cma_full: cmaes.full,
-            evals: lbfgs.evals,
-            starts: None,
-            grad_cost: None,
-            precondition: None,
-        }
-    }
-}
-
-impl OptimizerOptions {
-    /// The runs and seeds these options ask for, for genomes of `mapping` (checked).
-    pub fn plan(&self, mapping: crate::fitness::Mapping) -> Result<RunPlan> {
-        let plan = RunPlan::for_mapping(mapping, self.runs, self.seed);
-        plan.validate()?;
-        Ok(plan)
-    }
-
-    /// The configuration these options describe for genomes of `mapping`. Every option is
-    /// checked, also those of the optimisers not chosen.
-    pub fn config(&self, mapping: crate::fitness::Mapping) -> Result<OptimizerConfig> {
-        let ga = GaConfig {
-            pop: self.pop.unwrap_or(GaConfig::default().pop),
-            gens: self.gens,
-            tournament: self.tournament,
-            cxpb: self.cxpb,
-            mutpb: self.mutpb,
-            indpb: self.indpb,
-            mu: self.mu,
-            sigma: self.sigma,
-            init: self.init,
-            elite: self.elite,
-        };
-        ga.validate_values()?;
-        let cmaes = CmaesConfig {
-            pop: self.pop.unwrap_or(CmaesConfig::default().pop),
-            sigma0: self.sigma0,
-            x0: self.x0,
-            full: self.cma_full,
-            evals: self.evals,
-            ..CmaesConfig::default()
-        };
-        cmaes.validate_values()?;
-        let free = mapping == crate::fitness::Mapping::Free;
-        if self.precondition.is_some() && !free {
-            return Err(crate::Error::param(
-                "precondition",
-                self.precondition.unwrap_or_default(),
-                "smooths L-BFGS's steps along a trajectory's frames: it needs --mapping free",
-            ));
-        }
-        let base = if free {
-            LbfgsConfig::default().for_free()
-        } else {
-            LbfgsConfig::default()
-        };
-        let lbfgs = LbfgsConfig {
-            starts: self.starts.unwrap_or(base.starts),
-            evals: self.evals,
-            grad_cost: self.grad_cost,
-            precondition: self.precondition.unwrap_or(base.precondition),
-            ..base
-        };
-        let default = if free {
-            OptimizerKind::Lbfgs
-        } else {
-            OptimizerKind::Ga
-        };
-        Ok(match self.optimizer.unwrap_or(default) {
-            OptimizerKind::Ga => OptimizerConfig::Ga(ga),
-            OptimizerKind::Cmaes => OptimizerConfig::Cmaes(cmaes),
-            OptimizerKind::Lbfgs => OptimizerConfig::Lbfgs(lbfgs),
-        })
-    }
-}
-
 /// How an optimiser is run, whichever it is: `runs` independent runs, run r with seed
 /// seed + r. The driver holds it; config.toml writes it as `[plan]`, a manifest as its
 /// top-level `runs` and `seed`.
@@ -471,8 +339,43 @@ pub fn take_legacy_plan(
     }
     Ok(found)
 }
-
 impl OptimizerConfig {
+    /// The line-up `compare` runs on one problem: the GA as configured (`ga`), then every
+    /// other optimiser (CMA-ES diagonal and full, L-BFGS with the gradient cost `grad_cost`
+    /// measured on the backend) within the same `evals` budget. A new optimiser joins it here.
+    pub fn line_up(
+        ga: GaConfig,
+        evals: usize,
+        grad_cost: f64,
+    ) -> Vec<(&'static str, OptimizerConfig)> {
+        vec![
+            ("ga", OptimizerConfig::Ga(ga)),
+            (
+                "cmaes",
+                OptimizerConfig::Cmaes(CmaesConfig {
+                    evals,
+                    ..CmaesConfig::default()
+                }),
+            ),
+            (
+                "cmaes-full",
+                OptimizerConfig::Cmaes(CmaesConfig {
+                    full: true,
+                    evals,
+                    ..CmaesConfig::default()
+                }),
+            ),
+            (
+                "lbfgs",
+                OptimizerConfig::Lbfgs(LbfgsConfig {
+                    evals,
+                    grad_cost: Some(grad_cost),
+                    ..LbfgsConfig::default()
+                }),
+            ),
+        ]
+    }
+
     /// `kind` with its default parameters (for linear genomes).
     pub fn default_of(kind: OptimizerKind) -> OptimizerConfig {
         OptimizerOptions {

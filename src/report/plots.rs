@@ -566,7 +566,7 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
 pub struct TermsLayout {
     /// Each term's weight in the fitness (§6, [`crate::fitness::term_weights`]); a zero
     /// weight is noted.
-    pub uses: [f64; 3],
+    pub uses: [f64; TERMS.len()],
     /// Robot joints M.
     pub joints: usize,
     /// Virtual markers n.
