@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::backend::{BackendKind, Evaluator};
+use crate::backend::{Backend, BackendKind};
 use crate::choice::Choice;
 use crate::error::{Error, Result};
 use crate::feasibility::{Feasibility, FeasibilityParams};
@@ -380,7 +380,7 @@ pub const FEASIBLE_START_CUTOFF: f64 = 0.05;
 pub fn optimize(
     spec: &RunSpec,
     s: &Setup,
-    eval: &mut dyn Evaluator,
+    eval: &mut dyn Backend,
     chosen: BackendKind,
     backend_desc: &str,
     dir: &ResultsDir,
@@ -567,7 +567,7 @@ fn tightened(p: &Problem) -> Problem {
 /// c of §13: the wall time of one gradient (f, ∇f and, with `with_g`, G and ∇G) over that of
 /// one evaluation (f, and G with `with_g`) on `eval`, each the fastest of three batches of 16
 /// genomes around the start.
-pub fn gradient_cost(eval: &mut dyn Evaluator, p: &Problem, with_g: bool) -> Result<f64> {
+pub fn gradient_cost(eval: &mut dyn Backend, p: &Problem, with_g: bool) -> Result<f64> {
     let (count, genes) = (16, p.genes());
     let centre = start_centre(p);
     let genomes: Vec<f64> = (0..count * genes)

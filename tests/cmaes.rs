@@ -11,7 +11,7 @@
 mod common;
 
 use common::Keep;
-use mocap_retarget::backend::Evaluator;
+use mocap_retarget::backend::{ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients};
 use mocap_retarget::optim::{
     Checkpoint, Cmaes, CmaesConfig, CmaesParams, Driver, Optimizer, OptimizerConfig, Ranking,
     RunPlan, RunResult, Silent, Value, FEASIBLE,
@@ -34,12 +34,49 @@ impl Evaluator for Fun {
     fn describe(&self) -> String {
         "test function".into()
     }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         assert_eq!(genomes.len(), out.len() * self.genes);
         for (g, o) in genomes.chunks(self.genes).zip(out.iter_mut()) {
             *o = (self.f)(g);
         }
         self.evals += out.len();
+        Ok(())
+    }
+}
+
+/// The test functions are unconstrained: G = 0.
+impl ConstrainedEvaluator for Fun {
+    fn violations(&mut self, _genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
+        out.fill(0.0);
+        Ok(())
+    }
+}
+
+/// Central differences (CMA-ES never asks for them; the driver's seam requires every
+/// capability a runtime-chosen optimiser might ask for).
+impl GradientEvaluator for Fun {
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        _with_g: bool,
+        out: &mut Gradients,
+    ) -> mocap_retarget::Result<()> {
+        const H: f64 = 1e-6;
+        for (i, g) in genomes.chunks(self.genes).enumerate() {
+            out.f[i] = (self.f)(g);
+            let mut x = g.to_vec();
+            for k in 0..self.genes {
+                x[k] = g[k] + H;
+                let up = (self.f)(&x);
+                x[k] = g[k] - H;
+                let down = (self.f)(&x);
+                x[k] = g[k];
+                out.df[i * self.genes + k] = (up - down) / (2.0 * H);
+            }
+        }
+        out.g.fill(0.0);
+        out.dg.fill(0.0);
         Ok(())
     }
 }

@@ -7,6 +7,7 @@
 
 mod common;
 
+use mocap_retarget::backend::GradientEvaluator;
 use mocap_retarget::backend::{self, BackendKind, Gradients};
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Mapping, Problem, VelocityMode};

@@ -9,7 +9,7 @@ mod common;
 use common::Keep;
 use std::collections::HashMap;
 
-use mocap_retarget::backend::Evaluator;
+use mocap_retarget::backend::{ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients};
 use mocap_retarget::optim::{
     self, ops, Checkpoint, Driver, Ga, GaConfig, GenRecord, Observer, Optimizer, OptimizerConfig,
     Ranking, RunPlan, RunResult, Silent, Value,
@@ -622,6 +622,7 @@ impl Evaluator for Sphere {
     fn describe(&self) -> String {
         "sphere".into()
     }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         let l = self.genes;
         assert_eq!(genomes.len(), out.len() * l);
@@ -629,6 +630,32 @@ impl Evaluator for Sphere {
             *o = sphere(g);
         }
         self.batches.push(out.len());
+        Ok(())
+    }
+}
+
+/// The sphere is unconstrained: G = 0 everywhere.
+impl ConstrainedEvaluator for Sphere {
+    fn violations(&mut self, _genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
+        out.fill(0.0);
+        Ok(())
+    }
+}
+
+/// ∇(Σ x²) = 2x.
+impl GradientEvaluator for Sphere {
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        _with_g: bool,
+        out: &mut Gradients,
+    ) -> mocap_retarget::Result<()> {
+        self.evaluate(genomes, &mut out.f)?;
+        for (d, x) in out.df.iter_mut().zip(genomes) {
+            *d = 2.0 * x;
+        }
+        out.g.fill(0.0);
+        out.dg.fill(0.0);
         Ok(())
     }
 }
@@ -962,10 +989,39 @@ impl Evaluator for Poisoned {
     fn describe(&self) -> String {
         "poisoned".into()
     }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         for (g, o) in genomes.chunks(L).zip(out.iter_mut()) {
             *o = if g[0] > 0.0 { f64::NAN } else { sphere(g) };
         }
+        Ok(())
+    }
+}
+
+/// Unconstrained: G = 0.
+impl ConstrainedEvaluator for Poisoned {
+    fn violations(&mut self, _genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
+        out.fill(0.0);
+        Ok(())
+    }
+}
+
+/// 2x where the sphere is finite, NaN where it is poisoned.
+impl GradientEvaluator for Poisoned {
+    fn gradients(
+        &mut self,
+        genomes: &[f64],
+        _with_g: bool,
+        out: &mut Gradients,
+    ) -> mocap_retarget::Result<()> {
+        self.evaluate(genomes, &mut out.f)?;
+        for (g, d) in genomes.chunks(L).zip(out.df.chunks_mut(L)) {
+            for (d, x) in d.iter_mut().zip(g) {
+                *d = if g[0] > 0.0 { f64::NAN } else { 2.0 * x };
+            }
+        }
+        out.g.fill(0.0);
+        out.dg.fill(0.0);
         Ok(())
     }
 }

@@ -14,7 +14,7 @@ use std::sync::OnceLock;
 use common::{problem, random_genomes, Tolerance};
 use mocap_retarget::backend::cpu_ref::CpuRef;
 use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
-use mocap_retarget::backend::{Evaluator, Gradients};
+use mocap_retarget::backend::{ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, Features};
 use mocap_retarget::robot::{Joint, Robot};

@@ -8,7 +8,9 @@
 mod common;
 
 use common::Keep;
-use mocap_retarget::backend::{self, BackendKind, Evaluator, Gradients};
+use mocap_retarget::backend::{
+    self, Backend, BackendKind, ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients,
+};
 use mocap_retarget::optim::{
     Checkpoint, Driver, GaConfig, LbfgsConfig, OptimizerConfig, Ranking, RunPlan, RunResult,
     Silent, FEASIBLE,
@@ -43,6 +45,7 @@ impl Evaluator for Fun {
     fn describe(&self) -> String {
         "test function".into()
     }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         let mut grad = vec![0.0; self.genes];
         for (x, o) in genomes.chunks(self.genes).zip(out.iter_mut()) {
@@ -50,6 +53,9 @@ impl Evaluator for Fun {
         }
         Ok(())
     }
+}
+
+impl ConstrainedEvaluator for Fun {
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         let mut grad = vec![0.0; self.genes];
         for (x, o) in genomes.chunks(self.genes).zip(out.iter_mut()) {
@@ -57,6 +63,9 @@ impl Evaluator for Fun {
         }
         Ok(())
     }
+}
+
+impl GradientEvaluator for Fun {
     fn gradients(
         &mut self,
         genomes: &[f64],
@@ -313,7 +322,7 @@ fn beats_the_ga_on_a_fixture_and_strict_ends_executable() {
         grad_cost: Some(3.0),
         ..LbfgsConfig::default()
     };
-    let best = |config: OptimizerConfig, eval: &mut dyn Evaluator, ranking, centre: Vec<f64>| {
+    let best = |config: OptimizerConfig, eval: &mut dyn Backend, ranking, centre: Vec<f64>| {
         let mut d = Driver::new(config, RunPlan::default(), genes, ranking).unwrap();
         d.centre = centre;
         d.run_one(0, eval, &mut Silent).unwrap()

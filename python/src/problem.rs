@@ -3,7 +3,7 @@
 
 use std::sync::{Mutex, MutexGuard};
 
-use mocap_retarget::backend::{self, BackendKind, Evaluator, Gradients};
+use mocap_retarget::backend::{self, Backend, BackendKind, Gradients};
 use mocap_retarget::choice::Choice;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
@@ -31,14 +31,14 @@ pub struct Problem {
     /// The spec the CLI would build from the same options (the optimiser filled in later).
     pub(crate) spec: RunSpec,
     pub(crate) setup: Setup,
-    pub(crate) eval: Mutex<Box<dyn Evaluator + Send>>,
+    pub(crate) eval: Mutex<Box<dyn Backend + Send>>,
     pub(crate) chosen: BackendKind,
     pub(crate) desc: String,
 }
 
 impl Problem {
     /// The evaluator, also after a panic in another thread's use of it.
-    pub(crate) fn evaluator(&self) -> MutexGuard<'_, Box<dyn Evaluator + Send>> {
+    pub(crate) fn evaluator(&self) -> MutexGuard<'_, Box<dyn Backend + Send>> {
         self.eval.lock().unwrap_or_else(|e| e.into_inner())
     }
 

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use mocap_retarget::backend::{Evaluator, Gradients};
+use mocap_retarget::backend::{Backend, ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients};
 use mocap_retarget::optim::{
     GenRecord, Observer, OptimizerConfig, OptimizerKind, OptimizerOptions, RunPlan, Setting,
     SettingKind,
@@ -35,7 +35,7 @@ fn interrupted() -> Error {
 /// Checks for signals (Ctrl-C) before every batch and stops the run with the Python
 /// exception they raise; otherwise passes every call to the backend.
 struct Interruptible<'a> {
-    inner: &'a mut (dyn Evaluator + Send),
+    inner: &'a mut (dyn Backend + Send),
     stop: Stop,
 }
 
@@ -57,14 +57,19 @@ impl Evaluator for Interruptible<'_> {
     fn describe(&self) -> String {
         self.inner.describe()
     }
+
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         self.check()?;
         self.inner.evaluate(genomes, out)
     }
+}
+
+impl ConstrainedEvaluator for Interruptible<'_> {
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> mocap_retarget::Result<()> {
         self.check()?;
         self.inner.violations(genomes, out)
     }
+
     fn evaluate_with_violations(
         &mut self,
         genomes: &[f64],
@@ -74,6 +79,9 @@ impl Evaluator for Interruptible<'_> {
         self.check()?;
         self.inner.evaluate_with_violations(genomes, f, g)
     }
+}
+
+impl GradientEvaluator for Interruptible<'_> {
     fn gradients(
         &mut self,
         genomes: &[f64],

@@ -1,7 +1,7 @@
 //! `cpu-ref`: the f64 reference evaluator. It calls [`Problem::fitness`] for each genome,
 //! nothing more, so it is the definition every other backend is tested against.
 
-use super::{check_shapes, Evaluator};
+use super::{check_shapes, ConstrainedEvaluator, Evaluator, GradientEvaluator};
 use crate::error::Result;
 use crate::fitness::Problem;
 
@@ -30,11 +30,15 @@ impl Evaluator for CpuRef {
         }
         Ok(())
     }
+}
 
+impl ConstrainedEvaluator for CpuRef {
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         super::host_violations(&self.problem, genomes, out, 1)
     }
+}
 
+impl GradientEvaluator for CpuRef {
     fn gradients(
         &mut self,
         genomes: &[f64],

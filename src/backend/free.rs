@@ -11,7 +11,10 @@
 //! chunk order, so the values do not depend on the number of threads). `cpu-ref` runs it on one
 //! thread, `cpu` on every core (`tests/free_mapping.rs`).
 
-use super::{check_gradient_shapes, check_shapes, Evaluator, Gradients};
+use super::{
+    check_gradient_shapes, check_shapes, ConstrainedEvaluator, Evaluator, GradientEvaluator,
+    Gradients,
+};
 use crate::error::{Error, Result};
 use crate::fitness::{Mapping, Problem};
 use crate::parallel::{parallel_map, FRAME_CHUNK};
@@ -98,7 +101,9 @@ impl Evaluator for Free {
         }
         Ok(())
     }
+}
 
+impl ConstrainedEvaluator for Free {
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         let genes = self.problem.genes();
         check_shapes(genes, genomes, out)?;
@@ -107,7 +112,9 @@ impl Evaluator for Free {
         }
         Ok(())
     }
+}
 
+impl GradientEvaluator for Free {
     fn gradients(&mut self, genomes: &[f64], with_g: bool, out: &mut Gradients) -> Result<()> {
         let genes = self.problem.genes();
         check_gradient_shapes(genes, genomes, out)?;

@@ -11,26 +11,25 @@ use serde::{Deserialize, Serialize};
 use crate::error::Result;
 use crate::fitness::Problem;
 
-/// Evaluates a whole population at once.
+/// Evaluates a whole population at once: the fitness f (§6). What an optimiser needs beyond f
+/// is a capability of its own, a trait the driver requires at compile time (as argmin's
+/// `CostFunction` and `Gradient`): [`ConstrainedEvaluator`] for the §10 violation G,
+/// [`GradientEvaluator`] for the exact gradients (§13), and [`Backend`] for all of them.
 pub trait Evaluator {
     /// A short description: backend name and device.
     fn describe(&self) -> String;
     /// `genomes` is P × L row-major (L = [`Problem::genes`]); writes P fitness values to `out`.
     /// Non-finite fitness values are reported as +∞ (ranked worst).
     fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()>;
-    /// The §10 total violation G of each genome (P values into `out`), for constrained
-    /// ranking. An evaluator that cannot compute it says so.
-    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        let _ = (genomes, out);
-        Err(crate::Error::param(
-            "feasibility",
-            self.describe(),
-            "this evaluator does not compute the §10 violation G",
-        ))
-    }
+}
+
+/// An evaluator that also computes the §10 total violation G, for constrained ranking.
+pub trait ConstrainedEvaluator: Evaluator {
+    /// G of each genome (P values into `out`).
+    fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()>;
     /// f and G of each genome (the values a constrained ranking needs). By default
-    /// [`Evaluator::evaluate`] then [`Evaluator::violations`]; an evaluator that can compute
-    /// both in one pass over the motion overrides it.
+    /// [`Evaluator::evaluate`] then [`ConstrainedEvaluator::violations`]; an evaluator that
+    /// can compute both in one pass over the motion overrides it.
     fn evaluate_with_violations(
         &mut self,
         genomes: &[f64],
@@ -40,19 +39,22 @@ pub trait Evaluator {
         self.evaluate(genomes, f)?;
         self.violations(genomes, g)
     }
-    /// f, G and the exact gradients ∇f, ∇G of each genome (§13), into `out` (sized by
-    /// [`Gradients::new`] for P genomes). With `with_g` false, G and ∇G are left 0.
-    fn gradients(&mut self, genomes: &[f64], with_g: bool, out: &mut Gradients) -> Result<()> {
-        let _ = (genomes, with_g, out);
-        Err(crate::Error::param(
-            "optimizer",
-            self.describe(),
-            "this evaluator does not compute gradients",
-        ))
-    }
 }
 
-/// The results of [`Evaluator::gradients`] for P genomes: f and G (P values each), ∇f and ∇G
+/// An evaluator that also computes the exact gradients ∇f and ∇G (§13).
+pub trait GradientEvaluator: ConstrainedEvaluator {
+    /// f, G and the exact gradients ∇f, ∇G of each genome (§13), into `out` (sized by
+    /// [`Gradients::new`] for P genomes). With `with_g` false, G and ∇G are left 0.
+    fn gradients(&mut self, genomes: &[f64], with_g: bool, out: &mut Gradients) -> Result<()>;
+}
+
+/// Everything the driver may ask of an evaluator, whichever optimiser and ranking it runs:
+/// f, G and the gradients. Every backend is one; implemented for every [`GradientEvaluator`].
+pub trait Backend: GradientEvaluator {}
+
+impl<T: GradientEvaluator + ?Sized> Backend for T {}
+
+/// The results of [`GradientEvaluator::gradients`] for P genomes: f and G (P values each), ∇f and ∇G
 /// (P × L, row-major).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gradients {
@@ -161,7 +163,7 @@ crate::choice::choice!(BackendKind {
 pub fn create(
     kind: BackendKind,
     problem: &Problem,
-) -> Result<(Box<dyn Evaluator + Send>, BackendKind)> {
+) -> Result<(Box<dyn Backend + Send>, BackendKind)> {
     if problem.mapping == crate::fitness::Mapping::Free {
         return create_free(kind, problem);
     }
@@ -189,7 +191,7 @@ pub fn create(
 fn create_free(
     kind: BackendKind,
     problem: &Problem,
-) -> Result<(Box<dyn Evaluator + Send>, BackendKind)> {
+) -> Result<(Box<dyn Backend + Send>, BackendKind)> {
     Ok(match kind {
         BackendKind::CpuRef => (Box::new(free::Free::new(problem, 1, "cpu-ref")?), kind),
         BackendKind::Cpu => (

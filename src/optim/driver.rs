@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::{AnyOptimizer, Optimizer, OptimizerConfig, Ranking, RunPlan, Value, FEASIBLE};
-use crate::backend::{Evaluator, Gradients};
+use crate::backend::{Backend, Gradients};
 use crate::error::{Error, Result};
 
 /// One logbook row (§7, §13): per run and generation (or iteration), the evaluations it cost
@@ -157,7 +157,7 @@ impl Driver {
     /// Every run, continuing from `resume` when given (its finished runs are kept as they are).
     pub fn run(
         &self,
-        eval: &mut dyn Evaluator,
+        eval: &mut dyn Backend,
         obs: &mut dyn Observer,
         sink: &mut dyn CheckpointSink,
         resume: Option<Checkpoint>,
@@ -176,7 +176,7 @@ impl Driver {
     pub fn run_one(
         &self,
         run: usize,
-        eval: &mut dyn Evaluator,
+        eval: &mut dyn Backend,
         obs: &mut dyn Observer,
     ) -> Result<RunResult> {
         let mut ck = Checkpoint {
@@ -203,7 +203,7 @@ impl Driver {
     fn finish(
         &self,
         ck: &mut Checkpoint,
-        eval: &mut dyn Evaluator,
+        eval: &mut dyn Backend,
         obs: &mut dyn Observer,
         sink: &mut dyn CheckpointSink,
     ) -> Result<()> {
@@ -224,7 +224,7 @@ impl Driver {
     fn step(
         &self,
         progress: &mut RunProgress,
-        eval: &mut dyn Evaluator,
+        eval: &mut dyn Backend,
         obs: &mut dyn Observer,
     ) -> Result<bool> {
         let started = Instant::now();

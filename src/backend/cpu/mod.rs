@@ -26,7 +26,7 @@
 
 use rayon::prelude::*;
 
-use super::{check_shapes, Evaluator};
+use super::{check_shapes, ConstrainedEvaluator, Evaluator, GradientEvaluator};
 use crate::error::Result;
 use crate::fitness::{FitnessKind, JlMode, Problem, TermWeights, VelocityMode};
 use crate::mocap::features::AngleMode;
@@ -225,6 +225,12 @@ impl Evaluator for Cpu {
         format!("cpu (f32, {} threads, {})", self.threads, simd_level())
     }
 
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        self.run_kernel(genomes, out, None)
+    }
+}
+
+impl ConstrainedEvaluator for Cpu {
     /// G by the kernel of [`genome_violation`], one genome per task.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         let d = &self.data;
@@ -239,6 +245,24 @@ impl Evaluator for Cpu {
         Ok(())
     }
 
+    /// f and G in one pass over the motion when θ̂ is linear in θ (the fused kernel shares
+    /// the forward kinematics); otherwise the fitness kernel, then [`genome_violation`].
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> Result<()> {
+        if self.data.fused_g() {
+            check_shapes(self.data.dof * self.data.cols, genomes, g)?;
+            return self.run_kernel(genomes, f, Some(g));
+        }
+        self.evaluate(genomes, f)?;
+        self.violations(genomes, g)
+    }
+}
+
+impl GradientEvaluator for Cpu {
     /// ∇f by [`genome_gradient`] (both velocity variants), ∇G by
     /// [`genome_violation_gradient`].
     fn gradients(
@@ -266,26 +290,6 @@ impl Evaluator for Cpu {
                 }
             });
         Ok(())
-    }
-
-    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        self.run_kernel(genomes, out, None)
-    }
-
-    /// f and G in one pass over the motion when θ̂ is linear in θ (the fused kernel shares
-    /// the forward kinematics); otherwise the fitness kernel, then [`genome_violation`].
-    fn evaluate_with_violations(
-        &mut self,
-        genomes: &[f64],
-        f: &mut [f64],
-        g: &mut [f64],
-    ) -> Result<()> {
-        if self.data.fused_g() {
-            check_shapes(self.data.dof * self.data.cols, genomes, g)?;
-            return self.run_kernel(genomes, f, Some(g));
-        }
-        self.evaluate(genomes, f)?;
-        self.violations(genomes, g)
     }
 }
 

@@ -43,7 +43,7 @@ use wgpu::util::DeviceExt;
 pub use context::{adapters, hardware_adapter, list_adapters, AdapterSummary, GpuDevice};
 use shader::{FrameParams, KernelConfig, ReduceParams, REDUCE_WORKGROUP};
 
-use super::{check_shapes, Evaluator};
+use super::{check_shapes, ConstrainedEvaluator, Evaluator, GradientEvaluator};
 use crate::error::{Error, Result};
 use crate::fitness::Problem;
 
@@ -817,6 +817,19 @@ impl Evaluator for Gpu {
         )
     }
 
+    /// One evaluation: [`Kernel::submit`] (per batch the genomes as f32, the frames and
+    /// reduction dispatches and the copy to staging, one submit each, then the map of the
+    /// whole population's sums), one blocking wait, [`Kernel::collect`].
+    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
+        check_shapes(self.problem.genes(), genomes, out)?;
+        let (sh, k) = self
+            .ctx
+            .kernel(&self.problem, self.options, KernelKind::Fitness)?;
+        k.run(sh, genomes, out.len(), out)
+    }
+}
+
+impl ConstrainedEvaluator for Gpu {
     /// G by the violations kernel (built on first use); under EJDM-JL limits, where θ̂ is not
     /// linear in θ, by the f64 definition on the host threads.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
@@ -830,6 +843,25 @@ impl Evaluator for Gpu {
         k.run(sh, genomes, out.len(), out)
     }
 
+    /// f and G in one submission and one wait (G on the device); else
+    /// [`Evaluator::evaluate`] then [`ConstrainedEvaluator::violations`].
+    fn evaluate_with_violations(
+        &mut self,
+        genomes: &[f64],
+        f: &mut [f64],
+        g: &mut [f64],
+    ) -> Result<()> {
+        if self.host_g() {
+            self.evaluate(genomes, f)?;
+            return self.violations(genomes, g);
+        }
+        check_shapes(self.problem.genes(), genomes, f)?;
+        check_shapes(self.problem.genes(), genomes, g)?;
+        self.evaluate_both(genomes, f, g)
+    }
+}
+
+impl GradientEvaluator for Gpu {
     /// f and ∇f by the gradient kernel (built on first use, both velocity variants), G and ∇G
     /// by the violations' gradient kernel; under EJDM-JL limits (θ̂ not linear in θ) G and ∇G by
     /// the f64 definition on the host threads.
@@ -866,34 +898,6 @@ impl Evaluator for Gpu {
             out.dg.fill(0.0);
         }
         Ok(())
-    }
-
-    /// One evaluation: [`Kernel::submit`] (per batch the genomes as f32, the frames and
-    /// reduction dispatches and the copy to staging, one submit each, then the map of the
-    /// whole population's sums), one blocking wait, [`Kernel::collect`].
-    fn evaluate(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
-        check_shapes(self.problem.genes(), genomes, out)?;
-        let (sh, k) = self
-            .ctx
-            .kernel(&self.problem, self.options, KernelKind::Fitness)?;
-        k.run(sh, genomes, out.len(), out)
-    }
-
-    /// f and G in one submission and one wait (G on the device); else
-    /// [`Evaluator::evaluate`] then [`Evaluator::violations`].
-    fn evaluate_with_violations(
-        &mut self,
-        genomes: &[f64],
-        f: &mut [f64],
-        g: &mut [f64],
-    ) -> Result<()> {
-        if self.host_g() {
-            self.evaluate(genomes, f)?;
-            return self.violations(genomes, g);
-        }
-        check_shapes(self.problem.genes(), genomes, f)?;
-        check_shapes(self.problem.genes(), genomes, g)?;
-        self.evaluate_both(genomes, f, g)
     }
 }
 
