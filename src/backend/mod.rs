@@ -54,8 +54,8 @@ pub trait Backend: GradientEvaluator {}
 
 impl<T: GradientEvaluator + ?Sized> Backend for T {}
 
-/// The results of [`GradientEvaluator::gradients`] for P genomes: f and G (P values each), ∇f and ∇G
-/// (P × L, row-major).
+/// The results of [`GradientEvaluator::gradients`] for P genomes: f and G (P values each),
+/// ∇f and ∇G (P × L, row-major).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gradients {
     pub f: Vec<f64>,
