@@ -12,7 +12,10 @@ use mocap_retarget::mocap::motion::{Format, Motion, UpAxis};
 
 mod common;
 
-use common::fixture;
+use common::{assert_close, fixture, Tolerance};
+
+/// Positions worked out by hand: equal to rounding.
+const EXACT: Tolerance = Tolerance::abs(1e-9);
 const ASF: &str = "HDM_mm.asf";
 const AMC: &str = "HDM_mm_throwBasketball_011_120.amc";
 const BVH: &str = "dataset-2_wave-right-hand_normal_001.bvh";
@@ -32,16 +35,6 @@ fn at(m: &Motion, label: &str, t: usize) -> [f64; 3] {
         .position(|l| l == label)
         .unwrap_or_else(|| panic!("no marker `{label}` in {:?}", m.labels));
     m.trajectory(k)[t]
-}
-
-fn assert_close(actual: [f64; 3], expected: [f64; 3], what: &str) {
-    for i in 0..3 {
-        assert!(
-            (actual[i] - expected[i]).abs() < 1e-9,
-            "{what}: coordinate {i}: got {actual:?}, expected {expected:?}, difference {}",
-            actual[i] - expected[i]
-        );
-    }
 }
 
 fn scaled(v: [f64; 3], s: f64) -> [f64; 3] {
@@ -139,22 +132,32 @@ fn asf_amc_tiny_skeleton_matches_hand_computed_poses() {
     assert_eq!((m.frames, m.fps, m.first_frame), (4, 60.0, 1));
     let u = |v: [f64; 3]| scaled(v, ASF_UNIT);
     // Rest pose: cumulative direction · length.
-    assert_close(at(&m, "root", 0), [0.0; 3], "rest root");
-    assert_close(at(&m, "up", 0), u([0.0, 2.0, 0.0]), "rest up");
-    assert_close(at(&m, "side", 0), u([3.0, 2.0, 0.0]), "rest side");
-    assert_close(at(&m, "stub", 0), u([0.0, 0.0, 1.0]), "rest stub");
+    assert_close(at(&m, "root", 0), [0.0; 3], EXACT, "rest root");
+    assert_close(at(&m, "up", 0), u([0.0, 2.0, 0.0]), EXACT, "rest up");
+    assert_close(at(&m, "side", 0), u([3.0, 2.0, 0.0]), EXACT, "rest side");
+    assert_close(at(&m, "stub", 0), u([0.0, 0.0, 1.0]), EXACT, "rest stub");
     // C·Rx(90)·C⁻¹ = Ry(90): `up` stays, `side` turns from +x to −z.
-    assert_close(at(&m, "root", 1), u([1.0, 2.0, 3.0]), "frame 2 root");
-    assert_close(at(&m, "up", 1), u([1.0, 4.0, 3.0]), "frame 2 up");
-    assert_close(at(&m, "side", 1), u([1.0, 4.0, 0.0]), "frame 2 side");
-    assert_close(at(&m, "stub", 1), u([1.0, 2.0, 4.0]), "frame 2 stub");
+    assert_close(at(&m, "root", 1), u([1.0, 2.0, 3.0]), EXACT, "frame 2 root");
+    assert_close(at(&m, "up", 1), u([1.0, 4.0, 3.0]), EXACT, "frame 2 up");
+    assert_close(at(&m, "side", 1), u([1.0, 4.0, 0.0]), EXACT, "frame 2 side");
+    assert_close(at(&m, "stub", 1), u([1.0, 2.0, 4.0]), EXACT, "frame 2 stub");
     // L = Rz(90)·Rx(90) (dof order rx, ry, rz = order of application): global = Rz(90)·Ry(90).
-    assert_close(at(&m, "up", 2), u([-2.0, 0.0, 0.0]), "frame 3 up");
-    assert_close(at(&m, "side", 2), u([-2.0, 0.0, -3.0]), "frame 3 side");
+    assert_close(at(&m, "up", 2), u([-2.0, 0.0, 0.0]), EXACT, "frame 3 up");
+    assert_close(
+        at(&m, "side", 2),
+        u([-2.0, 0.0, -3.0]),
+        EXACT,
+        "frame 3 side",
+    );
     // Root rotation Rz(90) turns the whole skeleton.
-    assert_close(at(&m, "up", 3), u([-2.0, 0.0, 0.0]), "frame 4 up");
-    assert_close(at(&m, "side", 3), u([-2.0, 3.0, 0.0]), "frame 4 side");
-    assert_close(at(&m, "stub", 3), u([0.0, 0.0, 1.0]), "frame 4 stub");
+    assert_close(at(&m, "up", 3), u([-2.0, 0.0, 0.0]), EXACT, "frame 4 up");
+    assert_close(
+        at(&m, "side", 3),
+        u([-2.0, 3.0, 0.0]),
+        EXACT,
+        "frame 4 side",
+    );
+    assert_close(at(&m, "stub", 3), u([0.0, 0.0, 1.0]), EXACT, "frame 4 stub");
 }
 
 #[test]
@@ -191,6 +194,7 @@ fn asf_amc_radians_and_non_utf8_bytes() {
     assert_close(
         at(&m, "side", 1),
         scaled([1.0, 4.0, 0.0], ASF_UNIT),
+        EXACT,
         "radians",
     );
 }
@@ -303,7 +307,7 @@ fn bvh_fixture_loads() {
     assert_eq!(mm.file_units, "mm");
     assert!(mm.warnings.is_empty(), "{:?}", mm.warnings);
     let (a, b) = (at(&m, "Head", 10), at(&mm, "Head", 10));
-    assert_close(b, scaled(a, 0.1), "mm vs cm");
+    assert_close(b, scaled(a, 0.1), EXACT, "mm vs cm");
     assert!(matches!(
         read_bvh(&fixture(BVH), Some("furlong")),
         Err(Error::Parameter { .. })
@@ -358,43 +362,73 @@ fn bvh_tiny_skeleton_matches_hand_computed_poses() {
     assert_eq!((m.frames, m.fps, m.file_units.as_str()), (3, 25.0, "cm"));
     let cm = |v: [f64; 3]| scaled(v, 0.01);
     // Rest pose: cumulative offsets (the root's position channels equal its offset here).
-    assert_close(at(&m, "Hips", 0), cm([0.0, 100.0, 0.0]), "rest Hips");
-    assert_close(at(&m, "Chest", 0), cm([0.0, 150.0, 0.0]), "rest Chest");
+    assert_close(at(&m, "Hips", 0), cm([0.0, 100.0, 0.0]), EXACT, "rest Hips");
+    assert_close(
+        at(&m, "Chest", 0),
+        cm([0.0, 150.0, 0.0]),
+        EXACT,
+        "rest Chest",
+    );
     assert_close(
         at(&m, "Chest_End", 0),
         cm([0.0, 170.0, 0.0]),
+        EXACT,
         "rest Chest_End",
     );
-    assert_close(at(&m, "Leg", 0), cm([10.0, 10.0, 0.0]), "rest Leg");
-    assert_close(at(&m, "Leg_End", 0), cm([10.0, 0.0, 0.0]), "rest Leg_End");
+    assert_close(at(&m, "Leg", 0), cm([10.0, 10.0, 0.0]), EXACT, "rest Leg");
+    assert_close(
+        at(&m, "Leg_End", 0),
+        cm([10.0, 0.0, 0.0]),
+        EXACT,
+        "rest Leg_End",
+    );
     // Frame 2: Hips at (5, 100, 0) turned Rz(90); Chest Rx(90) on top.
-    assert_close(at(&m, "Hips", 1), cm([5.0, 100.0, 0.0]), "frame 2 Hips");
-    assert_close(at(&m, "Chest", 1), cm([-45.0, 100.0, 0.0]), "frame 2 Chest");
+    assert_close(
+        at(&m, "Hips", 1),
+        cm([5.0, 100.0, 0.0]),
+        EXACT,
+        "frame 2 Hips",
+    );
+    assert_close(
+        at(&m, "Chest", 1),
+        cm([-45.0, 100.0, 0.0]),
+        EXACT,
+        "frame 2 Chest",
+    );
     assert_close(
         at(&m, "Chest_End", 1),
         cm([-45.0, 100.0, 20.0]),
+        EXACT,
         "frame 2 Chest_End",
     );
-    assert_close(at(&m, "Leg", 1), cm([95.0, 110.0, 0.0]), "frame 2 Leg");
+    assert_close(
+        at(&m, "Leg", 1),
+        cm([95.0, 110.0, 0.0]),
+        EXACT,
+        "frame 2 Leg",
+    );
     assert_close(
         at(&m, "Leg_End", 1),
         cm([105.0, 110.0, 0.0]),
+        EXACT,
         "frame 2 Leg_End",
     );
     // Frame 3: listed order is product order: Chest Rz(90)·Rx(90), Leg Ry(90)·Rz(90).
     assert_close(
         at(&m, "Chest_End", 2),
         cm([0.0, 150.0, 20.0]),
+        EXACT,
         "frame 3 Chest_End",
     );
     assert_close(
         at(&m, "Leg_End", 2),
         cm([10.0, 10.0, -10.0]),
+        EXACT,
         "frame 3 Leg_End",
     );
     // Explicit metres: the same numbers, 100 times larger.
     let m = read_bvh(&path, Some("m")).unwrap();
-    assert_close(at(&m, "Leg_End", 2), [10.0, 10.0, -10.0], "metres");
+    assert_close(at(&m, "Leg_End", 2), [10.0, 10.0, -10.0], EXACT, "metres");
 }
 
 #[test]

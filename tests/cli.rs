@@ -5,45 +5,13 @@ mod common;
 
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::time::Duration;
 
-use common::fixture;
+use common::{bin, fails, fixture, ok, run, s};
 use serde_json::Value;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// Runs a command that must fail; returns stderr, after checking it is a clean error.
-fn fails(args: &[&str]) -> String {
-    let out = run(args);
-    let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "{args:?} should fail");
-    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-    assert!(err.starts_with("error") || err.contains("error:"), "{err}");
-    err
-}
 
 fn f(name: &str) -> String {
     fixture(name).display().to_string()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]
@@ -796,12 +764,11 @@ fn a_concurrent_writer_is_refused_and_names_the_holder() {
         .spawn()
         .unwrap();
     let lock = dir.path().join(".busy.lock");
-    let t0 = std::time::Instant::now();
-    while std::fs::read_to_string(&lock).map_or(true, |s| s.is_empty())
-        && t0.elapsed().as_secs() < 60
-    {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    common::wait_until(
+        "the first run to take the lock",
+        Duration::from_secs(60),
+        || std::fs::read_to_string(&lock).is_ok_and(|s| !s.is_empty()),
+    );
     let second: Vec<String> = args("3").into_iter().chain(["--force".into()]).collect();
     let refs: Vec<&str> = second.iter().map(String::as_str).collect();
     let started = std::time::Instant::now();
@@ -1066,12 +1033,9 @@ fn progress_lines_quiet_and_silent() {
     let run_with = |extra: &[&str], name: &str| {
         let mut a = args(&dir.path().join(name));
         a.extend(extra.iter().map(|x| x.to_string()));
-        let o = bin().args(&a).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        (
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
+        let (good, out, err) = run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(good, "{err}");
+        (out, err)
     };
     let (out, err) = run_with(&[], "plain");
     let lines: Vec<&str> = err.lines().filter(|l| l.contains(" gens  run ")).collect();
@@ -1099,13 +1063,12 @@ fn progress_lines_quiet_and_silent() {
 fn reader_warnings_appear_in_every_command() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("w.csv");
-    let o = run(&[
+    let (good, _, err) = run(&[
         "export",
         &f("dataset-2_wave-right-hand_normal_001.bvh"),
         s(&csv),
     ]);
-    assert!(o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(good, "{err}");
     assert!(
         err.contains("warning:") && err.contains("guessed `cm`"),
         "{err}"
@@ -1161,15 +1124,15 @@ fn evaluate_uses_the_recorded_fitness_unless_told_otherwise() {
     assert!(doc["note"].is_null());
     let mut other = args.to_vec();
     other.extend(["--fitness", "bcdm"]);
-    let o = run(&other);
-    assert!(o.status.success());
-    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (good, stdout, stderr) = run(&other);
+    assert!(good, "{stderr}");
+    let doc: Value = serde_json::from_str(&stdout).unwrap();
     let note = doc["note"].as_str().unwrap();
     assert!(
         note.contains("euclidean") && note.contains("bcdm"),
         "{note}"
     );
-    assert!(String::from_utf8_lossy(&o.stderr).contains("note:"));
+    assert!(stderr.contains("note:"), "{stderr}");
 }
 
 /// Error messages never carry raw control bytes or endless tokens to the terminal.

@@ -5,14 +5,10 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use common::{fixture, s};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
+use common::{bin, fails, fixture, ok, run, s};
 
 fn manifest(dir: &Path, body: &str) -> std::path::PathBuf {
     let path = dir.join("m.toml");
@@ -45,15 +41,6 @@ fitness = ["euclidean"]
 one_to_one = ["arm6"]
 "#;
 
-fn run_ok(args: &[&str]) {
-    let out = bin().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -84,7 +71,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
     let m = manifest(tmp.path(), GRID);
     let m = m.to_str().unwrap();
     let full = tmp.path().join("full");
-    run_ok(&["experiment", m, "--out", full.to_str().unwrap(), "--quiet"]);
+    ok(&["experiment", m, "--out", full.to_str().unwrap(), "--quiet"]);
     let tables = read(&full.join("tables.md"));
     assert!(tables.contains("| full28 | 28 | ejdm |"), "{tables}");
     assert!(tables.contains("| one-to-one | - | arm6 | 6 |"), "{tables}");
@@ -117,19 +104,15 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
         "the run finished before it was killed"
     );
     // Without --resume the unfinished job is not silently restarted.
-    let out = bin()
-        .args([
-            "experiment",
-            m,
-            "--out",
-            killed.to_str().unwrap(),
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
-    run_ok(&[
+    let err = fails(&[
+        "experiment",
+        m,
+        "--out",
+        killed.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(err.contains("--resume"), "{err}");
+    ok(&[
         "experiment",
         m,
         "--out",
@@ -142,7 +125,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
     // Finished jobs are kept, not recomputed: their files keep their modification times.
     let log = killed.join("jobs/arm__85_02__arm3__euclidean/logbook.csv");
     let before = std::fs::metadata(&log).unwrap().modified().unwrap();
-    run_ok(&[
+    ok(&[
         "experiment",
         m,
         "--out",
@@ -154,7 +137,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
 
     // Two shards merged give the unsharded tables.
     let (a, b) = (tmp.path().join("s1"), tmp.path().join("s2"));
-    run_ok(&[
+    ok(&[
         "experiment",
         m,
         "--out",
@@ -163,7 +146,7 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
         "1/2",
         "--quiet",
     ]);
-    run_ok(&[
+    ok(&[
         "experiment",
         m,
         "--out",
@@ -175,38 +158,30 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
     let merged = tmp.path().join("merged");
     // One shard alone is an incomplete set: refused (nothing written) unless --allow-partial.
     let partial = tmp.path().join("partial");
-    let o = bin()
-        .args([
-            "experiment",
-            "merge",
-            a.to_str().unwrap(),
-            "--out",
-            partial.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "{err}");
+    let err = fails(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        "--out",
+        partial.to_str().unwrap(),
+    ]);
     assert!(
         err.contains("3 of 6 jobs") && err.contains("--allow-partial"),
         "{err}"
     );
     assert!(!partial.exists());
-    let o = bin()
-        .args([
-            "experiment",
-            "merge",
-            a.to_str().unwrap(),
-            "--out",
-            partial.to_str().unwrap(),
-            "--allow-partial",
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("3 of 6 jobs from 1 folders"));
+    let (good, _, err) = run(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        "--out",
+        partial.to_str().unwrap(),
+        "--allow-partial",
+    ]);
+    assert!(good, "{err}");
+    assert!(err.contains("3 of 6 jobs from 1 folders"), "{err}");
     assert_eq!(read(&partial.join("results.csv")).lines().count(), 1 + 3);
-    run_ok(&[
+    ok(&[
         "experiment",
         "merge",
         a.to_str().unwrap(),
@@ -230,17 +205,13 @@ fn bad_manifests_are_rejected_before_any_job() {
     let out = tmp.path().join("o");
     let check = |body: &str, needle: &str| {
         let m = manifest(tmp.path(), body);
-        let o = bin()
-            .args([
-                "experiment",
-                m.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "accepted: {body}");
+        let (good, _, err) = run(&[
+            "experiment",
+            m.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!good, "accepted: {body}");
         assert!(err.contains(needle), "`{needle}` not in: {err}");
         assert!(
             !out.join("jobs").exists()
@@ -276,16 +247,13 @@ fn bad_manifests_are_rejected_before_any_job() {
     );
     let missing = tmp.path().join("missing.toml");
     std::fs::write(&missing, "motions = [\"nope.c3d\"]\n[[grid]]\nname = \"g\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\n").unwrap();
-    let o = bin()
-        .args([
-            "experiment",
-            missing.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.c3d"));
+    let err = fails(&[
+        "experiment",
+        missing.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(err.contains("nope.c3d"), "{err}");
 }
 
 #[test]
@@ -303,7 +271,7 @@ fn motions_with_the_same_file_name_get_their_own_jobs() {
     )
     .unwrap();
     let out = tmp.path().join("o");
-    run_ok(&[
+    ok(&[
         "experiment",
         m.to_str().unwrap(),
         "--out",
@@ -312,20 +280,16 @@ fn motions_with_the_same_file_name_get_their_own_jobs() {
     ]);
     assert_eq!(read(&out.join("results.csv")).lines().count(), 3);
     // Changing the configuration of finished jobs is refused rather than mixed into the tables.
-    let o = bin()
-        .args([
-            "experiment",
-            m.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--pop",
-            "10",
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("different configuration"));
+    let err = fails(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--pop",
+        "10",
+        "--quiet",
+    ]);
+    assert!(err.contains("different configuration"), "{err}");
 }
 
 /// An `optimizer` grid axis runs each markers × fitness pair with every optimiser listed, into
@@ -358,7 +322,7 @@ optimizer = ["ga", "cmaes", "lbfgs"]
 "#,
     );
     let out = tmp.path().join("out");
-    run_ok(&[
+    ok(&[
         "experiment",
         m.to_str().unwrap(),
         "--out",
@@ -411,17 +375,13 @@ optimizer = ["ga", "cmaes", "lbfgs"]
         tmp.path(),
         "[[grid]]\nname = \"x\"\nmarkers = [\"arm3\"]\nfitness = [\"bcdm\"]\noptimizer = [\"lbfgs2\"]\n",
     );
-    let o = bin()
-        .args([
-            "experiment",
-            bad.to_str().unwrap(),
-            "--out",
-            tmp.path().join("bad").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("lbfgs2"));
+    let err = fails(&[
+        "experiment",
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(err.contains("lbfgs2"), "{err}");
 }
 
 /// Every file a manifest names is relative to the manifest: marker-set and robot TOML files
@@ -491,7 +451,7 @@ fitness = ["euclidean"]
 "#,
     );
     let out = tmp.path().join("out");
-    run_ok(&[
+    ok(&[
         "experiment",
         m.to_str().unwrap(),
         "--out",
@@ -520,17 +480,12 @@ fitness = ["euclidean"]
         "[problem]\nfeasibility = \"lenient\"\n[[grid]]\nname = \"a\"\nmarkers = [\"arm3\"]\nfitness = [\"euclidean\"]\n",
     );
     let o2 = tmp.path().join("o2");
-    let res = bin()
-        .args([
-            "experiment",
-            bad.to_str().unwrap(),
-            "--out",
-            o2.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&res.stderr);
-    assert!(!res.status.success() && !err.contains("panicked"), "{err}");
+    let err = fails(&[
+        "experiment",
+        bad.to_str().unwrap(),
+        "--out",
+        o2.to_str().unwrap(),
+    ]);
     assert!(err.contains("problem.feasibility"), "{err}");
 }
 
@@ -643,7 +598,7 @@ mapping = ["linear", "free"]
 "#,
     );
     let out = tmp.path().join("out");
-    run_ok(&[
+    ok(&[
         "experiment",
         m.to_str().unwrap(),
         "--out",
@@ -667,17 +622,13 @@ mapping = ["linear", "free"]
         tmp.path(),
         "[[grid]]\nname = \"x\"\nmarkers = [\"full7\"]\nfitness = [\"ejdm\"]\nmapping = [\"free\"]\n",
     );
-    let o = bin()
-        .args([
-            "experiment",
-            bad.to_str().unwrap(),
-            "--out",
-            tmp.path().join("bad").to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("kinematic"));
+    let err = fails(&[
+        "experiment",
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(err.contains("kinematic"), "{err}");
 }
 
 /// Manifests written before the run plan gave `runs` and `seed` in an optimiser's table: they
@@ -749,27 +700,18 @@ fn the_run_plan_spelling_does_not_change_a_jobs_fingerprint() {
         &format!("[ga]\npop = 10\ngens = 1\ntournament = 2\nruns = 2\nseed = 4\n{grid}"),
     );
     let out = tmp.path().join("out");
-    run_ok(&["experiment", s(&old), "--out", s(&out), "--quiet"]);
+    ok(&["experiment", s(&old), "--out", s(&out), "--quiet"]);
     let new = manifest(
         tmp.path(),
         &format!("runs = 2\nseed = 4\n[ga]\npop = 10\ngens = 1\ntournament = 2\n{grid}"),
     );
-    let again = bin()
-        .args(["experiment", s(&new), "--out", s(&out), "--resume"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&again.stderr);
-    assert!(again.status.success(), "{err}");
+    let (good, _, err) = run(&["experiment", s(&new), "--out", s(&out), "--resume"]);
+    assert!(good, "{err}");
     assert!(err.contains("finished earlier; kept"), "{err}");
     let other = manifest(
         tmp.path(),
         &format!("runs = 3\nseed = 4\n[ga]\npop = 10\ngens = 1\ntournament = 2\n{grid}"),
     );
-    let refused = bin()
-        .args(["experiment", s(&other), "--out", s(&out), "--resume"])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&refused.stderr);
-    assert!(!refused.status.success(), "{err}");
+    let err = fails(&["experiment", s(&other), "--out", s(&out), "--resume"]);
     assert!(err.contains("different configuration"), "{err}");
 }

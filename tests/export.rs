@@ -8,9 +8,8 @@ mod common;
 
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
-use std::process::Command;
 
-use common::fixture;
+use common::{fixture, ok, run, s};
 use mocap_retarget::export::{
     self, Ending, Export, ExportContext, ExportFormat, Retime, RetimeOptions, Retimed,
 };
@@ -278,31 +277,8 @@ fn urscript_starts_with_def_and_has_one_servoj_per_sample() {
     assert!(json["retime"]["robot_s"].as_f64().unwrap() > 1.0);
 }
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn run(args: &[&str]) -> (bool, String, String) {
-    let out = bin().args(args).output().unwrap();
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn ok(args: &[&str]) -> String {
-    let (good, stdout, stderr) = run(args);
-    assert!(good, "{args:?} failed:\n{stderr}");
-    stdout
-}
-
 fn read_config(dir: &Path) -> String {
     std::fs::read_to_string(dir.join("config.toml")).unwrap()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]

@@ -292,20 +292,6 @@ fn a_seven_dof_arm_gets_capsules_and_pairs_for_every_link() {
     assert!(f.feasible, "{f:?}");
 }
 
-fn bin() -> std::process::Command {
-    std::process::Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let out = bin().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
 fn motion() -> String {
     let p = common::fixture("85_02.c3d");
     p.display().to_string()
@@ -343,7 +329,7 @@ fn strict_ranking_is_recorded_and_every_output_carries_the_report_and_verdict() 
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
     let m = motion();
-    let text = run_ok(&[
+    let text = common::ok(&[
         "optimize",
         &m,
         "--markers",
@@ -413,7 +399,7 @@ fn strict_ranking_is_recorded_and_every_output_carries_the_report_and_verdict() 
 
     // evaluate --json: the object exactly; the text ends with the verdict line.
     let best = out.join("best.json");
-    let json = run_ok(&[
+    let json = common::ok(&[
         "evaluate",
         &m,
         "--markers",
@@ -426,7 +412,7 @@ fn strict_ranking_is_recorded_and_every_output_carries_the_report_and_verdict() 
     assert_feasibility_object(&doc["feasibility"], "evaluate --json");
     let g = doc["feasibility"]["G"].as_f64().unwrap();
     assert_eq!(doc["feasibility"]["feasible"], g <= 1e-9);
-    let text = run_ok(&[
+    let text = common::ok(&[
         "evaluate",
         &m,
         "--markers",
@@ -456,13 +442,8 @@ fn bad_feasibility_options_are_refused_by_name() {
     ] {
         let mut all = vec!["evaluate", m.as_str(), "--markers", "arm6", "--one-to-one"];
         all.extend(&args);
-        let out = bin().args(&all).output().unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{args:?} accepted");
-        assert!(
-            err.contains(want) && !err.contains("panicked"),
-            "{args:?}: {err}"
-        );
+        let err = common::fails(&all);
+        assert!(err.contains(want), "{args:?}: {err}");
     }
 }
 

@@ -4,6 +4,9 @@
 //! (scipy.signal.butter / filtfilt(padlen=6) / savgol_filter(mode='interp'); the SciPy and
 //! NumPy versions are recorded in the file).
 
+mod common;
+
+use common::Tolerance;
 use mocap_retarget::mocap::filter::{
     butter2_lowpass, filtfilt, filtfilt_in_place, savgol_accel, velocity, velocity_into,
 };
@@ -14,7 +17,10 @@ const REFERENCE: &str = include_str!(concat!(
     "/tests/data/filter_reference.json"
 ));
 
-const TOL: f64 = 1e-10;
+const TOL: Tolerance = Tolerance {
+    rel: 1e-10,
+    abs: 1e-10,
+};
 
 fn reference() -> Value {
     serde_json::from_str(REFERENCE).expect("filter_reference.json parses")
@@ -32,20 +38,11 @@ fn taps(v: &Value) -> [f64; 3] {
     floats(v).try_into().expect("3 coefficients")
 }
 
-/// Max |got − want| / max(1, |want|); panics if a length differs or it exceeds `TOL`.
-fn assert_close(what: &str, got: &[f64], want: &[f64]) -> f64 {
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    let mut worst: f64 = 0.0;
-    for (i, (g, w)) in got.iter().zip(want).enumerate() {
-        let err = (g - w).abs() / w.abs().max(1.0);
-        assert!(
-            err <= TOL,
-            "{what}[{i}]: got {g}, want {w} (scaled error {err:e})"
-        );
-        worst = worst.max(err);
-    }
-    eprintln!("{what}: max scaled error {worst:e}");
-    worst
+/// Checks `got` against SciPy's `want` (differences within 1e-10, relative where |want| > 1)
+/// and reports the largest difference (seen with `--nocapture`).
+fn check(got: &[f64], want: &[f64], what: &str) {
+    let worst = common::assert_close(got, want, TOL, what);
+    eprintln!("{what}: max difference {worst:e}");
 }
 
 #[test]
@@ -53,8 +50,8 @@ fn butter_matches_scipy() {
     let r = reference();
     let wn = r["butter"]["wn"].as_f64().unwrap();
     let (b, a) = butter2_lowpass(wn);
-    assert_close("butter b", &b, &taps(&r["butter"]["b"]));
-    assert_close("butter a", &a, &taps(&r["butter"]["a"]));
+    check(&b, &taps(&r["butter"]["b"]), "butter b");
+    check(&a, &taps(&r["butter"]["a"]), "butter a");
 }
 
 #[test]
@@ -66,7 +63,7 @@ fn filtfilt_matches_scipy() {
         let x = floats(&case["x"]);
         let want = floats(&case["filtfilt"]);
         let got = filtfilt(&b, &a, &x).expect("long enough");
-        assert_close(&format!("{name} filtfilt"), &got, &want);
+        check(&got, &want, &format!("{name} filtfilt"));
         let mut inplace = x.clone();
         assert!(filtfilt_in_place(&b, &a, &mut inplace));
         assert_eq!(inplace, got);
@@ -83,7 +80,7 @@ fn velocity_matches_scipy() {
         for (smooth, key) in [(true, "velocity_smooth"), (false, "velocity_raw")] {
             let want = floats(&case[key]);
             let got = velocity(&q, fps, smooth).expect("long enough");
-            assert_close(&format!("{name} {key}"), &got, &want);
+            check(&got, &want, &format!("{name} {key}"));
             let mut out = vec![f64::NAN; q.len()];
             assert!(velocity_into(&q, fps, smooth, &mut out));
             assert_eq!(out, got);
@@ -108,7 +105,7 @@ fn savgol_matches_scipy() {
         }
         let want = floats(&case["savgol_accel"]);
         let got = savgol_accel(&q, fps).expect("long enough");
-        assert_close(&format!("{name} savgol_accel"), &got, &want);
+        check(&got, &want, &format!("{name} savgol_accel"));
         checked += 1;
     }
     assert!(checked >= 1);
@@ -120,12 +117,11 @@ fn filtfilt_of_constant_is_constant() {
     for n in [7usize, 8, 40, 1000] {
         for c in [0.0, 1.0, -3.25, 1234.5] {
             let y = filtfilt(&b, &a, &vec![c; n]).unwrap();
-            for (i, v) in y.iter().enumerate() {
-                assert!(
-                    (v - c).abs() <= 1e-12 * c.abs().max(1.0),
-                    "n={n} c={c} [{i}] {v}"
-                );
-            }
+            let tol = Tolerance {
+                rel: 1e-12,
+                abs: 1e-12,
+            };
+            common::assert_close(&y, vec![c; n], tol, &format!("n={n} c={c}"));
         }
     }
 }
@@ -138,12 +134,12 @@ fn velocity_of_ramp_is_constant() {
             let q: Vec<f64> = (0..n).map(|t| c * t as f64).collect();
             for smooth in [false, true] {
                 let v = velocity(&q, fps, smooth).unwrap();
-                for (i, x) in v.iter().enumerate() {
-                    assert!(
-                        (x - c * fps).abs() <= 1e-9 * (c * fps).abs().max(1.0),
-                        "n={n} c={c} smooth={smooth} [{i}]: {x}"
-                    );
-                }
+                let tol = Tolerance {
+                    rel: 1e-9,
+                    abs: 1e-9,
+                };
+                let what = format!("n={n} c={c} smooth={smooth}");
+                common::assert_close(&v, vec![c * fps; n], tol, &what);
             }
         }
     }

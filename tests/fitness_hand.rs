@@ -81,8 +81,11 @@
 //!       |p2 − q2|² = 3 + 2h(sin φ − cos φ) = 3 − 2 sin 1
 //! Weighted V does not depend on θ̂, so EJDM-JL's V is the unlimited one.
 
+mod common;
+
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, SQRT_2};
 
+use common::{assert_near, Tolerance};
 use mocap_retarget::backend::{cpu::Cpu, cpu_ref::CpuRef, Evaluator};
 use mocap_retarget::fitness::{
     limit, FitnessKind, FitnessParams, JlMode, Problem, Terms, VelocityMode,
@@ -214,44 +217,52 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
-fn close(actual: f64, expected: f64, tol: f64, what: &str) {
-    assert!(
-        (actual - expected).abs() <= tol,
-        "{what}: actual {actual} expected {expected} (diff {:e})",
-        (actual - expected).abs()
-    );
-}
-
-fn rel_close(actual: f64, expected: f64, rel: f64, what: &str) {
-    let diff = (actual - expected).abs();
-    assert!(
-        diff <= rel * expected.abs().max(1e-12),
-        "{what}: actual {actual} expected {expected} (rel diff {:e})",
-        diff / expected.abs()
-    );
-}
-
 /// Asserts the reference, `cpu-ref` (1e-9) and `cpu` (1e-4 relative) all give `expected`.
 fn check_all_backends(pr: &Problem, w: &[f64], expected: f64, what: &str) {
-    close(
+    assert_near(
         pr.fitness(w),
         expected,
-        1e-9,
+        Tolerance::abs(1e-9),
         &format!("{what} Problem::fitness"),
     );
     let mut out = [0.0];
     CpuRef::new(pr.clone()).evaluate(w, &mut out).unwrap();
-    close(out[0], expected, 1e-9, &format!("{what} cpu-ref"));
+    assert_near(
+        out[0],
+        expected,
+        Tolerance::abs(1e-9),
+        &format!("{what} cpu-ref"),
+    );
     Cpu::new(pr).unwrap().evaluate(w, &mut out).unwrap();
-    rel_close(out[0], expected, 1e-4, &format!("{what} cpu"));
+    assert_near(
+        out[0],
+        expected,
+        Tolerance::rel(1e-4),
+        &format!("{what} cpu"),
+    );
 }
 
 fn check_terms(terms: &[Terms], d: [f64; 3], v: [f64; 3], e: [f64; 3], what: &str) {
     assert_eq!(terms.len(), 3, "{what}: one Terms per frame");
     for t in 0..3 {
-        close(terms[t].d, d[t], 1e-9, &format!("{what} D({t})"));
-        close(terms[t].v, v[t], 1e-9, &format!("{what} V({t})"));
-        close(terms[t].e, e[t], 1e-9, &format!("{what} E({t})"));
+        assert_near(
+            terms[t].d,
+            d[t],
+            Tolerance::abs(1e-9),
+            &format!("{what} D({t})"),
+        );
+        assert_near(
+            terms[t].v,
+            v[t],
+            Tolerance::abs(1e-9),
+            &format!("{what} V({t})"),
+        );
+        assert_near(
+            terms[t].e,
+            e[t],
+            Tolerance::abs(1e-9),
+            &format!("{what} E({t})"),
+        );
     }
 }
 
@@ -261,7 +272,7 @@ fn joint_angles_are_w_times_theta() {
     let a = pr.joint_angles(&W);
     let want = [0.0, 0.0, FRAC_PI_2, FRAC_PI_2, FRAC_PI_4, -FRAC_PI_2];
     for (i, (&g, &e)) in a.iter().zip(&want).enumerate() {
-        close(g, e, 1e-15, &format!("θ̂[{i}]"));
+        assert_near(g, e, Tolerance::abs(1e-15), &format!("θ̂[{i}]"));
     }
     assert_eq!(pr.genes(), 4);
     assert_eq!(pr.columns(), 2);
@@ -283,7 +294,7 @@ fn joint_positions_of_planar_arm() {
     ];
     for (i, (g, e)) in p.iter().zip(&want).enumerate() {
         for c in 0..3 {
-            close(g[c], e[c], 1e-12, &format!("p[{i}][{c}]"));
+            assert_near(g[c], e[c], Tolerance::abs(1e-12), &format!("p[{i}][{c}]"));
         }
     }
 }
@@ -320,10 +331,10 @@ fn ejdm_weighted_is_mean_of_d_plus_v() {
     let (d, v) = (d_unlimited(), v_weighted());
     let want = mean(&[d[0] + v[0], d[1] + v[1], d[2] + v[2]]);
     // (6 + √26 + 3 + √5 + 3 + √5 + 4 + 2 + 2√2 + 6) / 3
-    close(
+    assert_near(
         want,
         (24.0 + sqrt(26.0) + 2.0 * sqrt(5.0) + 2.0 * SQRT_2) / 3.0,
-        1e-12,
+        Tolerance::abs(1e-12),
         "hand sum",
     );
     check_all_backends(&pr, &W, want, "ejdm weighted");
@@ -363,7 +374,7 @@ fn ejdm_jl_scale_mode() {
     // t2 only joint 2 scaled.
     let want = [0.0, 0.0, FRAC_PI_4, FRAC_PI_4, FRAC_PI_4, -FRAC_PI_4];
     for (i, (&g, &e)) in a.iter().zip(&want).enumerate() {
-        close(g, e, 1e-15, &format!("limited θ̂[{i}]"));
+        assert_near(g, e, Tolerance::abs(1e-15), &format!("limited θ̂[{i}]"));
     }
     let (d, v) = (d_jl_scale(), v_weighted());
     check_terms(&pr.frame_terms(&W), d, v, e_pairs_scaled(), "jl scale");
@@ -409,7 +420,7 @@ fn ejdm_jl_clamp_mode() {
     let a = pr.joint_angles(&W);
     let want = [0.0, 0.0, FRAC_PI_2, 1.0, FRAC_PI_4, -1.0];
     for (i, (&g, &e)) in a.iter().zip(&want).enumerate() {
-        close(g, e, 1e-15, &format!("clamped θ̂[{i}]"));
+        assert_near(g, e, Tolerance::abs(1e-15), &format!("clamped θ̂[{i}]"));
     }
     let (d, v) = (d_jl_clamp(), v_weighted());
     let want = mean(&[d[0] + v[0], d[1] + v[1], d[2] + v[2]]);
@@ -423,7 +434,7 @@ fn ejdm_ignores_limits() {
     let want = [0.0, 0.0, FRAC_PI_2, FRAC_PI_2, FRAC_PI_4, -FRAC_PI_2];
     assert_eq!(pr.joint_angles(&W).len(), want.len());
     for (g, e) in pr.joint_angles(&W).iter().zip(want) {
-        close(*g, e, 1e-15, "unlimited θ̂");
+        assert_near(*g, e, Tolerance::abs(1e-15), "unlimited θ̂");
     }
 }
 
@@ -454,10 +465,10 @@ fn limit_function_cases() {
 fn bcdm_is_mean_d() {
     let pr = problem(FitnessKind::Bcdm);
     let want = mean(&d_unlimited());
-    close(
+    assert_near(
         want,
         (11.0 + sqrt(26.0) + sqrt(5.0) + 2.0 * SQRT_2) / 3.0,
-        1e-12,
+        Tolerance::abs(1e-12),
         "hand sum",
     );
     check_all_backends(&pr, &W, want, "bcdm");
@@ -472,7 +483,12 @@ fn bcdm_is_mean_d() {
 fn euclidean_is_mean_e() {
     let pr = problem(FitnessKind::Euclidean);
     let want = mean(&e_pairs());
-    close(want, (4.0 + sqrt(26.0)) / 3.0, 1e-12, "hand sum");
+    assert_near(
+        want,
+        (4.0 + sqrt(26.0)) / 3.0,
+        Tolerance::abs(1e-12),
+        "hand sum",
+    );
     check_all_backends(&pr, &W, want, "euclidean");
 }
 
@@ -493,10 +509,10 @@ fn bcdm_euclidean_is_mean_d_plus_e() {
     let pr = problem(FitnessKind::BcdmEuclidean);
     let (d, e) = (d_unlimited(), e_pairs());
     let want = mean(&[d[0] + e[0], d[1] + e[1], d[2] + e[2]]);
-    close(
+    assert_near(
         want,
         (15.0 + 2.0 * sqrt(26.0) + sqrt(5.0) + 2.0 * SQRT_2) / 3.0,
-        1e-12,
+        Tolerance::abs(1e-12),
         "hand sum",
     );
     check_all_backends(&pr, &W, want, "bcdm-euclidean");
@@ -519,11 +535,11 @@ fn population_evaluation_is_per_genome() {
         .evaluate(&genomes, &mut out)
         .unwrap();
     for (g, e) in out.iter().zip([w_val, zero, w_val]) {
-        close(*g, e, 1e-9, "cpu-ref batch");
+        assert_near(*g, e, Tolerance::abs(1e-9), "cpu-ref batch");
     }
     Cpu::new(&pr).unwrap().evaluate(&genomes, &mut out).unwrap();
     for (g, e) in out.iter().zip([w_val, zero, w_val]) {
-        rel_close(*g, e, 1e-4, "cpu batch");
+        assert_near(*g, e, Tolerance::rel(1e-4), "cpu batch");
     }
     // A shape mismatch is an error, not a panic.
     let mut short = [0.0; 2];
@@ -541,10 +557,10 @@ fn evaluate_reports_term_means() {
     let pr = problem(FitnessKind::Ejdm);
     let ev = pr.evaluate(&W);
     let (d, v, e) = (ev.terms.get("D"), ev.terms.get("V"), ev.terms.get("E"));
-    close(d, mean(&d_unlimited()), 1e-9, "mean_D");
-    close(v, mean(&v_weighted()), 1e-9, "mean_V");
-    close(e, mean(&e_pairs()), 1e-9, "mean_E");
-    close(ev.fitness, d + v, 1e-9, "fitness");
+    assert_near(d, mean(&d_unlimited()), Tolerance::abs(1e-9), "mean_D");
+    assert_near(v, mean(&v_weighted()), Tolerance::abs(1e-9), "mean_V");
+    assert_near(e, mean(&e_pairs()), Tolerance::abs(1e-9), "mean_E");
+    assert_near(ev.fitness, d + v, Tolerance::abs(1e-9), "fitness");
 }
 
 #[test]
@@ -555,15 +571,40 @@ fn metrics_with_pairs() {
     let m = pr.evaluate(&W).metrics;
     // Squared paired distances (m²): t0 0, 26; t1 0, 4; t2 1, 1 → 32 / 6 = 16/3 m².
     let mse = 16.0 / 3.0 * 1e6;
-    rel_close(m.mse_pos_mm2, mse, 1e-12, "mse_pos_mm2");
-    rel_close(m.rmse_pos_mm, mse.sqrt(), 1e-12, "rmse_pos_mm");
+    assert_near(m.mse_pos_mm2, mse, Tolerance::rel(1e-12), "mse_pos_mm2");
+    assert_near(
+        m.rmse_pos_mm,
+        mse.sqrt(),
+        Tolerance::rel(1e-12),
+        "rmse_pos_mm",
+    );
     // (Σθ̂ − Σθ)²: t0 0; t1 (π − π/2)² = π²/4; t2 (−π/4 − π/4)² = π²/4 → mean π²/6.
-    rel_close(m.mse_qom_rad2, PI * PI / 6.0, 1e-12, "mse_qom_rad2");
-    close(m.max_abs_joint_rad, FRAC_PI_2, 1e-15, "max_abs_joint_rad");
+    assert_near(
+        m.mse_qom_rad2,
+        PI * PI / 6.0,
+        Tolerance::rel(1e-12),
+        "mse_qom_rad2",
+    );
+    assert_near(
+        m.max_abs_joint_rad,
+        FRAC_PI_2,
+        Tolerance::abs(1e-15),
+        "max_abs_joint_rad",
+    );
     // Joint 1: 0, π/2, π/4 → only π/2 > 1 → 1/3. Joint 2: 0, π/2, −π/2 → 2/3.
     assert_eq!(m.outside_limits.len(), 2);
-    close(m.outside_limits[0], 1.0 / 3.0, 1e-15, "outside joint 1");
-    close(m.outside_limits[1], 2.0 / 3.0, 1e-15, "outside joint 2");
+    assert_near(
+        m.outside_limits[0],
+        1.0 / 3.0,
+        Tolerance::abs(1e-15),
+        "outside joint 1",
+    );
+    assert_near(
+        m.outside_limits[1],
+        2.0 / 3.0,
+        Tolerance::abs(1e-15),
+        "outside joint 2",
+    );
 }
 
 #[test]
@@ -574,9 +615,19 @@ fn metrics_without_pairs_use_all_joint_marker_pairs() {
     // All (m, j) squared distances: t0 0, 25, 1, 26; t1 0, 5, 1, 4; t2 1, 2, 2, 1
     // → 68 / 12 = 17/3 m².
     let mse = 17.0 / 3.0 * 1e6;
-    rel_close(m.mse_pos_mm2, mse, 1e-12, "mse_pos_mm2");
-    rel_close(m.rmse_pos_mm, mse.sqrt(), 1e-12, "rmse_pos_mm");
-    rel_close(m.mse_qom_rad2, PI * PI / 6.0, 1e-12, "mse_qom_rad2");
+    assert_near(m.mse_pos_mm2, mse, Tolerance::rel(1e-12), "mse_pos_mm2");
+    assert_near(
+        m.rmse_pos_mm,
+        mse.sqrt(),
+        Tolerance::rel(1e-12),
+        "rmse_pos_mm",
+    );
+    assert_near(
+        m.mse_qom_rad2,
+        PI * PI / 6.0,
+        Tolerance::rel(1e-12),
+        "mse_qom_rad2",
+    );
 }
 
 #[test]
@@ -584,14 +635,24 @@ fn metrics_use_limited_angles_for_ejdm_jl() {
     // Scale mode: θ̂ = (0,0), (π/4, π/4), (π/4, −π/4).
     let pr = problem(FitnessKind::EjdmJl);
     let m = pr.evaluate(&W).metrics;
-    close(m.max_abs_joint_rad, FRAC_PI_4, 1e-15, "max_abs_joint_rad");
+    assert_near(
+        m.max_abs_joint_rad,
+        FRAC_PI_4,
+        Tolerance::abs(1e-15),
+        "max_abs_joint_rad",
+    );
     // (Σθ̂ − Σθ)²: t0 0; t1 (π/2 − π/2)² = 0; t2 (0 − π/4)² = π²/16 → π²/48.
-    rel_close(m.mse_qom_rad2, PI * PI / 48.0, 1e-12, "mse_qom_rad2");
+    assert_near(
+        m.mse_qom_rad2,
+        PI * PI / 48.0,
+        Tolerance::rel(1e-12),
+        "mse_qom_rad2",
+    );
     // Paired squared distances: t0 0, 26; t1 2 − √2, 6 + √2; t2 1, 3 − √2 → (38 − √2) / 6.
-    rel_close(
+    assert_near(
         m.mse_pos_mm2,
         (38.0 - SQRT_2) / 6.0 * 1e6,
-        1e-12,
+        Tolerance::rel(1e-12),
         "mse_pos_mm2",
     );
     // Limited angles: joint 1 ∈ [0, π/2] always; joint 2 π/4 and −π/4 are inside [−1, 1].

@@ -17,7 +17,7 @@ use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
 use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, Features};
-use mocap_retarget::robot::{Joint, Robot};
+use mocap_retarget::robot::Robot;
 
 const HDM: &str = "HDM_mm_01-02_03_120.c3d";
 const CMU: &str = "85_02.c3d";
@@ -216,25 +216,6 @@ fn gpu_matches_reference_on_long_motion() {
     }
 }
 
-/// UR5 with a seventh joint appended: the generator is not tied to six joints.
-fn seven_dof() -> Robot {
-    let mut r = Robot::preset("ur5").unwrap();
-    r.name = "ur5+1".into();
-    r.joints.push(Joint {
-        d: 0.05,
-        a: 0.04,
-        alpha: 0.3,
-        offset: 0.2,
-        lo: -0.6,
-        hi: 0.7,
-        mass: 0.1,
-        com: [0.0; 3],
-        ..Default::default()
-    });
-    r.validate().unwrap();
-    r
-}
-
 #[test]
 fn gpu_matches_reference_seven_joints() {
     for (set, fp, mode) in [
@@ -255,7 +236,7 @@ fn gpu_matches_reference_seven_joints() {
         ),
     ] {
         let base = problem(CMU, set, fp, angles(mode));
-        let pr = Problem::new(seven_dof(), base.features, fp).unwrap();
+        let pr = Problem::new(common::seven_dof("ur5"), base.features, fp).unwrap();
         assert_eq!(pr.dof(), 7);
         compare(
             &pr,
@@ -399,7 +380,7 @@ fn gpu_gradient_matches_reference() {
             "full7",
             params(FitnessKind::EjdmJl, VelocityMode::Weighted),
             AngleMode::Xyz,
-            seven_dof(),
+            common::seven_dof("ur5"),
             GpuOptions::default(),
         ),
         ("full28", clamp, AngleMode::Z, ur5(), GpuOptions::default()),
@@ -429,7 +410,7 @@ fn gpu_gradient_matches_reference() {
             "arm4",
             params(FitnessKind::EjdmJl, VelocityMode::Kinematic),
             AngleMode::Xyz,
-            seven_dof(),
+            common::seven_dof("ur5"),
             GpuOptions::default(),
         ),
     ];

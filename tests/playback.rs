@@ -2,8 +2,11 @@
 //! torque-limited PD motors with gravity compensation hold and track smooth motions, limit
 //! violations are reported, playback is bit-for-bit deterministic and bad input is refused.
 
+mod common;
+
 use std::f64::consts::PI;
 
+use common::{assert_close, assert_near, Tolerance};
 use mocap_retarget::playback::{
     gravity_torques, multibody_link_positions, simulate, PlaybackOptions, Trajectory,
 };
@@ -174,16 +177,15 @@ fn gravity_compensation_holds_a_pose_still() {
         assert!(drift < 1e-3, "{}: drift {drift} rad", robot.name);
         // The first frame's torque is the pure gravity torque (zero PD error; the multibody
         // stores angles in f32, hence the tolerance).
-        let g = gravity_torques(&robot, &q0);
-        for (i, (tau, g)) in held.torque[..dof].iter().zip(&g).enumerate() {
-            let expected = g.clamp(-150.0, 150.0);
-            assert!(
-                (tau - expected).abs() < 1e-3,
-                "{}: joint {}: τ = {tau} N·m, gravity torque {expected} N·m",
-                robot.name,
-                i + 1,
-            );
-        }
+        let g: Vec<f64> = gravity_torques(&robot, &q0)
+            .iter()
+            .map(|g| g.clamp(-150.0, 150.0))
+            .collect();
+        let what = format!(
+            "{}: τ of joint index vs its gravity torque, N·m",
+            robot.name
+        );
+        assert_close(&held.torque[..dof], &g, Tolerance::abs(1e-3), &what);
 
         let opts = PlaybackOptions {
             gravity_comp: false,
@@ -303,7 +305,12 @@ fn fast_trajectory_violates_the_velocity_limit() {
         "commanded frames over the limit: {:?}",
         v.frames
     );
-    assert!((v.peak[0] - 15.0).abs() < 1e-9, "peak {:?}", v.peak);
+    assert_near(
+        v.peak[0],
+        15.0,
+        Tolerance::abs(1e-9),
+        "peak commanded velocity",
+    );
     assert!(v.frames[1..].iter().all(|&n| n == 0));
     assert!(p.report.violations.acceleration_commanded.frames[0] > 0);
 }

@@ -3,8 +3,11 @@
 //! on random data (with `cpu` agreeing with `cpu-ref`), joint limits, Gaussian mutation and
 //! initialisation bounds, and the range and scale invariance of the segment angles.
 
+mod common;
+
 use std::f64::consts::FRAC_PI_2;
 
+use common::{assert_close, Tolerance};
 use mocap_retarget::backend::{cpu::Cpu, cpu_ref::CpuRef, Evaluator};
 use mocap_retarget::fitness::{limit, FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::features::segment_angles;
@@ -38,15 +41,7 @@ fn ur5_rest_pose_matches_hand_values() {
         [-0.81725, -0.19145, -0.005491],
     ];
     for m in 0..6 {
-        for c in 0..3 {
-            assert!(
-                (p[m][c] - want[m][c]).abs() < 1e-12,
-                "p{}[{c}] = {} expected {}",
-                m + 1,
-                p[m][c],
-                want[m][c]
-            );
-        }
+        assert_close(p[m], want[m], Tolerance::abs(1e-12), &format!("p{}", m + 1));
     }
     // The frames' translations are the joint positions.
     let f = r.frames(&[0.0; 6]);
@@ -56,9 +51,8 @@ fn ur5_rest_pose_matches_hand_values() {
     // Rotation of T6 at rest: Rot_x(π/2).
     let want_r = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
     for i in 0..3 {
-        for k in 0..3 {
-            assert!((f[5][i][k] - want_r[i][k]).abs() < 1e-12);
-        }
+        let what = format!("row {i} of T6's rotation");
+        assert_close(&f[5][i][..3], want_r[i], Tolerance::abs(1e-12), &what);
     }
 }
 

@@ -5,25 +5,13 @@
 //!
 //! Set `MOCAP_REPORT_PLOTS_OUT=<dir>` to keep the figures there for a look.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 use mocap_retarget::fitness::{term_weights, FitnessKind, FitnessParams, Terms};
 use mocap_retarget::optim::GenRecord;
 use mocap_retarget::report::plots;
-
-fn out_dir() -> (Option<tempfile::TempDir>, PathBuf) {
-    match std::env::var_os("MOCAP_REPORT_PLOTS_OUT") {
-        Some(dir) => {
-            std::fs::create_dir_all(&dir).unwrap();
-            (None, PathBuf::from(dir))
-        }
-        None => {
-            let tmp = tempfile::tempdir().unwrap();
-            let path = tmp.path().to_path_buf();
-            (Some(tmp), path)
-        }
-    }
-}
 
 /// What a parsed SVG contains: all text, and the number of drawn lines.
 struct Svg {
@@ -120,7 +108,7 @@ fn thesis_limits() -> Vec<(f64, f64)> {
 
 #[test]
 fn every_figure_is_valid_svg_with_its_series() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_REPORT_PLOTS_OUT");
 
     let configs = vec![
         ("ejdm".to_string(), logbook(1.0)),
@@ -362,7 +350,7 @@ fn every_figure_is_valid_svg_with_its_series() {
 
 #[test]
 fn all_non_finite_input_still_gives_a_valid_figure() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_REPORT_PLOTS_OUT");
     let p = dir.join("nan_energy.svg");
     plots::kinetic_energy_svg(&p, "all NaN", FPS, &[f64::NAN; 20]).unwrap();
     assert_has_text(&parse(&p), &["all NaN", "K(t)"], "nan_energy.svg");
@@ -404,7 +392,7 @@ fn empty_or_inconsistent_input_is_an_error() {
 
 #[test]
 fn long_motions_are_thinned_to_a_small_file() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_REPORT_PLOTS_OUT");
     let frames = 10_000;
     let p = dir.join("joint_angles_long.svg");
     plots::joint_angles_svg(

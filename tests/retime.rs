@@ -3,8 +3,11 @@
 //! single joint moving a distance at vmax/amax gives the bang-bang time), ṡ ≤ 1 respected, the
 //! checks on samples at 125 and 500 Hz, and the errors for bad modes and rates.
 
+mod common;
+
 use std::f64::consts::FRAC_PI_2;
 
+use common::Tolerance;
 use mocap_retarget::export::{
     self, retime::topp_ra, Ending, Limits, PathSpline, Retime, RetimeOptions, TimeLaw,
 };
@@ -12,12 +15,9 @@ use mocap_retarget::robot::Robot;
 
 const HOME: [f64; 6] = [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0];
 
+/// `a` within `tol` of `b`, relative to 1 + |b| (so absolute for values near 0).
 fn close(a: f64, b: f64, tol: f64, what: &str) {
-    assert!(
-        (a - b).abs() <= tol * (1.0 + b.abs()),
-        "{what}: {a} vs {b} (difference {})",
-        a - b
-    );
+    common::assert_near(a, b, Tolerance::abs(tol * (1.0 + b.abs())), what);
 }
 
 #[test]

@@ -8,6 +8,8 @@
 //! file in `shaders/` is covered here: each template's slots and includes are checked against
 //! what its generator fills, and each generated kernel is checked to be its own template.
 
+mod common;
+
 use mocap_retarget::backend::gpu::shader::{
     frames_kernel, gradient_kernel, gradient_workgroup_bytes, violation_gradient_kernel,
     violation_gradient_workgroup_bytes, violations_kernel, FrameParams, KernelConfig, ReduceParams,
@@ -17,7 +19,7 @@ use mocap_retarget::backend::gpu::shader::{
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, Features};
-use mocap_retarget::robot::{Joint, Robot};
+use mocap_retarget::robot::Robot;
 
 /// Parses and validates `src`, panicking with naga's report on failure.
 fn validate(src: &str, what: &str) -> naga::Module {
@@ -70,22 +72,6 @@ fn synthetic(robot: Robot, n: usize, mode: AngleMode, fp: FitnessParams) -> Prob
     Problem::new(robot, features, fp).unwrap()
 }
 
-fn seven_dof() -> Robot {
-    let mut r = Robot::preset("ur5-thesis").unwrap();
-    r.joints.push(Joint {
-        d: 0.05,
-        a: 0.04,
-        alpha: 0.3,
-        offset: 0.2,
-        lo: -0.6,
-        hi: 0.7,
-        mass: 0.1,
-        com: [0.0; 3],
-        ..Default::default()
-    });
-    r
-}
-
 #[test]
 fn reduce_shader_is_valid_and_matches_its_mirror() {
     let module = validate(REDUCE_WGSL, "reduce.wgsl");
@@ -110,7 +96,10 @@ fn generated_frames_kernels_are_valid() {
         FitnessKind::BcdmEuclidean,
     ];
     let mut count = 0;
-    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+    for robot in [
+        Robot::preset("ur5").unwrap(),
+        common::seven_dof("ur5-thesis"),
+    ] {
         for kind in kinds {
             for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
                 for jl_mode in [JlMode::Scale, JlMode::Clamp] {
@@ -158,7 +147,10 @@ fn generated_frames_kernels_are_valid() {
 #[test]
 fn generated_violations_kernels_are_valid() {
     let mut count = 0;
-    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+    for robot in [
+        Robot::preset("ur5").unwrap(),
+        common::seven_dof("ur5-thesis"),
+    ] {
         for mode in [AngleMode::Z, AngleMode::Xyz] {
             for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
                 for floor in [Some(0.0), None] {
@@ -233,7 +225,10 @@ fn generated_gradient_kernels_are_valid() {
         FitnessKind::BcdmEuclidean,
     ];
     let mut count = 0;
-    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+    for robot in [
+        Robot::preset("ur5").unwrap(),
+        common::seven_dof("ur5-thesis"),
+    ] {
         for kind in kinds {
             for jl_mode in [JlMode::Scale, JlMode::Clamp] {
                 if jl_mode == JlMode::Clamp && !kind.limited() {
@@ -428,7 +423,10 @@ fn every_shader_file_is_covered() {
 fn generated_free_mapping_kernels_are_valid() {
     use mocap_retarget::fitness::Mapping;
     let mut count = 0;
-    for robot in [Robot::preset("ur5").unwrap(), seven_dof()] {
+    for robot in [
+        Robot::preset("ur5").unwrap(),
+        common::seven_dof("ur5-thesis"),
+    ] {
         for kind in [
             FitnessKind::Ejdm,
             FitnessKind::Bcdm,

@@ -6,10 +6,7 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::Command;
-
-use common::fixture;
+use common::{fixture, ok, s};
 use mocap_retarget::mocap::asf::read_asf_amc;
 use mocap_retarget::mocap::bvh::read_bvh;
 use mocap_retarget::mocap::markerset::Resolved;
@@ -136,24 +133,6 @@ fn arm8_has_no_skeleton_form_and_says_so() {
         assert!(err.contains("no skeleton form"), "{err}");
         assert!(err.contains("arm6"), "{err}");
     }
-}
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = bin().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]

@@ -8,6 +8,8 @@
 //! `CHROMIUM=/path/to/chrome` to use another binary, `MOCAP_VIEWER_OUT=<dir>` to keep the
 //! page and the screenshot.
 
+mod common;
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -218,20 +220,6 @@ fn attribute<'a>(dom: &'a str, name: &str) -> Option<&'a str> {
     Some(&dom[start..start + len])
 }
 
-fn out_dir() -> (Option<tempfile::TempDir>, PathBuf) {
-    match std::env::var_os("MOCAP_VIEWER_OUT") {
-        Some(dir) => {
-            std::fs::create_dir_all(&dir).unwrap();
-            (None, PathBuf::from(dir))
-        }
-        None => {
-            let tmp = tempfile::tempdir().unwrap();
-            let path = tmp.path().to_path_buf();
-            (Some(tmp), path)
-        }
-    }
-}
-
 /// Loads `page` at frame `start` (through `#frame=`), lets it animate, and checks that the
 /// script ran without console output or error and shows frame `start` or a later one.
 fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
@@ -290,7 +278,7 @@ fn assert_runs_cleanly(page: &Path, frames: usize, start: usize) {
 
 #[test]
 fn viewer_runs_without_errors_in_headless_chromium() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_VIEWER_OUT");
     let page = dir.join("viewer.html");
     write_viewer(&page, &synthetic(200)).unwrap();
     assert_runs_cleanly(&page, 200, 0);
@@ -321,7 +309,7 @@ fn viewer_runs_without_errors_in_headless_chromium() {
 
 #[test]
 fn viewer_screenshot_shows_skeleton_and_robot() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_VIEWER_OUT");
     let page = dir.join("viewer_shot.html");
     write_viewer(&page, &synthetic(200)).unwrap();
     let png_path = dir.join("viewer.png");
@@ -402,7 +390,7 @@ fn inconsistent_viewer_data_is_an_error() {
 /// and a link that violates a limit in a frame is drawn red (rgb(220, 30, 30)).
 #[test]
 fn viewer_shows_the_verdict_and_tints_violating_links_red() {
-    let (_keep, dir) = out_dir();
+    let (_keep, dir) = common::out_dir("MOCAP_VIEWER_OUT");
     let page = dir.join("viewer_verdict.html");
     let mut data = synthetic(200);
     let dof = data.robot_joints;

@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::{Duration, Instant};
 
 /// The binary under test.
 pub fn bin() -> Command {
@@ -19,12 +20,38 @@ pub fn run(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-/// Runs the binary expecting a clean failure (no panic); returns stderr.
+/// Runs the binary expecting success; returns stdout (the failure shows stderr).
+pub fn ok(args: &[&str]) -> String {
+    let (good, stdout, stderr) = run(args);
+    assert!(good, "{args:?} failed:\n{stderr}");
+    stdout
+}
+
+/// Runs the binary expecting a clean failure: no panic, and the `error: …` line that
+/// `main` (or clap) prints for every error. Returns stderr.
 pub fn fails(args: &[&str]) -> String {
     let (good, _, err) = run(args);
     assert!(!good, "{args:?} succeeded");
     assert!(!err.contains("panicked"), "{args:?} panicked:\n{err}");
+    assert!(
+        err.starts_with("error") || err.contains("error:"),
+        "{args:?}: no error message:\n{err}"
+    );
     err
+}
+
+/// Polls `done` every few milliseconds until it holds; panics naming `what` after `timeout`.
+/// For a test that waits for another process (a file appearing, a line written), so it
+/// neither sleeps a fixed time (flaky on a slow machine, slow on a fast one) nor hangs.
+pub fn wait_until(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(
+            start.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// A path as a command-line argument.
@@ -57,7 +84,8 @@ pub const C3D_FIXTURES: &[&str] = &[
     "sub_labels.c3d",
 ];
 
-/// Relative-or-absolute tolerance for [`assert_close`].
+/// Relative-or-absolute tolerance for [`assert_close`]: a value passes when its difference is
+/// within `abs`, or within `rel` times the larger magnitude of the two.
 #[derive(Debug, Clone, Copy)]
 pub struct Tolerance {
     pub rel: f64,
@@ -68,12 +96,23 @@ impl Tolerance {
     pub const fn rel(rel: f64) -> Self {
         Tolerance { rel, abs: 0.0 }
     }
+    pub const fn abs(abs: f64) -> Self {
+        Tolerance { rel: 0.0, abs }
+    }
 }
 
 /// Asserts every `actual[i]` is within tolerance of `expected[i]`, reporting the first index
-/// that is not, with both values and their difference.
-pub fn assert_close(actual: &[f64], expected: &[f64], tol: Tolerance, what: &str) {
+/// that is not, with both values and their difference. Takes slices, vectors and arrays;
+/// returns the largest difference (for tests that report how close they came).
+pub fn assert_close(
+    actual: impl AsRef<[f64]>,
+    expected: impl AsRef<[f64]>,
+    tol: Tolerance,
+    what: &str,
+) -> f64 {
+    let (actual, expected) = (actual.as_ref(), expected.as_ref());
     assert_eq!(actual.len(), expected.len(), "{what}: lengths differ");
+    let mut worst: f64 = 0.0;
     for (i, (&a, &e)) in actual.iter().zip(expected).enumerate() {
         let diff = (a - e).abs();
         let ok = diff <= tol.abs || diff <= tol.rel * e.abs().max(a.abs());
@@ -82,12 +121,43 @@ pub fn assert_close(actual: &[f64], expected: &[f64], tol: Tolerance, what: &str
             "{what}[{i}]: actual {a} expected {e} (diff {diff:e}, rel {:e})",
             diff / e.abs().max(1e-300)
         );
+        if !diff.is_nan() {
+            worst = worst.max(diff);
+        }
+    }
+    worst
+}
+
+/// [`assert_close`] for one value.
+pub fn assert_near(actual: f64, expected: f64, tol: Tolerance, what: &str) {
+    let diff = (actual - expected).abs();
+    let ok = diff <= tol.abs || diff <= tol.rel * expected.abs().max(actual.abs());
+    assert!(
+        ok,
+        "{what}: actual {actual} expected {expected} (diff {diff:e}, rel {:e})",
+        diff / expected.abs().max(1e-300)
+    );
+}
+
+/// Where a test writes files for a person to look at: the folder named by the environment
+/// variable `var` (created if needed, kept), else a temporary folder removed with the guard.
+pub fn out_dir(var: &str) -> (Option<tempfile::TempDir>, PathBuf) {
+    match std::env::var_os(var) {
+        Some(dir) => {
+            std::fs::create_dir_all(&dir).unwrap();
+            (None, PathBuf::from(dir))
+        }
+        None => {
+            let tmp = tempfile::tempdir().unwrap();
+            let path = tmp.path().to_path_buf();
+            (Some(tmp), path)
+        }
     }
 }
 
 use mocap_retarget::fitness::{FitnessParams, Problem};
 use mocap_retarget::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
-use mocap_retarget::robot::Robot;
+use mocap_retarget::robot::{Joint, Robot};
 
 /// A problem on a fixture file with a marker set preset and fitness parameters.
 pub fn problem(file: &str, set: &str, params: FitnessParams, opts: FeatureOptions) -> Problem {
@@ -96,6 +166,26 @@ pub fn problem(file: &str, set: &str, params: FitnessParams, opts: FeatureOption
     let set = MarkerSet::load(set).unwrap();
     let features = prepared.features(&set, &opts, robot.reach()).unwrap();
     Problem::new(robot, features, params).unwrap()
+}
+
+/// The preset `preset` with a seventh joint appended, named `PRESET+1`: the kernels and the
+/// evaluators are not tied to six joints.
+pub fn seven_dof(preset: &str) -> Robot {
+    let mut r = Robot::preset(preset).unwrap();
+    r.name = format!("{preset}+1");
+    r.joints.push(Joint {
+        d: 0.05,
+        a: 0.04,
+        alpha: 0.3,
+        offset: 0.2,
+        lo: -0.6,
+        hi: 0.7,
+        mass: 0.1,
+        com: [0.0; 3],
+        ..Default::default()
+    });
+    r.validate().unwrap();
+    r
 }
 
 /// P random genomes, uniform in [lo, hi], from a fixed seed (a tiny LCG keeps tests free of
