@@ -1151,7 +1151,7 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
         "--markers",
         &long,
         "--out",
-        "/tmp/never",
+        s(&dir.path().join("never")),
     ]);
     assert!(err.len() < 1000, "{} characters", err.len());
     assert!(err.contains("… (5000 characters)"), "the value cut: {err}");
@@ -1161,16 +1161,13 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
 /// range (they used to panic with a capacity overflow or abort the process).
 #[test]
 fn huge_sizes_are_refused_before_any_allocation() {
+    // Where the commands are told to write (they must refuse before creating anything).
+    let dir = tempfile::tempdir().unwrap();
+    let (out, c3d) = (dir.path().join("never"), dir.path().join("never.c3d"));
     let max = "18446744073709551615";
     for (args, option) in [
-        (
-            vec!["optimize", "M", "--runs", max, "--out", "/tmp/never"],
-            "runs",
-        ),
-        (
-            vec!["optimize", "M", "--pop", max, "--out", "/tmp/never"],
-            "pop",
-        ),
+        (vec!["optimize", "M", "--runs", max, "--out", "OUT"], "runs"),
+        (vec!["optimize", "M", "--pop", max, "--out", "OUT"], "pop"),
         (
             vec![
                 "optimize",
@@ -1180,40 +1177,32 @@ fn huge_sizes_are_refused_before_any_allocation() {
                 "--tournament",
                 "2",
                 "--out",
-                "/tmp/never",
+                "OUT",
             ],
             "pop",
         ),
         (
-            vec![
-                "optimize",
-                "M",
-                "--runs",
-                "100000000",
-                "--out",
-                "/tmp/never",
-            ],
+            vec!["optimize", "M", "--runs", "100000000", "--out", "OUT"],
             "runs",
         ),
+        (vec!["synth", "--frames", max, "--out", "C3D"], "frames"),
         (
-            vec!["synth", "--frames", max, "--out", "/tmp/never.c3d"],
+            vec!["synth", "--frames", "100000000", "--out", "C3D"],
             "frames",
         ),
-        (
-            vec!["synth", "--frames", "100000000", "--out", "/tmp/never.c3d"],
-            "frames",
-        ),
-        (
-            vec!["synth", "--markers", max, "--out", "/tmp/never.c3d"],
-            "markers",
-        ),
+        (vec!["synth", "--markers", max, "--out", "C3D"], "markers"),
         (vec!["bench", "--pop", max], "pop"),
         (vec!["bench", "--frames", max], "frames"),
     ] {
         let motion = f("85_02.c3d");
         let args: Vec<&str> = args
             .iter()
-            .map(|a| if *a == "M" { motion.as_str() } else { a })
+            .map(|&a| match a {
+                "M" => motion.as_str(),
+                "OUT" => s(&out),
+                "C3D" => s(&c3d),
+                a => a,
+            })
             .collect();
         let err = fails(&args);
         assert!(
@@ -1221,7 +1210,7 @@ fn huge_sizes_are_refused_before_any_allocation() {
             "{args:?}: {err}"
         );
     }
-    assert!(!Path::new("/tmp/never").exists());
+    assert!(!out.exists() && !c3d.exists());
 }
 
 /// `markers show PRESET --toml` prints a file that loads as the same marker set.

@@ -17,8 +17,9 @@ mod common;
 
 use std::path::PathBuf;
 
+use common::{fails, ok, s};
 use mocap_retarget::robot::urdf::{JointType, Urdf};
-use mocap_retarget::robot::Robot;
+use mocap_retarget::robot::{Robot, RobotOptions};
 
 fn robot_file(rel: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/data/robots")).join(rel)
@@ -318,12 +319,17 @@ const MIXED: &str = r#"<robot name="mixed">
   <joint name="flange" type="fixed"><parent link="l4"/><child link="tool"/><origin xyz="0 0 0.12"/></joint>
 </robot>"#;
 
+/// Loads the URDF `text` as a robot from a file in a temporary folder (removed when this
+/// returns, also when the load fails).
+fn load_urdf(text: &str, options: &RobotOptions) -> mocap_retarget::Result<Robot> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("robot.urdf");
+    std::fs::write(&path, text).unwrap();
+    Robot::load_with(common::s(&path), options)
+}
+
 fn mixed() -> Robot {
-    let path = std::env::temp_dir().join(format!("mixed-{}.urdf", std::process::id()));
-    std::fs::write(&path, MIXED).unwrap();
-    let r = Robot::load(path.to_str().unwrap()).unwrap();
-    std::fs::remove_file(&path).ok();
-    r
+    load_urdf(MIXED, &RobotOptions::default()).unwrap()
 }
 
 /// A URDF becomes a robot in the general form: names, limits (continuous at ±1e4), the §12
@@ -368,19 +374,11 @@ fn urdf_files_and_presets_load_as_robots() {
         .to_string()
         .contains("URDF robots only"));
     // A chain cut short by --tip.
-    let short = mocap_retarget::robot::RobotOptions {
+    let short = RobotOptions {
         tip: Some("l3".into()),
         ..Default::default()
     };
-    let path = std::env::temp_dir().join(format!("mixed-tip-{}.urdf", std::process::id()));
-    std::fs::write(&path, MIXED).unwrap();
-    assert_eq!(
-        Robot::load_with(path.to_str().unwrap(), &short)
-            .unwrap()
-            .dof(),
-        3
-    );
-    std::fs::remove_file(&path).ok();
+    assert_eq!(load_urdf(MIXED, &short).unwrap().dof(), 3);
 }
 
 /// The same robot serialised (best.json, robot TOML) and read back is the same robot.
@@ -544,10 +542,7 @@ fn playback_refuses_a_massless_link_by_name() {
         r#"<mass value="0"/><inertia ixx="0.005""#,
     );
     assert_ne!(text, MIXED);
-    let path = std::env::temp_dir().join(format!("massless-{}.urdf", std::process::id()));
-    std::fs::write(&path, &text).unwrap();
-    let robot = Robot::load(path.to_str().unwrap()).unwrap();
-    std::fs::remove_file(&path).ok();
+    let robot = load_urdf(&text, &RobotOptions::default()).unwrap();
     assert!(
         robot.assumed.iter().any(|a| a.contains("`l3`")),
         "{:?}",
@@ -591,28 +586,19 @@ fn the_ur5_urdf_robot_matches_the_dh_preset() {
 /// the exported trajectory names the URDF's joints.
 #[test]
 fn demo_runs_on_the_panda_and_exports_its_joint_names() {
-    let dir = std::env::temp_dir().join(format!("demo-panda-{}", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let out = dir.join("demo");
-    let bin = env!("CARGO_BIN_EXE_mocap-retarget");
-    let run = std::process::Command::new(bin)
-        .args([
-            "demo",
-            "--robot",
-            "panda",
-            "--backend",
-            "cpu",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let stdout = ok(&[
+        "demo",
+        "--robot",
+        "panda",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]);
     assert!(stdout.contains("executable on panda: yes"), "{stdout}");
     let exe = dir.join("demo-executable");
     let header = std::fs::read_to_string(exe.join("trajectory.csv")).unwrap();
@@ -621,30 +607,26 @@ fn demo_runs_on_the_panda_and_exports_its_joint_names() {
         "{header:.200}"
     );
     let yaml = dir.join("panda.yaml");
-    let export = std::process::Command::new(bin)
-        .args(["export-trajectory"])
-        .arg(&exe)
-        .args(["--format", "ros2", "--out"])
-        .arg(&yaml)
-        .output()
-        .unwrap();
-    assert!(
-        export.status.success(),
-        "{}",
-        String::from_utf8_lossy(&export.stderr)
-    );
+    ok(&[
+        "export-trajectory",
+        s(&exe),
+        "--format",
+        "ros2",
+        "--out",
+        s(&yaml),
+    ]);
     let text = std::fs::read_to_string(&yaml).unwrap();
     assert!(text.contains("panda_joint1") && text.contains("panda_joint7"));
     // URScript is Universal Robots' language: refused for a 7-joint arm, nothing written.
     let script = dir.join("panda.script");
-    let refused = std::process::Command::new(bin)
-        .args(["export-trajectory"])
-        .arg(&exe)
-        .args(["--format", "urscript", "--out"])
-        .arg(&script)
-        .output()
-        .unwrap();
-    assert!(!refused.status.success() && !script.exists());
-    assert!(String::from_utf8_lossy(&refused.stderr).contains("six revolute joints"));
-    std::fs::remove_dir_all(&dir).ok();
+    let err = fails(&[
+        "export-trajectory",
+        s(&exe),
+        "--format",
+        "urscript",
+        "--out",
+        s(&script),
+    ]);
+    assert!(!script.exists());
+    assert!(err.contains("six revolute joints"), "{err}");
 }
