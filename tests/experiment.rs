@@ -6,9 +6,9 @@ mod common;
 
 use std::path::Path;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::{bin, fails, fixture, ok, run, s};
+use common::{bin, fails, fixture, ok, run, s, wait_until};
 
 fn manifest(dir: &Path, body: &str) -> std::path::PathBuf {
     let path = dir.join("m.toml");
@@ -65,6 +65,16 @@ fn results_of(dir: &Path) -> Vec<(String, String)> {
         .collect()
 }
 
+/// What a job's checkpoint.json holds, once it is there: (runs finished, generations of the run
+/// in progress). The file is written atomically, so a read sees a whole checkpoint or none.
+fn progress(ckpt: &Path) -> Option<(usize, usize)> {
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(ckpt).ok()?).ok()?;
+    let ck = &doc["checkpoint"];
+    let finished = ck["completed"].as_array()?.len();
+    let generations = ck["current"]["logbook"].as_array().map_or(0, Vec::len);
+    Some((finished, generations))
+}
+
 #[test]
 fn killed_run_resumes_to_identical_results_and_shards_merge() {
     let tmp = tempfile::tempdir().unwrap();
@@ -77,7 +87,8 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
     assert!(tables.contains("| one-to-one | - | arm6 | 6 |"), "{tables}");
     assert_eq!(read(&full.join("results.csv")).lines().count(), 1 + 6);
 
-    // Kill a second run as soon as a job has checkpointed, then resume it.
+    // Kill a second run mid-job, then resume it: as soon as the first job's checkpoint holds
+    // a finished run and generations of the next one, so the resume restores both.
     let killed = tmp.path().join("killed");
     let mut child = bin()
         .args([
@@ -92,11 +103,16 @@ fn killed_run_resumes_to_identical_results_and_shards_merge() {
         .spawn()
         .unwrap();
     let ckpt = killed.join("jobs/.body__HDM_mm_01-02_03_120__full28__ejdm.work/checkpoint.json");
-    let t0 = Instant::now();
-    while !ckpt.exists() && t0.elapsed() < Duration::from_secs(120) {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    std::thread::sleep(Duration::from_millis(150));
+    wait_until(
+        "a checkpoint with run 0 finished and run 1 under way",
+        Duration::from_secs(300),
+        || {
+            if let Some(status) = child.try_wait().unwrap() {
+                panic!("the experiment ended ({status}) before it was killed");
+            }
+            progress(&ckpt).is_some_and(|(finished, generations)| finished >= 1 && generations >= 1)
+        },
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(
