@@ -13,8 +13,8 @@ mod common;
 use mocap_retarget::backend::gpu::shader::{
     frames_kernel, gradient_kernel, gradient_workgroup_bytes, violation_gradient_kernel,
     violation_gradient_workgroup_bytes, violations_kernel, FrameParams, KernelConfig, ReduceParams,
-    Template, FITNESS, FITNESS_GRADIENT, INCLUDES, REDUCE_WGSL, SEGMENT_WGSL, TEMPLATES,
-    VIOLATIONS, VIOLATIONS_GRADIENT,
+    Template, FITNESS, FITNESS_GRADIENT, FRAMES_COMMON_WGSL, INCLUDES, REDUCE_WGSL, SEGMENT_WGSL,
+    TEMPLATES, VIOLATIONS, VIOLATIONS_GRADIENT,
 };
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -298,6 +298,38 @@ fn is_from(src: &str, template: &Template) -> bool {
         .all(|want| lines.by_ref().any(|l| l.trim_end() == want.trim_end()))
 }
 
+/// Each kernel template, the name of the generator that fills it, and that generator's kernel
+/// for a small problem that uses every part (UR5, every §10 kind, W in workgroup memory).
+fn kernels() -> [(Template, &'static str, String); 4] {
+    let p = synthetic(
+        Robot::preset("ur5").unwrap(),
+        6,
+        AngleMode::Z,
+        FitnessParams::default(),
+    )
+    .with_feasibility(FeasibilityParams::default())
+    .unwrap();
+    let cfg = KernelConfig {
+        workgroup_frames: 64,
+        individuals: 1,
+        w_in_workgroup: true,
+    };
+    [
+        (FITNESS, "frames_kernel", frames_kernel(&p, &cfg)),
+        (
+            FITNESS_GRADIENT,
+            "gradient_kernel",
+            gradient_kernel(&p, &cfg),
+        ),
+        (VIOLATIONS, "violations_kernel", violations_kernel(&p, &cfg)),
+        (
+            VIOLATIONS_GRADIENT,
+            "violation_gradient_kernel",
+            violation_gradient_kernel(&p, &cfg),
+        ),
+    ]
+}
+
 #[test]
 fn every_shader_file_is_covered() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/shaders");
@@ -327,15 +359,6 @@ fn every_shader_file_is_covered() {
             "violations_gradient.wgsl",
         ]
     );
-    // The constants' texts are the files on disk (the table above is not a stale copy).
-    for t in TEMPLATES {
-        let disk = std::fs::read_to_string(format!("{dir}/{}", t.file)).unwrap();
-        assert_eq!(disk, t.text, "{}", t.file);
-    }
-    for (file, text) in INCLUDES {
-        let disk = std::fs::read_to_string(format!("{dir}/{file}")).unwrap();
-        assert_eq!(disk, text, "{file}");
-    }
     validate(SEGMENT_WGSL, "segment.wgsl");
     // Each slot is one line of its template, exactly once (the generators fill them, as
     // `fill` checks, so every kernel below proves its slots); a template includes only known
@@ -369,26 +392,8 @@ fn every_shader_file_is_covered() {
             t.file
         );
     }
-    let p = synthetic(
-        Robot::preset("ur5").unwrap(),
-        6,
-        AngleMode::Z,
-        FitnessParams::default(),
-    )
-    .with_feasibility(FeasibilityParams::default())
-    .unwrap();
-    let cfg = KernelConfig {
-        workgroup_frames: 64,
-        individuals: 1,
-        w_in_workgroup: true,
-    };
-    let kernels = [
-        (FITNESS, frames_kernel(&p, &cfg)),
-        (FITNESS_GRADIENT, gradient_kernel(&p, &cfg)),
-        (VIOLATIONS, violations_kernel(&p, &cfg)),
-        (VIOLATIONS_GRADIENT, violation_gradient_kernel(&p, &cfg)),
-    ];
-    for (template, src) in &kernels {
+    let kernels = kernels();
+    for (template, _, src) in &kernels {
         let what = template.file;
         assert!(
             !src.lines().any(|l| l.trim_start().starts_with("//#")),
@@ -407,13 +412,210 @@ fn every_shader_file_is_covered() {
     }
     // The violations kernels call the functions segment.wgsl defines (ur5 has link pairs).
     for (what, src, call) in [
-        ("violations", &kernels[2].1, "segment_distance("),
-        ("violation gradient", &kernels[3].1, "closest_st("),
+        ("violations", &kernels[2].2, "segment_distance("),
+        ("violation gradient", &kernels[3].2, "closest_st("),
     ] {
         assert!(
             src.contains(&format!("fn {call}")) && src.matches(call).count() > 1,
             "{what}: the self-collision terms need segment.wgsl"
         );
+    }
+}
+
+/// The entries of a header table: the lines after the comment line `title` up to the first
+/// line that is not `//   ENTRY` (an entry) or `//     …` (its continuation); each entry
+/// without the `//   `.
+fn header_entries<'a>(text: &'a str, title: &str, what: &str) -> Vec<&'a str> {
+    let mut lines = text.lines().skip_while(|l| !l.starts_with(title));
+    assert!(lines.next().is_some(), "{what}: no `{title}` in its header");
+    lines
+        .map_while(|l| l.strip_prefix("//   "))
+        .filter(|e| !e.starts_with(' '))
+        .collect()
+}
+
+/// The slots a template's header lists under "Generated per problem by shader::GENERATOR
+/// into the slots below:", as (generator, [(slot, the text after it)]).
+fn documented_slots<'a>(text: &'a str, what: &str) -> (&'a str, Vec<(&'a str, &'a str)>) {
+    let title = "// Generated per problem by shader::";
+    let line = text.lines().find(|l| l.starts_with(title));
+    let generator = line
+        .and_then(|l| l[title.len()..].strip_suffix(" into the slots below:"))
+        .unwrap_or_else(|| panic!("{what}: no `{title}… into the slots below:` line"));
+    let mut slots = Vec::new();
+    for entry in header_entries(text, title, what) {
+        let (names, about) = entry.split_once("  ").unwrap_or((entry, ""));
+        slots.extend(names.split(", ").map(|n| (n, about.trim_start())));
+    }
+    (generator, slots)
+}
+
+/// A binding as a header's table gives it or as the WGSL declares it: (binding, address
+/// space, `name: type` for storage or the struct's name for the uniform).
+type Binding = (u32, String, String);
+
+/// The table under "// Bindings (group 0…" in `text` (frames_common.wgsl, reduce.wgsl), and
+/// the Rust mirror its uniform row names, if any.
+fn documented_bindings(text: &str, what: &str) -> (Vec<Binding>, Option<String>) {
+    let mut mirror = None;
+    let mut rows = Vec::new();
+    for entry in header_entries(text, "// Bindings (group 0", what) {
+        let (index, rest) = entry.split_once("  ").unwrap();
+        let index: u32 = index
+            .parse()
+            .unwrap_or_else(|_| panic!("{what}: row {entry}"));
+        let space = [
+            "uniform, dynamic offset",
+            "storage, read_write",
+            "storage, read",
+        ]
+        .into_iter()
+        .find(|s| rest.starts_with(s))
+        .unwrap_or_else(|| panic!("{what}: binding {index}: no address space in {entry}"));
+        let mut words = rest[space.len()..].split_whitespace();
+        let decl = if space.starts_with("uniform") {
+            let ty = words.next().unwrap().to_string();
+            let m = rest.split_once("(Rust mirror: gpu::shader::");
+            mirror = m.map(|(_, m)| m.trim_end_matches(')').to_string());
+            ty
+        } else {
+            format!("{} {}", words.next().unwrap(), words.next().unwrap())
+        };
+        let space = space.trim_end_matches(", dynamic offset").to_string();
+        rows.push((index, space, decl));
+    }
+    (rows, mirror)
+}
+
+/// The `@group(0) @binding(N) var<SPACE> NAME: TYPE;` declarations of `text`, as [`Binding`]s.
+fn declared_bindings(text: &str) -> Vec<Binding> {
+    text.lines()
+        .filter_map(|l| l.strip_prefix("@group(0) @binding("))
+        .map(|l| {
+            let (index, rest) = l.split_once(") var<").unwrap();
+            let (space, rest) = rest.split_once("> ").unwrap();
+            let (name, ty) = rest.trim_end_matches(';').split_once(": ").unwrap();
+            let decl = if space == "uniform" {
+                ty.to_string()
+            } else {
+                format!("{name}: {ty}")
+            };
+            (index.parse().unwrap(), space.to_string(), decl)
+        })
+        .collect()
+}
+
+/// Each binding table in a header is the shader's declarations, and the uniform's Rust mirror
+/// is the struct named there, of the WGSL struct's size (`module`: the shader validated).
+fn check_bindings(text: &str, module: &naga::Module, what: &str) -> Vec<Binding> {
+    let (rows, mirror) = documented_bindings(text, what);
+    let declared = declared_bindings(text);
+    assert_eq!(
+        rows, declared,
+        "{what}: its header's bindings vs its declarations"
+    );
+    let (_, _, uniform) = declared
+        .iter()
+        .find(|(_, space, _)| space == "uniform")
+        .unwrap_or_else(|| panic!("{what}: no uniform"));
+    let size = match mirror.as_deref() {
+        Some("FrameParams") => std::mem::size_of::<FrameParams>(),
+        Some("ReduceParams") => std::mem::size_of::<ReduceParams>(),
+        other => panic!("{what}: the uniform's Rust mirror is {other:?}, not a shader:: struct"),
+    };
+    assert_eq!(struct_size(module, uniform), size, "{what}: {mirror:?}");
+    declared
+}
+
+/// Contract: what each shader's header says is what the code does — not a copy of the text
+/// compared with itself, but the header's tables against the WGSL and the Rust around it:
+/// the slots a template lists are its slots (and a slot described "as in" another template is
+/// one of that template's too), the generator it names is the one whose kernel is made from
+/// it, the binding tables of frames_common.wgsl and reduce.wgsl are their `@binding`
+/// declarations with the uniform's Rust mirror of the WGSL struct's size, and the bindings a
+/// kernel template describes are frames_common.wgsl's by number and name.
+#[test]
+fn every_shader_header_matches_its_slots_generator_and_bindings() {
+    let kernels = kernels();
+    let shared = check_bindings(
+        FRAMES_COMMON_WGSL,
+        &validate(&kernels[0].2, "fitness"),
+        "frames_common.wgsl",
+    );
+    check_bindings(
+        REDUCE_WGSL,
+        &validate(REDUCE_WGSL, "reduce.wgsl"),
+        "reduce.wgsl",
+    );
+    for (template, generator, _) in &kernels {
+        let what = template.file;
+        let (named, slots) = documented_slots(template.text, what);
+        assert_eq!(named, *generator, "{what}: the generator its header names");
+        let mut listed: Vec<&str> = slots.iter().map(|(n, _)| *n).collect();
+        listed.sort();
+        let mut actual = template.slots();
+        actual.sort();
+        assert_eq!(
+            listed, actual,
+            "{what}: the slots its header lists vs its slots"
+        );
+        for (slot, about) in &slots {
+            if let Some(other) = about.strip_prefix("as in ") {
+                let other = TEMPLATES
+                    .iter()
+                    .find(|t| t.file == other)
+                    .unwrap_or_else(|| panic!("{what}: {slot} as in {other}, not a template"));
+                assert!(
+                    other.slots().contains(slot),
+                    "{what}: {slot} is not in {}",
+                    other.file
+                );
+            }
+        }
+        // "Bindings: as in frames_common.wgsl, with" rows `N  name  what it holds`, or
+        // "Bindings: those of OTHER." for a template whose rows those are.
+        let line = template
+            .text
+            .lines()
+            .find(|l| l.starts_with("// Bindings: "))
+            .unwrap_or_else(|| panic!("{what}: no `// Bindings: ` line"));
+        if let Some(other) = line.strip_prefix("// Bindings: those of ") {
+            let other = other.trim_end_matches('.');
+            let other = TEMPLATES.iter().find(|t| t.file == other);
+            let other = other.unwrap_or_else(|| panic!("{what}: {line}: not a template"));
+            assert!(
+                other
+                    .text
+                    .contains("// Bindings: as in frames_common.wgsl, with"),
+                "{what}: {line}, which has no rows"
+            );
+            continue;
+        }
+        assert_eq!(
+            line, "// Bindings: as in frames_common.wgsl, with",
+            "{what}"
+        );
+        let rows = header_entries(template.text, "// Bindings: ", what);
+        assert!(!rows.is_empty(), "{what}: no binding rows");
+        for row in rows {
+            let (index, rest) = row.split_once("  ").unwrap();
+            let index: u32 = index
+                .parse()
+                .unwrap_or_else(|_| panic!("{what}: row {row}"));
+            let name = rest
+                .split_whitespace()
+                .next()
+                .unwrap()
+                .trim_end_matches(':');
+            let (_, _, decl) = shared
+                .iter()
+                .find(|(i, _, _)| *i == index)
+                .unwrap_or_else(|| panic!("{what}: binding {index} is not in frames_common.wgsl"));
+            assert!(
+                decl.starts_with(&format!("{name}: ")),
+                "{what}: binding {index} is `{name}`, frames_common.wgsl declares `{decl}`"
+            );
+        }
     }
 }
 
