@@ -846,20 +846,32 @@ fn cmaes_optimizes_into_an_ordinary_results_folder() {
     );
 }
 
-/// A reader that stops early (`| head -1`) ends the program without a panic message.
+/// A reader that stops early (`| head -1`) ends the program as it ends any Unix tool: `main`
+/// restores SIGPIPE's default action, so the first write to the closed pipe kills the process
+/// with SIGPIPE (status 141 in a shell), with nothing on stderr: no panic from `println!`, no
+/// `error:` line, and not some other failure that a quiet stderr would hide.
+#[cfg(unix)]
 #[test]
 fn a_closed_stdout_is_a_quiet_exit() {
-    let mut child = bin()
+    use std::os::unix::process::ExitStatusExt;
+    // The reading end is closed before the program starts, so its first write finds no reader
+    // (a pipe closed after the spawn would race with the program's first write).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = bin()
         .args(["inspect", &f("FunctionalWalk.c3d")])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
+        .stdout(writer)
+        .output()
         .unwrap();
-    drop(child.stdout.take());
-    let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.is_empty(), "nothing on stderr: {err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "ended by SIGPIPE, not {:?}",
+        out.status
+    );
 }
 
 /// Sanity bounds: physical inputs outside any usable range are refused with the value and the
