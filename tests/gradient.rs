@@ -302,7 +302,8 @@ fn a_feasible_genome_has_a_zero_violation_gradient() {
 }
 
 /// Contract: every backend's `gradients` agree with `cpu-ref` within 1e-3 relative in norm, f
-/// within 1e-4 relative and G within 1e-4 relative + 1e-6 absolute.
+/// within 1e-4 relative and G within 1e-4 relative + 1e-6 absolute, on genomes that all
+/// violate (G > 0, ∇G ≠ 0), so that the ∇G compared is not 0 against 0.
 #[test]
 fn every_backend_returns_the_reference_gradient() {
     let xyz_bias = FeatureOptions {
@@ -355,6 +356,16 @@ fn every_backend_returns_the_reference_gradient() {
             .0
             .gradients(&genomes, true, &mut want)
             .unwrap();
+        // Every genome violates something, so ∇G is a gradient to compare, not 0 against 0.
+        let l = p.genes();
+        for i in 0..count {
+            let dg = norm(&want.dg[i * l..(i + 1) * l]);
+            assert!(
+                want.g[i] > 0.0 && dg > 0.0,
+                "{what}: genome {i} has G = {} and |∇G| = {dg}: nothing to compare",
+                want.g[i]
+            );
+        }
         for kind in [BackendKind::Cpu, BackendKind::Gpu] {
             let (mut eval, _) = backend::create(kind, &p).unwrap();
             let mut got = backend::Gradients::new(count, p.genes());
@@ -365,7 +376,6 @@ fn every_backend_returns_the_reference_gradient() {
             };
             common::assert_close(&got.f, &want.f, tol, &format!("{what} {kind:?} f"));
             common::assert_close(&got.g, &want.g, tol, &format!("{what} {kind:?} G"));
-            let l = p.genes();
             for i in 0..count {
                 for (a, b, name) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
                     let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
