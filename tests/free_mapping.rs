@@ -7,20 +7,11 @@
 
 mod common;
 
+use common::{central, first_frames, rel_diff};
 use mocap_retarget::backend::{self, BackendKind, Gradients};
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, Mapping, Problem, VelocityMode};
 use mocap_retarget::mocap::FeatureOptions;
-
-fn first_frames(mut p: Problem, frames: usize) -> Problem {
-    let f = &mut p.features;
-    let (n, cols) = (f.markers(), f.angle_columns());
-    f.frames = frames;
-    f.q.truncate(frames * n);
-    f.qd.truncate(frames * n);
-    f.theta.truncate(frames * cols);
-    p
-}
 
 fn free(set: &str, kind: FitnessKind, frames: usize) -> Problem {
     let params = FitnessParams {
@@ -38,29 +29,6 @@ fn free(set: &str, kind: FitnessKind, frames: usize) -> Problem {
         .unwrap()
         .with_mapping(Mapping::Free)
         .unwrap()
-}
-
-fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
-}
-
-fn rel(a: &[f64], b: &[f64]) -> f64 {
-    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    norm(&d) / norm(b).max(1e-300)
-}
-
-fn central(w: &[f64], h: f64, value: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-    let mut x = w.to_vec();
-    (0..w.len())
-        .map(|i| {
-            x[i] = w[i] + h;
-            let up = value(&x);
-            x[i] = w[i] - h;
-            let down = value(&x);
-            x[i] = w[i];
-            (up - down) / (2.0 * h)
-        })
-        .collect()
 }
 
 /// A smooth trajectory around the home pose with a little noise: every joint moves, the arm
@@ -94,17 +62,17 @@ fn the_free_gradient_matches_finite_differences_across_chunks() {
         let reference = p.gradient(&w, true);
         assert!((reference.f - p.fitness(&w)).abs() <= 1e-12 * reference.f);
         let fd = central(&w, 1e-6, |x| p.fitness(x));
-        let r = rel(&reference.df, &fd);
+        let r = rel_diff(&reference.df, &fd);
         assert!(r <= 1e-5, "{set} {kind:?}: ∇f vs fd {r:e}");
         let fd_g = central(&w, 1e-7, |x| p.feasibility_of(x).g);
-        let r = rel(&reference.dg, &fd_g);
+        let r = rel_diff(&reference.dg, &fd_g);
         assert!(r <= 1e-5, "{set} {kind:?}: ∇G vs fd {r:e}");
         for threads in [1, 2, 3] {
             let chunked = p.free_gradient(&w, true, threads);
             assert!((chunked.f - reference.f).abs() <= 1e-12 * reference.f);
             assert!((chunked.g - g).abs() <= 1e-12 * g);
-            assert!(rel(&chunked.df, &reference.df) <= 1e-12);
-            assert!(rel(&chunked.dg, &reference.dg) <= 1e-12);
+            assert!(rel_diff(&chunked.df, &reference.df) <= 1e-12);
+            assert!(rel_diff(&chunked.dg, &reference.dg) <= 1e-12);
         }
         // The same numbers whatever the thread count.
         assert_eq!(p.free_gradient(&w, true, 1), p.free_gradient(&w, true, 4));
@@ -135,8 +103,11 @@ fn every_backend_evaluates_the_free_mapping_as_the_definition() {
             assert_eq!(g[i], p.feasibility_of(w).g, "{kind:?} G");
             let r = p.gradient(w, true);
             let at = i * p.genes()..(i + 1) * p.genes();
-            assert!(rel(&grads.df[at.clone()], &r.df) <= 1e-12, "{kind:?} ∇f");
-            assert!(rel(&grads.dg[at], &r.dg) <= 1e-12, "{kind:?} ∇G");
+            assert!(
+                rel_diff(&grads.df[at.clone()], &r.df) <= 1e-12,
+                "{kind:?} ∇f"
+            );
+            assert!(rel_diff(&grads.dg[at], &r.dg) <= 1e-12, "{kind:?} ∇G");
             assert!((grads.f[i] - r.f).abs() <= 1e-12 * r.f);
         }
     }
@@ -219,9 +190,9 @@ fn the_gpu_evaluates_the_free_mapping_as_the_reference() {
                     "{what}: gradient's f"
                 );
                 let at = i * p.genes()..(i + 1) * p.genes();
-                let e = rel(&grads.df[at.clone()], &r.df);
+                let e = rel_diff(&grads.df[at.clone()], &r.df);
                 assert!(e <= 1e-3, "{what}: ∇f {e:e}");
-                assert!(rel(&grads.dg[at], &r.dg) <= 1e-12, "{what}: ∇G (host)");
+                assert!(rel_diff(&grads.dg[at], &r.dg) <= 1e-12, "{what}: ∇G (host)");
                 assert_eq!(grads.g[i], r.g);
             }
         }

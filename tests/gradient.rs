@@ -7,6 +7,7 @@
 
 mod common;
 
+use common::{central, first_frames, norm, rel_diff};
 use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
@@ -14,39 +15,8 @@ use mocap_retarget::mocap::features::AngleMode;
 use mocap_retarget::mocap::FeatureOptions;
 use mocap_retarget::robot::Joint;
 
-/// The first `frames` frames of `p` (keeps finite differences quick).
-fn first_frames(mut p: Problem, frames: usize) -> Problem {
-    let f = &mut p.features;
-    let (n, cols) = (f.markers(), f.angle_columns());
-    f.frames = frames;
-    f.q.truncate(frames * n);
-    f.qd.truncate(frames * n);
-    f.theta.truncate(frames * cols);
-    p
-}
-
-fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
-}
-
-/// Central differences of `value` at `w`, step h.
-fn central(w: &[f64], h: f64, value: impl Fn(&[f64]) -> f64) -> Vec<f64> {
-    let mut x = w.to_vec();
-    (0..w.len())
-        .map(|i| {
-            x[i] = w[i] + h;
-            let up = value(&x);
-            x[i] = w[i] - h;
-            let down = value(&x);
-            x[i] = w[i];
-            (up - down) / (2.0 * h)
-        })
-        .collect()
-}
-
 fn assert_gradient(exact: &[f64], fd: &[f64], what: &str) {
-    let diff: Vec<f64> = exact.iter().zip(fd).map(|(a, b)| a - b).collect();
-    let rel = norm(&diff) / norm(fd).max(1e-12);
+    let rel = rel_diff(exact, fd);
     assert!(
         rel <= 1e-5,
         "{what}: |exact − fd| / |fd| = {rel:e} (|fd| {:e}, |exact| {:e})",

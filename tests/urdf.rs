@@ -17,7 +17,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::{fails, ok, s};
+use common::{central, fails, first_frames, ok, rel_diff, s};
 use mocap_retarget::robot::urdf::{JointType, Urdf};
 use mocap_retarget::robot::{Robot, RobotOptions};
 
@@ -455,38 +455,18 @@ fn urdf_robots_agree_across_backends_and_playback() {
             eval.gradients(&genomes, true, &mut got).unwrap();
             for i in 0..count {
                 for (a, b, name) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
-                    let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
-                    let d: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
-                    let n: f64 = b.iter().map(|y| y * y).sum();
-                    let rel = (d / n.max(1e-24)).sqrt();
+                    let rel = rel_diff(&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
                     assert!(rel <= 1e-3, "{what} {kind:?} {name} genome {i}: {rel:e}");
                 }
             }
         }
         // Finite differences of the f64 fitness on a shorter motion.
-        let mut short = p.clone();
-        let (n, cols) = (short.markers(), short.columns());
-        short.features.frames = 150;
-        short.features.q.truncate(150 * n);
-        short.features.qd.truncate(150 * n);
-        short.features.theta.truncate(150 * cols);
+        let short = first_frames(p.clone(), 150);
         let w = &genomes[..l];
         let exact = short.gradient(w, false).df;
-        let mut x = w.to_vec();
-        let fd: Vec<f64> = (0..l)
-            .map(|i| {
-                let h = 1e-6;
-                x[i] = w[i] + h;
-                let up = short.fitness(&x);
-                x[i] = w[i] - h;
-                let down = short.fitness(&x);
-                x[i] = w[i];
-                (up - down) / (2.0 * h)
-            })
-            .collect();
-        let d: f64 = exact.iter().zip(&fd).map(|(a, b)| (a - b).powi(2)).sum();
-        let nf: f64 = fd.iter().map(|b| b * b).sum();
-        assert!((d / nf).sqrt() < 1e-5, "{what}: ∇f vs finite differences");
+        let fd = central(w, 1e-6, |x| short.fitness(x));
+        let rel = rel_diff(&exact, &fd);
+        assert!(rel < 1e-5, "{what}: ∇f vs finite differences: {rel:e}");
         // Playback's multibody against the model.
         for k in 0..20 {
             let q: Vec<f64> = (0..robot.dof())

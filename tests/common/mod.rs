@@ -188,6 +188,45 @@ pub fn seven_dof(preset: &str) -> Robot {
     r
 }
 
+/// The first `frames` frames of `p` (keeps finite differences quick).
+pub fn first_frames(mut p: Problem, frames: usize) -> Problem {
+    let f = &mut p.features;
+    let (n, cols) = (f.markers(), f.angle_columns());
+    f.frames = frames;
+    f.q.truncate(frames * n);
+    f.qd.truncate(frames * n);
+    f.theta.truncate(frames * cols);
+    p
+}
+
+/// The Euclidean norm of `v`.
+pub fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// |a − b| / |b| in the 2-norm (|b| below 1e-12 counts as 1e-12): how far a gradient is from
+/// the one it should equal.
+pub fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len(), "rel_diff: lengths differ");
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    norm(&d) / norm(b).max(1e-12)
+}
+
+/// Central differences of `value` at `w`, step h.
+pub fn central(w: &[f64], h: f64, value: impl Fn(&[f64]) -> f64) -> Vec<f64> {
+    let mut x = w.to_vec();
+    (0..w.len())
+        .map(|i| {
+            x[i] = w[i] + h;
+            let up = value(&x);
+            x[i] = w[i] - h;
+            let down = value(&x);
+            x[i] = w[i];
+            (up - down) / (2.0 * h)
+        })
+        .collect()
+}
+
 /// P random genomes, uniform in [lo, hi], from a fixed seed (a tiny LCG keeps tests free of
 /// the GA's generator).
 pub fn random_genomes(p: usize, genes: usize, seed: u64, lo: f64, hi: f64) -> Vec<f64> {
