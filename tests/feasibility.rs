@@ -1,7 +1,8 @@
 //! §10 feasibility, the f64 definition: the segment–segment distance against a brute-force
 //! search (parallel, collinear, crossing and zero-length segments), and each violation kind on
 //! trajectories whose value is known by hand — position limits, velocity at time scales 1 and 2,
-//! acceleration, the floor and self-collision of the UR5's capsules.
+//! acceleration, the floor and self-collision of the UR5's capsules. Every backend's G against
+//! `cpu-ref`'s is the parity suite's `violations_match_reference` (tests/common/suite.rs).
 
 mod common;
 
@@ -445,123 +446,4 @@ fn bad_feasibility_options_are_refused_by_name() {
         let err = common::fails(&all);
         assert!(err.contains(want), "{args:?}: {err}");
     }
-}
-
-/// Contract: every backend's G (the `violations` of the Evaluator seam) agrees with
-/// `cpu-ref`'s within 1e-4 relative + 1e-6 absolute — on a fixture, for each constraint kind
-/// alone and all together, at time scales 1 and 2, with and without the floor, and for a 7-DOF
-/// arm. (`cpu` computes G with its own kernel: f64 limits, f32 capsules in SIMD lanes; `gpu`
-/// on the host with the f64 definition for now.)
-#[test]
-fn every_backend_returns_the_reference_g() {
-    use mocap_retarget::backend::{self, BackendKind};
-    use mocap_retarget::fitness::FitnessParams;
-    use mocap_retarget::mocap::FeatureOptions;
-
-    let base = common::problem(
-        "85_02.c3d",
-        "full20",
-        FitnessParams::default(),
-        FeatureOptions::default(),
-    );
-    let mut seven = base.robot.clone();
-    seven.joints.push(mocap_retarget::robot::Joint {
-        name: "flange_joint".into(),
-        d: 0.1,
-        ..Default::default()
-    });
-    let seven =
-        mocap_retarget::fitness::Problem::new(seven, base.features.clone(), base.params).unwrap();
-    let mut settings = vec![];
-    for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
-        for k in [1.0, 2.0] {
-            for floor in [Some(0.0), None] {
-                settings.push(FeasibilityParams {
-                    constraints: Constraints::parse(kinds).unwrap(),
-                    time_scale: k,
-                    floor,
-                });
-            }
-        }
-    }
-    let mut checked = 0;
-    // EJDM-JL with kinematic velocity: θ̂ is not linear in θ, so `cpu` takes its two-pass path.
-    let jl = {
-        let mut params = base.params;
-        params.kind = mocap_retarget::fitness::FitnessKind::EjdmJl;
-        params.velocity = mocap_retarget::fitness::VelocityMode::Kinematic;
-        mocap_retarget::fitness::Problem::new(base.robot.clone(), base.features.clone(), params)
-            .unwrap()
-    };
-    for (problem, label) in [(&base, "ur5"), (&seven, "7-dof"), (&jl, "ur5 ejdm-jl")] {
-        // Small weights: some genomes are nearly feasible, most violate several kinds; large
-        // ones: the links cross each other and the floor in many frames.
-        let mut genomes = common::random_genomes(6, problem.genes(), 11, -0.3, 0.3);
-        genomes.extend(common::random_genomes(6, problem.genes(), 12, -1.5, 1.5));
-        let count = genomes.len() / problem.genes();
-        for f in &settings {
-            let p = problem.clone().with_feasibility(*f).unwrap();
-            let mut want = vec![0.0; count];
-            backend::create(BackendKind::CpuRef, &p)
-                .unwrap()
-                .0
-                .violations(&genomes, &mut want)
-                .unwrap();
-            for kind in [BackendKind::Cpu, BackendKind::Gpu] {
-                let mut got = vec![0.0; count];
-                let (mut eval, _) = backend::create(kind, &p).unwrap();
-                eval.violations(&genomes, &mut got).unwrap();
-                // The one-pass f and G (cpu: the fused kernel) give the same f and G.
-                let (mut f1, mut f2, mut g2) =
-                    (vec![0.0; count], vec![0.0; count], vec![0.0; count]);
-                eval.evaluate(&genomes, &mut f1).unwrap();
-                eval.evaluate_with_violations(&genomes, &mut f2, &mut g2)
-                    .unwrap();
-                assert_eq!(f1, f2, "{label} {kind:?}: f of the one-pass evaluation");
-                common::assert_close(
-                    &g2,
-                    &want,
-                    common::Tolerance {
-                        rel: 1e-4,
-                        abs: 1e-6,
-                    },
-                    &format!(
-                        "{label} {kind:?} one-pass G {:?} k {} floor {:?}",
-                        f.constraints.names(),
-                        f.time_scale,
-                        f.floor
-                    ),
-                );
-                common::assert_close(
-                    &got,
-                    &want,
-                    common::Tolerance {
-                        rel: 1e-4,
-                        abs: 1e-6,
-                    },
-                    &format!(
-                        "{label} {kind:?} {:?} k {} floor {:?}",
-                        f.constraints.names(),
-                        f.time_scale,
-                        f.floor
-                    ),
-                );
-                checked += 1;
-            }
-        }
-        assert!(
-            {
-                let p = problem.clone();
-                let mut g = vec![0.0; count];
-                backend::create(BackendKind::CpuRef, &p)
-                    .unwrap()
-                    .0
-                    .violations(&genomes, &mut g)
-                    .unwrap();
-                g.iter().any(|&x| x > 0.0)
-            },
-            "{label}: the genomes violate something"
-        );
-    }
-    assert_eq!(checked, 3 * 24 * 2);
 }

@@ -6,21 +6,25 @@
 //! split into several motion segments, population batches and dispatches. Non-finite
 //! fitness comes back as +∞. It runs on whatever adapter wgpu finds (Mesa lavapipe in CI)
 //! and FAILS, rather than skips, when there is none.
+//!
+//! The checks every backend has are tests/common/suite.rs, instantiated here by
+//! `backend_suite!(gpu, …)` on the shared device (also G and the §13 gradients against
+//! `cpu-ref`; a failure reads `gpu::CHECK`); this file adds what only the GPU has: segments,
+//! batches and dispatches, workgroup sizes, buffer reuse, the motion uploads and threads
+//! sharing a device.
 
 mod common;
 
 use std::sync::OnceLock;
 
-use common::{problem, random_genomes, Tolerance};
+use common::suite::{self, angles, backend_suite, params, CMU};
+use common::{problem, random_genomes, rel_diff, Tolerance};
 use mocap_retarget::backend::cpu_ref::CpuRef;
 use mocap_retarget::backend::gpu::{Gpu, GpuDevice, GpuOptions};
 use mocap_retarget::backend::{Evaluator, Gradients};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
-use mocap_retarget::mocap::{AngleMode, FeatureOptions, Features};
+use mocap_retarget::mocap::{AngleMode, Features};
 use mocap_retarget::robot::Robot;
-
-const HDM: &str = "HDM_mm_01-02_03_120.c3d";
-const CMU: &str = "85_02.c3d";
 
 /// One device for the whole test binary (opening one on lavapipe is not free).
 fn device() -> GpuDevice {
@@ -34,111 +38,19 @@ fn device() -> GpuDevice {
         .clone()
 }
 
-fn params(kind: FitnessKind, velocity: VelocityMode) -> FitnessParams {
-    FitnessParams {
-        kind,
-        velocity,
-        ..Default::default()
-    }
-}
-
-fn angles(angles: AngleMode) -> FeatureOptions {
-    FeatureOptions {
-        angles,
-        ..Default::default()
-    }
-}
-
-fn best(v: &[f64]) -> usize {
-    (0..v.len()).min_by(|&a, &b| v[a].total_cmp(&v[b])).unwrap()
-}
-
-/// Evaluates `p` random genomes on the GPU and on `cpu-ref` and compares them.
+/// Evaluates `p` random genomes on a GPU evaluator with `options` and on `cpu-ref` and compares
+/// them (common::suite::compare); returns the evaluator for what only the GPU has.
 fn compare(pr: &Problem, p: usize, options: GpuOptions, what: &str) -> Gpu {
-    let genomes = random_genomes(p, pr.genes(), 7, -2.0, 2.0);
-    let mut want = vec![0.0; p];
-    let mut got = vec![0.0; p];
-    CpuRef::new(pr.clone())
-        .evaluate(&genomes, &mut want)
-        .unwrap();
     let mut gpu = Gpu::with_device(pr, device(), options).unwrap();
-    gpu.evaluate(&genomes, &mut got).unwrap();
-    common::assert_close(&got, &want, Tolerance::rel(1e-4), what);
-    assert_eq!(best(&got), best(&want), "{what}: best individual differs");
+    suite::compare(&mut gpu, pr, p, what);
     gpu
 }
 
-fn check(file: &str, set: &str, fp: FitnessParams, mode: AngleMode) {
-    let pr = problem(file, set, fp, angles(mode));
-    let what = format!(
-        "{file} {set} {:?} {:?} {:?} {mode:?}",
-        fp.kind, fp.velocity, fp.jl_mode
-    );
-    compare(&pr, 24, GpuOptions::default(), &what);
+fn new_gpu(problem: &Problem) -> Box<dyn Evaluator> {
+    Box::new(Gpu::with_device(problem, device(), GpuOptions::default()).unwrap())
 }
 
-#[test]
-fn gpu_matches_reference_full_body() {
-    for kind in [FitnessKind::Ejdm, FitnessKind::EjdmJl, FitnessKind::Bcdm] {
-        for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
-            check(HDM, "full28", params(kind, velocity), AngleMode::Z);
-        }
-    }
-    let clamp = FitnessParams {
-        jl_mode: JlMode::Clamp,
-        jl_gamma: 0.3,
-        velocity_weight: 0.5,
-        ..params(FitnessKind::EjdmJl, VelocityMode::Weighted)
-    };
-    check(HDM, "full28", clamp, AngleMode::Xyz);
-    check(
-        HDM,
-        "full28",
-        params(FitnessKind::Ejdm, VelocityMode::Kinematic),
-        AngleMode::Xyz,
-    );
-    let ejdm = params(FitnessKind::Ejdm, VelocityMode::Weighted);
-    check(CMU, "full7", ejdm, AngleMode::Xyz);
-    check(CMU, "full7", ejdm, AngleMode::Z);
-    check(
-        CMU,
-        "full20",
-        params(FitnessKind::EjdmJl, VelocityMode::Kinematic),
-        AngleMode::Z,
-    );
-    check(CMU, "full20", ejdm, AngleMode::Xyz);
-}
-
-#[test]
-fn gpu_matches_reference_right_arm() {
-    for set in ["arm2", "arm3", "arm4", "arm6", "arm8"] {
-        for kind in [
-            FitnessKind::Bcdm,
-            FitnessKind::Euclidean,
-            FitnessKind::BcdmEuclidean,
-        ] {
-            check(HDM, set, params(kind, VelocityMode::Weighted), AngleMode::Z);
-        }
-        check(
-            CMU,
-            set,
-            params(FitnessKind::Ejdm, VelocityMode::Kinematic),
-            AngleMode::Z,
-        );
-    }
-    check(
-        CMU,
-        "arm8",
-        params(FitnessKind::Euclidean, VelocityMode::Weighted),
-        AngleMode::Xyz,
-    );
-    check(
-        CMU,
-        "arm6",
-        params(FitnessKind::EjdmJl, VelocityMode::Weighted),
-        AngleMode::Xyz,
-    );
-}
+backend_suite!(gpu, new_gpu);
 
 /// Tiny dispatch and binding limits force several motion segments (with their halos, under
 /// the kinematic velocity), several population batches and several dispatches per dimension;
@@ -168,87 +80,6 @@ fn gpu_matches_reference_when_split() {
     }
 }
 
-/// Repeats a fixture's frames (alternately reversed, so that the joins stay continuous)
-/// into a motion of more than 10,000 frames.
-fn long_problem(velocity: VelocityMode) -> Problem {
-    let base = problem(
-        HDM,
-        "full28",
-        params(FitnessKind::Ejdm, velocity),
-        angles(AngleMode::Z),
-    );
-    let f = &base.features;
-    let (n, cols) = (f.markers(), f.angle_columns());
-    let mut order: Vec<usize> = Vec::new();
-    for r in 0..3 {
-        if r % 2 == 0 {
-            order.extend(0..f.frames);
-        } else {
-            order.extend((0..f.frames).rev());
-        }
-    }
-    let pick3 = |src: &[[f64; 3]]| -> Vec<[f64; 3]> {
-        order
-            .iter()
-            .flat_map(|&t| src[t * n..(t + 1) * n].iter().copied())
-            .collect()
-    };
-    let features = Features {
-        frames: order.len(),
-        q: pick3(&f.q),
-        qd: pick3(&f.qd),
-        theta: order
-            .iter()
-            .flat_map(|&t| f.theta[t * cols..(t + 1) * cols].iter().copied())
-            .collect(),
-        ..f.clone()
-    };
-    Problem::new(base.robot.clone(), features, base.params).unwrap()
-}
-
-#[test]
-fn gpu_matches_reference_on_long_motion() {
-    for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
-        let pr = long_problem(velocity);
-        assert!(pr.frames() > 10_000);
-        let what = format!("{} frames {velocity:?}", pr.frames());
-        compare(&pr, 16, GpuOptions::default(), &what);
-    }
-}
-
-#[test]
-fn gpu_matches_reference_seven_joints() {
-    for (set, fp, mode) in [
-        (
-            "full28",
-            params(FitnessKind::EjdmJl, VelocityMode::Weighted),
-            AngleMode::Xyz,
-        ),
-        (
-            "full20",
-            params(FitnessKind::Ejdm, VelocityMode::Kinematic),
-            AngleMode::Z,
-        ),
-        (
-            "arm8",
-            params(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
-            AngleMode::Z,
-        ),
-    ] {
-        let base = problem(CMU, set, fp, angles(mode));
-        let pr = Problem::new(common::seven_dof("ur5"), base.features, fp).unwrap();
-        assert_eq!(pr.dof(), 7);
-        compare(
-            &pr,
-            20,
-            GpuOptions::default(),
-            &format!("7 dof {set} {fp:?}"),
-        );
-    }
-}
-
-/// One evaluator, populations that grow and shrink (buffers grow, are reused), K = 1 and a
-/// non-default workgroup size.
 /// A motion shorter than a workgroup gets a workgroup no wider than it (frames past the end
 /// would compute on padding), and the same f: 20 frames of the CMU walk, 32-frame workgroups.
 #[test]
@@ -294,6 +125,8 @@ fn gpu_kernels_share_the_motion() {
     assert_eq!(gpu.motion_uploads(), 2, "and θ, θ', θ'' for G and ∇G");
 }
 
+/// One evaluator, populations that grow and shrink (buffers grow, are reused), K = 1 and a
+/// non-default workgroup size.
 #[test]
 fn gpu_reuses_buffers_across_population_sizes() {
     let pr = problem(
@@ -325,30 +158,6 @@ fn gpu_reuses_buffers_across_population_sizes() {
             );
         }
     }
-}
-
-#[test]
-fn gpu_reports_non_finite_fitness_as_infinity() {
-    let pr = problem(
-        CMU,
-        "full7",
-        params(FitnessKind::Ejdm, VelocityMode::Weighted),
-        angles(AngleMode::Z),
-    );
-    let p = 6;
-    let mut genomes = random_genomes(p, pr.genes(), 11, -2.0, 2.0);
-    genomes[pr.genes() + 3] = f64::NAN;
-    genomes[3 * pr.genes()] = f64::INFINITY;
-    let mut got = vec![0.0; p];
-    let mut gpu = Gpu::with_device(&pr, device(), GpuOptions::default()).unwrap();
-    gpu.evaluate(&genomes, &mut got).unwrap();
-    assert_eq!(got[1], f64::INFINITY);
-    assert_eq!(got[3], f64::INFINITY);
-    for i in [0, 2, 4, 5] {
-        assert!(got[i].is_finite() && got[i] > 0.0, "{i}: {}", got[i]);
-    }
-    let mut wrong = vec![0.0; p + 1];
-    assert!(gpu.evaluate(&genomes, &mut wrong).is_err());
 }
 
 /// Contract (§13): the gradient kernel's f and ∇f equal `cpu-ref`'s f64 gradient within 1e-4
@@ -429,10 +238,8 @@ fn gpu_gradient_matches_reference() {
         gpu.gradients(&genomes, false, &mut got).unwrap();
         common::assert_close(&got.f, &want.f, Tolerance::rel(1e-4), &what);
         for i in 0..count {
-            let (a, b) = (&got.df[i * l..(i + 1) * l], &want.df[i * l..(i + 1) * l]);
-            let diff: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-            let scale: f64 = b.iter().map(|y| y * y).sum();
-            let rel = (diff / scale.max(1e-24)).sqrt();
+            let at = i * l..(i + 1) * l;
+            let rel = rel_diff(&got.df[at.clone()], &want.df[at]);
             assert!(rel <= 1e-3, "{what}: ∇f of genome {i} off by {rel:e}");
         }
     }
@@ -477,10 +284,8 @@ fn gpu_violation_gradient_is_the_same_when_split() {
     assert!(one.g.iter().all(|&g| g > 0.0), "{:?}", one.g);
     common::assert_close(&parts.g, &one.g, Tolerance::rel(1e-5), "G");
     for i in 0..count {
-        let (a, b) = (&parts.dg[i * l..(i + 1) * l], &one.dg[i * l..(i + 1) * l]);
-        let diff: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-        let scale: f64 = b.iter().map(|y| y * y).sum();
-        let rel = (diff / scale.max(1e-24)).sqrt();
+        let at = i * l..(i + 1) * l;
+        let rel = rel_diff(&parts.dg[at.clone()], &one.dg[at]);
         assert!(rel <= 1e-4, "∇G of genome {i} off by {rel:e}");
     }
 }

@@ -3,12 +3,14 @@
 //! `Problem::fitness` and of the §10 G within 1e-5 relative in the 2-norm, on real fixtures:
 //! every fitness, both velocity variants, z and xyz angles, the bias, both JL modes, every
 //! §10 kind alone and together at time scales 1 and 2 with and without the floor, and a 7-DOF
-//! arm. Every backend's gradient agrees with `cpu-ref` within 1e-3 relative in norm.
+//! arm. Every backend's gradient is checked against `cpu-ref` by the parity suite
+//! (tests/common/suite.rs: `gradient_matches_reference` and
+//! `violation_gradient_matches_reference_for_every_kind`, run as `cpu::…` in
+//! tests/cpu_parity.rs and `gpu::…` in tests/gpu_parity.rs).
 
 mod common;
 
 use common::{central, first_frames, norm, rel_diff};
-use mocap_retarget::backend::{self, BackendKind};
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Problem, VelocityMode};
 use mocap_retarget::mocap::features::AngleMode;
@@ -140,96 +142,6 @@ fn every_feasibility_kind_matches_finite_differences() {
     assert_eq!(checked, 2 * (4 + 2 * 3));
 }
 
-/// Contract: `cpu`'s and `gpu`'s own ∇G kernels equal `cpu-ref`'s for every §10 kind alone and
-/// together (`gpu` under EJDM-JL: the f64 definition),
-/// at k = 1 and 2, with and without the floor, under EJDM and EJDM-JL (the limit's slope),
-/// on genomes that violate each kind (G within 1e-4 relative, ∇G within 1e-3 in norm where G is
-/// smooth).
-#[test]
-fn the_violation_gradient_kernels_match_the_reference_for_every_kind() {
-    let opts = FeatureOptions {
-        bias: true,
-        angle_filter: Some(0.1),
-        ..FeatureOptions::default()
-    };
-    let mut checked = 0;
-    for kind in [FitnessKind::Ejdm, FitnessKind::EjdmJl] {
-        let params = FitnessParams {
-            kind,
-            ..FitnessParams::default()
-        };
-        let base = problem("full7", params, opts, 300);
-        for kinds in ["pos", "vel", "acc", "floor", "coll", "all"] {
-            for k in [1.0, 2.0] {
-                for floor in [Some(0.0), Some(0.3), None] {
-                    if floor != Some(0.0) && !matches!(kinds, "floor" | "all") {
-                        continue;
-                    }
-                    let f = FeasibilityParams {
-                        constraints: Constraints::parse(kinds).unwrap(),
-                        time_scale: k,
-                        floor,
-                    };
-                    let p = base.clone().with_feasibility(f).unwrap();
-                    let count = 8;
-                    let genomes = common::random_genomes(count, p.genes(), 21, -4.0, 4.0);
-                    let what = format!("{kind:?} {kinds} k {k} floor {floor:?}");
-                    let mut want = backend::Gradients::new(count, p.genes());
-                    backend::create(BackendKind::CpuRef, &p)
-                        .unwrap()
-                        .0
-                        .gradients(&genomes, true, &mut want)
-                        .unwrap();
-                    let l = p.genes();
-                    // Only where G is smooth: a capsule pair whose closest points switch
-                    // features (or lie on parallel legs) in some frame is a kink, where f32 and
-                    // f64 may take different one-sided values (§13); there the reference itself
-                    // disagrees with central differences.
-                    let smooth: Vec<bool> = (0..count)
-                        .map(|i| {
-                            if want.g[i] == 0.0 {
-                                return true;
-                            }
-                            let w = &genomes[i * l..(i + 1) * l];
-                            let fd = central(w, 1e-7, |x| p.feasibility_of(x).g);
-                            let b = &want.dg[i * l..(i + 1) * l];
-                            let e: Vec<f64> = b.iter().zip(&fd).map(|(x, y)| x - y).collect();
-                            norm(&e) <= 1e-4 * norm(&fd)
-                        })
-                        .collect();
-                    if floor.is_some() || kinds != "floor" {
-                        let compared = (0..count).filter(|&i| smooth[i] && want.g[i] > 0.0);
-                        assert!(compared.count() > 0, "{what}: no smooth violated genome");
-                    }
-                    for backend in [BackendKind::Cpu, BackendKind::Gpu] {
-                        let mut got = backend::Gradients::new(count, p.genes());
-                        backend::create(backend, &p)
-                            .unwrap()
-                            .0
-                            .gradients(&genomes, true, &mut got)
-                            .unwrap();
-                        let what = format!("{what} {backend:?}");
-                        let tol = common::Tolerance {
-                            rel: 1e-4,
-                            abs: 1e-6,
-                        };
-                        common::assert_close(&got.g, &want.g, tol, &format!("{what} G"));
-                        for i in (0..count).filter(|&i| smooth[i]) {
-                            let (a, b) =
-                                (&got.dg[i * l..(i + 1) * l], &want.dg[i * l..(i + 1) * l]);
-                            let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-                            let rel = norm(&diff) / norm(b).max(1e-12);
-                            assert!(rel <= 1e-3, "{what}: ∇G of genome {i} off by {rel:e}");
-                        }
-                    }
-                    checked += 1;
-                }
-            }
-        }
-    }
-    assert_eq!(checked, 2 * 2 * (4 + 2 * 3));
-}
-
 #[test]
 fn a_seven_dof_arm_matches_finite_differences() {
     let base = problem(
@@ -269,93 +181,6 @@ fn a_feasible_genome_has_a_zero_violation_gradient() {
     assert_eq!(grad.g, 0.0);
     assert!(grad.dg.iter().all(|&x| x == 0.0));
     assert!(norm(&grad.df) > 0.0);
-}
-
-/// Contract: every backend's `gradients` agree with `cpu-ref` within 1e-3 relative in norm, f
-/// within 1e-4 relative and G within 1e-4 relative + 1e-6 absolute, on genomes that all
-/// violate (G > 0, ∇G ≠ 0), so that the ∇G compared is not 0 against 0.
-#[test]
-fn every_backend_returns_the_reference_gradient() {
-    let xyz_bias = FeatureOptions {
-        angles: AngleMode::Xyz,
-        bias: true,
-        ..FeatureOptions::default()
-    };
-    let with = |kind, velocity| FitnessParams {
-        kind,
-        velocity,
-        ..FitnessParams::default()
-    };
-    let cases = [
-        (
-            "full20",
-            FitnessParams::default(),
-            FeatureOptions::default(),
-        ),
-        (
-            "full20",
-            with(FitnessKind::EjdmJl, VelocityMode::Weighted),
-            FeatureOptions::default(),
-        ),
-        (
-            "arm4",
-            with(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
-            xyz_bias,
-        ),
-        (
-            "full7",
-            with(FitnessKind::Ejdm, VelocityMode::Kinematic),
-            FeatureOptions::default(),
-        ),
-        (
-            "arm4",
-            with(FitnessKind::EjdmJl, VelocityMode::Kinematic),
-            xyz_bias,
-        ),
-    ];
-    for (set, params, opts) in cases {
-        let p = problem(set, params, opts, 300)
-            .with_feasibility(FeasibilityParams::default())
-            .unwrap();
-        let what = format!("{set} {:?} {:?}", params.kind, params.velocity);
-        let count = 5;
-        let genomes = common::random_genomes(count, p.genes(), 17, -0.5, 0.5);
-        let mut want = backend::Gradients::new(count, p.genes());
-        backend::create(BackendKind::CpuRef, &p)
-            .unwrap()
-            .0
-            .gradients(&genomes, true, &mut want)
-            .unwrap();
-        // Every genome violates something, so ∇G is a gradient to compare, not 0 against 0.
-        let l = p.genes();
-        for i in 0..count {
-            let dg = norm(&want.dg[i * l..(i + 1) * l]);
-            assert!(
-                want.g[i] > 0.0 && dg > 0.0,
-                "{what}: genome {i} has G = {} and |∇G| = {dg}: nothing to compare",
-                want.g[i]
-            );
-        }
-        for kind in [BackendKind::Cpu, BackendKind::Gpu] {
-            let (mut eval, _) = backend::create(kind, &p).unwrap();
-            let mut got = backend::Gradients::new(count, p.genes());
-            eval.gradients(&genomes, true, &mut got).unwrap();
-            let tol = common::Tolerance {
-                rel: 1e-4,
-                abs: 1e-6,
-            };
-            common::assert_close(&got.f, &want.f, tol, &format!("{what} {kind:?} f"));
-            common::assert_close(&got.g, &want.g, tol, &format!("{what} {kind:?} G"));
-            for i in 0..count {
-                for (a, b, name) in [(&got.df, &want.df, "∇f"), (&got.dg, &want.dg, "∇G")] {
-                    let (a, b) = (&a[i * l..(i + 1) * l], &b[i * l..(i + 1) * l]);
-                    let diff: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-                    let rel = norm(&diff) / norm(b).max(1e-12);
-                    assert!(rel <= 1e-3, "{what} {kind:?} {name} of genome {i}: {rel:e}");
-                }
-            }
-        }
-    }
 }
 
 /// The UR5's upper arm and forearm lie in a vertical plane through the base axis, so when the
