@@ -5,45 +5,13 @@ mod common;
 
 use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::time::Duration;
 
-use common::fixture;
+use common::{bin, fails, fixture, ok, run, s};
 use serde_json::Value;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mocap-retarget"))
-}
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-/// Runs a command that must fail; returns stderr, after checking it is a clean error.
-fn fails(args: &[&str]) -> String {
-    let out = run(args);
-    let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "{args:?} should fail");
-    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-    assert!(err.starts_with("error") || err.contains("error:"), "{err}");
-    err
-}
 
 fn f(name: &str) -> String {
     fixture(name).display().to_string()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 #[test]
@@ -796,12 +764,11 @@ fn a_concurrent_writer_is_refused_and_names_the_holder() {
         .spawn()
         .unwrap();
     let lock = dir.path().join(".busy.lock");
-    let t0 = std::time::Instant::now();
-    while std::fs::read_to_string(&lock).map_or(true, |s| s.is_empty())
-        && t0.elapsed().as_secs() < 60
-    {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    common::wait_until(
+        "the first run to take the lock",
+        Duration::from_secs(60),
+        || std::fs::read_to_string(&lock).is_ok_and(|s| !s.is_empty()),
+    );
     let second: Vec<String> = args("3").into_iter().chain(["--force".into()]).collect();
     let refs: Vec<&str> = second.iter().map(String::as_str).collect();
     let started = std::time::Instant::now();
@@ -879,20 +846,32 @@ fn cmaes_optimizes_into_an_ordinary_results_folder() {
     );
 }
 
-/// A reader that stops early (`| head -1`) ends the program without a panic message.
+/// A reader that stops early (`| head -1`) ends the program as it ends any Unix tool: `main`
+/// restores SIGPIPE's default action, so the first write to the closed pipe kills the process
+/// with SIGPIPE (status 141 in a shell), with nothing on stderr: no panic from `println!`, no
+/// `error:` line, and not some other failure that a quiet stderr would hide.
+#[cfg(unix)]
 #[test]
 fn a_closed_stdout_is_a_quiet_exit() {
-    let mut child = bin()
+    use std::os::unix::process::ExitStatusExt;
+    // The reading end is closed before the program starts, so its first write finds no reader
+    // (a pipe closed after the spawn would race with the program's first write).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = bin()
         .args(["inspect", &f("FunctionalWalk.c3d")])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
+        .stdout(writer)
+        .output()
         .unwrap();
-    drop(child.stdout.take());
-    let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert!(err.is_empty(), "nothing on stderr: {err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "ended by SIGPIPE, not {:?}",
+        out.status
+    );
 }
 
 /// Sanity bounds: physical inputs outside any usable range are refused with the value and the
@@ -1066,12 +1045,9 @@ fn progress_lines_quiet_and_silent() {
     let run_with = |extra: &[&str], name: &str| {
         let mut a = args(&dir.path().join(name));
         a.extend(extra.iter().map(|x| x.to_string()));
-        let o = bin().args(&a).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        (
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
+        let (good, out, err) = run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(good, "{err}");
+        (out, err)
     };
     let (out, err) = run_with(&[], "plain");
     let lines: Vec<&str> = err.lines().filter(|l| l.contains(" gens  run ")).collect();
@@ -1099,13 +1075,12 @@ fn progress_lines_quiet_and_silent() {
 fn reader_warnings_appear_in_every_command() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("w.csv");
-    let o = run(&[
+    let (good, _, err) = run(&[
         "export",
         &f("dataset-2_wave-right-hand_normal_001.bvh"),
         s(&csv),
     ]);
-    assert!(o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(good, "{err}");
     assert!(
         err.contains("warning:") && err.contains("guessed `cm`"),
         "{err}"
@@ -1161,15 +1136,15 @@ fn evaluate_uses_the_recorded_fitness_unless_told_otherwise() {
     assert!(doc["note"].is_null());
     let mut other = args.to_vec();
     other.extend(["--fitness", "bcdm"]);
-    let o = run(&other);
-    assert!(o.status.success());
-    let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (good, stdout, stderr) = run(&other);
+    assert!(good, "{stderr}");
+    let doc: Value = serde_json::from_str(&stdout).unwrap();
     let note = doc["note"].as_str().unwrap();
     assert!(
         note.contains("euclidean") && note.contains("bcdm"),
         "{note}"
     );
-    assert!(String::from_utf8_lossy(&o.stderr).contains("note:"));
+    assert!(stderr.contains("note:"), "{stderr}");
 }
 
 /// Error messages never carry raw control bytes or endless tokens to the terminal.
@@ -1188,7 +1163,7 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
         "--markers",
         &long,
         "--out",
-        "/tmp/never",
+        s(&dir.path().join("never")),
     ]);
     assert!(err.len() < 1000, "{} characters", err.len());
     assert!(err.contains("… (5000 characters)"), "the value cut: {err}");
@@ -1198,16 +1173,13 @@ fn error_messages_escape_control_bytes_and_cut_long_tokens() {
 /// range (they used to panic with a capacity overflow or abort the process).
 #[test]
 fn huge_sizes_are_refused_before_any_allocation() {
+    // Where the commands are told to write (they must refuse before creating anything).
+    let dir = tempfile::tempdir().unwrap();
+    let (out, c3d) = (dir.path().join("never"), dir.path().join("never.c3d"));
     let max = "18446744073709551615";
     for (args, option) in [
-        (
-            vec!["optimize", "M", "--runs", max, "--out", "/tmp/never"],
-            "runs",
-        ),
-        (
-            vec!["optimize", "M", "--pop", max, "--out", "/tmp/never"],
-            "pop",
-        ),
+        (vec!["optimize", "M", "--runs", max, "--out", "OUT"], "runs"),
+        (vec!["optimize", "M", "--pop", max, "--out", "OUT"], "pop"),
         (
             vec![
                 "optimize",
@@ -1217,40 +1189,32 @@ fn huge_sizes_are_refused_before_any_allocation() {
                 "--tournament",
                 "2",
                 "--out",
-                "/tmp/never",
+                "OUT",
             ],
             "pop",
         ),
         (
-            vec![
-                "optimize",
-                "M",
-                "--runs",
-                "100000000",
-                "--out",
-                "/tmp/never",
-            ],
+            vec!["optimize", "M", "--runs", "100000000", "--out", "OUT"],
             "runs",
         ),
+        (vec!["synth", "--frames", max, "--out", "C3D"], "frames"),
         (
-            vec!["synth", "--frames", max, "--out", "/tmp/never.c3d"],
+            vec!["synth", "--frames", "100000000", "--out", "C3D"],
             "frames",
         ),
-        (
-            vec!["synth", "--frames", "100000000", "--out", "/tmp/never.c3d"],
-            "frames",
-        ),
-        (
-            vec!["synth", "--markers", max, "--out", "/tmp/never.c3d"],
-            "markers",
-        ),
+        (vec!["synth", "--markers", max, "--out", "C3D"], "markers"),
         (vec!["bench", "--pop", max], "pop"),
         (vec!["bench", "--frames", max], "frames"),
     ] {
         let motion = f("85_02.c3d");
         let args: Vec<&str> = args
             .iter()
-            .map(|a| if *a == "M" { motion.as_str() } else { a })
+            .map(|&a| match a {
+                "M" => motion.as_str(),
+                "OUT" => s(&out),
+                "C3D" => s(&c3d),
+                a => a,
+            })
             .collect();
         let err = fails(&args);
         assert!(
@@ -1258,7 +1222,7 @@ fn huge_sizes_are_refused_before_any_allocation() {
             "{args:?}: {err}"
         );
     }
-    assert!(!Path::new("/tmp/never").exists());
+    assert!(!out.exists() && !c3d.exists());
 }
 
 /// `markers show PRESET --toml` prints a file that loads as the same marker set.
