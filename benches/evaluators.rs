@@ -1,6 +1,6 @@
 //! Criterion benches of one population evaluation per backend (§8), EJDM full28 weighted, on a
 //! synthetic motion. `MOCAP_BENCH_QUICK=1` shrinks the sizes for CI smoke runs; the GPU bench
-//! is skipped when no adapter exists. For the figures the README quotes, use the `bench`
+//! is skipped when no adapter exists. For the figures docs/performance.md quotes, use the `bench`
 //! subcommand, which prints medians, individual-frames/s and ratios in one run.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};

@@ -768,7 +768,8 @@ fn adjoint_e(fr: &mut TermFrame, sum: &mut f64) {
 /// The terms of §6, in report order. The f64 definition (`combine`, `Evaluation::terms`), the
 /// f64 gradient (`gradient.rs`, through each term's adjoint) and every file iterate this list;
 /// the SIMD and WGSL backends compute the same per-frame values in their own kernels
-/// (`backend/cpu.rs`, `backend/gpu/shader.rs`).
+/// (`backend/cpu/fitness.rs` and `gradient.rs`, `backend/gpu/shader/fitness.rs` and
+/// `gradient.rs`), and the parity suite (`tests/common/suite.rs`) holds them to it.
 pub const TERMS: &[Term] = &[
     Term {
         name: "D",

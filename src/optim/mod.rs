@@ -11,12 +11,13 @@
 //! [`Lbfgs`] (limited-memory BFGS on the exact gradient, several starts, exterior penalty for
 //! the §10 rankings).
 //!
-//! Adding an optimiser (three files, the README's "Extending it"): implement [`Optimizer`] in a
-//! new file with a serde-serialisable state; here, add its name to [`OptimizerKind`], a variant
-//! to [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`] (with its arms), and its
-//! settings to [`OptimizerOptions`] and [`OptimizerOptions::config`]; in the binary's `cli.rs`,
-//! its flags. Manifests then run it with its defaults (a `[name]` table in
-//! `experiment::Manifest` would make them settable there).
+//! Adding an optimiser (three files, `docs/extending.md`): implement [`Optimizer`] in a new
+//! file with a serde-serialisable state; here, add its name to [`OptimizerKind`], a variant to
+//! [`AnyOptimizer`] (checkpoints hold it) and to [`OptimizerConfig`] (the compiler lists the
+//! arms), and its place in [`OptimizerConfig::line_up`]; in `options.rs`, its arm of
+//! [`OptimizerOptions::config`] and any setting of its own (the CLI's flags and Python's
+//! keywords follow from [`SETTINGS`]). Manifests then run it with its defaults (a `[name]`
+//! table in `experiment::Manifest` would make them settable there).
 
 pub mod cmaes;
 pub mod driver;
