@@ -57,6 +57,12 @@ pub(crate) fn bad(msg: impl Into<String>) -> PyErr {
 #[pymodule]
 #[pyo3(name = "mocap_retarget")]
 fn py_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // Mesa's Vulkan drivers print "XDG_RUNTIME_DIR is invalid" on every device open when it
+    // is unset (headless machines, CI); give them the temporary directory, as the CLI does.
+    // At import, before this module starts any thread of its own.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     m.add("MocapError", m.py().get_type::<MocapError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<motion::Motion>()?;

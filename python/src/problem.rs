@@ -2,6 +2,7 @@
 //! [`mocap_retarget::fitness::Problem`], with one evaluator of the chosen backend.
 
 use std::sync::{Mutex, MutexGuard};
+use std::thread::ThreadId;
 
 use mocap_retarget::backend::{self, Backend, BackendKind, Gradients};
 use mocap_retarget::choice::Choice;
@@ -12,6 +13,7 @@ use mocap_retarget::optim::{GaConfig, OptimizerConfig, Ranking, RunPlan};
 use mocap_retarget::robot::RobotOptions;
 use mocap_retarget::run::{self, RunSpec, Setup};
 use mocap_retarget::spec::ProblemSpec;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -32,19 +34,64 @@ pub struct Problem {
     pub(crate) spec: RunSpec,
     pub(crate) setup: Setup,
     pub(crate) eval: Mutex<Box<dyn Backend + Send>>,
+    /// The thread using the evaluator now, so that a use from inside that use (a callback of
+    /// `mr.optimize` evaluating the Problem being optimised) raises instead of waiting on
+    /// itself for ever.
+    pub(crate) user: Mutex<Option<ThreadId>>,
     pub(crate) chosen: BackendKind,
     pub(crate) desc: String,
 }
 
 impl Problem {
-    /// The evaluator, also after a panic in another thread's use of it.
-    pub(crate) fn evaluator(&self) -> MutexGuard<'_, Box<dyn Backend + Send>> {
-        self.eval.lock().unwrap_or_else(|e| e.into_inner())
+    /// The evaluator, also after a panic in another thread's use of it. Another thread's use
+    /// is waited for; a use from inside this thread's own (re-entry from a callback) is a
+    /// `RuntimeError`, never a deadlock.
+    pub(crate) fn evaluator(&self) -> PyResult<Evaluating<'_>> {
+        let me = std::thread::current().id();
+        let user = || self.user.lock().unwrap_or_else(|e| e.into_inner());
+        if *user() == Some(me) {
+            return Err(PyRuntimeError::new_err(
+                "this Problem is busy on this thread (mr.optimize is running it): a callback \
+                 cannot evaluate or optimise the Problem being optimised; build a second \
+                 mr.Problem with the same options for that",
+            ));
+        }
+        let eval = self.eval.lock().unwrap_or_else(|e| e.into_inner());
+        *user() = Some(me);
+        Ok(Evaluating {
+            eval,
+            user: &self.user,
+        })
     }
 
     fn genes_text(&self) -> String {
         let p = &self.setup.problem;
         format!("L = M × C = {} × {} genes", p.dof(), p.columns())
+    }
+}
+
+/// The evaluator while one thread uses it ([`Problem::evaluator`]).
+pub(crate) struct Evaluating<'a> {
+    eval: MutexGuard<'a, Box<dyn Backend + Send>>,
+    user: &'a Mutex<Option<ThreadId>>,
+}
+
+impl std::ops::Deref for Evaluating<'_> {
+    type Target = Box<dyn Backend + Send>;
+    fn deref(&self) -> &Self::Target {
+        &self.eval
+    }
+}
+
+impl std::ops::DerefMut for Evaluating<'_> {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.eval
+    }
+}
+
+impl Drop for Evaluating<'_> {
+    fn drop(&mut self) {
+        *self.user.lock().unwrap_or_else(|e| e.into_inner()) = None;
     }
 }
 
@@ -169,6 +216,7 @@ impl Problem {
             spec,
             setup,
             eval: Mutex::new(eval),
+            user: Mutex::new(None),
             chosen,
             desc,
         })
@@ -245,14 +293,14 @@ impl Problem {
         let (mut f, mut g) = (vec![0.0; count], vec![0.0; count]);
         if count > 0 {
             py.allow_threads(|| {
-                let mut eval = self.evaluator();
+                let mut eval = self.evaluator()?;
                 if with_violations {
                     eval.evaluate_with_violations(&w, &mut f, &mut g)
                 } else {
                     eval.evaluate(&w, &mut f)
                 }
-            })
-            .map_err(py_err)?;
+                .map_err(py_err)
+            })?;
         }
         let f = convert::vec1(py, f);
         Ok(if with_violations {
@@ -282,8 +330,11 @@ impl Problem {
             &self.genes_text(),
         )?;
         let mut out = Gradients::new(1, genes);
-        py.allow_threads(|| self.evaluator().gradients(&w, with_violations, &mut out))
-            .map_err(py_err)?;
+        py.allow_threads(|| {
+            self.evaluator()?
+                .gradients(&w, with_violations, &mut out)
+                .map_err(py_err)
+        })?;
         let Gradients { f, g, df, dg } = out;
         let (f, grad) = (f[0], convert::vec1(py, df));
         Ok(if with_violations {
@@ -314,8 +365,11 @@ impl Problem {
         )?;
         let mut out = Gradients::new(count, genes);
         if count > 0 {
-            py.allow_threads(|| self.evaluator().gradients(&w, with_violations, &mut out))
-                .map_err(py_err)?;
+            py.allow_threads(|| {
+                self.evaluator()?
+                    .gradients(&w, with_violations, &mut out)
+                    .map_err(py_err)
+            })?;
         }
         let d = PyDict::new(py);
         d.set_item("f", convert::vec1(py, out.f))?;
@@ -412,7 +466,7 @@ impl Problem {
         )?;
         let mut f = vec![0.0; count];
         py.allow_threads(|| {
-            let mut eval = self.evaluator();
+            let mut eval = self.evaluator()?;
             (0..reps)
                 .map(|_| {
                     let t = std::time::Instant::now();
@@ -420,8 +474,8 @@ impl Problem {
                     Ok(t.elapsed().as_secs_f64())
                 })
                 .collect::<mocap_retarget::Result<Vec<f64>>>()
+                .map_err(py_err)
         })
-        .map_err(py_err)
     }
 
     fn __repr__(&self) -> String {

@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use mocap_retarget::backend::{Backend, ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients};
+use mocap_retarget::backend::{
+    Backend, ConstrainedEvaluator, Evaluator, GradientEvaluator, Gradients,
+};
 use mocap_retarget::optim::{
     GenRecord, Observer, OptimizerConfig, OptimizerKind, OptimizerOptions, RunPlan, Setting,
     SettingKind,
@@ -402,24 +404,29 @@ pub fn optimize(
         callback,
         stop: stop.clone(),
     };
-    let ran = py.allow_threads(|| {
-        let dir = ResultsDir::create(&target, existing)?;
-        let mut eval = p.evaluator();
-        let mut guarded = Interruptible {
-            inner: &mut **eval,
-            stop: stop.clone(),
+    let ran = py.allow_threads(|| -> PyResult<RunResult> {
+        // Taken before the results folder: a nested optimise of this Problem (from a
+        // callback) raises here and writes nothing.
+        let mut eval = p.evaluator()?;
+        let mut run = || -> mocap_retarget::Result<RunResult> {
+            let dir = ResultsDir::create(&target, existing)?;
+            let mut guarded = Interruptible {
+                inner: &mut **eval,
+                stop: stop.clone(),
+            };
+            run::optimize(
+                &spec,
+                &p.setup,
+                &mut guarded,
+                p.chosen,
+                &p.desc,
+                &dir,
+                &mut observer,
+            )?;
+            let published = dir.publish()?;
+            RunResult::read(&published, temp.is_none())
         };
-        run::optimize(
-            &spec,
-            &p.setup,
-            &mut guarded,
-            p.chosen,
-            &p.desc,
-            &dir,
-            &mut observer,
-        )?;
-        let published = dir.publish()?;
-        RunResult::read(&published, temp.is_none())
+        run().map_err(py_err)
     });
     if let Some(parent) = &temp {
         let _ = std::fs::remove_dir_all(parent);
@@ -427,7 +434,7 @@ pub fn optimize(
     if let Some(e) = stop.lock().unwrap_or_else(|e| e.into_inner()).take() {
         return Err(e);
     }
-    ran.map_err(py_err)
+    ran
 }
 
 /// A fresh folder under the system's temporary directory.

@@ -137,6 +137,50 @@ def test_callback_sees_generations_and_can_stop(walk):
     assert seen[-1]["best"] <= seen[0]["min"]
 
 
+def test_callback_reentry_raises_instead_of_deadlocking(walk, tmp_path):
+    # In a child with a deadline: before the fix, evaluating the Problem being optimised from
+    # the callback waited on its own lock for ever (at 0 % CPU).
+    script = textwrap.dedent(f"""
+        import numpy as np, mocap_retarget as mr
+        p = mr.Problem({str(walk)!r}, markers="full7", backend="cpu")
+        w = np.zeros((1, p.n_genes))
+        for nested in ("evaluate", "optimize"):
+            def cb(rec):
+                if nested == "evaluate":
+                    p.evaluate(w)
+                else:
+                    mr.optimize(p, optimizer="ga", pop=4, gens=1, tournament=2)
+            try:
+                mr.optimize(p, optimizer="ga", pop=8, gens=3, tournament=2, callback=cb,
+                            out={str(tmp_path)!r} + "/" + nested)
+            except RuntimeError as e:
+                print(nested, "raised:", e, flush=True)
+        # The Problem is usable again afterwards.
+        print("after:", p.evaluate(w).shape, flush=True)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("evaluate raised: this Problem is busy on this thread"), lines
+    assert lines[1].startswith("optimize raised: this Problem is busy on this thread"), lines
+    assert lines[2] == "after: (1,)"
+    # The outer runs stopped at the callback's error: no results folder published (only their
+    # hidden work folders, which a resume would continue).
+    assert [q.name for q in tmp_path.iterdir() if not q.name.startswith(".")] == []
+
+
+def test_import_and_auto_backend_print_no_mesa_noise(walk):
+    # Mesa's Vulkan loader prints "XDG_RUNTIME_DIR is invalid" when it is unset; the CLI
+    # gives it the temporary directory, and the module does the same at import.
+    env = {k: v for k, v in os.environ.items() if k != "XDG_RUNTIME_DIR"}
+    script = f"import mocap_retarget as mr; mr.Problem({str(walk)!r}, markers='full7', backend='auto')"
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "XDG_RUNTIME_DIR" not in proc.stderr, proc.stderr
+
+
 def test_ctrl_c_interrupts_optimize(walk, tmp_path):
     script = textwrap.dedent(f"""
         import sys, time, mocap_retarget as mr
