@@ -132,7 +132,7 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
         .with_mapping(spec.problem.mapping)?;
     spec.optimizer.validate(problem.genes())?;
     let centre = match &spec.init_from {
-        Some(dir) => initial_trajectory(&problem, dir)?,
+        Some(dir) => initial_trajectory(&problem, &set, &spec.motion, dir)?,
         None => start_centre(&problem),
     };
     let tight = (spec.problem.mapping == Mapping::Free && spec.problem.ranking != Ranking::Fitness)
@@ -146,38 +146,98 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
     })
 }
 
-/// θ̂ of every frame from results folder `dir`'s trajectory.csv, as the free mapping's start
-/// (`--init-from`): it must have this take's frames and the robot's joints, in range.
-pub fn initial_trajectory(p: &Problem, dir: &Path) -> Result<Vec<f64>> {
-    let path = if dir.is_dir() {
-        TrajectoryFile::path(dir)
+/// θ̂ of every frame from results folder `dir`'s trajectory.csv (or a bare trajectory.csv),
+/// as the free mapping's start (`--init-from`). It must be a result of this problem: the same
+/// robot (name and joints, from the folder's config.toml, and the joint names of the CSV), the
+/// same marker set and the same take (the motion file's SHA-256 as config.toml recorded it; a
+/// bare trajectory.csv only has its frames and rate to compare), and every angle within its
+/// joint's limits. Whatever differs is named.
+pub fn initial_trajectory(
+    p: &Problem,
+    set: &MarkerSet,
+    motion: &Path,
+    dir: &Path,
+) -> Result<Vec<f64>> {
+    let (folder, path) = if dir.is_dir() {
+        (Some(dir), TrajectoryFile::path(dir))
     } else {
-        dir.to_path_buf()
+        (dir.parent(), dir.to_path_buf())
     };
+    let refuse = |what: String| Error::Data {
+        context: path.display().to_string(),
+        what: format!("{what}; --init-from needs a result of the same motion, robot and markers"),
+    };
+    let config = match folder {
+        Some(f) if RunConfig::path(f).exists() => Some(RunConfig::read(f)?),
+        _ => None,
+    };
+    if let Some(c) = &config {
+        let (theirs, ours) = (&c.robot_definition, &p.robot);
+        if theirs.name != ours.name || theirs.joint_names() != ours.joint_names() {
+            return Err(refuse(format!(
+                "is a result for robot `{}` (joints {}), not `{}` (joints {})",
+                theirs.name,
+                theirs.joint_names().join(", "),
+                ours.name,
+                ours.joint_names().join(", ")
+            )));
+        }
+        if c.marker_set.name != set.name {
+            return Err(refuse(format!(
+                "was optimised with marker set `{}`, not `{}`",
+                c.marker_set.name, set.name
+            )));
+        }
+        let sha = crate::io::sha256_file(motion)?;
+        if c.motion_sha256 != sha {
+            return Err(refuse(format!(
+                "was optimised on another take ({}, SHA-256 {}…), not {} ({}…)",
+                c.motion,
+                &c.motion_sha256[..c.motion_sha256.len().min(12)],
+                motion.display(),
+                &sha[..12]
+            )));
+        }
+    }
     let t = TrajectoryFile::read_path(&path)?;
     let names = p.robot.joint_names();
-    if t.names.len() != names.len() || t.frames.len() != p.frames() {
-        return Err(Error::Data {
-            context: path.display().to_string(),
-            what: format!(
-                "has {} frames of {} joints; --init-from needs this take's {} frames of the \
-                 robot's {} joints (a result of the same motion and robot)",
-                t.frames.len(),
-                t.names.len(),
-                p.frames(),
-                names.len()
-            ),
-        });
+    // Folders older than named joints wrote `joint1`, …; their config.toml vouched above.
+    let legacy = (0..t.names.len()).all(|i| t.names[i] == format!("joint{}", i + 1));
+    if t.names != names && !(legacy && config.is_some() && t.names.len() == names.len()) {
+        return Err(refuse(format!(
+            "has the joints {}, but robot `{}` has {}",
+            t.names.join(", "),
+            p.robot.name,
+            names.join(", ")
+        )));
     }
-    if let Some(a) = t
-        .angles
-        .iter()
-        .find(|a| !a.is_finite() || a.abs() > crate::optim::MAX_GENE)
-    {
-        return Err(Error::Data {
-            context: path.display().to_string(),
-            what: format!("holds the angle {a}, which no start needs"),
-        });
+    if t.frames.len() != p.frames() {
+        return Err(refuse(format!(
+            "has {} frames, but this take has {}",
+            t.frames.len(),
+            p.frames()
+        )));
+    }
+    let fps = p.features.fps;
+    if config.is_none() && t.frames.len() > 1 && (t.fps() - fps).abs() > 1e-6 * fps {
+        return Err(refuse(format!(
+            "is at {} frames/s, but this take is at {fps}",
+            t.fps()
+        )));
+    }
+    let dof = names.len();
+    for (k, a) in t.angles.iter().enumerate() {
+        let j = &p.robot.joints[k % dof];
+        if !a.is_finite() || *a < j.lo || *a > j.hi {
+            return Err(refuse(format!(
+                "puts joint `{}` at {} in frame {}, outside its limits [{}, {}]",
+                j.name,
+                crate::error::cut(&a.to_string()),
+                t.frames[k / dof],
+                j.lo,
+                j.hi
+            )));
+        }
     }
     Ok(t.angles)
 }

@@ -412,3 +412,102 @@ fn the_command_line_refuses_what_the_free_mapping_cannot_do() {
     assert!(e.contains("precondition"), "{e}");
     assert!(!out.exists());
 }
+
+/// `--init-from` takes only a result of the same problem: another robot, renamed joints,
+/// another marker set, another take and angles beyond the joint limits are each refused by
+/// name (before, only the joint and frame counts were compared).
+#[test]
+fn init_from_refuses_a_result_of_another_problem() {
+    let tmp = tempfile::tempdir().unwrap();
+    let made = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut a = vec![
+            "optimize",
+            &walk(),
+            "--markers",
+            "arm4",
+            "--optimizer",
+            "cmaes",
+            "--evals",
+            "64",
+            "--runs",
+            "1",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--no-report",
+            "--out",
+            common::s(&out),
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let (ok, _, err) = common::run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok, "{err}");
+        out
+    };
+    let init = |from: &std::path::Path, markers: &str| {
+        let out = tmp.path().join("free");
+        let e = common::fails(&[
+            "optimize",
+            &walk(),
+            "--markers",
+            markers,
+            "--fitness",
+            "euclidean",
+            "--mapping",
+            "free",
+            "--init-from",
+            common::s(from),
+            "--evals",
+            "10",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--no-report",
+            "--out",
+            common::s(&out),
+        ]);
+        assert!(!out.exists());
+        e
+    };
+    let good = made("good", &[]);
+    let e = init(&made("ur10", &["--robot", "ur10"]), "arm4");
+    assert!(e.contains("robot `ur10`") && e.contains("not `ur5`"), "{e}");
+    let e = init(&good, "arm3");
+    assert!(e.contains("marker set `arm4`, not `arm3`"), "{e}");
+    // Another take: the recorded checksum no longer matches the motion.
+    let other = tmp.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    for f in ["trajectory.csv", "config.toml"] {
+        std::fs::copy(good.join(f), other.join(f)).unwrap();
+    }
+    let config = std::fs::read_to_string(other.join("config.toml")).unwrap();
+    let sha = config
+        .lines()
+        .find(|l| l.starts_with("motion_sha256"))
+        .unwrap()
+        .to_string();
+    let fake = format!("motion_sha256 = \"{}\"", "0".repeat(64));
+    std::fs::write(other.join("config.toml"), config.replace(&sha, &fake)).unwrap();
+    let e = init(&other, "arm4");
+    assert!(e.contains("another take"), "{e}");
+    // A bare trajectory.csv: renamed joints, then an angle beyond its joint's limits.
+    let bare = tmp.path().join("bare.csv");
+    let csv = std::fs::read_to_string(good.join("trajectory.csv")).unwrap();
+    std::fs::write(&bare, csv.replacen("shoulder_pan_joint", "pan", 1)).unwrap();
+    let e = init(&bare, "arm4");
+    assert!(e.contains("has the joints pan,"), "{e}");
+    let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+    let mut cells: Vec<String> = lines[5].split(',').map(String::from).collect();
+    let last = cells.len() - 1;
+    cells[last] = "1000000".into();
+    lines[5] = cells.join(",");
+    std::fs::write(&bare, lines.join("\n") + "\n").unwrap();
+    let e = init(&bare, "arm4");
+    assert!(
+        e.contains("puts joint `wrist_3_joint` at 1000000") && e.contains("outside its limits"),
+        "{e}"
+    );
+}
