@@ -267,6 +267,28 @@ fn user_sets_take_flat_sources_alternatives_or_a_pasted_marker_set_table() {
     .unwrap();
     let err = MarkerSet::load(s(&bad)).unwrap_err().to_string();
     assert!(err.contains("list of label slots"), "{err}");
+
+    // Names reach every SVG and report: a control character (a NUL made no SVG valid XML) or
+    // an unbounded name is refused at load, in the set's name and in a marker's.
+    let set = |name: &str, marker: &str| {
+        format!(
+            "name = \"{name}\"\nroot = \"{marker}\"\n[[marker]]\nname = \"{marker}\"\n\
+             sources = [\"Hips\"]\nparent = \"{marker}2\"\n[[marker]]\nname = \"{marker}2\"\n\
+             sources = [\"Hand_R\"]\nparent = \"{marker}\"\njoint = 3\n"
+        )
+    };
+    let long = "x".repeat(65);
+    for (name, marker, says) in [
+        ("a\\u0000b", "hip", "control character"),
+        ("mine", "h\\u0007ip", "control character"),
+        (long.as_str(), "hip", "longer than 64"),
+    ] {
+        std::fs::write(&bad, set(name, marker)).unwrap();
+        let err = MarkerSet::load(s(&bad)).unwrap_err().to_string();
+        assert!(err.contains(says), "{name:?} {marker:?}: {err}");
+    }
+    std::fs::write(&bad, set("mine", "hip")).unwrap();
+    MarkerSet::load(s(&bad)).unwrap();
 }
 
 /// A BVH chain `depth` joints deep with `frames` frames of zeros.

@@ -489,8 +489,12 @@ impl MarkerSet {
             set: self.name.clone(),
             what,
         };
+        check_label("marker-set name", &self.name).map_err(&err)?;
         if self.markers.is_empty() {
             return Err(err("has no markers".into()));
+        }
+        for m in self.markers.iter().chain(&self.helpers) {
+            check_label("virtual marker name", &m.name).map_err(&err)?;
         }
         let mut names: HashMap<&str, usize> = HashMap::with_capacity(self.markers.len());
         for (i, m) in self.markers.iter().chain(&self.helpers).enumerate() {
@@ -573,6 +577,31 @@ struct LabelIndex {
 }
 
 /// A skeleton joint name with case, `_`, `-` and spaces ignored.
+/// The longest marker-set or virtual-marker name, characters.
+pub const MAX_LABEL_CHARS: usize = 64;
+
+/// A name that goes into every plot (SVG, XML), report and file: not empty, at most
+/// [`MAX_LABEL_CHARS`] characters, none of them a control character (a NUL makes no SVG
+/// valid XML).
+fn check_label(what: &str, name: &str) -> std::result::Result<(), String> {
+    if name.is_empty() {
+        return Err(format!("the {what} is empty"));
+    }
+    if name.chars().count() > MAX_LABEL_CHARS {
+        return Err(format!(
+            "the {what} `{}` is longer than {MAX_LABEL_CHARS} characters",
+            crate::error::cut(name)
+        ));
+    }
+    if let Some(c) = name.chars().find(|c| c.is_control()) {
+        return Err(format!(
+            "the {what} {:?} contains the control character {c:?}",
+            crate::error::cut(name)
+        ));
+    }
+    Ok(())
+}
+
 fn loose(name: &str) -> String {
     name.chars()
         .filter(|c| !matches!(c, '_' | '-' | ' '))
