@@ -144,9 +144,11 @@ pub struct EvaluateArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
-    /// Results folder.
-    #[arg(long, default_value = "results/demo")]
-    pub out: PathBuf,
+    /// Results folder (the executable mapping goes beside it, `<out>-executable`) [default:
+    /// results/demo for the UR5, results/demo-<robot> for any other robot, so that demos of
+    /// several robots do not replace one another].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     #[arg(long, value_parser = choice::<BackendKind>(), default_value = "auto")]
     pub backend: BackendKind,
     /// The robot (a preset, a DH TOML or a URDF file, as for optimize).
@@ -154,6 +156,33 @@ pub struct DemoArgs {
     pub robot: String,
     #[arg(long)]
     pub quiet: bool,
+}
+
+impl DemoArgs {
+    /// The results folder: `--out`, else `results/demo` for the UR5 and `results/demo-<robot>`
+    /// for another (a preset's name, or a file's stem, in letters, digits, `.`, `_` and `-`).
+    pub fn out_dir(&self) -> PathBuf {
+        if let Some(out) = &self.out {
+            return out.clone();
+        }
+        if self.robot == "ur5" {
+            return PathBuf::from("results/demo");
+        }
+        let stem = std::path::Path::new(&self.robot)
+            .file_stem()
+            .map_or_else(|| self.robot.clone(), |s| s.to_string_lossy().into_owned());
+        let name: String = stem
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || "._-".contains(c) {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        PathBuf::from(format!("results/demo-{name}"))
+    }
 }
 
 #[derive(Debug, Clone, Args)]

@@ -568,19 +568,24 @@ fn the_ur5_urdf_robot_matches_the_dh_preset() {
 fn demo_runs_on_the_panda_and_exports_its_joint_names() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let out = dir.join("demo");
-    let stdout = ok(&[
-        "demo",
-        "--robot",
-        "panda",
-        "--backend",
-        "cpu",
-        "--quiet",
-        "--out",
-        s(&out),
-    ]);
+    // Without --out: the panda's folders are its own, beside (not over) the UR5's demo.
+    let run = common::bin()
+        .current_dir(dir)
+        .args(["demo", "--robot", "panda", "--backend", "cpu", "--quiet"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let results = dir.join("results");
+    assert!(results.join("demo-panda/best.json").is_file());
+    assert!(!results.join("demo").exists(), "the UR5's demo folder was written");
+    let dir = &results;
     assert!(stdout.contains("executable on panda: yes"), "{stdout}");
-    let exe = dir.join("demo-executable");
+    let exe = dir.join("demo-panda-executable");
     let header = std::fs::read_to_string(exe.join("trajectory.csv")).unwrap();
     assert!(
         header.lines().next().unwrap().contains("panda_joint7"),

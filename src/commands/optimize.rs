@@ -274,7 +274,8 @@ pub(crate) fn evaluate(a: &EvaluateArgs) -> Result<()> {
 }
 
 pub(crate) fn demo(a: &DemoArgs) -> Result<()> {
-    let (out, backend_kind, robot, quiet) = (a.out.as_path(), a.backend, a.robot.as_str(), a.quiet);
+    let out = a.out_dir();
+    let (out, backend_kind, robot, quiet) = (out.as_path(), a.backend, a.robot.as_str(), a.quiet);
     let (spec, executable) = run::demo_specs(demo_motion(out)?, robot, backend_kind);
     let options = |dir: PathBuf| OutputOptions {
         out: dir,
