@@ -136,7 +136,7 @@ pub fn compare(
     let t_ga = mean(&rows[0].wall);
     let mut md = format!(
         "# Optimisers on {} ({}, {}, {} genes, {} frames)\n\n\
-         Backend {desc}; {} seeds (0..{}); ranking `{}`; c = {c:.2} (one gradient in \
+         Backend {desc}; {} (0..{}); ranking `{}`; c = {c:.2} (one gradient in \
          evaluations, measured on this backend). \"at GA time\": the best so far after the \
          GA's mean wall time {t_ga:.2} s. Budget: {} evaluation-equivalents (nevals + c·ngrads) \
          for CMA-ES and L-BFGS; the GA's thesis configuration (P 300, G 50) spends what it \
@@ -148,7 +148,7 @@ pub fn compare(
         p.params.kind.name(),
         p.genes(),
         p.frames(),
-        runs,
+        crate::io::plural(runs, "seed", "seeds"),
         runs - 1,
         spec.problem.ranking.name(),
         evals,
@@ -210,7 +210,11 @@ pub fn compare(
                 .filter(|p| p.1.is_finite())
                 .collect();
             (
-                format!("{} (mean of {} seeds)", r.name, r.traces.len()),
+                format!(
+                    "{} (mean of {})",
+                    r.name,
+                    crate::io::plural(r.traces.len(), "seed", "seeds")
+                ),
                 pts,
             )
         })

@@ -366,3 +366,8 @@ pub mod json_f64 {
         }
     }
 }
+
+/// `n` and the noun's singular or plural form: `1 run`, `3 runs`.
+pub fn plural(n: usize, one: &str, many: &str) -> String {
+    format!("{n} {}", if n == 1 { one } else { many })
+}

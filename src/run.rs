@@ -892,12 +892,12 @@ impl Outcome {
         let (results, summary, wall) = (&outcome.results, &outcome.summary, outcome.wall_s);
         let _ = writeln!(
             t,
-            "{} on {} with {} ({}), {} runs in {:.1} s",
+            "{} on {} with {} ({}), {} in {:.1} s",
             s.problem.params.kind.name(),
             s.prepared.motion.name(),
             s.set.name,
             s.problem.robot.name,
-            results.len(),
+            crate::io::plural(results.len(), "run", "runs"),
             wall
         );
         let _ = writeln!(
@@ -919,11 +919,16 @@ impl Outcome {
             "avg", summary.avg_min, summary.avg_avg, summary.avg_max, summary.avg_std
         );
         if let Some(w) = &outcome.sweep {
-            let _ = writeln!(t,
-            "per-frame optimum {:.5} (each frame alone, best of {} starts; a lower bound of the \
-             frame-local terms); the sweep kept {:.5} on one branch ({} switches) in {:.1} s",
-            w.per_frame_optimum, w.starts_per_frame, w.swept, w.switches, w.wall_s
-        );
+            let _ = writeln!(
+                t,
+                "per-frame optimum {:.5} (each frame alone, best of {}; a lower bound of the \
+             frame-local terms); the sweep kept {:.5} on one branch ({}) in {:.1} s",
+                w.per_frame_optimum,
+                crate::io::plural(w.starts_per_frame, "start", "starts"),
+                w.swept,
+                crate::io::plural(w.switches, "switch", "switches"),
+                w.wall_s
+            );
             if let Some(alpha) = w.feasible_alpha {
                 let _ = writeln!(t,
                 "feasible start: {alpha:.3} of the way from the start pose to the smoothed sweep"

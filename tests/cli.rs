@@ -1258,3 +1258,43 @@ fn markers_show_toml_is_a_loadable_copy_of_the_preset() {
     );
     assert!(fails(&["markers", "show", "nope"]).contains("neither a preset"));
 }
+
+/// What the commands print says its units and counts as a reader expects: `1 run`, not
+/// `1 runs`; jerk in `rad/s³`, not `/s³`.
+#[test]
+fn printed_counts_and_units_read_right() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let walk = fixture("HDM_mm_01-02_03_120.c3d");
+    let stdout = ok(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--optimizer",
+        "cmaes",
+        "--evals",
+        "64",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    assert!(stdout.contains("(ur5), 1 run in "), "{stdout}");
+    assert!(!stdout.contains("1 runs"), "{stdout}");
+    let (_, stdout, stderr) = run(&[
+        "export-trajectory",
+        s(&out),
+        "--format",
+        "csv",
+        "--force",
+        "--out",
+        s(&tmp.path().join("t.csv")),
+    ]);
+    let text = format!("{stdout}{stderr}");
+    assert!(text.contains(" rad/s³ ("), "{text}");
+}

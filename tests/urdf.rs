@@ -582,7 +582,10 @@ fn demo_runs_on_the_panda_and_exports_its_joint_names() {
     );
     let results = dir.join("results");
     assert!(results.join("demo-panda/best.json").is_file());
-    assert!(!results.join("demo").exists(), "the UR5's demo folder was written");
+    assert!(
+        !results.join("demo").exists(),
+        "the UR5's demo folder was written"
+    );
     let dir = &results;
     assert!(stdout.contains("executable on panda: yes"), "{stdout}");
     let exe = dir.join("demo-panda-executable");

@@ -183,7 +183,8 @@ impl RetimeReport {
             .iter()
             .max_by(|a, b| a.max_jerk.total_cmp(&b.max_jerk));
         let jerk = jerk.map_or(String::new(), |j| {
-            format!(", max jerk {:.0}/s³ ({})", j.max_jerk, j.name)
+            let unit = if j.prismatic { "m" } else { "rad" };
+            format!(", max jerk {:.0} {unit}/s³ ({})", j.max_jerk, j.name)
         });
         let margin = if self.margin < 1.0 {
             format!(" (limits × {})", self.margin)

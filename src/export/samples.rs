@@ -168,6 +168,7 @@ impl Samples {
             .iter()
             .map(|j| JointSamples {
                 name: j.name.clone(),
+                prismatic: j.prismatic,
                 max_vel_ratio: 0.0,
                 max_acc_ratio: j.amax.map(|_| 0.0),
                 max_jerk: 0.0,
@@ -242,13 +243,17 @@ pub struct SampleCounts {
 pub struct JointSamples {
     /// Controller joint name.
     pub name: String,
+    /// A prismatic joint (jerk in m/s³) rather than a revolute one (rad/s³); written only
+    /// when true.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub prismatic: bool,
     /// Largest |v_k| / vmax.
     pub max_vel_ratio: f64,
     /// Largest |a_k| / amax; `None` when the joint has no amax (not checked).
     pub max_acc_ratio: Option<f64>,
-    /// Largest |jerk|, per second³.
+    /// Largest |jerk|, rad/s³ (m/s³ for a prismatic joint).
     pub max_jerk: f64,
-    /// RMS jerk, per second³.
+    /// RMS jerk, rad/s³ (m/s³ for a prismatic joint).
     pub rms_jerk: f64,
 }
 

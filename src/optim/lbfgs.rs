@@ -194,7 +194,10 @@ impl LbfgsConfig {
         }
         let l = genes as u128;
         crate::io::check_memory(
-            &format!("L-BFGS on {genes} genes with {} starts", self.starts),
+            &format!(
+                "L-BFGS on {genes} genes with {}",
+                crate::io::plural(self.starts, "start", "starts")
+            ),
             8 * l * self.starts as u128 * (2 * self.memory as u128 + 8),
         )
     }
