@@ -110,10 +110,17 @@ fn thesis_limits() -> Vec<(f64, f64)> {
 fn every_figure_is_valid_svg_with_its_series() {
     let (_keep, dir) = common::out_dir("MOCAP_REPORT_PLOTS_OUT");
 
+    let series = |label: &str, records, ranked_best| plots::ConvergenceSeries {
+        label: label.to_string(),
+        records,
+        ranked_best,
+    };
+    // The best as ranked (feasible first) may lie above the logbook's min f: both are drawn,
+    // and the legend says which is which.
     let configs = vec![
-        ("ejdm".to_string(), logbook(1.0)),
-        ("ejdm-jl".to_string(), logbook(1.3)),
-        ("bcdm".to_string(), logbook(0.8)),
+        series("ejdm", logbook(1.0), Some(1.25)),
+        series("ejdm-jl", logbook(1.3), None),
+        series("bcdm", logbook(0.8), None),
     ];
     let p = dir.join("convergence.svg");
     plots::convergence_svg(&p, "Convergence (3 runs)", &configs).unwrap();
@@ -122,9 +129,10 @@ fn every_figure_is_valid_svg_with_its_series() {
         &svg,
         &[
             "Convergence (3 runs)",
-            "ejdm best",
+            "ejdm min f per generation (any G)",
+            "ejdm best as ranked, feasible first: 1.2500",
             "ejdm mean",
-            "bcdm best",
+            "bcdm min f per generation (any G)",
             "generation",
         ],
         "convergence.svg",
@@ -364,7 +372,12 @@ fn empty_or_inconsistent_input_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("x.svg");
     assert!(plots::convergence_svg(&p, "t", &[]).is_err());
-    assert!(plots::convergence_svg(&p, "t", &[("a".into(), vec![])]).is_err());
+    let no_records = plots::ConvergenceSeries {
+        label: "a".into(),
+        records: vec![],
+        ranked_best: None,
+    };
+    assert!(plots::convergence_svg(&p, "t", &[no_records]).is_err());
     assert!(plots::box_svg(&p, "t", &[]).is_err());
     assert!(plots::kinetic_energy_svg(&p, "t", FPS, &[]).is_err());
     assert!(plots::kinetic_energy_svg(&p, "t", 0.0, &[1.0]).is_err());

@@ -321,8 +321,14 @@ pub(super) fn plots(rows: &[&Row], out: &Path) -> Result<()> {
             "ga" | "" => format!("{} {}", r.markers, r.method),
             o => format!("{} {} {o}", r.markers, r.method),
         };
-        let conv: Vec<(String, Vec<GenRecord>)> =
-            sel.iter().map(|r| (label(r), r.logbook.clone())).collect();
+        let conv: Vec<crate::report::plots::ConvergenceSeries> = sel
+            .iter()
+            .map(|r| crate::report::plots::ConvergenceSeries {
+                label: label(r),
+                records: r.logbook.clone(),
+                ranked_best: r.final_best.iter().copied().reduce(f64::min),
+            })
+            .collect();
         let boxes: Vec<(String, Vec<f64>)> = sel
             .iter()
             .map(|r| (label(r), r.final_best.clone()))

@@ -35,11 +35,6 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
     let title = format!("{} — {}", prepared.motion.name(), label);
     // Convergence plots for an optimisation; a retargeted take has no logbook.
     if let Some(Logbook { rows: logbook }) = Logbook::read_opt(dir)? {
-        plots::convergence_svg(
-            &dir.join("convergence.svg"),
-            &format!("Convergence: {title}"),
-            &[(label.clone(), logbook.clone())],
-        )?;
         // Each run's best as the run ranked it (best.json; under --feasibility strict a
         // feasible genome before a lower but infeasible fitness), not the logbook's minimum f.
         let finals: Vec<f64> = match Best::read(dir) {
@@ -55,6 +50,15 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
                 .collect(),
         };
         let best = finals.iter().copied().fold(f64::INFINITY, f64::min);
+        plots::convergence_svg(
+            &dir.join("convergence.svg"),
+            &format!("Convergence: {title}"),
+            &[plots::ConvergenceSeries {
+                label: label.clone(),
+                records: logbook.clone(),
+                ranked_best: Some(best),
+            }],
+        )?;
         plots::box_svg(
             &dir.join("final_best.svg"),
             &format!("Best fitness per run (as ranked): {title}, best {best:.4}"),

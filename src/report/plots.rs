@@ -67,25 +67,32 @@ fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
 
+/// One configuration of a convergence plot: its logbook, and the best fitness as its runs
+/// ranked it (best.json: under a §10 ranking a feasible genome comes before a lower but
+/// infeasible f, so it may lie above the logbook's minimum f).
+#[derive(Debug, Clone)]
+pub struct ConvergenceSeries {
+    pub label: String,
+    pub records: Vec<GenRecord>,
+    pub ranked_best: Option<f64>,
+}
+
 /// Convergence of the GA, one colour per configuration (thesis fig 5.2).
 ///
-/// For each generation: the best (min) fitness of each run, averaged over the runs (solid
-/// line), with a band from the smallest to the largest per-run min; and the population mean
-/// fitness averaged over the runs (dashed). Runs whose value is non-finite in a generation are
-/// left out of that generation. The y axis becomes logarithmic when all plotted values are
-/// positive and span more than a factor of 30 (early population means are often far above
-/// the best).
-pub fn convergence_svg(
-    path: &Path,
-    title: &str,
-    configs: &[(String, Vec<GenRecord>)],
-) -> Result<()> {
-    if configs.is_empty() || configs.iter().all(|(_, records)| records.is_empty()) {
+/// For each generation: the smallest f of each run (whatever its G), averaged over the runs
+/// (solid line), with a band from the smallest to the largest per-run min; the population mean
+/// fitness averaged over the runs (dashed); and, where given, the best as ranked (dotted,
+/// horizontal: the best the run reports, feasible first). Runs whose value is non-finite in a
+/// generation are left out of that generation. The y axis becomes logarithmic when all plotted
+/// values are positive and span more than a factor of 30 (early population means are often far
+/// above the best).
+pub fn convergence_svg(path: &Path, title: &str, configs: &[ConvergenceSeries]) -> Result<()> {
+    if configs.is_empty() || configs.iter().all(|c| c.records.is_empty()) {
         return Err(empty(path, "no generation records"));
     }
     let curves: Vec<Convergence> = configs
         .iter()
-        .map(|(label, records)| Convergence::new(label, records))
+        .map(|c| Convergence::new(&c.label, &c.records, c.ranked_best))
         .collect();
     let gens = curves
         .iter()
@@ -98,6 +105,7 @@ pub fn convergence_svg(
             .chain(&c.mean)
             .chain(&c.lo)
             .chain(&c.hi)
+            .chain(&c.ranked_best)
             .copied()
     });
     let (lo, hi) = finite_bounds(values);
@@ -209,10 +217,11 @@ struct Convergence {
     mean: Vec<f64>,
     lo: Vec<f64>,
     hi: Vec<f64>,
+    ranked_best: Option<f64>,
 }
 
 impl Convergence {
-    fn new(label: &str, records: &[GenRecord]) -> Convergence {
+    fn new(label: &str, records: &[GenRecord], ranked_best: Option<f64>) -> Convergence {
         let mut by_gen: BTreeMap<usize, Vec<&GenRecord>> = BTreeMap::new();
         for r in records {
             by_gen.entry(r.gen).or_default().push(r);
@@ -224,6 +233,7 @@ impl Convergence {
             mean: Vec::new(),
             lo: Vec::new(),
             hi: Vec::new(),
+            ranked_best: ranked_best.filter(|v| v.is_finite()),
         };
         for (gen, rs) in by_gen {
             let mins: Vec<f64> = rs.iter().map(|r| r.min).filter(|v| v.is_finite()).collect();
@@ -270,8 +280,19 @@ where
             )))?;
         }
         let solid = col.stroke_width(3);
-        let best = format!("{} best", c.label);
+        let best = format!("{} min f per generation (any G)", c.label);
         draw_line(chart, &c.gens, &c.min, solid, Stroke::Solid, Some(&best))?;
+        if let (Some(b), Some(first), Some(last)) = (c.ranked_best, c.gens.first(), c.gens.last()) {
+            let label = format!("{} best as ranked, feasible first: {b:.4}", c.label);
+            draw_line(
+                chart,
+                &[*first, *last],
+                &[b, b],
+                col.stroke_width(2),
+                Stroke::Dotted,
+                Some(&label),
+            )?;
+        }
         let mean = format!("{} mean", c.label);
         draw_line(
             chart,
@@ -755,6 +776,7 @@ where
 enum Stroke {
     Solid,
     Dashed,
+    Dotted,
 }
 
 /// A line through the finite points, broken at non-finite ones, with a legend entry when
@@ -785,12 +807,22 @@ where
                         + PathElement::new(vec![(15, 0), (24, 0)], style)
                 });
             }
+            Stroke::Dotted => {
+                entry.legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (3, 0)], style)
+                        + PathElement::new(vec![(7, 0), (10, 0)], style)
+                        + PathElement::new(vec![(14, 0), (17, 0)], style)
+                        + PathElement::new(vec![(21, 0), (24, 0)], style)
+                });
+            }
         }
     }
     for segment in segments(xs, ys) {
         match stroke {
             Stroke::Solid => chart.draw_series(LineSeries::new(segment, style))?,
             Stroke::Dashed => chart.draw_series(DashedLineSeries::new(segment, 9, 6, style))?,
+            Stroke::Dotted => chart.draw_series(DashedLineSeries::new(segment, 3, 4, style))?,
         };
     }
     Ok(())
