@@ -9,7 +9,7 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 WALK = REPO / "data" / "HDM_mm_01-02_03_120.c3d"
-SHARED = REPO.parent / "shared" / "data" / "mocap"
+SHARED = pathlib.Path(os.environ.get("MOCAP_FIXTURES", REPO.parent / "shared" / "data" / "mocap"))
 
 
 @pytest.fixture(scope="session")
@@ -49,5 +49,5 @@ def walk():
 
 @pytest.fixture(scope="session")
 def shared():
-    assert SHARED.is_dir(), f"{SHARED}: the project's shared/ folder must lie beside the repository"
+    assert SHARED.is_dir(), f"{SHARED}: run scripts/fetch-fixtures, or set MOCAP_FIXTURES to the recordings' folder"
     return SHARED

@@ -203,3 +203,20 @@ def test_ctrl_c_interrupts_optimize(walk, tmp_path):
     assert "interrupted" in out
     assert time.perf_counter() - sent < 5
     assert not (tmp_path / "r").exists()
+
+
+def test_readme_snippet_runs_as_written_and_prints(walk, shared):
+    # The README's Python block, run from the repository's root as it says: every file it names
+    # exists (the bundled walk, a fixture take) and it prints what it computes.
+    repo = walk.parents[1]
+    text = (repo / "README.md").read_text()
+    blocks = text.split("```python\n")
+    assert len(blocks) == 2, "one Python block in the README"
+    code = blocks[1].split("```")[0]
+    proc = subprocess.run([sys.executable, "-c", code], cwd=repo, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 5, proc.stdout
+    assert lines[0].split()[0] == "120"
+    assert all("executable on ur5:" in l for l in lines[2:]), proc.stdout

@@ -61,14 +61,24 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-/// Path of a file in ../shared/data/mocap. Without that folder the test stops with one clear
+/// The folder of the real recordings: `MOCAP_FIXTURES` when set, else ../shared/data/mocap
+/// beside the repository (as CI lays it out).
+pub fn fixtures_dir() -> PathBuf {
+    std::env::var_os("MOCAP_FIXTURES").map_or_else(
+        || PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap")),
+        PathBuf::from,
+    )
+}
+
+/// Path of a file in [`fixtures_dir`]. Without that folder the test stops with one clear
 /// message instead of a raw NotFound somewhere inside it.
 pub fn fixture(name: &str) -> PathBuf {
-    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/mocap"));
+    let dir = fixtures_dir();
     assert!(
         dir.is_dir(),
-        "these tests read the real recordings in {}: the project's shared/ folder must lie \
-         beside this repository (as CI lays it out); see the README's first lines",
+        "these tests read the real recordings in {}: run scripts/fetch-fixtures (it fetches \
+         them from their source repositories and checks each file's hash), or set \
+         MOCAP_FIXTURES to a folder holding them",
         dir.display()
     );
     dir.join(name)
