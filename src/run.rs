@@ -135,6 +135,16 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
         Some(dir) => initial_trajectory(&problem, &set, &spec.motion, dir)?,
         None => start_centre(&problem),
     };
+    if spec.problem.mapping == Mapping::Free {
+        // What the free mapping holds per frame besides L-BFGS's pairs (checked by the
+        // optimiser): the trajectory and the poses of the sweep's and the evaluator's working
+        // copies (points and axes of every joint, f64), and the gradient.
+        let (frames, dof) = (problem.frames() as u128, problem.dof() as u128);
+        crate::io::check_memory(
+            &format!("the free mapping of {frames} frames"),
+            frames * (dof + 1) * 6 * 8 * 3 + frames * dof * 8 * 4,
+        )?;
+    }
     let tight = (spec.problem.mapping == Mapping::Free && spec.problem.ranking != Ranking::Fitness)
         .then(|| tightened(&problem));
     Ok(Setup {
@@ -495,6 +505,13 @@ pub fn optimize(
             SWEEP_RANDOM_STARTS,
             spec.plan.seed,
             spec.problem.ranking == Ranking::Fitness,
+            &mut |done, total| {
+                obs.stage(
+                    "frames solved alone (the free mapping's start)",
+                    done,
+                    total,
+                )
+            },
         )
     });
     driver.centre = match &sweep {
@@ -524,9 +541,13 @@ pub fn optimize(
         every: spec.checkpoint_every,
     };
     let mut results = driver.run(eval, obs, &mut sink, resume)?;
-    if s.problem.mapping == Mapping::Free && spec.problem.ranking != Ranking::Fitness {
+    if s.problem.mapping == Mapping::Free {
         for r in &mut results {
-            exactly_feasible(searched, &s.problem, &driver.centre, r);
+            if spec.problem.ranking == Ranking::Fitness {
+                within_limits(&s.problem, r);
+            } else {
+                exactly_feasible(searched, &s.problem, &driver.centre, r);
+            }
         }
     }
     let summary = summarize(&results);
@@ -558,6 +579,39 @@ pub fn optimize(
     };
     write_results(dir.work(), &resolved, s, backend_desc, &outcome)?;
     Ok(outcome)
+}
+
+/// The free mapping's best under the ranking `off` (f alone: nothing holds the search inside the
+/// joints' ranges; on the bundled walk it wrote 1,696 rad) brought within its joints' limits. A
+/// revolute angle is moved by whole turns into [lo, hi] (the same pose, so the same joint points
+/// and f), choosing in each frame the turn nearest the previous frame's angle (the home pose's
+/// for the first), which keeps the trajectory continuous wherever the range allows; an angle
+/// that no turn brings into the range, and a prismatic joint's, is clamped. The best and its
+/// fitness are replaced, the logbook kept.
+fn within_limits(p: &Problem, r: &mut RunResult) {
+    use std::f64::consts::TAU;
+    let dof = p.dof();
+    let mut changed = false;
+    for (i, j) in p.robot.joints.iter().enumerate() {
+        let mut previous = j.home;
+        for a in r.best.iter_mut().skip(i).step_by(dof) {
+            let mut best = a.clamp(j.lo, j.hi);
+            if !j.prismatic && a.is_finite() && (*a < j.lo || *a > j.hi) {
+                // The turns k with lo ≤ a + kτ ≤ hi, the one nearest the previous angle.
+                let (k_lo, k_hi) = (((j.lo - *a) / TAU).ceil(), ((j.hi - *a) / TAU).floor());
+                if k_lo <= k_hi {
+                    let k = ((previous - *a) / TAU).round().clamp(k_lo, k_hi);
+                    best = *a + k * TAU;
+                }
+            }
+            changed |= best != *a;
+            *a = best;
+            previous = best;
+        }
+    }
+    if changed {
+        r.best_fitness = p.fitness(&r.best);
+    }
 }
 
 /// The free mapping's best under a §10 ranking, pulled back towards the run's start (feasible,

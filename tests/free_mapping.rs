@@ -511,3 +511,53 @@ fn init_from_refuses_a_result_of_another_problem() {
         "{e}"
     );
 }
+
+/// Under the ranking `off` nothing holds the free mapping's search inside the joints' ranges
+/// (on this take it wrote 1,696 rad): its best is brought within the UR5's ±2π by whole turns
+/// (the same poses, the same f) before it is written. The per-frame sweep before L-BFGS, which
+/// takes minutes on a long take, reports its progress.
+#[test]
+fn the_free_mapping_keeps_every_angle_within_its_limits_and_shows_its_progress() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("free");
+    let (ok, stdout, stderr) = common::run(&[
+        "optimize",
+        &walk(),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "ejdm",
+        "--velocity",
+        "kinematic",
+        "--mapping",
+        "free",
+        "--evals",
+        "1000",
+        "--grad-cost",
+        "2",
+        "--backend",
+        "cpu",
+        "--no-report",
+        "--out",
+        common::s(&out),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("3990/3990 frames solved alone"),
+        "no progress of the sweep:\n{stderr}"
+    );
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let worst = csv
+        .lines()
+        .skip(1)
+        .flat_map(|l| {
+            l.split(',')
+                .skip(2)
+                .map(|v| v.parse::<f64>().unwrap().abs())
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= std::f64::consts::TAU,
+        "an angle of {worst} rad, beyond the UR5's ±2π\n{stdout}"
+    );
+}

@@ -15,6 +15,9 @@ struct PlainProgress {
     total: u64,
     done: u64,
     every: u64,
+    /// The tenth of the current stage last reported, and when.
+    stage_tenth: Option<u64>,
+    stage_line_s: f64,
 }
 
 impl Progress {
@@ -35,6 +38,8 @@ impl Progress {
                     total,
                     done: 0,
                     every: if total > 0 { (total / 20).max(1) } else { 10 },
+                    stage_tenth: None,
+                    stage_line_s: 0.0,
                 }),
             };
         }
@@ -69,6 +74,24 @@ impl Progress {
 }
 
 impl Observer for Progress {
+    fn stage(&mut self, what: &str, done: usize, total: usize) {
+        if let Some(b) = &self.bar {
+            b.set_message(format!("{done}/{total} {what}"));
+            b.tick();
+        }
+        if let Some(p) = &mut self.plain {
+            // A line per tenth of the stage, and at least one every 10 s, with its ETA.
+            let tenth = (10 * done / total.max(1)) as u64;
+            let secs = p.started.elapsed().as_secs_f64();
+            if p.stage_tenth != Some(tenth) || secs - p.stage_line_s >= 10.0 || done == total {
+                p.stage_tenth = Some(tenth);
+                p.stage_line_s = secs;
+                let eta = secs / done.max(1) as f64 * (total - done.min(total)) as f64;
+                eprintln!("{secs:.1} s  {done}/{total} {what}  ETA {eta:.0} s");
+            }
+        }
+    }
+
     fn generation(&mut self, r: &GenRecord, best: f64, eps: f64) {
         if let Some(b) = &self.bar {
             b.inc(1);

@@ -40,6 +40,11 @@ pub struct GenRecord {
 pub trait Observer {
     /// Called after each generation; `best_fitness` is the hall of fame's so far.
     fn generation(&mut self, record: &GenRecord, best_fitness: f64, evals_per_s: f64);
+    /// Called as a stage before the generations advances (the free mapping's per-frame sweep):
+    /// `done` of `total` `what`. Observers that show no progress ignore it.
+    fn stage(&mut self, what: &str, done: usize, total: usize) {
+        let _ = (what, done, total);
+    }
 }
 
 /// An observer that ignores everything.

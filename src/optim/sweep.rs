@@ -46,12 +46,16 @@ pub struct SweepReport {
     pub feasible_alpha: Option<f64>,
 }
 
+/// Frames between two reports of the sweep's progress.
+const PROGRESS_FRAMES: usize = 256;
+
 /// Solves every frame of `p` (free mapping) alone, from `init` (θ̂, frame-major) and from the
 /// previous frame's solution, plus `random` uniform poses within the limits (seeded by
 /// `seed`); ρ weighs the per-pose violations (0: f alone). With `switching` false the kept
 /// trajectory never leaves the neighbour's branch after the first frame (the other starts
 /// still give the per-frame optimum): what a trajectory that must respect velocity and
-/// acceleration limits needs. Returns the trajectory and a report.
+/// acceleration limits needs. Returns the trajectory and a report. `progress(done, total)` hears of every
+/// [`PROGRESS_FRAMES`] frames solved (a long take takes minutes here).
 pub fn sweep(
     p: &Problem,
     init: &[f64],
@@ -59,6 +63,7 @@ pub fn sweep(
     random: usize,
     seed: u64,
     switching: bool,
+    progress: &mut dyn FnMut(usize, usize),
 ) -> (Vec<f64>, SweepReport) {
     let started = std::time::Instant::now();
     let (t_count, m) = (p.frames(), p.dof());
@@ -118,6 +123,9 @@ pub fn sweep(
         // The work buffer holds the kept frame for the terms of the next frames.
         let mut g = vec![0.0; m];
         p.frame_local(t, &solved[keep].0, rho, &mut work, &mut g);
+        if (t + 1) % PROGRESS_FRAMES == 0 || t + 1 == t_count {
+            progress(t + 1, t_count);
+        }
     }
     let report = SweepReport {
         per_frame_optimum: best_sum,
