@@ -159,29 +159,11 @@ pub struct DemoArgs {
 }
 
 impl DemoArgs {
-    /// The results folder: `--out`, else `results/demo` for the UR5 and `results/demo-<robot>`
-    /// for another (a preset's name, or a file's stem, in letters, digits, `.`, `_` and `-`).
+    /// The results folder: `--out`, else [`mocap_retarget::run::demo_out_dir`].
     pub fn out_dir(&self) -> PathBuf {
-        if let Some(out) = &self.out {
-            return out.clone();
-        }
-        if self.robot == "ur5" {
-            return PathBuf::from("results/demo");
-        }
-        let stem = std::path::Path::new(&self.robot)
-            .file_stem()
-            .map_or_else(|| self.robot.clone(), |s| s.to_string_lossy().into_owned());
-        let name: String = stem
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || "._-".contains(c) {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
-        PathBuf::from(format!("results/demo-{name}"))
+        self.out
+            .clone()
+            .unwrap_or_else(|| mocap_retarget::run::demo_out_dir(&self.robot))
     }
 }
 
@@ -457,29 +439,24 @@ impl Args for OptimizerArgs {
                 .long(s.flag())
                 .help(s.doc)
                 .value_name(s.name.to_uppercase());
+            // Each value is read by the library's own `set`, so a bad one is refused here,
+            // with clap's usage line, and never later.
+            let name = s.name;
+            let checked = move |text: &str| {
+                let set = OptimizerOptions::default().set(name, text);
+                set.map(|()| text.to_string()).map_err(|e| match e {
+                    mocap_retarget::Error::Parameter { why, .. } => why,
+                    other => other.to_string(),
+                })
+            };
             let arg = match s.kind {
                 SettingKind::Flag => arg.action(clap::ArgAction::SetTrue),
                 SettingKind::Optimizer => arg.value_parser(PossibleValuesParser::new(
                     OptimizerKind::ALL.iter().map(|k| k.name()),
                 )),
-                SettingKind::Number => arg.allow_negative_numbers(true),
-                SettingKind::Range => arg.allow_hyphen_values(true),
-                SettingKind::Count => arg,
-            };
-            // Each value is read by the library's own `set`, so a bad one is refused here,
-            // with clap's usage line, and never later.
-            let name = s.name;
-            let arg = match s.kind {
-                SettingKind::Flag | SettingKind::Optimizer => arg,
-                _ => arg.value_parser(move |text: &str| {
-                    let mut o = OptimizerOptions::default();
-                    o.set(name, text)
-                        .map(|()| text.to_string())
-                        .map_err(|e| match e {
-                            mocap_retarget::Error::Parameter { why, .. } => why,
-                            other => other.to_string(),
-                        })
-                }),
+                SettingKind::Number => arg.allow_negative_numbers(true).value_parser(checked),
+                SettingKind::Range => arg.allow_hyphen_values(true).value_parser(checked),
+                SettingKind::Count => arg.value_parser(checked),
             };
             let arg = match (s.kind, defaults.get(s.name)) {
                 (SettingKind::Flag, _) | (_, None) => arg,

@@ -1019,6 +1019,29 @@ impl Outcome {
     }
 }
 
+/// The demo's results folder for `robot`: `results/demo` for the UR5 and `results/demo-<robot>`
+/// for another (a preset's name, or a file's stem, in letters, digits, `.`, `_` and `-`), so
+/// that demos of several robots do not replace one another.
+pub fn demo_out_dir(robot: &str) -> PathBuf {
+    if robot == "ur5" {
+        return PathBuf::from("results/demo");
+    }
+    let stem = Path::new(robot)
+        .file_stem()
+        .map_or_else(|| robot.to_string(), |s| s.to_string_lossy().into_owned());
+    let name: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    PathBuf::from(format!("results/demo-{name}"))
+}
+
 /// `demo`'s two problems on `motion` (the bundled HDM05 walk): the thesis mapping (full20,
 /// EJDM, the GA of §7, ranked by f alone) and an executable one.
 pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpec, RunSpec) {
