@@ -71,6 +71,7 @@ class Problem:
         angles: Literal["z", "xyz"] = "z",
         scale: Union[float, str, None] = None,
         root_mode: Literal["frame", "first"] = "frame",
+        root_offset: Tuple[float, float, float] = (0.0, 0.0, 0.0),
         smooth: bool = True,
         base: Optional[str] = None,
         tip: Optional[str] = None,

@@ -270,6 +270,11 @@ pub struct FeatureArgs {
     pub scale: Scale,
     #[arg(long, value_parser = choice::<RootMode>(), default_value = "frame")]
     pub root_mode: RootMode,
+    /// Where the performer's root is placed relative to the robot's base, metres, added after
+    /// scaling (§3): `0,0,0.5` lifts the pelvis 0.5 m above the mounting plane.
+    #[arg(long, value_parser = mocap_retarget::mocap::features::parse_root_offset,
+          default_value = "0,0,0", allow_hyphen_values = true)]
+    pub root_offset: [f64; 3],
     /// Skip the Butterworth smoothing of velocities.
     #[arg(long)]
     pub no_smooth: bool,
@@ -291,6 +296,7 @@ impl FeatureArgs {
             smooth: !self.no_smooth,
             angle_filter: self.angle_filter,
             bias: self.bias,
+            root_offset: self.root_offset,
         }
     }
 }

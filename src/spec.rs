@@ -74,6 +74,13 @@ pub struct ProblemTable {
     pub angle_filter: Option<f64>,
     /// θ̂ = Wθ + b (as `--bias`).
     pub bias: bool,
+    /// The performer's root relative to the robot's base, m (as `--root-offset`); absent: 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub root_offset: [f64; 3],
+}
+
+fn is_zero(o: &[f64; 3]) -> bool {
+    *o == [0.0; 3]
 }
 
 impl Default for ProblemTable {
@@ -109,6 +116,7 @@ impl From<ProblemSpec> for ProblemTable {
             no_floor: feas.floor.is_none(),
             angle_filter: f.angle_filter,
             bias: f.bias,
+            root_offset: f.root_offset,
         }
     }
 }
@@ -130,6 +138,7 @@ impl TryFrom<ProblemTable> for ProblemSpec {
                 smooth: t.smooth,
                 angle_filter: t.angle_filter,
                 bias: t.bias,
+                root_offset: t.root_offset,
             },
             fitness: FitnessParams {
                 kind: FitnessParams::default().kind,

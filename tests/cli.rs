@@ -1298,3 +1298,81 @@ fn printed_counts_and_units_read_right() {
     let text = format!("{stdout}{stderr}");
     assert!(text.contains(" rad/s³ ("), "{text}");
 }
+
+/// `--root-offset X,Y,Z` (§3) places the performer's root relative to the robot's base: every
+/// q_j moves by o, the results folder records it, and a retarget of another take applies it.
+#[test]
+fn root_offset_places_the_performer_and_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let walk = fixture("HDM_mm_01-02_03_120.c3d");
+    let q = |extra: &[&str]| -> Vec<f64> {
+        let mut a = vec![
+            "features",
+            s(&walk),
+            "--markers",
+            "arm4",
+            "--format",
+            "json",
+        ];
+        a.extend_from_slice(extra);
+        let v: Value = serde_json::from_str(&ok(&a)).unwrap();
+        v["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|f| f.as_array().unwrap().iter())
+            .flat_map(|p| p.as_array().unwrap().iter().map(|c| c.as_f64().unwrap()))
+            .collect()
+    };
+    let (plain, placed) = (q(&[]), q(&["--root-offset", "0.1,-0.2,0.5"]));
+    assert_eq!(plain.len(), placed.len());
+    for (k, (a, b)) in plain.iter().zip(&placed).enumerate() {
+        let o = [0.1, -0.2, 0.5][k % 3];
+        assert!(
+            (b - a - o).abs() < 1e-12,
+            "q[{k}]: {a} → {b}, not moved by {o}"
+        );
+    }
+    let out = tmp.path().join("placed");
+    ok(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--root-offset",
+        "0,0,0.5",
+        "--optimizer",
+        "cmaes",
+        "--evals",
+        "64",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    let offset = |dir: &Path| -> toml::Value {
+        let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+        let config: toml::Table = toml::from_str(&text).unwrap();
+        config["features"]["root_offset"].clone()
+    };
+    let lifted = toml::Value::Array(vec![0.0.into(), 0.0.into(), 0.5.into()]);
+    assert_eq!(offset(&out), lifted);
+    let other = tmp.path().join("other");
+    ok(&[
+        "retarget",
+        s(&fixture("85_02.c3d")),
+        "--weights",
+        s(&out),
+        "--out",
+        s(&other),
+    ]);
+    assert_eq!(offset(&other), lifted);
+    let e = fails(&["features", s(&walk), "--root-offset", "0,0"]);
+    assert!(e.contains("expected X,Y,Z"), "{e}");
+    let e = fails(&["features", s(&walk), "--root-offset", "0,0,1000"]);
+    assert!(e.contains("root-offset") && e.contains("±100"), "{e}");
+}

@@ -107,7 +107,7 @@ impl Problem {
         bias=false, angle_filter=None, feasibility="off", time_scale=1.0, *,
         velocity="weighted", velocity_weight=1.0, jl_gamma=0.5, jl_mode="scale",
         constraints="all", floor=Some(0.0), angles="z", scale=None, root_mode="frame",
-        smooth=true, base=None, tip=None, robot_extra=None))]
+        root_offset=(0.0, 0.0, 0.0), smooth=true, base=None, tip=None, robot_extra=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -129,6 +129,7 @@ impl Problem {
         angles: &str,
         scale: Option<&Bound<'_, PyAny>>,
         root_mode: &str,
+        root_offset: (f64, f64, f64),
         smooth: bool,
         base: Option<String>,
         tip: Option<String>,
@@ -184,6 +185,7 @@ impl Problem {
                     smooth,
                     angle_filter,
                     bias,
+                    root_offset: [root_offset.0, root_offset.1, root_offset.2],
                 },
                 fitness: FitnessParams {
                     kind: choice::<FitnessKind>("fitness", fitness)?,

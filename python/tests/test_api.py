@@ -220,3 +220,12 @@ def test_readme_snippet_runs_as_written_and_prints(walk, shared):
     assert len(lines) == 5, proc.stdout
     assert lines[0].split()[0] == "120"
     assert all("executable on ur5:" in l for l in lines[2:]), proc.stdout
+
+
+def test_root_offset_places_the_performer(walk):
+    plain = mr.Problem(walk, markers="arm4", backend="cpu")
+    placed = mr.Problem(walk, markers="arm4", backend="cpu", root_offset=(0.1, -0.2, 0.5))
+    d = placed.features()["q"] - plain.features()["q"]
+    np.testing.assert_allclose(d, np.broadcast_to([0.1, -0.2, 0.5], d.shape), atol=1e-12)
+    with pytest.raises(mr.MocapError, match="root-offset"):
+        mr.Problem(walk, markers="arm4", backend="cpu", root_offset=(0.0, 0.0, 1e9))

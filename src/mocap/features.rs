@@ -76,10 +76,36 @@ pub struct FeatureOptions {
     /// θ̂ = Wθ + b (M more genes).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub bias: bool,
+    /// `--root-offset X,Y,Z` (§3), m: added to every q_j after scaling, it places the
+    /// performer's root relative to the robot's base (`0,0,0.5`: the pelvis 0.5 m above the
+    /// mounting plane). Written only when not zero.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub root_offset: [f64; 3],
+}
+
+fn is_zero(o: &[f64; 3]) -> bool {
+    *o == [0.0; 3]
 }
 
 /// The largest fixed `--scale` accepted (metres of robot per metre of performer).
 pub const MAX_SCALE: f64 = 1000.0;
+
+/// The largest |component| of `--root-offset` accepted, m.
+pub const MAX_ROOT_OFFSET: f64 = 100.0;
+
+/// `X,Y,Z` (metres) as a root offset: three finite numbers.
+pub fn parse_root_offset(text: &str) -> std::result::Result<[f64; 3], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    match parts.as_slice() {
+        [x, y, z] => match (x.parse::<f64>(), y.parse::<f64>(), z.parse::<f64>()) {
+            (Ok(x), Ok(y), Ok(z)) if [x, y, z].iter().all(|v| v.is_finite()) => Ok([x, y, z]),
+            _ => Err(format!(
+                "`{text}`: expected three finite numbers X,Y,Z (metres)"
+            )),
+        },
+        _ => Err(format!("`{text}`: expected X,Y,Z (metres), e.g. 0,0,0.5")),
+    }
+}
 
 impl FeatureOptions {
     /// A fixed scale finite in (0, 1000], an angle filter's cutoff in (0, 1).
@@ -92,6 +118,17 @@ impl FeatureOptions {
                     format!("must be `auto` or a number in (0, {MAX_SCALE}]"),
                 ));
             }
+        }
+        if let Some(v) = self
+            .root_offset
+            .iter()
+            .find(|v| !(v.is_finite() && v.abs() <= MAX_ROOT_OFFSET))
+        {
+            return Err(crate::Error::param(
+                "root-offset",
+                v,
+                format!("each component must be a number of metres within ±{MAX_ROOT_OFFSET}"),
+            ));
         }
         if let Some(c) = self.angle_filter {
             if !(c.is_finite() && c > 0.0 && c < 1.0) {
@@ -115,6 +152,7 @@ impl Default for FeatureOptions {
             smooth: true,
             angle_filter: None,
             bias: false,
+            root_offset: [0.0; 3],
         }
     }
 }
@@ -246,6 +284,14 @@ impl Features {
             for j in 0..n {
                 let r = rel(t, j);
                 q[t * n + j] = [r[0] * scale, r[1] * scale, r[2] * scale];
+            }
+        }
+        // §3: the performer placed relative to the base (nothing added at 0, so every earlier
+        // number stays bit for bit).
+        let o = opts.root_offset;
+        if o != [0.0; 3] {
+            for p in &mut q {
+                *p = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
             }
         }
         let qd = velocities(&q, t_count, n, motion.fps, opts.smooth);
