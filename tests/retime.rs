@@ -453,3 +453,32 @@ fn panda_carries_frankas_acceleration_limits_and_a_urdf_without_them_says_so() {
         .verdict("ur5", &[])
         .ends_with("yes (acc: not checked, no amax)"));
 }
+
+/// §14: sample times strictly increase after rounding to any format's resolution. A τ_end a
+/// few nanoseconds after the last grid sample (10 ns at 9,999.0001 Hz) takes that sample's place
+/// instead of following it, so two ROS 2 points never share a `time_from_start`; the samples
+/// still end exactly at τ_end, at rest.
+#[test]
+fn sample_times_strictly_increase_at_10_khz() {
+    let ur5 = Robot::load("ur5").unwrap();
+    // 101 frames at 100 Hz held still: τ_end = 1 s under `none`.
+    let angles: Vec<f64> = (0..101).flat_map(|_| HOME).collect();
+    for rate in [9_999.000_1, 5_000.000_01, 10_000.0] {
+        let r = export::retime(&ur5, &angles, 100.0, &opts(Retime::None, rate)).unwrap();
+        let t = &r.samples.time_s;
+        assert_eq!(*t.last().unwrap(), 1.0, "{rate} Hz: ends at τ_end");
+        let closest = t
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            closest >= export::samples::MIN_SPACING_S,
+            "{rate} Hz: two samples {closest} s apart"
+        );
+        let ns: Vec<i64> = t.iter().map(|s| (s * 1e9).round() as i64).collect();
+        assert!(
+            ns.windows(2).all(|w| w[1] > w[0]),
+            "{rate} Hz: times repeat in ns"
+        );
+    }
+}

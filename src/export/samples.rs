@@ -47,18 +47,29 @@ pub struct Samples {
     pub accelerations: Vec<f64>,
 }
 
-/// How many samples a law of duration `end` gives at `rate` Hz (either [`Ending`]).
-pub fn sample_count(end: f64, rate: f64) -> usize {
+/// The closest two samples may be, s: a final τ_end nearer than this to the grid sample
+/// before it replaces that sample instead of following it (§14: times strictly increase after
+/// rounding to any format's resolution; ROS 2 keeps nanoseconds).
+pub const MIN_SPACING_S: f64 = 1e-6;
+
+/// How many samples a law of duration `end` gives at `rate` Hz with `ending`.
+pub fn sample_count(end: f64, rate: f64, ending: Ending) -> usize {
     let x = end * rate;
     let whole = (x + 1e-9).floor();
-    // One more when τ_end falls between two samples: τ_end itself (Exact) or ⌈τ_end·HZ⌉ (Hold).
-    whole as usize + 1 + usize::from(x - whole > 1e-9)
+    // One more when τ_end falls between two samples: τ_end itself (Exact, unless it is within
+    // MIN_SPACING_S of the grid sample before: then it takes that sample's place) or
+    // ⌈τ_end·HZ⌉ (Hold).
+    let gap = match ending {
+        Ending::Exact => (MIN_SPACING_S * rate).max(1e-9),
+        Ending::Hold => 1e-9,
+    };
+    whole as usize + 1 + usize::from(x - whole > gap)
 }
 
 /// Samples `path` along `law` at `rate` Hz.
 pub fn sample(path: &PathSpline, law: &TimeLaw, rate: f64, ending: Ending) -> Result<Samples> {
     let end = law.duration();
-    let count = sample_count(end, rate);
+    let count = sample_count(end, rate, ending);
     if count > MAX_SAMPLES {
         return Err(Error::param(
             "rate",
