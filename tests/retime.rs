@@ -482,3 +482,41 @@ fn sample_times_strictly_increase_at_10_khz() {
         );
     }
 }
+
+/// §14: slow-downs are bounded in every mode. A robot whose limits are far too small (a
+/// shoulder vmax of 1e-6 rad/s: once a 115-day trajectory, 3.2 GiB, exit 0) is refused before
+/// any sample is taken, naming the joint and the limit; a uniform K beyond 1000 too.
+#[test]
+fn every_mode_refuses_a_slow_down_over_1000_times_naming_the_joint() {
+    let mut slow = Robot::load("ur5").unwrap();
+    slow.joints[0].vmax = 1e-6;
+    let angles = too_fast(120.0, 240);
+    for mode in [Retime::Follow, Retime::UniformAuto] {
+        let e = match export::retime(&slow, &angles, 120.0, &opts(mode, 500.0)) {
+            Ok(r) => panic!("{mode:?} accepted, {} s", r.report.robot_s),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            e.contains("times slower than the performer")
+                && e.contains("joint `shoulder_pan_joint`'s vmax of 1e-6"),
+            "{mode:?}: {e}"
+        );
+    }
+    // An acceleration limit of 1e-300 on the moving shoulder (it once overflowed into "0
+    // samples"); the same on a joint that does not move asks for no slow-down at all.
+    let mut tiny = Robot::load("ur5").unwrap();
+    tiny.joints[0].amax = Some(1e-300);
+    tiny.joints[1].amax = Some(1e-300);
+    let e = match export::retime(&tiny, &angles, 120.0, &opts(Retime::Follow, 500.0)) {
+        Ok(r) => panic!("accepted, {} s", r.report.robot_s),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("joint `shoulder_pan_joint`'s amax of 1e-300"),
+        "{e}"
+    );
+    assert!(Retime::parse("uniform:1001").is_err());
+    // Within the bound nothing changes: the UR5's own limits retime the same motion.
+    let ur5 = Robot::load("ur5").unwrap();
+    export::retime(&ur5, &angles, 120.0, &opts(Retime::Follow, 500.0)).unwrap();
+}

@@ -266,6 +266,48 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
         let a = c.max_acc_ratio().unwrap_or(0.0) / margin;
         (v, a)
     };
+    // §14: a law more than MAX_TIME_SCALE × the performer's duration is refused in every mode
+    // before any sample is taken, naming the joint and limit that ask for the slow-down.
+    let too_slow = |factor: f64| -> Error {
+        let (dv, da) = path.derivative_bounds();
+        let need = |j: usize| -> (f64, &'static str) {
+            let v = dv[j] / vmax[j];
+            let a = amax[j].map_or(0.0, |a| (da[j] / a).sqrt());
+            if a > v {
+                (a, "amax")
+            } else {
+                (v, "vmax")
+            }
+        };
+        let j = (0..dof)
+            .max_by(|&a, &b| need(a).0.total_cmp(&need(b).0))
+            .unwrap_or(0);
+        let (k, limit) = need(j);
+        let joint = &robot.joints[j];
+        let value = if limit == "vmax" {
+            joint.vmax
+        } else {
+            joint.amax.unwrap_or(f64::NAN)
+        };
+        Error::param(
+            "retime",
+            opts.mode.name(),
+            format!(
+                "would make the motion {factor:.4e} times slower than the performer, more than \
+                 the {} accepted: joint `{}`'s {limit} of {value:e} alone asks for ×{k:.4e} \
+                 (check the robot's limits and units; --robot-extra overrides them)",
+                retime::MAX_TIME_SCALE,
+                joint.name
+            ),
+        )
+    };
+    let bounded = |law: TimeLaw| -> Result<TimeLaw> {
+        let ratio = law.duration() / end;
+        if end > 0.0 && !(ratio.is_finite() && ratio <= retime::MAX_TIME_SCALE) {
+            return Err(too_slow(ratio));
+        }
+        Ok(law)
+    };
     const TRIES: usize = 8;
     let (law, (samples, checks), time_scale, factor) = match opts.mode {
         Retime::None | Retime::Uniform(_) => {
@@ -289,7 +331,7 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 }
             }
             k *= 1.0 + 1e-9;
-            let mut law = TimeLaw::uniform(end, k);
+            let mut law = bounded(TimeLaw::uniform(end, k))?;
             let mut out = check(&law)?;
             for _ in 0..TRIES {
                 let (v, a) = excess(&out.1);
@@ -313,7 +355,7 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 amax: amax.iter().map(|a| a.map(|a| a * ca)).collect(),
                 sd_max: 1.0,
             };
-            let mut law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
+            let mut law = bounded(retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?)?;
             let mut out = check(&law)?;
             for attempt in 0..TRIES {
                 let (v, a) = excess(&out.1);
@@ -330,7 +372,7 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 if a > 1.0 {
                     ca /= a.powf(push) * (1.0 + 1e-4);
                 }
-                law = retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?;
+                law = bounded(retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?)?;
                 out = check(&law)?;
             }
             (law, out, None, cv.min(ca))
