@@ -240,6 +240,8 @@ def export(
     margin: float = 1.0,
     format: Optional[Literal["csv", "json", "ros2", "urscript"]] = None,
     lead_in: float = 3.0,
+    lookahead: float = 0.1,
+    gain: float = 300.0,
     force: bool = False,
 ) -> dict[str, Any]:
     """The retimed samples (§14): time_s, performer_s, positions, velocities, accelerations,

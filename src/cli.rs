@@ -616,6 +616,12 @@ pub struct ExportTrajectoryArgs {
     /// first sample meanwhile).
     #[arg(long, default_value_t = mocap_retarget::export::DEFAULT_LEAD_IN_S)]
     pub lead_in: f64,
+    /// URScript: servoj's lookahead time, s, in [0.03, 0.2] (longer: smoother, more lag).
+    #[arg(long, default_value_t = mocap_retarget::export::Servo::default().lookahead_s)]
+    pub lookahead: f64,
+    /// URScript: servoj's proportional gain, in [100, 2000] (higher: tighter, less damped).
+    #[arg(long, default_value_t = mocap_retarget::export::Servo::default().gain)]
+    pub gain: f64,
     /// Output file; `-` writes to standard output.
     #[arg(long)]
     pub out: PathBuf,

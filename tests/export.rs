@@ -49,6 +49,7 @@ fn retimed(angles: &[f64], fps: f64, mode: Retime, rate: f64) -> (Retimed, Expor
         joint_names: names(),
         prismatic: vec![false; 6],
         lead_in_s: 2.0,
+        servo: Default::default(),
     };
     (r, ctx)
 }
@@ -359,6 +360,49 @@ fn export_refuses_what_the_arm_cannot_execute_and_auto_slows_it_down() {
         servos > 200,
         "slowed down and resampled at 125 Hz: {servos}"
     );
+    // servoj's lookahead and gain: as asked within the manual's ranges, refused outside them.
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "urscript",
+        "--rate",
+        "500",
+        "--lookahead",
+        "0.05",
+        "--gain",
+        "500",
+        "--force",
+        "--out",
+        s(&out),
+    ]);
+    assert!(good, "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let servo = text.lines().find(|l| l.contains("servoj(")).unwrap();
+    assert!(servo.ends_with(", 0.05, 500)"), "{servo}");
+    for (flag, value, says) in [
+        ("--lookahead", "0.5", "[0.03, 0.2] s"),
+        ("--lookahead", "0.01", "[0.03, 0.2] s"),
+        ("--gain", "50", "[100, 2000]"),
+        ("--gain", "5000", "[100, 2000]"),
+    ] {
+        let err = common::fails(&[
+            "export-trajectory",
+            s(&traj),
+            "--format",
+            "urscript",
+            flag,
+            value,
+            "--force",
+            "--out",
+            s(&dir.path().join("never.script")),
+        ]);
+        assert!(
+            err.contains(&flag[2..]) && err.contains(says),
+            "{flag} {value}: {err}"
+        );
+    }
+    assert!(!dir.path().join("never.script").exists());
     // --force exports at the performer's timing anyway, with a warning; `-` is stdout.
     let (good, yaml, err) = run(&[
         "export-trajectory",

@@ -191,7 +191,7 @@ pub fn retarget(
 /// that refuses samples the arm cannot execute unless `force=True`.
 #[pyfunction]
 #[pyo3(signature = (source, rate=None, retime="follow", *, margin=1.0, format=None,
-    lead_in=3.0, force=false))]
+    lead_in=3.0, lookahead=0.1, gain=300.0, force=false))]
 #[pyo3(name = "export")]
 #[allow(clippy::too_many_arguments)]
 pub fn export_samples<'py>(
@@ -202,6 +202,8 @@ pub fn export_samples<'py>(
     margin: f64,
     format: Option<&str>,
     lead_in: f64,
+    lookahead: f64,
+    gain: f64,
     force: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (robot, angles, fps, floor) = if let Ok(r) = source.downcast::<RunResult>() {
@@ -234,6 +236,10 @@ pub fn export_samples<'py>(
                 rate,
                 margin,
                 lead_in,
+                servo: export::Servo {
+                    lookahead_s: lookahead,
+                    gain,
+                },
                 force,
             };
             let done = py

@@ -75,6 +75,10 @@ pub(crate) fn export_trajectory(a: &ExportTrajectoryArgs) -> Result<()> {
         rate: a.rate,
         margin: a.retime.margin,
         lead_in: a.lead_in,
+        servo: export::Servo {
+            lookahead_s: a.lookahead,
+            gain: a.gain,
+        },
         force: a.force,
     })?;
     for w in &done.warnings {

@@ -415,16 +415,61 @@ pub struct ExportContext {
     /// ROS 2: the time of the first point, s (the controller moves there from wherever the
     /// arm is).
     pub lead_in_s: f64,
+    /// URScript: `servoj`'s lookahead time and gain.
+    pub servo: Servo,
 }
 
 impl ExportContext {
-    /// `robot`'s controller names and joint kinds, the first ROS 2 point at `lead_in_s`.
+    /// `robot`'s controller names and joint kinds, the first ROS 2 point at `lead_in_s`, the
+    /// default `servoj` settings.
     pub fn for_robot(robot: &Robot, lead_in_s: f64) -> ExportContext {
         ExportContext {
             joint_names: robot.joint_names(),
             prismatic: robot.joints.iter().map(|j| j.prismatic).collect(),
             lead_in_s,
+            servo: Servo::default(),
         }
+    }
+}
+
+/// URScript `servoj(q, a, v, t, lookahead_time, gain)`'s last two arguments: how far ahead the
+/// controller smooths the commanded path (s) and its proportional gain. Universal Robots' script
+/// manual bounds them to [0.03, 0.2] s and [100, 2000].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Servo {
+    pub lookahead_s: f64,
+    pub gain: f64,
+}
+
+impl Default for Servo {
+    /// 0.1 s and 300, the manual's example values.
+    fn default() -> Self {
+        Servo {
+            lookahead_s: 0.1,
+            gain: 300.0,
+        }
+    }
+}
+
+impl Servo {
+    /// The lookahead within [0.03, 0.2] s and the gain within [100, 2000], or an error naming
+    /// the option.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.lookahead_s.is_finite() && (0.03..=0.2).contains(&self.lookahead_s)) {
+            return Err(Error::param(
+                "lookahead",
+                self.lookahead_s,
+                "servoj's lookahead time must lie in [0.03, 0.2] s",
+            ));
+        }
+        if !(self.gain.is_finite() && (100.0..=2000.0).contains(&self.gain)) {
+            return Err(Error::param(
+                "gain",
+                self.gain,
+                "servoj's gain must lie in [100, 2000]",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -614,10 +659,11 @@ impl Export<'_> {
         );
         let _ = writeln!(s, "  movej({}, a=1.4, v=1.05)", q(x.row(&x.positions, 0)));
         let dt = 1.0 / x.rate_hz;
+        let Servo { lookahead_s, gain } = self.ctx.servo;
         for k in 0..x.len() {
             let _ = writeln!(
                 s,
-                "  servoj({}, 0, 0, {dt:.6}, 0.1, 300)",
+                "  servoj({}, 0, 0, {dt:.6}, {lookahead_s}, {gain})",
                 q(x.row(&x.positions, k))
             );
         }
@@ -639,6 +685,8 @@ pub struct ExportJob {
     pub margin: f64,
     /// ROS 2: the first point's time, s.
     pub lead_in: f64,
+    /// URScript: `servoj`'s lookahead and gain.
+    pub servo: Servo,
     /// Export even when the §14 checks fail, or URScript for an arm not named as a UR.
     pub force: bool,
 }
@@ -678,6 +726,7 @@ pub fn export_samples(
             format!("must be a time in [0, {MAX_LEAD_IN_S}] s"),
         ));
     }
+    job.servo.validate()?;
     if job.format == ExportFormat::Urscript {
         if robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic) {
             // URScript's servoj takes six revolute joints (Universal Robots' controllers).
@@ -779,7 +828,10 @@ pub fn export_samples(
             "a sample value is not finite (index {k}); nothing written"
         )));
     }
-    let ctx = ExportContext::for_robot(robot, job.lead_in);
+    let ctx = ExportContext {
+        servo: job.servo,
+        ..ExportContext::for_robot(robot, job.lead_in)
+    };
     let text = Export {
         ctx: &ctx,
         samples: s,
