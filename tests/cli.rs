@@ -1286,6 +1286,42 @@ fn printed_counts_and_units_read_right() {
     ]);
     assert!(stdout.contains("(ur5), 1 run in "), "{stdout}");
     assert!(!stdout.contains("1 runs"), "{stdout}");
+    // An executable mapping that barely moves says so, and what to try.
+    let still = tmp.path().join("still");
+    let stdout = ok(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--bias",
+        "--angle-filter",
+        "0.1",
+        "--feasibility",
+        "strict",
+        "--time-scale",
+        "1.15",
+        "--optimizer",
+        "cmaes",
+        "--sigma0",
+        "0.05",
+        "--evals",
+        "6000",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&still),
+    ]);
+    assert!(
+        stdout.contains("nearly still: the arm keeps less than 0.3")
+            && stdout.contains("--root-offset 0,0,0.5"),
+        "{stdout}"
+    );
     let (_, stdout, stderr) = run(&[
         "export-trajectory",
         s(&out),

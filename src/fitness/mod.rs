@@ -899,14 +899,27 @@ pub struct Metrics {
     pub motion_speed_corr: f64,
 }
 
+/// Below this path ratio (§6) a summary calls the arm nearly still and says what to try.
+pub const NEARLY_STILL: f64 = 0.3;
+
 impl Metrics {
-    /// How much of the performer's motion survives (§6), the line every summary prints.
+    /// How much of the performer's motion survives (§6), the line every summary prints; below
+    /// [`NEARLY_STILL`] it says so and what to try.
     pub fn motion_line(&self) -> String {
-        format!(
+        let mut line = format!(
             "motion kept: path ratio {:.2} (arm path / performer path; 0 = a statue), speed \
              correlation {:.3}",
             self.motion_path_ratio, self.motion_speed_corr
-        )
+        );
+        if self.motion_path_ratio < NEARLY_STILL {
+            line.push_str(
+                "\nnearly still: the arm keeps less than 0.3 of the performer's path; try \
+                 --root-offset 0,0,0.5 (the performer above the mounting plane, §3), or \
+                 geometry-only constraints (--constraints pos,floor,coll) and let --retime \
+                 follow slow the motion down",
+            );
+        }
+        line
     }
 }
 
