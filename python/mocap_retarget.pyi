@@ -239,7 +239,7 @@ def export(
     *,
     margin: float = 1.0,
     format: Optional[Literal["csv", "json", "ros2", "urscript"]] = None,
-    lead_in: float = 3.0,
+    lead_in: Optional[float] = None,
     lookahead: float = 0.1,
     gain: float = 300.0,
     force: bool = False,

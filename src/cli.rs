@@ -614,8 +614,10 @@ pub struct ExportTrajectoryArgs {
     pub retime: RetimeArgs,
     /// ROS 2: the first point's time, s (the controller moves from wherever the arm is to the
     /// first sample meanwhile).
-    #[arg(long, default_value_t = mocap_retarget::export::DEFAULT_LEAD_IN_S)]
-    pub lead_in: f64,
+    /// [default: 3, or longer when the arm needs longer from its home pose to the first point
+    /// at its limits; at least 0.5].
+    #[arg(long)]
+    pub lead_in: Option<f64>,
     /// URScript: servoj's lookahead time, s, in [0.03, 0.2] (longer: smoother, more lag).
     #[arg(long, default_value_t = mocap_retarget::export::Servo::default().lookahead_s)]
     pub lookahead: f64,

@@ -623,3 +623,78 @@ fn retarget_applies_a_w_to_another_take_into_a_results_folder() {
         "--no-report",
     ]);
 }
+
+/// The ROS 2 lead-in is at least 0.5 s and at least the time the arm needs from its home pose
+/// to the first point at its limits (`--lead-in 0` once put the first point at t = 0, against
+/// its own help text); by default 3 s, or that time when longer.
+#[test]
+fn the_lead_in_gives_the_arm_time_to_reach_the_first_point() {
+    let ur5 = Robot::load("ur5").unwrap();
+    let mut first = HOME;
+    first[0] = 6.0; // 6 rad from home on the shoulder pan
+    let pan = &ur5.joints[0];
+    let need = |margin: f64| {
+        let (v, a) = (pan.vmax * margin, pan.amax.unwrap() * margin);
+        6.0 / v + v / a
+    };
+    let (t, j) = export::time_from_home(&ur5, &first, 1.0);
+    assert!((t - need(1.0)).abs() < 1e-12 && j == 0, "{t} {j}");
+    assert_eq!(export::lead_in(&ur5, &HOME, 1.0, None).unwrap(), 3.0);
+    let slow = export::lead_in(&ur5, &first, 0.5, None).unwrap();
+    assert!(slow > 3.0 && (slow - need(0.5)).abs() < 1e-12, "{slow}");
+    for asked in [0.0, 0.4, 1.0] {
+        let e = export::lead_in(&ur5, &first, 1.0, Some(asked))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lead-in"), "{asked}: {e}");
+        if asked >= export::MIN_LEAD_IN_S {
+            assert!(e.contains("joint `shoulder_pan_joint`"), "{e}");
+        }
+    }
+    assert_eq!(export::lead_in(&ur5, &first, 1.0, Some(2.5)).unwrap(), 2.5);
+    // What the CLI writes: the first ROS 2 point at the lead-in.
+    let dir = tempfile::tempdir().unwrap();
+    let fps = 100.0;
+    let mut csv = String::from("frame,time_s");
+    for n in names() {
+        csv.push_str(&format!(",{n}_rad"));
+    }
+    csv.push('\n');
+    for t in 0..100 {
+        let row: Vec<String> = first.iter().map(|v| v.to_string()).collect();
+        csv.push_str(&format!("{t},{},{}\n", t as f64 / fps, row.join(",")));
+    }
+    let traj = dir.path().join("trajectory.csv");
+    std::fs::write(&traj, csv).unwrap();
+    let out = dir.path().join("t.yaml");
+    let e = common::fails(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--lead-in",
+        "0",
+        "--out",
+        s(&out),
+    ]);
+    assert!(e.contains("lead-in") && !out.exists(), "{e}");
+    let (good, _, err) = run(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--margin",
+        "0.5",
+        "--out",
+        s(&out),
+    ]);
+    assert!(good, "{err}");
+    let docs = YamlLoader::load_from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let t = &docs[0]["points"][0]["time_from_start"];
+    let time = t["sec"].as_i64().unwrap() as f64 + t["nanosec"].as_i64().unwrap() as f64 * 1e-9;
+    assert!(
+        (time - need(0.5)).abs() < 1e-6,
+        "first point at {time}, not {}",
+        need(0.5)
+    );
+}

@@ -191,7 +191,7 @@ pub fn retarget(
 /// that refuses samples the arm cannot execute unless `force=True`.
 #[pyfunction]
 #[pyo3(signature = (source, rate=None, retime="follow", *, margin=1.0, format=None,
-    lead_in=3.0, lookahead=0.1, gain=300.0, force=false))]
+    lead_in=None, lookahead=0.1, gain=300.0, force=false))]
 #[pyo3(name = "export")]
 #[allow(clippy::too_many_arguments)]
 pub fn export_samples<'py>(
@@ -201,7 +201,7 @@ pub fn export_samples<'py>(
     retime: &str,
     margin: f64,
     format: Option<&str>,
-    lead_in: f64,
+    lead_in: Option<f64>,
     lookahead: f64,
     gain: f64,
     force: bool,

@@ -370,7 +370,10 @@ fn demo_export(dir: &Path) -> Result<String> {
     let follow = at(Retime::Follow)?;
     let uniform = at(Retime::UniformAuto)?;
     let path = dir.join("trajectory_follow_500hz.ros2.yaml");
-    let ctx = export::ExportContext::for_robot(robot, export::DEFAULT_LEAD_IN_S);
+    let ctx = export::ExportContext::for_robot(
+        robot,
+        export::lead_in(robot, &angles[..robot.dof()], 1.0, None)?,
+    );
     let verdict = follow.report.verdict(&robot.name, &[]);
     if follow.report.refusals().is_empty() {
         let text = export::Export {

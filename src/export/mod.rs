@@ -55,8 +55,63 @@ pub const MIN_RATE_HZ: f64 = 1.0;
 pub const GRID_PER_FRAME: usize = 2;
 
 /// Default `--lead-in`, s: the time a ROS 2 controller gets to move from wherever the arm is
-/// to the first point.
+/// to the first point (longer when the arm needs longer from its home pose, [`lead_in`]).
 pub const DEFAULT_LEAD_IN_S: f64 = 3.0;
+
+/// The shortest `--lead-in` accepted whatever the pose, s: the first point is never "now".
+pub const MIN_LEAD_IN_S: f64 = 0.5;
+
+/// The time `robot` needs from its home pose to the pose `first` at its limits scaled by
+/// `margin` (per joint the bang-bang time at vmax and amax, d/vmax without amax), and the
+/// slowest joint's index.
+pub fn time_from_home(robot: &Robot, first: &[f64], margin: f64) -> (f64, usize) {
+    let mut worst = (0.0, 0);
+    for (j, (joint, q)) in robot.joints.iter().zip(first).enumerate() {
+        let (d, v) = ((q - joint.home).abs(), joint.vmax * margin);
+        let t = match joint.amax.map(|a| a * margin) {
+            Some(a) if d <= v * v / a => 2.0 * (d / a).sqrt(),
+            Some(a) => d / v + v / a,
+            None => d / v,
+        };
+        if t > worst.0 {
+            worst = (t, j);
+        }
+    }
+    worst
+}
+
+/// The ROS 2 lead-in for a trajectory starting at `first`: `asked` if given, else
+/// [`DEFAULT_LEAD_IN_S`] or, when the arm needs longer from its home pose at its limits
+/// ([`time_from_home`]), that. Refused: a lead-in under [`MIN_LEAD_IN_S`] or under that time
+/// (naming the joint), and one over 600 s.
+pub fn lead_in(robot: &Robot, first: &[f64], margin: f64, asked: Option<f64>) -> Result<f64> {
+    let (needed, j) = time_from_home(robot, first, margin);
+    let Some(t) = asked else {
+        return Ok(DEFAULT_LEAD_IN_S.max(needed));
+    };
+    if !(t.is_finite() && (MIN_LEAD_IN_S..=MAX_LEAD_IN_S).contains(&t)) {
+        return Err(Error::param(
+            "lead-in",
+            t,
+            format!(
+                "must be a time in [{MIN_LEAD_IN_S}, {MAX_LEAD_IN_S}] s (the controller moves the \
+                 arm to the first point meanwhile)"
+            ),
+        ));
+    }
+    if t < needed {
+        return Err(Error::param(
+            "lead-in",
+            t,
+            format!(
+                "is shorter than the {needed:.3} s robot `{}` needs from its home pose to the \
+                 first point at its limits (joint `{}`); give at least that",
+                robot.name, robot.joints[j].name
+            ),
+        ));
+    }
+    Ok(t)
+}
 
 /// How a trajectory is retimed and sampled (§14).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -683,8 +738,8 @@ pub struct ExportJob {
     pub rate: Option<f64>,
     /// The fraction of vmax and amax to use.
     pub margin: f64,
-    /// ROS 2: the first point's time, s.
-    pub lead_in: f64,
+    /// ROS 2: the first point's time, s (`None`: [`lead_in`]'s default).
+    pub lead_in: Option<f64>,
     /// URScript: `servoj`'s lookahead and gain.
     pub servo: Servo,
     /// Export even when the §14 checks fail, or URScript for an arm not named as a UR.
@@ -719,13 +774,13 @@ pub fn export_samples(
         what,
     };
     let mut warnings = Vec::new();
-    if !(job.lead_in.is_finite() && (0.0..=MAX_LEAD_IN_S).contains(&job.lead_in)) {
-        return Err(Error::param(
-            "lead-in",
-            job.lead_in,
-            format!("must be a time in [0, {MAX_LEAD_IN_S}] s"),
-        ));
-    }
+    let dof = robot.dof();
+    let lead_in = lead_in(
+        robot,
+        &angles[..dof.min(angles.len())],
+        job.margin,
+        job.lead_in,
+    )?;
     job.servo.validate()?;
     if job.format == ExportFormat::Urscript {
         if robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic) {
@@ -830,7 +885,7 @@ pub fn export_samples(
     }
     let ctx = ExportContext {
         servo: job.servo,
-        ..ExportContext::for_robot(robot, job.lead_in)
+        ..ExportContext::for_robot(robot, lead_in)
     };
     let text = Export {
         ctx: &ctx,
