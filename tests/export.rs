@@ -698,3 +698,40 @@ fn the_lead_in_gives_the_arm_time_to_reach_the_first_point() {
         need(0.5)
     );
 }
+
+/// A frame beyond a joint's hard limits is named as such before any retiming: a 50 rad row was
+/// refused as "too many samples" (the slow-down it implied), not as the joint it is.
+#[test]
+fn a_frame_beyond_the_limits_is_named_before_any_sampling() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = String::from("frame,time_s");
+    for n in names() {
+        csv.push_str(&format!(",{n}_rad"));
+    }
+    csv.push('\n');
+    for t in 0..100 {
+        let mut q = HOME;
+        if t == 40 {
+            q[2] = 50.0;
+        }
+        let row: Vec<String> = q.iter().map(|v| v.to_string()).collect();
+        csv.push_str(&format!("{t},{},{}\n", t as f64 / 100.0, row.join(",")));
+    }
+    let traj = dir.path().join("trajectory.csv");
+    std::fs::write(&traj, csv).unwrap();
+    let out = dir.path().join("t.yaml");
+    let e = common::fails(&[
+        "export-trajectory",
+        s(&traj),
+        "--format",
+        "ros2",
+        "--force",
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        e.contains("frame 40 puts joint `elbow_joint` at 50, beyond its limits"),
+        "{e}"
+    );
+    assert!(!out.exists());
+}

@@ -823,6 +823,33 @@ pub fn export_samples(
         floor,
         ending: Ending::Exact,
     };
+    // Never written, even with --force: a position beyond a joint's hard limits, or a
+    // revolute angle beyond ±2π (a controller takes it literally); named at the frames before
+    // any retiming (a 50 rad row is a joint beyond its limits, not a slow-down), and again at
+    // the samples (the spline between frames can overshoot).
+    let beyond = |values: &[f64], what: &str| -> Result<()> {
+        let dof = robot.dof();
+        if let Some(k) = values.iter().enumerate().position(|(k, v)| {
+            let j = &robot.joints[k % dof];
+            !v.is_finite()
+                || *v < j.lo
+                || *v > j.hi
+                || (!j.prismatic && v.abs() > std::f64::consts::TAU)
+        }) {
+            let j = &robot.joints[k % dof];
+            return Err(refuse(format!(
+                "{what} {} puts joint `{}` at {}, beyond its limits [{}, {}] (or ±2π); such a \
+                 file is never written, even with --force",
+                k / dof,
+                j.name,
+                crate::error::cut(&values[k].to_string()),
+                j.lo,
+                j.hi
+            )));
+        }
+        Ok(())
+    };
+    beyond(angles, "frame")?;
     let r = retime(robot, angles, fps, &opts)?;
     let refused = r.report.refusals();
     if !refused.is_empty() {
@@ -849,23 +876,7 @@ pub fn export_samples(
         ));
     }
     let s = &r.samples;
-    // Never written, even with --force: a position beyond a joint's hard limits, or a
-    // revolute angle beyond ±2π (a controller takes it literally).
-    if let Some(k) = s.positions.iter().enumerate().position(|(k, v)| {
-        let j = &robot.joints[k % s.dof];
-        *v < j.lo || *v > j.hi || (!j.prismatic && v.abs() > std::f64::consts::TAU)
-    }) {
-        let j = &robot.joints[k % s.dof];
-        return Err(refuse(format!(
-            "sample {} puts joint `{}` at {}, beyond its limits [{}, {}] (or ±2π); such a file \
-             is never written, even with --force",
-            k / s.dof,
-            j.name,
-            crate::error::cut(&s.positions[k].to_string()),
-            j.lo,
-            j.hi
-        )));
-    }
+    beyond(&s.positions, "sample")?;
     if s.len() < 2 {
         return Err(refuse(format!(
             "{} sample at {rate} Hz; a controller needs at least two (raise --rate)",
