@@ -594,15 +594,56 @@ fn demo_runs_on_the_panda_and_exports_its_joint_names() {
         header.lines().next().unwrap().contains("panda_joint7"),
         "{header:.200}"
     );
+    // One verdict (§11): at the motion's rate the simulation saturates the Panda's torque, and
+    // playback and export-trajectory say so alike; export refuses it unless --force.
     let yaml = dir.join("panda.yaml");
-    ok(&[
-        "export-trajectory",
-        s(&exe),
-        "--format",
-        "ros2",
-        "--out",
-        s(&yaml),
-    ]);
+    let played = ok(&["playback", s(&exe)]);
+    let saturated = played
+        .lines()
+        .rev()
+        .find_map(|l| l.split("torque saturation ").nth(1))
+        .and_then(|rest| rest.split('/').next())
+        .map(str::to_string);
+    let export = |force: bool| {
+        let mut a = vec![
+            "export-trajectory",
+            s(&exe),
+            "--format",
+            "ros2",
+            "--out",
+            s(&yaml),
+        ];
+        if force {
+            a.push("--force");
+        }
+        common::run(&a)
+    };
+    // (On this machine the demo's Panda saturates; where it does not, both must say yes.)
+    match &saturated {
+        Some(n) => {
+            let (good, _, err) = export(false);
+            assert!(
+                !good && err.contains(&format!("torque saturation in {n} of ")) && !yaml.exists(),
+                "playback saturated {n} samples; export said: {err}"
+            );
+            let (good, _, err) = export(true);
+            assert!(
+                good && err.contains("exporting despite torque saturation"),
+                "{err}"
+            );
+            assert!(
+                err.contains("executable on panda: NO — torque saturation"),
+                "{err}"
+            );
+        }
+        None => {
+            let (good, _, err) = export(false);
+            assert!(
+                good && err.contains("executable on panda: yes"),
+                "{played}\n{err}"
+            );
+        }
+    }
     let text = std::fs::read_to_string(&yaml).unwrap();
     assert!(text.contains("panda_joint1") && text.contains("panda_joint7"));
     // URScript is Universal Robots' language: refused for a 7-joint arm, nothing written.

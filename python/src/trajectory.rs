@@ -244,7 +244,10 @@ pub fn export_samples<'py>(
             };
             let done = py
                 .allow_threads(|| {
-                    export::export_samples(&robot, &angles, fps, floor, &job, "mr.export")
+                    let mut done =
+                        export::export_samples(&robot, &angles, fps, floor, &job, "mr.export")?;
+                    mocap_retarget::results::judge_torque(&robot, &mut done, force, "mr.export")?;
+                    Ok(done)
                 })
                 .map_err(py_err)?;
             (done.retimed, Some(done.text))

@@ -374,8 +374,20 @@ fn demo_export(dir: &Path) -> Result<String> {
         robot,
         export::lead_in(robot, &angles[..robot.dof()], 1.0, None)?,
     );
-    let verdict = follow.report.verdict(&robot.name, &[]);
-    if follow.report.refusals().is_empty() {
+    // §11: the file's samples are judged by the §14 checks and by the simulated torque.
+    let (saturated, unsimulated) =
+        match mocap_retarget::playback::torque_saturation(robot, &follow.samples) {
+            Ok(n) => (n, String::new()),
+            Err(why) => (0, format!(" (torque: not simulated: {why})")),
+        };
+    let extra: Vec<(&str, usize)> = if saturated > 0 {
+        vec![("torque saturation", saturated)]
+    } else {
+        vec![]
+    };
+    let verdict = follow.report.verdict(&robot.name, &extra) + &unsimulated;
+    let written = follow.report.refusals().is_empty() && saturated == 0;
+    if written {
         let text = export::Export {
             ctx: &ctx,
             samples: &follow.samples,
@@ -400,7 +412,7 @@ fn demo_export(dir: &Path) -> Result<String> {
         uniform.report.time_scale.unwrap_or(f64::NAN),
         m.motion_line(),
         follow.report.samples_line(),
-        if follow.report.refusals().is_empty() {
+        if written {
             format!(" (ROS 2 JointTrajectory at 500 Hz: {})", path.display())
         } else {
             String::new()

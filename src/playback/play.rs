@@ -69,3 +69,21 @@ pub fn play(
         verdict,
     })
 }
+
+/// The §11 verdict's torque part for samples a controller will receive: `samples` simulated
+/// (§9, default settings) at their own rate, and the number of samples whose torque saturated;
+/// `Err` with the reason when `robot` cannot be simulated (a URDF link without inertia), which
+/// the verdict then says instead of a count.
+pub fn torque_saturation(
+    robot: &Robot,
+    samples: &export::Samples,
+) -> std::result::Result<usize, String> {
+    let traj = Trajectory {
+        fps: samples.rate_hz,
+        dof: samples.dof,
+        angles: samples.positions.clone(),
+    };
+    simulate(robot, &traj, &PlaybackOptions::default())
+        .map(|p| p.report.torque.frames_saturated)
+        .map_err(|e| e.to_string())
+}

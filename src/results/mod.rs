@@ -25,7 +25,7 @@ pub use reports::{
     BenchReport, BenchRobot, BenchRow, CompareReport, CompareRow, DevicesReport, EvaluateReport,
     FeaturesReport, MotionReport,
 };
-pub use trajectory::TrajectoryInput;
+pub use trajectory::{judge_torque, TrajectoryInput};
 pub use weights::{WeightsFile, MAX_WEIGHT};
 
 /// A file of a results folder: its name, how it is read and how it is written (atomically).

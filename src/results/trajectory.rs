@@ -70,16 +70,54 @@ impl TrajectoryInput {
     }
 
     /// The trajectory retimed (§14), checked and rendered for a controller
-    /// ([`export::export_samples`]); errors name the trajectory's file.
+    /// ([`export::export_samples`]), and judged as §11 says: the samples the file holds are
+    /// also simulated ([`crate::playback::torque_saturation`]), and torque saturation refuses
+    /// the export unless `force`, as the §14 checks do. Errors name the trajectory's file.
     pub fn export(&self, job: &ExportJob) -> Result<Exported> {
         let traj = &self.traj;
-        export::export_samples(
+        let context = self.path.display().to_string();
+        let mut done = export::export_samples(
             &self.robot,
             &traj.angles,
             traj.fps(),
             self.floor(),
             job,
-            &self.path.display().to_string(),
-        )
+            &context,
+        )?;
+        judge_torque(&self.robot, &mut done, job.force, &context)?;
+        Ok(done)
     }
+}
+
+/// Adds the simulated torque to an export's verdict (§11): saturation refuses it unless
+/// `force` (then a warning); a robot that cannot be simulated says so in the verdict.
+pub fn judge_torque(robot: &Robot, done: &mut Exported, force: bool, context: &str) -> Result<()> {
+    let report = &done.retimed.report;
+    match crate::playback::torque_saturation(robot, &done.retimed.samples) {
+        Ok(0) => {}
+        Ok(n) => {
+            let what = format!(
+                "torque saturation in {n} of {} samples (simulated, §9)",
+                report.checks.samples
+            );
+            if !force {
+                return Err(Error::Data {
+                    context: context.to_string(),
+                    what: format!(
+                        "refusing to export samples robot `{}` cannot execute ({}): {what} (slower \
+                         motion needs less torque: try --retime uniform:auto or a smaller \
+                         --margin; --force exports anyway)",
+                        robot.name, report.mode
+                    ),
+                });
+            }
+            done.warnings
+                .push(format!("exporting despite {what} (--force)"));
+            done.verdict = report.verdict(&robot.name, &[("torque saturation", n)]);
+        }
+        Err(why) => {
+            done.verdict = format!("{} (torque: not simulated: {why})", done.verdict);
+        }
+    }
+    Ok(())
 }
