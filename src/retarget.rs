@@ -172,12 +172,21 @@ pub fn apply(
             ending: Ending::Exact,
         },
     )?;
-    let extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
+    let mut extra: Vec<(&str, usize)> = if ev.fitness.is_finite() {
         vec![]
     } else {
         vec![("fitness not finite", problem.frames())]
     };
-    let verdict = retimed.report.verdict(&problem.robot.name, &extra);
+    // §11: one verdict, the simulated torque included, as playback and export give it.
+    let unsimulated = match crate::playback::torque_saturation(&problem.robot, &retimed.samples) {
+        Ok(0) => String::new(),
+        Ok(n) => {
+            extra.push(("torque saturation", n));
+            String::new()
+        }
+        Err(why) => format!(" (torque: not simulated: {why})"),
+    };
+    let verdict = retimed.report.verdict(&problem.robot.name, &extra) + &unsimulated;
     let source = motion.map_or_else(|| PathBuf::from(&config.motion), Path::to_path_buf);
     let summary = RetargetSummary {
         kind: "retarget".into(),

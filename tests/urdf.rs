@@ -646,6 +646,31 @@ fn demo_runs_on_the_panda_and_exports_its_joint_names() {
     }
     let text = std::fs::read_to_string(&yaml).unwrap();
     assert!(text.contains("panda_joint1") && text.contains("panda_joint7"));
+    // retarget's verdict on another take counts the simulated torque as playback does.
+    let other = dir.join("cmu85");
+    let retargeted = ok(&[
+        "retarget",
+        s(&common::fixture("85_02.c3d")),
+        "--weights",
+        s(&exe),
+        "--out",
+        s(&other),
+    ]);
+    let last = |text: &str| {
+        text.lines()
+            .rev()
+            .find(|l| l.starts_with("executable on panda:"))
+            .unwrap_or("")
+            .to_string()
+    };
+    let replayed = ok(&["playback", s(&other)]);
+    assert_eq!(
+        last(&retargeted),
+        last(&replayed),
+        "retarget and playback disagree"
+    );
+    assert!(last(&replayed).contains("torque saturation"), "{replayed}");
+
     // URScript is Universal Robots' language: refused for a 7-joint arm, nothing written.
     let script = dir.join("panda.script");
     let err = fails(&[
