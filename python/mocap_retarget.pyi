@@ -186,7 +186,6 @@ def optimize(
     cma_full: Optional[bool] = None,
     starts: Optional[int] = None,
     grad_cost: Optional[float] = None,
-    precondition: Optional[float] = None,
 ) -> RunResult:
     """One optimisation as the CLI's `optimize` runs it (same seeds, same best.json). GIL
     released; Ctrl-C raises KeyboardInterrupt before the next batch."""

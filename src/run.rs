@@ -543,11 +543,10 @@ pub fn optimize(
     let mut results = driver.run(eval, obs, &mut sink, resume)?;
     if s.problem.mapping == Mapping::Free {
         for r in &mut results {
-            if spec.problem.ranking == Ranking::Fitness {
-                within_limits(&s.problem, r);
-            } else {
+            if spec.problem.ranking != Ranking::Fitness {
                 exactly_feasible(searched, &s.problem, &driver.centre, r);
             }
+            within_limits(&s.problem, r);
         }
     }
     let summary = summarize(&results);
@@ -581,27 +580,45 @@ pub fn optimize(
     Ok(outcome)
 }
 
-/// The free mapping's best under the ranking `off` (f alone: nothing holds the search inside the
-/// joints' ranges; on the bundled walk it wrote 1,696 rad) brought within its joints' limits. A
-/// revolute angle is moved by whole turns into [lo, hi] (the same pose, so the same joint points
-/// and f), choosing in each frame the turn nearest the previous frame's angle (the home pose's
-/// for the first), which keeps the trajectory continuous wherever the range allows; an angle
-/// that no turn brings into the range, and a prismatic joint's, is clamped. The best and its
-/// fitness are replaced, the logbook kept.
+/// The free mapping's best brought within its joints' limits, in every ranking (under `off`
+/// nothing holds the search inside the joints' ranges: on the bundled walk it wrote 1,696 rad;
+/// a §10 ranking without `pos` does not either). For a revolute joint any of whose angles lies
+/// outside [lo, hi] (or beyond ±2π, which no controller file takes), every angle is moved by
+/// the whole turn that keeps it in range and nearest the previous frame's (the home pose's for
+/// the first): the same poses, so the same joint points and f, and a continuous trajectory
+/// wherever the range allows. An angle no turn brings into range, and a prismatic joint's, is
+/// clamped. The best and its fitness are replaced, the logbook kept.
 fn within_limits(p: &Problem, r: &mut RunResult) {
     use std::f64::consts::TAU;
     let dof = p.dof();
     let mut changed = false;
     for (i, j) in p.robot.joints.iter().enumerate() {
+        let (lo, hi) = if j.prismatic {
+            (j.lo, j.hi)
+        } else {
+            (j.lo.max(-TAU), j.hi.min(TAU))
+        };
+        let outside = r
+            .best
+            .iter()
+            .skip(i)
+            .step_by(dof)
+            .any(|a| !(lo..=hi).contains(a));
+        if !outside {
+            continue;
+        }
         let mut previous = j.home;
         for a in r.best.iter_mut().skip(i).step_by(dof) {
-            let mut best = a.clamp(j.lo, j.hi);
-            if !j.prismatic && a.is_finite() && (*a < j.lo || *a > j.hi) {
+            if !a.is_finite() {
+                continue;
+            }
+            let mut best = a.clamp(lo, hi);
+            if !j.prismatic {
                 // The turns k with lo ≤ a + kτ ≤ hi, the one nearest the previous angle.
-                let (k_lo, k_hi) = (((j.lo - *a) / TAU).ceil(), ((j.hi - *a) / TAU).floor());
+                let (k_lo, k_hi) = (((lo - *a) / TAU).ceil(), ((hi - *a) / TAU).floor());
                 if k_lo <= k_hi {
                     let k = ((previous - *a) / TAU).round().clamp(k_lo, k_hi);
-                    best = *a + k * TAU;
+                    best = (*a + k * TAU).clamp(lo, hi);
                 }
             }
             changed |= best != *a;
@@ -844,6 +861,7 @@ fn write_results(
 pub struct Given {
     pub bias: bool,
     pub angle_filter: bool,
+    pub root_offset: bool,
     pub time_scale: bool,
     pub fitness: bool,
 }
@@ -860,8 +878,8 @@ pub fn evaluate_weights(
     crate::fitness::Evaluation,
 )> {
     // A results folder's W comes with the options it was optimised with (config.toml beside
-    // best.json): the affine bias, the angle filter and the time scale apply unless the
-    // command line sets them.
+    // best.json): the affine bias, the angle filter, the root offset and the time scale apply
+    // unless the command line sets them.
     if let Some(c) = weights
         .and_then(|w| w.parent())
         .map(RunConfig::read_opt)
@@ -873,6 +891,9 @@ pub fn evaluate_weights(
         }
         if !given.angle_filter {
             spec.problem.features.angle_filter = c.features.angle_filter;
+        }
+        if !given.root_offset {
+            spec.problem.features.root_offset = c.features.root_offset;
         }
         if !given.time_scale {
             spec.problem.feasibility.time_scale = c.feasibility.time_scale;

@@ -1397,6 +1397,29 @@ fn root_offset_places_the_performer_and_is_recorded() {
     };
     let lifted = toml::Value::Array(vec![0.0.into(), 0.0.into(), 0.5.into()]);
     assert_eq!(offset(&out), lifted);
+    // evaluate takes the recorded offset with the weights, as it takes the bias and filter.
+    let best: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    let judged: Value = serde_json::from_str(&ok(&[
+        "evaluate",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--weights",
+        s(&out.join("best.json")),
+        "--backend",
+        "cpu-ref",
+        "--json",
+    ]))
+    .unwrap();
+    let (f, g) = (
+        judged["fitness"].as_f64().unwrap(),
+        best["overall"]["fitness"].as_f64().unwrap(),
+    );
+    assert!(
+        (f - g).abs() <= 1e-3 * g.abs(),
+        "evaluate {f} against optimize's {g}"
+    );
     let other = tmp.path().join("other");
     ok(&[
         "retarget",

@@ -130,7 +130,7 @@ fn every_figure_is_valid_svg_with_its_series() {
         &[
             "Convergence (3 runs)",
             "ejdm min f per generation (any G)",
-            "ejdm best as ranked, feasible first: 1.2500",
+            "ejdm best result (best.json): 1.2500",
             "ejdm mean",
             "bcdm min f per generation (any G)",
             "generation",

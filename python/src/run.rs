@@ -293,6 +293,13 @@ fn optimizer_config(
         ..OptimizerOptions::default()
     };
     if let Some(evals) = evals {
+        let reads = Setting::named("evals").is_some_and(|s| s.used_by(kind));
+        if !reads {
+            return Err(bad(format!(
+                "evals is not a setting of optimizer={optimizer:?} (the GA runs pop × (gens + 1) \
+                 evaluations)"
+            )));
+        }
         o.evals = evals;
     }
     for (key, value) in settings.iter() {
@@ -303,6 +310,9 @@ fn optimizer_config(
                 "optimize() got an unexpected keyword argument '{key}'"
             )));
         };
+        if value.is_none() {
+            continue;
+        }
         if !setting.used_by(kind) {
             return Err(bad(format!(
                 "{key} is not a setting of optimizer={optimizer:?} (it is read by {})",
@@ -313,9 +323,6 @@ fn optimizer_config(
                     .collect::<Vec<_>>()
                     .join(", ")
             )));
-        }
-        if value.is_none() {
-            continue;
         }
         let text = match setting.kind {
             SettingKind::Count => value.extract::<u64>()?.to_string(),
@@ -336,15 +343,16 @@ fn optimizer_config(
     ))
 }
 
-/// The settings `mr.optimize` takes as its own parameters rather than as `**settings`.
-const EXPLICIT: &[&str] = &["optimizer", "evals", "runs", "seed"];
+/// The settings `mr.optimize` takes as its own parameters rather than as `**settings`, and
+/// `precondition`, which smooths a free mapping's steps (`mr.optimize` optimises W only).
+const EXPLICIT: &[&str] = &["optimizer", "evals", "runs", "seed", "precondition"];
 
 /// Optimises W for `problem` as the CLI's `optimize` does (same defaults, seeds and files):
 /// `optimizer` `ga` (§7), `cmaes` or `lbfgs` (§13), and any optimiser setting of the CLI as a
 /// keyword of the same name (`pop`, `gens`, `tournament`, `cxpb`, `mutpb`, `indpb`, `mu`,
 /// `sigma`, `init`, `elite` for the GA; `pop` λ, `sigma0`, `x0`, `cma_full` for CMA-ES;
-/// `starts`, `grad_cost` (c fixed makes the run reproducible), `precondition` for L-BFGS;
-/// `evals` the budget of the last two), refused when the optimiser does not read it.
+/// `starts`, `grad_cost` (c fixed makes the run reproducible) for L-BFGS; `evals` the budget
+/// of the last two), refused when the optimiser does not read it; None keeps the default.
 /// `out`: a results folder to write (config.toml, logbook.csv, best.json, trajectory.csv,
 /// summary.json; an existing one only with `force=True`, or `resume=True` to continue its
 /// checkpoint), or None for a temporary one removed afterwards. `callback(record)` is called

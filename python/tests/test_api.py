@@ -229,3 +229,15 @@ def test_root_offset_places_the_performer(walk):
     np.testing.assert_allclose(d, np.broadcast_to([0.1, -0.2, 0.5], d.shape), atol=1e-12)
     with pytest.raises(mr.MocapError, match="root-offset"):
         mr.Problem(walk, markers="arm4", backend="cpu", root_offset=(0.0, 0.0, 1e9))
+
+
+def test_optimizer_keywords_none_keeps_the_default_and_unread_ones_are_refused(walk):
+    p = mr.Problem(walk, markers="full7", backend="cpu")
+    r = mr.optimize(p, optimizer="cmaes", evals=64, pop=None, sigma0=None)
+    assert np.isfinite(r.fitness)
+    with pytest.raises(mr.MocapError, match="evals is not a setting"):
+        mr.optimize(p, optimizer="ga", evals=100, pop=8, gens=1, tournament=2)
+    with pytest.raises(mr.MocapError, match="is not a setting"):
+        mr.optimize(p, optimizer="lbfgs", evals=64, gens=3)
+    with pytest.raises(TypeError, match="precondition"):
+        mr.optimize(p, optimizer="lbfgs", evals=64, precondition=10.0)

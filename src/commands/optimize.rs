@@ -18,6 +18,7 @@ struct PlainProgress {
     /// The tenth of the current stage last reported, and when.
     stage_tenth: Option<u64>,
     stage_line_s: f64,
+    stage_started_s: f64,
 }
 
 impl Progress {
@@ -40,6 +41,7 @@ impl Progress {
                     every: if total > 0 { (total / 20).max(1) } else { 10 },
                     stage_tenth: None,
                     stage_line_s: 0.0,
+                    stage_started_s: 0.0,
                 }),
             };
         }
@@ -80,13 +82,21 @@ impl Observer for Progress {
             b.tick();
         }
         if let Some(p) = &mut self.plain {
-            // A line per tenth of the stage, and at least one every 10 s, with its ETA.
+            // A line per tenth of the stage, and at least one every 10 s, with its ETA (from
+            // the stage's own start).
             let tenth = (10 * done / total.max(1)) as u64;
             let secs = p.started.elapsed().as_secs_f64();
+            if done == 0 {
+                // The stage starts (its rate is measured from here).
+                p.stage_started_s = secs;
+                p.stage_tenth = Some(0);
+                return;
+            }
             if p.stage_tenth != Some(tenth) || secs - p.stage_line_s >= 10.0 || done == total {
                 p.stage_tenth = Some(tenth);
                 p.stage_line_s = secs;
-                let eta = secs / done.max(1) as f64 * (total - done.min(total)) as f64;
+                let rate = (secs - p.stage_started_s) / done.max(1) as f64;
+                let eta = rate * (total - done.min(total)) as f64;
                 eprintln!("{secs:.1} s  {done}/{total} {what}  ETA {eta:.0} s");
             }
         }
@@ -277,6 +287,7 @@ pub(crate) fn evaluate(a: &EvaluateArgs) -> Result<()> {
     let given = run::Given {
         bias: f.bias,
         angle_filter: f.angle_filter.is_some(),
+        root_offset: f.root_offset != [0.0; 3],
         time_scale: fit.feasibility.time_scale != 1.0,
         fitness: fit.fitness.is_some(),
     };

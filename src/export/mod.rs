@@ -323,11 +323,12 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
     };
     // §14: a law more than MAX_TIME_SCALE × the performer's duration is refused in every mode
     // before any sample is taken, naming the joint and limit that ask for the slow-down.
-    let too_slow = |factor: f64| -> Error {
+    // `cv`, `ca`: the factors `follow` has tightened vmax and amax by.
+    let too_slow = |factor: f64, cv: f64, ca: f64| -> Error {
         let (dv, da) = path.derivative_bounds();
         let need = |j: usize| -> (f64, &'static str) {
-            let v = dv[j] / vmax[j];
-            let a = amax[j].map_or(0.0, |a| (da[j] / a).sqrt());
+            let v = dv[j] / (vmax[j] * cv);
+            let a = amax[j].map_or(0.0, |a| (da[j] / (a * ca)).sqrt());
             if a > v {
                 (a, "amax")
             } else {
@@ -356,10 +357,10 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
             ),
         )
     };
-    let bounded = |law: TimeLaw| -> Result<TimeLaw> {
+    let bounded = |law: TimeLaw, cv: f64, ca: f64| -> Result<TimeLaw> {
         let ratio = law.duration() / end;
         if end > 0.0 && !(ratio.is_finite() && ratio <= retime::MAX_TIME_SCALE) {
-            return Err(too_slow(ratio));
+            return Err(too_slow(ratio, cv, ca));
         }
         Ok(law)
     };
@@ -386,7 +387,7 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 }
             }
             k *= 1.0 + 1e-9;
-            let mut law = bounded(TimeLaw::uniform(end, k))?;
+            let mut law = bounded(TimeLaw::uniform(end, k), 1.0, 1.0)?;
             let mut out = check(&law)?;
             for _ in 0..TRIES {
                 let (v, a) = excess(&out.1);
@@ -395,10 +396,7 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                     break;
                 }
                 k *= r * (1.0 + 1e-6);
-                if k > retime::MAX_TIME_SCALE {
-                    break;
-                }
-                law = TimeLaw::uniform(end, k);
+                law = bounded(TimeLaw::uniform(end, k), 1.0, 1.0)?;
                 out = check(&law)?;
             }
             (law, out, Some(k), 1.0)
@@ -410,7 +408,11 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 amax: amax.iter().map(|a| a.map(|a| a * ca)).collect(),
                 sd_max: 1.0,
             };
-            let mut law = bounded(retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?)?;
+            let mut law = bounded(
+                retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?,
+                cv,
+                ca,
+            )?;
             let mut out = check(&law)?;
             for attempt in 0..TRIES {
                 let (v, a) = excess(&out.1);
@@ -427,7 +429,11 @@ pub fn retime(robot: &Robot, angles: &[f64], fps: f64, opts: &RetimeOptions) -> 
                 if a > 1.0 {
                     ca /= a.powf(push) * (1.0 + 1e-4);
                 }
-                law = bounded(retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?)?;
+                law = bounded(
+                    retime::topp_ra(&path, &limits(cv, ca), GRID_PER_FRAME)?,
+                    cv,
+                    ca,
+                )?;
                 out = check(&law)?;
             }
             (law, out, None, cv.min(ca))
@@ -774,13 +780,6 @@ pub fn export_samples(
         what,
     };
     let mut warnings = Vec::new();
-    let dof = robot.dof();
-    let lead_in = lead_in(
-        robot,
-        &angles[..dof.min(angles.len())],
-        job.margin,
-        job.lead_in,
-    )?;
     job.servo.validate()?;
     if job.format == ExportFormat::Urscript {
         if robot.dof() != 6 || robot.joints.iter().any(|j| j.prismatic) {
@@ -849,7 +848,16 @@ pub fn export_samples(
         }
         Ok(())
     };
+    opts.validate()?;
     beyond(angles, "frame")?;
+    // ROS 2 only: the time the controller gets to bring the arm to the first point.
+    let lead_in = match job.format {
+        ExportFormat::Ros2 => {
+            let dof = robot.dof().min(angles.len());
+            lead_in(robot, &angles[..dof], job.margin, job.lead_in)?
+        }
+        _ => DEFAULT_LEAD_IN_S,
+    };
     let r = retime(robot, angles, fps, &opts)?;
     let refused = r.report.refusals();
     if !refused.is_empty() {

@@ -616,6 +616,12 @@ fn point_labels(
     while labels.len() < n {
         labels.push(format!("*{}", labels.len()));
     }
+    // A blank entry is an unlabelled point, named as a missing one is (a marker needs a name).
+    for (k, l) in labels.iter_mut().enumerate() {
+        if l.is_empty() {
+            *l = format!("*{k}");
+        }
+    }
     Ok(labels)
 }
 

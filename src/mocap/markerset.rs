@@ -576,7 +576,6 @@ struct LabelIndex {
     loose: Option<HashMap<String, usize>>,
 }
 
-/// A skeleton joint name with case, `_`, `-` and spaces ignored.
 /// The longest marker-set or virtual-marker name, characters.
 pub const MAX_LABEL_CHARS: usize = 64;
 
@@ -602,6 +601,7 @@ fn check_label(what: &str, name: &str) -> std::result::Result<(), String> {
     Ok(())
 }
 
+/// A skeleton joint name with case, `_`, `-` and spaces ignored.
 fn loose(name: &str) -> String {
     name.chars()
         .filter(|c| !matches!(c, '_' | '-' | ' '))

@@ -77,6 +77,7 @@ pub fn sweep(
         let hi = joint.hi.min(std::f64::consts::PI);
         (lo, hi.max(lo))
     };
+    progress(0, t_count);
     for t in 0..t_count {
         let mut starts: Vec<Vec<f64>> = Vec::with_capacity(2 + random);
         if t > 0 {

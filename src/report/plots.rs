@@ -81,8 +81,8 @@ pub struct ConvergenceSeries {
 ///
 /// For each generation: the smallest f of each run (whatever its G), averaged over the runs
 /// (solid line), with a band from the smallest to the largest per-run min; the population mean
-/// fitness averaged over the runs (dashed); and, where given, the best as ranked (dotted,
-/// horizontal: the best the run reports, feasible first). Runs whose value is non-finite in a
+/// fitness averaged over the runs (dashed); and, where given, the best result (dotted,
+/// horizontal: what best.json and the summary report, each run's best as its ranking chose it). Runs whose value is non-finite in a
 /// generation are left out of that generation. The y axis becomes logarithmic when all plotted
 /// values are positive and span more than a factor of 30 (early population means are often far
 /// above the best).
@@ -283,7 +283,7 @@ where
         let best = format!("{} min f per generation (any G)", c.label);
         draw_line(chart, &c.gens, &c.min, solid, Stroke::Solid, Some(&best))?;
         if let (Some(b), Some(first), Some(last)) = (c.ranked_best, c.gens.first(), c.gens.last()) {
-            let label = format!("{} best as ranked, feasible first: {b:.4}", c.label);
+            let label = format!("{} best result (best.json): {b:.4}", c.label);
             draw_line(
                 chart,
                 &[*first, *last],
