@@ -14,7 +14,8 @@ use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
 use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, LoadOptions, RootMode, Scale, UpAxis};
 use mocap_retarget::optim::{
-    OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking, RunPlan, SettingKind, SETTINGS,
+    OptimizerConfig, OptimizerKind, OptimizerOptions, Ranking, RunPlan, Setting, SettingKind,
+    SETTINGS,
 };
 use mocap_retarget::run::RunSpec;
 use mocap_retarget::spec::ProblemSpec;
@@ -405,19 +406,32 @@ impl FitnessArgs {
 /// help and the default of [`OptimizerOptions::default`]): nothing about a setting is written
 /// here.
 #[derive(Debug, Clone)]
-pub struct OptimizerArgs(pub OptimizerOptions);
+pub struct OptimizerArgs(pub OptimizerOptions, Vec<&'static Setting>);
 
 impl OptimizerArgs {
     /// The optimiser configuration and the run plan these options describe, for genomes of
-    /// `mapping`.
+    /// `mapping`; a setting given on the command line that the chosen optimiser does not read
+    /// is named in a warning (Python refuses it).
     pub fn config(&self, mapping: Mapping) -> anyhow::Result<(OptimizerConfig, RunPlan)> {
-        Ok((self.0.config(mapping)?, self.0.plan(mapping)?))
+        let config = self.0.config(mapping)?;
+        for s in self.1.iter().filter(|s| !s.used_by(config.kind())) {
+            eprintln!(
+                "warning: --{} is not read by --optimizer {} (ignored)",
+                s.flag(),
+                config.name()
+            );
+        }
+        Ok((config, self.0.plan(mapping)?))
     }
 }
 
 impl clap::FromArgMatches for OptimizerArgs {
     fn from_arg_matches(m: &clap::ArgMatches) -> Result<Self, clap::Error> {
         let mut o = OptimizerOptions::default();
+        let given = SETTINGS
+            .iter()
+            .filter(|s| m.value_source(s.name) == Some(clap::parser::ValueSource::CommandLine))
+            .collect();
         for s in SETTINGS {
             let text = match s.kind {
                 SettingKind::Flag => m.get_flag(s.name).then(|| "true".to_string()),
@@ -428,7 +442,7 @@ impl clap::FromArgMatches for OptimizerArgs {
                     .map_err(|e| clap::Error::raw(clap::error::ErrorKind::ValueValidation, e))?;
             }
         }
-        Ok(OptimizerArgs(o))
+        Ok(OptimizerArgs(o, given))
     }
 
     fn update_from_arg_matches(&mut self, m: &clap::ArgMatches) -> Result<(), clap::Error> {

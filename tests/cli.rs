@@ -1286,6 +1286,32 @@ fn printed_counts_and_units_read_right() {
     ]);
     assert!(stdout.contains("(ur5), 1 run in "), "{stdout}");
     assert!(!stdout.contains("1 runs"), "{stdout}");
+    // A setting the chosen optimiser does not read is named, not silently dropped.
+    let (good, _, stderr) = run(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--optimizer",
+        "cmaes",
+        "--evals",
+        "64",
+        "--gens",
+        "7",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--quiet",
+        "--no-report",
+        "--out",
+        s(&tmp.path().join("gens")),
+    ]);
+    assert!(good, "{stderr}");
+    assert!(
+        stderr.contains("warning: --gens is not read by --optimizer cmaes (ignored)"),
+        "{stderr}"
+    );
     // An executable mapping that barely moves says so, and what to try.
     let still = tmp.path().join("still");
     let stdout = ok(&[
