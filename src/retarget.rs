@@ -178,15 +178,9 @@ pub fn apply(
         vec![("fitness not finite", problem.frames())]
     };
     // §11: one verdict, the simulated torque included, as playback and export give it.
-    let unsimulated = match crate::playback::torque_saturation(&problem.robot, &retimed.samples) {
-        Ok(0) => String::new(),
-        Ok(n) => {
-            extra.push(("torque saturation", n));
-            String::new()
-        }
-        Err(why) => format!(" (torque: not simulated: {why})"),
-    };
-    let verdict = retimed.report.verdict(&problem.robot.name, &extra) + &unsimulated;
+    let torque = crate::playback::TorqueCheck::of(&problem.robot, &retimed.samples);
+    extra.extend(torque.failing());
+    let verdict = torque.noted(retimed.report.verdict(&problem.robot.name, &extra));
     let source = motion.map_or_else(|| PathBuf::from(&config.motion), Path::to_path_buf);
     let summary = RetargetSummary {
         kind: "retarget".into(),

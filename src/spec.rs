@@ -75,12 +75,8 @@ pub struct ProblemTable {
     /// θ̂ = Wθ + b (as `--bias`).
     pub bias: bool,
     /// The performer's root relative to the robot's base, m (as `--root-offset`); absent: 0.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::mocap::features::is_zero_offset")]
     pub root_offset: [f64; 3],
-}
-
-fn is_zero(o: &[f64; 3]) -> bool {
-    *o == [0.0; 3]
 }
 
 impl Default for ProblemTable {

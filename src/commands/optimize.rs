@@ -386,18 +386,9 @@ fn demo_export(dir: &Path) -> Result<String> {
         export::lead_in(robot, &angles[..robot.dof()], 1.0, None)?,
     );
     // §11: the file's samples are judged by the §14 checks and by the simulated torque.
-    let (saturated, unsimulated) =
-        match mocap_retarget::playback::torque_saturation(robot, &follow.samples) {
-            Ok(n) => (n, String::new()),
-            Err(why) => (0, format!(" (torque: not simulated: {why})")),
-        };
-    let extra: Vec<(&str, usize)> = if saturated > 0 {
-        vec![("torque saturation", saturated)]
-    } else {
-        vec![]
-    };
-    let verdict = follow.report.verdict(&robot.name, &extra) + &unsimulated;
-    let written = follow.report.refusals().is_empty() && saturated == 0;
+    let torque = mocap_retarget::playback::TorqueCheck::of(robot, &follow.samples);
+    let verdict = torque.noted(follow.report.verdict(&robot.name, &torque.failing()));
+    let written = follow.report.refusals().is_empty() && torque.saturated == 0;
     if written {
         let text = export::Export {
             ctx: &ctx,

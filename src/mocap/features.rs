@@ -79,11 +79,12 @@ pub struct FeatureOptions {
     /// `--root-offset X,Y,Z` (§3), m: added to every q_j after scaling, it places the
     /// performer's root relative to the robot's base (`0,0,0.5`: the pelvis 0.5 m above the
     /// mounting plane). Written only when not zero.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_zero_offset")]
     pub root_offset: [f64; 3],
 }
 
-fn is_zero(o: &[f64; 3]) -> bool {
+/// Whether a root offset is 0,0,0 (files then leave it out).
+pub(crate) fn is_zero_offset(o: &[f64; 3]) -> bool {
     *o == [0.0; 3]
 }
 
@@ -289,7 +290,7 @@ impl Features {
         // §3: the performer placed relative to the base (nothing added at 0, so every earlier
         // number stays bit for bit).
         let o = opts.root_offset;
-        if o != [0.0; 3] {
+        if !is_zero_offset(&o) {
             for p in &mut q {
                 *p = [p[0] + o[0], p[1] + o[1], p[2] + o[2]];
             }

@@ -55,7 +55,7 @@ use serde::{Deserialize, Serialize};
 pub use collision::{CollisionPair, SelfCollision};
 pub use metrics::{gradient, second_difference, LimitViolations, TrackingError, Violations};
 pub use model::{gravity_torques, GRAVITY};
-pub use play::{play, torque_saturation, Played};
+pub use play::{play, Played, TorqueCheck};
 
 use crate::error::{Error, Result};
 use crate::robot::Robot;

@@ -70,20 +70,49 @@ pub fn play(
     })
 }
 
-/// The §11 verdict's torque part for samples a controller will receive: `samples` simulated
-/// (§9, default settings) at their own rate, and the number of samples whose torque saturated;
-/// `Err` with the reason when `robot` cannot be simulated (a URDF link without inertia), which
-/// the verdict then says instead of a count.
-pub fn torque_saturation(
-    robot: &Robot,
-    samples: &export::Samples,
-) -> std::result::Result<usize, String> {
-    let traj = Trajectory {
-        fps: samples.rate_hz,
-        dof: samples.dof,
-        angles: samples.positions.clone(),
-    };
-    simulate(robot, &traj, &PlaybackOptions::default())
-        .map(|p| p.report.torque.frames_saturated)
-        .map_err(|e| e.to_string())
+/// The §11 verdict's torque part for samples a controller will receive: the samples simulated
+/// (§9, default settings) at their own rate, and how many saturated; or, when the robot cannot
+/// be simulated (a URDF link without inertia), why, which the verdict then says instead.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TorqueCheck {
+    pub saturated: usize,
+    pub unsimulated: Option<String>,
+}
+
+impl TorqueCheck {
+    /// `samples` simulated on `robot`.
+    pub fn of(robot: &Robot, samples: &export::Samples) -> TorqueCheck {
+        let traj = Trajectory {
+            fps: samples.rate_hz,
+            dof: samples.dof,
+            angles: samples.positions.clone(),
+        };
+        match simulate(robot, &traj, &PlaybackOptions::default()) {
+            Ok(p) => TorqueCheck {
+                saturated: p.report.torque.frames_saturated,
+                unsimulated: None,
+            },
+            Err(e) => TorqueCheck {
+                saturated: 0,
+                unsimulated: Some(e.to_string()),
+            },
+        }
+    }
+
+    /// What the verdict counts besides the §14 checks: the saturated samples, if any.
+    pub fn failing(&self) -> Vec<(&'static str, usize)> {
+        if self.saturated > 0 {
+            vec![("torque saturation", self.saturated)]
+        } else {
+            vec![]
+        }
+    }
+
+    /// `verdict` with the note of a robot that could not be simulated.
+    pub fn noted(&self, verdict: String) -> String {
+        match &self.unsimulated {
+            Some(why) => format!("{verdict} (torque: not simulated: {why})"),
+            None => verdict,
+        }
+    }
 }

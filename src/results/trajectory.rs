@@ -71,7 +71,7 @@ impl TrajectoryInput {
 
     /// The trajectory retimed (§14), checked and rendered for a controller
     /// ([`export::export_samples`]), and judged as §11 says: the samples the file holds are
-    /// also simulated ([`crate::playback::torque_saturation`]), and torque saturation refuses
+    /// also simulated ([`crate::playback::TorqueCheck`]), and torque saturation refuses
     /// the export unless `force`, as the §14 checks do. Errors name the trajectory's file.
     pub fn export(&self, job: &ExportJob) -> Result<Exported> {
         let traj = &self.traj;
@@ -93,31 +93,27 @@ impl TrajectoryInput {
 /// `force` (then a warning); a robot that cannot be simulated says so in the verdict.
 pub fn judge_torque(robot: &Robot, done: &mut Exported, force: bool, context: &str) -> Result<()> {
     let report = &done.retimed.report;
-    match crate::playback::torque_saturation(robot, &done.retimed.samples) {
-        Ok(0) => {}
-        Ok(n) => {
-            let what = format!(
-                "torque saturation in {n} of {} samples (simulated, §9)",
-                report.checks.samples
-            );
-            if !force {
-                return Err(Error::Data {
-                    context: context.to_string(),
-                    what: format!(
-                        "refusing to export samples robot `{}` cannot execute ({}): {what} (slower \
-                         motion needs less torque: try --retime uniform:auto or a smaller \
-                         --margin; --force exports anyway)",
-                        robot.name, report.mode
-                    ),
-                });
-            }
-            done.warnings
-                .push(format!("exporting despite {what} (--force)"));
-            done.verdict = report.verdict(&robot.name, &[("torque saturation", n)]);
+    let torque = crate::playback::TorqueCheck::of(robot, &done.retimed.samples);
+    let n = torque.saturated;
+    if n > 0 {
+        let what = format!(
+            "torque saturation in {n} of {} samples (simulated, §9)",
+            report.checks.samples
+        );
+        if !force {
+            return Err(Error::Data {
+                context: context.to_string(),
+                what: format!(
+                    "refusing to export samples robot `{}` cannot execute ({}): {what} (slower \
+                     motion needs less torque: try --retime uniform:auto or a smaller \
+                     --margin; --force exports anyway)",
+                    robot.name, report.mode
+                ),
+            });
         }
-        Err(why) => {
-            done.verdict = format!("{} (torque: not simulated: {why})", done.verdict);
-        }
+        done.warnings
+            .push(format!("exporting despite {what} (--force)"));
     }
+    done.verdict = torque.noted(report.verdict(&robot.name, &torque.failing()));
     Ok(())
 }
