@@ -334,6 +334,13 @@ pub struct FitnessArgs {
     pub jl_gamma: f64,
     #[arg(long, value_parser = choice::<JlMode>(), default_value = "scale")]
     pub jl_mode: JlMode,
+    /// μ of the motion term K (§16): f gains μ·mean_t (v̄_r − c·v̄_h)², the arm's mean point
+    /// speed against the performer's, frame by frame; 0 leaves f as it was.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub motion_weight: f64,
+    /// c of K (§16): the arm's speed asked for, as a multiple of the performer's.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub motion_gain: f64,
     #[command(flatten)]
     pub feasibility: FeasibilityArgs,
 }
@@ -398,6 +405,8 @@ impl FitnessArgs {
             velocity_weight: self.velocity_weight,
             jl_gamma: self.jl_gamma,
             jl_mode: self.jl_mode,
+            motion_weight: self.motion_weight,
+            motion_gain: self.motion_gain,
         }
     }
 }

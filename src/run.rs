@@ -864,6 +864,8 @@ pub struct Given {
     pub root_offset: bool,
     pub time_scale: bool,
     pub fitness: bool,
+    /// `--motion-weight` or `--motion-gain` (§16) given: they replace the recorded ones.
+    pub motion: bool,
 }
 
 /// `evaluate`: one W (from a weights file, else the identity of a one-to-one set) judged on
@@ -905,7 +907,12 @@ pub fn evaluate_weights(
     let file = weights.map(WeightsFile::read_path).transpose()?;
     if let Some(recorded) = file.as_ref().and_then(|f| f.fitness) {
         if !given.fitness {
+            let asked = spec.problem.fitness;
             spec.problem.fitness = recorded;
+            if given.motion {
+                spec.problem.fitness.motion_weight = asked.motion_weight;
+                spec.problem.fitness.motion_gain = asked.motion_gain;
+            }
         } else if recorded != spec.problem.fitness {
             note = Some(format!(
                 "W was optimised for {} ({:?} velocity, λ {}, γ {}); evaluated with {} as asked",

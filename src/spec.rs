@@ -59,6 +59,12 @@ pub struct ProblemTable {
     pub velocity_weight: f64,
     pub jl_gamma: f64,
     pub jl_mode: JlMode,
+    /// μ of the motion term (§16, as `--motion-weight`); absent: 0.
+    #[serde(skip_serializing_if = "crate::fitness::is_zero")]
+    pub motion_weight: f64,
+    /// c of the motion term (§16, as `--motion-gain`); absent: 1.
+    #[serde(skip_serializing_if = "crate::fitness::is_unit_gain")]
+    pub motion_gain: f64,
     /// §10 ranking: `off`, `strict` or `penalty:ρ` (as `--feasibility`).
     pub feasibility: String,
     /// Kinds counted in G (as `--constraints`).
@@ -105,6 +111,8 @@ impl From<ProblemSpec> for ProblemTable {
             velocity_weight: fit.velocity_weight,
             jl_gamma: fit.jl_gamma,
             jl_mode: fit.jl_mode,
+            motion_weight: fit.motion_weight,
+            motion_gain: fit.motion_gain,
             feasibility: p.ranking.name(),
             constraints,
             time_scale: feas.time_scale,
@@ -142,6 +150,8 @@ impl TryFrom<ProblemTable> for ProblemSpec {
                 velocity_weight: t.velocity_weight,
                 jl_gamma: t.jl_gamma,
                 jl_mode: t.jl_mode,
+                motion_weight: t.motion_weight,
+                motion_gain: t.motion_gain,
             },
             feasibility: FeasibilityParams {
                 constraints: Constraints::parse(&t.constraints)

@@ -209,3 +209,73 @@ fn intersecting_capsule_legs_contribute_no_normal() {
     assert!(p.feasibility_of(w).g > 0.0);
     assert!(check(&p, w, "intersecting legs"), "G > 0");
 }
+
+/// The motion term K of §16 (μ > 0, c ≠ 1) on every fitness kind, both velocity variants, z and
+/// xyz angles, and the free mapping: f equals the reference, ∇f the finite differences.
+#[test]
+fn the_motion_term_matches_finite_differences() {
+    let motion = |kind, velocity| FitnessParams {
+        kind,
+        velocity,
+        motion_weight: 2.5,
+        motion_gain: 0.8,
+        ..FitnessParams::default()
+    };
+    for (kind, set) in [
+        (FitnessKind::Ejdm, "full20"),
+        (FitnessKind::EjdmJl, "full7"),
+        (FitnessKind::Euclidean, "arm4"),
+        (FitnessKind::BcdmEuclidean, "arm4"),
+    ] {
+        for velocity in [VelocityMode::Weighted, VelocityMode::Kinematic] {
+            let p = problem(set, motion(kind, velocity), FeatureOptions::default(), 120);
+            let w = common::random_genomes(1, p.genes(), 13, -0.8, 0.8);
+            check(&p, &w, &format!("K {kind:?} {velocity:?} {set}"));
+            // K takes part: f exceeds the same genome's f without it by μ·mean K.
+            let plain = Problem::new(
+                p.robot.clone(),
+                p.features.clone(),
+                FitnessParams {
+                    motion_weight: 0.0,
+                    ..p.params
+                },
+            )
+            .unwrap();
+            let k = p.evaluate(&w).terms.get("K");
+            let gap = p.fitness(&w) - plain.fitness(&w);
+            assert!(k > 0.0, "{kind:?}: mean K {k}");
+            assert!(
+                (gap - 2.5 * k).abs() <= 1e-9 * gap.abs(),
+                "{kind:?}: f gains {gap}, μ·mean K = {}",
+                2.5 * k
+            );
+        }
+    }
+    let opts = FeatureOptions {
+        angles: AngleMode::Xyz,
+        bias: true,
+        ..FeatureOptions::default()
+    };
+    let p = problem(
+        "arm4",
+        motion(FitnessKind::Euclidean, VelocityMode::Weighted),
+        opts,
+        100,
+    );
+    let w = common::random_genomes(1, p.genes(), 17, -0.5, 0.5);
+    check(&p, &w, "K xyz angles + bias");
+    let free = problem(
+        "arm4",
+        motion(FitnessKind::Euclidean, VelocityMode::Kinematic),
+        FeatureOptions::default(),
+        60,
+    )
+    .with_mapping(mocap_retarget::fitness::Mapping::Free)
+    .unwrap();
+    let w = common::random_genomes(1, free.genes(), 19, -1.0, 1.0);
+    check(&free, &w, "K free mapping");
+    let threads = free.free_gradient(&w, false, 2);
+    let one = free.gradient(&w, false);
+    assert!((threads.f - one.f).abs() <= 1e-12 * one.f);
+    assert!(rel_diff(&threads.df, &one.df) <= 1e-12, "K free, by chunks");
+}

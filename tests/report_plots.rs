@@ -240,6 +240,28 @@ fn every_figure_is_valid_svg_with_its_series() {
     );
     assert!(svg.lines >= 2, "kinetic_energy.svg: {} lines", svg.lines);
 
+    // §16's speed profiles: the performer's and the arm's mean speeds, and c·v̄_h for c ≠ 1.
+    let human: Vec<f64> = (0..frames)
+        .map(|t| 0.8 + 0.5 * (t as f64 / FPS).sin().abs())
+        .collect();
+    let robot: Vec<f64> = human.iter().map(|h| 0.6 * h).collect();
+    let p = dir.join("speed_profile.svg");
+    plots::speed_profile_svg(&p, "Speed profiles", FPS, &robot, &human, 0.7).unwrap();
+    let svg = parse(&p);
+    assert_has_text(
+        &svg,
+        &[
+            "Speed profiles",
+            "performer v̄_h (mean marker speed)",
+            "arm v̄_r (mean joint-point speed)",
+            "c·v̄_h, c = 0.7000",
+            "mean speed (m/s)",
+        ],
+        "speed_profile.svg",
+    );
+    assert!(svg.lines >= 3, "speed_profile.svg: {} lines", svg.lines);
+    assert!(plots::speed_profile_svg(&p, "t", FPS, &robot[1..], &human, 1.0).is_err());
+
     // §14's time warp: s(τ) of a law that slows in the middle, against the identity.
     let tau: Vec<f64> = (0..=400).map(|k| k as f64 * 0.1).collect();
     let s_of: Vec<f64> = tau
@@ -281,6 +303,7 @@ fn every_figure_is_valid_svg_with_its_series() {
                 } else {
                     1.5 + 0.5 * (2.0 * s).sin()
                 },
+                k: 0.0,
             }
         })
         .collect();
@@ -336,6 +359,7 @@ fn every_figure_is_valid_svg_with_its_series() {
             e: 0.0,
             d: t.d,
             v: t.v,
+            k: 0.0,
         })
         .collect();
     let layout = plots::TermsLayout {

@@ -106,6 +106,7 @@ impl Problem {
     #[pyo3(signature = (motion, markers="full20", fitness="ejdm", robot="ur5", backend="auto",
         bias=false, angle_filter=None, feasibility="off", time_scale=1.0, *,
         velocity="weighted", velocity_weight=1.0, jl_gamma=0.5, jl_mode="scale",
+        motion_weight=0.0, motion_gain=1.0,
         constraints="all", floor=Some(0.0), angles="z", scale=None, root_mode="frame",
         root_offset=(0.0, 0.0, 0.0), smooth=true, base=None, tip=None, robot_extra=None))]
     #[allow(clippy::too_many_arguments)]
@@ -124,6 +125,8 @@ impl Problem {
         velocity_weight: f64,
         jl_gamma: f64,
         jl_mode: &str,
+        motion_weight: f64,
+        motion_gain: f64,
         constraints: &str,
         floor: Option<f64>,
         angles: &str,
@@ -193,6 +196,8 @@ impl Problem {
                     velocity_weight,
                     jl_gamma,
                     jl_mode: choice::<JlMode>("jl-mode", jl_mode)?,
+                    motion_weight,
+                    motion_gain,
                 },
                 feasibility: feasibility_params,
                 ranking: Ranking::parse(feasibility).map_err(py_err)?,

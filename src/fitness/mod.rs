@@ -134,14 +134,32 @@ pub struct FitnessParams {
     pub jl_gamma: f64,
     /// Scale or clamp out-of-limit angles.
     pub jl_mode: JlMode,
+    /// μ of the motion term K (§16): f gains μ·mean_t K; 0 (the default) leaves f as it was.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub motion_weight: f64,
+    /// c of K (§16): the arm's mean point speed K asks for, as a multiple of the performer's.
+    #[serde(default = "unit_gain", skip_serializing_if = "is_unit_gain")]
+    pub motion_gain: f64,
+}
+
+pub(crate) fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+fn unit_gain() -> f64 {
+    1.0
+}
+pub(crate) fn is_unit_gain(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl FitnessParams {
-    /// λ and γ finite and ≥ 0 (the one check of them, for the CLI, manifests and results).
+    /// λ, γ, μ and c finite and ≥ 0 (the one check of them, for the CLI, manifests and results).
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [
             ("velocity-weight", self.velocity_weight),
             ("jl-gamma", self.jl_gamma),
+            ("motion-weight", self.motion_weight),
+            ("motion-gain", self.motion_gain),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(Error::param(name, v, "must be a finite number ≥ 0"));
@@ -159,6 +177,8 @@ impl Default for FitnessParams {
             velocity_weight: 1.0,
             jl_gamma: 0.5,
             jl_mode: JlMode::Scale,
+            motion_weight: 0.0,
+            motion_gain: 1.0,
         }
     }
 }
@@ -414,9 +434,36 @@ impl Problem {
                 .pairs
                 .iter()
                 .fold(0.0, |acc, &(m, j)| acc + dist(pt[m], q[j]));
-            out.push(Terms { d, v, e });
+            let excess = mean_speed(p, m_count, t, t_count, f.fps)
+                - self.params.motion_gain * self.human_speed(t);
+            out.push(Terms {
+                d,
+                v,
+                e,
+                k: excess * excess,
+            });
         }
         out
+    }
+
+    /// v̄_h(t) of §16: the mean over virtual markers of |q̇_j(t)|, numpy.gradient × fps of the
+    /// positions q (not §5's filtered q̇), the performer's half of K and of §6's speed
+    /// correlation.
+    pub fn human_speed(&self, t: usize) -> f64 {
+        let f = &self.features;
+        mean_speed(&f.q, f.markers(), t, f.frames, f.fps)
+    }
+
+    /// v̄_r(t) and v̄_h(t) of §16 for θ̂ at every frame: the arm's and the performer's mean point
+    /// speeds (m/s), the two series of K and of §6's speed correlation.
+    pub fn speed_profiles(&self, angles: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (t_count, m_count, fps) = (self.frames(), self.dof(), self.features.fps);
+        let p = self.positions(angles);
+        let robot = (0..t_count)
+            .map(|t| mean_speed(&p, m_count, t, t_count, fps))
+            .collect();
+        let human = (0..t_count).map(|t| self.human_speed(t)).collect();
+        (robot, human)
     }
 
     /// Joint positions p_m(t) for θ̂ at every frame, `[t * M + m]`, metres.
@@ -547,16 +594,9 @@ pub fn motion_survival(p: &[[f64; 3]], m: usize, q: &[[f64; 3]], n: usize, fps: 
     };
     let human = path(q, n);
     let ratio = if human > 0.0 { path(p, m) / human } else { 0.0 };
-    // Mean speed per frame, by numpy.gradient's stencil.
     let speed = |x: &[[f64; 3]], k: usize| -> Vec<f64> {
         (0..frames)
-            .map(|t| {
-                let (a, b, span) = crate::feasibility::stencil(t, frames, 1.0 / fps);
-                (0..k)
-                    .map(|j| dist(x[b * k + j], x[a * k + j]) / span)
-                    .sum::<f64>()
-                    / k as f64
-            })
+            .map(|t| mean_speed(x, k, t, frames, fps))
             .collect()
     };
     let (sa, sb) = (speed(p, m), speed(q, n));
@@ -574,6 +614,16 @@ pub fn motion_survival(p: &[[f64; 3]], m: usize, q: &[[f64; 3]], n: usize, fps: 
         0.0
     };
     (ratio, corr)
+}
+
+/// The mean speed at frame `t` of the `k` points per frame of `x` (`[t * k + j]`, `frames`
+/// frames): mean_j |x_j(b) − x_j(a)| / span, numpy.gradient's stencil × fps (§6, §16).
+pub fn mean_speed(x: &[[f64; 3]], k: usize, t: usize, frames: usize, fps: f64) -> f64 {
+    let (a, b, span) = crate::feasibility::stencil(t, frames, 1.0 / fps);
+    (0..k)
+        .map(|j| dist(x[b * k + j], x[a * k + j]) / span)
+        .sum::<f64>()
+        / k as f64
 }
 
 /// Applies the EJDM-JL joint limit once (§6).
@@ -634,6 +684,8 @@ pub struct Terms {
     pub v: f64,
     /// Paired Euclidean term, m.
     pub e: f64,
+    /// Motion term (v̄_r − c·v̄_h)² (§16), m²/s².
+    pub k: f64,
 }
 
 /// One term of the §6 fitness: its name, its per-frame value, and its weight in f for given
@@ -669,6 +721,8 @@ pub enum TermSum {
     AllCouples,
     /// The marker set's paired (joint, marker) couples.
     PairedJoints,
+    /// One value per frame (the mean speeds of K, §16).
+    Frame,
 }
 
 /// Each term's weight in f for `params`, in [`TERMS`] order.
@@ -693,6 +747,12 @@ fn weight_v(p: &FitnessParams) -> f64 {
 }
 fn weight_e(p: &FitnessParams) -> f64 {
     p.kind.weights().e
+}
+fn term_k(t: &Terms) -> f64 {
+    t.k
+}
+fn weight_k(p: &FitnessParams) -> f64 {
+    p.motion_weight
 }
 
 /// D's adjoint: Σ_m Σ_j |p_m − q_j| pulls every joint point along (p_m − q_j)/|p_m − q_j|.
@@ -765,6 +825,32 @@ fn adjoint_e(fr: &mut TermFrame, sum: &mut f64) {
     }
 }
 
+/// K's adjoint (§16): K(t) = (v̄_r(t) − c·v̄_h(t))², v̄_r(t) = mean_m |ṗ_m(t)| through
+/// numpy.gradient's stencil into the joint points of the neighbouring frames (a zero speed
+/// contributes 0).
+fn adjoint_k(fr: &mut TermFrame, sum: &mut f64) {
+    let p = fr.problem;
+    let (t, t_count, m_count, c) = (fr.t, p.frames(), p.dof(), fr.c);
+    let (a, b, span) = crate::feasibility::stencil(t, t_count, 1.0 / p.features.fps);
+    let mut units = Vec::with_capacity(m_count);
+    let mut robot = 0.0;
+    for m in 1..=m_count {
+        let (len, unit) = norm_unit(sub(fr.kin[b].points[m], fr.kin[a].points[m]));
+        robot += len / span;
+        units.push(unit);
+    }
+    robot /= m_count as f64;
+    let excess = robot - p.params.motion_gain * p.human_speed(t);
+    *sum += excess * excess;
+    // ∂K/∂p_m(b) = 2 (v̄_r − c v̄_h) · unit_m / (M span), the opposite at a.
+    let g = c * 2.0 * excess / (m_count as f64 * span);
+    for (m, unit) in units.into_iter().enumerate() {
+        let (pa, pb) = (fr.kin[a].points[m + 1], fr.kin[b].points[m + 1]);
+        fr.point(b, m + 1, pb, scale(unit, g));
+        fr.point(a, m + 1, pa, scale(unit, -g));
+    }
+}
+
 /// The terms of §6, in report order. The f64 definition (`combine`, `Evaluation::terms`), the
 /// f64 gradient (`gradient.rs`, through each term's adjoint) and every file iterate this list;
 /// the SIMD and WGSL backends compute the same per-frame values in their own kernels
@@ -800,6 +886,16 @@ pub const TERMS: &[Term] = &[
         weight: weight_e,
         couples_frames: false,
         adjoint: adjoint_e,
+    },
+    Term {
+        name: "K",
+        label: "motion term (speed profile, §16)",
+        unit: "m²/s²",
+        sums: TermSum::Frame,
+        value: term_k,
+        weight: weight_k,
+        couples_frames: true,
+        adjoint: adjoint_k,
     },
 ];
 
@@ -847,7 +943,7 @@ impl<'de> Deserialize<'de> for TermMeans {
         impl<'de> serde::de::Visitor<'de> for Visit {
             type Value = TermMeans;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("the terms' means, mean_D, mean_V, mean_E")
+                f.write_str("the terms' means, mean_D, mean_V, mean_E, mean_K")
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(
                 self,

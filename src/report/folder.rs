@@ -130,6 +130,19 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
         &samples.time_s,
         &samples.performer_s,
     )?;
+    let (robot_speed, human_speed) = problem.speed_profiles(&commanded);
+    let kept = problem.metrics(&commanded);
+    plots::speed_profile_svg(
+        &dir.join("speed_profile.svg"),
+        &format!(
+            "Speed profiles (§16): path ratio {:.2}, speed correlation {:.3} — {title}",
+            kept.motion_path_ratio, kept.motion_speed_corr
+        ),
+        fps,
+        &robot_speed,
+        &human_speed,
+        problem.params.motion_gain,
+    )?;
     plots::kinetic_energy_svg(
         &dir.join("kinetic_energy.svg"),
         &format!("Kinetic energy of the motion ({} markers)", set.name),
@@ -161,8 +174,13 @@ pub fn report_folder(dir: &Path, retime: Option<Retime>) -> Result<PathBuf> {
         |p| p.verdict,
     );
     let header = format!(
-        "{verdict} · retime {}: {:.2} s for the performer's {:.2} s",
-        retimed.report.mode, retimed.report.robot_s, retimed.report.performer_s
+        "{verdict} · retime {}: {:.2} s for the performer's {:.2} s · motion kept: path ratio \
+         {:.2}, speed correlation {:.3}",
+        retimed.report.mode,
+        retimed.report.robot_s,
+        retimed.report.performer_s,
+        kept.motion_path_ratio,
+        kept.motion_speed_corr
     );
     let viewer_path = dir.join("viewer.html");
     viewer::write_viewer(

@@ -581,6 +581,65 @@ pub fn kinetic_energy_svg(path: &Path, title: &str, fps: f64, energy: &[f64]) ->
     })
 }
 
+/// The speed profiles of §16 over time: the performer's mean marker speed v̄_h, the arm's mean
+/// joint-point speed v̄_r and, when the motion gain c is not 1, the c·v̄_h the motion term asks
+/// for; the caption gives §6's path ratio and speed correlation.
+pub fn speed_profile_svg(
+    path: &Path,
+    title: &str,
+    fps: f64,
+    robot: &[f64],
+    human: &[f64],
+    gain: f64,
+) -> Result<()> {
+    check_fps(fps)?;
+    if robot.is_empty() || robot.len() != human.len() {
+        return Err(empty(path, "no frames of speeds"));
+    }
+    let times: Vec<f64> = (0..robot.len()).map(|t| t as f64 / fps).collect();
+    let asked: Vec<f64> = human.iter().map(|h| gain * h).collect();
+    let (lo, hi) = finite_bounds(
+        robot
+            .iter()
+            .chain(human)
+            .chain(&asked)
+            .copied()
+            .chain([0.0]),
+    );
+    render(path, (960, 500), |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
+        let (h_style, r_style) = (colour(0).stroke_width(2), colour(1).stroke_width(2));
+        let mut items = vec![
+            LegendItem::solid("performer v̄_h (mean marker speed)", h_style),
+            LegendItem::solid("arm v̄_r (mean joint-point speed)", r_style),
+        ];
+        if gain != 1.0 {
+            items.push(LegendItem::dashed(
+                &format!("c·v̄_h, c = {}", sig(gain)),
+                LIMIT.stroke_width(1),
+            ));
+        }
+        legend_row(&key, &items)?;
+        let x = 0.0..times.last().copied().unwrap_or(0.0).max(1.0 / fps);
+        let mut chart = cartesian(&body, "", CAPTION_SIZE, x, zero_based(lo, hi), 60)?;
+        mesh(&mut chart, "time (s)", "mean speed (m/s)")?;
+        draw_line(&mut chart, &times, human, h_style, Stroke::Solid, None)?;
+        draw_line(&mut chart, &times, robot, r_style, Stroke::Solid, None)?;
+        if gain != 1.0 {
+            draw_line(
+                &mut chart,
+                &times,
+                &asked,
+                LIMIT.stroke_width(1),
+                Stroke::Dashed,
+                None,
+            )?;
+        }
+        Ok(())
+    })
+}
+
 /// What the terms plot says about the problem besides the per-frame values: which terms the
 /// fitness weighs, and how many (joint, marker) pairs each term sums over.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -629,6 +688,7 @@ pub fn terms_svg(
                     layout.pairs,
                     if layout.pairs == 1 { "" } else { "s" }
                 ),
+                TermSum::Frame => "one value per frame".to_string(),
             };
             (
                 format!("{} — {}, {sums}", k.name, k.label),

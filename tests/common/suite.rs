@@ -67,6 +67,10 @@ macro_rules! backend_suite {
                 $crate::common::suite::gradient_matches_reference(&$make);
             }
             #[test]
+            fn motion_term_matches_reference() {
+                $crate::common::suite::motion_term_matches_reference(&$make);
+            }
+            #[test]
             fn violation_gradient_matches_reference_for_every_kind() {
                 $crate::common::suite::violation_gradient_matches_reference_for_every_kind(&$make);
             }
@@ -525,4 +529,77 @@ pub fn violation_gradient_matches_reference_for_every_kind(make: Make) {
         }
     }
     assert_eq!(checked, 2 * 2 * (4 + 2 * 3));
+}
+
+/// The motion term K of §16 (μ > 0, c ≠ 1): f within 1e-4 relative and the same best
+/// individual, and f, ∇f within 1e-4 / 1e-3 of `cpu-ref`, with every fitness kind beside it,
+/// both velocity variants, z and xyz angles, and a 7-joint arm.
+pub fn motion_term_matches_reference(make: Make) {
+    let motion = |kind, velocity| FitnessParams {
+        kind,
+        velocity,
+        motion_weight: 3.0,
+        motion_gain: 0.7,
+        ..FitnessParams::default()
+    };
+    let cases = [
+        (
+            "full20",
+            motion(FitnessKind::Ejdm, VelocityMode::Weighted),
+            AngleMode::Z,
+        ),
+        (
+            "full20",
+            motion(FitnessKind::Ejdm, VelocityMode::Kinematic),
+            AngleMode::Z,
+        ),
+        (
+            "full7",
+            motion(FitnessKind::EjdmJl, VelocityMode::Kinematic),
+            AngleMode::Xyz,
+        ),
+        (
+            "arm4",
+            motion(FitnessKind::Euclidean, VelocityMode::Weighted),
+            AngleMode::Z,
+        ),
+        (
+            "arm8",
+            motion(FitnessKind::BcdmEuclidean, VelocityMode::Weighted),
+            AngleMode::Xyz,
+        ),
+        (
+            "full7",
+            motion(FitnessKind::Bcdm, VelocityMode::Weighted),
+            AngleMode::Z,
+        ),
+    ];
+    for (set, fp, mode) in cases {
+        let pr = problem(CMU, set, fp, angles(mode));
+        let what = format!("K {set} {:?} {:?} {mode:?}", fp.kind, fp.velocity);
+        compare(&mut *make(&pr), &pr, 12, &what);
+        let p = first_frames(pr, 300);
+        let (count, l) = (4, p.genes());
+        let genomes = random_genomes(count, l, 23, -0.5, 0.5);
+        let mut want = Gradients::new(count, l);
+        CpuRef::new(p.clone())
+            .gradients(&genomes, false, &mut want)
+            .unwrap();
+        let mut got = Gradients::new(count, l);
+        make(&p).gradients(&genomes, false, &mut got).unwrap();
+        assert_close(&got.f, &want.f, Tolerance::rel(1e-4), &format!("{what} f"));
+        for i in 0..count {
+            let at = i * l..(i + 1) * l;
+            let rel = rel_diff(&got.df[at.clone()], &want.df[at]);
+            assert!(rel <= 1e-3, "{what} ∇f of genome {i}: {rel:e}");
+        }
+    }
+    let base = problem(
+        CMU,
+        "arm4",
+        motion(FitnessKind::Euclidean, VelocityMode::Kinematic),
+        angles(AngleMode::Z),
+    );
+    let pr = Problem::new(seven_dof("ur5"), base.features, base.params).unwrap();
+    compare(&mut *make(&pr), &pr, 12, "K 7 dof");
 }

@@ -56,6 +56,8 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
     } = d.kind.weights();
     let use_v = wv_on != 0.0;
     let kinematic = d.kinematic();
+    let whole = d.whole_motion();
+    let inv_m = 1.0 / d.dof as f32;
     let (wd, wvel, we) = (wd as f32, wv_on as f32 * d.lambda, we as f32);
     let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
     let Scratch {
@@ -74,10 +76,10 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
         "fused G needs linear θ̂ and per-block positions"
     );
     g_totals.fill(0.0);
-    if kinematic {
+    if whole {
         debug_assert_eq!(
             k, 1,
-            "kinematic velocity evaluates one individual at a time"
+            "kinematic velocity and K evaluate one individual at a time"
         );
         for b in (0..d.padded).step_by(BLOCK) {
             block_positions(d, &w[..genes], b, ang, pos, None);
@@ -89,11 +91,11 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
     totals.fill(0.0);
     let mut acc_block: Lane = [0.0; BLOCK];
     // Kinematic velocities ṗ_m of the block, one set of lanes per joint.
-    let mut vel_k: Vec<[Lane; 3]> = vec![[[0.0; BLOCK]; 3]; if kinematic { d.dof } else { 0 }];
+    let mut vel_k: Vec<[Lane; 3]> = vec![[[0.0; BLOCK]; 3]; if whole { d.dof } else { 0 }];
     for b in (0..d.padded).step_by(BLOCK) {
         for i in 0..k {
             let wv = &wv[i * mn..(i + 1) * mn];
-            if kinematic {
+            if whole {
                 for (mc, lane) in pos.iter_mut().enumerate() {
                     lane.copy_from_slice(&full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
                 }
@@ -143,6 +145,21 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
                         for j in 0..d.n {
                             distance_acc::<R>(&mut acc, &u, &d.qd, j * d.padded + b + c0, wvel);
                         }
+                    }
+                }
+                if d.motion != 0.0 {
+                    // K = (mean_m |ṗ_m| − c v̄_h)² (§16).
+                    let mut speed: Chunk = [0.0; CHUNK];
+                    for v in &vel_k {
+                        let (x, y, z) = (chunk(&v[0], c0), chunk(&v[1], c0), chunk(&v[2], c0));
+                        for f in 0..CHUNK {
+                            speed[f] += (x[f] * x[f] + y[f] * y[f] + z[f] * z[f]).sqrt();
+                        }
+                    }
+                    let human = chunk(&d.human_speed, b + c0);
+                    for f in 0..CHUNK {
+                        let excess = speed[f] * inv_m - d.gain * human[f];
+                        acc[f] += d.motion * excess * excess;
                     }
                 }
                 if we != 0.0 {

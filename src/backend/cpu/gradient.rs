@@ -31,6 +31,7 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         we as f32 * inv_t,
     );
     let kinematic = d.kinematic();
+    let whole = d.whole_motion();
     // The weighted V term, block by block (the kinematic one: the first pass below).
     let use_v = wv_on != 0.0 && !kinematic;
     let w: Vec<f32> = w64.iter().map(|&x| x as f32).collect();
@@ -57,12 +58,14 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
     // directions r_m(t) = Σ_j (ṗ_m − q̇_j)/|ṗ_m − q̇_j| and spreads them back onto the positions
     // through numpy.gradient's transpose: `gv`, which the backward sweep adds to each
     // position's adjoint.
-    let store = if kinematic { dof * 3 * d.padded } else { 0 };
+    // The motion term K (§16) couples frames the same way: K(t) = (v̄_r − c v̄_h)² with
+    // v̄_r = mean_m |ṗ_m| spreads 2 (v̄_r − c v̄_h) ṗ_m / (M |ṗ_m|) through the same transpose.
+    let store = if whole { dof * 3 * d.padded } else { 0 };
     let mut all_pos = vec![0.0f32; store];
     let mut all_axes = vec![0.0f32; store];
-    let mut all_slope = vec![1.0f32; if kinematic { dof * d.padded } else { 0 }];
+    let mut all_slope = vec![1.0f32; if whole { dof * d.padded } else { 0 }];
     let mut gv = vec![0.0f32; store];
-    if kinematic {
+    if whole {
         for b in (0..d.padded).step_by(BLOCK) {
             gradient_forward(d, &w, b, &mut ang, &mut slope, &mut pos, &mut axes);
             for mc in 0..dof * 3 {
@@ -76,14 +79,47 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         }
         let last = d.frames - 1;
         let wvl = wv_on as f32 * d.lambda;
-        let mut vel = [[0.0f32; BLOCK]; 3];
+        let mut vels = vec![[[0.0f32; BLOCK]; 3]; dof];
+        let inv_m = 1.0 / dof as f32;
         for b in (0..d.padded).step_by(BLOCK) {
             let valid = (d.frames - b).min(BLOCK);
             let mut acc: Lane = [0.0; BLOCK];
+            for (m, vel) in vels.iter_mut().enumerate() {
+                kinematic_velocity(d, &all_pos, m, b, vel);
+            }
+            // K's factor per frame, 2 μ (v̄_r − c v̄_h) / M over T (0 without K).
+            let mut speeds = vec![[0.0f32; BLOCK]; if d.motion != 0.0 { dof } else { 0 }];
+            let mut kf: Lane = [0.0; BLOCK];
+            if d.motion != 0.0 {
+                let mut vr: Lane = [0.0; BLOCK];
+                for (vel, sp) in vels.iter().zip(speeds.iter_mut()) {
+                    for f in 0..BLOCK {
+                        let (x, y, z) = (vel[0][f], vel[1][f], vel[2][f]);
+                        sp[f] = (x * x + y * y + z * z).sqrt();
+                        vr[f] += sp[f];
+                    }
+                }
+                let human = lane(&d.human_speed, b);
+                for f in 0..BLOCK {
+                    let excess = vr[f] * inv_m - d.gain * human[f];
+                    acc[f] += d.motion * excess * excess;
+                    kf[f] = 2.0 * d.motion * excess * inv_m * inv_t;
+                }
+            }
             for m in 0..dof {
-                kinematic_velocity(d, &all_pos, m, b, &mut vel);
+                let vel = &vels[m];
                 let mut r = [[0.0f32; BLOCK]; 3];
-                for j in 0..n {
+                let mut rk = [[0.0f32; BLOCK]; 3];
+                if d.motion != 0.0 {
+                    for f in 0..BLOCK {
+                        let s = speeds[m][f];
+                        let inv = if s > 0.0 { kf[f] / s } else { 0.0 };
+                        for c in 0..3 {
+                            rk[c][f] = vel[c][f] * inv;
+                        }
+                    }
+                }
+                for j in (0..n).filter(|_| kinematic) {
                     let o = j * d.padded + b;
                     let (qx, qy, qz) = (lane(&d.qd[0], o), lane(&d.qd[1], o), lane(&d.qd[2], o));
                     for f in 0..BLOCK {
@@ -100,7 +136,10 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                 for f in 0..valid {
                     let (lo, hi, h) = kinematic_stencil(b + f, last);
                     for (c, rc) in r.iter().enumerate() {
-                        let x = rc[f] * cv * d.fps / h;
+                        let mut x = rc[f] * cv * d.fps / h;
+                        if d.motion != 0.0 {
+                            x += rk[c][f] * d.fps / h;
+                        }
                         let row = (m * 3 + c) * d.padded;
                         gv[row + hi] += x;
                         gv[row + lo] -= x;
@@ -115,7 +154,7 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         // Lanes past the motion's end contribute nothing.
         let mut live: Lane = [0.0; BLOCK];
         live[..valid].fill(1.0);
-        if kinematic {
+        if whole {
             // Stored by the first pass.
             for mc in 0..dof * 3 {
                 let o = mc * d.padded + b;
@@ -162,7 +201,7 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
                 for f in 0..BLOCK {
                     gp[m * 3 + c][f] = g[c][f] * live[f];
                 }
-                if kinematic {
+                if whole {
                     let v = lane(&gv, (m * 3 + c) * d.padded + b);
                     for f in 0..BLOCK {
                         gp[m * 3 + c][f] += v[f];

@@ -112,6 +112,10 @@ struct Data {
     gamma: f32,
     jl_mode: JlMode,
     fps: f32,
+    /// μ and c of the motion term K (§16), and v̄_h(t), `[t]` (padded).
+    motion: f32,
+    gain: f32,
+    human_speed: Vec<f32>,
     angle_mode: AngleMode,
     feas: Feas,
     /// numpy.gradient of θ over Δ = k/fps (§10) and of that again, `[c * padded + t]`: without
@@ -210,6 +214,11 @@ impl Cpu {
                 gamma: p.jl_gamma as f32,
                 jl_mode: p.jl_mode,
                 fps: f.fps as f32,
+                motion: p.motion_weight as f32,
+                gain: p.motion_gain as f32,
+                human_speed: (0..padded)
+                    .map(|t| problem.human_speed(pad(t)) as f32)
+                    .collect(),
                 angle_mode: f.angle_mode,
                 feas: Feas::new(problem),
                 dtheta,
@@ -299,7 +308,7 @@ impl Cpu {
         let d = &self.data;
         let genes = d.dof * d.cols;
         check_shapes(genes, genomes, out)?;
-        let group = if d.kinematic() { 1 } else { GROUP };
+        let group = if d.whole_motion() { 1 } else { GROUP };
         let clean = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
         let with_g = g.is_some();
         let mut unused = Vec::new();
@@ -345,9 +354,15 @@ pub fn simd_level() -> &'static str {
 
 impl Data {
     /// Whether G can be computed inside the fitness kernel: θ̂ linear in θ (no EJDM-JL limit)
-    /// and positions computed block by block (not kinematic velocity).
+    /// and positions computed block by block (not [`Data::whole_motion`]).
     fn fused_g(&self) -> bool {
-        !self.kind.limited() && !self.kinematic()
+        !self.kind.limited() && !self.whole_motion()
+    }
+
+    /// Whether the fitness reads ṗ, which couples neighbouring frames (kinematic V, the motion
+    /// term K of §16): the positions of the whole motion first, one individual at a time.
+    fn whole_motion(&self) -> bool {
+        self.kinematic() || self.motion != 0.0
     }
 
     /// Whether the velocity term uses ṗ from the joint positions over time.

@@ -5,7 +5,8 @@ use super::*;
 
 /// Individuals evaluated together, block by block, so each block of motion data is read
 /// from cache once per group rather than from memory once per individual (long motions do not
-/// fit in cache). Kinematic velocity keeps whole-motion positions per individual: group of 1.
+/// fit in cache). Kinematic velocity and the motion term keep whole-motion positions per
+/// individual: group of 1.
 pub(super) const GROUP: usize = 4;
 
 pub(super) struct Scratch {
@@ -27,7 +28,7 @@ pub(super) struct Scratch {
 
 impl Scratch {
     pub(super) fn new(d: &Data) -> Scratch {
-        let full = if d.velocity == VelocityMode::Kinematic && d.kind.weights().uses_velocity() {
+        let full = if d.whole_motion() {
             vec![0.0; d.dof * 3 * d.padded]
         } else {
             Vec::new()

@@ -5,7 +5,7 @@
 use super::*;
 
 /// The fitness terms a kernel sums (§6): the weights of D, λ·V and E, and which are used (E
-/// only with pairs).
+/// only with pairs); μ and c of the motion term K (§16).
 pub(super) struct Terms {
     pub(super) wd: f64,
     pub(super) wvl: f64,
@@ -13,6 +13,14 @@ pub(super) struct Terms {
     pub(super) use_d: bool,
     pub(super) use_v: bool,
     pub(super) use_e: bool,
+    pub(super) motion: Option<Motion>,
+}
+
+/// The motion term K = (mean_m |ṗ_m| − c·v̄_h)² of §16 with its weight μ.
+#[derive(Clone, Copy)]
+pub(super) struct Motion {
+    pub(super) weight: f64,
+    pub(super) gain: f64,
 }
 
 pub(super) fn terms(problem: &Problem) -> Terms {
@@ -24,7 +32,25 @@ pub(super) fn terms(problem: &Problem) -> Terms {
         use_d: d != 0.0,
         use_v: v != 0.0,
         use_e: e != 0.0 && !problem.features.pairs.is_empty(),
+        motion: (problem.params.motion_weight != 0.0).then_some(Motion {
+            weight: problem.params.motion_weight,
+            gain: problem.params.motion_gain,
+        }),
     }
+}
+
+/// WGSL that sets `{v}` to v̄_h of the frame whose stencil ends are the segment-local rows
+/// `lo`, `hi` at rate `hs` (FPS / span): mean_j |q_j(hi) − q_j(lo)| · hs (§16).
+pub(super) fn human_speed(v: &str, lo: &str, hi: &str, hs: &str) -> String {
+    format!(
+        "    var {v} = 0.0;
+    for (var j = 0u; j < N; j++) {{
+        let dq = q[j * sl + {hi}].xyz - q[j * sl + {lo}].xyz;
+        {v} += sqrt(dot(dq, dq));
+    }}
+    {v} = {v} * {hs} / f32(N);
+"
+    )
 }
 
 /// Whether V is the weighted variant and is used at all.

@@ -23,8 +23,11 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         use_d,
         use_v,
         use_e,
+        motion,
     } = terms(problem);
     let kinematic = use_v && params.velocity == VelocityMode::Kinematic;
+    // ṗ at t from the positions at the stencil's ends (kinematic V, K of §16).
+    let neighbours = kinematic || motion.is_some();
     let weighted = use_v && !kinematic;
     let wv_len = separate_wv(problem);
 
@@ -37,8 +40,8 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     let b = &mut body;
     let km = || (0..k_count).flat_map(|k| (0..m_count).map(move |m| (k, m)));
     // θ̂ = W θ at t (and at the gradient's neighbours lo, hi for kinematic V).
-    let at_sets: &[&str] = if kinematic { &["", "lo", "hi"] } else { &[""] };
-    if kinematic {
+    let at_sets: &[&str] = if neighbours { &["", "lo", "hi"] } else { &[""] };
+    if neighbours {
         let _ = writeln!(
             b,
             "    // numpy.gradient: central differences, one-sided at the ends.\n    \
@@ -93,13 +96,31 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
     for k in 0..k_count {
         let _ = writeln!(b, "    let p{k} = {};", call("", k));
     }
-    if kinematic {
+    if neighbours {
         for k in 0..k_count {
             let _ = writeln!(b, "    let plo{k} = {};", call("lo", k));
             let _ = writeln!(b, "    let phi{k} = {};", call("hi", k));
             for m in 0..m_count {
-                let _ = writeln!(b, "    let u{k}_{m} = (phi{k}[{m}] - plo{k}[{m}]) * hs;");
+                let _ = writeln!(b, "    let pd{k}_{m} = (phi{k}[{m}] - plo{k}[{m}]) * hs;");
+                if kinematic {
+                    let _ = writeln!(b, "    let u{k}_{m} = pd{k}_{m};");
+                }
             }
+        }
+    }
+    if let Some(mo) = motion {
+        b.push_str(&human_speed("vh", "llo", "lhi", "hs"));
+        for k in 0..k_count {
+            let speeds: Vec<String> = (0..m_count)
+                .map(|m| format!("sqrt(dot(pd{k}_{m}, pd{k}_{m}))"))
+                .collect();
+            let _ = writeln!(
+                b,
+                "    let kx{k} = ({}) * {} - {} * vh;\n    let kk{k} = kx{k} * kx{k};",
+                speeds.join(" + "),
+                lit(1.0 / m_count as f64),
+                lit(mo.gain)
+            );
         }
     }
     if weighted {
@@ -166,6 +187,9 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
         if use_e {
             terms.push(format!("{} * e{k}", lit(we)));
+        }
+        if let Some(mo) = motion {
+            terms.push(format!("{} * kk{k}", lit(mo.weight)));
         }
         if terms.is_empty() {
             terms.push("0.0".into());

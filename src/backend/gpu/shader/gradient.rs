@@ -46,6 +46,7 @@ pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         use_d,
         use_v,
         use_e,
+        motion,
     } = terms(problem);
     let weighted = weighted_v(problem);
     let kinematic = use_v && !weighted;
@@ -139,8 +140,8 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
             );
         }
     }
-    if kinematic {
-        kinematic_adjoint(&mut b, problem, cfg, wvl);
+    if kinematic || motion.is_some() {
+        kinematic_adjoint(&mut b, problem, cfg, kinematic.then_some(wvl), motion);
     }
     if weighted {
         for m in 0..m_count {
@@ -283,13 +284,19 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
     )
 }
 
-/// The kinematic V term of [`gradient_kernel`] at frame tc: its value into `fv` and its
-/// adjoint into g0 … g{M−1}, from τ = tc − 1, tc, tc + 1. The forward kinematics runs once per
-/// neighbour frame tc + d (d = ±1, ±2, clamped to the motion; P is frame tc's); each stencil
-/// end then picks its frame's positions by offset.
-pub(super) fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelConfig, wvl: f64) {
+/// The terms of [`gradient_kernel`] that read ṗ (kinematic V with weight `wvl`, the motion
+/// term K of §16) at frame tc: their value into `fv` and their adjoint into g0 … g{M−1}, from
+/// τ = tc − 1, tc, tc + 1. The forward kinematics runs once per neighbour frame tc + d
+/// (d = ±1, ±2, clamped to the motion; P is frame tc's); each stencil end then picks its
+/// frame's positions by offset. K(τ) = (v̄_r − c v̄_h)² adds 2μ (v̄_r − c v̄_h) ṗₘ / (M |ṗₘ|).
+pub(super) fn kinematic_adjoint(
+    b: &mut String,
+    problem: &Problem,
+    cfg: &KernelConfig,
+    wvl: Option<f64>,
+    motion: Option<Motion>,
+) {
     let (m_count, cols, l_genes) = (problem.dof(), problem.columns(), problem.genes());
-    let wvl = lit(wvl);
     let near = [(-2, "m2"), (-1, "m1"), (1, "p1"), (2, "p2")];
     for (d, name) in near {
         let _ = writeln!(
@@ -360,6 +367,50 @@ pub(super) fn kinematic_adjoint(b: &mut String, problem: &Problem, cfg: &KernelC
                 at(&format!("ol{name}"), m)
             );
         }
+        if let Some(mo) = motion {
+            let _ = writeln!(
+                b,
+                "    let klo{name} = lo{name} - params.seg_base;
+    let khi{name} = hi{name} - params.seg_base;"
+            );
+            b.push_str(&human_speed(
+                &format!("kh{name}"),
+                &format!("klo{name}"),
+                &format!("khi{name}"),
+                &format!("hs{name}"),
+            ));
+            let speeds: Vec<String> = (0..m_count).map(|m| format!("ks{name}{m}")).collect();
+            for m in 0..m_count {
+                let _ = writeln!(
+                    b,
+                    "    let ks{name}{m} = sqrt(dot(u{name}{m}, u{name}{m}));"
+                );
+            }
+            let _ = writeln!(
+                b,
+                "    let kx{name} = ({}) * {} - {} * kh{name};
+    let kf{name} = {} * kx{name};",
+                speeds.join(" + "),
+                lit(1.0 / m_count as f64),
+                lit(mo.gain),
+                lit(2.0 * mo.weight / m_count as f64)
+            );
+            if e == 0 {
+                let _ = writeln!(b, "    fv += {} * kx{name} * kx{name};", lit(mo.weight));
+            }
+            for m in 0..m_count {
+                let _ = writeln!(
+                    b,
+                    "    r{name}{m} += select(vec3<f32>(0.0), u{name}{m} * (kf{name} / ks{name}{m}), ks{name}{m} > 0.0);"
+                );
+            }
+        }
+        let Some(wvl) = wvl.map(lit) else {
+            for m in 0..m_count {
+                let _ = writeln!(b, "    g{m} += r{name}{m} * cf{name};");
+            }
+            continue;
+        };
         let _ = writeln!(
             b,
             "    for (var j = 0u; j < N; j++) {{
