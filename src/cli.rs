@@ -776,10 +776,12 @@ pub enum ExperimentSub {
 
 #[derive(Debug, Clone, Args)]
 pub struct ExperimentArgs {
-    /// The experiment manifest (TOML).
+    /// The experiment manifest (TOML); with `--preset tradeoff`, the motion file.
     pub manifest: Option<PathBuf>,
-    /// A built-in manifest instead: `thesis`.
-    #[arg(long, conflicts_with = "manifest")]
+    /// A built-in manifest instead: `thesis` (the thesis' grids on the HDM05 takes), or
+    /// `tradeoff MOTION` (§16's trade-off on one take: μ = 0, 1, 3 under all five constraints
+    /// and geometry-only, arm4 Euclidean, affine W, the performer 0.5 m up, L-BFGS).
+    #[arg(long)]
     pub preset: Option<String>,
     /// Folder with the HDM05 C3D files for `--preset thesis`.
     #[arg(long)]

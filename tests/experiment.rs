@@ -731,3 +731,107 @@ fn the_run_plan_spelling_does_not_change_a_jobs_fingerprint() {
     let err = fails(&["experiment", s(&other), "--out", s(&out), "--resume"]);
     assert!(err.contains("different configuration"), "{err}");
 }
+
+/// §16.4: the trade-off axes multiply the jobs (each value in the job's id, config and
+/// fingerprint), the aggregate writes `tradeoff.csv` with every point, its axes, follow
+/// duration, verdict and folder, marks the non-dominated ones, and draws the front; a bad
+/// axis value is refused before any job runs.
+#[test]
+fn the_tradeoff_axes_run_every_point_and_draw_the_front() {
+    let tmp = tempfile::tempdir().unwrap();
+    let m = manifest(
+        tmp.path(),
+        r#"
+runs = 1
+
+[cmaes]
+pop = 8
+evals = 64
+
+[problem]
+bias = true
+root_offset = [0.0, 0.0, 0.5]
+
+[[grid]]
+name = "front"
+markers = ["arm4"]
+fitness = ["euclidean"]
+optimizer = ["cmaes"]
+motion_weight = [0.0, 3.0]
+constraints = ["all", "pos,floor,coll"]
+"#,
+    );
+    let out = tmp.path().join("out");
+    ok(&[
+        "experiment",
+        m.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let id = "front__85_02__arm4__euclidean__cmaes__mw3__c-pos-floor-coll";
+    let config = read(&out.join(format!("jobs/{id}/config.toml")));
+    assert!(config.contains("motion_weight = 3.0"), "{config}");
+    let csv = read(&out.join("tradeoff.csv"));
+    let lines: Vec<&str> = csv.lines().collect();
+    // 2 motions × 2 weights × 2 constraint sets, and the header.
+    assert_eq!(lines.len(), 1 + 8, "{csv}");
+    assert!(lines[0].starts_with("grid,motion,markers,method,optimizer,motion_weight"));
+    let row = lines
+        .iter()
+        .find(|l| l.contains(id))
+        .expect("the point's row");
+    assert!(row.contains("\"pos,floor,coll\""), "{row}");
+    let cols: Vec<&str> = csv_fields(row);
+    let header: Vec<&str> = csv_fields(lines[0]);
+    let at = |name: &str| cols[header.iter().position(|h| *h == name).unwrap()];
+    let duration: f64 = at("follow_duration_ratio").parse().unwrap();
+    assert!(
+        duration >= 1.0,
+        "follow never runs ahead of the performer: {duration}"
+    );
+    let tracking: f64 = at("tracking").parse().unwrap();
+    let mean_k: f64 = at("mean_K").parse().unwrap();
+    assert!(tracking > 0.0 && mean_k > 0.0, "{row}");
+    assert!(at("verdict").contains("executable on ur5"), "{row}");
+    // Each motion's front has at least one non-dominated point.
+    for motion in ["85_02", "HDM_mm_01-02_03_120"] {
+        assert!(
+            lines[1..]
+                .iter()
+                .any(|l| l.contains(&format!(",{motion},")) && csv_fields(l)[14] == "true"),
+            "{motion}: no non-dominated point\n{csv}"
+        );
+        let svg = read(&out.join(format!("tradeoff__front__{motion}.svg")));
+        assert!(svg.contains("ringed: non-dominated"), "{motion} front");
+    }
+    let bad = manifest(
+        tmp.path(),
+        "[[grid]]\nname = \"x\"\nmarkers = [\"arm4\"]\nfitness = [\"euclidean\"]\nmotion_weight = [-1.0]\n",
+    );
+    let err = fails(&[
+        "experiment",
+        bad.to_str().unwrap(),
+        "--out",
+        tmp.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(err.contains("motion-weight"), "{err}");
+}
+
+/// The fields of a CSV line whose quoted fields hold no quotes.
+fn csv_fields(line: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut rest = line;
+    while !rest.is_empty() {
+        if let Some(r) = rest.strip_prefix('"') {
+            let end = r.find('"').unwrap();
+            out.push(&r[..end]);
+            rest = r[end + 1..].strip_prefix(',').unwrap_or("");
+        } else {
+            let end = rest.find(',').unwrap_or(rest.len());
+            out.push(&rest[..end]);
+            rest = rest.get(end + 1..).unwrap_or("");
+        }
+    }
+    out
+}

@@ -61,8 +61,26 @@ pub(crate) fn experiment(args: &ExperimentArgs) -> Result<()> {
             };
             experiment::thesis_manifest(motions)
         }
-        (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis)"),
-        _ => bail!("give a MANIFEST.toml or --preset thesis"),
+        (Some(motion), Some(p)) if p == "tradeoff" => {
+            if !motion.is_file() {
+                bail!(
+                    "--preset tradeoff {}: no such motion file",
+                    motion.display()
+                );
+            }
+            experiment::tradeoff_manifest(std::fs::canonicalize(motion)?)
+        }
+        (None, Some(p)) if p == "tradeoff" => {
+            bail!(
+                "--preset tradeoff needs the motion: experiment --preset tradeoff MOTION --out DIR"
+            )
+        }
+        (Some(m), Some(p)) => bail!(
+            "--preset {p} takes no manifest ({}); give either a MANIFEST.toml or a preset",
+            m.display()
+        ),
+        (None, Some(p)) => bail!("unknown --preset `{p}` (available: thesis, tradeoff)"),
+        _ => bail!("give a MANIFEST.toml, --preset thesis or --preset tradeoff MOTION"),
     };
     if let Some(b) = args.backend {
         manifest.backend = b;

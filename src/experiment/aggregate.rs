@@ -29,6 +29,9 @@ pub(super) struct Row {
     /// The verdict's failing checks (`velocity 10/810 frames; floor 3/810 frames`), empty
     /// when it is `yes`.
     pub(super) failing: String,
+    /// The job's §16 trade-off point, for a job of a grid with trade-off axes.
+    #[serde(skip)]
+    pub(super) front: Option<TradeoffRow>,
     #[serde(skip)]
     pub(super) logbook: Vec<GenRecord>,
     #[serde(skip)]
@@ -95,6 +98,7 @@ pub(super) fn row_of(dir: &Path) -> Result<Row> {
                 g: None,
                 feasible: None,
                 failing: String::new(),
+                front: None,
                 logbook: vec![],
                 final_best: vec![],
             });
@@ -110,6 +114,11 @@ pub(super) fn row_of(dir: &Path) -> Result<Row> {
     let best = Best::read(dir)?;
     let metrics = &best.overall.metrics;
     let o = &opt.over_runs;
+    let front = if job.tradeoff.is_empty() {
+        None
+    } else {
+        Some(tradeoff_row(dir, &job, &best)?)
+    };
     Ok(Row {
         grid: job.grid,
         motion,
@@ -132,9 +141,158 @@ pub(super) fn row_of(dir: &Path) -> Result<Row> {
         g: opt.feasibility.as_ref().map(|f| f.g),
         feasible: opt.feasibility.as_ref().map(|f| f.feasible),
         failing: failing_of(opt.verdict.as_deref()),
+        front,
         logbook: Logbook::read(dir)?.rows,
         final_best: best.runs.iter().map(|r| r.fitness).collect(),
     })
+}
+
+/// One line of `tradeoff.csv`: a job of a §16 trade-off grid.
+#[derive(Debug, Clone)]
+pub(super) struct TradeoffRow {
+    pub(super) id: String,
+    pub(super) folder: PathBuf,
+    pub(super) tradeoff: Tradeoff,
+    /// The fitness without μ·K (reference f64 of the best genome).
+    pub(super) tracking: f64,
+    pub(super) mean_k: f64,
+    pub(super) path_ratio: f64,
+    pub(super) speed_corr: f64,
+    /// `follow`'s duration over the performer's (§14, at the motion's limits, margin 1).
+    pub(super) duration_ratio: f64,
+    /// The §14 verdict of the `follow` samples at 500 Hz.
+    pub(super) verdict: String,
+}
+
+/// The trade-off point of a finished job: its best genome's tracking and motion kept, and
+/// the `follow` retiming of its θ̂ at 500 Hz (duration and verdict).
+fn tradeoff_row(dir: &Path, job: &Job, best: &Best) -> Result<TradeoffRow> {
+    let config = crate::results::RunConfig::read(dir)?;
+    let (_, problem) = config.problem(None)?;
+    let w = crate::results::WeightsFile::read_path(&Best::path(dir))?.for_problem(&problem)?;
+    let angles = problem.joint_angles(&w);
+    let retimed = crate::export::retime(
+        &problem.robot,
+        &angles,
+        problem.features.fps,
+        &crate::export::RetimeOptions {
+            mode: crate::export::Retime::Follow,
+            rate_hz: 500.0,
+            margin: 1.0,
+            floor: config.feasibility.floor,
+            ending: crate::export::Ending::Hold,
+        },
+    )?;
+    let r = &retimed.report;
+    let mean_k = best.overall.terms.get("K");
+    let mu = best.fitness.motion_weight;
+    let metrics = &best.overall.metrics;
+    Ok(TradeoffRow {
+        id: job.id.clone(),
+        folder: dir.to_path_buf(),
+        tradeoff: job.tradeoff.clone(),
+        tracking: if mu == 0.0 {
+            best.overall.fitness_ref
+        } else {
+            best.overall.fitness_ref - mu * mean_k
+        },
+        mean_k,
+        path_ratio: metrics.motion_path_ratio,
+        speed_corr: metrics.motion_speed_corr,
+        duration_ratio: r.robot_s / r.performer_s,
+        verdict: r.verdict(&problem.robot.name, &[]),
+    })
+}
+
+/// Which of `points` (tracking, path ratio, duration ratio) no other point dominates: at least
+/// as good in all three (lower tracking, higher path ratio, lower duration) and better in one.
+pub(super) fn nondominated(points: &[(f64, f64, f64)]) -> Vec<bool> {
+    let dominates = |a: &(f64, f64, f64), b: &(f64, f64, f64)| {
+        a.0 <= b.0 && a.1 >= b.1 && a.2 <= b.2 && (a.0 < b.0 || a.1 > b.1 || a.2 < b.2)
+    };
+    points
+        .iter()
+        .map(|p| !points.iter().any(|q| dominates(q, p)))
+        .collect()
+}
+
+/// `tradeoff.csv` (every trade-off point, its axes, verdict and folder) and one front per grid
+/// and motion, `tradeoff__GRID__MOTION.svg`.
+pub(super) fn tradeoff(rows: &[&Row], out: &Path) -> Result<()> {
+    let with: Vec<&Row> = rows.iter().copied().filter(|r| r.front.is_some()).collect();
+    if with.is_empty() {
+        return Ok(());
+    }
+    let mut csv = Csv::new([
+        "grid",
+        "motion",
+        "markers",
+        "method",
+        "optimizer",
+        "motion_weight",
+        "motion_gain",
+        "constraints",
+        "time_scale",
+        "tracking",
+        "mean_K",
+        "motion_path_ratio",
+        "motion_speed_corr",
+        "follow_duration_ratio",
+        "nondominated",
+        "verdict",
+        "job",
+        "folder",
+    ]);
+    for ((grid, motion), sel) in by_grid_and_motion(&with) {
+        let fronts: Vec<&TradeoffRow> = sel.iter().filter_map(|r| r.front.as_ref()).collect();
+        let triples: Vec<(f64, f64, f64)> = fronts
+            .iter()
+            .map(|f| (f.tracking, f.path_ratio, f.duration_ratio))
+            .collect();
+        let best = nondominated(&triples);
+        let opt = |v: Option<f64>| v.map(num).unwrap_or_default();
+        for ((r, f), &nd) in sel.iter().zip(&fronts).zip(&best) {
+            csv.row(|c| {
+                c.text(&r.grid)
+                    .text(&r.motion)
+                    .text(&r.markers)
+                    .text(&r.method)
+                    .text(&r.optimizer)
+                    .cell(opt(f.tradeoff.motion_weight))
+                    .cell(opt(f.tradeoff.motion_gain))
+                    .text(f.tradeoff.constraints.as_deref().unwrap_or(""))
+                    .cell(opt(f.tradeoff.time_scale))
+                    .nums([
+                        &f.tracking,
+                        &f.mean_k,
+                        &f.path_ratio,
+                        &f.speed_corr,
+                        &f.duration_ratio,
+                    ])
+                    .cell(nd)
+                    .text(&f.verdict)
+                    .text(&f.id)
+                    .text(&f.folder.display().to_string());
+            });
+        }
+        let points: Vec<crate::report::plots::FrontPoint> = fronts
+            .iter()
+            .zip(&best)
+            .map(|(f, &nondominated)| crate::report::plots::FrontPoint {
+                tracking: f.tracking,
+                path_ratio: f.path_ratio,
+                duration_ratio: f.duration_ratio,
+                nondominated,
+            })
+            .collect();
+        let stem = sanitize(&format!("{grid}__{motion}"));
+        crate::report::plots::tradeoff_svg(
+            &out.join(format!("tradeoff__{stem}.svg")),
+            &format!("Trade-off (§16) — {grid}, {motion}"),
+            &points,
+        )?;
+    }
+    csv.write(&out.join("tradeoff.csv"))
 }
 
 /// The one-row-per-job table, `results.csv`.
@@ -224,6 +382,7 @@ pub fn aggregate(dirs: &[PathBuf], out: &Path) -> Result<()> {
     write_json(&out.join("results.json"), &ResultsJson { results: &rows })?;
     write_atomic(&out.join("tables.md"), tables(&rows).as_bytes())?;
     plots(&rows, out)?;
+    tradeoff(&rows, out)?;
     Ok(())
 }
 
@@ -346,4 +505,27 @@ pub(super) fn plots(rows: &[&Row], out: &Path) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::nondominated;
+
+    /// Lower tracking, higher path ratio, lower duration: a point beaten in all three is
+    /// dominated; one better in any is not; a duplicate does not dominate its twin.
+    #[test]
+    fn nondominated_points_are_those_no_other_beats_in_all_three() {
+        let points = [
+            (1.0, 0.5, 1.0),
+            (1.2, 0.4, 1.1), // beaten by the first in all three
+            (1.5, 0.9, 3.0), // more motion
+            (0.9, 0.1, 1.0), // better tracking
+            (1.0, 0.5, 1.0), // the first's twin
+            (1.0, 0.5, 0.9), // beats both twins on duration
+        ];
+        assert_eq!(
+            nondominated(&points),
+            vec![false, false, true, true, false, true]
+        );
+    }
 }

@@ -61,8 +61,9 @@ pub(super) fn default_checkpoint() -> usize {
     5
 }
 
-/// One grid: every motion × marker set × fitness, plus optional one-to-one evaluations.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// One grid: every motion × marker set × fitness (× the §16 trade-off axes), plus optional
+/// one-to-one evaluations.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Grid {
     pub name: String,
@@ -81,6 +82,112 @@ pub struct Grid {
     /// optimiser that fits T × M genes.
     #[serde(default)]
     pub mapping: Vec<Mapping>,
+    /// The §16 trade-off axes: each value list multiplies the jobs, each value replaces the
+    /// `[problem]` one. μ of the motion term (as `--motion-weight`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub motion_weight: Vec<f64>,
+    /// c of the motion term (as `--motion-gain`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub motion_gain: Vec<f64>,
+    /// The §10 kinds that count (as `--constraints`: `all`, `pos,floor,coll`, …).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub constraints: Vec<String>,
+    /// k of §10 (as `--time-scale`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub time_scale: Vec<f64>,
+}
+
+impl Grid {
+    /// Whether the grid varies a §16 trade-off axis (then its report draws the front).
+    pub fn is_tradeoff(&self) -> bool {
+        !(self.motion_weight.is_empty()
+            && self.motion_gain.is_empty()
+            && self.constraints.is_empty()
+            && self.time_scale.is_empty())
+    }
+
+    /// Every combination of the trade-off axes' values (one empty point without axes).
+    pub fn tradeoff_points(&self) -> Vec<Tradeoff> {
+        fn or_none<T: Clone>(v: &[T]) -> Vec<Option<T>> {
+            if v.is_empty() {
+                vec![None]
+            } else {
+                v.iter().cloned().map(Some).collect()
+            }
+        }
+        let mut out = Vec::new();
+        for &motion_weight in &or_none(&self.motion_weight) {
+            for &motion_gain in &or_none(&self.motion_gain) {
+                for constraints in or_none(&self.constraints) {
+                    for &time_scale in &or_none(&self.time_scale) {
+                        out.push(Tradeoff {
+                            motion_weight,
+                            motion_gain,
+                            constraints: constraints.clone(),
+                            time_scale,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A job's values of the §16 trade-off axes (each absent: the `[problem]` value). Written into
+/// job.json only when set, so jobs of grids without axes keep their fingerprints.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Tradeoff {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_weight: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_gain: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constraints: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_scale: Option<f64>,
+}
+
+impl Tradeoff {
+    /// Whether no axis is set.
+    pub fn is_empty(&self) -> bool {
+        *self == Tradeoff::default()
+    }
+
+    /// The job id's suffix: `__mw3__mg1__c-pos-floor-coll__k1.15` for the axes set.
+    pub fn suffix(&self) -> String {
+        let mut s = String::new();
+        if let Some(v) = self.motion_weight {
+            s.push_str(&format!("__mw{v}"));
+        }
+        if let Some(v) = self.motion_gain {
+            s.push_str(&format!("__mg{v}"));
+        }
+        if let Some(c) = &self.constraints {
+            s.push_str(&format!("__c-{}", c.replace(',', "-")));
+        }
+        if let Some(v) = self.time_scale {
+            s.push_str(&format!("__k{v}"));
+        }
+        s
+    }
+
+    /// The axes' values put into `problem`, validated.
+    pub fn apply(&self, problem: &mut ProblemSpec) -> Result<()> {
+        if let Some(v) = self.motion_weight {
+            problem.fitness.motion_weight = v;
+        }
+        if let Some(v) = self.motion_gain {
+            problem.fitness.motion_gain = v;
+        }
+        if let Some(c) = &self.constraints {
+            problem.feasibility.constraints = crate::feasibility::Constraints::parse(c)?;
+        }
+        if let Some(v) = self.time_scale {
+            problem.feasibility.time_scale = v;
+        }
+        problem.validate()
+    }
 }
 
 /// One unit of work.
@@ -97,10 +204,39 @@ pub struct Job {
     /// Written only when free, so that linear jobs keep the fingerprints they had.
     #[serde(default, skip_serializing_if = "is_linear")]
     pub mapping: Mapping,
+    /// The §16 trade-off axes' values of this job.
+    #[serde(default, flatten)]
+    pub tradeoff: Tradeoff,
 }
 
 pub(super) fn is_linear(m: &Mapping) -> bool {
     *m == Mapping::Linear
+}
+
+/// The `tradeoff` preset (§16.4) on one take: arm4 Euclidean with the affine W, the performer
+/// 0.5 m above the mounting plane, ranked `strict` at k = 1.15, one L-BFGS run per point, and
+/// the axes μ ∈ {0, 1, 3} × constraints ∈ {all five, geometry only}: six jobs, a few minutes
+/// on two cores for a take of a few thousand frames.
+pub fn tradeoff_manifest(motion: PathBuf) -> Manifest {
+    let mut problem = ProblemSpec::default();
+    problem.features.bias = true;
+    problem.features.root_offset = [0.0, 0.0, 0.5];
+    problem.feasibility.time_scale = 1.15;
+    problem.ranking = crate::optim::Ranking::Strict;
+    Manifest {
+        runs: Some(1),
+        grids: vec![Grid {
+            name: "tradeoff".into(),
+            markers: vec!["arm4".into()],
+            fitness: vec![FitnessKind::Euclidean],
+            optimizer: vec![OptimizerKind::Lbfgs],
+            motion_weight: vec![0.0, 1.0, 3.0],
+            constraints: vec!["all".into(), "pos,floor,coll".into()],
+            ..Default::default()
+        }],
+        problem,
+        ..thesis_manifest(vec![motion])
+    }
 }
 
 /// The thesis' two grids (§7 summary tables; thesis tables 5.3/5.9/5.15 and 5.7/5.8).
@@ -126,6 +262,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                 one_to_one: vec![],
                 optimizer: vec![],
                 mapping: vec![],
+                ..Default::default()
             },
             Grid {
                 name: "right-arm".into(),
@@ -138,6 +275,7 @@ pub fn thesis_manifest(motions: Vec<PathBuf>) -> Manifest {
                 one_to_one: vec!["arm6".into()],
                 optimizer: vec![],
                 mapping: vec![],
+                ..Default::default()
             },
         ],
     }
@@ -267,6 +405,12 @@ impl Manifest {
                         bail!("{here}: fitness `{}` with mapping `free` needs problem.velocity = \"kinematic\" (the weighted V needs W)", f.name());
                     }
                 }
+            }
+            for point in g.tradeoff_points() {
+                let mut p = self.problem.clone();
+                point
+                    .apply(&mut p)
+                    .map_err(|e| Error::Experiment(format!("{here}: {e}")))?;
             }
             for m in &g.markers {
                 let set = MarkerSet::load(&self.resolve(m))
@@ -404,15 +548,18 @@ impl Manifest {
                                 } else if o != OptimizerKind::Ga {
                                     id = format!("{id}__{}", o.name());
                                 }
-                                jobs.push(Job {
-                                    id: sanitize(&id),
-                                    grid: g.name.clone(),
-                                    motion: motion.clone(),
-                                    markers: m.clone(),
-                                    fitness: Some(*f),
-                                    optimizer: o,
-                                    mapping,
-                                });
+                                for tradeoff in g.tradeoff_points() {
+                                    jobs.push(Job {
+                                        id: sanitize(&format!("{id}{}", tradeoff.suffix())),
+                                        grid: g.name.clone(),
+                                        motion: motion.clone(),
+                                        markers: m.clone(),
+                                        fitness: Some(*f),
+                                        optimizer: o,
+                                        mapping,
+                                        tradeoff,
+                                    });
+                                }
                             }
                         }
                     }
@@ -426,6 +573,7 @@ impl Manifest {
                         fitness: None,
                         optimizer: OptimizerKind::Ga,
                         mapping: Mapping::Linear,
+                        tradeoff: Tradeoff::default(),
                     });
                 }
             }

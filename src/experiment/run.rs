@@ -125,7 +125,10 @@ pub fn hdm05_motions(dir: &Path) -> Result<Vec<PathBuf>> {
 /// The run specification of a job (one-to-one jobs evaluate W = I on the §6 metrics; bcdm
 /// needs no pairs).
 pub(super) fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
-    let p = &manifest.problem;
+    let mut p = manifest.problem.clone();
+    // Validated with the manifest (`Manifest::validate`).
+    let _ = job.tradeoff.apply(&mut p);
+    let p = &p;
     RunSpec {
         motion: job.motion.clone(),
         load: Default::default(),

@@ -640,6 +640,90 @@ pub fn speed_profile_svg(
     })
 }
 
+/// One job of a §16 trade-off: its tracking (the fitness without μK), the motion it keeps
+/// (§6 path ratio), its `follow` duration over the performer's, and whether no other point
+/// is at least as good in all three and better in one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontPoint {
+    pub tracking: f64,
+    pub path_ratio: f64,
+    pub duration_ratio: f64,
+    pub nondominated: bool,
+}
+
+/// The §16 trade-off front: tracking against motion_path_ratio, one dot per job coloured by
+/// its follow duration ratio (blue at the lowest, red at the highest), non-dominated points
+/// ringed.
+pub fn tradeoff_svg(path: &Path, title: &str, points: &[FrontPoint]) -> Result<()> {
+    if points.is_empty() {
+        return Err(empty(path, "no trade-off points"));
+    }
+    let (tlo, thi) = finite_bounds(points.iter().map(|p| p.tracking));
+    let (plo, phi) = finite_bounds(points.iter().map(|p| p.path_ratio).chain([0.0]));
+    let (dlo, dhi) = finite_bounds(points.iter().map(|p| p.duration_ratio));
+    let shade = |d: f64| {
+        let x = if dhi > dlo {
+            (d - dlo) / (dhi - dlo)
+        } else {
+            0.0
+        };
+        let x = if x.is_finite() {
+            x.clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        RGBColor(
+            (31.0 + x * (214.0 - 31.0)) as u8,
+            (119.0 + x * (39.0 - 119.0)) as u8,
+            (180.0 + x * (40.0 - 180.0)) as u8,
+        )
+    };
+    render(path, (960, 640), |root| {
+        let body = root.titled(title, (FONT, TITLE_SIZE))?;
+        let (key, body) = body.split_vertically(34);
+        legend_row(
+            &key,
+            &[
+                LegendItem::solid(
+                    &format!("follow duration / performer {} (blue)", sig(dlo)),
+                    shade(dlo).stroke_width(6),
+                ),
+                LegendItem::solid(&format!("{} (red)", sig(dhi)), shade(dhi).stroke_width(6)),
+                LegendItem::solid("ringed: non-dominated", BLACK.stroke_width(1)),
+            ],
+        )?;
+        let mut chart = cartesian(
+            &body,
+            "",
+            CAPTION_SIZE,
+            padded(tlo, thi),
+            padded(plo, phi),
+            60,
+        )?;
+        mesh(
+            &mut chart,
+            "tracking (fitness without μ·K)",
+            "motion kept (path ratio)",
+        )?;
+        let finite = points
+            .iter()
+            .filter(|p| p.tracking.is_finite() && p.path_ratio.is_finite());
+        chart.draw_series(finite.clone().map(|p| {
+            Circle::new(
+                (p.tracking, p.path_ratio),
+                6,
+                shade(p.duration_ratio).filled(),
+            )
+        }))?;
+        chart.draw_series(
+            finite
+                .filter(|p| p.nondominated)
+                .map(|p| Circle::new((p.tracking, p.path_ratio), 10, BLACK.stroke_width(2))),
+        )?;
+        Ok(())
+    })
+}
+
 /// What the terms plot says about the problem besides the per-frame values: which terms the
 /// fitness weighs, and how many (joint, marker) pairs each term sums over.
 #[derive(Debug, Clone, Copy, PartialEq)]
