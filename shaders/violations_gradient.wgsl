@@ -51,6 +51,11 @@ fn main(
     red[l] = select(0.0, gv, t < T);
     workgroupBarrier();
     for (var x = l; x < L; x += WG) {
+        if x >= LW {
+            // The placement's genes (§16): G does not depend on o.
+            partials[(i0 * R + 1u + x) * BLOCKS + blk] = 0.0;
+            continue;
+        }
         let m = x / COLS;
         let c = x % COLS;
         var s = 0.0;

@@ -276,6 +276,10 @@ pub struct FeatureArgs {
     #[arg(long, value_parser = mocap_retarget::mocap::features::parse_root_offset,
           default_value = "0,0,0", allow_hyphen_values = true)]
     pub root_offset: [f64; 3],
+    /// `auto`: optimise the root offset with the mapping (three more genes, from --root-offset,
+    /// |o_i| ≤ the robot's reach; §16); the result records the offset it found.
+    #[arg(long, value_parser = choice::<mocap_retarget::fitness::Place>(), default_value = "fixed")]
+    pub place: mocap_retarget::fitness::Place,
     /// Skip the Butterworth smoothing of velocities.
     #[arg(long)]
     pub no_smooth: bool,
@@ -779,8 +783,9 @@ pub struct ExperimentArgs {
     /// The experiment manifest (TOML); with `--preset tradeoff`, the motion file.
     pub manifest: Option<PathBuf>,
     /// A built-in manifest instead: `thesis` (the thesis' grids on the HDM05 takes), or
-    /// `tradeoff MOTION` (§16's trade-off on one take: μ = 0, 1, 3 under all five constraints
-    /// and geometry-only, arm4 Euclidean, affine W, the performer 0.5 m up, L-BFGS).
+    /// `tradeoff MOTION` (§16's trade-off on one take: μ = 0, 1, 3 × all five constraints or
+    /// geometry-only × the performer 0.5 m up or placed by --place auto from there; arm4
+    /// Euclidean, affine W, strict at k = 1.15, one L-BFGS run each).
     #[arg(long)]
     pub preset: Option<String>,
     /// Folder with the HDM05 C3D files for `--preset thesis`.
@@ -833,6 +838,7 @@ pub fn run_spec(
             feasibility: fit.feasibility.params()?,
             ranking: fit.feasibility.ranking()?,
             mapping: Mapping::Linear,
+            place: f.place,
         },
         optimizer,
         plan,

@@ -62,9 +62,9 @@ impl Problem {
         let all = 0..self.frames();
         let mut af = Adjoint::new(self.frames(), self.dof(), genes);
         let f = self.fitness_adjoint(w, &kin, &mut af, all);
-        let df = self.back(af, &kin, &slope);
+        let df = self.back(w, af, &kin, &slope);
         let (g, dg) = if with_g {
-            self.violation_part(&angles, &slope, &kin)
+            self.violation_part(w, &angles, &slope, &kin)
         } else {
             (0.0, vec![0.0; genes])
         };
@@ -74,22 +74,37 @@ impl Problem {
     /// G and ∇G alone (§10, §13), e.g. beside a backend's own ∇f.
     pub fn violation_gradient(&self, w: &[f64]) -> (f64, Vec<f64>) {
         let (angles, slope, kin) = self.forward(w);
-        self.violation_part(&angles, &slope, &kin)
+        self.violation_part(w, &angles, &slope, &kin)
     }
 
-    fn violation_part(&self, angles: &[f64], slope: &[f64], kin: &[Pose]) -> (f64, Vec<f64>) {
+    fn violation_part(
+        &self,
+        w: &[f64],
+        angles: &[f64],
+        slope: &[f64],
+        kin: &[Pose],
+    ) -> (f64, Vec<f64>) {
         let mut ag = Adjoint::new(self.frames(), self.dof(), self.genes());
         let (vel, acc) = self.joint_rates(angles);
         let g = self.violation_adjoint(angles, &vel, &acc, &mut ag, 0..self.frames());
-        (g, self.back(ag, kin, slope))
+        (g, self.back(w, ag, kin, slope))
     }
 
-    /// The genome's gradient from the adjoints of the whole take.
-    fn back(&self, adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
-        match self.mapping {
+    /// The genome's gradient from the adjoints of the whole take (the placement's three last,
+    /// through its clamp, with `--place auto`).
+    fn back(&self, w: &[f64], adj: Adjoint, kin: &[Pose], slope: &[f64]) -> Vec<f64> {
+        let offset = adj.offset;
+        let mut grad = match self.mapping {
             Mapping::Linear => self.backward(adj, kin, slope),
             Mapping::Free => self.backward_free(adj, kin),
+        };
+        if let Some(p) = &self.placement {
+            let at = self.matrix_genes();
+            let slope = p.slope(&w[at..]);
+            grad.truncate(at);
+            grad.extend((0..3).map(|i| offset[i] * slope[i]));
         }
+        grad
     }
 
     /// θ̂' and θ̂'' of §10 (numpy.gradient at the time-scaled spacing).
@@ -282,6 +297,7 @@ impl Problem {
             used += 1;
         }
         let mut sums = [0.0; TERMS.len()];
+        let shift = self.placement.map(|_| self.shift(w));
         for t in frames {
             for &k in &order[..used] {
                 let mut frame = TermFrame {
@@ -290,6 +306,7 @@ impl Problem {
                     vw: &vw,
                     t,
                     c: weights[k] * inv_t,
+                    shift,
                     adj: &mut *adj,
                 };
                 (TERMS[k].adjoint)(&mut frame, &mut sums[k]);

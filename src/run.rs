@@ -127,9 +127,12 @@ pub fn setup(spec: &RunSpec) -> Result<Setup> {
             context: spec.motion.display().to_string(),
             what: e.to_string(),
         })?;
-    let problem = Problem::new(robot, features, spec.problem.fitness)?
+    let mut problem = Problem::new(robot, features, spec.problem.fitness)?
         .with_feasibility(spec.problem.feasibility)?
         .with_mapping(spec.problem.mapping)?;
+    if spec.problem.place == crate::fitness::Place::Auto {
+        problem = problem.with_placement(spec.problem.features.root_offset)?;
+    }
     spec.optimizer.validate(problem.genes())?;
     let centre = match &spec.init_from {
         Some(dir) => initial_trajectory(&problem, &set, &spec.motion, dir)?,
@@ -260,13 +263,20 @@ pub fn start_centre(p: &Problem) -> Vec<f64> {
         let home: Vec<f64> = p.robot.joints.iter().map(|j| j.home).collect();
         return home.repeat(p.frames());
     }
-    if !p.features.bias {
+    if !p.features.bias && p.placement.is_none() {
         return Vec::new();
     }
     let cols = p.columns();
     let mut centre = vec![0.0; p.genes()];
-    for (m, j) in p.robot.joints.iter().enumerate() {
-        centre[m * cols + cols - 1] = j.home;
+    if p.features.bias {
+        for (m, j) in p.robot.joints.iter().enumerate() {
+            centre[m * cols + cols - 1] = j.home;
+        }
+    }
+    // `--place auto` (§16): the offset genes start at --root-offset.
+    if let Some(pl) = &p.placement {
+        let at = p.matrix_genes();
+        centre[at..].copy_from_slice(&pl.from);
     }
     centre
 }
@@ -745,6 +755,16 @@ fn write_results(
     let free = p.mapping == Mapping::Free;
     let opt = &spec.optimizer;
     let sha = sha256_file(&spec.motion)?;
+    let best = &results[summary.best_run];
+    // `--place auto` (§16): the folder's problem is the one placed where the best genome put
+    // the performer, so every later command (retarget, evaluate, playback, report, export,
+    // the viewer) applies its W there.
+    let mut features = spec.problem.features;
+    let placed = p.offset_of(&best.best);
+    if let Some(o) = placed {
+        features.root_offset = o;
+    }
+    let matrix = p.matrix_genes();
     RunConfig {
         program: env!("CARGO_PKG_NAME").into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -758,7 +778,7 @@ fn write_results(
         robot: spec.robot.clone(),
         backend_requested: spec.backend.name().into(),
         backend: backend_desc.to_string(),
-        features: spec.problem.features,
+        features,
         fitness: p.params,
         feasibility: p.feasibility,
         ranking: spec.problem.ranking.name(),
@@ -772,6 +792,7 @@ fn write_results(
         marker_set: s.set.clone(),
         robot_definition: p.robot.clone(),
         mapping: p.mapping,
+        place_from: p.placement.map(|pl| pl.from),
     }
     .write(out)?;
     Logbook::of(results).write(out)?;
@@ -789,13 +810,13 @@ fn write_results(
                 weights: if free {
                     Vec::new()
                 } else {
-                    weights_matrix(&r.best, cols)
+                    weights_matrix(&r.best[..matrix], cols)
                 },
+                root_offset: p.offset_of(&r.best),
                 metrics: ev.metrics,
             }
         })
         .collect();
-    let best = &results[summary.best_run];
     let motion = spec.motion.display().to_string();
     // Generations of the longest run (CMA-ES runs differ: restarts and budget).
     let generations = results.iter().map(|r| r.logbook.len()).max().unwrap_or(0);
@@ -812,7 +833,8 @@ fn write_results(
         fitness: p.params,
         backend: backend_desc.to_string(),
         mapping: p.mapping,
-        weights: weights_matrix(&best.best, cols),
+        weights: weights_matrix(&best.best[..matrix], cols),
+        root_offset: placed,
         overall: per_run[summary.best_run].clone(),
         runs: per_run,
     }
@@ -879,6 +901,14 @@ pub fn evaluate_weights(
     crate::results::EvaluateReport,
     crate::fitness::Evaluation,
 )> {
+    if spec.problem.place == crate::fitness::Place::Auto {
+        return Err(Error::param(
+            "place",
+            "auto",
+            "is for optimize (it searches the offset with the mapping); evaluate judges a W \
+             where its results folder placed the performer, or at --root-offset",
+        ));
+    }
     // A results folder's W comes with the options it was optimised with (config.toml beside
     // best.json): the affine bias, the angle filter, the root offset and the time scale apply
     // unless the command line sets them.
@@ -1027,6 +1057,15 @@ impl Outcome {
             .find(|r| r.run == summary.best_run)
             .map(|best| {
                 let m = s.problem.metrics(&s.problem.joint_angles(&best.best));
+                if let (Some(o), Some(pl)) = (s.problem.offset_of(&best.best), &s.problem.placement)
+                {
+                    let _ = writeln!(
+                        t,
+                        "placed (--place auto): root offset {:.3},{:.3},{:.3} m (searched from \
+                         {},{},{}; |o_i| ≤ {:.3} m); the results use it as --root-offset",
+                        o[0], o[1], o[2], pl.from[0], pl.from[1], pl.from[2], pl.bound
+                    );
+                }
                 let _ = writeln!(t, "{}", m.motion_line());
                 let f = s.problem.feasibility_of(&best.best);
                 let _ = writeln!(t, "{}", f.line(&s.problem.robot));

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::feasibility::{Constraints, FeasibilityParams};
-use crate::fitness::{FitnessParams, JlMode, Mapping, VelocityMode};
+use crate::fitness::{FitnessParams, JlMode, Mapping, Place, VelocityMode};
 use crate::mocap::{AngleMode, FeatureOptions, RootMode, Scale};
 use crate::optim::Ranking;
 
@@ -28,6 +28,8 @@ pub struct ProblemSpec {
     pub ranking: Ranking,
     /// W (linear) or θ̂ of every frame (free).
     pub mapping: Mapping,
+    /// `--place auto`: the root offset optimised with the mapping (§16), from `--root-offset`.
+    pub place: Place,
 }
 
 impl ProblemSpec {
@@ -83,6 +85,13 @@ pub struct ProblemTable {
     /// The performer's root relative to the robot's base, m (as `--root-offset`); absent: 0.
     #[serde(skip_serializing_if = "crate::mocap::features::is_zero_offset")]
     pub root_offset: [f64; 3],
+    /// `auto`: the root offset optimised from `root_offset` (as `--place`, §16); absent: fixed.
+    #[serde(skip_serializing_if = "is_fixed")]
+    pub place: Place,
+}
+
+fn is_fixed(p: &Place) -> bool {
+    *p == Place::Fixed
 }
 
 impl Default for ProblemTable {
@@ -113,6 +122,7 @@ impl From<ProblemSpec> for ProblemTable {
             jl_mode: fit.jl_mode,
             motion_weight: fit.motion_weight,
             motion_gain: fit.motion_gain,
+            place: p.place,
             feasibility: p.ranking.name(),
             constraints,
             time_scale: feas.time_scale,
@@ -161,6 +171,7 @@ impl TryFrom<ProblemTable> for ProblemSpec {
             },
             ranking: Ranking::parse(&t.feasibility).map_err(|e| key("feasibility", e))?,
             mapping: Mapping::default(),
+            place: t.place,
         };
         spec.validate()
             .map_err(|e| Error::Experiment(format!("problem: {e}")))?;

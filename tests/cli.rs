@@ -1461,3 +1461,113 @@ fn root_offset_places_the_performer_and_is_recorded() {
     let e = fails(&["features", s(&walk), "--root-offset", "0,0,1000"]);
     assert!(e.contains("root-offset") && e.contains("±100"), "{e}");
 }
+
+/// `--place auto` (§16): the root offset is three more genes, searched from --root-offset; the
+/// folder records the offset found as `root_offset` (and the start as `place_from`), so
+/// evaluate reproduces the fitness and a retarget applies the W there; evaluate and the free
+/// mapping refuse the option with a message.
+#[test]
+fn place_auto_searches_the_offset_and_records_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let walk = fixture("HDM_mm_01-02_03_120.c3d");
+    let out = tmp.path().join("auto");
+    let stdout = ok(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--bias",
+        "--place",
+        "auto",
+        "--root-offset",
+        "0,0,0.2",
+        "--optimizer",
+        "lbfgs",
+        "--evals",
+        "300",
+        "--runs",
+        "1",
+        "--backend",
+        "cpu",
+        "--no-report",
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        stdout.contains("placed (--place auto): root offset"),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    let config: toml::Table = toml::from_str(&text).unwrap();
+    let o: Vec<f64> = config["features"]["root_offset"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_float().unwrap())
+        .collect();
+    assert_eq!(
+        config["place_from"],
+        toml::Value::Array(vec![0.0.into(), 0.0.into(), 0.2.into()])
+    );
+    assert!(o != [0.0, 0.0, 0.2], "the offset moved: {o:?}");
+    let best: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
+    let recorded: Vec<f64> = best["root_offset"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(recorded, o);
+    assert_eq!(best["weights"].as_array().unwrap().len(), 6, "W alone");
+    let judged: Value = serde_json::from_str(&ok(&[
+        "evaluate",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--weights",
+        s(&out.join("best.json")),
+        "--backend",
+        "cpu-ref",
+        "--json",
+    ]))
+    .unwrap();
+    let (f, g) = (
+        judged["fitness"].as_f64().unwrap(),
+        best["overall"]["fitness_ref"].as_f64().unwrap(),
+    );
+    assert!(
+        (f - g).abs() <= 1e-9 * g,
+        "evaluate {f} against optimize's {g}"
+    );
+    let e = fails(&[
+        "evaluate",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--place",
+        "auto",
+        "--weights",
+        s(&out.join("best.json")),
+    ]);
+    assert!(e.contains("--place") || e.contains("place"), "{e}");
+    let e = fails(&[
+        "optimize",
+        s(&walk),
+        "--markers",
+        "arm4",
+        "--fitness",
+        "euclidean",
+        "--velocity",
+        "kinematic",
+        "--mapping",
+        "free",
+        "--place",
+        "auto",
+        "--out",
+        s(&tmp.path().join("free")),
+    ]);
+    assert!(e.contains("place"), "{e}");
+}

@@ -759,6 +759,7 @@ fitness = ["euclidean"]
 optimizer = ["cmaes"]
 motion_weight = [0.0, 3.0]
 constraints = ["all", "pos,floor,coll"]
+place = ["fixed", "auto"]
 "#,
     );
     let out = tmp.path().join("out");
@@ -769,13 +770,13 @@ constraints = ["all", "pos,floor,coll"]
         out.to_str().unwrap(),
         "--quiet",
     ]);
-    let id = "front__85_02__arm4__euclidean__cmaes__mw3__c-pos-floor-coll";
+    let id = "front__85_02__arm4__euclidean__cmaes__mw3__c-pos-floor-coll__place-fixed";
     let config = read(&out.join(format!("jobs/{id}/config.toml")));
     assert!(config.contains("motion_weight = 3.0"), "{config}");
     let csv = read(&out.join("tradeoff.csv"));
     let lines: Vec<&str> = csv.lines().collect();
-    // 2 motions × 2 weights × 2 constraint sets, and the header.
-    assert_eq!(lines.len(), 1 + 8, "{csv}");
+    // 2 motions × 2 weights × 2 constraint sets × 2 placements, and the header.
+    assert_eq!(lines.len(), 1 + 16, "{csv}");
     assert!(lines[0].starts_with("grid,motion,markers,method,optimizer,motion_weight"));
     let row = lines
         .iter()
@@ -794,12 +795,35 @@ constraints = ["all", "pos,floor,coll"]
     let mean_k: f64 = at("mean_K").parse().unwrap();
     assert!(tracking > 0.0 && mean_k > 0.0, "{row}");
     assert!(at("verdict").contains("executable on ur5"), "{row}");
+    assert_eq!(at("place"), "fixed");
+    assert_eq!(
+        at("root_offset"),
+        "",
+        "a fixed placement has no searched offset"
+    );
+    // A placed job records the offset it found, in the csv, best.json and config.toml.
+    let placed = id.replace("place-fixed", "place-auto");
+    let row = lines
+        .iter()
+        .find(|l| l.contains(&placed))
+        .expect("the placed row");
+    let cols: Vec<&str> = csv_fields(row);
+    let o = cols[header.iter().position(|h| *h == "root_offset").unwrap()];
+    let o: Vec<f64> = o.split(',').map(|x| x.parse().unwrap()).collect();
+    assert_eq!(o.len(), 3);
+    let config = read(&out.join(format!("jobs/{placed}/config.toml")));
+    assert!(config.contains("place_from = ["), "{config}");
+    let best = read(&out.join(format!("jobs/{placed}/best.json")));
+    assert!(
+        best.contains("\"root_offset\""),
+        "best.json records the offset"
+    );
     // Each motion's front has at least one non-dominated point.
     for motion in ["85_02", "HDM_mm_01-02_03_120"] {
         assert!(
             lines[1..]
                 .iter()
-                .any(|l| l.contains(&format!(",{motion},")) && csv_fields(l)[14] == "true"),
+                .any(|l| l.contains(&format!(",{motion},")) && csv_fields(l)[16] == "true"),
             "{motion}: no non-dominated point\n{csv}"
         );
         let svg = read(&out.join(format!("tradeoff__front__{motion}.svg")));

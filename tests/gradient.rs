@@ -279,3 +279,58 @@ fn the_motion_term_matches_finite_differences() {
     assert!((threads.f - one.f).abs() <= 1e-12 * one.f);
     assert!(rel_diff(&threads.df, &one.df) <= 1e-12, "K free, by chunks");
 }
+
+/// `--place auto` (§16): the offset genes' gradient ∂f/∂o = −Σ_t Σ_j ∂f/∂q_j(t) (D and E) agrees
+/// with finite differences for every fitness kind (V and K do not depend on o, nor does G), with
+/// the motion term beside it; beyond the bound (the robot's reach) o is clamped and its gradient
+/// is 0; a genome whose o equals --root-offset has the unplaced problem's f, bit for bit.
+#[test]
+fn the_placement_genes_match_finite_differences() {
+    let from = [0.1, -0.05, 0.3];
+    for (kind, set, mu) in [
+        (FitnessKind::Ejdm, "full7", 0.0),
+        (FitnessKind::Bcdm, "full7", 1.5),
+        (FitnessKind::Euclidean, "arm4", 2.0),
+        (FitnessKind::BcdmEuclidean, "arm4", 0.0),
+    ] {
+        let params = FitnessParams {
+            kind,
+            motion_weight: mu,
+            ..FitnessParams::default()
+        };
+        let opts = FeatureOptions {
+            bias: true,
+            root_offset: from,
+            ..FeatureOptions::default()
+        };
+        let fixed = problem(set, params, opts, 100);
+        let placed = fixed.clone().with_placement(from).unwrap();
+        assert_eq!(placed.genes(), fixed.genes() + 3);
+        let mut w = common::random_genomes(1, placed.genes(), 29, -0.6, 0.6);
+        let l = fixed.genes();
+        w[l..].copy_from_slice(&[0.25, 0.1, 0.45]);
+        check(&placed, &w, &format!("place {kind:?} {set}"));
+        let grad = placed.gradient(&w, true);
+        assert!(
+            grad.df[l..].iter().any(|&x| x != 0.0),
+            "{kind:?}: ∂f/∂o = 0"
+        );
+        assert!(
+            grad.dg[l..].iter().all(|&x| x == 0.0),
+            "G does not depend on o"
+        );
+        // At o = from the placed problem is the fixed one.
+        let mut at_from = w.clone();
+        at_from[l..].copy_from_slice(&from);
+        assert_eq!(placed.fitness(&at_from), fixed.fitness(&w[..l]), "{kind:?}");
+        // Beyond the bound: clamped, no gradient along it.
+        let mut far = w.clone();
+        far[l + 2] = placed.placement.unwrap().bound + 1.0;
+        let g = placed.gradient(&far, false);
+        assert_eq!(g.df[l + 2], 0.0);
+        assert_eq!(
+            placed.offset_of(&far).unwrap()[2],
+            placed.placement.unwrap().bound
+        );
+    }
+}

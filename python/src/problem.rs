@@ -7,7 +7,7 @@ use std::thread::ThreadId;
 use mocap_retarget::backend::{self, Backend, BackendKind, Gradients};
 use mocap_retarget::choice::Choice;
 use mocap_retarget::feasibility::{Constraints, FeasibilityParams};
-use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, VelocityMode};
+use mocap_retarget::fitness::{FitnessKind, FitnessParams, JlMode, Mapping, Place, VelocityMode};
 use mocap_retarget::mocap::{AngleMode, FeatureOptions, RootMode, Scale};
 use mocap_retarget::optim::{GaConfig, OptimizerConfig, Ranking, RunPlan};
 use mocap_retarget::robot::RobotOptions;
@@ -66,7 +66,12 @@ impl Problem {
 
     fn genes_text(&self) -> String {
         let p = &self.setup.problem;
-        format!("L = M × C = {} × {} genes", p.dof(), p.columns())
+        if p.placement.is_some() {
+            // `place="auto"`: W, then the root offset o (§16).
+            format!("L = M × C + 3 = {} × {} + 3 genes (W, then o)", p.dof(), p.columns())
+        } else {
+            format!("L = M × C = {} × {} genes", p.dof(), p.columns())
+        }
     }
 }
 
@@ -102,11 +107,13 @@ impl Problem {
     /// `backend`: `auto` (a hardware GPU if there is one, else `cpu`), `cpu` (SIMD f32,
     /// multithreaded), `cpu-ref` (f64 reference) or `gpu`. `feasibility`: `off`, `strict` or
     /// `penalty:ρ` (§10); `floor=None` is `--no-floor`; `scale` a number or `"auto"`.
+    /// `motion_weight`, `motion_gain`: μ and c of the motion term K (§16); `place="auto"`: the
+    /// root offset searched with W from `root_offset` (three more genes; §16).
     #[new]
     #[pyo3(signature = (motion, markers="full20", fitness="ejdm", robot="ur5", backend="auto",
         bias=false, angle_filter=None, feasibility="off", time_scale=1.0, *,
         velocity="weighted", velocity_weight=1.0, jl_gamma=0.5, jl_mode="scale",
-        motion_weight=0.0, motion_gain=1.0,
+        motion_weight=0.0, motion_gain=1.0, place="fixed",
         constraints="all", floor=Some(0.0), angles="z", scale=None, root_mode="frame",
         root_offset=(0.0, 0.0, 0.0), smooth=true, base=None, tip=None, robot_extra=None))]
     #[allow(clippy::too_many_arguments)]
@@ -127,6 +134,7 @@ impl Problem {
         jl_mode: &str,
         motion_weight: f64,
         motion_gain: f64,
+        place: &str,
         constraints: &str,
         floor: Option<f64>,
         angles: &str,
@@ -204,6 +212,7 @@ impl Problem {
                 // The module evaluates and optimises W; the free mapping (§15) is the CLI's
                 // for now.
                 mapping: Mapping::Linear,
+                place: choice::<Place>("place", place)?,
             },
             optimizer: OptimizerConfig::Ga(GaConfig::default()),
             plan: RunPlan::default(),
@@ -229,7 +238,8 @@ impl Problem {
         })
     }
 
-    /// Genes per genome, L = M × C (W row-major: M robot joints × C angle columns).
+    /// Genes per genome, L = M × C (W row-major: M robot joints × C angle columns), + 3 (the
+    /// root offset o, after W) with `place="auto"`.
     #[getter]
     fn n_genes(&self) -> usize {
         self.setup.problem.genes()

@@ -157,8 +157,16 @@ impl RunResult {
         })
     }
 
+    /// The best W, row-major (what the folder's problem, placed where it was found, takes).
     pub(crate) fn weights_flat(&self) -> Vec<f64> {
         self.best.weights.iter().flatten().copied().collect()
+    }
+
+    /// The best genome: W row-major, then with `place="auto"` the offset found (§16).
+    fn genome_flat(&self) -> Vec<f64> {
+        let mut g = self.weights_flat();
+        g.extend(self.best.root_offset.iter().flatten());
+        g
     }
 
     fn optimize_summary(&self) -> Option<&results::OptimizeSummary> {
@@ -178,10 +186,17 @@ impl RunResult {
         let cols = self.best.weights.first().map_or(0, Vec::len);
         convert::array(py, self.weights_flat(), &[rows, cols])
     }
-    /// The best W as one genome, float64 (L,) (for `Problem.evaluate(genome[None])`).
+    /// With `place="auto"` (§16): where the best genome placed the performer's root, (x, y, z)
+    /// m (the results use it as `root_offset`); else None.
+    #[getter]
+    fn root_offset(&self) -> Option<(f64, f64, f64)> {
+        self.best.root_offset.map(|o| (o[0], o[1], o[2]))
+    }
+    /// The best genome, float64 (L,) (for `Problem.evaluate(genome[None])`): W, then the
+    /// offset with `place="auto"`.
     #[getter]
     fn genome(&self, py: Python<'_>) -> PyObject {
-        convert::vec1(py, self.weights_flat())
+        convert::vec1(py, self.genome_flat())
     }
     /// Its fitness f, as the run's backend evaluated it (best.json's `overall.fitness`).
     #[getter]

@@ -241,3 +241,26 @@ def test_optimizer_keywords_none_keeps_the_default_and_unread_ones_are_refused(w
         mr.optimize(p, optimizer="lbfgs", evals=64, gens=3)
     with pytest.raises(TypeError, match="precondition"):
         mr.optimize(p, optimizer="lbfgs", evals=64, precondition=10.0)
+
+
+def test_motion_term_and_placement(walk):
+    """§16: motion_weight adds μ·mean K to f; place="auto" makes the genome W + o, and the
+    result records the offset it found."""
+    plain = mr.Problem(walk, markers="arm4", fitness="euclidean", backend="cpu-ref")
+    moving = mr.Problem(walk, markers="arm4", fitness="euclidean", backend="cpu-ref",
+                        motion_weight=2.0, motion_gain=0.5)
+    w = np.full((1, plain.n_genes), 0.05)
+    k = moving.report(w[0])["mean_K"]
+    assert k > 0
+    np.testing.assert_allclose(moving.evaluate(w)[0] - plain.evaluate(w)[0], 2.0 * k, rtol=1e-9)
+    with pytest.raises(mr.MocapError, match="motion-weight"):
+        mr.Problem(walk, markers="arm4", backend="cpu", motion_weight=-1.0)
+    placed = mr.Problem(walk, markers="arm4", fitness="euclidean", backend="cpu", bias=True,
+                        place="auto", root_offset=(0.0, 0.0, 0.3))
+    assert placed.n_genes == 6 * 5 + 3
+    r = mr.optimize(placed, optimizer="cmaes", evals=256, runs=1)
+    assert r.root_offset is not None and len(r.root_offset) == 3
+    assert r.genome.shape == (33,)
+    np.testing.assert_allclose(r.genome[-3:], r.root_offset)
+    with pytest.raises(mr.MocapError, match="place"):
+        mr.Problem(walk, markers="arm4", backend="cpu", place="nowhere")

@@ -153,6 +153,8 @@ pub(super) struct TradeoffRow {
     pub(super) id: String,
     pub(super) folder: PathBuf,
     pub(super) tradeoff: Tradeoff,
+    /// Where the best genome placed the performer (`place = auto`).
+    pub(super) root_offset: Option<[f64; 3]>,
     /// The fitness without μ·K (reference f64 of the best genome).
     pub(super) tracking: f64,
     pub(super) mean_k: f64,
@@ -191,6 +193,7 @@ fn tradeoff_row(dir: &Path, job: &Job, best: &Best) -> Result<TradeoffRow> {
         id: job.id.clone(),
         folder: dir.to_path_buf(),
         tradeoff: job.tradeoff.clone(),
+        root_offset: best.root_offset,
         tracking: if mu == 0.0 {
             best.overall.fitness_ref
         } else {
@@ -233,6 +236,8 @@ pub(super) fn tradeoff(rows: &[&Row], out: &Path) -> Result<()> {
         "motion_gain",
         "constraints",
         "time_scale",
+        "place",
+        "root_offset",
         "tracking",
         "mean_K",
         "motion_path_ratio",
@@ -262,6 +267,10 @@ pub(super) fn tradeoff(rows: &[&Row], out: &Path) -> Result<()> {
                     .cell(opt(f.tradeoff.motion_gain))
                     .text(f.tradeoff.constraints.as_deref().unwrap_or(""))
                     .cell(opt(f.tradeoff.time_scale))
+                    .text(f.tradeoff.place.map_or("", |p| p.name()))
+                    .text(&f.root_offset.map_or(String::new(), |o| {
+                        format!("{},{},{}", num(o[0]), num(o[1]), num(o[2]))
+                    }))
                     .nums([
                         &f.tracking,
                         &f.mean_k,

@@ -95,6 +95,10 @@ pub struct Grid {
     /// k of §10 (as `--time-scale`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub time_scale: Vec<f64>,
+    /// Where the performer is placed (as `--place`: `fixed` at the problem's `root_offset`, or
+    /// `auto`, optimised from there).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub place: Vec<crate::fitness::Place>,
 }
 
 impl Grid {
@@ -103,7 +107,8 @@ impl Grid {
         !(self.motion_weight.is_empty()
             && self.motion_gain.is_empty()
             && self.constraints.is_empty()
-            && self.time_scale.is_empty())
+            && self.time_scale.is_empty()
+            && self.place.is_empty())
     }
 
     /// Every combination of the trade-off axes' values (one empty point without axes).
@@ -120,12 +125,15 @@ impl Grid {
             for &motion_gain in &or_none(&self.motion_gain) {
                 for constraints in or_none(&self.constraints) {
                     for &time_scale in &or_none(&self.time_scale) {
-                        out.push(Tradeoff {
-                            motion_weight,
-                            motion_gain,
-                            constraints: constraints.clone(),
-                            time_scale,
-                        });
+                        for &place in &or_none(&self.place) {
+                            out.push(Tradeoff {
+                                motion_weight,
+                                motion_gain,
+                                constraints: constraints.clone(),
+                                time_scale,
+                                place,
+                            });
+                        }
                     }
                 }
             }
@@ -146,6 +154,8 @@ pub struct Tradeoff {
     pub constraints: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_scale: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub place: Option<crate::fitness::Place>,
 }
 
 impl Tradeoff {
@@ -169,6 +179,9 @@ impl Tradeoff {
         if let Some(v) = self.time_scale {
             s.push_str(&format!("__k{v}"));
         }
+        if let Some(p) = self.place {
+            s.push_str(&format!("__place-{}", p.name()));
+        }
         s
     }
 
@@ -185,6 +198,9 @@ impl Tradeoff {
         }
         if let Some(v) = self.time_scale {
             problem.feasibility.time_scale = v;
+        }
+        if let Some(p) = self.place {
+            problem.place = p;
         }
         problem.validate()
     }
@@ -215,8 +231,8 @@ pub(super) fn is_linear(m: &Mapping) -> bool {
 
 /// The `tradeoff` preset (§16.4) on one take: arm4 Euclidean with the affine W, the performer
 /// 0.5 m above the mounting plane, ranked `strict` at k = 1.15, one L-BFGS run per point, and
-/// the axes μ ∈ {0, 1, 3} × constraints ∈ {all five, geometry only}: six jobs, a few minutes
-/// on two cores for a take of a few thousand frames.
+/// the axes μ ∈ {0, 1, 3} × constraints ∈ {all five, geometry only} × place ∈ {fixed,
+/// auto}: twelve jobs, a minute or two on two cores for a take of a few thousand frames.
 pub fn tradeoff_manifest(motion: PathBuf) -> Manifest {
     let mut problem = ProblemSpec::default();
     problem.features.bias = true;
@@ -232,6 +248,7 @@ pub fn tradeoff_manifest(motion: PathBuf) -> Manifest {
             optimizer: vec![OptimizerKind::Lbfgs],
             motion_weight: vec![0.0, 1.0, 3.0],
             constraints: vec!["all".into(), "pos,floor,coll".into()],
+            place: vec![crate::fitness::Place::Fixed, crate::fitness::Place::Auto],
             ..Default::default()
         }],
         problem,

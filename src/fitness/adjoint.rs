@@ -8,7 +8,7 @@ use std::ops::Range;
 use super::Problem;
 use crate::mocap::features::AngleMode;
 use crate::robot::Pose;
-use crate::vec3::{add_to, cross};
+use crate::vec3::{add, add_to, cross};
 
 /// Adjoints of one scalar (f or G) over a window of frames: per frame and per "moved by the
 /// first n joints" the summed forces and moments on points, direct adjoints of θ̂ (after
@@ -23,6 +23,8 @@ pub(crate) struct Adjoint {
     pub(crate) moment: Vec<[f64; 3]>,
     pub(crate) angle: Vec<f64>,
     pub(crate) w: Vec<f64>,
+    /// ∂/∂(o − from) of the placement (§16), summed over the window.
+    pub(crate) offset: [f64; 3],
 }
 
 impl Adjoint {
@@ -42,6 +44,7 @@ impl Adjoint {
             moment: vec![[0.0; 3]; frames * stride],
             angle: vec![0.0; frames * dof],
             w: vec![0.0; genes],
+            offset: [0.0; 3],
         }
     }
 
@@ -74,10 +77,27 @@ pub struct TermFrame<'a> {
     pub t: usize,
     /// The term's weight in f over T: what one unit of the frame's value adds to f.
     pub c: f64,
+    /// How the genome moves the markers (`--place auto`, §16; `None`: not placed).
+    pub shift: Option<[f64; 3]>,
     pub(crate) adj: &'a mut Adjoint,
 }
 
 impl TermFrame<'_> {
+    /// Marker position `q` where the genome places it (§16).
+    pub fn placed(&self, q: [f64; 3]) -> [f64; 3] {
+        match self.shift {
+            Some(s) => add(q, s),
+            None => q,
+        }
+    }
+
+    /// The placement has adjoint `g` (a term of markers placed by [`TermFrame::placed`]).
+    pub fn offset(&mut self, g: [f64; 3]) {
+        if self.shift.is_some() {
+            add_to(&mut self.adj.offset, g);
+        }
+    }
+
     /// Point `x` of frame `t`, moved by the first `moved` joints, has adjoint `g`.
     pub fn point(&mut self, t: usize, moved: usize, x: [f64; 3], g: [f64; 3]) {
         self.adj.point(t, moved, x, g);

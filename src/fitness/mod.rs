@@ -195,6 +195,48 @@ pub struct Problem {
     pub feasibility: FeasibilityParams,
     /// What the genome is: W (linear) or θ̂ of every frame (free, §15).
     pub mapping: Mapping,
+    /// `--place auto` (§16): the root offset o as three more genes after W.
+    pub placement: Option<Placement>,
+}
+
+/// Where the performer is placed (§3, §16): at `--root-offset` (fixed), or optimised from there
+/// as three more genes of the mapping (`--place auto`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Place {
+    #[default]
+    Fixed,
+    Auto,
+}
+
+choice!(Place {
+    Fixed => "fixed",
+    Auto => "auto",
+});
+
+/// The root offset o of §3 as three genes of the mapping (`--place auto`, §16): the features'
+/// q already hold `from` (the `--root-offset` the genes start at), so a genome's D and E see
+/// q_j + (o − from), o clamped to |o_i| ≤ `bound` (the robot's reach; ∂o/∂gene = 0 beyond).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    pub from: [f64; 3],
+    pub bound: f64,
+}
+
+impl Placement {
+    /// The offset o of genes `g` (three values), clamped into the bound.
+    pub fn offset(&self, g: &[f64]) -> [f64; 3] {
+        std::array::from_fn(|i| g[i].clamp(-self.bound, self.bound))
+    }
+    /// How far the genome moves the performer from where the features put it: o − from.
+    pub fn shift(&self, g: &[f64]) -> [f64; 3] {
+        let o = self.offset(g);
+        std::array::from_fn(|i| o[i] - self.from[i])
+    }
+    /// ∂o_i/∂g_i: 1 within the bound, 0 beyond it.
+    pub fn slope(&self, g: &[f64]) -> [f64; 3] {
+        std::array::from_fn(|i| f64::from(u8::from(g[i].abs() <= self.bound)))
+    }
 }
 
 impl Problem {
@@ -242,7 +284,58 @@ impl Problem {
             params,
             feasibility: FeasibilityParams::default(),
             mapping: Mapping::Linear,
+            placement: None,
         })
+    }
+
+    /// The same problem with `--place auto` (§16): three genes of o after W, starting at `from`
+    /// (the `--root-offset` the features were made with), bounded by the robot's reach. For the
+    /// linear mapping (W and affine); the free mapping takes the placement of its affine start.
+    pub fn with_placement(mut self, from: [f64; 3]) -> Result<Problem> {
+        if self.mapping == Mapping::Free {
+            return Err(Error::param(
+                "place",
+                "auto",
+                "is for the linear mapping (W, --bias); --mapping free starts from the affine \
+                 result and keeps its placement (give --root-offset to choose another)",
+            ));
+        }
+        let bound = self.robot.reach();
+        if let Some(i) = (0..3).find(|&i| from[i].abs() > bound) {
+            return Err(Error::param(
+                "root-offset",
+                format!("{:?}", from),
+                format!(
+                    "component {} is beyond the robot's reach {bound:.3} m, the bound of \
+                     --place auto",
+                    i + 1
+                ),
+            ));
+        }
+        self.placement = Some(Placement { from, bound });
+        Ok(self)
+    }
+
+    /// Genes of W (or θ̂): the genome without the placement's three.
+    pub fn matrix_genes(&self) -> usize {
+        let (rows, cols) = self.genome_shape();
+        rows * cols
+    }
+
+    /// How genome `w` moves the performer from where the features put it (§16; 0 without
+    /// `--place auto`).
+    pub fn shift(&self, w: &[f64]) -> [f64; 3] {
+        match &self.placement {
+            Some(p) => p.shift(&w[self.matrix_genes()..]),
+            None => [0.0; 3],
+        }
+    }
+
+    /// The root offset o genome `w` places the performer at (`--place auto`), else `None`.
+    pub fn offset_of(&self, w: &[f64]) -> Option<[f64; 3]> {
+        self.placement
+            .as_ref()
+            .map(|p| p.offset(&w[self.matrix_genes()..]))
     }
 
     /// The same problem with genomes of `mapping` (§15). The free mapping gives θ̂ directly, so
@@ -250,6 +343,13 @@ impl Problem {
     /// Wθ) and the bias (the affine form of W).
     pub fn with_mapping(mut self, mapping: Mapping) -> Result<Problem> {
         if mapping == Mapping::Free {
+            if self.placement.is_some() {
+                return Err(Error::param(
+                    "place",
+                    "auto",
+                    "is for the linear mapping; --mapping free keeps the placement it is given",
+                ));
+            }
             if self.params.kind.limited() {
                 return Err(Error::param(
                     "fitness",
@@ -306,10 +406,9 @@ impl Problem {
     pub fn columns(&self) -> usize {
         self.features.angle_columns()
     }
-    /// Genome length L: M · columns (linear), T · M (free).
+    /// Genome length L: M · columns (linear), T · M (free), and 3 more with `--place auto`.
     pub fn genes(&self) -> usize {
-        let (rows, cols) = self.genome_shape();
-        rows * cols
+        self.matrix_genes() + if self.placement.is_some() { 3 } else { 0 }
     }
     /// The genome as a row-major matrix: W's M × columns (linear), or θ̂'s T × M (free).
     pub fn genome_shape(&self) -> (usize, usize) {
@@ -402,8 +501,16 @@ impl Problem {
             VelocityMode::Kinematic => Vec::new(),
         };
         let mut out = Vec::with_capacity(frames.len());
+        // `--place auto`: the genome's offset moves the markers of D and E (§16).
+        let shift = self.shift(w);
+        let mut placed = Vec::new();
         for t in frames {
-            let q = &f.q[t * n..(t + 1) * n];
+            let mut q = &f.q[t * n..(t + 1) * n];
+            if self.placement.is_some() {
+                placed.clear();
+                placed.extend(q.iter().map(|&x| crate::vec3::add(x, shift)));
+                q = &placed;
+            }
             let qd = &f.qd[t * n..(t + 1) * n];
             let pt = &p[t * m_count..(t + 1) * m_count];
             let mut d = 0.0;
@@ -514,13 +621,18 @@ impl Problem {
         Evaluation {
             fitness: self.combine(&terms),
             terms: TermMeans::of(&terms),
-            metrics: self.metrics(angles),
+            metrics: self.metrics_shifted(angles, self.shift(w)),
             feasibility: self.feasibility_of_angles(angles),
         }
     }
 
     /// The §6 metrics of a solution given its θ̂ for every frame.
     pub fn metrics(&self, angles: &[f64]) -> Metrics {
+        self.metrics_shifted(angles, [0.0; 3])
+    }
+
+    /// [`Problem::metrics`] with the markers moved by `shift` (a placed genome's, §16).
+    fn metrics_shifted(&self, angles: &[f64], shift: [f64; 3]) -> Metrics {
         let (t_count, m_count, n, cols) =
             (self.frames(), self.dof(), self.markers(), self.columns());
         let p = self.positions(angles);
@@ -536,7 +648,7 @@ impl Problem {
         let mut qom = 0.0;
         for t in 0..t_count {
             for &(m, j) in &all_pairs {
-                let d = dist(p[t * m_count + m], f.q[t * n + j]) * 1000.0;
+                let d = dist(p[t * m_count + m], crate::vec3::add(f.q[t * n + j], shift)) * 1000.0;
                 sq += d * d;
             }
             let robot: f64 = angles[t * m_count..(t + 1) * m_count].iter().sum();
@@ -761,9 +873,10 @@ fn adjoint_d(fr: &mut TermFrame, sum: &mut f64) {
     let q = &fr.problem.features.q[t * n..(t + 1) * n];
     for (m, &pm) in fr.kin[t].points[1..].iter().enumerate() {
         for &qj in q {
-            let (len, unit) = norm_unit(sub(pm, qj));
+            let (len, unit) = norm_unit(sub(pm, fr.placed(qj)));
             *sum += len;
             fr.point(t, m + 1, pm, scale(unit, c));
+            fr.offset(scale(unit, -c));
         }
     }
 }
@@ -819,9 +932,10 @@ fn adjoint_e(fr: &mut TermFrame, sum: &mut f64) {
     let q = &fr.problem.features.q[t * n..(t + 1) * n];
     let p = &fr.kin[t].points[1..];
     for &(m, j) in &fr.problem.features.pairs {
-        let (len, unit) = norm_unit(sub(p[m], q[j]));
+        let (len, unit) = norm_unit(sub(p[m], fr.placed(q[j])));
         *sum += len;
         fr.point(t, m + 1, p[m], scale(unit, c));
+        fr.offset(scale(unit, -c));
     }
 }
 

@@ -123,6 +123,10 @@ pub struct RunConfig {
     /// W (linear) or θ̂ of every frame (free, §15); linear in older folders.
     #[serde(default)]
     pub mapping: crate::fitness::Mapping,
+    /// `--place auto` (§16): the `--root-offset` the search began at; `features.root_offset`
+    /// holds the offset it found.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub place_from: Option<[f64; 3]>,
 }
 
 impl ResultFile for RunConfig {
@@ -194,6 +198,9 @@ impl RunConfig {
             feasibility: self.feasibility,
             ranking: crate::optim::Ranking::parse(&self.ranking)?,
             mapping: self.mapping,
+            // A placed result records the offset it found as `root_offset` (and where the
+            // search began as `place_from`): the problem of its W is placed there, fixed.
+            place: crate::fitness::Place::Fixed,
         })
     }
 
@@ -365,6 +372,9 @@ pub struct RunBest {
     pub terms: crate::fitness::TermMeans,
     /// W, M rows × columns.
     pub weights: Vec<Vec<f64>>,
+    /// `--place auto` (§16): where this run's best placed the performer's root, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub root_offset: Option<[f64; 3]>,
     pub metrics: Metrics,
 }
 
@@ -390,6 +400,10 @@ pub struct Best {
     /// The best genome as a matrix: W's M rows × columns (linear), or θ̂'s T rows × M (free,
     /// the trajectory itself; the runs' entries leave it empty).
     pub weights: Vec<Vec<f64>>,
+    /// `--place auto` (§16): where the best genome placed the performer's root (also
+    /// config.toml's `root_offset`), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub root_offset: Option<[f64; 3]>,
     pub overall: RunBest,
     pub runs: Vec<RunBest>,
 }

@@ -71,6 +71,10 @@ macro_rules! backend_suite {
                 $crate::common::suite::motion_term_matches_reference(&$make);
             }
             #[test]
+            fn placement_matches_reference() {
+                $crate::common::suite::placement_matches_reference(&$make);
+            }
+            #[test]
             fn violation_gradient_matches_reference_for_every_kind() {
                 $crate::common::suite::violation_gradient_matches_reference_for_every_kind(&$make);
             }
@@ -602,4 +606,111 @@ pub fn motion_term_matches_reference(make: Make) {
     );
     let pr = Problem::new(seven_dof("ur5"), base.features, base.params).unwrap();
     compare(&mut *make(&pr), &pr, 12, "K 7 dof");
+}
+
+/// `--place auto` (§16): genomes with three offset genes after W. f within 1e-4 relative and
+/// the same best individual, the one-pass f and G equal to the separate ones, and f, G, ∇f,
+/// ∇G within 1e-4 / 1e-3 of `cpu-ref`, for every fitness kind, both velocity variants, the
+/// motion term and the bias, with offsets inside and beyond the bound.
+pub fn placement_matches_reference(make: Make) {
+    let from = [0.0, 0.1, 0.4];
+    let opts = |angles, bias| FeatureOptions {
+        angles,
+        bias,
+        root_offset: from,
+        ..FeatureOptions::default()
+    };
+    let fp = |kind, velocity, motion_weight| FitnessParams {
+        kind,
+        velocity,
+        motion_weight,
+        ..FitnessParams::default()
+    };
+    let cases = [
+        (
+            "full20",
+            fp(FitnessKind::Ejdm, VelocityMode::Weighted, 0.0),
+            opts(AngleMode::Z, false),
+        ),
+        (
+            "full7",
+            fp(FitnessKind::EjdmJl, VelocityMode::Kinematic, 0.0),
+            opts(AngleMode::Z, true),
+        ),
+        (
+            "arm4",
+            fp(FitnessKind::Euclidean, VelocityMode::Weighted, 0.0),
+            opts(AngleMode::Z, true),
+        ),
+        (
+            "arm4",
+            fp(FitnessKind::Euclidean, VelocityMode::Weighted, 3.0),
+            opts(AngleMode::Xyz, true),
+        ),
+        (
+            "arm8",
+            fp(FitnessKind::BcdmEuclidean, VelocityMode::Kinematic, 1.0),
+            opts(AngleMode::Z, false),
+        ),
+    ];
+    let tol = Tolerance {
+        rel: 1e-4,
+        abs: 1e-6,
+    };
+    for (set, params, o) in cases {
+        let pr = first_frames(problem(CMU, set, params, o), 300)
+            .with_feasibility(FeasibilityParams::default())
+            .unwrap()
+            .with_placement(from)
+            .unwrap();
+        let what = format!(
+            "place {set} {:?} {:?} μ {}",
+            params.kind, params.velocity, params.motion_weight
+        );
+        let (count, l) = (6, pr.genes());
+        let mut genomes = random_genomes(count, l, 31, -0.5, 0.5);
+        let bound = pr.placement.unwrap().bound;
+        for i in 0..count {
+            let o = &mut genomes[i * l + l - 3..(i + 1) * l];
+            o[2] += 0.4;
+            if i == 5 {
+                o[0] = bound + 0.5;
+            }
+        }
+        let mut want = vec![0.0; count];
+        CpuRef::new(pr.clone())
+            .evaluate(&genomes, &mut want)
+            .unwrap();
+        let mut eval = make(&pr);
+        let mut got = vec![0.0; count];
+        eval.evaluate(&genomes, &mut got).unwrap();
+        assert_close(&got, &want, Tolerance::rel(1e-4), &format!("{what} f"));
+        assert_eq!(best(&got), best(&want), "{what}: best individual differs");
+        let (mut f2, mut g2) = (vec![0.0; count], vec![0.0; count]);
+        eval.evaluate_with_violations(&genomes, &mut f2, &mut g2)
+            .unwrap();
+        assert_eq!(f2, got, "{what}: f of the one-pass evaluation");
+        let mut wg = Gradients::new(count, l);
+        CpuRef::new(pr.clone())
+            .gradients(&genomes, true, &mut wg)
+            .unwrap();
+        assert_close(&g2, &wg.g, tol, &format!("{what}: one-pass G"));
+        let mut gg = Gradients::new(count, l);
+        eval.gradients(&genomes, true, &mut gg).unwrap();
+        assert_close(&gg.f, &wg.f, Tolerance::rel(1e-4), &format!("{what} ∇ f"));
+        assert_close(&gg.g, &wg.g, tol, &format!("{what} ∇ G"));
+        for i in 0..count {
+            let at = i * l..(i + 1) * l;
+            let rel = rel_diff(&gg.df[at.clone()], &wg.df[at.clone()]);
+            assert!(rel <= 1e-3, "{what} ∇f of genome {i}: {rel:e}");
+            let o = &wg.df[at.end - 3..at.end];
+            assert!(o.iter().any(|&x| x != 0.0), "{what}: ∂f/∂o = 0");
+            let rel_o = rel_diff(&gg.df[at.end - 3..at.end], o);
+            assert!(rel_o <= 1e-3, "{what} ∂f/∂o of genome {i}: {rel_o:e}");
+            assert!(gg.dg[at.end - 3..at.end].iter().all(|&x| x == 0.0));
+            if i == 5 {
+                assert_eq!(gg.df[at.end - 3], 0.0, "{what}: beyond the bound");
+            }
+        }
+    }
 }

@@ -5,7 +5,7 @@ use super::*;
 
 /// Evaluates `k` ≤ GROUP individuals (`w` holds their genomes) into `s.totals[..k]`.
 pub(super) fn evaluate_group(d: &Data, w: &[f64], k: usize, s: &mut Scratch, with_g: bool) {
-    let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
+    let (genes, mn) = (d.genes(), d.dof * d.n);
     for (dst, &src) in s.w.iter_mut().zip(w) {
         *dst = src as f32;
     }
@@ -59,7 +59,7 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
     let whole = d.whole_motion();
     let inv_m = 1.0 / d.dof as f32;
     let (wd, wvel, we) = (wd as f32, wv_on as f32 * d.lambda, we as f32);
-    let (genes, mn) = (d.dof * d.cols, d.dof * d.n);
+    let (genes, mn) = (d.genes(), d.dof * d.n);
     let Scratch {
         w,
         wv,
@@ -92,9 +92,25 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
     let mut acc_block: Lane = [0.0; BLOCK];
     // Kinematic velocities ṗ_m of the block, one set of lanes per joint.
     let mut vel_k: Vec<[Lane; 3]> = vec![[[0.0; BLOCK]; 3]; if whole { d.dof } else { 0 }];
+    let shifts: [Option<[f32; 3]>; GROUP] = std::array::from_fn(|i| {
+        (i < k)
+            .then(|| d.shift(&w[i * genes..(i + 1) * genes]))
+            .flatten()
+    });
     for b in (0..d.padded).step_by(BLOCK) {
         for i in 0..k {
             let wv = &wv[i * mn..(i + 1) * mn];
+            // The joint point against the placed markers (§16): p − (o − from).
+            let placed = |mut p: [Chunk; 3]| {
+                if let Some(s) = shifts[i] {
+                    for (pc, sc) in p.iter_mut().zip(s) {
+                        for x in pc.iter_mut() {
+                            *x -= sc;
+                        }
+                    }
+                }
+                p
+            };
             if whole {
                 for (mc, lane) in pos.iter_mut().enumerate() {
                     lane.copy_from_slice(&full[mc * d.padded + b..mc * d.padded + b + BLOCK]);
@@ -112,11 +128,11 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
                 let mut acc: Chunk = [0.0; CHUNK];
                 for m in 0..d.dof {
                     if wd != 0.0 {
-                        let p = [
+                        let p = placed([
                             chunk(&pos[m * 3], c0),
                             chunk(&pos[m * 3 + 1], c0),
                             chunk(&pos[m * 3 + 2], c0),
-                        ];
+                        ]);
                         for j in 0..d.n {
                             distance_acc::<R>(&mut acc, &p, &d.q, j * d.padded + b + c0, wd);
                         }
@@ -164,11 +180,11 @@ pub(super) fn group_generic<R: Roots>(d: &Data, s: &mut Scratch, k: usize, with_
                 }
                 if we != 0.0 {
                     for &(m, j) in &d.pairs {
-                        let p = [
+                        let p = placed([
                             chunk(&pos[m * 3], c0),
                             chunk(&pos[m * 3 + 1], c0),
                             chunk(&pos[m * 3 + 2], c0),
-                        ];
+                        ]);
                         distance_acc::<R>(&mut acc, &p, &d.q, j * d.padded + b + c0, we);
                     }
                 }

@@ -35,6 +35,9 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
     // The weighted V term, block by block (the kinematic one: the first pass below).
     let use_v = wv_on != 0.0 && !kinematic;
     let w: Vec<f32> = w64.iter().map(|&x| x as f32).collect();
+    // `--place auto` (§16): D and E see p − (o − from); ∂f/∂o = −Σ of their point adjoints.
+    let shift = d.shift(&w);
+    let mut d_shift = [0.0f64; 3];
     let wv: Vec<f32> = (0..dof * n)
         .map(|mj| {
             let (m, j) = (mj / n, mj % n);
@@ -172,7 +175,14 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         }
         let mut acc: Lane = [0.0; BLOCK];
         for m in 0..dof {
-            let (px, py, pz) = (pos[m * 3], pos[m * 3 + 1], pos[m * 3 + 2]);
+            let (mut px, mut py, mut pz) = (pos[m * 3], pos[m * 3 + 1], pos[m * 3 + 2]);
+            if let Some([sx, sy, sz]) = shift {
+                for f in 0..BLOCK {
+                    px[f] -= sx;
+                    py[f] -= sy;
+                    pz[f] -= sz;
+                }
+            }
             let mut g = [[0.0f32; BLOCK]; 3];
             let mut add_distance = |x: &[Vec<f32>; 3], o: usize, weight: f32, c_adj: f32| {
                 let (qx, qy, qz) = (lane(&x[0], o), lane(&x[1], o), lane(&x[2], o));
@@ -200,6 +210,9 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
             for c in 0..3 {
                 for f in 0..BLOCK {
                     gp[m * 3 + c][f] = g[c][f] * live[f];
+                }
+                if shift.is_some() {
+                    d_shift[c] -= pairwise(&gp[m * 3 + c]) as f64;
                 }
                 if whole {
                     let v = lane(&gv, (m * 3 + c) * d.padded + b);
@@ -287,7 +300,13 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
             }
         }
     }
-    df.copy_from_slice(&dw);
+    df[..dof * cols].copy_from_slice(&dw);
+    if let Some(p) = &d.placement {
+        let slope = p.slope(&w64[dof * cols..]);
+        for c in 0..3 {
+            df[dof * cols + c] = d_shift[c] * slope[c];
+        }
+    }
     value * inv_t as f64
 }
 

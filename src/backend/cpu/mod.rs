@@ -112,6 +112,8 @@ struct Data {
     gamma: f32,
     jl_mode: JlMode,
     fps: f32,
+    /// `--place auto` (§16): the offset genes after W move the markers of D and E.
+    placement: Option<crate::fitness::Placement>,
     /// μ and c of the motion term K (§16), and v̄_h(t), `[t]` (padded).
     motion: f32,
     gain: f32,
@@ -214,6 +216,7 @@ impl Cpu {
                 gamma: p.jl_gamma as f32,
                 jl_mode: p.jl_mode,
                 fps: f.fps as f32,
+                placement: problem.placement,
                 motion: p.motion_weight as f32,
                 gain: p.motion_gain as f32,
                 human_speed: (0..padded)
@@ -243,7 +246,7 @@ impl ConstrainedEvaluator for Cpu {
     /// G by the kernel of [`genome_violation`], one genome per task.
     fn violations(&mut self, genomes: &[f64], out: &mut [f64]) -> Result<()> {
         let d = &self.data;
-        let genes = d.dof * d.cols;
+        let genes = d.genes();
         check_shapes(genes, genomes, out)?;
         out.par_iter_mut()
             .zip(genomes.par_chunks(genes))
@@ -263,7 +266,7 @@ impl ConstrainedEvaluator for Cpu {
         g: &mut [f64],
     ) -> Result<()> {
         if self.data.fused_g() {
-            check_shapes(self.data.dof * self.data.cols, genomes, g)?;
+            check_shapes(self.data.genes(), genomes, g)?;
             return self.run_kernel(genomes, f, Some(g));
         }
         self.evaluate(genomes, f)?;
@@ -281,7 +284,7 @@ impl GradientEvaluator for Cpu {
         out: &mut super::Gradients,
     ) -> Result<()> {
         let d = &self.data;
-        let genes = d.dof * d.cols;
+        let genes = d.genes();
         check_shapes(genes, genomes, &out.f)?;
         let super::Gradients { f, g, df, dg } = out;
         f.par_iter_mut()
@@ -306,7 +309,7 @@ impl Cpu {
     /// The fitness kernel over all genomes, with the fused G into `g` when given.
     fn run_kernel(&self, genomes: &[f64], out: &mut [f64], g: Option<&mut [f64]>) -> Result<()> {
         let d = &self.data;
-        let genes = d.dof * d.cols;
+        let genes = d.genes();
         check_shapes(genes, genomes, out)?;
         let group = if d.whole_motion() { 1 } else { GROUP };
         let clean = |x: f64| if x.is_finite() { x } else { f64::INFINITY };
@@ -357,6 +360,19 @@ impl Data {
     /// and positions computed block by block (not [`Data::whole_motion`]).
     fn fused_g(&self) -> bool {
         !self.kind.limited() && !self.whole_motion()
+    }
+
+    /// Genes per genome: W, and the placement's three.
+    fn genes(&self) -> usize {
+        self.dof * self.cols + if self.placement.is_some() { 3 } else { 0 }
+    }
+
+    /// How genome `w` (f32, whole) moves the markers of D and E (§16), when placed.
+    fn shift(&self, w: &[f32]) -> Option<[f32; 3]> {
+        let p = self.placement.as_ref()?;
+        let l = self.dof * self.cols;
+        let g = [w[l] as f64, w[l + 1] as f64, w[l + 2] as f64];
+        Some(p.shift(&g).map(|x| x as f32))
     }
 
     /// Whether the fitness reads ṗ, which couples neighbouring frames (kinematic V, the motion

@@ -34,7 +34,7 @@ impl Scratch {
             Vec::new()
         };
         Scratch {
-            w: vec![0.0; GROUP * d.dof * d.cols],
+            w: vec![0.0; GROUP * d.genes()],
             wv: vec![0.0; GROUP * d.dof * d.n],
             totals: [0.0; GROUP],
             pos: vec![[0.0; BLOCK]; d.dof * 3],

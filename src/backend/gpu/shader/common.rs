@@ -39,6 +39,44 @@ pub(super) fn terms(problem: &Problem) -> Terms {
     }
 }
 
+/// WGSL that declares `sh{k}` for individuals 0..K: how each genome's placement genes (after
+/// W, `--place auto`, §16) move the markers of D and E, o − from with o clamped to the bound;
+/// nothing without placement.
+pub(super) fn placement_shifts(
+    b: &mut String,
+    problem: &Problem,
+    cfg: &KernelConfig,
+    k_count: usize,
+) {
+    let Some(p) = &problem.placement else {
+        return;
+    };
+    let (l_genes, lw) = (problem.genes(), problem.matrix_genes());
+    let bound = lit(p.bound);
+    for k in 0..k_count {
+        let c: Vec<String> = (0..3)
+            .map(|i| {
+                format!(
+                    "clamp({}, -{bound}, {bound}) - {}",
+                    w_expr(cfg, l_genes, k, &format!("{}u", lw + i)),
+                    lit(p.from[i])
+                )
+            })
+            .collect();
+        let _ = writeln!(b, "    let sh{k} = vec3<f32>({});", c.join(", "));
+    }
+}
+
+/// Joint `m`'s point of individual `k` (`p{k}[m]`, or `{name}[m]` when given) as D and E see it:
+/// less the placement's shift when placed (§16).
+pub(super) fn placed_point(problem: &Problem, point: &str, k: usize) -> String {
+    if problem.placement.is_some() {
+        format!("({point} - sh{k})")
+    } else {
+        point.to_string()
+    }
+}
+
 /// WGSL that sets `{v}` to v̄_h of the frame whose stencil ends are the segment-local rows
 /// `lo`, `hi` at rate `hs` (FPS / span): mean_j |q_j(hi) − q_j(lo)| · hs (§16).
 pub(super) fn human_speed(v: &str, lo: &str, hi: &str, hs: &str) -> String {
@@ -371,13 +409,16 @@ pub(super) fn preamble_rows(
 ) -> (String, String, String) {
     let (m_count, n, cols) = (problem.dof(), problem.markers(), problem.columns());
     let l_genes = problem.genes();
+    // W's (or θ̂'s) genes; the placement's three (§16) follow up to L.
+    let lw = problem.matrix_genes();
     let k_count = cfg.individuals as usize;
     let wg = cfg.workgroup_frames as usize;
     let t_count = problem.frames();
     let blocks = t_count.div_ceil(wg);
     let constants = format!(
         "const T: u32 = {t_count}u;\nconst N: u32 = {n}u;\nconst COLS: u32 = {cols}u;\n\
-         const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst K: u32 = {k_count}u;\n\
+         const M: u32 = {m_count}u;\nconst L: u32 = {l_genes}u;\nconst LW: u32 = {lw}u;\n\
+         const K: u32 = {k_count}u;\n\
          const WG: u32 = {wg}u;\nconst BLOCKS: u32 = {blocks}u;\nconst R: u32 = {rows}u;\n\
          const FPS: f32 = {};",
         lit(problem.features.fps)

@@ -136,6 +136,7 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         }
         let _ = writeln!(b, "    }}");
     }
+    placement_shifts(b, problem, cfg, k_count);
     for k in 0..k_count {
         let _ = writeln!(
             b,
@@ -154,7 +155,8 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
             if use_d {
                 let _ = writeln!(
                     b,
-                    "        let dp{k}_{m} = p{k}[{m}] - x;\n        d{k} += sqrt(dot(dp{k}_{m}, dp{k}_{m}));"
+                    "        let dp{k}_{m} = {} - x;\n        d{k} += sqrt(dot(dp{k}_{m}, dp{k}_{m}));",
+                    placed_point(problem, &format!("p{k}[{m}]"), k)
                 );
             }
             if use_v {
@@ -172,7 +174,8 @@ pub fn frames_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
             for k in 0..k_count {
                 let _ = writeln!(
                     b,
-                    "    let de{k}_{i} = p{k}[{m}] - z{i};\n    e{k} += sqrt(dot(de{k}_{i}, de{k}_{i}));"
+                    "    let de{k}_{i} = {} - z{i};\n    e{k} += sqrt(dot(de{k}_{i}, de{k}_{i}));",
+                    placed_point(problem, &format!("p{k}[{m}]"), k)
                 );
             }
         }

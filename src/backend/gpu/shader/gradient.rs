@@ -9,6 +9,8 @@ pub fn gradient_workgroup_bytes(problem: &Problem, cfg: &KernelConfig) -> u64 {
     let wg = cfg.workgroup_frames as u64;
     let m = problem.dof() as u64;
     let res = if weighted_v(problem) { 4 * m } else { 0 };
+    // The placement's adjoint per frame (vec3, 16-byte stride), §16.
+    let res = res + if problem.placement.is_some() { 4 } else { 0 };
     let w = if cfg.w_in_workgroup {
         (problem.genes() + separate_wv(problem)) as u64
     } else {
@@ -57,6 +59,14 @@ pub fn gradient_kernel(problem: &Problem, cfg: &KernelConfig) -> String {
         workgroup.push_str(
             "// λ Σ_j (u_m − q̇_j) / |u_m − q̇_j| of the workgroup's frames, [m * WG + l].
 var<workgroup> res: array<vec3<f32>, M * WG>;
+",
+        );
+    }
+    let placed = problem.placement.is_some();
+    if placed {
+        workgroup.push_str(
+            "// ∂f/∂o of the workgroup's frames (§16): minus the D and E point adjoints, [l].
+var<workgroup> offs: array<vec3<f32>, WG>;
 ",
         );
     }
@@ -110,6 +120,18 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
     for m in 0..m_count {
         let _ = writeln!(b, "    var g{m} = vec3<f32>(0.0);");
     }
+    placement_shifts(&mut b, problem, cfg, 1);
+    if placed {
+        let _ = writeln!(b, "    var go = vec3<f32>(0.0);");
+    }
+    // A D or E point adjoint `inc` of joint m: into g{m}, and minus it into the placement's.
+    let add_g = |m: usize, inc: &str| {
+        if placed {
+            format!("{{\n            let gi = {inc};\n            g{m} += gi;\n            go -= gi;\n        }}")
+        } else {
+            format!("g{m} += {inc};")
+        }
+    };
     if use_d {
         let _ = writeln!(
             b,
@@ -119,10 +141,18 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
         for m in 0..m_count {
             let _ = writeln!(
                 b,
-                "        let dp{m} = P[{m}] - x;
+                "        let dp{m} = {} - x;
         let ld{m} = sqrt(dot(dp{m}, dp{m}));
                          fv += {wd} * ld{m};
-        g{m} += select(vec3<f32>(0.0), dp{m} * ({wd} / ld{m}), ld{m} > 0.0);",
+        {}",
+                placed_point(problem, &format!("P[{m}]"), 0),
+                add_g(
+                    m,
+                    &format!(
+                        "select(vec3<f32>(0.0), dp{m} * ({wd} / ld{m}), ld{m} > 0.0)",
+                        wd = lit(wd)
+                    )
+                ),
                 wd = lit(wd)
             );
         }
@@ -132,10 +162,18 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
         for (i, &(m, j)) in problem.features.pairs.iter().enumerate() {
             let _ = writeln!(
                 b,
-                "    let de{i} = P[{m}] - q[{j}u * sl + lt].xyz;
+                "    let de{i} = {} - q[{j}u * sl + lt].xyz;
     let le{i} = sqrt(dot(de{i}, de{i}));
                      fv += {we} * le{i};
-    g{m} += select(vec3<f32>(0.0), de{i} * ({we} / le{i}), le{i} > 0.0);",
+    {}",
+                placed_point(problem, &format!("P[{m}]"), 0),
+                add_g(
+                    m,
+                    &format!(
+                        "select(vec3<f32>(0.0), de{i} * ({we} / le{i}), le{i} > 0.0)",
+                        we = lit(we)
+                    )
+                ),
                 we = lit(we)
             );
         }
@@ -225,6 +263,9 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
             "    adj[{j}u * WG + l] = select(0.0, dot({axis}, {lever}){slope}, t < T);"
         );
     }
+    if placed {
+        let _ = writeln!(b, "    offs[l] = select(vec3<f32>(0.0), go, t < T);");
+    }
     // Rows 1 … L of the block.
     let mut rows = String::new();
     if free {
@@ -239,8 +280,13 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
 ",
         );
     } else {
+        rows.push_str(if placed {
+            "    for (var x = l; x < LW; x += WG) {"
+        } else {
+            "    for (var x = l; x < L; x += WG) {"
+        });
         rows.push_str(
-            "    for (var x = l; x < L; x += WG) {
+            "
         let m = x / COLS;
         let c = x % COLS;
         var s = 0.0;
@@ -270,6 +316,21 @@ var<workgroup> res: array<vec3<f32>, M * WG>;
     }
 ",
         );
+        if let Some(p) = &problem.placement {
+            // The placement's rows (§16): the block's ∂f/∂o, zero beyond the bound.
+            let _ = writeln!(
+                rows,
+                "    for (var x = LW + l; x < L; x += WG) {{
+        var s = 0.0;
+        for (var f = 0u; f < WG; f++) {{
+            s += offs[f][x - LW];
+        }}
+        partials[(i0 * R + 1u + x) * BLOCKS + blk] = select(0.0, s, abs({}) <= {});
+    }}",
+                w_at("x"),
+                lit(p.bound)
+            );
+        }
     }
     fill(
         &FITNESS_GRADIENT,
