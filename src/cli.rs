@@ -345,6 +345,10 @@ pub struct FitnessArgs {
     /// c of K (§16): the arm's speed asked for, as a multiple of the performer's.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub motion_gain: f64,
+    /// λ_S of the smoothness term S (§16.3): f gains λ_S·mean_t Σ_i (θ̂''_i/amax_i)², θ̂'' the
+    /// second difference × fps²; 0 leaves f as it was.
+    #[arg(long = "smooth", default_value_t = 0.0, allow_negative_numbers = true)]
+    pub smooth_weight: f64,
     #[command(flatten)]
     pub feasibility: FeasibilityArgs,
 }
@@ -411,6 +415,7 @@ impl FitnessArgs {
             jl_mode: self.jl_mode,
             motion_weight: self.motion_weight,
             motion_gain: self.motion_gain,
+            smooth_weight: self.smooth_weight,
         }
     }
 }

@@ -61,7 +61,7 @@ impl Problem {
         let (angles, slope, kin) = self.forward(w);
         let all = 0..self.frames();
         let mut af = Adjoint::new(self.frames(), self.dof(), genes);
-        let f = self.fitness_adjoint(w, &kin, &mut af, all);
+        let f = self.fitness_adjoint(w, &angles, &kin, &mut af, all);
         let df = self.back(w, af, &kin, &slope);
         let (g, dg) = if with_g {
             self.violation_part(w, &angles, &slope, &kin)
@@ -140,7 +140,7 @@ impl Problem {
         let share = |range: &Range<usize>| {
             let window = widen(range, 2, t_count);
             let mut af = Adjoint::window(window.clone(), m_count, 0);
-            let f = self.fitness_adjoint(angles, &kin, &mut af, range.clone());
+            let f = self.fitness_adjoint(angles, angles, &kin, &mut af, range.clone());
             let df = self.backward_free(af, &kin);
             let (g, dg) = if with_g {
                 let mut ag = Adjoint::window(window.clone(), m_count, 0);
@@ -196,7 +196,14 @@ impl Problem {
         work.angles[t * m_count..(t + 1) * m_count].copy_from_slice(a);
         work.kin[t] = self.kinematics.pose(a);
         let mut adj = Adjoint::window(t..t + 1, m_count, 0);
-        let f = self.fitness_adjoint_terms(&work.angles, &work.kin, &mut adj, t..t + 1, false);
+        let f = self.fitness_adjoint_terms(
+            &work.angles,
+            &work.angles,
+            &work.kin,
+            &mut adj,
+            t..t + 1,
+            false,
+        );
         let mut value = f;
         if rho > 0.0 {
             let mut ag = Adjoint::window(t..t + 1, m_count, 0);
@@ -225,10 +232,63 @@ impl Problem {
         .collect()
     }
 
-    /// θ̂ (after limits), the limits' slopes and the kinematics of every frame.
-    fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Pose>) {
+    /// λ_S·mean_t S and its gradient with respect to the genome (§16.3), in f64: what `cpu`
+    /// and `gpu` add to their f32 kernels' f and ∇f (θ̂'' by second differences × fps² amplifies
+    /// f32 rounding of θ̂ past the 1e-4 parity, as §10's acceleration term does, which `cpu`
+    /// also takes in f64). (0, zeros) with λ_S = 0; `None` for the gradient when not asked.
+    pub fn smoothness_part(&self, w: &[f64], with_gradient: bool) -> (f64, Option<Vec<f64>>) {
+        let lambda = self.params.smooth_weight;
+        let genes = self.genes();
+        if lambda == 0.0 {
+            return (0.0, with_gradient.then(|| vec![0.0; genes]));
+        }
+        let (t_count, m_count) = (self.frames(), self.dof());
+        let (angles, slope) = self.limited_angles(w);
+        let sum: f64 = (0..t_count).map(|t| self.smoothness_at(&angles, t)).sum();
+        let value = lambda * sum / t_count as f64;
+        if !with_gradient {
+            return (value, None);
+        }
+        // ∂(λ mean S)/∂θ̂, then through the limit's slope into W (or θ̂ itself, free).
+        let fps2 = self.features.fps * self.features.fps;
+        let c = lambda / t_count as f64;
+        let mut d_angle = vec![0.0; t_count * m_count];
+        for t in 1..t_count.saturating_sub(1) {
+            for (i, j) in self.robot.joints.iter().enumerate() {
+                let at = |t: usize| angles[t * m_count + i];
+                let scale = fps2 / j.amax.unwrap_or(1.0);
+                let g = c * 2.0 * (at(t + 1) - 2.0 * at(t) + at(t - 1)) * scale * scale;
+                d_angle[(t + 1) * m_count + i] += g;
+                d_angle[t * m_count + i] -= 2.0 * g;
+                d_angle[(t - 1) * m_count + i] += g;
+            }
+        }
+        let mut grad = vec![0.0; genes];
+        match self.mapping {
+            Mapping::Free => grad[..t_count * m_count].copy_from_slice(&d_angle),
+            Mapping::Linear => {
+                let cols = self.columns();
+                let theta = &self.features.theta;
+                for t in 0..t_count {
+                    for i in 0..m_count {
+                        let d = d_angle[t * m_count + i] * slope[t * m_count + i];
+                        if d != 0.0 {
+                            let row = &mut grad[i * cols..(i + 1) * cols];
+                            for (g, th) in row.iter_mut().zip(&theta[t * cols..(t + 1) * cols]) {
+                                *g += d * th;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (value, Some(grad))
+    }
+
+    /// θ̂ (after limits) and the limits' slopes of every frame.
+    fn limited_angles(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>) {
         if self.mapping == Mapping::Free {
-            return (w.to_vec(), vec![1.0; w.len()], self.poses(w, 1));
+            return (w.to_vec(), vec![1.0; w.len()]);
         }
         let (t_count, m_count, cols) = (self.frames(), self.dof(), self.columns());
         let feat = &self.features;
@@ -252,6 +312,16 @@ impl Problem {
                 }
             }
         }
+        (angles, slope)
+    }
+
+    /// θ̂ (after limits), the limits' slopes and the kinematics of every frame.
+    fn forward(&self, w: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<Pose>) {
+        if self.mapping == Mapping::Free {
+            return (w.to_vec(), vec![1.0; w.len()], self.poses(w, 1));
+        }
+        let m_count = self.dof();
+        let (angles, slope) = self.limited_angles(w);
         let kin = angles
             .chunks(m_count)
             .map(|a| self.kinematics.pose(a))
@@ -263,11 +333,12 @@ impl Problem {
     fn fitness_adjoint(
         &self,
         w: &[f64],
+        angles: &[f64],
         kin: &[Pose],
         adj: &mut Adjoint,
         frames: Range<usize>,
     ) -> f64 {
-        self.fitness_adjoint_terms(w, kin, adj, frames, true)
+        self.fitness_adjoint_terms(w, angles, kin, adj, frames, true)
     }
 
     /// [`Problem::fitness_adjoint`] over the terms of [`TERMS`], without those that couple
@@ -276,6 +347,7 @@ impl Problem {
     fn fitness_adjoint_terms(
         &self,
         w: &[f64],
+        angles: &[f64],
         kin: &[Pose],
         adj: &mut Adjoint,
         frames: Range<usize>,
@@ -303,6 +375,7 @@ impl Problem {
                 let mut frame = TermFrame {
                     problem: self,
                     kin,
+                    angles,
                     vw: &vw,
                     t,
                     c: weights[k] * inv_t,

@@ -886,7 +886,8 @@ pub struct Given {
     pub root_offset: bool,
     pub time_scale: bool,
     pub fitness: bool,
-    /// `--motion-weight` or `--motion-gain` (§16) given: they replace the recorded ones.
+    /// `--motion-weight`, `--motion-gain` or `--smooth` (§16) given: they replace the recorded
+    /// ones.
     pub motion: bool,
 }
 
@@ -942,6 +943,7 @@ pub fn evaluate_weights(
             if given.motion {
                 spec.problem.fitness.motion_weight = asked.motion_weight;
                 spec.problem.fitness.motion_gain = asked.motion_gain;
+                spec.problem.fitness.smooth_weight = asked.smooth_weight;
             }
         } else if recorded != spec.problem.fitness {
             note = Some(format!(

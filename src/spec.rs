@@ -67,6 +67,10 @@ pub struct ProblemTable {
     /// c of the motion term (§16, as `--motion-gain`); absent: 1.
     #[serde(skip_serializing_if = "crate::fitness::is_unit_gain")]
     pub motion_gain: f64,
+    /// λ_S of the smoothness term (§16.3, as `--smooth`; `smooth` is the velocity filter);
+    /// absent: 0.
+    #[serde(skip_serializing_if = "crate::fitness::is_zero")]
+    pub smooth_weight: f64,
     /// §10 ranking: `off`, `strict` or `penalty:ρ` (as `--feasibility`).
     pub feasibility: String,
     /// Kinds counted in G (as `--constraints`).
@@ -122,6 +126,7 @@ impl From<ProblemSpec> for ProblemTable {
             jl_mode: fit.jl_mode,
             motion_weight: fit.motion_weight,
             motion_gain: fit.motion_gain,
+            smooth_weight: fit.smooth_weight,
             place: p.place,
             feasibility: p.ranking.name(),
             constraints,
@@ -162,6 +167,7 @@ impl TryFrom<ProblemTable> for ProblemSpec {
                 jl_mode: t.jl_mode,
                 motion_weight: t.motion_weight,
                 motion_gain: t.motion_gain,
+                smooth_weight: t.smooth_weight,
             },
             feasibility: FeasibilityParams {
                 constraints: Constraints::parse(&t.constraints)

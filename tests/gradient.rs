@@ -334,3 +334,80 @@ fn the_placement_genes_match_finite_differences() {
         );
     }
 }
+
+/// The smoothness term S of §16.3 (`--smooth`): f equals the reference and ∇f the finite
+/// differences, through EJDM-JL's limit, the bias, the motion term beside it and the free
+/// mapping; `smoothness_part` (what `cpu` and `gpu` add on the host) is λ_S·mean S with the
+/// gradient of S alone.
+#[test]
+fn the_smoothness_term_matches_finite_differences() {
+    let smooth = |kind, velocity, motion_weight| FitnessParams {
+        kind,
+        velocity,
+        smooth_weight: 0.7,
+        motion_weight,
+        ..FitnessParams::default()
+    };
+    let bias = FeatureOptions {
+        bias: true,
+        ..FeatureOptions::default()
+    };
+    for (kind, set, velocity, mu, opts) in [
+        (
+            FitnessKind::Ejdm,
+            "full7",
+            VelocityMode::Weighted,
+            0.0,
+            FeatureOptions::default(),
+        ),
+        (
+            FitnessKind::EjdmJl,
+            "full7",
+            VelocityMode::Kinematic,
+            0.0,
+            FeatureOptions::default(),
+        ),
+        (
+            FitnessKind::Euclidean,
+            "arm4",
+            VelocityMode::Weighted,
+            2.0,
+            bias,
+        ),
+    ] {
+        let p = problem(set, smooth(kind, velocity, mu), opts, 100);
+        let w = common::random_genomes(1, p.genes(), 37, -0.6, 0.6);
+        check(&p, &w, &format!("S {kind:?} {set}"));
+        let s = p.evaluate(&w).terms.get("S");
+        assert!(s > 0.0, "mean S {s}");
+        let (part, grad) = p.smoothness_part(&w, true);
+        assert!(
+            (part - 0.7 * s).abs() <= 1e-12 * part,
+            "{part} vs 0.7 × {s}"
+        );
+        let only = Problem::new(
+            p.robot.clone(),
+            p.features.clone(),
+            FitnessParams {
+                smooth_weight: 0.0,
+                ..p.params
+            },
+        )
+        .unwrap();
+        let fd = central(&w, 1e-6, |x| p.fitness(x) - only.fitness(x));
+        assert_gradient(&grad.unwrap(), &fd, &format!("S part {kind:?}"));
+    }
+    let free = problem(
+        "arm4",
+        smooth(FitnessKind::Euclidean, VelocityMode::Kinematic, 0.0),
+        FeatureOptions::default(),
+        60,
+    )
+    .with_mapping(mocap_retarget::fitness::Mapping::Free)
+    .unwrap();
+    let w = common::random_genomes(1, free.genes(), 41, -1.0, 1.0);
+    check(&free, &w, "S free mapping");
+    let threads = free.free_gradient(&w, false, 2);
+    let one = free.gradient(&w, false);
+    assert!(rel_diff(&threads.df, &one.df) <= 1e-12, "S free, by chunks");
+}

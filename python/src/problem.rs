@@ -108,12 +108,13 @@ impl Problem {
     /// multithreaded), `cpu-ref` (f64 reference) or `gpu`. `feasibility`: `off`, `strict` or
     /// `penalty:ρ` (§10); `floor=None` is `--no-floor`; `scale` a number or `"auto"`.
     /// `motion_weight`, `motion_gain`: μ and c of the motion term K (§16); `place="auto"`: the
-    /// root offset searched with W from `root_offset` (three more genes; §16).
+    /// root offset searched with W from `root_offset` (three more genes; §16); `smooth_weight`:
+    /// λ_S of the smoothness term (§16.3; `smooth` is the velocity filter, as `--no-smooth`).
     #[new]
     #[pyo3(signature = (motion, markers="full20", fitness="ejdm", robot="ur5", backend="auto",
         bias=false, angle_filter=None, feasibility="off", time_scale=1.0, *,
         velocity="weighted", velocity_weight=1.0, jl_gamma=0.5, jl_mode="scale",
-        motion_weight=0.0, motion_gain=1.0, place="fixed",
+        motion_weight=0.0, motion_gain=1.0, smooth_weight=0.0, place="fixed",
         constraints="all", floor=Some(0.0), angles="z", scale=None, root_mode="frame",
         root_offset=(0.0, 0.0, 0.0), smooth=true, base=None, tip=None, robot_extra=None))]
     #[allow(clippy::too_many_arguments)]
@@ -134,6 +135,7 @@ impl Problem {
         jl_mode: &str,
         motion_weight: f64,
         motion_gain: f64,
+        smooth_weight: f64,
         place: &str,
         constraints: &str,
         floor: Option<f64>,
@@ -206,6 +208,7 @@ impl Problem {
                     jl_mode: choice::<JlMode>("jl-mode", jl_mode)?,
                     motion_weight,
                     motion_gain,
+                    smooth_weight,
                 },
                 feasibility: feasibility_params,
                 ranking: Ranking::parse(feasibility).map_err(py_err)?,

@@ -62,7 +62,7 @@ impl Free {
             .map(|a| a..(a + FRAME_CHUNK).min(p.frames()))
             .collect();
         let terms: Vec<_> = parallel_map(&ranges, self.threads, |r| {
-            p.frame_terms_of(angles, &positions, r.clone())
+            p.frame_terms_of(angles, angles, &positions, r.clone())
         })
         .into_iter()
         .flatten()

@@ -112,6 +112,38 @@ pub(crate) fn host_gradients(
     Ok(())
 }
 
+/// Adds the smoothness part λ_S·mean S of §16.3 (and, with `df`, its gradient) of each genome,
+/// computed in f64 by [`Problem::smoothness_part`] on up to `threads` host threads, to the f
+/// (and ∇f) a `cpu` or `gpu` kernel gave; a sum that is not finite becomes +∞. Nothing with
+/// λ_S = 0.
+pub(crate) fn add_smoothness(
+    problem: &Problem,
+    genomes: &[f64],
+    f: &mut [f64],
+    df: Option<&mut [f64]>,
+    threads: usize,
+) {
+    if problem.params.smooth_weight == 0.0 {
+        return;
+    }
+    let genes = problem.genes();
+    let with_gradient = df.is_some();
+    let genomes: Vec<&[f64]> = genomes.chunks(genes).collect();
+    let parts = crate::parallel::parallel_map(&genomes, threads, |w| {
+        problem.smoothness_part(w, with_gradient)
+    });
+    let mut df = df;
+    for (i, (value, grad)) in parts.into_iter().enumerate() {
+        let sum = f[i] + value;
+        f[i] = if sum.is_finite() { sum } else { f64::INFINITY };
+        if let (Some(df), Some(grad)) = (df.as_deref_mut(), grad) {
+            for (d, g) in df[i * genes..(i + 1) * genes].iter_mut().zip(grad) {
+                *d += g;
+            }
+        }
+    }
+}
+
 /// G of each genome by the f64 definition ([`Problem::feasibility_of`]) on up to `threads`
 /// host threads. `cpu-ref` uses it with one thread, `gpu` with all of them (a WGSL kernel for
 /// G is future work); `cpu` has its own SIMD kernel.

@@ -290,7 +290,7 @@ pub(crate) fn evaluate(a: &EvaluateArgs) -> Result<()> {
         root_offset: f.root_offset != [0.0; 3],
         time_scale: fit.feasibility.time_scale != 1.0,
         fitness: fit.fitness.is_some(),
-        motion: fit.motion_weight != 0.0 || fit.motion_gain != 1.0,
+        motion: fit.motion_weight != 0.0 || fit.motion_gain != 1.0 || fit.smooth_weight != 0.0,
     };
     // clap: --weights unless --one-to-one.
     let (s, doc, ev) = run::evaluate_weights(spec, weights.filter(|_| !one_to_one), given)?;

@@ -71,6 +71,8 @@ pub struct TermFrame<'a> {
     pub problem: &'a Problem,
     /// The poses of every frame of the take.
     pub kin: &'a [Pose],
+    /// θ̂ of every frame of the take (after limits), `[t * M + i]`.
+    pub angles: &'a [f64],
     /// The velocity weights W'_mj, `[m * n + j]` (weighted V only; empty otherwise).
     pub vw: &'a [f64],
     /// The frame.
@@ -89,6 +91,11 @@ impl TermFrame<'_> {
             Some(s) => add(q, s),
             None => q,
         }
+    }
+
+    /// θ̂_i of frame `t` (after limits) has adjoint `*result`.
+    pub fn angle(&mut self, t: usize, i: usize) -> &mut f64 {
+        self.adj.angle(t, i)
     }
 
     /// The placement has adjoint `g` (a term of markers placed by [`TermFrame::placed`]).

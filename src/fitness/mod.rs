@@ -140,6 +140,10 @@ pub struct FitnessParams {
     /// c of K (§16): the arm's mean point speed K asks for, as a multiple of the performer's.
     #[serde(default = "unit_gain", skip_serializing_if = "is_unit_gain")]
     pub motion_gain: f64,
+    /// λ_S of the smoothness term S (§16.3, `--smooth`): f gains λ_S·mean_t S; 0 (the default)
+    /// leaves f as it was.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub smooth_weight: f64,
 }
 
 pub(crate) fn is_zero(v: &f64) -> bool {
@@ -160,6 +164,7 @@ impl FitnessParams {
             ("jl-gamma", self.jl_gamma),
             ("motion-weight", self.motion_weight),
             ("motion-gain", self.motion_gain),
+            ("smooth", self.smooth_weight),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(Error::param(name, v, "must be a finite number ≥ 0"));
@@ -179,6 +184,7 @@ impl Default for FitnessParams {
             jl_mode: JlMode::Scale,
             motion_weight: 0.0,
             motion_gain: 1.0,
+            smooth_weight: 0.0,
         }
     }
 }
@@ -483,7 +489,29 @@ impl Problem {
     /// Per-frame D, V, E given θ̂ for every frame (playback recomputes them from simulated angles).
     pub fn frame_terms_from_angles(&self, w: &[f64], angles: &[f64]) -> Vec<Terms> {
         let p = self.positions(angles);
-        self.frame_terms_of(w, &p, 0..self.frames())
+        self.frame_terms_of(w, angles, &p, 0..self.frames())
+    }
+
+    /// S(t) of §16.3 for θ̂ of every frame (`[t * M + i]`): Σ_i (θ̂''_i(t) / amax_i)², θ̂'' the
+    /// second difference × fps² (1 rad/s² for a joint without amax); 0 at the first and last
+    /// frame, where the second difference is not defined.
+    pub fn smoothness_at(&self, angles: &[f64], t: usize) -> f64 {
+        let (t_count, m_count) = (self.frames(), self.dof());
+        if t == 0 || t + 1 >= t_count {
+            return 0.0;
+        }
+        let fps2 = self.features.fps * self.features.fps;
+        let at = |t: usize, i: usize| angles[t * m_count + i];
+        self.robot
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| {
+                let a =
+                    (at(t + 1, i) - 2.0 * at(t, i) + at(t - 1, i)) * fps2 / j.amax.unwrap_or(1.0);
+                a * a
+            })
+            .sum()
     }
 
     /// Per-frame D, V, E of the frames in `frames`, given the joint positions `p` of every
@@ -491,6 +519,7 @@ impl Problem {
     pub(crate) fn frame_terms_of(
         &self,
         w: &[f64],
+        angles: &[f64],
         p: &[[f64; 3]],
         frames: std::ops::Range<usize>,
     ) -> Vec<Terms> {
@@ -548,6 +577,7 @@ impl Problem {
                 v,
                 e,
                 k: excess * excess,
+                s: self.smoothness_at(angles, t),
             });
         }
         out
@@ -798,6 +828,8 @@ pub struct Terms {
     pub e: f64,
     /// Motion term (v̄_r − c·v̄_h)² (§16), m²/s².
     pub k: f64,
+    /// Smoothness Σ_i (θ̂''_i / amax_i)² (§16.3), dimensionless.
+    pub s: f64,
 }
 
 /// One term of the §6 fitness: its name, its per-frame value, and its weight in f for given
@@ -835,6 +867,8 @@ pub enum TermSum {
     PairedJoints,
     /// One value per frame (the mean speeds of K, §16).
     Frame,
+    /// Every robot joint: M (S, §16.3).
+    Joints,
 }
 
 /// Each term's weight in f for `params`, in [`TERMS`] order.
@@ -865,6 +899,33 @@ fn term_k(t: &Terms) -> f64 {
 }
 fn weight_k(p: &FitnessParams) -> f64 {
     p.motion_weight
+}
+fn term_s(t: &Terms) -> f64 {
+    t.s
+}
+fn weight_s(p: &FitnessParams) -> f64 {
+    p.smooth_weight
+}
+
+/// S's adjoint (§16.3): a_i = (θ̂_i(t+1) − 2θ̂_i(t) + θ̂_i(t−1))·fps²/amax_i; ∂S/∂θ̂_i(t ± 1) =
+/// 2a_i·fps²/amax_i, ∂S/∂θ̂_i(t) = −4a_i·fps²/amax_i (into θ̂'s adjoint, before any limit's slope).
+fn adjoint_s(fr: &mut TermFrame, sum: &mut f64) {
+    let p = fr.problem;
+    let (t, t_count, m_count, c) = (fr.t, p.frames(), p.dof(), fr.c);
+    if t == 0 || t + 1 >= t_count {
+        return;
+    }
+    let fps2 = p.features.fps * p.features.fps;
+    for (i, j) in p.robot.joints.iter().enumerate() {
+        let at = |t: usize| fr.angles[t * m_count + i];
+        let scale = fps2 / j.amax.unwrap_or(1.0);
+        let a = (at(t + 1) - 2.0 * at(t) + at(t - 1)) * scale;
+        *sum += a * a;
+        let g = c * 2.0 * a * scale;
+        *fr.angle(t + 1, i) += g;
+        *fr.angle(t, i) -= 2.0 * g;
+        *fr.angle(t - 1, i) += g;
+    }
 }
 
 /// D's adjoint: Σ_m Σ_j |p_m − q_j| pulls every joint point along (p_m − q_j)/|p_m − q_j|.
@@ -1011,6 +1072,16 @@ pub const TERMS: &[Term] = &[
         couples_frames: true,
         adjoint: adjoint_k,
     },
+    Term {
+        name: "S",
+        label: "smoothness (θ̂''/amax)², §16.3",
+        unit: "1",
+        sums: TermSum::Joints,
+        value: term_s,
+        weight: weight_s,
+        couples_frames: true,
+        adjoint: adjoint_s,
+    },
 ];
 
 /// Each term's mean over frames, in [`TERMS`] order. Written beside a file's other fields as
@@ -1057,7 +1128,7 @@ impl<'de> Deserialize<'de> for TermMeans {
         impl<'de> serde::de::Visitor<'de> for Visit {
             type Value = TermMeans;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("the terms' means, mean_D, mean_V, mean_E, mean_K")
+                f.write_str("the terms' means, mean_D, mean_V, mean_E, mean_K, mean_S")
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(
                 self,

@@ -773,6 +773,7 @@ pub fn terms_svg(
                     if layout.pairs == 1 { "" } else { "s" }
                 ),
                 TermSum::Frame => "one value per frame".to_string(),
+                TermSum::Joints => format!("sum over {m} joints"),
             };
             (
                 format!("{} — {}, {sums}", k.name, k.label),

@@ -535,9 +535,9 @@ pub fn violation_gradient_matches_reference_for_every_kind(make: Make) {
     assert_eq!(checked, 2 * 2 * (4 + 2 * 3));
 }
 
-/// The motion term K of §16 (μ > 0, c ≠ 1): f within 1e-4 relative and the same best
-/// individual, and f, ∇f within 1e-4 / 1e-3 of `cpu-ref`, with every fitness kind beside it,
-/// both velocity variants, z and xyz angles, and a 7-joint arm.
+/// The motion term K of §16 (μ > 0, c ≠ 1) and the smoothness term S of §16.3: f within 1e-4
+/// relative and the same best individual, and f, ∇f within 1e-4 / 1e-3 of `cpu-ref`, with
+/// every fitness kind beside them, both velocity variants, z and xyz angles, and a 7-joint arm.
 pub fn motion_term_matches_reference(make: Make) {
     let motion = |kind, velocity| FitnessParams {
         kind,

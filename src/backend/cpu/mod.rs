@@ -130,6 +130,9 @@ struct Data {
 pub struct Cpu {
     data: Data,
     threads: usize,
+    /// The problem, for the smoothness part S of §16.3, taken in f64 on the host
+    /// ([`super::add_smoothness`]); `None` when λ_S = 0.
+    smooth: Option<Problem>,
 }
 
 impl Cpu {
@@ -228,6 +231,7 @@ impl Cpu {
                 ddtheta,
             },
             threads: rayon::current_num_threads(),
+            smooth: (p.smooth_weight != 0.0).then(|| problem.clone()),
         })
     }
 }
@@ -301,6 +305,9 @@ impl GradientEvaluator for Cpu {
                     dg.fill(0.0);
                 }
             });
+        if let Some(p) = &self.smooth {
+            super::add_smoothness(p, genomes, &mut out.f, Some(&mut out.df), self.threads);
+        }
         Ok(())
     }
 }
@@ -336,6 +343,9 @@ impl Cpu {
                     }
                 },
             );
+        if let Some(p) = &self.smooth {
+            super::add_smoothness(p, genomes, out, None, self.threads);
+        }
         Ok(())
     }
 }

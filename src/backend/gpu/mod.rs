@@ -825,7 +825,9 @@ impl Evaluator for Gpu {
         let (sh, k) = self
             .ctx
             .kernel(&self.problem, self.options, KernelKind::Fitness)?;
-        k.run(sh, genomes, out.len(), out)
+        k.run(sh, genomes, out.len(), out)?;
+        super::add_smoothness(&self.problem, genomes, out, None, host_threads());
+        Ok(())
     }
 }
 
@@ -857,7 +859,9 @@ impl ConstrainedEvaluator for Gpu {
         }
         check_shapes(self.problem.genes(), genomes, f)?;
         check_shapes(self.problem.genes(), genomes, g)?;
-        self.evaluate_both(genomes, f, g)
+        self.evaluate_both(genomes, f, g)?;
+        super::add_smoothness(&self.problem, genomes, f, None, host_threads());
+        Ok(())
     }
 }
 
@@ -889,6 +893,7 @@ impl GradientEvaluator for Gpu {
             Ok(())
         };
         rows(KernelKind::Gradient, &mut out.f, &mut out.df)?;
+        super::add_smoothness(problem, genomes, &mut out.f, Some(&mut out.df), threads);
         if with_g && !limited {
             rows(KernelKind::ViolationGradient, &mut out.g, &mut out.dg)?;
         } else if with_g {
