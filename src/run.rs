@@ -17,10 +17,10 @@ use crate::feasibility::{Feasibility, FeasibilityParams};
 use crate::fitness::{Mapping, Problem};
 use crate::io::{sha256_file, write_atomic};
 use crate::mocap::{FeatureOptions, LoadOptions, MarkerSet, Prepared};
-use crate::optim::sweep::SweepReport;
+use crate::optim::sweep::{AffineStart, SweepReport};
 use crate::optim::{
-    summarize, Checkpoint, CheckpointSink, Driver, Observer, OptimizerConfig, Ranking, RunPlan,
-    RunResult, Summary,
+    summarize, Checkpoint, CheckpointSink, Driver, GenRecord, Observer, OptimizerConfig, Ranking,
+    RunPlan, RunResult, Summary,
 };
 use crate::results::{
     Best, Logbook, OptimizeSummary, ResultFile, ResultsDir, RunBest, RunConfig,
@@ -442,8 +442,74 @@ pub struct Outcome {
     pub results: Vec<RunResult>,
     pub summary: Summary,
     pub wall_s: f64,
-    /// The free mapping's frame-by-frame start (§15).
+    /// The free mapping's frame-by-frame start (§15, with `--init-from`).
     pub sweep: Option<SweepReport>,
+    /// The free mapping's affine start (§16.3, without `--init-from`).
+    pub affine: Option<AffineStart>,
+}
+
+/// Reports the affine stage's generations as a stage of the free mapping's run.
+struct AffineStage<'a> {
+    obs: &'a mut dyn Observer,
+    evals: usize,
+    budget: usize,
+}
+
+impl Observer for AffineStage<'_> {
+    fn generation(&mut self, record: &GenRecord, _: f64, _: f64) {
+        self.evals += record.nevals;
+        self.obs.stage(
+            "evaluations of the affine start (§16.3)",
+            self.evals.min(self.budget),
+            self.budget,
+        );
+    }
+}
+
+/// Solves the affine problem of `spec` (a free-mapping run) by CMA-ES and returns its
+/// trajectory with f and G on the free problem `s` (§16.3).
+fn affine_start(spec: &RunSpec, s: &Setup, obs: &mut dyn Observer) -> Result<AffineStart> {
+    let started = Instant::now();
+    let mut problem = spec.problem.clone();
+    problem.mapping = Mapping::Linear;
+    problem.features.bias = true;
+    let config = crate::optim::CmaesConfig::default();
+    let budget = config.evals;
+    let affine = RunSpec {
+        problem,
+        optimizer: OptimizerConfig::Cmaes(config),
+        plan: RunPlan {
+            runs: 1,
+            seed: spec.plan.seed,
+        },
+        init_from: None,
+        ..spec.clone()
+    };
+    let sa = setup(&affine)?;
+    let (mut eval, _) = crate::backend::create(spec.backend, &sa.problem)?;
+    let mut driver = Driver::new(
+        affine.optimizer.clone(),
+        affine.plan,
+        sa.problem.genes(),
+        spec.problem.ranking,
+    )?;
+    driver.centre = sa.centre.clone();
+    let mut stage = AffineStage {
+        obs,
+        evals: 0,
+        budget,
+    };
+    let r = driver.run_one(0, eval.as_mut(), &mut stage)?;
+    let angles = sa.problem.joint_angles(&r.best);
+    Ok(AffineStart {
+        fitness: s.problem.fitness(&angles),
+        g: s.problem.feasibility_of(&angles).g,
+        evals: stage.evals,
+        wall_s: started.elapsed().as_secs_f64(),
+        started_here: false,
+        kept_in_runs: Vec::new(),
+        angles,
+    })
 }
 
 /// Random poses per frame the free mapping's sweep tries besides the neighbour's solution and
@@ -500,7 +566,13 @@ pub fn optimize(
     };
     let resume = resume.map(|ck| ck.checkpoint);
     let mut driver = Driver::new(optimizer.clone(), spec.plan, genes, spec.problem.ranking)?;
-    // The free mapping starts from every frame solved alone, one branch through the take.
+    // The free mapping starts from the affine result (§16.3), or with --init-from from every
+    // frame solved alone, one branch through the take, near the given trajectory.
+    let mut affine = if s.problem.mapping == Mapping::Free && spec.init_from.is_none() {
+        Some(affine_start(spec, s, obs)?)
+    } else {
+        None
+    };
     let mut feasible_alpha = None;
     let sweep = (s.problem.mapping == Mapping::Free).then(|| {
         let rho = match spec.problem.ranking {
@@ -524,7 +596,7 @@ pub fn optimize(
             },
         )
     });
-    driver.centre = match &sweep {
+    let swept = match &sweep {
         // Ranked by §10: from a feasible point towards the (smoothed) sweep, as far as G = 0.
         Some((angles, _)) if spec.problem.ranking != Ranking::Fitness => {
             let (x, alpha) = crate::optim::sweep::feasible_start(
@@ -539,6 +611,27 @@ pub fn optimize(
         }
         Some((angles, _)) => angles.clone(),
         None => s.centre.clone(),
+    };
+    // The better of the two starts by the run's order (§16.3): unconstrained the sweep is near
+    // the per-frame optimum; under §10 rankings its feasible start may lie far from it.
+    driver.centre = match affine.as_mut() {
+        Some(a) => {
+            let ranking = spec.problem.ranking;
+            let value = |x: &[f64]| {
+                let f = s.problem.fitness(x);
+                match ranking {
+                    Ranking::Fitness => crate::optim::Value::fitness(f),
+                    _ => crate::optim::Value::new(f, s.problem.feasibility_of(x).g),
+                }
+            };
+            a.started_here = !ranking.better(&value(&swept), &value(&a.angles));
+            if a.started_here {
+                a.angles.clone()
+            } else {
+                swept
+            }
+        }
+        None => swept,
     };
     let sweep = sweep.map(|(_, r)| SweepReport {
         feasible_alpha,
@@ -557,6 +650,27 @@ pub fn optimize(
                 exactly_feasible(searched, &s.problem, &driver.centre, r);
             }
             within_limits(&s.problem, r);
+            if let Some(a) = affine.as_mut() {
+                // Never worse than the affine start (§16.3), by the run's own order.
+                let ranking = spec.problem.ranking;
+                let end =
+                    crate::optim::Value::new(r.best_fitness, s.problem.feasibility_of(&r.best).g);
+                let start = crate::optim::Value::new(a.fitness, a.g);
+                let g_counts = ranking != Ranking::Fitness;
+                let (end, start) = if g_counts {
+                    (end, start)
+                } else {
+                    (
+                        crate::optim::Value::fitness(end.f),
+                        crate::optim::Value::fitness(start.f),
+                    )
+                };
+                if ranking.better(&start, &end) {
+                    r.best = a.angles.clone();
+                    r.best_fitness = a.fitness;
+                    a.kept_in_runs.push(r.run);
+                }
+            }
         }
     }
     let summary = summarize(&results);
@@ -585,6 +699,7 @@ pub fn optimize(
         summary,
         wall_s,
         sweep,
+        affine,
     };
     write_results(dir.work(), &resolved, s, backend_desc, &outcome)?;
     Ok(outcome)
@@ -873,6 +988,7 @@ fn write_results(
         feasibility: Some(feasible),
         metrics: Some(p.metrics(&p.joint_angles(&best.best))),
         sweep: sweep.cloned(),
+        affine_start: outcome.affine.clone(),
     })
     .write(out)
 }
@@ -1048,6 +1164,29 @@ impl Outcome {
                 "feasible start: {alpha:.3} of the way from the start pose to the smoothed sweep"
             );
             }
+        }
+        if let Some(a) = &outcome.affine {
+            let _ =
+                writeln!(
+                t,
+                "affine start (§16.3): CMA-ES on W θ + b, f {:.5}, G {:.4e}, {} evaluations in \
+                 {:.1} s; {}",
+                a.fitness,
+                a.g,
+                a.evals,
+                a.wall_s,
+                if a.kept_in_runs.is_empty() {
+                    format!(
+                        "the free search started from {} and ended better",
+                        if a.started_here { "it" } else { "the sweep (it ranked better)" }
+                    )
+                } else {
+                    format!(
+                        "kept as the result of run {:?} (the free search ended worse)",
+                        a.kept_in_runs
+                    )
+                }
+            );
         }
         let _ = writeln!(
             t,

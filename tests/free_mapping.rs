@@ -561,3 +561,65 @@ fn the_free_mapping_keeps_every_angle_within_its_limits_and_shows_its_progress()
         "an angle of {worst} rad, beyond the UR5's ±2π\n{stdout}"
     );
 }
+
+/// §16.3: without `--init-from` the free mapping first solves the affine problem (CMA-ES on
+/// W θ + b, the same fitness and ranking), starts from the better of it and the sweep, and is
+/// never worse than it: under `strict` at k = 1.15 with all five constraints on the CMU take
+/// the result is feasible with f ≤ the affine start's, and summary.json reports the start;
+/// with the motion term the free mapping keeps most of the performer's path with a speed
+/// profile that follows theirs.
+#[test]
+fn the_strict_free_mapping_is_never_worse_than_its_affine_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cmu = common::fixture("85_02.c3d").display().to_string();
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "optimize",
+            &cmu,
+            "--markers",
+            "arm4",
+            "--fitness",
+            "euclidean",
+            "--velocity",
+            "kinematic",
+            "--mapping",
+            "free",
+            "--feasibility",
+            "strict",
+            "--time-scale",
+            "1.15",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--no-report",
+            "--out",
+        ];
+        args.push(common::s(&out));
+        args.extend_from_slice(extra);
+        let (ok, stdout, err) = common::run(&args);
+        assert!(ok, "{err}");
+        assert!(stdout.contains("affine start (§16.3)"), "{stdout}");
+        summary(&out)
+    };
+    let s = run("plain", &[]);
+    let start = &s["affine_start"];
+    let (fa, ga) = (
+        start["fitness"].as_f64().unwrap(),
+        start["g"].as_f64().unwrap(),
+    );
+    assert_eq!(ga, 0.0, "the affine start is feasible: {start}");
+    assert_eq!(s["feasibility"]["G"].as_f64(), Some(0.0), "{s}");
+    let best = s["best"].as_f64().unwrap();
+    assert!(best <= fa, "free {best} above its affine start {fa}");
+    let m = run("motion", &["--motion-weight", "3", "--smooth", "0.01"]);
+    assert_eq!(m["feasibility"]["G"].as_f64(), Some(0.0), "{m}");
+    let (path, corr) = (
+        m["metrics"]["motion_path_ratio"].as_f64().unwrap(),
+        m["metrics"]["motion_speed_corr"].as_f64().unwrap(),
+    );
+    assert!(
+        path >= 0.8 && corr >= 0.9,
+        "path {path}, speed correlation {corr}"
+    );
+}

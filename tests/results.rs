@@ -41,6 +41,7 @@ fn typed_files_round_trip() {
         fitness_ref: 1.500001,
         terms: TermMeans(vec![("D", 1.0), ("V", 0.5), ("E", 0.0)]),
         weights: vec![vec![0.1, -0.2], vec![1e-300, 7.0]],
+        root_offset: Some([0.0, 0.1, 0.5]),
         metrics: metrics(),
     };
     let best = Best {
@@ -57,6 +58,7 @@ fn typed_files_round_trip() {
         backend: "cpu".into(),
         mapping: Default::default(),
         weights: run.weights.clone(),
+        root_offset: Some([0.0, 0.1, 0.5]),
         overall: run.clone(),
         runs: vec![run],
     };
@@ -94,6 +96,7 @@ fn typed_files_round_trip() {
         ),
         metrics: Some(metrics()),
         sweep: None,
+        affine_start: None,
     });
     opt.write(d).unwrap();
     assert_eq!(Summary::read(d).unwrap(), opt);

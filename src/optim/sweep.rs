@@ -46,6 +46,28 @@ pub struct SweepReport {
     pub feasible_alpha: Option<f64>,
 }
 
+/// The free mapping's affine start without `--init-from` (§16.3): the affine problem (W θ + b,
+/// the same fitness, constraints and ranking) solved first by CMA-ES; the free search starts
+/// from its trajectory or from the sweep's, whichever ranks better, and keeps it as the result
+/// wherever the search ends worse by the run's order, so the free mapping is never worse than
+/// the affine one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AffineStart {
+    /// f and G of the affine trajectory on the free problem.
+    #[serde(with = "crate::io::json_f64")]
+    pub fitness: f64,
+    #[serde(with = "crate::io::json_f64")]
+    pub g: f64,
+    pub evals: usize,
+    pub wall_s: f64,
+    /// Whether the free search started here (else from the sweep, which ranked better).
+    pub started_here: bool,
+    /// Runs whose free search ended worse than the affine trajectory, which kept it.
+    pub kept_in_runs: Vec<usize>,
+    #[serde(skip)]
+    pub angles: Vec<f64>,
+}
+
 /// Frames between two reports of the sweep's progress.
 const PROGRESS_FRAMES: usize = 256;
 

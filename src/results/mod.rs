@@ -453,6 +453,9 @@ pub struct OptimizeSummary {
     /// The free mapping's frame-by-frame start and the per-frame optimum (§15).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<crate::optim::sweep::SweepReport>,
+    /// The free mapping's affine start (§16.3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub affine_start: Option<crate::optim::sweep::AffineStart>,
 }
 
 fn default_ranking() -> String {
