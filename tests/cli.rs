@@ -1345,7 +1345,8 @@ fn printed_counts_and_units_read_right() {
     ]);
     assert!(
         stdout.contains("nearly still: the arm keeps less than 0.3")
-            && stdout.contains("--root-offset 0,0,0.5"),
+            && stdout.contains("--place auto")
+            && stdout.contains("--motion-weight"),
         "{stdout}"
     );
     let (_, stdout, stderr) = run(&[

@@ -1195,9 +1195,11 @@ impl Metrics {
         if self.motion_path_ratio < NEARLY_STILL {
             line.push_str(
                 "\nnearly still: the arm keeps less than 0.3 of the performer's path; try \
-                 --root-offset 0,0,0.5 (the performer above the mounting plane, §3), or \
-                 geometry-only constraints (--constraints pos,floor,coll) and let --retime \
-                 follow slow the motion down",
+                 --place auto (the performer placed where the arm can follow, §16), \
+                 --motion-weight μ (the arm's speed profile against the performer's; 3 for \
+                 arm4 Euclidean, 100 for full20 EJDM), or geometry-only constraints \
+                 (--constraints pos,floor,coll) and let --retime follow slow the motion down \
+                 (docs/motion.md)",
             );
         }
         line
