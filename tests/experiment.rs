@@ -823,7 +823,7 @@ place = ["fixed", "auto"]
         assert!(
             lines[1..]
                 .iter()
-                .any(|l| l.contains(&format!(",{motion},")) && csv_fields(l)[16] == "true"),
+                .any(|l| l.contains(&format!(",{motion},")) && csv_fields(l)[17] == "true"),
             "{motion}: no non-dominated point\n{csv}"
         );
         let svg = read(&out.join(format!("tradeoff__front__{motion}.svg")));

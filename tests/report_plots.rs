@@ -304,6 +304,7 @@ fn every_figure_is_valid_svg_with_its_series() {
                     1.5 + 0.5 * (2.0 * s).sin()
                 },
                 k: 0.0,
+                s: 0.0,
             }
         })
         .collect();
@@ -360,6 +361,7 @@ fn every_figure_is_valid_svg_with_its_series() {
             d: t.d,
             v: t.v,
             k: 0.0,
+            s: 0.0,
         })
         .collect();
     let layout = plots::TermsLayout {

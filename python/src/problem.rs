@@ -66,9 +66,20 @@ impl Problem {
 
     fn genes_text(&self) -> String {
         let p = &self.setup.problem;
+        if p.mapping == Mapping::Free {
+            return format!(
+                "L = T × M = {} × {} genes (θ̂ frame-major)",
+                p.frames(),
+                p.dof()
+            );
+        }
         if p.placement.is_some() {
             // `place="auto"`: W, then the root offset o (§16).
-            format!("L = M × C + 3 = {} × {} + 3 genes (W, then o)", p.dof(), p.columns())
+            format!(
+                "L = M × C + 3 = {} × {} + 3 genes (W, then o)",
+                p.dof(),
+                p.columns()
+            )
         } else {
             format!("L = M × C = {} × {} genes", p.dof(), p.columns())
         }
@@ -109,12 +120,14 @@ impl Problem {
     /// `penalty:ρ` (§10); `floor=None` is `--no-floor`; `scale` a number or `"auto"`.
     /// `motion_weight`, `motion_gain`: μ and c of the motion term K (§16); `place="auto"`: the
     /// root offset searched with W from `root_offset` (three more genes; §16); `smooth_weight`:
-    /// λ_S of the smoothness term (§16.3; `smooth` is the velocity filter, as `--no-smooth`).
+    /// λ_S of the smoothness term (§16.3; `smooth` is the velocity filter, as `--no-smooth`);
+    /// `mapping="free"`: the genome is θ̂ of every frame (§15, T × M genes; L-BFGS only,
+    /// `velocity="kinematic"` for a fitness with V).
     #[new]
     #[pyo3(signature = (motion, markers="full20", fitness="ejdm", robot="ur5", backend="auto",
         bias=false, angle_filter=None, feasibility="off", time_scale=1.0, *,
         velocity="weighted", velocity_weight=1.0, jl_gamma=0.5, jl_mode="scale",
-        motion_weight=0.0, motion_gain=1.0, smooth_weight=0.0, place="fixed",
+        motion_weight=0.0, motion_gain=1.0, smooth_weight=0.0, place="fixed", mapping="linear",
         constraints="all", floor=Some(0.0), angles="z", scale=None, root_mode="frame",
         root_offset=(0.0, 0.0, 0.0), smooth=true, base=None, tip=None, robot_extra=None))]
     #[allow(clippy::too_many_arguments)]
@@ -137,6 +150,7 @@ impl Problem {
         motion_gain: f64,
         smooth_weight: f64,
         place: &str,
+        mapping: &str,
         constraints: &str,
         floor: Option<f64>,
         angles: &str,
@@ -212,9 +226,8 @@ impl Problem {
                 },
                 feasibility: feasibility_params,
                 ranking: Ranking::parse(feasibility).map_err(py_err)?,
-                // The module evaluates and optimises W; the free mapping (§15) is the CLI's
-                // for now.
-                mapping: Mapping::Linear,
+                // W (and affine), or θ̂ of every frame (§15: `mapping="free"`, T × M genes).
+                mapping: choice::<Mapping>("mapping", mapping)?,
                 place: choice::<Place>("place", place)?,
             },
             optimizer: OptimizerConfig::Ga(GaConfig::default()),
@@ -247,10 +260,10 @@ impl Problem {
     fn n_genes(&self) -> usize {
         self.setup.problem.genes()
     }
-    /// W's shape (M, C).
+    /// W's shape (M, C), or θ̂'s (T, M) with `mapping="free"`.
     #[getter]
     fn weights_shape(&self) -> (usize, usize) {
-        (self.setup.problem.dof(), self.setup.problem.columns())
+        self.setup.problem.genome_shape()
     }
     /// Frames T.
     #[getter]

@@ -264,3 +264,19 @@ def test_motion_term_and_placement(walk):
     np.testing.assert_allclose(r.genome[-3:], r.root_offset)
     with pytest.raises(mr.MocapError, match="place"):
         mr.Problem(walk, markers="arm4", backend="cpu", place="nowhere")
+
+
+def test_free_mapping(walk):
+    """§15 from Python: mapping="free" makes θ̂ of every frame the genome (T × M genes); L-BFGS
+    optimises it, other optimisers and the weighted V are refused."""
+    p = mr.Problem(walk, markers="arm4", fitness="euclidean", velocity="kinematic",
+                   backend="cpu", mapping="free")
+    assert p.n_genes == p.frames * 6
+    assert p.weights_shape == (p.frames, 6)
+    r = mr.optimize(p, optimizer="lbfgs", evals=300, runs=1)
+    assert np.isfinite(r.fitness)
+    assert r.trajectory.shape == (p.frames, 6)
+    with pytest.raises(mr.MocapError, match="ga|lbfgs|free"):
+        mr.optimize(p, optimizer="ga", pop=8, gens=1)
+    with pytest.raises(mr.MocapError, match="weighted"):
+        mr.Problem(walk, markers="arm4", fitness="ejdm", backend="cpu", mapping="free")

@@ -237,6 +237,7 @@ pub(super) fn tradeoff(rows: &[&Row], out: &Path) -> Result<()> {
         "constraints",
         "time_scale",
         "place",
+        "smooth",
         "root_offset",
         "tracking",
         "mean_K",
@@ -268,6 +269,7 @@ pub(super) fn tradeoff(rows: &[&Row], out: &Path) -> Result<()> {
                     .text(f.tradeoff.constraints.as_deref().unwrap_or(""))
                     .cell(opt(f.tradeoff.time_scale))
                     .text(f.tradeoff.place.map_or("", |p| p.name()))
+                    .cell(opt(f.tradeoff.smooth))
                     .text(&f.root_offset.map_or(String::new(), |o| {
                         format!("{},{},{}", num(o[0]), num(o[1]), num(o[2]))
                     }))

@@ -99,6 +99,9 @@ pub struct Grid {
     /// `auto`, optimised from there).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub place: Vec<crate::fitness::Place>,
+    /// λ_S of the smoothness term (as `--smooth`, §16.3; `[problem]`'s `smooth_weight`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub smooth: Vec<f64>,
 }
 
 impl Grid {
@@ -108,7 +111,8 @@ impl Grid {
             && self.motion_gain.is_empty()
             && self.constraints.is_empty()
             && self.time_scale.is_empty()
-            && self.place.is_empty())
+            && self.place.is_empty()
+            && self.smooth.is_empty())
     }
 
     /// Every combination of the trade-off axes' values (one empty point without axes).
@@ -126,13 +130,16 @@ impl Grid {
                 for constraints in or_none(&self.constraints) {
                     for &time_scale in &or_none(&self.time_scale) {
                         for &place in &or_none(&self.place) {
-                            out.push(Tradeoff {
-                                motion_weight,
-                                motion_gain,
-                                constraints: constraints.clone(),
-                                time_scale,
-                                place,
-                            });
+                            for &smooth in &or_none(&self.smooth) {
+                                out.push(Tradeoff {
+                                    motion_weight,
+                                    motion_gain,
+                                    constraints: constraints.clone(),
+                                    time_scale,
+                                    place,
+                                    smooth,
+                                });
+                            }
                         }
                     }
                 }
@@ -156,6 +163,8 @@ pub struct Tradeoff {
     pub time_scale: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub place: Option<crate::fitness::Place>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smooth: Option<f64>,
 }
 
 impl Tradeoff {
@@ -182,6 +191,9 @@ impl Tradeoff {
         if let Some(p) = self.place {
             s.push_str(&format!("__place-{}", p.name()));
         }
+        if let Some(v) = self.smooth {
+            s.push_str(&format!("__s{v}"));
+        }
         s
     }
 
@@ -201,6 +213,9 @@ impl Tradeoff {
         }
         if let Some(p) = self.place {
             problem.place = p;
+        }
+        if let Some(v) = self.smooth {
+            problem.fitness.smooth_weight = v;
         }
         problem.validate()
     }
