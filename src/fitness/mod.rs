@@ -302,8 +302,8 @@ impl Problem {
             return Err(Error::param(
                 "place",
                 "auto",
-                "is for the linear mapping (W, --bias); --mapping free starts from the affine \
-                 result and keeps its placement (give --root-offset to choose another)",
+                "is for the linear mapping (W, --bias); for --mapping free, give the offset a \
+                 placed linear run found (its config.toml's root_offset) as --root-offset",
             ));
         }
         let bound = self.robot.reach();
@@ -353,7 +353,8 @@ impl Problem {
                 return Err(Error::param(
                     "place",
                     "auto",
-                    "is for the linear mapping; --mapping free keeps the placement it is given",
+                    "is for the linear mapping; for --mapping free, give the offset a placed \
+                     linear run found as --root-offset",
                 ));
             }
             if self.params.kind.limited() {

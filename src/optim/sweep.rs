@@ -60,8 +60,11 @@ pub struct AffineStart {
     pub g: f64,
     pub evals: usize,
     pub wall_s: f64,
-    /// Whether the free search started here (else from the sweep, which ranked better).
+    /// Whether the free search started here first (else from the sweep, which ranked better);
+    /// it then searches from the other start too.
     pub started_here: bool,
+    /// Runs whose result came from the other start (the one not taken first).
+    pub other_won_in_runs: Vec<usize>,
     /// Runs whose free search ended worse than the affine trajectory, which kept it.
     pub kept_in_runs: Vec<usize>,
     #[serde(skip)]

@@ -29,6 +29,13 @@ use crate::results::{
 use crate::robot::{Robot, RobotOptions};
 use crate::spec::ProblemSpec;
 
+mod demo;
+mod free;
+
+pub use demo::*;
+use free::*;
+pub use free::{FEASIBLE_START_CUTOFF, FREE_MARGIN, SWEEP_RANDOM_STARTS};
+
 /// Everything that defines an optimisation run, validated before any work starts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
@@ -448,78 +455,6 @@ pub struct Outcome {
     pub affine: Option<AffineStart>,
 }
 
-/// Reports the affine stage's generations as a stage of the free mapping's run.
-struct AffineStage<'a> {
-    obs: &'a mut dyn Observer,
-    evals: usize,
-    budget: usize,
-}
-
-impl Observer for AffineStage<'_> {
-    fn generation(&mut self, record: &GenRecord, _: f64, _: f64) {
-        self.evals += record.nevals;
-        self.obs.stage(
-            "evaluations of the affine start (§16.3)",
-            self.evals.min(self.budget),
-            self.budget,
-        );
-    }
-}
-
-/// Solves the affine problem of `spec` (a free-mapping run) by CMA-ES and returns its
-/// trajectory with f and G on the free problem `s` (§16.3).
-fn affine_start(spec: &RunSpec, s: &Setup, obs: &mut dyn Observer) -> Result<AffineStart> {
-    let started = Instant::now();
-    let mut problem = spec.problem.clone();
-    problem.mapping = Mapping::Linear;
-    problem.features.bias = true;
-    let config = crate::optim::CmaesConfig::default();
-    let budget = config.evals;
-    let affine = RunSpec {
-        problem,
-        optimizer: OptimizerConfig::Cmaes(config),
-        plan: RunPlan {
-            runs: 1,
-            seed: spec.plan.seed,
-        },
-        init_from: None,
-        ..spec.clone()
-    };
-    let sa = setup(&affine)?;
-    let (mut eval, _) = crate::backend::create(spec.backend, &sa.problem)?;
-    let mut driver = Driver::new(
-        affine.optimizer.clone(),
-        affine.plan,
-        sa.problem.genes(),
-        spec.problem.ranking,
-    )?;
-    driver.centre = sa.centre.clone();
-    let mut stage = AffineStage {
-        obs,
-        evals: 0,
-        budget,
-    };
-    let r = driver.run_one(0, eval.as_mut(), &mut stage)?;
-    let angles = sa.problem.joint_angles(&r.best);
-    Ok(AffineStart {
-        fitness: s.problem.fitness(&angles),
-        g: s.problem.feasibility_of(&angles).g,
-        evals: stage.evals,
-        wall_s: started.elapsed().as_secs_f64(),
-        started_here: false,
-        kept_in_runs: Vec::new(),
-        angles,
-    })
-}
-
-/// Random poses per frame the free mapping's sweep tries besides the neighbour's solution and
-/// the given trajectory's frame ([`crate::optim::sweep`]).
-pub const SWEEP_RANDOM_STARTS: usize = 4;
-
-/// The low-pass cut-off (× Nyquist) of the swept trajectory before the free mapping's feasible
-/// start is sought along the segment to it ([`crate::optim::sweep::feasible_start`]).
-pub const FEASIBLE_START_CUTOFF: f64 = 0.05;
-
 /// Optimises `s` (built from `spec`) on `eval` (whose backend is `chosen`, described as
 /// `backend_desc`) and writes config.toml, logbook.csv, best.json, trajectory.csv and
 /// summary.json into `dir`'s staging folder, continuing from its checkpoint when one is there.
@@ -614,6 +549,7 @@ pub fn optimize(
     };
     // The better of the two starts by the run's order (§16.3): unconstrained the sweep is near
     // the per-frame optimum; under §10 rankings its feasible start may lie far from it.
+    let mut other_start = None;
     driver.centre = match affine.as_mut() {
         Some(a) => {
             let ranking = spec.problem.ranking;
@@ -626,8 +562,10 @@ pub fn optimize(
             };
             a.started_here = !ranking.better(&value(&swept), &value(&a.angles));
             if a.started_here {
+                other_start = Some(swept);
                 a.angles.clone()
             } else {
+                other_start = Some(a.angles.clone());
                 swept
             }
         }
@@ -645,27 +583,49 @@ pub fn optimize(
     };
     let mut results = driver.run(eval, obs, &mut sink, resume)?;
     if s.problem.mapping == Mapping::Free {
-        for r in &mut results {
-            if spec.problem.ranking != Ranking::Fitness {
-                exactly_feasible(searched, &s.problem, &driver.centre, r);
+        let ranking = spec.problem.ranking;
+        // A result's value by the run's own order (§10), on the problem reported.
+        let value = |f: f64, x: &[f64]| match ranking {
+            Ranking::Fitness => crate::optim::Value::fitness(f),
+            _ => crate::optim::Value::new(f, s.problem.feasibility_of(x).g),
+        };
+        let settle = |r: &mut RunResult, start: &[f64]| {
+            if ranking != Ranking::Fitness {
+                exactly_feasible(searched, &s.problem, start, r);
             }
             within_limits(&s.problem, r);
-            if let Some(a) = affine.as_mut() {
+        };
+        let first = driver.centre.clone();
+        for r in &mut results {
+            settle(r, &first);
+        }
+        // §16.3: the free search from the other start too (the sweep's or the affine one);
+        // each run keeps the better end. Neither start tells in advance which ends better
+        // (measured: the affine one on both walks, the sweep's on the wave).
+        if let Some(other) = other_start {
+            driver.centre = other;
+            for r in &mut results {
+                let mut second = driver.run_one(r.run, eval, obs)?;
+                settle(&mut second, &driver.centre);
+                if ranking.better(
+                    &value(second.best_fitness, &second.best),
+                    &value(r.best_fitness, &r.best),
+                ) {
+                    *r = second;
+                    if let Some(a) = affine.as_mut() {
+                        a.other_won_in_runs.push(r.run);
+                    }
+                }
+            }
+            driver.centre = first;
+        }
+        if let Some(a) = affine.as_mut() {
+            for r in &mut results {
                 // Never worse than the affine start (§16.3), by the run's own order.
-                let ranking = spec.problem.ranking;
-                let end =
-                    crate::optim::Value::new(r.best_fitness, s.problem.feasibility_of(&r.best).g);
-                let start = crate::optim::Value::new(a.fitness, a.g);
-                let g_counts = ranking != Ranking::Fitness;
-                let (end, start) = if g_counts {
-                    (end, start)
-                } else {
-                    (
-                        crate::optim::Value::fitness(end.f),
-                        crate::optim::Value::fitness(start.f),
-                    )
-                };
-                if ranking.better(&start, &end) {
+                if ranking.better(
+                    &value(a.fitness, &a.angles),
+                    &value(r.best_fitness, &r.best),
+                ) {
                     r.best = a.angles.clone();
                     r.best_fitness = a.fitness;
                     a.kept_in_runs.push(r.run);
@@ -703,121 +663,6 @@ pub fn optimize(
     };
     write_results(dir.work(), &resolved, s, backend_desc, &outcome)?;
     Ok(outcome)
-}
-
-/// The free mapping's best brought within its joints' limits, in every ranking (under `off`
-/// nothing holds the search inside the joints' ranges: on the bundled walk it wrote 1,696 rad;
-/// a §10 ranking without `pos` does not either). For a revolute joint any of whose angles lies
-/// outside [lo, hi] (or beyond ±2π, which no controller file takes), every angle is moved by
-/// the whole turn that keeps it in range and nearest the previous frame's (the home pose's for
-/// the first): the same poses, so the same joint points and f, and a continuous trajectory
-/// wherever the range allows. An angle no turn brings into range, and a prismatic joint's, is
-/// clamped. The best and its fitness are replaced, the logbook kept.
-fn within_limits(p: &Problem, r: &mut RunResult) {
-    use std::f64::consts::TAU;
-    let dof = p.dof();
-    let mut changed = false;
-    for (i, j) in p.robot.joints.iter().enumerate() {
-        let (lo, hi) = if j.prismatic {
-            (j.lo, j.hi)
-        } else {
-            (j.lo.max(-TAU), j.hi.min(TAU))
-        };
-        let outside = r
-            .best
-            .iter()
-            .skip(i)
-            .step_by(dof)
-            .any(|a| !(lo..=hi).contains(a));
-        if !outside {
-            continue;
-        }
-        let mut previous = j.home;
-        for a in r.best.iter_mut().skip(i).step_by(dof) {
-            if !a.is_finite() {
-                continue;
-            }
-            let mut best = a.clamp(lo, hi);
-            if !j.prismatic {
-                // The turns k with lo ≤ a + kτ ≤ hi, the one nearest the previous angle.
-                let (k_lo, k_hi) = (((lo - *a) / TAU).ceil(), ((hi - *a) / TAU).floor());
-                if k_lo <= k_hi {
-                    let k = ((previous - *a) / TAU).round().clamp(k_lo, k_hi);
-                    best = (*a + k * TAU).clamp(lo, hi);
-                }
-            }
-            changed |= best != *a;
-            *a = best;
-            previous = best;
-        }
-    }
-    if changed {
-        r.best_fitness = p.fitness(&r.best);
-    }
-}
-
-/// The free mapping's best under a §10 ranking, pulled back towards the run's start (feasible,
-/// [`crate::optim::sweep::feasible_start`]) until no frame violates anything: the ranking
-/// counts G ≤ 1e-9 as feasible, where a frame 1e-10 m below the floor still fails the verdict,
-/// which counts frames. The largest step back from the best towards the start that has G = 0
-/// exactly on the `searched` problem (with [`FREE_MARGIN`]) if the start has it there, else on
-/// `p` (bisection, 40 halvings); the best and its fitness are replaced, the logbook kept. The
-/// two problems differ in their limits only, so f is the same on both.
-fn exactly_feasible(searched: &Problem, p: &Problem, start: &[f64], r: &mut RunResult) {
-    use crate::feasibility::violates;
-    let Some(q) = [searched, p]
-        .into_iter()
-        .find(|q| !violates(q.feasibility_of(start).g))
-    else {
-        return;
-    };
-    let g = |x: &[f64]| q.feasibility_of(x).g;
-    if !violates(g(&r.best)) {
-        return;
-    }
-    let at = |beta: f64| -> Vec<f64> {
-        start
-            .iter()
-            .zip(&r.best)
-            .map(|(s, b)| s + beta * (b - s))
-            .collect()
-    };
-    let (mut lo, mut hi) = (0.0, 1.0);
-    for _ in 0..40 {
-        let mid = 0.5 * (lo + hi);
-        if violates(g(&at(mid))) {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    r.best = at(lo);
-    r.best_fitness = p.fitness(&r.best);
-}
-
-/// The margin the free mapping keeps from the floor (m) and the position limits (rad) under a
-/// §10 ranking ([`Setup::searched`]). Measured on the bundled walk (arm4 Euclidean `strict`,
-/// k = 1, from the CMA-ES affine result): with no margin the result (1.889) passed at the
-/// frames and failed playback at 4 of 5,180 samples below the floor; with 0.2 mm it reached
-/// the same fitness and passed; with 1 mm L-BFGS stalled at G ≈ 1e-3 and the result stayed
-/// at its start. The same margin on the links' capsules (against self-collision between
-/// frames) stalled it too (2.207 at k = 1), so there is none: at k = 2 the result (1.754) then
-/// collides at 2 of 4,976 samples.
-pub const FREE_MARGIN: f64 = 2e-4;
-
-/// `p` with its floor raised and its position limits narrowed by [`FREE_MARGIN`].
-fn tightened(p: &Problem) -> Problem {
-    let mut t = p.clone();
-    for j in &mut t.robot.joints {
-        if j.hi - j.lo > 4.0 * FREE_MARGIN {
-            j.lo += FREE_MARGIN;
-            j.hi -= FREE_MARGIN;
-        }
-    }
-    if let Some(z) = &mut t.feasibility.floor {
-        *z += FREE_MARGIN;
-    }
-    t
 }
 
 /// c of §13: the wall time of one gradient (f, ∇f and, with `with_g`, G and ∇G) over that of
@@ -1166,8 +1011,7 @@ impl Outcome {
             }
         }
         if let Some(a) = &outcome.affine {
-            let _ =
-                writeln!(
+            let _ = writeln!(
                 t,
                 "affine start (§16.3): CMA-ES on W θ + b, f {:.5}, G {:.4e}, {} evaluations in \
                  {:.1} s; {}",
@@ -1176,9 +1020,19 @@ impl Outcome {
                 a.evals,
                 a.wall_s,
                 if a.kept_in_runs.is_empty() {
+                    let (first, second) = if a.started_here {
+                        ("it", "the per-frame sweep")
+                    } else {
+                        ("the per-frame sweep", "it")
+                    };
+                    let won = if a.other_won_in_runs.is_empty() {
+                        first
+                    } else {
+                        second
+                    };
                     format!(
-                        "the free search started from {} and ended better",
-                        if a.started_here { "it" } else { "the sweep (it ranked better)" }
+                        "the free search ran from it and from the per-frame sweep (first from \
+                         {first}); the result is the one from {won}, better than the affine start"
                     )
                 } else {
                     format!(
@@ -1225,86 +1079,4 @@ impl Outcome {
         let _ = writeln!(t, "results in {}", out.display());
         (t, best)
     }
-}
-
-/// The demo's results folder for `robot`: `results/demo` for the UR5 and `results/demo-<robot>`
-/// for another (a preset's name, or a file's stem, in letters, digits, `.`, `_` and `-`), so
-/// that demos of several robots do not replace one another.
-pub fn demo_out_dir(robot: &str) -> PathBuf {
-    if robot == "ur5" {
-        return PathBuf::from("results/demo");
-    }
-    let stem = Path::new(robot)
-        .file_stem()
-        .map_or_else(|| robot.to_string(), |s| s.to_string_lossy().into_owned());
-    let name: String = stem
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "._-".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    PathBuf::from(format!("results/demo-{name}"))
-}
-
-/// μ of the demo's executable mapping (§16): full20 EJDM's D + V is about 135 on the bundled
-/// walk, mean K about 0.2–0.4 m²/s², so K counts from μ of a few tens.
-pub const DEMO_MOTION_WEIGHT: f64 = 100.0;
-
-/// `demo`'s two problems on `motion` (the bundled HDM05 walk): the thesis mapping (full20,
-/// EJDM, the GA of §7, ranked by f alone) and an executable one.
-pub fn demo_specs(motion: PathBuf, robot: &str, backend: BackendKind) -> (RunSpec, RunSpec) {
-    let spec = RunSpec {
-        motion,
-        load: LoadOptions::default(),
-        markers: "full20".into(),
-        robot: robot.into(),
-        robot_options: Default::default(),
-        // EJDM, ranked by f alone: the thesis (every default).
-        problem: ProblemSpec::default(),
-        optimizer: OptimizerConfig::Ga(crate::optim::GaConfig::default()),
-        plan: RunPlan::default(),
-        backend,
-        checkpoint_every: 0,
-        init_from: None,
-    };
-    // The same motion and fitness, executable on the UR5 (§10), keeping the motion (§16): the
-    // affine map from the home pose, θ low-passed at 0.1 Nyquist, checked at half speed, Deb's
-    // feasibility rules, the performer placed by the search (--place auto) and the motion term
-    // at μ = 100 (D + V sum over 6 × 20 pairs, so K needs a weight of that order to count),
-    // CMA-ES with a small initial step. Measured on the bundled walk (cpu, one run): tracking
-    // (f without μK) 135.8 with G = 0, path ratio 0.71 and speed correlation 0.87, follow
-    // 1.04× the performer — where the same route without placement and K kept 139.0, 0.39,
-    // 0.68 (μ = 1 or 3 changes nothing at this scale; 30: 0.57 / 0.86; 300: 0.68 / 0.88).
-    let executable = RunSpec {
-        problem: ProblemSpec {
-            features: FeatureOptions {
-                angle_filter: Some(0.1),
-                bias: true,
-                ..Default::default()
-            },
-            fitness: crate::fitness::FitnessParams {
-                motion_weight: DEMO_MOTION_WEIGHT,
-                ..Default::default()
-            },
-            feasibility: FeasibilityParams {
-                time_scale: 2.0,
-                ..Default::default()
-            },
-            ranking: Ranking::Strict,
-            place: crate::fitness::Place::Auto,
-            ..ProblemSpec::default()
-        },
-        optimizer: OptimizerConfig::Cmaes(crate::optim::CmaesConfig {
-            sigma0: 0.05,
-            evals: 6000,
-            ..Default::default()
-        }),
-        plan: RunPlan { runs: 1, seed: 0 },
-        ..spec.clone()
-    };
-    (spec, executable)
 }
