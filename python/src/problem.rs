@@ -230,7 +230,13 @@ impl Problem {
                 mapping: choice::<Mapping>("mapping", mapping)?,
                 place: choice::<Place>("place", place)?,
             },
-            optimizer: OptimizerConfig::Ga(GaConfig::default()),
+            // What `mr.optimize` replaces; the free mapping has L-BFGS alone (§15).
+            optimizer: match choice::<Mapping>("mapping", mapping)? {
+                Mapping::Linear => OptimizerConfig::Ga(GaConfig::default()),
+                Mapping::Free => {
+                    OptimizerConfig::Lbfgs(mocap_retarget::optim::LbfgsConfig::default().for_free())
+                }
+            },
             plan: RunPlan::default(),
             backend: choice::<BackendKind>("backend", backend)?,
             checkpoint_every: 0,

@@ -292,6 +292,7 @@ impl RunResult {
 /// setting the library lists ([`SETTINGS`]) is a keyword of the same name, set through
 /// [`OptimizerOptions::set`] as the CLI's flags are; None leaves the default.
 fn optimizer_config(
+    mapping: mocap_retarget::fitness::Mapping,
     optimizer: &str,
     evals: Option<usize>,
     runs: usize,
@@ -351,10 +352,9 @@ fn optimizer_config(
         };
         o.set(&key, &text).map_err(py_err)?;
     }
-    let linear = mocap_retarget::fitness::Mapping::Linear;
     Ok((
-        o.config(linear).map_err(py_err)?,
-        o.plan(linear).map_err(py_err)?,
+        o.config(mapping).map_err(py_err)?,
+        o.plan(mapping).map_err(py_err)?,
     ))
 }
 
@@ -393,8 +393,14 @@ pub fn optimize(
     settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<RunResult> {
     let empty = PyDict::new(py);
-    let (config, plan) =
-        optimizer_config(optimizer, evals, runs, seed, settings.unwrap_or(&empty))?;
+    let (config, plan) = optimizer_config(
+        problem.spec.problem.mapping,
+        optimizer,
+        evals,
+        runs,
+        seed,
+        settings.unwrap_or(&empty),
+    )?;
     if callback.as_ref().is_some_and(|c| !c.bind(py).is_callable()) {
         return Err(pyo3::exceptions::PyTypeError::new_err(
             "callback must be callable (it receives one dict per generation)",
@@ -407,6 +413,8 @@ pub fn optimize(
         checkpoint_every,
         ..p.spec.clone()
     };
+    // RunSpec's own checks (the free mapping's optimiser among them), then the optimiser's.
+    spec.validate().map_err(py_err)?;
     spec.optimizer
         .validate(p.setup.problem.genes())
         .map_err(py_err)?;

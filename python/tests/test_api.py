@@ -277,6 +277,6 @@ def test_free_mapping(walk):
     assert np.isfinite(r.fitness)
     assert r.trajectory.shape == (p.frames, 6)
     with pytest.raises(mr.MocapError, match="ga|lbfgs|free"):
-        mr.optimize(p, optimizer="ga", pop=8, gens=1)
+        mr.optimize(p, optimizer="ga", pop=8, gens=1, tournament=2)
     with pytest.raises(mr.MocapError, match="weighted"):
         mr.Problem(walk, markers="arm4", fitness="ejdm", backend="cpu", mapping="free")
