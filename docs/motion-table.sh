@@ -4,14 +4,15 @@ set -u
 B=${B:-target/release/mocap-retarget}
 D=${D:-../shared/data/mocap}
 OUT=${OUT:-/tmp/table}
+MU=${MU:-5}
 rm -rf "$OUT"; mkdir -p "$OUT"
 common="--markers arm4 --fitness euclidean --feasibility strict --time-scale 1.15 --backend cpu --quiet --no-report --force"
 declare -A R
 R[today]="--bias --optimizer cmaes --evals 6000 --runs 1"
 R[place]="--bias --optimizer cmaes --evals 6000 --runs 1 --place auto"
-R[place_mu]="--bias --optimizer cmaes --evals 6000 --runs 1 --place auto --motion-weight 3"
-R[geometry]="--bias --optimizer cmaes --evals 6000 --runs 1 --place auto --motion-weight 3 --constraints pos,floor,coll"
-R[free]="--velocity kinematic --mapping free --motion-weight 3 --smooth 0.01"
+R[place_mu]="--bias --optimizer cmaes --evals 6000 --runs 1 --place auto --motion-weight $MU"
+R[geometry]="--bias --optimizer cmaes --evals 6000 --runs 1 --place auto --motion-weight $MU --constraints pos,floor,coll"
+R[free]="--velocity kinematic --mapping free --motion-weight $MU --smooth 0.01"
 echo "| take | route | E | path ratio | speed corr | follow / performer | verdict at 500 Hz | wall s |"
 echo "|---|---|---:|---:|---:|---:|---|---:|"
 for take in HDM_mm_01-02_03_120.c3d 85_02.c3d dataset-2_wave-right-hand_normal_001.bvh; do

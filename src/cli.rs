@@ -788,7 +788,7 @@ pub struct ExperimentArgs {
     /// The experiment manifest (TOML); with `--preset tradeoff`, the motion file.
     pub manifest: Option<PathBuf>,
     /// A built-in manifest instead: `thesis` (the thesis' grids on the HDM05 takes), or
-    /// `tradeoff MOTION` (§16's trade-off on one take: μ = 0, 1, 3 × all five constraints or
+    /// `tradeoff MOTION` (§16's trade-off on one take: μ = 0, 1, 5 × all five constraints or
     /// geometry-only × the performer 0.5 m up or placed by --place auto from there; arm4
     /// Euclidean, affine W, strict at k = 1.15, one L-BFGS run each).
     #[arg(long)]

@@ -246,7 +246,7 @@ pub(super) fn is_linear(m: &Mapping) -> bool {
 
 /// The `tradeoff` preset (§16.4) on one take: arm4 Euclidean with the affine W, the performer
 /// 0.5 m above the mounting plane, ranked `strict` at k = 1.15, one L-BFGS run per point, and
-/// the axes μ ∈ {0, 1, 3} × constraints ∈ {all five, geometry only} × place ∈ {fixed,
+/// the axes μ ∈ {0, 1, 5} × constraints ∈ {all five, geometry only} × place ∈ {fixed,
 /// auto}: twelve jobs, a minute or two on two cores for a take of a few thousand frames.
 pub fn tradeoff_manifest(motion: PathBuf) -> Manifest {
     let mut problem = ProblemSpec::default();
@@ -261,7 +261,7 @@ pub fn tradeoff_manifest(motion: PathBuf) -> Manifest {
             markers: vec!["arm4".into()],
             fitness: vec![FitnessKind::Euclidean],
             optimizer: vec![OptimizerKind::Lbfgs],
-            motion_weight: vec![0.0, 1.0, 3.0],
+            motion_weight: vec![0.0, 1.0, 5.0],
             constraints: vec!["all".into(), "pos,floor,coll".into()],
             place: vec![crate::fitness::Place::Fixed, crate::fitness::Place::Auto],
             ..Default::default()

@@ -1197,7 +1197,7 @@ impl Metrics {
             line.push_str(
                 "\nnearly still: the arm keeps less than 0.3 of the performer's path; try \
                  --place auto (the performer placed where the arm can follow, §16), \
-                 --motion-weight μ (the arm's speed profile against the performer's; 3 for \
+                 --motion-weight μ (the arm's speed profile against the performer's; 5 for \
                  arm4 Euclidean, 100 for full20 EJDM), or geometry-only constraints \
                  (--constraints pos,floor,coll) and let --retime follow slow the motion down \
                  (docs/motion.md)",
