@@ -155,7 +155,7 @@ pub(super) struct TradeoffRow {
     pub(super) tradeoff: Tradeoff,
     /// Where the best genome placed the performer (`place = auto`).
     pub(super) root_offset: Option<[f64; 3]>,
-    /// The fitness without μ·K (reference f64 of the best genome).
+    /// The fitness without μ·K and λ_S·S (reference f64 of the best genome).
     pub(super) tracking: f64,
     pub(super) mean_k: f64,
     pub(super) path_ratio: f64,
@@ -194,10 +194,17 @@ fn tradeoff_row(dir: &Path, job: &Job, best: &Best) -> Result<TradeoffRow> {
         folder: dir.to_path_buf(),
         tradeoff: job.tradeoff.clone(),
         root_offset: best.root_offset,
-        tracking: if mu == 0.0 {
-            best.overall.fitness_ref
-        } else {
-            best.overall.fitness_ref - mu * mean_k
+        tracking: {
+            // The fitness without the motion and smoothness terms (§16.4).
+            let lambda = best.fitness.smooth_weight;
+            let mut t = best.overall.fitness_ref;
+            if mu != 0.0 {
+                t -= mu * mean_k;
+            }
+            if lambda != 0.0 {
+                t -= lambda * best.overall.terms.get("S");
+            }
+            t
         },
         mean_k,
         path_ratio: metrics.motion_path_ratio,

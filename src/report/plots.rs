@@ -640,7 +640,7 @@ pub fn speed_profile_svg(
     })
 }
 
-/// One job of a §16 trade-off: its tracking (the fitness without μK), the motion it keeps
+/// One job of a §16 trade-off: its tracking (the fitness without μK and λ_S·S), the motion it keeps
 /// (§6 path ratio), its `follow` duration over the performer's, and whether no other point
 /// is at least as good in all three and better in one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -702,7 +702,7 @@ pub fn tradeoff_svg(path: &Path, title: &str, points: &[FrontPoint]) -> Result<(
         )?;
         mesh(
             &mut chart,
-            "tracking (fitness without μ·K)",
+            "tracking (fitness without μ·K, λ·S)",
             "motion kept (path ratio)",
         )?;
         let finite = points
