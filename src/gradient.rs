@@ -244,24 +244,25 @@ impl Problem {
         }
         let (t_count, m_count) = (self.frames(), self.dof());
         let (angles, slope) = self.limited_angles(w);
-        let sum: f64 = (0..t_count).map(|t| self.smoothness_at(&angles, t)).sum();
+        // ∂(λ mean S)/∂θ̂ by S's one definition, then through the limit's slope into W (or
+        // θ̂ itself, free).
+        let c = if with_gradient {
+            lambda / t_count as f64
+        } else {
+            0.0
+        };
+        let mut d_angle = vec![0.0; if with_gradient { t_count * m_count } else { 0 }];
+        let mut sum = 0.0;
+        for t in 0..t_count {
+            sum += self.smoothness_frame(&angles, t, c, |t, i, g| {
+                if with_gradient {
+                    d_angle[t * m_count + i] += g;
+                }
+            });
+        }
         let value = lambda * sum / t_count as f64;
         if !with_gradient {
             return (value, None);
-        }
-        // ∂(λ mean S)/∂θ̂, then through the limit's slope into W (or θ̂ itself, free).
-        let fps2 = self.features.fps * self.features.fps;
-        let c = lambda / t_count as f64;
-        let mut d_angle = vec![0.0; t_count * m_count];
-        for t in 1..t_count.saturating_sub(1) {
-            for (i, j) in self.robot.joints.iter().enumerate() {
-                let at = |t: usize| angles[t * m_count + i];
-                let scale = fps2 / j.amax.unwrap_or(1.0);
-                let g = c * 2.0 * (at(t + 1) - 2.0 * at(t) + at(t - 1)) * scale * scale;
-                d_angle[(t + 1) * m_count + i] += g;
-                d_angle[t * m_count + i] -= 2.0 * g;
-                d_angle[(t - 1) * m_count + i] += g;
-            }
         }
         let mut grad = vec![0.0; genes];
         match self.mapping {

@@ -124,12 +124,13 @@ pub fn hdm05_motions(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// The run specification of a job (one-to-one jobs evaluate W = I on the §6 metrics; bcdm
 /// needs no pairs).
-pub(super) fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
+pub(super) fn spec_for(manifest: &Manifest, job: &Job) -> Result<RunSpec> {
     let mut p = manifest.problem.clone();
-    // Validated with the manifest (`Manifest::validate`).
-    let _ = job.tradeoff.apply(&mut p);
+    job.tradeoff
+        .apply(&mut p)
+        .map_err(|e| Error::Experiment(format!("job {}: {e}", job.id)))?;
     let p = &p;
-    RunSpec {
+    Ok(RunSpec {
         motion: job.motion.clone(),
         load: Default::default(),
         markers: manifest.resolve(&job.markers),
@@ -151,7 +152,7 @@ pub(super) fn spec_for(manifest: &Manifest, job: &Job) -> RunSpec {
         backend: manifest.backend,
         checkpoint_every: manifest.checkpoint_every,
         init_from: None,
-    }
+    })
 }
 
 pub(super) fn run_job(
@@ -160,7 +161,7 @@ pub(super) fn run_job(
     dir: &Path,
     obs: &mut dyn Observer,
 ) -> Result<()> {
-    let spec = spec_for(manifest, job);
+    let spec = spec_for(manifest, job)?;
     let s = run::setup(&spec)?;
     let results = ResultsDir::create(dir, Existing::Resume)?;
     match job.fitness {

@@ -497,22 +497,38 @@ impl Problem {
     /// second difference × fps² (1 rad/s² for a joint without amax); 0 at the first and last
     /// frame, where the second difference is not defined.
     pub fn smoothness_at(&self, angles: &[f64], t: usize) -> f64 {
+        self.smoothness_frame(angles, t, 0.0, |_, _, _| {})
+    }
+
+    /// S(t) as [`Problem::smoothness_at`], with `c` × its derivative with respect to θ̂_i(t′)
+    /// (t′ = t − 1, t, t + 1) handed to `grad(t′, i, value)`: with a_i = (θ̂_i(t+1) − 2θ̂_i(t) +
+    /// θ̂_i(t−1))·fps²/amax_i, ∂S/∂θ̂_i(t ± 1) = 2a_i·fps²/amax_i and ∂S/∂θ̂_i(t) = −2 times that.
+    /// The one definition of S and its adjoint: the TERMS adjoint and the backends' host part
+    /// ([`Problem::smoothness_part`]) both call it.
+    pub(crate) fn smoothness_frame(
+        &self,
+        angles: &[f64],
+        t: usize,
+        c: f64,
+        mut grad: impl FnMut(usize, usize, f64),
+    ) -> f64 {
         let (t_count, m_count) = (self.frames(), self.dof());
         if t == 0 || t + 1 >= t_count {
             return 0.0;
         }
         let fps2 = self.features.fps * self.features.fps;
-        let at = |t: usize, i: usize| angles[t * m_count + i];
-        self.robot
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(i, j)| {
-                let a =
-                    (at(t + 1, i) - 2.0 * at(t, i) + at(t - 1, i)) * fps2 / j.amax.unwrap_or(1.0);
-                a * a
-            })
-            .sum()
+        let mut sum = 0.0;
+        for (i, j) in self.robot.joints.iter().enumerate() {
+            let at = |t: usize| angles[t * m_count + i];
+            let scale = fps2 / j.amax.unwrap_or(1.0);
+            let a = (at(t + 1) - 2.0 * at(t) + at(t - 1)) * scale;
+            sum += a * a;
+            let g = c * 2.0 * a * scale;
+            grad(t + 1, i, g);
+            grad(t, i, -2.0 * g);
+            grad(t - 1, i, g);
+        }
+        sum
     }
 
     /// Per-frame D, V, E of the frames in `frames`, given the joint positions `p` of every
@@ -908,25 +924,11 @@ fn weight_s(p: &FitnessParams) -> f64 {
     p.smooth_weight
 }
 
-/// S's adjoint (§16.3): a_i = (θ̂_i(t+1) − 2θ̂_i(t) + θ̂_i(t−1))·fps²/amax_i; ∂S/∂θ̂_i(t ± 1) =
-/// 2a_i·fps²/amax_i, ∂S/∂θ̂_i(t) = −4a_i·fps²/amax_i (into θ̂'s adjoint, before any limit's slope).
+/// S's adjoint (§16.3, [`Problem::smoothness_frame`]), into θ̂'s adjoint (before any limit's
+/// slope).
 fn adjoint_s(fr: &mut TermFrame, sum: &mut f64) {
-    let p = fr.problem;
-    let (t, t_count, m_count, c) = (fr.t, p.frames(), p.dof(), fr.c);
-    if t == 0 || t + 1 >= t_count {
-        return;
-    }
-    let fps2 = p.features.fps * p.features.fps;
-    for (i, j) in p.robot.joints.iter().enumerate() {
-        let at = |t: usize| fr.angles[t * m_count + i];
-        let scale = fps2 / j.amax.unwrap_or(1.0);
-        let a = (at(t + 1) - 2.0 * at(t) + at(t - 1)) * scale;
-        *sum += a * a;
-        let g = c * 2.0 * a * scale;
-        *fr.angle(t + 1, i) += g;
-        *fr.angle(t, i) -= 2.0 * g;
-        *fr.angle(t - 1, i) += g;
-    }
+    let (p, angles, t, c) = (fr.problem, fr.angles, fr.t, fr.c);
+    *sum += p.smoothness_frame(angles, t, c, |t, i, g| *fr.angle(t, i) += g);
 }
 
 /// D's adjoint: Σ_m Σ_j |p_m − q_j| pulls every joint point along (p_m − q_j)/|p_m − q_j|.

@@ -83,6 +83,7 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
         let last = d.frames - 1;
         let wvl = wv_on as f32 * d.lambda;
         let mut vels = vec![[[0.0f32; BLOCK]; 3]; dof];
+        let mut speeds = vec![[0.0f32; BLOCK]; if d.motion != 0.0 { dof } else { 0 }];
         let inv_m = 1.0 / dof as f32;
         for b in (0..d.padded).step_by(BLOCK) {
             let valid = (d.frames - b).min(BLOCK);
@@ -90,8 +91,8 @@ pub(super) fn gradient_generic(d: &Data, w64: &[f64], df: &mut [f64]) -> f64 {
             for (m, vel) in vels.iter_mut().enumerate() {
                 kinematic_velocity(d, &all_pos, m, b, vel);
             }
-            // K's factor per frame, 2 μ (v̄_r − c v̄_h) / M over T (0 without K).
-            let mut speeds = vec![[0.0f32; BLOCK]; if d.motion != 0.0 { dof } else { 0 }];
+            // K's factor per frame, 2 μ (v̄_r − c v̄_h) / M over T (0 without K); `speeds`
+            // (|ṗ_m| of the block) is overwritten in full.
             let mut kf: Lane = [0.0; BLOCK];
             if d.motion != 0.0 {
                 let mut vr: Lane = [0.0; BLOCK];
