@@ -79,6 +79,16 @@ pub enum Command {
     Devices(DevicesArgs),
     /// Write the plots (SVG) and the 3-D viewer (viewer.html) of a results folder.
     Report(ReportArgs),
+    /// Run a results folder's W live (§17): frames from a replayed take, a Qualisys QTM or
+    /// OSC in; commands within the arm's limits out to a UR controller (RTDE), OSC or CSV;
+    /// latency measured for every frame.
+    Live(LiveArgs),
+    /// A test double of Qualisys Track Manager's real-time server: streams a take over the
+    /// real protocol at its rate (§17).
+    FakeQtm(FakeQtmArgs),
+    /// A test double of a UR controller's RTDE interface: accepts the connection and the servo
+    /// script and checks every command against the robot's limits (§17).
+    FakeRtde(FakeRtdeArgs),
     /// Run an experiment grid from a manifest (or the thesis preset); `experiment merge`
     /// combines shard folders.
     Experiment(ExperimentCmd),
@@ -730,6 +740,87 @@ pub struct PlaybackArgs {
 }
 
 #[derive(Debug, Clone, Args)]
+pub struct LiveArgs {
+    /// The results folder (or its best.json) whose W runs live.
+    #[arg(long, value_name = "RESULTS_DIR")]
+    pub weights: PathBuf,
+    /// `replay:FILE[@SPEED]`, `qtm:HOST[:PORT]` (default port 22223) or `osc:PORT`.
+    #[arg(long)]
+    pub source: String,
+    /// `rtde:HOST[:PORT][/SCRIPT_PORT]`, `osc:HOST:PORT` or `csv:FILE`; repeat for several.
+    #[arg(long, required = true)]
+    pub sink: Vec<String>,
+    /// Control cycles (commands) per second (UR e-Series: 500, CB3: 125).
+    #[arg(long, default_value_t = 500.0)]
+    pub rate: f64,
+    /// The limiter keeps velocity, acceleration and jerk within this fraction of the limits
+    /// (start slow on a real arm: 0.25).
+    #[arg(long, default_value_t = 1.0)]
+    pub margin: f64,
+    /// servoj's lookahead time, s (RTDE sink; UR allows 0.03–0.2).
+    #[arg(long, default_value_t = 0.1)]
+    pub lookahead: f64,
+    /// servoj's gain (RTDE sink; UR allows 100–2000).
+    #[arg(long, default_value_t = 300.0)]
+    pub gain: f64,
+    /// A robot (preset or file) with the same joints instead of the recorded one (e.g. one
+    /// that gives amax and jmax).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// End after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the latency and event report here (JSON).
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// No line per second.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FakeQtmArgs {
+    /// The take to stream.
+    pub motion: PathBuf,
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    #[arg(long, default_value_t = 22223)]
+    pub port: u16,
+    /// The take's rate × this.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Drop the connection once after this many frames (to try a reconnect).
+    #[arg(long)]
+    pub drop_after: Option<u64>,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FakeRtdeArgs {
+    /// The robot whose limits every command is checked against: a results folder (its robot
+    /// and floor) or a robot preset or file.
+    #[arg(long)]
+    pub robot: String,
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    #[arg(long, default_value_t = 30004)]
+    pub port: u16,
+    #[arg(long, default_value_t = 30002)]
+    pub script_port: u16,
+    /// The controller's cycle, Hz.
+    #[arg(long, default_value_t = 500.0)]
+    pub rate: f64,
+    /// Close the first connection after this many commands (to try a sink disconnect).
+    #[arg(long)]
+    pub drop_after: Option<usize>,
+    /// End after this many connections have ended.
+    #[arg(long, default_value_t = 1)]
+    pub sessions: usize,
+    /// Write what was received and judged here (JSON).
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
     /// Comma-separated backends to time.
     #[arg(long, default_value = "cpu-ref,cpu,gpu")]
@@ -760,7 +851,11 @@ pub struct BenchArgs {
     /// jerk-limited one, each with its samples and checks at --rate.
     #[arg(long, value_name = "RESULTS_DIR|trajectory.csv")]
     pub retime: Option<PathBuf>,
-    /// Samples per second of the timed retiming (--retime).
+    /// Instead of the backends: the live path's (§17) per-frame cost of mapping + limiter on
+    /// this results folder, over the take it was optimised on (or --motion), at --rate.
+    #[arg(long, value_name = "RESULTS_DIR")]
+    pub live: Option<PathBuf>,
+    /// Samples per second of the timed retiming (--retime) or control cycles (--live).
     #[arg(long, default_value_t = 500.0)]
     pub rate: f64,
     /// Skip cpu-ref repetitions beyond this many individual-frames (it is slow); it is then

@@ -76,6 +76,9 @@ pub enum Error {
     /// A TOML or JSON document failed to parse.
     #[error("{path}: {what}")]
     Parse { path: PathBuf, what: String },
+    /// A live source or sink (§17) failed: `peer` names it (`qtm:HOST:PORT`, `rtde:HOST`, …).
+    #[error("{peer}: {what}")]
+    Net { peer: String, what: String },
 }
 
 /// Shorthand used throughout the crate.
@@ -95,6 +98,14 @@ impl Error {
         Error::Format {
             path: path.into(),
             what: what.into(),
+        }
+    }
+
+    /// A live source's or sink's failure.
+    pub fn net(peer: impl Into<String>, what: impl std::fmt::Display) -> Self {
+        Error::Net {
+            peer: peer.into(),
+            what: what.to_string(),
         }
     }
 

@@ -588,34 +588,66 @@ fn visit_geometry(
     }
 }
 
-/// The violations of one pose that no timing can change — position limits, floor and
-/// self-collision — per frame (or per controller sample, §14), `[t][pos, floor, coll]`.
-pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<[f64; 3]> {
-    let dof = robot.dof();
-    let frames = angles.len() / dof.max(1);
-    let capsules = Capsules::new(robot);
-    let kin = robot.kinematics();
-    let mut segs = Vec::new();
-    let mut out = Vec::with_capacity(frames);
-    for th in angles.chunks_exact(dof.max(1)) {
+/// The geometry of one robot held for checking pose after pose without allocating: what
+/// [`geometry_violations`] runs over a trajectory and the live limiter (§17) runs on every
+/// command it is about to send.
+#[derive(Debug, Clone)]
+pub struct PoseCheck {
+    robot: Robot,
+    kin: Kinematics,
+    capsules: Capsules,
+    floor: Option<f64>,
+    segs: Vec<Segment>,
+}
+
+impl PoseCheck {
+    /// The checks of `robot`'s poses against its position limits, the mounting plane at
+    /// `floor` (none: no floor check) and its own links.
+    pub fn new(robot: &Robot, floor: Option<f64>) -> PoseCheck {
+        PoseCheck {
+            robot: robot.clone(),
+            kin: robot.kinematics(),
+            capsules: Capsules::new(robot),
+            floor,
+            segs: Vec::new(),
+        }
+    }
+
+    /// `[pos, floor, coll]` of one pose θ̂ (each ≥ 0; 0 where it passes; every entry infinite
+    /// for a pose that is not a number: fail closed).
+    pub fn violations(&mut self, th: &[f64]) -> [f64; 3] {
         if th.iter().any(|a| !a.is_finite()) {
-            // Fail closed: a pose that is not a number violates everything.
-            out.push([f64::INFINITY; 3]);
-            continue;
+            return [f64::INFINITY; 3];
         }
         let mut g = [0.0; 3];
         visit_geometry(
-            robot,
-            &kin,
-            &capsules,
+            &self.robot,
+            &self.kin,
+            &self.capsules,
             th,
-            floor,
-            &mut segs,
+            self.floor,
+            &mut self.segs,
             |kind, _, _, v| g[kind] += v,
         );
-        out.push(g);
+        g
     }
-    out
+
+    /// Whether the pose meets the floor and self-collision checks (its position limits not
+    /// judged: the limiter keeps those by construction).
+    pub fn clear(&mut self, th: &[f64]) -> bool {
+        let g = self.violations(th);
+        !violates(g[1]) && !violates(g[2])
+    }
+}
+
+/// The violations of one pose that no timing can change — position limits, floor and
+/// self-collision — per frame (or per controller sample, §14), `[t][pos, floor, coll]`.
+pub fn geometry_violations(robot: &Robot, angles: &[f64], floor: Option<f64>) -> Vec<[f64; 3]> {
+    let mut check = PoseCheck::new(robot, floor);
+    angles
+        .chunks_exact(robot.dof().max(1))
+        .map(|th| check.violations(th))
+        .collect()
 }
 
 /// Which links violate a limit in each frame (`[t * M + i]` is 1 when link i is beyond its

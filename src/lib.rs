@@ -21,6 +21,7 @@ pub mod bench;
 pub mod fitness;
 pub mod gradient;
 pub mod io;
+pub mod live;
 pub mod optim;
 pub mod parallel;
 pub mod play;

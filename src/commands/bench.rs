@@ -5,6 +5,9 @@ use super::*;
 use mocap_retarget::bench::{bench as run_bench, BenchOptions};
 
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
+    if let Some(dir) = &args.live {
+        return bench_live(dir, args.motion.as_deref(), args.rate, args.reps.max(1));
+    }
     if let Some(input) = &args.retime {
         return bench_retime(input, args.rate, args.reps.max(1));
     }

@@ -21,13 +21,15 @@ use mocap_retarget::run::{self, RunSpec};
 
 use crate::cli::{
     BenchArgs, Cli, Command, DemoArgs, EvaluateArgs, ExperimentArgs, ExportArgs,
-    ExportTrajectoryArgs, FeatureArgs, FeaturesArgs, InspectArgs, MotionArgs, OptimizeArgs,
-    OutFormat, PlaybackArgs, ReportArgs, RetargetArgs, RetimeArgs, SynthArgs,
+    ExportTrajectoryArgs, FakeQtmArgs, FakeRtdeArgs, FeatureArgs, FeaturesArgs, InspectArgs,
+    LiveArgs, MotionArgs, OptimizeArgs, OutFormat, PlaybackArgs, ReportArgs, RetargetArgs,
+    RetimeArgs, SynthArgs,
 };
 
 mod bench;
 mod compare;
 mod experiment;
+mod live;
 mod motion;
 mod optimize;
 mod simulate;
@@ -36,6 +38,7 @@ mod trajectory;
 use bench::*;
 use compare::*;
 use experiment::*;
+use live::*;
 use motion::*;
 use optimize::*;
 use simulate::*;
@@ -72,6 +75,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo(a) => demo(&a),
         Command::Synth(a) => synth(&a),
         Command::Bench(args) => bench(&args),
+        Command::Live(a) => live_cmd(&a),
+        Command::FakeQtm(a) => fake_qtm(&a),
+        Command::FakeRtde(a) => fake_rtde(&a),
         Command::Compare(args) => compare(&args),
         Command::Retarget(args) => retarget(&args),
         Command::ExportTrajectory(args) => export_trajectory(&args),

@@ -197,6 +197,20 @@ pub fn segment_angles(v: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+/// The mocap angles θ of one frame (§4) from its virtual marker positions `m` (members, then
+/// helpers): per member j, the segment angles of M_j − M_parent(j), θz alone (`out` has n
+/// entries) or (θx, θy, θz) (3n). The offline features and the live mapping (§17) both use it.
+pub fn frame_angles(m: &[[f64; 3]], parents: &[usize], mode: AngleMode, out: &mut [f64]) {
+    for (j, &p) in parents.iter().enumerate() {
+        let (a, b) = (m[j], m[p]);
+        let ang = segment_angles([a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
+        match mode {
+            AngleMode::Z => out[j] = ang[2],
+            AngleMode::Xyz => out[3 * j..3 * j + 3].copy_from_slice(&ang),
+        }
+    }
+}
+
 impl Features {
     /// Number of virtual markers n.
     pub fn markers(&self) -> usize {
@@ -302,16 +316,12 @@ impl Features {
         };
         let mut theta = vec![0.0; t_count * na];
         for t in 0..t_count {
-            for j in 0..n {
-                let (a, b) = (m[t * v_count + j], m[t * v_count + set.parents[j]]);
-                let ang = segment_angles([a[0] - b[0], a[1] - b[1], a[2] - b[2]]);
-                match opts.angles {
-                    AngleMode::Z => theta[t * na + j] = ang[2],
-                    AngleMode::Xyz => {
-                        theta[t * na + 3 * j..t * na + 3 * j + 3].copy_from_slice(&ang)
-                    }
-                }
-            }
+            frame_angles(
+                &m[t * v_count..(t + 1) * v_count],
+                &set.parents,
+                opts.angles,
+                &mut theta[t * na..(t + 1) * na],
+            );
         }
         if let Some(c) = opts.angle_filter {
             filter_columns(&mut theta, na, c)?;

@@ -58,7 +58,7 @@ pub fn butter2_lowpass(wn: f64) -> ([f64; 3], [f64; 3]) {
 
 /// A 3-tap IIR filter in direct form II transposed, normalised so that a\[0\] = 1, with the
 /// steady-state initial state of `scipy.signal.lfilter_zi`.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 struct Biquad {
     b: [f64; 3],
     a1: f64,
@@ -111,6 +111,43 @@ impl Biquad {
         z[0] = z[1] + x * self.b[1] - y * self.a1;
         z[1] = x * self.b[2] - y * self.a2;
         y
+    }
+}
+
+/// The causal form of the angle filter (§17): the order-2 Butterworth low-pass of
+/// [`butter2_lowpass`] run forward only, one sample at a time, started in its steady state at
+/// the first sample (`scipy.signal.lfilter(b, a, x, zi=lfilter_zi(b, a) * x[0])`). Offline the
+/// same filter runs forward and backward ([`filtfilt`]): zero phase and |H|² there, |H| and a
+/// group delay here of about √2 / (2π f_c) at low frequencies, f_c the cutoff in Hz (37 ms at
+/// 0.1 × Nyquist of a 120 Hz take).
+#[derive(Debug, Clone, Copy)]
+pub struct LowPass {
+    f: Biquad,
+    z: Option<[f64; 2]>,
+}
+
+impl LowPass {
+    /// The low-pass at normalised cutoff `wn` (fraction of Nyquist, 0 < wn < 1).
+    pub fn new(wn: f64) -> LowPass {
+        let (b, a) = butter2_lowpass(wn);
+        LowPass {
+            f: Biquad::new(&b, &a).expect("a Butterworth low-pass has no pole at z = 1"),
+            z: None,
+        }
+    }
+
+    /// The next output for input `x` (the first input sets the steady state).
+    #[inline]
+    pub fn step(&mut self, x: f64) -> f64 {
+        let f = self.f;
+        let z = self.z.get_or_insert_with(|| f.state_for(x));
+        f.step(z, x)
+    }
+
+    /// The whole signal through a fresh filter: what [`LowPass::step`] gives sample by sample.
+    pub fn run(wn: f64, x: &[f64]) -> Vec<f64> {
+        let mut lp = LowPass::new(wn);
+        x.iter().map(|&v| lp.step(v)).collect()
     }
 }
 
