@@ -148,6 +148,22 @@ impl Samples {
         (0..n).map(|k| at(k.clamp(1, n - 2))).collect()
     }
 
+    /// Commands sent at `rate_hz` from the first at time 0 (a live stream, §17), positions only:
+    /// what the §14 checks judge (their finite differences).
+    pub fn of_positions(dof: usize, rate_hz: f64, positions: Vec<f64>) -> Samples {
+        let n = positions.len() / dof.max(1);
+        let time_s: Vec<f64> = (0..n).map(|k| k as f64 / rate_hz).collect();
+        Samples {
+            dof,
+            rate_hz,
+            performer_s: time_s.clone(),
+            time_s,
+            positions,
+            velocities: vec![0.0; n * dof],
+            accelerations: vec![0.0; n * dof],
+        }
+    }
+
     /// Sample k's values of `flat` (positions, velocities or accelerations).
     pub fn row<'a>(&self, flat: &'a [f64], k: usize) -> &'a [f64] {
         &flat[k * self.dof..(k + 1) * self.dof]

@@ -46,6 +46,12 @@ impl Mapping {
     /// config.toml (marker set, robot, angle mode, bias, angle filter, fitness) and best.json's
     /// W. A free-mapping result has no W and is refused.
     pub fn load(path: &Path) -> Result<Mapping> {
+        if !path.exists() {
+            return Err(Error::Data {
+                context: format!("--weights {}", path.display()),
+                what: "not found (give a results folder or its best.json)".into(),
+            });
+        }
         let dir = if path.is_dir() {
             path.to_path_buf()
         } else {
@@ -137,7 +143,7 @@ impl Mapping {
 /// What one frame gave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Applied {
-    /// θ̂ was written; `held` of the markers used were missing and held their last value.
+    /// θ̂ was written; `held` of the marker slots used were missing and held their last value.
     Mapped { held: usize },
     /// A marker the set needs was missing for longer than [`HOLD_S`] (or was never seen):
     /// no θ̂ for this frame.
@@ -173,7 +179,7 @@ impl Bound {
                 if p.iter().all(|c| c.is_finite()) {
                     self.last[k] = p;
                     self.seen[k] = t_s;
-                } else if t_s - self.seen[k] <= HOLD_S {
+                } else if t_s - self.seen[k] <= HOLD_S + 1e-9 {
                     held += 1;
                 } else {
                     return Applied::Skipped;

@@ -396,16 +396,7 @@ pub fn judge(opts: &FakeRtdeOptions, start: &[f64], commands: &[(i32, Vec<f64>)]
         positions.extend_from_slice(&q[..m]);
         prev = q[..m].to_vec();
     }
-    let n = positions.len() / m;
-    let samples = Samples {
-        dof: m,
-        rate_hz: opts.rate_hz,
-        time_s: (0..n).map(|k| k as f64 / opts.rate_hz).collect(),
-        performer_s: (0..n).map(|k| k as f64 / opts.rate_hz).collect(),
-        positions,
-        velocities: vec![0.0; n * m],
-        accelerations: vec![0.0; n * m],
-    };
+    let samples = Samples::of_positions(m, opts.rate_hz, positions);
     let c = samples.check(&opts.robot, 1.0, opts.floor);
     Session {
         commands: commands.len(),

@@ -198,13 +198,15 @@ impl Sink for CsvSink {
             "{},{:.6},{frame},{arrival},{}",
             c.cycle, c.time_s, c.step
         )?;
+        // Every digit (the shortest form that reads back to the same f64): the commands run at
+        // the limits, and rounding them would put their finite differences past them.
         for x in c
             .positions
             .iter()
             .chain(c.velocities)
             .chain(c.accelerations)
         {
-            write!(self.out, ",{x:.9}")?;
+            write!(self.out, ",{x}")?;
         }
         writeln!(self.out)
     }

@@ -269,3 +269,47 @@ impl CheckpointSink for Keep {
         Ok(())
     }
 }
+
+/// The bundled walk's file name among the fixtures.
+pub const WALK: &str = "HDM_mm_01-02_03_120.c3d";
+
+/// A short optimisation of the walk (full20, θ̂ = Wθ + b, CMA-ES, 600 evaluations, `extra`
+/// options) into a folder kept for the test binary's life, made once per name.
+pub fn walk_results(name: &str, extra: &[&str]) -> PathBuf {
+    static ROOT: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let root = ROOT.get_or_init(|| tempfile::tempdir().unwrap());
+    let out = root.path().join(name);
+    let _one_at_a_time = MAKING.lock().unwrap_or_else(|e| e.into_inner());
+    if !out.join("best.json").is_file() {
+        let walk = fixture(WALK);
+        let mut args = vec![
+            "optimize",
+            s(&walk),
+            "--markers",
+            "full20",
+            "--bias",
+            "--feasibility",
+            "strict",
+            "--time-scale",
+            "2",
+            "--optimizer",
+            "cmaes",
+            "--sigma0",
+            "0.05",
+            "--evals",
+            "600",
+            "--runs",
+            "1",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--no-report",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+    }
+    out
+}
