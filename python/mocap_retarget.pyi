@@ -262,3 +262,43 @@ def playback(
     """The rapier3d playback (§9) of the retimed samples, as `playback --json`: tracking,
     torque, violations, self_collision, feasibility, retime, verdict, plus arrays commanded,
     simulated, torque (N, M)."""
+
+class Mapping:
+    """A results folder's W applied to one frame of markers at a time, causally (SPEC §17):
+    the marker set matched once to `labels`, θ low-passed by the causal form of the recorded
+    angle filter, θ̂ = Wθ (+ b); a missing marker (NaN) holds its last position for 0.25 s."""
+
+    def __init__(self, results_dir: Union[str, PathLike[str]], labels: list[str], fps: float = 120.0) -> None: ...
+    def apply(self, markers: npt.NDArray[np.float64], t: Optional[float] = None) -> Optional[npt.NDArray[np.float64]]:
+        """θ̂ (M,) of one frame of markers (K, 3), metres, z-up, NaN where missing; None when
+        a needed marker has been missing for over 0.25 s."""
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def robot(self) -> str: ...
+    @property
+    def angle_filter(self) -> Optional[float]: ...
+
+class Limiter:
+    """The online limiter (SPEC §17): each step plans a jerk-limited trajectory toward the
+    target within vmax, amax, jmax (× margin) and the position limits; a target whose pose
+    meets the floor or another link is not followed (the arm decelerates and holds)."""
+
+    def __init__(
+        self,
+        robot: str,
+        rate: float = 500.0,
+        margin: float = 1.0,
+        floor: Optional[float] = 0.0,
+        start: Optional[list[float]] = None,
+    ) -> None: ...
+    def step(
+        self, target: Optional[list[float]] = None, velocity: Optional[list[float]] = None
+    ) -> npt.NDArray[np.float64]:
+        """One control cycle; returns the command's positions (M,)."""
+    @property
+    def velocity(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def acceleration(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def events(self) -> dict[str, int]: ...

@@ -9,6 +9,7 @@
 //!   raises `KeyboardInterrupt` within one batch's time.
 
 mod convert;
+mod live;
 mod motion;
 mod problem;
 mod run;
@@ -69,6 +70,8 @@ fn py_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<problem::Problem>()?;
     m.add_class::<run::RunResult>()?;
     m.add_class::<trajectory::Trajectory>()?;
+    m.add_class::<live::Mapping>()?;
+    m.add_class::<live::Limiter>()?;
     m.add_function(wrap_pyfunction!(motion::load, m)?)?;
     m.add_function(wrap_pyfunction!(run::optimize, m)?)?;
     m.add_function(wrap_pyfunction!(run::load_result, m)?)?;

@@ -191,8 +191,8 @@ impl Bound {
             let inv = 1.0 / slots.len() as f64;
             let mut v = [0.0; 3];
             for &k in slots {
-                for c in 0..3 {
-                    v[c] += self.last[k][c] * inv;
+                for (a, b) in v.iter_mut().zip(self.last[k]) {
+                    *a += b * inv;
                 }
             }
             self.virtual_m.push(v);

@@ -90,9 +90,12 @@ pub fn data_3d(timestamp_us: i64, frame: u32, markers_mm: &[[f32; 3]]) -> Vec<u8
     v
 }
 
-/// A data packet's timestamp (µs), frame number and 3D markers (mm); `None` for the markers
-/// when the packet has no 3D component.
-pub fn parse_data(p: &[u8]) -> std::result::Result<(i64, u32, Option<Vec<[f32; 3]>>), String> {
+/// A data packet's timestamp (µs), frame number and 3D markers (mm; `None` when the packet has
+/// no 3D component).
+pub type DataFrame = (i64, u32, Option<Vec<[f32; 3]>>);
+
+/// A data packet's [`DataFrame`].
+pub fn parse_data(p: &[u8]) -> std::result::Result<DataFrame, String> {
     let u32_at = |o: usize| -> std::result::Result<u32, String> {
         p.get(o..o + 4)
             .map(|b| u32::from_le_bytes(b.try_into().unwrap()))

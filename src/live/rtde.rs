@@ -371,7 +371,7 @@ pub struct FakeRtdeOptions {
 
 /// Judges one session's commands (counter order) from rest at `start` (three samples at rest
 /// before them) with the §14 checks at `rate_hz`.
-pub fn judge(opts: &FakeRtdeOptions, start: &[f64], commands: &[(i32, Vec<f64>)]) -> Session {
+pub fn judge(opts: &FakeRtdeOptions, start: &[f64], commands: &[Received]) -> Session {
     let m = opts.robot.dof();
     let mut positions: Vec<f64> = (0..3).flat_map(|_| start.iter().copied()).collect();
     let (mut gaps, mut disorder, mut max_step) = (0, 0, 0.0f64);
@@ -488,13 +488,16 @@ impl FakeRtde {
     }
 }
 
+/// One command as the controller double received it: its counter and the joint targets.
+pub type Received = (i32, Vec<f64>);
+
 /// One connection as a controller: the setup, then a state package (actual_q = where the arm
 /// stands) for every command. Returns the commands and the last one's position.
 fn controller_session(
     mut s: TcpStream,
     start: &[f64],
     drop_after: Option<usize>,
-) -> (Vec<(i32, Vec<f64>)>, Option<Vec<f64>>) {
+) -> (Vec<Received>, Option<Vec<f64>>) {
     let _ = s.set_nodelay(true);
     let mut six = [0.0; 6];
     six[..start.len().min(6)].copy_from_slice(&start[..start.len().min(6)]);
