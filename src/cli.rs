@@ -855,6 +855,10 @@ pub struct BenchArgs {
     /// this results folder, over the take it was optimised on (or --motion), at --rate.
     #[arg(long, value_name = "RESULTS_DIR")]
     pub live: Option<PathBuf>,
+    /// With --live: also run this many seconds in real time through the QTM and RTDE test
+    /// doubles over loopback and print the latency (0: skip).
+    #[arg(long, default_value_t = 10.0)]
+    pub live_seconds: f64,
     /// Samples per second of the timed retiming (--retime) or control cycles (--live).
     #[arg(long, default_value_t = 500.0)]
     pub rate: f64,

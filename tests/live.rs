@@ -7,7 +7,7 @@ use std::path::Path;
 
 use common::{fixture, walk_results, WALK};
 use mocap_retarget::export::Samples;
-use mocap_retarget::live::{Applied, Limiter, Mapping, Step};
+use mocap_retarget::live::{self, Applied, Limiter, Mapping, Step};
 use mocap_retarget::mocap::filter::LowPass;
 use mocap_retarget::mocap::Prepared;
 use mocap_retarget::results::{ResultFile, RunConfig};
@@ -110,52 +110,36 @@ fn live_angle_filter_is_the_causal_low_pass_of_the_offline_angles() {
 }
 
 #[test]
-fn limiter_commands_pass_every_section14_check_on_the_walk() {
+fn limiter_commands_pass_every_section14_check_on_three_takes() {
+    // The walk's W (full20) on the walk and on two other takes with full20's labels, as read
+    // (gaps are missing markers, held or skipped).
     let dir = walk_results("filtered", &["--angle-filter", "0.1"]);
     let mapping = Mapping::load(&dir).unwrap();
-    let (labels, fps, frames) = frames_of(&fixture(WALK));
-    let mut bound = mapping.bind(&labels, None, fps).unwrap();
-    let robot = mapping.robot.clone();
-    let m = robot.dof();
-    let rate = 500.0;
-    let home: Vec<f64> = robot.joints.iter().map(|j| j.home).collect();
-    let mut lim = Limiter::new(&robot, rate, 1.0, mapping.floor, &home).unwrap();
-    let (mut target, mut prev) = (vec![0.0; m], vec![f64::NAN; m]);
-    let mut vel = vec![0.0; m];
-    let mut positions = lim.position().to_vec();
-    let cycles = (frames.len() as f64 / fps * rate) as usize;
-    let mut next = 0;
-    let mut kinds = std::collections::HashMap::new();
-    for k in 0..cycles {
-        let now = k as f64 / rate;
-        while next < frames.len() && next as f64 / fps <= now {
-            bound.apply(&frames[next], next as f64 / fps, &mut target);
-            for i in 0..m {
-                vel[i] = if prev[i].is_nan() {
-                    0.0
-                } else {
-                    (target[i] - prev[i]) * fps
-                };
-            }
-            prev.copy_from_slice(&target);
-            next += 1;
-        }
-        *kinds
-            .entry(format!("{:?}", lim.step(Some((&target, &vel)))))
-            .or_insert(0) += 1;
-        positions.extend_from_slice(lim.position());
+    for take in [WALK, "85_02.c3d", "HDM_mm_throwBasketball_011_120.amc"] {
+        let load = mocap_retarget::mocap::LoadOptions {
+            fps: take.ends_with(".amc").then_some(120.0),
+            ..Default::default()
+        };
+        let motion = mocap_retarget::mocap::load(&fixture(take), &load).unwrap();
+        let c = live::bench::commands(&mapping, &motion, 500.0, 1.0).unwrap();
+        let follow = c.steps.iter().filter(|s| **s == Step::Follow).count();
+        let checks =
+            Samples::of_positions(6, 500.0, c.positions).check(&mapping.robot, 1.0, mapping.floor);
+        eprintln!(
+            "{take}: {} cycles, {follow} following, {:?}; vel {:.3} acc {:?} jerk {:?}",
+            c.steps.len(),
+            c.events,
+            checks.max_vel_ratio(),
+            checks.max_acc_ratio(),
+            checks.max_jerk_ratio()
+        );
+        assert!(checks.failing().is_empty(), "{take}: {:?}", checks.counts);
+        assert!(
+            follow > c.steps.len() / 2,
+            "{take}: {follow} of {} cycles followed",
+            c.steps.len()
+        );
     }
-    let samples = Samples::of_positions(m, rate, positions);
-    let c = samples.check(&robot, 1.0, mapping.floor);
-    eprintln!(
-        "{kinds:?} {:?} vel {:.3} acc {:?} jerk {:?}",
-        c.counts,
-        c.max_vel_ratio(),
-        c.max_acc_ratio(),
-        c.max_jerk_ratio()
-    );
-    assert!(c.failing().is_empty(), "{:?}", c.counts);
-    let _ = Step::Follow;
 }
 
 // ---------------------------------------------------------------------------------------------

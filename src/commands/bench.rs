@@ -6,7 +6,13 @@ use mocap_retarget::bench::{bench as run_bench, BenchOptions};
 
 pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     if let Some(dir) = &args.live {
-        return bench_live(dir, args.motion.as_deref(), args.rate, args.reps.max(1));
+        return bench_live(
+            dir,
+            args.motion.as_deref(),
+            args.rate,
+            args.reps.max(1),
+            args.live_seconds,
+        );
     }
     if let Some(input) = &args.retime {
         return bench_retime(input, args.rate, args.reps.max(1));

@@ -148,8 +148,14 @@ pub(crate) fn fake_rtde(a: &FakeRtdeArgs) -> Result<()> {
 }
 
 /// `bench --live DIR`: the per-cycle cost of mapping + limiter on the take of DIR (or
-/// --motion).
-pub(crate) fn bench_live(dir: &Path, motion: Option<&Path>, rate: f64, reps: usize) -> Result<()> {
+/// --motion), then `seconds` in real time through the test doubles over loopback.
+pub(crate) fn bench_live(
+    dir: &Path,
+    motion: Option<&Path>,
+    rate: f64,
+    reps: usize,
+    seconds: f64,
+) -> Result<()> {
     let mapping = Mapping::load(dir)?;
     let take = match motion {
         Some(p) => p.to_path_buf(),
@@ -161,5 +167,46 @@ pub(crate) fn bench_live(dir: &Path, motion: Option<&Path>, rate: f64, reps: usi
     let motion = mocap::load(&take, &Default::default())?;
     let b = live::bench::bench(&mapping, &motion, rate, reps)?;
     print!("{}", b.text());
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        bail!("--live-seconds {seconds}: must be a number of seconds ≥ 0");
+    }
+    if seconds > 0.0 {
+        let (r, fake) = live::bench::loopback(&mapping, &motion, rate, Some(seconds))?;
+        let ok = fake.sessions.iter().all(|s| s.within_limits());
+        println!(
+            "loopback, {:.1} s in real time (fake-qtm at the take's {} Hz → live at {} Hz → fake-rtde):\n  \
+             added latency:          p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms\n  \
+             latency to send:        p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (with the wait for the cycle)\n  \
+             send jitter:            p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; {} late cycles of {}\n  \
+             frames:                 {} received, {} used, {} skipped, {} missed\n  \
+             controller double:      {} commands, every one within the limits: {}",
+            r.duration_s,
+            motion.fps,
+            rate,
+            r.added_latency.p50_ms,
+            r.added_latency.p99_ms,
+            r.added_latency.max_ms,
+            r.latency_to_send.p50_ms,
+            r.latency_to_send.p99_ms,
+            r.latency_to_send.max_ms,
+            r.send_jitter.p50_ms,
+            r.send_jitter.p99_ms,
+            r.send_jitter.max_ms,
+            r.late_cycles,
+            r.cycles,
+            r.frames_received,
+            r.frames_used,
+            r.frames_skipped,
+            r.frames_missed,
+            fake.sessions.iter().map(|s| s.commands).sum::<usize>(),
+            if ok { "yes" } else { "NO" }
+        );
+        if !ok {
+            bail!(
+                "the controller double received commands outside the limits: {:?}",
+                fake.sessions
+            );
+        }
+    }
     Ok(())
 }

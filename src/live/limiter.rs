@@ -63,6 +63,8 @@ pub struct Limiter {
     pose: PoseCheck,
     probe: DataArrayOrVec<f64, 0>,
     vmax: Vec<f64>,
+    /// A plan has succeeded since the start (or the last reset): the planner has a fallback.
+    planned: bool,
     pub events: Events,
 }
 
@@ -150,6 +152,7 @@ impl Limiter {
             pose: PoseCheck::new(robot, floor),
             probe: DataArrayOrVec::new(Some(dof), 0.0),
             vmax: robot.joints.iter().map(|j| j.vmax * margin).collect(),
+            planned: false,
             events: Events::default(),
         })
     }
@@ -193,6 +196,7 @@ impl Limiter {
             self.input.current_acceleration[i] = 0.0;
         }
         self.otg.reset();
+        self.planned = false;
     }
 
     /// One cycle toward `target` (position and velocity per joint; `None`: decelerate and hold).
@@ -232,7 +236,11 @@ impl Limiter {
                 self.events.planner_fallbacks += 1;
             }
         }
-        self.output.pass_to_input(&mut self.input);
+        // Before any plan succeeded there is no fallback and `output` holds nothing: the arm
+        // stays where it is, at rest (where it started).
+        if self.planned {
+            self.output.pass_to_input(&mut self.input);
+        }
         kind
     }
 
@@ -248,7 +256,9 @@ impl Limiter {
     /// Plans one cycle into `output`; false when the planner failed (its fallback was used).
     fn plan(&mut self) -> bool {
         let r = self.otg.update(&self.target, &self.input, &mut self.output);
-        matches!(r, Ok(RuckigResult::Working | RuckigResult::Finished))
+        let ok = matches!(r, Ok(RuckigResult::Working | RuckigResult::Finished));
+        self.planned |= ok;
+        ok
     }
 
     /// Whether the candidate in `output` and the poses of braking from it at once clear the
