@@ -747,7 +747,8 @@ pub struct LiveArgs {
     /// `replay:FILE[@SPEED]`, `qtm:HOST[:PORT]` (default port 22223) or `osc:PORT`.
     #[arg(long)]
     pub source: String,
-    /// `rtde:HOST[:PORT][/SCRIPT_PORT]`, `osc:HOST:PORT` or `csv:FILE`; repeat for several.
+    /// `rtde:HOST[:PORT][/SCRIPT_PORT]`, `osc:HOST:PORT`, `csv:FILE` or (built with
+    /// `--features ros2`) `ros2:TOPIC`; repeat for several.
     #[arg(long, required = true)]
     pub sink: Vec<String>,
     /// Control cycles (commands) per second (UR e-Series: 500, CB3: 125).

@@ -416,3 +416,59 @@ fn a_jittery_target_still_gives_commands_within_every_limit() {
         c.max_jerk_ratio()
     );
 }
+
+#[test]
+fn the_presets_bind_to_a_vmc_skeleton() {
+    use mocap_retarget::live::osc::vmc_globals;
+    use std::collections::HashMap;
+    // Every bone VMC sends, at any pose: the labels and parents the OSC source gives.
+    let names = [
+        "Hips",
+        "Spine",
+        "Chest",
+        "UpperChest",
+        "Neck",
+        "Head",
+        "LeftShoulder",
+        "LeftUpperArm",
+        "LeftLowerArm",
+        "LeftHand",
+        "LeftMiddleProximal",
+        "RightShoulder",
+        "RightUpperArm",
+        "RightLowerArm",
+        "RightHand",
+        "RightMiddleProximal",
+        "LeftUpperLeg",
+        "LeftLowerLeg",
+        "LeftFoot",
+        "LeftToes",
+        "RightUpperLeg",
+        "RightLowerLeg",
+        "RightFoot",
+        "RightToes",
+    ];
+    let bones: HashMap<String, ([f64; 3], [f64; 4])> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            (
+                n.to_string(),
+                ([0.01 * i as f64, 0.1, 0.02], [0.0, 0.0, 0.0, 1.0]),
+            )
+        })
+        .collect();
+    let g = vmc_globals(([0.0; 3], [0.0, 0.0, 0.0, 1.0]), &bones);
+    assert_eq!(g.len(), names.len());
+    let labels: Vec<String> = g.iter().map(|(n, _, _)| n.clone()).collect();
+    let skeleton = g
+        .iter()
+        .map(|(_, _, p)| p.as_ref().and_then(|p| labels.iter().position(|l| l == p)))
+        .collect::<Vec<_>>();
+    for set in ["full20", "arm6", "arm4"] {
+        let dir = walk_results(&format!("vmc-{set}"), &["--markers", set]);
+        let mapping = Mapping::load(&dir).unwrap();
+        let bound = mapping.bind(&labels, Some(skeleton.clone()), 60.0);
+        assert!(bound.is_ok(), "{set}: {}", bound.err().unwrap());
+    }
+}

@@ -291,72 +291,47 @@ fn ctrl_c_decelerates_to_rest_then_exits() {
 #[test]
 fn bad_live_arguments_name_what_is_wrong() {
     let dir = walk_results("plain", &[]);
-    let d = s(&dir);
-    let err = fails(&[
-        "live",
-        "--weights",
-        d,
-        "--source",
-        "kinect:1",
-        "--sink",
-        "csv:x.csv",
-    ]);
-    assert!(err.contains("source") && err.contains("kinect:1"), "{err}");
-    let err = fails(&[
-        "live",
-        "--weights",
-        d,
-        "--source",
-        "replay:x.c3d@0",
-        "--sink",
-        "csv:x.csv",
-    ]);
-    assert!(err.contains("SPEED"), "{err}");
-    let err = fails(&[
-        "live",
-        "--weights",
-        d,
-        "--source",
-        "qtm:127.0.0.1:1",
-        "--sink",
-        "csv:x.csv",
-    ]);
-    assert!(
-        err.contains("qtm:127.0.0.1:1") && err.contains("cannot connect"),
-        "{err}"
-    );
-    let walk = fixture(WALK);
-    let src = format!("replay:{}", s(&walk));
-    let err = fails(&[
-        "live",
-        "--weights",
-        d,
-        "--source",
-        &src,
-        "--sink",
-        "rtde:127.0.0.1:1",
-    ]);
-    assert!(err.contains("rtde:127.0.0.1:1"), "{err}");
-    let err = fails(&[
-        "live",
-        "--weights",
-        d,
-        "--source",
-        &src,
-        "--sink",
-        "csv:/x.csv",
-        "--gain",
-        "5",
-    ]);
-    assert!(err.contains("--gain"), "{err}");
-    let err = fails(&[
-        "live",
-        "--weights",
-        "/nonexistent",
-        "--source",
-        &src,
-        "--sink",
-        "csv:x.csv",
-    ]);
-    assert!(err.contains("/nonexistent"), "{err}");
+    let walk = format!("replay:{}", s(&fixture(WALK)));
+    // (weights, source, sink, more arguments, what the message must name)
+    type Case<'a> = (&'a str, &'a str, &'a str, &'a [&'a str], &'a [&'a str]);
+    let cases: [Case; 6] = [
+        (
+            s(&dir),
+            "kinect:1",
+            "csv:x.csv",
+            &[],
+            &["source", "kinect:1"],
+        ),
+        (s(&dir), "replay:x.c3d@0", "csv:x.csv", &[], &["SPEED"]),
+        (
+            s(&dir),
+            "qtm:127.0.0.1:1",
+            "csv:x.csv",
+            &[],
+            &["qtm:127.0.0.1:1", "cannot connect"],
+        ),
+        (
+            s(&dir),
+            &walk,
+            "rtde:127.0.0.1:1",
+            &[],
+            &["rtde:127.0.0.1:1"],
+        ),
+        (s(&dir), &walk, "csv:/x.csv", &["--gain", "5"], &["--gain"]),
+        ("/nonexistent", &walk, "csv:x.csv", &[], &["/nonexistent"]),
+    ];
+    for (weights, source, sink, more, names) in cases {
+        let mut args = vec![
+            "live",
+            "--weights",
+            weights,
+            "--source",
+            source,
+            "--sink",
+            sink,
+        ];
+        args.extend_from_slice(more);
+        let err = fails(&args);
+        assert!(names.iter().all(|n| err.contains(n)), "{args:?}: {err}");
+    }
 }

@@ -2,7 +2,8 @@
 //! z-up, then `/mocap/frame n` to end the frame) or a VMC skeleton (`/VMC/Ext/Root/Pos` and
 //! `/VMC/Ext/Bone/Pos name px py pz qx qy qz qw`, each bone relative to its parent in Unity's
 //! left-handed y-up frame; a bundle is a frame). The first complete frame gives the labels,
-//! matched once; later frames are matched to them by name.
+//! matched once; later frames are matched to them by name. The preset marker sets name Unity's
+//! bones among their skeleton forms (§2.1), so `full20`, `arm6`, … bind to a VMC stream.
 
 use std::collections::HashMap;
 use std::net::UdpSocket;
@@ -16,7 +17,8 @@ use crate::live::source::{Frame, Header, Source};
 /// How long the source waits for a datagram before it calls the sender lost.
 pub const SILENCE: Duration = Duration::from_secs(2);
 
-/// Unity's humanoid bones that VMC names, each with its parent (the first of the list present
+/// The humanoid bones of Unity that VMC names and the presets use (the middle finger's first
+/// bone ends the hand), each with its parent (the first of the list present
 /// in the frame: UpperChest is optional, the chest takes its place).
 const VMC_PARENTS: &[(&str, &[&str])] = &[
     ("Hips", &[]),
@@ -33,6 +35,8 @@ const VMC_PARENTS: &[(&str, &[&str])] = &[
     ("RightUpperArm", &["RightShoulder"]),
     ("RightLowerArm", &["RightUpperArm"]),
     ("RightHand", &["RightLowerArm"]),
+    ("LeftMiddleProximal", &["LeftHand"]),
+    ("RightMiddleProximal", &["RightHand"]),
     ("LeftUpperLeg", &["Hips"]),
     ("LeftLowerLeg", &["LeftUpperLeg"]),
     ("LeftFoot", &["LeftLowerLeg"]),

@@ -54,6 +54,8 @@ pub enum SinkSpec {
     Osc { host: String, port: u16 },
     /// `csv:FILE`.
     Csv { file: PathBuf },
+    /// `ros2:TOPIC` (`sensor_msgs/JointState`; the `ros2` feature).
+    Ros2 { topic: String },
 }
 
 impl SinkSpec {
@@ -90,8 +92,13 @@ impl SinkSpec {
                 _ => Err(bad("osc:HOST:PORT needs a host and a port")),
             },
             "csv" if !rest.is_empty() => Ok(SinkSpec::Csv { file: rest.into() }),
+            "ros2" if rest.starts_with('/') => Ok(SinkSpec::Ros2 { topic: rest.into() }),
+            "ros2" => Err(bad(
+                "ros2:TOPIC needs an absolute topic, e.g. ros2:/joint_states",
+            )),
             _ => Err(bad(
-                "unknown sink kind (rtde:HOST[:PORT][/SCRIPT_PORT], osc:HOST:PORT, csv:FILE)",
+                "unknown sink kind (rtde:HOST[:PORT][/SCRIPT_PORT], osc:HOST:PORT, csv:FILE, \
+                 ros2:TOPIC)",
             )),
         }
     }
@@ -130,6 +137,19 @@ impl SinkSpec {
             }
             SinkSpec::Osc { host, port } => Box::new(OscSink::connect(host, *port)?),
             SinkSpec::Csv { file } => Box::new(CsvSink::create(file, joints)?),
+            #[cfg(feature = "ros2")]
+            SinkSpec::Ros2 { topic } => {
+                Box::new(crate::live::ros2::Ros2Sink::create(topic, joints)?)
+            }
+            #[cfg(not(feature = "ros2"))]
+            SinkSpec::Ros2 { topic } => {
+                return Err(Error::param(
+                    "sink",
+                    format!("ros2:{topic}"),
+                    "this build has no ROS 2 sink: build with `cargo build --release --features \
+                     ros2` (pure Rust, no ROS installation needed)",
+                ))
+            }
         })
     }
 }

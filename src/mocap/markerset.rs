@@ -159,28 +159,46 @@ fn full20_members(with_segments: bool) -> Vec<VirtualMarker> {
 }
 
 /// §2.1: the skeleton names of the joints the presets use — (joint, BVH spellings, Acclaim bone).
+/// The BVH spellings end with Unity's humanoid bone names (`LeftUpperArm`, …), which VMC
+/// streams send (§17).
 /// In sided entries `{Side}` is Left/Right, `{S}` is L/R and `{s}` is l/r.
 const SKELETON_JOINTS: &[(&str, &str, &str)] = &[
     ("pelvis", "Hips|Hip|Pelvis", "root"),
     ("chest", "Chest|Spine2|Spine1|UpperChest", "thorax"),
     ("neck", "Neck|Neck1", "lowerneck"),
     ("head", "Head", "head"),
-    ("shoulder", "{Side}Arm|UpperArm_{S}", "{s}clavicle"),
+    (
+        "shoulder",
+        "{Side}Arm|UpperArm_{S}|{Side}UpperArm",
+        "{s}clavicle",
+    ),
     (
         "elbow",
-        "{Side}ForeArm|LowerArm_{S}|Forearm_{S}",
+        "{Side}ForeArm|LowerArm_{S}|Forearm_{S}|{Side}LowerArm",
         "{s}humerus",
     ),
     ("wrist", "{Side}Hand|Hand_{S}", "{s}radius"),
     (
         "hand",
-        "{Side}Hand_End|Hand_{S}_End|{Side}HandMiddle1|{Side}HandIndex1",
+        "{Side}Hand_End|Hand_{S}_End|{Side}HandMiddle1|{Side}HandIndex1|{Side}MiddleProximal",
         "{s}hand",
     ),
-    ("hip", "{Side}UpLeg|UpperLeg_{S}|Thigh_{S}", "{s}hipjoint"),
-    ("knee", "{Side}Leg|LowerLeg_{S}|Shin_{S}", "{s}femur"),
+    (
+        "hip",
+        "{Side}UpLeg|UpperLeg_{S}|Thigh_{S}|{Side}UpperLeg",
+        "{s}hipjoint",
+    ),
+    (
+        "knee",
+        "{Side}Leg|LowerLeg_{S}|Shin_{S}|{Side}LowerLeg",
+        "{s}femur",
+    ),
     ("ankle", "{Side}Foot|Foot_{S}", "{s}tibia"),
-    ("foot", "{Side}ToeBase|Toes_{S}|{Side}Toe", "{s}foot"),
+    (
+        "foot",
+        "{Side}ToeBase|Toes_{S}|{Side}Toe|{Side}Toes",
+        "{s}foot",
+    ),
 ];
 
 /// Segment members that a skeleton has no joint for: the midpoint of two joints (§2.1).

@@ -273,8 +273,8 @@ impl CheckpointSink for Keep {
 /// The bundled walk's file name among the fixtures.
 pub const WALK: &str = "HDM_mm_01-02_03_120.c3d";
 
-/// A short optimisation of the walk (full20, θ̂ = Wθ + b, CMA-ES, 600 evaluations, `extra`
-/// options) into a folder kept for the test binary's life, made once per name.
+/// A short optimisation of the walk (full20 unless `extra` names `--markers`, θ̂ = Wθ + b,
+/// CMA-ES, 600 evaluations, `extra` options) into a folder kept for the test binary's life, made once per name.
 pub fn walk_results(name: &str, extra: &[&str]) -> PathBuf {
     static ROOT: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
     static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -283,11 +283,11 @@ pub fn walk_results(name: &str, extra: &[&str]) -> PathBuf {
     let _one_at_a_time = MAKING.lock().unwrap_or_else(|e| e.into_inner());
     if !out.join("best.json").is_file() {
         let walk = fixture(WALK);
-        let mut args = vec![
-            "optimize",
-            s(&walk),
-            "--markers",
-            "full20",
+        let mut args = vec!["optimize", s(&walk)];
+        if !extra.contains(&"--markers") {
+            args.extend(["--markers", "full20"]);
+        }
+        args.extend([
             "--bias",
             "--feasibility",
             "strict",
@@ -307,7 +307,7 @@ pub fn walk_results(name: &str, extra: &[&str]) -> PathBuf {
             "--no-report",
             "--out",
             s(&out),
-        ];
+        ]);
         args.extend_from_slice(extra);
         ok(&args);
     }
