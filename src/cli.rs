@@ -813,6 +813,10 @@ pub struct FakeRtdeArgs {
     /// Close the first connection after this many commands (to try a sink disconnect).
     #[arg(long)]
     pub drop_after: Option<usize>,
+    /// On the first connection, report the servo program stopped after this many commands
+    /// (as its watchdog or the pendant's stop would).
+    #[arg(long)]
+    pub stop_program_after: Option<usize>,
     /// End after this many connections have ended.
     #[arg(long, default_value_t = 1)]
     pub sessions: usize,

@@ -129,6 +129,7 @@ fn fake_qtm_to_fake_rtde_survives_a_source_and_a_controller_dropping_out() {
             rate_hz: 500.0,
             start: home,
             drop_after: Some(800),
+            stop_program_after: None,
         },
     )
     .unwrap();
@@ -194,6 +195,79 @@ fn fake_qtm_to_fake_rtde_survives_a_source_and_a_controller_dropping_out() {
         "{}",
         fake.scripts[0]
     );
+}
+
+#[test]
+fn a_stopped_servo_program_is_noticed_and_started_again_from_where_the_arm_stopped() {
+    // The controller reports runtime_state "stopped" after 600 commands (the script's watchdog
+    // or the pendant's stop), the connection still open: live takes the controller as lost,
+    // decelerates, connects again (sending the script again) and starts from actual_q at rest.
+    let dir = walk_results("plain", &[]);
+    let mapping = Mapping::load(&dir).unwrap();
+    let home: Vec<f64> = mapping.robot.joints.iter().map(|j| j.home).collect();
+    let rtde = FakeRtde::spawn(
+        "127.0.0.1",
+        0,
+        0,
+        FakeRtdeOptions {
+            robot: mapping.robot.clone(),
+            floor: mapping.floor,
+            rate_hz: 500.0,
+            start: home,
+            drop_after: None,
+            stop_program_after: Some(600),
+        },
+    )
+    .unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let rep = tmp.path().join("live.json");
+    let walk = fixture(WALK);
+    let out = live(&[
+        "--weights",
+        s(&dir),
+        "--source",
+        &format!("replay:{}@4", s(&walk)),
+        "--sink",
+        &format!(
+            "rtde:127.0.0.1:{}/{}",
+            rtde.addr.port(),
+            rtde.script_addr.port()
+        ),
+        "--report",
+        s(&rep),
+        "--duration",
+        "3",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(&rep);
+    assert_eq!(
+        (r["sink_losses"].as_u64(), r["sink_reconnects"].as_u64()),
+        (Some(1), Some(1)),
+        "{r}"
+    );
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while rtde.report().sessions.len() < 2 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let fake = rtde.report();
+    assert_eq!(fake.sessions.len(), 2, "{fake:?}");
+    assert!(
+        fake.sessions.iter().all(|s| s.within_limits()),
+        "{:?}",
+        fake.sessions
+    );
+    assert_eq!(fake.scripts.len(), 2);
+    // The second session began where the first left the arm.
+    let end_of_first = fake.sessions[1].start.clone();
+    assert!(end_of_first
+        .iter()
+        .zip(&mapping.robot.joints)
+        .any(|(q, j)| (q - j.home).abs() > 1e-6));
 }
 
 #[test]

@@ -113,6 +113,7 @@ pub(crate) fn fake_rtde(a: &FakeRtdeArgs) -> Result<()> {
             rate_hz: a.rate,
             start,
             drop_after: a.drop_after,
+            stop_program_after: a.stop_program_after,
         },
     )?;
     eprintln!(

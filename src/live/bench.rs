@@ -174,6 +174,7 @@ pub fn loopback(
             rate_hz,
             start: mapping.robot.joints.iter().map(|j| j.home).collect(),
             drop_after: None,
+            stop_program_after: None,
         },
     )
     .map_err(net)?;

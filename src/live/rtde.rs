@@ -46,8 +46,18 @@ pub fn input_names() -> String {
     v.join(",")
 }
 
-/// The output variables asked for: the controller's time and the joints' actual positions.
-pub const OUTPUTS: &str = "timestamp,actual_q";
+/// The output variables asked for: the controller's time, the joints' actual positions and
+/// the program's state (whether the servo script runs).
+pub const OUTPUTS: &str = "timestamp,actual_q,runtime_state";
+
+/// Their types, as a controller answers the setup.
+pub const OUTPUT_TYPES: &str = "DOUBLE,VECTOR6D,UINT32";
+
+/// `runtime_state` of a running program.
+pub const PLAYING: u32 = 2;
+
+/// `runtime_state` of a stopped program.
+pub const STOPPED: u32 = 1;
 
 pub fn write_packet(w: &mut impl Write, kind: u8, payload: &[u8]) -> std::io::Result<()> {
     let mut buf = Vec::with_capacity(3 + payload.len());
@@ -83,14 +93,15 @@ pub fn command_payload(recipe: u8, q: &[f64; 6], counter: i32) -> Vec<u8> {
     v
 }
 
-/// The output data package: recipe id, timestamp, actual_q.
-pub fn state_payload(recipe: u8, timestamp: f64, q: &[f64; 6]) -> Vec<u8> {
-    let mut v = Vec::with_capacity(1 + 56);
+/// The output data package: recipe id, timestamp, actual_q, runtime_state.
+pub fn state_payload(recipe: u8, timestamp: f64, q: &[f64; 6], runtime_state: u32) -> Vec<u8> {
+    let mut v = Vec::with_capacity(1 + 60);
     v.push(recipe);
     v.extend_from_slice(&timestamp.to_be_bytes());
     for x in q {
         v.extend_from_slice(&x.to_be_bytes());
     }
+    v.extend_from_slice(&runtime_state.to_be_bytes());
     v
 }
 
@@ -100,8 +111,10 @@ fn f64_at(p: &[u8], o: usize) -> Option<f64> {
 
 /// The servo loop sent to the controller: each cycle it reads the six joint registers and the
 /// counter; a new counter is followed with `servoj(q, t = 1/rate, lookahead, gain)`; a counter
-/// that stops changing for `stale` cycles (live stopped, the network lost) stops the arm with
-/// `stopj` and waits for the stream to resume.
+/// that stops changing for `stale` cycles (live stopped or stalled, the network lost) stops the
+/// arm with `stopj` and ends the program: live sees `runtime_state` leave "playing", takes the
+/// controller as lost, and starts over at rest from where the arm stopped (it never resumes a
+/// stream the arm fell behind).
 pub fn servo_script(rate_hz: f64, lookahead: f64, gain: f64, stale: usize) -> String {
     let dt = 1.0 / rate_hz;
     let r = REGISTER;
@@ -125,17 +138,13 @@ pub fn servo_script(rate_hz: f64, lookahead: f64, gain: f64, stale: usize) -> St
          \x20     stale = stale + 1\n\
          \x20     if stale > {stale}:\n\
          \x20       stopj(2.0)\n\
-         \x20       while read_input_integer_register({r}) == last:\n\
-         \x20         sync()\n\
-         \x20       end\n\
-         \x20       stale = 0\n\
+         \x20       halt\n\
          \x20     else:\n\
          \x20       servoj(q, 0, 0, {dt:.6}, {lookahead:.3}, {gain:.0})\n\
          \x20     end\n\
          \x20   end\n\
          \x20 end\n\
-         end\n\
-         mocap_live()\n",
+         end\n",
         r + 5,
         q.join(", ")
     )
@@ -208,7 +217,7 @@ impl RtdeSink {
         out.extend_from_slice(OUTPUTS.as_bytes());
         let o = ask(SETUP_OUTPUTS, &out)?;
         let types = String::from_utf8_lossy(o.get(1..).unwrap_or_default()).into_owned();
-        if types != "DOUBLE,VECTOR6D" {
+        if types != OUTPUT_TYPES {
             return Err(format!("outputs `{OUTPUTS}` answered `{types}`"));
         }
         let out_recipe = o[0];
@@ -254,10 +263,18 @@ impl RtdeSink {
         let mut reader = s.try_clone().map_err(|e| e.to_string())?;
         let (a, c) = (actual.clone(), closed.clone());
         std::thread::spawn(move || {
+            // The servo program has run once it reports "playing"; when it stops after that
+            // (its watchdog halted it, someone pressed stop), the controller is lost.
+            let mut played = false;
             while let Ok((k, p)) = read_packet(&mut reader) {
                 if k == DATA && p.first() == Some(&out_recipe) {
                     if let Some(q) = state_q(&p) {
                         *a.lock().unwrap_or_else(|e| e.into_inner()) = Some(q);
+                    }
+                    match runtime_state(&p) {
+                        Some(PLAYING) => played = true,
+                        Some(_) if played => break,
+                        _ => {}
                     }
                 }
             }
@@ -282,7 +299,7 @@ impl RtdeSink {
         if self.closed.load(Ordering::SeqCst) {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::ConnectionAborted,
-                "the controller closed the connection",
+                "the controller closed the connection or stopped the servo program",
             ));
         }
         let mut six = [0.0; 6];
@@ -294,8 +311,10 @@ impl RtdeSink {
         )
     }
 
-    /// Connects again (after a lost connection).
+    /// Connects again (after a lost connection or a stopped program), closing the old
+    /// connection first (a controller serves one RTDE client's recipes at a time).
     pub fn reconnect(&mut self) -> Result<()> {
+        self.close();
         *self = RtdeSink::connect(&self.opts)?;
         Ok(())
     }
@@ -309,6 +328,10 @@ impl RtdeSink {
     pub fn name(&self) -> String {
         format!("rtde:{}:{}", self.opts.host, self.opts.port)
     }
+}
+
+fn runtime_state(p: &[u8]) -> Option<u32> {
+    Some(u32::from_be_bytes(p.get(57..61)?.try_into().ok()?))
 }
 
 fn state_q(p: &[u8]) -> Option<[f64; 6]> {
@@ -367,6 +390,9 @@ pub struct FakeRtdeOptions {
     pub start: Vec<f64>,
     /// Close the first connection after this many commands (a sink-disconnect test).
     pub drop_after: Option<usize>,
+    /// On the first connection, report the servo program stopped after this many commands
+    /// (its watchdog, or the pendant's stop), keeping the connection open.
+    pub stop_program_after: Option<usize>,
 }
 
 /// Judges one session's commands (counter order) from rest at `start` (three samples at rest
@@ -452,9 +478,14 @@ impl FakeRtde {
                 if st.load(Ordering::SeqCst) {
                     break;
                 }
-                let drop_after = if dropped { None } else { opts.drop_after };
-                let (commands, end) = controller_session(s, &at, drop_after);
-                dropped |= drop_after.is_some();
+                let first = !dropped;
+                let (commands, end) = controller_session(
+                    s,
+                    &at,
+                    opts.drop_after.filter(|_| first),
+                    opts.stop_program_after.filter(|_| first),
+                );
+                dropped = true;
                 let session = judge(&opts, &at, &commands);
                 if let Some(q) = end {
                     at = q;
@@ -497,6 +528,7 @@ fn controller_session(
     mut s: TcpStream,
     start: &[f64],
     drop_after: Option<usize>,
+    stop_program_after: Option<usize>,
 ) -> (Vec<Received>, Option<Vec<f64>>) {
     let _ = s.set_nodelay(true);
     let mut six = [0.0; 6];
@@ -515,6 +547,7 @@ fn controller_session(
                     .map(|n| match n {
                         "timestamp" => "DOUBLE",
                         "actual_q" => "VECTOR6D",
+                        "runtime_state" => "UINT32",
                         _ => "NOT_FOUND",
                     })
                     .collect();
@@ -542,8 +575,9 @@ fn controller_session(
             }
             START => {
                 started = true;
-                write_packet(&mut s, START, &[1])
-                    .and_then(|_| write_packet(&mut s, DATA, &state_payload(out_recipe, 0.0, &six)))
+                write_packet(&mut s, START, &[1]).and_then(|_| {
+                    write_packet(&mut s, DATA, &state_payload(out_recipe, 0.0, &six, STOPPED))
+                })
             }
             PAUSE => {
                 let _ = write_packet(&mut s, PAUSE, &[1]);
@@ -561,10 +595,15 @@ fn controller_session(
                     let _ = s.shutdown(std::net::Shutdown::Both);
                     break;
                 }
+                let state = if stop_program_after.is_some_and(|n| commands.len() >= n) {
+                    STOPPED
+                } else {
+                    PLAYING
+                };
                 write_packet(
                     &mut s,
                     DATA,
-                    &state_payload(out_recipe, t0.elapsed().as_secs_f64(), &six),
+                    &state_payload(out_recipe, t0.elapsed().as_secs_f64(), &six, state),
                 )
             }
             _ => Ok(()),
