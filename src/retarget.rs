@@ -98,7 +98,7 @@ pub struct Retargeted {
 }
 
 /// The results folder and best.json a `--weights` argument names (a folder or its best.json).
-fn weights_source(path: &Path) -> Result<(PathBuf, PathBuf)> {
+pub fn weights_source(path: &Path) -> Result<(PathBuf, PathBuf)> {
     if !path.exists() {
         return Err(Error::Data {
             context: format!("--weights {}", path.display()),

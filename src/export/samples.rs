@@ -327,6 +327,23 @@ pub struct SampleCounts {
     pub coll: usize,
 }
 
+impl SampleCounts {
+    /// The checks with failing samples and how many fail each.
+    pub fn failing(&self) -> Vec<(&'static str, usize)> {
+        [
+            ("position limits", self.pos),
+            ("velocity", self.vel),
+            ("acceleration", self.acc),
+            ("jerk", self.jerk),
+            ("floor", self.floor),
+            ("self-collision", self.coll),
+        ]
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .collect()
+    }
+}
+
 /// One joint's sample maxima.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JointSamples {
@@ -407,18 +424,7 @@ impl SampleChecks {
 
     /// The failing checks with their sample counts, in report order.
     pub fn failing(&self) -> Vec<(&'static str, usize)> {
-        let c = &self.counts;
-        [
-            ("position limits", c.pos),
-            ("velocity", c.vel),
-            ("acceleration", c.acc),
-            ("jerk", c.jerk),
-            ("floor", c.floor),
-            ("self-collision", c.coll),
-        ]
-        .into_iter()
-        .filter(|(_, n)| *n > 0)
-        .collect()
+        self.counts.failing()
     }
 
     /// Whether a failing check is one no retiming can fix (position, floor, self-collision).

@@ -8,7 +8,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::live::limiter::{Events, Limiter, Step};
+use crate::live::limiter::{Events, Limiter, Step, Target};
 use crate::live::mapping::{Applied, Mapping};
 use crate::live::qtm;
 use crate::live::rtde::{FakeRtde, FakeRtdeOptions, FakeRtdeReport};
@@ -53,9 +53,8 @@ fn drive(
     let mut bound = mapping.bind(&motion.labels, motion.skeleton.clone(), motion.fps)?;
     let home: Vec<f64> = mapping.robot.joints.iter().map(|j| j.home).collect();
     let mut lim = Limiter::new(&mapping.robot, rate_hz, margin, mapping.floor, &home)?;
-    let (mut target, mut prev) = (vec![0.0; m], vec![f64::NAN; m]);
-    let mut vel = vec![0.0; m];
-    let mut have = false;
+    let mut target = Target::new(m);
+    let mut theta_hat = vec![0.0; m];
     let cycles = (motion.frames as f64 / motion.fps * rate_hz) as usize;
     let mut out = Commands {
         positions: Vec::with_capacity((cycles + 1) * m),
@@ -71,17 +70,10 @@ fn drive(
         let mut mapped = false;
         while next < motion.frames && next as f64 / motion.fps <= now {
             let frame = Replay::frame_of(motion, next);
-            match bound.apply(&frame, next as f64 / motion.fps, &mut target) {
+            let t_s = next as f64 / motion.fps;
+            match bound.apply(&frame, t_s, &mut theta_hat) {
                 Applied::Mapped { .. } => {
-                    for i in 0..m {
-                        vel[i] = if prev[i].is_nan() {
-                            0.0
-                        } else {
-                            (target[i] - prev[i]) * motion.fps
-                        };
-                    }
-                    prev.copy_from_slice(&target);
-                    have = true;
+                    target.set(&theta_hat, t_s, 1.0 / motion.fps);
                     mapped = true;
                 }
                 Applied::Skipped => out.skipped += 1,
@@ -89,8 +81,9 @@ fn drive(
             next += 1;
         }
         let t1 = Instant::now();
+        let have = target.time_s.is_some();
         out.steps
-            .push(lim.step(have.then_some((&target[..], &vel[..]))));
+            .push(lim.step(have.then_some((&target.position[..], &target.velocity[..]))));
         let t2 = Instant::now();
         out.positions.extend_from_slice(lim.position());
         if let Some(t) = times.as_deref_mut() {

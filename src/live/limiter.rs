@@ -36,6 +36,61 @@ pub enum Step {
     Brake,
 }
 
+impl Step {
+    /// The step as the CSV sink and the reports name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Step::Follow => "follow",
+            Step::Hold => "hold",
+            Step::Refused => "refused",
+            Step::Brake => "brake",
+        }
+    }
+}
+
+/// What the limiter follows: the newest mapped θ̂ and its frame-to-frame velocity, set frame by
+/// frame and extrapolated to a control cycle (the live loop and the clock-free path share it).
+#[derive(Debug, Clone)]
+pub struct Target {
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    /// The source time of the newest frame; none before the first.
+    pub time_s: Option<f64>,
+}
+
+impl Target {
+    pub fn new(dof: usize) -> Target {
+        Target {
+            position: vec![0.0; dof],
+            velocity: vec![0.0; dof],
+            time_s: None,
+        }
+    }
+
+    /// A new frame's θ̂ at source time `t_s`: the velocity is the difference from the last
+    /// frame's over max(Δt, `min_dt`) (zero for the first frame).
+    pub fn set(&mut self, theta_hat: &[f64], t_s: f64, min_dt: f64) {
+        match self.time_s {
+            Some(t) => {
+                let h = (t_s - t).max(min_dt);
+                for ((v, p), x) in self.velocity.iter_mut().zip(&self.position).zip(theta_hat) {
+                    *v = (x - p) / h;
+                }
+            }
+            None => self.velocity.iter_mut().for_each(|v| *v = 0.0),
+        }
+        self.position.copy_from_slice(theta_hat);
+        self.time_s = Some(t_s);
+    }
+
+    /// The position `ahead` s after the frame, moving at its velocity, into `out`.
+    pub fn extrapolate(&self, ahead: f64, out: &mut [f64]) {
+        for ((o, p), v) in out.iter_mut().zip(&self.position).zip(&self.velocity) {
+            *o = p + v * ahead;
+        }
+    }
+}
+
 /// Counts of what the limiter refused, for the report.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Events {
@@ -62,7 +117,6 @@ pub struct Limiter {
     brake_trajectory: Trajectory<0>,
     pose: PoseCheck,
     probe: DataArrayOrVec<f64, 0>,
-    vmax: Vec<f64>,
     /// A plan has succeeded since the start (or the last reset): the planner has a fallback.
     planned: bool,
     pub events: Events,
@@ -151,7 +205,6 @@ impl Limiter {
             brake_trajectory: Trajectory::new(Some(dof)),
             pose: PoseCheck::new(robot, floor),
             probe: DataArrayOrVec::new(Some(dof), 0.0),
-            vmax: robot.joints.iter().map(|j| j.vmax * margin).collect(),
             planned: false,
             events: Events::default(),
         })
@@ -207,7 +260,8 @@ impl Limiter {
                 self.input.control_interface = ControlInterface::Position;
                 for i in 0..self.dof {
                     self.target.position[i] = p[i];
-                    self.target.velocity[i] = v[i].clamp(-self.vmax[i], self.vmax[i]);
+                    let vmax = self.input.max_velocity[i];
+                    self.target.velocity[i] = v[i].clamp(-vmax, vmax);
                     self.target.acceleration[i] = 0.0;
                 }
                 Step::Follow

@@ -15,7 +15,7 @@ use crate::mocap::features::frame_angles;
 use crate::mocap::filter::LowPass;
 use crate::mocap::markerset::Resolved;
 use crate::mocap::{AngleMode, Format, MarkerSet, Motion, UpAxis};
-use crate::results::{Best, ResultFile, RunConfig, WeightsFile};
+use crate::results::{ResultFile, RunConfig, WeightsFile};
 use crate::robot::Robot;
 
 /// How long a missing marker keeps its last position before its frames are skipped, s.
@@ -46,17 +46,7 @@ impl Mapping {
     /// config.toml (marker set, robot, angle mode, bias, angle filter, fitness) and best.json's
     /// W. A free-mapping result has no W and is refused.
     pub fn load(path: &Path) -> Result<Mapping> {
-        if !path.exists() {
-            return Err(Error::Data {
-                context: format!("--weights {}", path.display()),
-                what: "not found (give a results folder or its best.json)".into(),
-            });
-        }
-        let dir = if path.is_dir() {
-            path.to_path_buf()
-        } else {
-            path.parent().map_or_else(|| ".".into(), Path::to_path_buf)
-        };
+        let (dir, best) = crate::retarget::weights_source(path)?;
         let config = RunConfig::read(&dir)?;
         if config.mapping == MappingKind::Free {
             return Err(Error::Data {
@@ -84,7 +74,7 @@ impl Mapping {
         };
         let columns = human + usize::from(f.bias);
         let robot = config.robot_definition.clone();
-        let weights = WeightsFile::read_path(&Best::path(&dir))?.matrix(robot.dof(), columns)?;
+        let weights = WeightsFile::read_path(&best)?.matrix(robot.dof(), columns)?;
         Ok(Mapping {
             source: dir.display().to_string(),
             marker_set: config.marker_set.clone(),
@@ -129,7 +119,6 @@ impl Mapping {
             .unwrap_or_default();
         Ok(Bound {
             mapping: self.clone(),
-            virtual_count: resolved.slots.len(),
             resolved,
             last: vec![[f64::NAN; 3]; labels.len()],
             seen: vec![f64::NEG_INFINITY; labels.len()],
@@ -155,7 +144,6 @@ pub enum Applied {
 pub struct Bound {
     pub mapping: Mapping,
     pub resolved: Resolved,
-    virtual_count: usize,
     last: Vec<[f64; 3]>,
     seen: Vec<f64>,
     virtual_m: Vec<[f64; 3]>,
@@ -197,7 +185,6 @@ impl Bound {
             }
             self.virtual_m.push(v);
         }
-        debug_assert_eq!(self.virtual_m.len(), self.virtual_count);
         let human = self.theta.len() - usize::from(self.mapping.bias);
         frame_angles(
             &self.virtual_m,

@@ -366,8 +366,7 @@ pub struct Session {
 impl Session {
     /// Whether every command was within every limit.
     pub fn within_limits(&self) -> bool {
-        let c = &self.counts;
-        c.pos + c.vel + c.acc + c.jerk + c.floor + c.coll == 0
+        self.counts.failing().is_empty()
     }
 }
 

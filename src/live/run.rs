@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::error::Result;
-use crate::live::limiter::{Events, Limiter, Step};
+use crate::live::limiter::{Events, Limiter, Target};
 use crate::live::mapping::{Applied, Mapping, HOLD_S};
 use crate::live::sink::{Command, Sink, SinkSpec};
 use crate::live::source::{sleep_until, Frame, SourceSpec};
@@ -205,11 +205,9 @@ pub fn run(mapping: &Mapping, opts: &LiveOptions) -> Result<LiveReport> {
     let dt = lim.dt();
     let period = Duration::from_secs_f64(dt);
     let fps = header.fps.max(1e-9);
-    let (mut target, mut prev_target) = (vec![0.0; m], vec![f64::NAN; m]);
-    let mut target_v = vec![0.0; m];
-    let mut extrapolated = vec![0.0; m];
-    let mut have_target = false;
-    let mut last_frame: Option<(u64, f64, Instant)> = None; // index, source time, arrival
+    let mut target = Target::new(m);
+    let (mut mapped, mut extrapolated) = (vec![0.0; m], vec![0.0; m]);
+    let mut last_frame: Option<(u64, Instant)> = None; // index, arrival
     let mut last_index: Option<u64> = None;
     let (mut added, mut to_send, mut jitter, mut compute) = (vec![], vec![], vec![], vec![]);
     let mut sink_down = vec![false; sinks.len()];
@@ -256,43 +254,29 @@ pub fn run(mapping: &Mapping, opts: &LiveOptions) -> Result<LiveReport> {
         }
         let used = fresh.pop();
         if let Some(f) = &used {
-            match bound.apply(&f.markers, f.time_s, &mut target) {
+            match bound.apply(&f.markers, f.time_s, &mut mapped) {
                 Applied::Mapped { held } => {
                     report.frames_held += u64::from(held > 0);
                     report.frames_used += 1;
-                    if let Some((_, ts, _)) = last_frame.filter(|_| have_target) {
-                        let h = (f.time_s - ts).max(1.0 / fps);
-                        for i in 0..m {
-                            target_v[i] = (target[i] - prev_target[i]) / h;
-                        }
-                    } else {
-                        target_v.iter_mut().for_each(|v| *v = 0.0);
-                    }
-                    prev_target.copy_from_slice(&target);
-                    have_target = true;
-                    last_frame = Some((f.index, f.time_s, f.arrival));
+                    target.set(&mapped, f.time_s, 1.0 / fps);
+                    last_frame = Some((f.index, f.arrival));
                 }
                 Applied::Skipped => report.frames_skipped += 1,
             }
         }
-        let stopping = STOP.load(Ordering::SeqCst)
+        // Ctrl-C, the source's end or --duration: decelerate to rest, then end.
+        let ending_now = STOP.load(Ordering::SeqCst)
             || ending.is_some()
             || opts
                 .duration_s
-                .is_some_and(|d| woke.duration_since(t0).as_secs_f64() >= d)
-            || sink_down.iter().any(|&d| d);
+                .is_some_and(|d| woke.duration_since(t0).as_secs_f64() >= d);
+        let stopping = ending_now || sink_down.iter().any(|&d| d);
         // A target older than the hold time (the source silent) is not followed.
-        let fresh_enough =
-            last_frame.is_some_and(|(_, _, a)| woke.duration_since(a).as_secs_f64() <= HOLD_S);
-        let step = if have_target && fresh_enough && !stopping && source_alive {
-            let ahead = woke
-                .duration_since(last_frame.map_or(woke, |f| f.2))
-                .as_secs_f64()
-                .min(1.0 / fps);
-            for i in 0..m {
-                extrapolated[i] = target[i] + target_v[i] * ahead;
-            }
-            lim.step(Some((&extrapolated, &target_v)))
+        let fresh = last_frame.filter(|(_, a)| woke.duration_since(*a).as_secs_f64() <= HOLD_S);
+        let step = if let (Some((_, arrival)), false, true) = (fresh, stopping, source_alive) {
+            let ahead = woke.duration_since(arrival).as_secs_f64().min(1.0 / fps);
+            target.extrapolate(ahead, &mut extrapolated);
+            lim.step(Some((&extrapolated, &target.velocity)))
         } else {
             lim.step(None)
         };
@@ -304,13 +288,8 @@ pub fn run(mapping: &Mapping, opts: &LiveOptions) -> Result<LiveReport> {
             positions: lim.position(),
             velocities: lim.velocity(),
             accelerations: lim.acceleration(),
-            frame: last_frame.map(|(i, _, a)| (i, a.saturating_duration_since(t0).as_secs_f64())),
-            step: match step {
-                Step::Follow => "follow",
-                Step::Hold => "hold",
-                Step::Refused => "refused",
-                Step::Brake => "brake",
-            },
+            frame: last_frame.map(|(i, a)| (i, a.saturating_duration_since(t0).as_secs_f64())),
+            step: step.name(),
         };
         for (s, down) in sinks.iter_mut().zip(sink_down.iter_mut()) {
             if !*down && s.send(&cmd).is_err() {
@@ -323,7 +302,7 @@ pub fn run(mapping: &Mapping, opts: &LiveOptions) -> Result<LiveReport> {
         }
         let sent = Instant::now();
         // The frame this cycle mapped (not one it skipped): its latencies.
-        if let Some(f) = used.filter(|f| last_frame.is_some_and(|(i, _, _)| i == f.index)) {
+        if let Some(f) = used.filter(|f| last_frame.is_some_and(|(i, _)| i == f.index)) {
             added.push(sent.duration_since(f.arrival.max(due)).as_secs_f64());
             to_send.push(sent.duration_since(f.arrival).as_secs_f64());
         }
@@ -367,12 +346,7 @@ pub fn run(mapping: &Mapping, opts: &LiveOptions) -> Result<LiveReport> {
             );
         }
         k += 1;
-        let done = STOP.load(Ordering::SeqCst)
-            || ending.is_some()
-            || opts
-                .duration_s
-                .is_some_and(|d| sent.duration_since(t0).as_secs_f64() >= d);
-        if done && lim.at_rest() {
+        if ending_now && lim.at_rest() {
             break;
         }
         if sent > due + period * STALL_CYCLES {
